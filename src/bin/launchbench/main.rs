@@ -1,0 +1,40 @@
+//! The `launchbench` command line: a thin shell over the library. Arguments are parsed here,
+//! validated into typed settings by the library, and every error ends as exit code 2.
+
+mod simulate;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Hardware-in-the-loop test bench for pneumatic wedge-shaped UAV launchers.
+///
+/// launchbench runs the launcher's dynamic models (a one-degree-of-freedom Lagrange twin and a
+/// multi-body plant), talks to the launcher over CAN, flags deviations between the hardware and
+/// its digital twin, and records everything.
+#[derive(Parser)]
+#[command(name = "launchbench", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Simulate(simulate::SimulateArgs),
+    Calibrate(simulate::CalibrateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(a) => simulate::simulate(a),
+        Command::Calibrate(a) => simulate::calibrate(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("launchbench: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,10 @@
+//! launchbench: a hardware-in-the-loop test bench for pneumatic wedge-shaped UAV launchers.
+//!
+//! A pure core ([`model`]) driven by timestamps and parameters, with thin shells around it
+//! (config files, CLI). See `README.md` for the tour.
+
+pub mod calibrate;
+pub mod config;
+pub mod model;
+pub mod paper;
+pub mod plot;
