@@ -25,9 +25,7 @@
 //! cannot be flat from the start; it rises from about two thirds of the peak to the peak, then
 //! falls.
 
-use crate::model::{
-    self, CableSystem, LaunchMetrics, Launcher, ModelError, ModelKind, Solver, WedgeProfile,
-};
+use crate::model::{self, CableSystem, LaunchMetrics, Launcher, ModelError, ModelKind, Solver, WedgeProfile};
 use crate::paper::{self, PaperFigures};
 use argmin::core::{CostFunction, Executor};
 use argmin::solver::neldermead::NelderMead;
@@ -131,16 +129,9 @@ pub fn profile_for(launcher: &Launcher, shape: &AccelShape, knots: &[f64]) -> We
 pub fn misfit(m: &LaunchMetrics, target: &PaperFigures) -> f64 {
     let t = &paper::TOLERANCE;
     let r = |got: f64, want: f64, tol: f64| ((got - want) / want / tol).powi(2);
-    (r(
-        m.launch_velocity_mps,
-        target.launch_velocity_mps,
-        t.launch_velocity_mps,
-    ) + r(m.max_overload_g, target.max_overload_g, t.max_overload_g)
-        + r(
-            m.launch_distance_m,
-            target.launch_distance_m,
-            t.launch_distance_m,
-        )
+    (r(m.launch_velocity_mps, target.launch_velocity_mps, t.launch_velocity_mps)
+        + r(m.max_overload_g, target.max_overload_g, t.max_overload_g)
+        + r(m.launch_distance_m, target.launch_distance_m, t.launch_distance_m)
         + r(m.launch_time_s, target.launch_time_s, t.launch_time_s))
         / 4.0
 }
@@ -187,12 +178,10 @@ impl CostFunction for TwinFit<'_> {
         }
         let mut l = self.base.clone();
         l.wedge = profile_for(&l, &shape, self.knots);
-        Ok(
-            match model::simulate(ModelKind::Twin, &l, self.solver, &mut ()) {
-                Ok(m) => misfit(&m, &paper::TWIN),
-                Err(_) => 1e5,
-            },
-        )
+        Ok(match model::simulate(ModelKind::Twin, &l, self.solver, &mut ()) {
+            Ok(m) => misfit(&m, &paper::TWIN),
+            Err(_) => 1e5,
+        })
     }
 }
 
@@ -225,12 +214,10 @@ impl CostFunction for PlantFit<'_> {
         {
             return Ok(1e6);
         }
-        Ok(
-            match model::simulate(ModelKind::Plant, &l, self.solver, &mut ()) {
-                Ok(m) => misfit(&m, &paper::PLANT),
-                Err(_) => 1e5,
-            },
-        )
+        Ok(match model::simulate(ModelKind::Plant, &l, self.solver, &mut ()) {
+            Ok(m) => misfit(&m, &paper::PLANT),
+            Err(_) => 1e5,
+        })
     }
 }
 
@@ -301,12 +288,8 @@ pub fn calibrate(base: &Launcher, solver: &Solver) -> Result<Calibration, Calibr
         launcher: &launcher,
         solver,
     };
-    let c = &launcher.cable;
-    let mut p = vec![
-        c.link_stiffness_n_per_m.ln(),
-        c.link_damping_n_s_per_m.ln(),
-        c.moving_mass_kg.ln(),
-    ];
+    // A fixed start (not the config's values), so re-running on a calibrated file reproduces it.
+    let mut p = vec![3.0e5_f64.ln(), 500.0_f64.ln(), 1.0_f64.ln()];
     for rel in [0.05, 0.01] {
         p = nelder_mead(PlantFit { ..plant_fit }, &p, rel, 300)?;
     }
@@ -325,13 +308,13 @@ pub fn calibrate(base: &Launcher, solver: &Solver) -> Result<Calibration, Calibr
 /// layout and comments.
 pub fn write_config(text: &str, l: &Launcher) -> Result<String, toml_edit::TomlError> {
     let mut doc: toml_edit::DocumentMut = text.parse()?;
+    // Round to `digits` significant digits, so the file stays readable.
     let round = |v: f64, digits: i32| {
-        let scale = 10f64.powi(digits - 1 - v.abs().log10().floor() as i32);
-        if v == 0.0 {
-            0.0
-        } else {
-            (v * scale).round() / scale
+        if v == 0.0 || !v.is_finite() {
+            return v;
         }
+        let scale = 10f64.powi(digits - 1 - v.abs().log10().floor() as i32);
+        (v * scale).round() / scale
     };
     let array = |vals: &[f64], digits: i32| {
         let mut a = toml_edit::Array::new();
@@ -350,12 +333,7 @@ pub fn write_config(text: &str, l: &Launcher) -> Result<String, toml_edit::TomlE
         *slot = toml_edit::Item::Value(v);
     };
     set(&mut doc, "wedge", "x_m", array(l.wedge.knots_m(), 6).into());
-    set(
-        &mut doc,
-        "wedge",
-        "slope",
-        array(l.wedge.slopes(), 9).into(),
-    );
+    set(&mut doc, "wedge", "slope", array(l.wedge.slopes(), 9).into());
     set(
         &mut doc,
         "plant",

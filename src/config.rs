@@ -33,9 +33,9 @@ pub struct Override {
 impl std::str::FromStr for Override {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (k, v) = s.split_once('=').ok_or_else(|| {
-            format!("`{s}` is not KEY=VALUE (e.g. cylinder.inflation_pressure_pa=450000)")
-        })?;
+        let (k, v) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}` is not KEY=VALUE (e.g. cylinder.inflation_pressure_pa=450000)"))?;
         let key = k.trim();
         if key.is_empty() || key.split('.').any(str::is_empty) {
             return Err(format!("`{k}` is not a dotted key like cylinder.volume_m3"));
@@ -74,10 +74,7 @@ impl fmt::Display for Location {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{path}: cannot read the bench config: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
     #[error("{location}: {field}: {message}")]
     Invalid {
         location: Location,
@@ -239,16 +236,8 @@ const fn open_both(lo: f64, hi: f64, unit: &'static str) -> Allowed {
 impl Allowed {
     fn contains(&self, v: f64) -> bool {
         v.is_finite()
-            && (if self.lo_open {
-                v > self.lo
-            } else {
-                v >= self.lo
-            })
-            && (if self.hi_open {
-                v < self.hi
-            } else {
-                v <= self.hi
-            })
+            && (if self.lo_open { v > self.lo } else { v >= self.lo })
+            && (if self.hi_open { v < self.hi } else { v <= self.hi })
     }
 }
 
@@ -290,12 +279,7 @@ impl Ctx<'_> {
         }
     }
 
-    fn err(
-        &self,
-        field: &str,
-        span: Option<&Range<usize>>,
-        message: impl Into<String>,
-    ) -> ConfigError {
+    fn err(&self, field: &str, span: Option<&Range<usize>>, message: impl Into<String>) -> ConfigError {
         ConfigError::Invalid {
             location: self.location(field, span),
             field: field.to_string(),
@@ -340,9 +324,7 @@ fn field_at(text: &str, span: &Range<usize>) -> String {
         .rev()
         .find_map(|l| {
             let t = l.trim();
-            t.strip_prefix('[')
-                .and_then(|r| r.strip_suffix(']'))
-                .map(str::trim)
+            t.strip_prefix('[').and_then(|r| r.strip_suffix(']')).map(str::trim)
         })
         .unwrap_or("");
     let t = line.trim();
@@ -357,30 +339,25 @@ fn field_at(text: &str, span: &Range<usize>) -> String {
     }
 }
 
-fn apply_overrides(
-    origin: &str,
-    text: &str,
-    overrides: &[Override],
-) -> Result<String, ConfigError> {
+fn apply_overrides(origin: &str, text: &str, overrides: &[Override]) -> Result<String, ConfigError> {
     if overrides.is_empty() {
         return Ok(text.to_string());
     }
-    let mut doc: toml_edit::DocumentMut =
-        text.parse()
-            .map_err(|e: toml_edit::TomlError| ConfigError::Invalid {
-                location: Location::File(origin.into()),
-                field: String::new(),
-                message: e.to_string(),
-            })?;
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| ConfigError::Invalid {
+        location: Location::File(origin.into()),
+        field: String::new(),
+        message: e.to_string(),
+    })?;
     for o in overrides {
         let bad = |message: String| ConfigError::Invalid {
             location: Location::Override(o.to_string()),
             field: o.key.clone(),
             message,
         };
-        let value: toml_edit::Value = o.value.parse().map_err(|e| {
-            bad(format!("`{}` is not a TOML value ({e})", o.value).replace('\n', " "))
-        })?;
+        let value: toml_edit::Value = o
+            .value
+            .parse()
+            .map_err(|e| bad(format!("`{}` is not a TOML value ({e})", o.value).replace('\n', " ")))?;
         let parts: Vec<&str> = o.key.split('.').collect();
         let (last, tables) = parts.split_last().expect("non-empty key");
         let mut item = doc.as_item_mut();
@@ -424,8 +401,7 @@ pub fn load(path: &Path, overrides: &[Override]) -> Result<BenchConfig, ConfigEr
 pub const REFERENCE_TOML: &str = include_str!("../bench-configs/reference.toml");
 
 pub fn reference() -> BenchConfig {
-    parse("bench-configs/reference.toml", REFERENCE_TOML, &[])
-        .expect("the built-in reference config is valid")
+    parse("bench-configs/reference.toml", REFERENCE_TOML, &[]).expect("the built-in reference config is valid")
 }
 
 /// Validates config text; `origin` names it in errors.
@@ -443,16 +419,8 @@ pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchCo
     let launcher = validate(&ctx, &raw)?;
     let s = &raw.solver;
     let solver = Solver {
-        twin_step_s: ctx.num(
-            &s.twin_step_s,
-            "solver.twin_step_s",
-            open_lo(0.0, 0.01, "s"),
-        )?,
-        plant_step_s: ctx.num(
-            &s.plant_step_s,
-            "solver.plant_step_s",
-            open_lo(0.0, 0.01, "s"),
-        )?,
+        twin_step_s: ctx.num(&s.twin_step_s, "solver.twin_step_s", open_lo(0.0, 0.01, "s"))?,
+        plant_step_s: ctx.num(&s.plant_step_s, "solver.plant_step_s", open_lo(0.0, 0.01, "s"))?,
         max_time_s: ctx.num(&s.max_time_s, "solver.max_time_s", open_lo(0.0, 60.0, "s"))?,
     };
     Ok(BenchConfig {
@@ -479,11 +447,7 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
             closed(50_000.0, 110_000.0, "Pa"),
         )?,
         volume_m3: ctx.num(&c.volume_m3, "cylinder.volume_m3", open_lo(0.0, 10.0, "m³"))?,
-        piston_area_m2: ctx.num(
-            &c.piston_area_m2,
-            "cylinder.piston_area_m2",
-            open_lo(0.0, 1.0, "m²"),
-        )?,
+        piston_area_m2: ctx.num(&c.piston_area_m2, "cylinder.piston_area_m2", open_lo(0.0, 1.0, "m²"))?,
         efficiency: ctx.num(&c.efficiency, "cylinder.efficiency", open_lo(0.0, 1.0, ""))?,
         adiabatic_exponent: ctx.num(
             &c.adiabatic_exponent,
@@ -506,16 +470,8 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
     let f = &raw.friction;
     let friction = Friction {
         slider_rail: ctx.num(&f.slider_rail, "friction.slider_rail", closed(0.0, 0.5, ""))?,
-        pulley_block: ctx.num(
-            &f.pulley_block,
-            "friction.pulley_block",
-            closed(0.0, 0.5, ""),
-        )?,
-        pulley_bearing: ctx.num(
-            &f.pulley_bearing,
-            "friction.pulley_bearing",
-            closed(0.0, 0.2, ""),
-        )?,
+        pulley_block: ctx.num(&f.pulley_block, "friction.pulley_block", closed(0.0, 0.5, ""))?,
+        pulley_bearing: ctx.num(&f.pulley_bearing, "friction.pulley_bearing", closed(0.0, 0.2, ""))?,
         bearing_radius_ratio: ctx.num(
             &f.bearing_radius_ratio,
             "friction.bearing_radius_ratio",
@@ -526,31 +482,11 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
     let stiffness = open_lo(0.0, 1.0e10, "N/m");
     let damping = closed(0.0, 1.0e7, "N·s/m");
     let cable = CableSystem {
-        moving_mass_kg: ctx.num(
-            &p.moving_mass_kg,
-            "plant.moving_mass_kg",
-            open_lo(0.0, 100.0, "kg"),
-        )?,
-        drive_stiffness_n_per_m: ctx.num(
-            &p.drive_stiffness_n_per_m,
-            "plant.drive_stiffness_n_per_m",
-            stiffness,
-        )?,
-        drive_damping_n_s_per_m: ctx.num(
-            &p.drive_damping_n_s_per_m,
-            "plant.drive_damping_n_s_per_m",
-            damping,
-        )?,
-        link_stiffness_n_per_m: ctx.num(
-            &p.link_stiffness_n_per_m,
-            "plant.link_stiffness_n_per_m",
-            stiffness,
-        )?,
-        link_damping_n_s_per_m: ctx.num(
-            &p.link_damping_n_s_per_m,
-            "plant.link_damping_n_s_per_m",
-            damping,
-        )?,
+        moving_mass_kg: ctx.num(&p.moving_mass_kg, "plant.moving_mass_kg", open_lo(0.0, 100.0, "kg"))?,
+        drive_stiffness_n_per_m: ctx.num(&p.drive_stiffness_n_per_m, "plant.drive_stiffness_n_per_m", stiffness)?,
+        drive_damping_n_s_per_m: ctx.num(&p.drive_damping_n_s_per_m, "plant.drive_damping_n_s_per_m", damping)?,
+        link_stiffness_n_per_m: ctx.num(&p.link_stiffness_n_per_m, "plant.link_stiffness_n_per_m", stiffness)?,
+        link_damping_n_s_per_m: ctx.num(&p.link_damping_n_s_per_m, "plant.link_damping_n_s_per_m", damping)?,
         drive_pulleys: ctx.count(&p.drive_pulleys, "plant.drive_pulleys", 20)?,
         link_pulleys: ctx.count(&p.link_pulleys, "plant.link_pulleys", 20)?,
     };
@@ -567,11 +503,7 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
             )?
             .max(0.0)
             .to_radians(),
-        gravity_mps2: ctx.num(
-            &e.gravity_mps2,
-            "environment.gravity_mps2",
-            open_lo(0.0, 30.0, "m/s²"),
-        )?,
+        gravity_mps2: ctx.num(&e.gravity_mps2, "environment.gravity_mps2", open_lo(0.0, 30.0, "m/s²"))?,
         wedge,
         friction,
         cable,
@@ -589,10 +521,7 @@ mod tests {
     use super::*;
 
     fn replace(key_line: &str, new_line: &str) -> String {
-        assert!(
-            REFERENCE_TOML.contains(key_line),
-            "reference lacks {key_line}"
-        );
+        assert!(REFERENCE_TOML.contains(key_line), "reference lacks {key_line}");
         REFERENCE_TOML.replacen(key_line, new_line, 1)
     }
 
@@ -626,10 +555,7 @@ mod tests {
 
     #[test]
     fn pressure_out_of_range() {
-        let text = replace(
-            "inflation_pressure_pa = 531000.0",
-            "inflation_pressure_pa = 5.31e7",
-        );
+        let text = replace("inflation_pressure_pa = 531000.0", "inflation_pressure_pa = 5.31e7");
         let (field, msg) = invalid(&text);
         assert_eq!(field, "cylinder.inflation_pressure_pa");
         assert!(
@@ -646,10 +572,7 @@ mod tests {
         assert_eq!(field, "wedge.x_m[1]");
         assert!(msg.contains("must increase strictly"), "{msg}");
         assert!(
-            msg.starts_with(&format!(
-                "bench.toml:{}:",
-                line_of(&text, "x_m = [0.0, 0.0,")
-            )),
+            msg.starts_with(&format!("bench.toml:{}:", line_of(&text, "x_m = [0.0, 0.0,"))),
             "{msg}"
         );
     }
@@ -660,10 +583,7 @@ mod tests {
         let (field, msg) = invalid(&text);
         assert_eq!(field, "cylinder.efficency");
         assert!(
-            msg.starts_with(&format!(
-                "bench.toml:{}:",
-                line_of(&text, "efficency = 0.9")
-            )),
+            msg.starts_with(&format!("bench.toml:{}:", line_of(&text, "efficency = 0.9"))),
             "{msg}"
         );
         assert!(msg.contains("unknown field `efficency`"), "{msg}");
@@ -675,17 +595,13 @@ mod tests {
         let c = parse("bench.toml", REFERENCE_TOML, &[o]).unwrap();
         assert_eq!(c.launcher.cylinder.inflation_pressure_pa, 450_000.0);
         let bad: Override = "uav.mass_kg=-1".parse().unwrap();
-        let e = parse("bench.toml", REFERENCE_TOML, &[bad])
-            .unwrap_err()
-            .to_string();
+        let e = parse("bench.toml", REFERENCE_TOML, &[bad]).unwrap_err().to_string();
         assert_eq!(
             e,
             "--set uav.mass_kg=-1: uav.mass_kg: -1 is out of range: allowed is (0, 1000] kg"
         );
         let missing: Override = "uav.colour=1".parse().unwrap();
-        let e = parse("bench.toml", REFERENCE_TOML, &[missing])
-            .unwrap_err()
-            .to_string();
+        let e = parse("bench.toml", REFERENCE_TOML, &[missing]).unwrap_err().to_string();
         assert!(e.contains("no key `uav.colour`"), "{e}");
         assert!("novalue".parse::<Override>().is_err());
     }

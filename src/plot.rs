@@ -83,9 +83,7 @@ pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), Plot
                 ))
                 .map_err(err)?
                 .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
             if *kind == ModelKind::Plant {
                 let lc = RGBColor(230, 140, 0);
                 chart
@@ -95,9 +93,7 @@ pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), Plot
                     ))
                     .map_err(err)?
                     .label("plant, lower slider")
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], lc.stroke_width(2))
-                    });
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], lc.stroke_width(2)));
             }
         }
         chart

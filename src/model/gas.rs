@@ -56,9 +56,7 @@ impl GasCylinder {
         let p0 = self.inflation_pressure_pa + self.atmospheric_pressure_pa;
         let d = piston_displacement_m;
         let ratio = v1 / (v1 + s * d);
-        self.efficiency
-            * (p0 * v1 / (g - 1.0) * (1.0 - ratio.powf(g - 1.0))
-                - self.atmospheric_pressure_pa * s * d)
+        self.efficiency * (p0 * v1 / (g - 1.0) * (1.0 - ratio.powf(g - 1.0)) - self.atmospheric_pressure_pa * s * d)
     }
 }
 

@@ -116,7 +116,7 @@ pub fn integrate_launch<D: Dynamics<N>, O: Observer, const N: usize>(
     rail_stop_m: f64,
     observer: &mut O,
 ) -> Result<LaunchEnd<N>, ModelError> {
-    if !(step_s > 0.0 && step_s.is_finite()) || !(max_time_s > step_s) {
+    if !(step_s > 0.0 && step_s.is_finite() && max_time_s.is_finite() && max_time_s > step_s) {
         return Err(ModelError::Settings(format!(
             "step {step_s} s and max time {max_time_s} s"
         )));
@@ -125,9 +125,7 @@ pub fn integrate_launch<D: Dynamics<N>, O: Observer, const N: usize>(
     let mut dy = d.derivative(&y);
     let a0 = dy[upper.v_index];
     if a0.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-        return Err(ModelError::NoLaunch {
-            acceleration_mps2: a0,
-        });
+        return Err(ModelError::NoLaunch { acceleration_mps2: a0 });
     }
     let mut t = 0.0;
     let mut sample = d.observe(&y, &dy);
@@ -195,22 +193,26 @@ pub fn integrate_launch<D: Dynamics<N>, O: Observer, const N: usize>(
     Err(ModelError::NoRelease { max_time_s })
 }
 
-/// Root of `g` on (0, 1] given g(0) > 0 >= g(1): Illinois regula falsi.
+/// Root of `g` on (0, 1] given g(0) > 0 >= g(1): Illinois regula falsi, to 1e-10 of a step
+/// (the step is at most 10 ms, so the end time is located to 1e-12 s).
 fn locate(mut g: impl FnMut(f64) -> f64) -> f64 {
+    const TOL: f64 = 1e-10;
     let (mut lo, mut hi) = (0.0_f64, 1.0_f64);
     let (mut g_lo, mut g_hi) = (g(lo), g(hi));
     if g_lo <= 0.0 {
         return 0.0;
     }
     let mut side = 0i8;
-    for _ in 0..100 {
-        if hi - lo < 1e-13 {
-            break;
-        }
+    let mut prev = f64::NAN;
+    for _ in 0..60 {
         let mut m = (lo * g_hi - hi * g_lo) / (g_hi - g_lo);
         if !(m > lo && m < hi) {
             m = 0.5 * (lo + hi);
         }
+        if (m - prev).abs() < TOL || hi - lo < TOL {
+            return m;
+        }
+        prev = m;
         let gm = g(m);
         if gm > 0.0 {
             lo = m;
@@ -226,9 +228,6 @@ fn locate(mut g: impl FnMut(f64) -> f64) -> f64 {
                 g_lo *= 0.5;
             }
             side = -1;
-        }
-        if gm.abs() < 1e-14 {
-            return m;
         }
     }
     hi
@@ -257,69 +256,26 @@ mod tests {
 
     #[test]
     fn peak_velocity_is_located_inside_the_step() {
-        let upper = UpperSlider {
-            x_index: 0,
-            v_index: 1,
-        };
-        let end = integrate_launch(
-            &Osc,
-            Vector2::new(-1.0, 0.0),
-            upper,
-            0.01,
-            10.0,
-            100.0,
-            &mut (),
-        )
-        .unwrap();
+        let upper = UpperSlider { x_index: 0, v_index: 1 };
+        let end = integrate_launch(&Osc, Vector2::new(-1.0, 0.0), upper, 0.01, 10.0, 100.0, &mut ()).unwrap();
         assert_eq!(end.reason, EndReason::PeakVelocity);
-        assert!(
-            (end.t_s - std::f64::consts::FRAC_PI_2).abs() < 1e-9,
-            "{}",
-            end.t_s
-        );
+        assert!((end.t_s - std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{}", end.t_s);
         assert!((end.state[1] - 1.0).abs() < 1e-9);
     }
 
     #[test]
     fn rail_stop_is_located_inside_the_step() {
-        let upper = UpperSlider {
-            x_index: 0,
-            v_index: 1,
-        };
-        let end = integrate_launch(
-            &Osc,
-            Vector2::new(-1.0, 0.0),
-            upper,
-            0.01,
-            10.0,
-            -0.5,
-            &mut (),
-        )
-        .unwrap();
+        let upper = UpperSlider { x_index: 0, v_index: 1 };
+        let end = integrate_launch(&Osc, Vector2::new(-1.0, 0.0), upper, 0.01, 10.0, -0.5, &mut ()).unwrap();
         assert_eq!(end.reason, EndReason::RailStop);
         // x = -cos t = -0.5 at t = π/3.
-        assert!(
-            (end.t_s - std::f64::consts::FRAC_PI_3).abs() < 1e-9,
-            "{}",
-            end.t_s
-        );
+        assert!((end.t_s - std::f64::consts::FRAC_PI_3).abs() < 1e-9, "{}", end.t_s);
     }
 
     #[test]
     fn no_launch_when_not_accelerating() {
-        let upper = UpperSlider {
-            x_index: 0,
-            v_index: 1,
-        };
-        let r = integrate_launch(
-            &Osc,
-            Vector2::new(1.0, 0.0),
-            upper,
-            0.01,
-            10.0,
-            100.0,
-            &mut (),
-        );
+        let upper = UpperSlider { x_index: 0, v_index: 1 };
+        let r = integrate_launch(&Osc, Vector2::new(1.0, 0.0), upper, 0.01, 10.0, 100.0, &mut ());
         assert!(matches!(r, Err(ModelError::NoLaunch { .. })));
     }
 }

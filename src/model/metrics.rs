@@ -28,23 +28,29 @@ pub struct LaunchMetrics {
 }
 
 /// Running maxima, allocation-free: an [`Observer`].
+///
+/// The peak acceleration is refined by the vertex of the parabola through the three samples
+/// around each local maximum, so it does not depend on where the steps happen to fall.
 #[derive(Debug, Clone)]
 pub struct MetricsAccumulator {
     max_a: f64,
     min_a_before_max: f64,
     min_a: f64,
     x0: Option<f64>,
-    _gravity: f64,
+    /// The two previous samples (t, a).
+    prev: [(f64, f64); 2],
+    seen: usize,
 }
 
 impl MetricsAccumulator {
-    pub fn new(gravity_mps2: f64) -> Self {
+    pub fn new() -> Self {
         MetricsAccumulator {
             max_a: f64::NEG_INFINITY,
             min_a_before_max: f64::INFINITY,
             min_a: f64::INFINITY,
             x0: None,
-            _gravity: gravity_mps2,
+            prev: [(0.0, 0.0); 2],
+            seen: 0,
         }
     }
 
@@ -60,6 +66,36 @@ impl MetricsAccumulator {
             end_reason: reason,
         }
     }
+
+    fn candidate_max(&mut self, a: f64) {
+        if a > self.max_a {
+            self.max_a = a;
+            self.min_a_before_max = self.min_a;
+        }
+    }
+}
+
+impl Default for MetricsAccumulator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Value at the vertex of the parabola through three points (None if they are not a cap).
+fn parabola_peak((t0, a0): (f64, f64), (t1, a1): (f64, f64), (t2, a2): (f64, f64)) -> Option<f64> {
+    let (h0, h1) = (t1 - t0, t2 - t1);
+    if !(h0 > 0.0 && h1 > 0.0) {
+        return None;
+    }
+    let (d0, d1) = ((a1 - a0) / h0, (a2 - a1) / h1);
+    let curv = (d1 - d0) / (h0 + h1); // half the second derivative
+    if curv >= 0.0 {
+        return None;
+    }
+    // a(t) = a1 + b (t − t1) + curv (t − t1)², b from the two secants.
+    let b = (d0 * h1 + d1 * h0) / (h0 + h1);
+    let dt = -b / (2.0 * curv);
+    (dt.abs() <= h0.max(h1)).then_some(a1 + b * dt + curv * dt * dt)
 }
 
 impl Observer for MetricsAccumulator {
@@ -69,11 +105,60 @@ impl Observer for MetricsAccumulator {
             self.x0 = Some(s.upper_x_m);
         }
         let a = s.upper_a_mps2;
-        self.min_a = self.min_a.min(a);
-        if a > self.max_a {
-            self.max_a = a;
-            self.min_a_before_max = self.min_a;
+        let cur = (s.t_s, a);
+        if self.seen >= 2 && self.prev[1].1 >= self.prev[0].1 && self.prev[1].1 >= a {
+            if let Some(peak) = parabola_peak(self.prev[0], self.prev[1], cur) {
+                self.candidate_max(peak);
+            }
         }
+        self.min_a = self.min_a.min(a);
+        self.candidate_max(a);
+        self.prev = [self.prev[1], cur];
+        self.seen += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peak_between_samples_is_refined() {
+        // a(t) = 100 − (t − 0.37)², sampled every 0.1: the samples miss the peak.
+        let mut acc = MetricsAccumulator::new();
+        for i in 0..8 {
+            let t = i as f64 * 0.1;
+            acc.record(&Sample {
+                t_s: t,
+                upper_a_mps2: 100.0 - (t - 0.37).powi(2) * 1000.0,
+                ..Default::default()
+            });
+        }
+        let end = Sample {
+            t_s: 0.7,
+            ..Default::default()
+        };
+        let m = acc.finish(&end, EndReason::PeakVelocity);
+        assert!(
+            (m.max_acceleration_mps2 - 100.0).abs() < 1e-9,
+            "{}",
+            m.max_acceleration_mps2
+        );
+    }
+
+    #[test]
+    fn fluctuation_is_peak_minus_lowest_before_it() {
+        let mut acc = MetricsAccumulator::new();
+        for (i, a) in [60.0, 50.0, 80.0, 120.0, 90.0, 10.0].into_iter().enumerate() {
+            acc.record(&Sample {
+                t_s: i as f64,
+                upper_a_mps2: a,
+                ..Default::default()
+            });
+        }
+        let m = acc.finish(&Sample::default(), EndReason::PeakVelocity);
+        assert!(m.max_acceleration_mps2 >= 120.0);
+        assert!((m.acceleration_fluctuation_mps2 - (m.max_acceleration_mps2 - 50.0)).abs() < 1e-12);
     }
 }
 

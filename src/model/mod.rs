@@ -72,8 +72,7 @@ pub struct Launcher {
 
 impl Launcher {
     fn pulley_efficiency(&self, pulleys: u32) -> f64 {
-        (1.0 - 2.0 * self.friction.pulley_bearing * self.friction.bearing_radius_ratio)
-            .powi(pulleys as i32)
+        (1.0 - 2.0 * self.friction.pulley_bearing * self.friction.bearing_radius_ratio).powi(pulleys as i32)
     }
     /// Tension efficiency of the drive run (piston → lower slider).
     pub fn drive_efficiency(&self) -> f64 {
@@ -117,14 +116,11 @@ pub fn simulate(
     solver: &Solver,
     observer: &mut impl Observer,
 ) -> Result<LaunchMetrics, ModelError> {
-    let mut acc = MetricsAccumulator::new(launcher.gravity_mps2);
+    let mut acc = MetricsAccumulator::new();
     let end = match kind {
         ModelKind::Twin => {
             let twin = Twin::new(launcher);
-            let upper = UpperSlider {
-                x_index: 0,
-                v_index: 1,
-            };
+            let upper = UpperSlider { x_index: 0, v_index: 1 };
             integrate_launch(
                 &twin,
                 twin.initial_state(),
@@ -138,10 +134,7 @@ pub fn simulate(
         }
         ModelKind::Plant => {
             let plant = Plant::new(launcher);
-            let upper = UpperSlider {
-                x_index: 4,
-                v_index: 5,
-            };
+            let upper = UpperSlider { x_index: 4, v_index: 5 };
             integrate_launch(
                 &plant,
                 plant.initial_state(),

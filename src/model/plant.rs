@@ -107,8 +107,7 @@ impl Plant {
         let mut t_link = 0.0;
         for _ in 0..50 {
             let s = self.wedge.at(x_l).slope;
-            t_link = (self.eta_drive * t_drive * s - self.m2_kg * (self.g_sin + s * self.g_cos))
-                .max(0.0);
+            t_link = (self.eta_drive * t_drive * s - self.m2_kg * (self.g_sin + s * self.g_cos)).max(0.0);
             x_l = t_link / self.k_link;
         }
         (t_drive, t_link, x_l)
@@ -171,14 +170,9 @@ impl Dynamics<7> for Plant {
 
         let drive = self.eta_drive * t_p;
         let root = (1.0 + s * s).sqrt();
-        let normal =
-            (m2 * c * v_l * v_l - s * (t_l + m2 * self.g_sin) - drive + m2 * self.g_cos) / root;
+        let normal = (m2 * c * v_l * v_l - s * (t_l + m2 * self.g_sin) - drive + m2 * self.g_cos) / root;
         let fr_lower = self.rail_friction * normal.abs() * coulomb_sign(v_l);
-        let a_l = (drive * s
-            - t_l
-            - m2 * (self.g_sin + s * self.g_cos)
-            - fr_lower * root
-            - m2 * s * c * v_l * v_l)
+        let a_l = (drive * s - t_l - m2 * (self.g_sin + s * self.g_cos) - fr_lower * root - m2 * s * c * v_l * v_l)
             / (m2 * (1.0 + s * s));
 
         let fr_upper = self.rail_friction * m1 * self.g_cos * coulomb_sign(v_u);

@@ -86,11 +86,7 @@ pub type TwinState = Vector3<f64>;
 impl Twin {
     pub fn new(l: &Launcher) -> Self {
         let (rail_friction, eta_drive, eta_link) = if l.twin_friction {
-            (
-                l.friction.slider_rail,
-                l.drive_efficiency(),
-                l.link_efficiency(),
-            )
+            (l.friction.slider_rail, l.drive_efficiency(), l.link_efficiency())
         } else {
             (0.0, 1.0, 1.0)
         };
@@ -115,9 +111,7 @@ impl Twin {
     pub fn mechanical_energy_j(&self, y: &TwinState) -> f64 {
         let p = self.wedge.at(y[0]);
         let m = self.m1_kg + self.m2_kg * (1.0 + p.slope * p.slope);
-        0.5 * m * y[1] * y[1]
-            + (self.m1_kg + self.m2_kg) * self.g_sin * y[0]
-            + self.m2_kg * self.g_cos * p.f_m
+        0.5 * m * y[1] * y[1] + (self.m1_kg + self.m2_kg) * self.g_sin * y[0] + self.m2_kg * self.g_cos * p.f_m
     }
 
     /// Work the gas has done at state `y`.
@@ -137,26 +131,23 @@ impl Dynamics<3> for Twin {
         let drive = self.eta_drive * force;
         let sgn = coulomb_sign(v);
         let fr_upper = self.rail_friction * m1 * self.g_cos * sgn;
-        let den = m2 * (1.0 + s * s) + m1 / self.eta_link;
+        // Reciprocals first: they do not depend on the gas force, so they overlap with it.
+        let inv_den = 1.0 / (m2 * (1.0 + s * s) + m1 / self.eta_link);
+        let root = (1.0 + s * s).sqrt();
+        let inv_root = 1.0 / root;
         let num0 = s * (drive - m2 * self.g_cos)
             - m2 * self.g_sin
             - m2 * s * c * v * v
             - (m1 * self.g_sin + fr_upper) / self.eta_link;
-        let root = (1.0 + s * s).sqrt();
         let (a, fr_lower, link) = if self.rail_friction > 0.0 {
-            let a0 = num0 / den;
+            let a0 = num0 * inv_den;
             let link0 = (m1 * a0 + m1 * self.g_sin + fr_upper) / self.eta_link;
-            let normal =
-                (m2 * c * v * v - s * (link0 + m2 * self.g_sin) - drive + m2 * self.g_cos) / root;
+            let normal = (m2 * c * v * v - s * (link0 + m2 * self.g_sin) - drive + m2 * self.g_cos) * inv_root;
             let fr_lower = self.rail_friction * normal.abs() * sgn;
-            let a = (num0 - fr_lower * root) / den;
-            (
-                a,
-                fr_lower,
-                (m1 * a + m1 * self.g_sin + fr_upper) / self.eta_link,
-            )
+            let a = (num0 - fr_lower * root) * inv_den;
+            (a, fr_lower, (m1 * a + m1 * self.g_sin + fr_upper) / self.eta_link)
         } else {
-            let a = num0 / den;
+            let a = num0 * inv_den;
             (a, 0.0, m1 * (a + self.g_sin))
         };
         let loss_w = (fr_upper + fr_lower * root) * v

@@ -20,10 +20,30 @@ pub struct ProfilePoint {
 pub struct WedgeProfile {
     x_m: Vec<f64>,
     slope: Vec<f64>,
-    /// d(slope)/dx at each knot (Hermite tangents).
-    dslope: Vec<f64>,
-    /// f at each knot.
-    f_at_knot: Vec<f64>,
+    /// Per segment: slope(u) = c0 + c1 u + c2 u² + c3 u³ with u = x − x_i, and f at x_i.
+    segments: Vec<Segment>,
+    /// 1 / knot spacing when the knots are evenly spaced (O(1) lookup), else 0.
+    inv_spacing: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    x0: f64,
+    f0: f64,
+    c: [f64; 4],
+}
+
+impl Segment {
+    #[inline]
+    fn at(&self, x: f64) -> ProfilePoint {
+        let u = x - self.x0;
+        let [c0, c1, c2, c3] = self.c;
+        ProfilePoint {
+            f_m: self.f0 + u * (c0 + u * (c1 / 2.0 + u * (c2 / 3.0 + u * c3 / 4.0))),
+            slope: c0 + u * (c1 + u * (c2 + u * c3)),
+            curvature_per_m: c1 + u * (2.0 * c2 + u * 3.0 * c3),
+        }
+    }
 }
 
 /// Why a table cannot be a wedge profile.
@@ -61,7 +81,7 @@ impl WedgeProfile {
             return Err(ProfileError::NotFromZero(x_m[0]));
         }
         for i in 1..x_m.len() {
-            if !(x_m[i] > x_m[i - 1]) || !x_m[i].is_finite() {
+            if x_m[i].partial_cmp(&x_m[i - 1]) != Some(std::cmp::Ordering::Greater) || !x_m[i].is_finite() {
                 return Err(ProfileError::NotIncreasing {
                     index: i,
                     x: x_m[i],
@@ -76,31 +96,46 @@ impl WedgeProfile {
             }
         }
         let n = x_m.len();
-        // Fritsch–Carlson tangents: harmonic mean of neighbouring secants, zero at extrema and
-        // at both ends (so the constant extension outside the table joins with f'' = 0).
-        let secant: Vec<f64> = (0..n - 1)
-            .map(|i| (slope[i + 1] - slope[i]) / (x_m[i + 1] - x_m[i]))
-            .collect();
-        let mut dslope = vec![0.0; n];
+        // Fritsch–Carlson tangents: weighted harmonic mean of neighbouring secants, zero at
+        // extrema and at both ends (so the constant extension outside the table joins with f'' = 0).
+        let h: Vec<f64> = (0..n - 1).map(|i| x_m[i + 1] - x_m[i]).collect();
+        let secant: Vec<f64> = (0..n - 1).map(|i| (slope[i + 1] - slope[i]) / h[i]).collect();
+        let mut tangent = vec![0.0; n];
         for i in 1..n - 1 {
             let (a, b) = (secant[i - 1], secant[i]);
             if a * b > 0.0 {
-                let (h0, h1) = (x_m[i] - x_m[i - 1], x_m[i + 1] - x_m[i]);
-                let (w1, w2) = (2.0 * h1 + h0, h1 + 2.0 * h0);
-                dslope[i] = (w1 + w2) / (w1 / a + w2 / b);
+                let (w1, w2) = (2.0 * h[i] + h[i - 1], h[i] + 2.0 * h[i - 1]);
+                tangent[i] = (w1 + w2) / (w1 / a + w2 / b);
             }
         }
-        let mut profile = WedgeProfile {
+        let mut segments = Vec::with_capacity(n);
+        let mut f0 = 0.0;
+        for i in 0..n - 1 {
+            let (m0, m1, d) = (tangent[i], tangent[i + 1], secant[i]);
+            let c = [
+                slope[i],
+                m0,
+                (3.0 * d - 2.0 * m0 - m1) / h[i],
+                (m0 + m1 - 2.0 * d) / (h[i] * h[i]),
+            ];
+            let seg = Segment { x0: x_m[i], f0, c };
+            f0 = seg.at(x_m[i + 1]).f_m;
+            segments.push(seg);
+        }
+        // Past the last knot: constant slope.
+        segments.push(Segment {
+            x0: x_m[n - 1],
+            f0,
+            c: [slope[n - 1], 0.0, 0.0, 0.0],
+        });
+        let spacing = x_m[n - 1] / (n - 1) as f64;
+        let uniform = h.iter().all(|&hi| (hi - spacing).abs() <= 1e-12 * spacing);
+        Ok(WedgeProfile {
             x_m: x_m.to_vec(),
             slope: slope.to_vec(),
-            dslope,
-            f_at_knot: vec![0.0; n],
-        };
-        for i in 1..n {
-            let f_prev = profile.f_at_knot[i - 1];
-            profile.f_at_knot[i] = f_prev + profile.segment_integral(i - 1, x_m[i] - x_m[i - 1]);
-        }
-        Ok(profile)
+            segments,
+            inv_spacing: if uniform { 1.0 / spacing } else { 0.0 },
+        })
     }
 
     pub fn knots_m(&self) -> &[f64] {
@@ -111,68 +146,24 @@ impl WedgeProfile {
         &self.slope
     }
 
-    /// ∫ of the slope over `[x_i, x_i + u]` inside segment i (exact for the Hermite cubic).
-    #[inline]
-    fn segment_integral(&self, i: usize, u: f64) -> f64 {
-        let h = self.x_m[i + 1] - self.x_m[i];
-        let t = u / h;
-        let (t2, t3, t4) = (t * t, t * t * t, t * t * t * t);
-        // Integrals of the Hermite basis from 0 to t (times h for the x scale).
-        let h00 = t - t3 + t4 / 2.0;
-        let h10 = t2 / 2.0 - 2.0 * t3 / 3.0 + t4 / 4.0;
-        let h01 = t3 - t4 / 2.0;
-        let h11 = -t3 / 3.0 + t4 / 4.0;
-        h * (h00 * self.slope[i]
-            + h10 * h * self.dslope[i]
-            + h01 * self.slope[i + 1]
-            + h11 * h * self.dslope[i + 1])
-    }
-
     /// f, f', f'' at `x_m`.
     #[inline]
     pub fn at(&self, x_m: f64) -> ProfilePoint {
-        let n = self.x_m.len();
-        let last = n - 1;
         if x_m <= 0.0 {
+            let s = self.slope[0];
             return ProfilePoint {
-                f_m: self.slope[0] * x_m,
-                slope: self.slope[0],
+                f_m: s * x_m,
+                slope: s,
                 curvature_per_m: 0.0,
             };
         }
-        if x_m >= self.x_m[last] {
-            let dx = x_m - self.x_m[last];
-            return ProfilePoint {
-                f_m: self.f_at_knot[last] + self.slope[last] * dx,
-                slope: self.slope[last],
-                curvature_per_m: 0.0,
-            };
-        }
-        // Segment i with x_i <= x < x_{i+1}.
-        let i = self.x_m.partition_point(|&k| k <= x_m) - 1;
-        let h = self.x_m[i + 1] - self.x_m[i];
-        let u = x_m - self.x_m[i];
-        let t = u / h;
-        let (t2, t3) = (t * t, t * t * t);
-        let (s0, s1, d0, d1) = (
-            self.slope[i],
-            self.slope[i + 1],
-            h * self.dslope[i],
-            h * self.dslope[i + 1],
-        );
-        let slope = (2.0 * t3 - 3.0 * t2 + 1.0) * s0
-            + (t3 - 2.0 * t2 + t) * d0
-            + (-2.0 * t3 + 3.0 * t2) * s1
-            + (t3 - t2) * d1;
-        let dslope_dt = (6.0 * t2 - 6.0 * t) * s0
-            + (3.0 * t2 - 4.0 * t + 1.0) * d0
-            + (-6.0 * t2 + 6.0 * t) * s1
-            + (3.0 * t2 - 2.0 * t) * d1;
-        ProfilePoint {
-            f_m: self.f_at_knot[i] + self.segment_integral(i, u),
-            slope,
-            curvature_per_m: dslope_dt / h,
-        }
+        let last = self.segments.len() - 1;
+        let i = if self.inv_spacing > 0.0 {
+            ((x_m * self.inv_spacing) as usize).min(last)
+        } else {
+            self.x_m.partition_point(|&k| k <= x_m) - 1
+        };
+        self.segments[i].at(x_m)
     }
 }
 
@@ -184,9 +175,21 @@ mod tests {
         WedgeProfile::new(&[0.0, 0.5, 1.5, 2.5, 3.5], &[0.05, 0.08, 0.12, 0.06, 0.01]).unwrap()
     }
 
+    /// Evenly spaced knots take the O(1) lookup.
+    fn uniform() -> WedgeProfile {
+        let p = WedgeProfile::new(&[0.0, 0.75, 1.5, 2.25, 3.0], &[0.05, 0.09, 0.12, 0.06, 0.01]).unwrap();
+        assert!(p.inv_spacing > 0.0);
+        p
+    }
+
     #[test]
     fn f_is_the_integral_of_the_slope() {
-        let p = sample();
+        for p in [sample(), uniform()] {
+            f_integral(&p);
+        }
+    }
+
+    fn f_integral(p: &WedgeProfile) {
         let n = 40_000;
         let x_end = 4.0;
         let h = x_end / n as f64;
@@ -195,17 +198,19 @@ mod tests {
             // Midpoint rule on the slope.
             f += p.at((i as f64 + 0.5) * h).slope * h;
         }
-        assert!(
-            (p.at(x_end).f_m - f).abs() < 1e-8,
-            "{} vs {f}",
-            p.at(x_end).f_m
-        );
+        assert!((p.at(x_end).f_m - f).abs() < 1e-8, "{} vs {f}", p.at(x_end).f_m);
     }
 
     #[test]
     fn slope_and_curvature_are_continuous_across_knots() {
-        let p = sample();
+        for p in [sample(), uniform()] {
+            continuity(&p);
+        }
+    }
+
+    fn continuity(p: &WedgeProfile) {
         for &k in &p.x_m.clone() {
+            let k: f64 = k;
             let eps = 1e-9;
             let (a, b) = (p.at(k - eps), p.at(k + eps));
             assert!((a.slope - b.slope).abs() < 1e-7, "slope jumps at {k}");

@@ -72,8 +72,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     let out = std::io::stdout();
     let mut out = out.lock();
     if a.json {
-        let objs: Vec<serde_json::Value> =
-            runs.iter().map(|(k, m, _)| metrics_json(*k, m)).collect();
+        let objs: Vec<serde_json::Value> = runs.iter().map(|(k, m, _)| metrics_json(*k, m)).collect();
         let v = if objs.len() == 1 {
             objs.into_iter().next().unwrap()
         } else {
@@ -87,7 +86,10 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
         let mut w = std::io::BufWriter::new(
             std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
         );
-        writeln!(w, "model,t_s,upper_x_m,upper_v_mps,upper_a_mps2,lower_x_m,lower_v_mps,lower_a_mps2,pressure_pa")?;
+        writeln!(
+            w,
+            "model,t_s,upper_x_m,upper_v_mps,upper_a_mps2,lower_x_m,lower_v_mps,lower_a_mps2,pressure_pa"
+        )?;
         for (k, _, c) in &runs {
             for s in &c.samples {
                 writeln!(
@@ -109,8 +111,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     }
     if let Some(path) = &a.plot {
         let series: Vec<(ModelKind, &Curves)> = runs.iter().map(|(k, _, c)| (*k, c)).collect();
-        launchbench::plot::launch_svg(path, &series)
-            .with_context(|| format!("drawing {}", path.display()))?;
+        launchbench::plot::launch_svg(path, &series).with_context(|| format!("drawing {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -141,10 +142,7 @@ fn table(runs: &[(ModelKind, LaunchMetrics, Curves)]) -> String {
             ModelKind::Plant => "plant (multi-body, Sect. 2.2)",
         };
         s += &format!("{label}\n");
-        s += &format!(
-            "  {:<28} {:>10} {:>10} {:>9}\n",
-            "figure", "model", "paper", "diff %"
-        );
+        s += &format!("  {:<28} {:>10} {:>10} {:>9}\n", "figure", "model", "paper", "diff %");
         let row = |name: &str, unit: &str, got: f64, want: Option<f64>| {
             let name = format!("{name} [{unit}]");
             match want {
@@ -164,37 +162,17 @@ fn table(runs: &[(ModelKind, LaunchMetrics, Curves)]) -> String {
             m.launch_velocity_mps,
             Some(p.launch_velocity_mps),
         );
-        s += &row(
-            "max overload",
-            "g",
-            m.max_overload_g,
-            Some(p.max_overload_g),
-        );
+        s += &row("max overload", "g", m.max_overload_g, Some(p.max_overload_g));
         s += &row(
             "max acceleration",
             "m/s²",
             m.max_acceleration_mps2,
             Some(p.max_overload_g * model::STANDARD_GRAVITY_MPS2),
         );
-        s += &row(
-            "launch distance",
-            "m",
-            m.launch_distance_m,
-            Some(p.launch_distance_m),
-        );
+        s += &row("launch distance", "m", m.launch_distance_m, Some(p.launch_distance_m));
         s += &row("launch time", "s", m.launch_time_s, Some(p.launch_time_s));
-        s += &row(
-            "accel. fluctuation",
-            "m/s²",
-            m.acceleration_fluctuation_mps2,
-            None,
-        );
-        s += &row(
-            "pressure at release",
-            "kPa",
-            m.release_pressure_pa / 1000.0,
-            None,
-        );
+        s += &row("accel. fluctuation", "m/s²", m.acceleration_fluctuation_mps2, None);
+        s += &row("pressure at release", "kPa", m.release_pressure_pa / 1000.0, None);
         s += &format!(
             "  launch ended by: {}\n\n",
             match m.end_reason {
@@ -230,21 +208,23 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
     let cfg = config::load(&a.config, &[])?;
     let started = std::time::Instant::now();
     let cal = launchbench::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
-    println!(
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
         "calibrated in {:.1} s ({} model evaluations)",
         started.elapsed().as_secs_f64(),
         cal.evaluations
-    );
-    println!("target acceleration shape: {:?}", cal.shape);
+    )?;
+    writeln!(out, "target acceleration shape: {:?}", cal.shape)?;
     let runs = vec![
         (ModelKind::Twin, cal.twin, Curves::default()),
         (ModelKind::Plant, cal.plant, Curves::default()),
     ];
-    println!("{}", table(&runs));
+    writeln!(out, "{}", table(&runs))?;
     if let Some(path) = &a.write {
         let text = launchbench::calibrate::write_config(&cfg.text, &cal.launcher)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        writeln!(out, "wrote {}", path.display())?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,132 @@
+//! The `launchbench` binary end to end: outputs, files and exit codes.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_launchbench"))
+}
+
+fn reference() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench-configs/reference.toml")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("launchbench-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn simulate_json_has_the_documented_keys() {
+    let out = bin()
+        .args(["simulate", "--json", "--config"])
+        .arg(reference())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let arr = v.as_array().expect("both models: an array");
+    assert_eq!(arr.len(), 2);
+    for (obj, name) in arr.iter().zip(["twin", "plant"]) {
+        assert_eq!(obj["model"], name);
+        for key in [
+            "launch_velocity_mps",
+            "max_overload_g",
+            "max_acceleration_mps2",
+            "launch_distance_m",
+            "launch_time_s",
+            "acceleration_fluctuation_mps2",
+        ] {
+            assert!(
+                obj[key].as_f64().is_some_and(f64::is_finite),
+                "{name}.{key} missing: {obj}"
+            );
+        }
+    }
+    let one = bin()
+        .args(["simulate", "--json", "--model", "twin", "--config"])
+        .arg(reference())
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&one.stdout).unwrap();
+    assert_eq!(v["model"], "twin", "one model: one object");
+}
+
+#[test]
+fn simulate_table_compares_with_the_paper() {
+    let out = bin().args(["simulate", "--config"]).arg(reference()).output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("launch velocity [m/s]") && text.contains("27.010") && text.contains("diff %"),
+        "{text}"
+    );
+}
+
+#[test]
+fn simulate_writes_csv_and_a_readable_svg() {
+    let (csv, svg) = (tmp("l.csv"), tmp("l.svg"));
+    let out = bin()
+        .args(["simulate", "--model", "both", "--config"])
+        .arg(reference())
+        .arg("--csv")
+        .arg(&csv)
+        .arg("--plot")
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(csv).unwrap();
+    assert!(csv.starts_with("model,t_s,upper_x_m"));
+    assert!(csv.lines().filter(|l| l.starts_with("plant,")).count() > 500);
+    let svg = std::fs::read_to_string(svg).unwrap();
+    for label in [
+        "t [s]",
+        "v [m/s]",
+        "a [m/s²]",
+        "twin (both sliders)",
+        "plant, lower slider",
+    ] {
+        assert!(svg.contains(label), "svg lacks {label}");
+    }
+}
+
+#[test]
+fn bad_config_exits_2_naming_file_line_and_field() {
+    let path = tmp("bad.toml");
+    let text = std::fs::read_to_string(reference())
+        .unwrap()
+        .replacen("lower_mass_kg = 2.7", "lower_mass_kg = -2.7", 1);
+    std::fs::write(&path, &text).unwrap();
+    let line = text.lines().position(|l| l.contains("-2.7")).unwrap() + 1;
+    let out = bin().args(["simulate", "--config"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("bad.toml:{line}: sliders.lower_mass_kg: -2.7 is out of range")),
+        "{err}"
+    );
+}
+
+#[test]
+fn set_override_changes_the_launch() {
+    let run = |p: &str| {
+        let out = bin()
+            .args(["simulate", "--json", "--model", "twin", "--set"])
+            .arg(format!("cylinder.inflation_pressure_pa={p}"))
+            .arg("--config")
+            .arg(reference())
+            .output()
+            .unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["launch_velocity_mps"].as_f64().unwrap()
+    };
+    assert!(run("450000") < run("531000"));
+    let out = bin()
+        .args(["simulate", "--set", "cylinder.inflation_pressure_pa=0", "--config"])
+        .arg(reference())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no launch"));
+}
