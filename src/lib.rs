@@ -4,6 +4,7 @@
 //! (config files, CLI). See `README.md` for the tour.
 
 pub mod calibrate;
+pub mod can;
 pub mod config;
 pub mod model;
 pub mod paper;

@@ -1,0 +1,501 @@
+//! The DBC signal codec: a DBC parsed by `can-dbc`, compiled into bit layouts, then decode and
+//! encode of signals at run time. Pure: bytes in, numbers out.
+//!
+//! Bit numbering follows the DBC convention. The frame is read as one 64-bit word: Intel
+//! (little-endian) signals count bits from the least significant bit of byte 0; Motorola
+//! (big-endian) signals give the position of their most significant bit in the same numbering
+//! and continue into the *next* byte ("sawtooth"), so they are extracted from the frame read as a
+//! big-endian word. IEEE floats are declared with `SIG_VALTYPE_` (1 = float32, 2 = float64).
+//! Simple multiplexing (one `M` switch, `mN` signals) is supported.
+//!
+//! Loading refuses signals that leave the frame or overlap (unless both are multiplexed on
+//! different switch values), naming the message and the signals. Decoding a frame of the wrong
+//! length is an error value, never a panic; callers count them.
+
+use can_dbc::{ByteOrder, Dbc, MultiplexIndicator, SignalExtendedValueType, ValueType};
+use std::collections::HashMap;
+
+/// How a signal's raw bits are read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawKind {
+    Unsigned,
+    Signed,
+    Float32,
+    Float64,
+}
+
+/// Where a signal sits in the multiplexing scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mux {
+    Plain,
+    Switch,
+    /// Present only when the switch has this value.
+    When(u64),
+}
+
+/// One signal's compiled layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignalLayout {
+    pub name: String,
+    pub start_bit: u32,
+    pub size: u32,
+    pub big_endian: bool,
+    pub kind: RawKind,
+    pub factor: f64,
+    pub offset: f64,
+    pub unit: String,
+    pub mux: Mux,
+    /// Value table (raw value → name), e.g. the launcher states.
+    pub values: Vec<(i64, String)>,
+    /// Shift of the field in the little- or big-endian frame word.
+    shift: u32,
+    mask: u64,
+    /// Which bits of the frame (little-endian numbering) the signal occupies.
+    occupied: u64,
+}
+
+/// Why a signal layout is impossible.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LayoutError {
+    #[error("size {0} bits: allowed 1..=64")]
+    BadSize(u32),
+    #[error("{kind:?} needs {need} bits, the signal has {size}")]
+    FloatSize { kind: RawKind, need: u32, size: u32 },
+    #[error("bits outside the {frame_bits}-bit frame")]
+    OutsideFrame { frame_bits: u32 },
+    #[error("factor must be finite and non-zero")]
+    BadFactor,
+}
+
+impl SignalLayout {
+    /// Compiles a layout for a frame of `frame_bytes` bytes.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        name: &str,
+        start_bit: u32,
+        size: u32,
+        big_endian: bool,
+        kind: RawKind,
+        factor: f64,
+        offset: f64,
+        frame_bytes: u32,
+    ) -> Result<Self, LayoutError> {
+        if !(1..=64).contains(&size) {
+            return Err(LayoutError::BadSize(size));
+        }
+        match kind {
+            RawKind::Float32 if size != 32 => return Err(LayoutError::FloatSize { kind, need: 32, size }),
+            RawKind::Float64 if size != 64 => return Err(LayoutError::FloatSize { kind, need: 64, size }),
+            _ => {}
+        }
+        if !(factor.is_finite() && factor != 0.0 && offset.is_finite()) {
+            return Err(LayoutError::BadFactor);
+        }
+        let frame_bits = frame_bytes.min(8) * 8;
+        let outside = LayoutError::OutsideFrame { frame_bits };
+        let (shift, occupied) = if big_endian {
+            if start_bit >= 64 {
+                return Err(outside);
+            }
+            // Index of the MSB counted from the most significant bit of the big-endian word.
+            let msb = (start_bit / 8) * 8 + (7 - start_bit % 8);
+            if msb + size > frame_bits {
+                return Err(outside);
+            }
+            let mut occupied = 0u64;
+            let mut p = start_bit;
+            for _ in 0..size {
+                occupied |= 1 << p;
+                p = if p % 8 == 0 { p + 15 } else { p - 1 };
+            }
+            (64 - (msb + size), occupied)
+        } else {
+            if start_bit + size > frame_bits {
+                return Err(outside);
+            }
+            let m = if size == 64 { u64::MAX } else { (1u64 << size) - 1 };
+            (start_bit, m << start_bit)
+        };
+        let mask = if size == 64 { u64::MAX } else { (1u64 << size) - 1 };
+        Ok(SignalLayout {
+            name: name.to_string(),
+            start_bit,
+            size,
+            big_endian,
+            kind,
+            factor,
+            offset,
+            unit: String::new(),
+            mux: Mux::Plain,
+            values: Vec::new(),
+            shift,
+            mask,
+            occupied,
+        })
+    }
+
+    /// The raw field, right-aligned.
+    #[inline]
+    fn raw_bits(&self, le: u64, be: u64) -> u64 {
+        let word = if self.big_endian { be } else { le };
+        (word >> self.shift) & self.mask
+    }
+
+    /// Raw bits → raw integer value (sign-extended), as f64 for the physical conversion.
+    #[inline]
+    fn raw_value(&self, bits: u64) -> f64 {
+        match self.kind {
+            RawKind::Unsigned => bits as f64,
+            RawKind::Signed => {
+                let s = 64 - self.size;
+                (((bits << s) as i64) >> s) as f64
+            }
+            RawKind::Float32 => f32::from_bits(bits as u32) as f64,
+            RawKind::Float64 => f64::from_bits(bits),
+        }
+    }
+
+    /// Physical value from frame words.
+    #[inline]
+    pub fn decode_words(&self, le: u64, be: u64) -> f64 {
+        self.raw_value(self.raw_bits(le, be)) * self.factor + self.offset
+    }
+
+    /// Raw integer value (for switches, counters and value tables); floats truncate.
+    pub fn decode_raw(&self, data: &[u8]) -> i64 {
+        let (le, be) = words(data);
+        let bits = self.raw_bits(le, be);
+        match self.kind {
+            RawKind::Signed => {
+                let s = 64 - self.size;
+                ((bits << s) as i64) >> s
+            }
+            RawKind::Unsigned => bits as i64,
+            _ => self.raw_value(bits) as i64,
+        }
+    }
+
+    /// Physical value → raw bits, rounded and saturated to the field.
+    pub fn encode_bits(&self, physical: f64) -> u64 {
+        let raw = (physical - self.offset) / self.factor;
+        match self.kind {
+            RawKind::Float32 => (raw as f32).to_bits() as u64,
+            RawKind::Float64 => raw.to_bits(),
+            RawKind::Unsigned => {
+                let max = self.mask as f64;
+                let r = raw.round();
+                if r.is_nan() || r <= 0.0 {
+                    0
+                } else if r >= max {
+                    self.mask
+                } else {
+                    r as u64
+                }
+            }
+            RawKind::Signed => {
+                let half = (1u64 << (self.size - 1)) as f64;
+                let r = raw.round().clamp(-half, half - 1.0);
+                let r = if r.is_nan() { 0 } else { r as i64 };
+                (r as u64) & self.mask
+            }
+        }
+    }
+
+    /// Writes raw bits into the frame words.
+    pub fn insert_bits(&self, bits: u64, le: &mut u64, be: &mut u64) {
+        let word = if self.big_endian { be } else { le };
+        *word = (*word & !(self.mask << self.shift)) | ((bits & self.mask) << self.shift);
+    }
+
+    pub fn value_name(&self, raw: i64) -> Option<&str> {
+        self.values.iter().find(|(v, _)| *v == raw).map(|(_, n)| n.as_str())
+    }
+}
+
+#[inline]
+fn words(data: &[u8]) -> (u64, u64) {
+    let mut b = [0u8; 8];
+    let n = data.len().min(8);
+    b[..n].copy_from_slice(&data[..n]);
+    (u64::from_le_bytes(b), u64::from_be_bytes(b))
+}
+
+/// One message's compiled layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MessageLayout {
+    pub id: u32,
+    pub name: String,
+    pub len: u8,
+    pub sender: String,
+    pub signals: Vec<SignalLayout>,
+    switch: Option<usize>,
+    /// Cycle time from `GenMsgCycleTime`, if given.
+    pub cycle_time_ms: Option<u32>,
+}
+
+impl MessageLayout {
+    pub fn new(id: u32, name: &str, len: u8, signals: Vec<SignalLayout>) -> Result<Self, DbcError> {
+        let switch = signals.iter().position(|s| s.mux == Mux::Switch);
+        for (i, a) in signals.iter().enumerate() {
+            for b in &signals[i + 1..] {
+                let exclusive = matches!((a.mux, b.mux), (Mux::When(x), Mux::When(y)) if x != y);
+                if !exclusive && a.occupied & b.occupied != 0 {
+                    return Err(DbcError::Overlap { message: name.to_string(), a: a.name.clone(), b: b.name.clone() });
+                }
+            }
+        }
+        Ok(MessageLayout { id, name: name.to_string(), len, sender: String::new(), signals, switch, cycle_time_ms: None })
+    }
+
+    pub fn signal(&self, name: &str) -> Option<(usize, &SignalLayout)> {
+        self.signals.iter().enumerate().find(|(_, s)| s.name == name)
+    }
+
+    /// Decodes every signal into `out` (physical values; NaN for multiplexed signals that are
+    /// not present). `out` must hold `signals.len()` values.
+    #[inline]
+    pub fn decode_into(&self, data: &[u8], out: &mut [f64]) -> Result<(), DecodeError> {
+        if data.len() != self.len as usize {
+            return Err(DecodeError::WrongLength { id: self.id, name: self.name.clone(), expected: self.len, got: data.len() });
+        }
+        let (le, be) = words(data);
+        let switch = self.switch.map(|i| self.signals[i].raw_bits(le, be));
+        for (s, o) in self.signals.iter().zip(out.iter_mut()) {
+            *o = match s.mux {
+                Mux::When(v) if Some(v) != switch => f64::NAN,
+                _ => s.decode_words(le, be),
+            };
+        }
+        Ok(())
+    }
+
+    /// Encodes physical values (one per signal, in order; NaN leaves the field zero).
+    pub fn encode(&self, values: &[f64]) -> [u8; 8] {
+        let (mut le, mut be) = (0u64, 0u64);
+        for (s, &v) in self.signals.iter().zip(values) {
+            if v.is_nan() {
+                continue;
+            }
+            // Both words describe the same bytes: insert in one, convert, keep them in step.
+            s.insert_bits(s.encode_bits(v), &mut le, &mut be);
+            if s.big_endian {
+                le = u64::from_le_bytes(be.to_be_bytes());
+            } else {
+                be = u64::from_be_bytes(le.to_le_bytes());
+            }
+        }
+        le.to_le_bytes()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DbcError {
+    #[error("{path}: cannot parse the DBC: {message}")]
+    Parse { path: String, message: String },
+    #[error("message {message}: signals {a} and {b} overlap")]
+    Overlap { message: String, a: String, b: String },
+    #[error("message {message}: signal {signal}: {source}")]
+    Layout { message: String, signal: String, source: LayoutError },
+    #[error("message {message}: signal {signal}: multiplexed on a switch the message does not have")]
+    NoSwitch { message: String, signal: String },
+    #[error("message {message}: length {len} bytes: classic CAN allows 0..=8")]
+    Length { message: String, len: u64 },
+    #[error("message id 0x{id:X} is defined twice ({a}, {b})")]
+    DuplicateId { id: u32, a: String, b: String },
+}
+
+/// A frame the codec could not decode.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("unknown message id 0x{0:X}")]
+    UnknownId(u32),
+    #[error("message {name} (0x{id:X}): {got} data bytes, the DBC says {expected}")]
+    WrongLength { id: u32, name: String, expected: u8, got: usize },
+}
+
+/// A loaded DBC.
+#[derive(Debug, Clone)]
+pub struct Codec {
+    messages: Vec<MessageLayout>,
+    by_id: HashMap<u32, usize>,
+}
+
+impl Codec {
+    /// Parses and compiles DBC text; `path` names it in errors.
+    pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
+        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse { path: path.to_string(), message: format!("{e:?}") })?;
+        let cycle = |id: can_dbc::MessageId| {
+            dbc.attribute_values_message.iter().find(|a| a.name == "GenMsgCycleTime" && a.message_id == id).and_then(|a| match &a.value {
+                can_dbc::AttributeValue::Uint(v) => Some(*v as u32),
+                can_dbc::AttributeValue::Int(v) => u32::try_from(*v).ok(),
+                can_dbc::AttributeValue::Double(v) => Some(*v as u32),
+                _ => None,
+            })
+        };
+        let mut messages = Vec::new();
+        for m in &dbc.messages {
+            if m.size > 8 {
+                return Err(DbcError::Length { message: m.name.clone(), len: m.size });
+            }
+            let mut signals = Vec::new();
+            for s in &m.signals {
+                let ext = dbc.extended_value_type_for_signal(m.id, &s.name);
+                let kind = match (ext, s.value_type) {
+                    (Some(SignalExtendedValueType::IEEEfloat32Bit), _) => RawKind::Float32,
+                    (Some(SignalExtendedValueType::IEEEdouble64bit), _) => RawKind::Float64,
+                    (_, ValueType::Signed) => RawKind::Signed,
+                    (_, ValueType::Unsigned) => RawKind::Unsigned,
+                };
+                let big = s.byte_order == ByteOrder::BigEndian;
+                let mut layout = SignalLayout::new(&s.name, s.start_bit as u32, s.size as u32, big, kind, s.factor, s.offset, m.size as u32)
+                    .map_err(|source| DbcError::Layout { message: m.name.clone(), signal: s.name.clone(), source })?;
+                layout.unit = s.unit.clone();
+                layout.mux = match s.multiplexer_indicator {
+                    MultiplexIndicator::Plain => Mux::Plain,
+                    MultiplexIndicator::Multiplexor => Mux::Switch,
+                    MultiplexIndicator::MultiplexedSignal(v) | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => Mux::When(v),
+                };
+                if let Some(vals) = dbc.value_descriptions_for_signal(m.id, &s.name) {
+                    layout.values = vals.iter().map(|v| (v.id, v.description.clone())).collect();
+                }
+                signals.push(layout);
+            }
+            let has_switch = signals.iter().any(|s| s.mux == Mux::Switch);
+            if let Some(s) = signals.iter().find(|s| matches!(s.mux, Mux::When(_)) && !has_switch) {
+                return Err(DbcError::NoSwitch { message: m.name.clone(), signal: s.name.clone() });
+            }
+            let id = match m.id {
+                can_dbc::MessageId::Standard(id) => id as u32,
+                can_dbc::MessageId::Extended(id) => id,
+            };
+            let mut layout = MessageLayout::new(id, &m.name, m.size as u8, signals)?;
+            layout.sender = m.transmitter.clone().unwrap_or_default();
+            layout.cycle_time_ms = cycle(m.id);
+            messages.push(layout);
+        }
+        Self::from_messages(messages)
+    }
+
+    pub fn from_messages(messages: Vec<MessageLayout>) -> Result<Self, DbcError> {
+        let mut by_id = HashMap::new();
+        for (i, m) in messages.iter().enumerate() {
+            if let Some(j) = by_id.insert(m.id, i) {
+                return Err(DbcError::DuplicateId { id: m.id, a: messages[j].name.clone(), b: m.name.clone() });
+            }
+        }
+        Ok(Codec { messages, by_id })
+    }
+
+    /// The launcher contract shipped in `dbc/launcher.dbc`.
+    pub fn launcher() -> Self {
+        Self::from_dbc("dbc/launcher.dbc", LAUNCHER_DBC).expect("the built-in launcher DBC is valid")
+    }
+
+    pub fn messages(&self) -> &[MessageLayout] {
+        &self.messages
+    }
+
+    #[inline]
+    pub fn message(&self, id: u32) -> Option<&MessageLayout> {
+        self.by_id.get(&id).map(|&i| &self.messages[i])
+    }
+
+    pub fn message_by_name(&self, name: &str) -> Option<&MessageLayout> {
+        self.messages.iter().find(|m| m.name == name)
+    }
+
+    /// Decodes a frame into `out` (resized to the message's signal count).
+    #[inline]
+    pub fn decode_into<'a>(&'a self, id: u32, data: &[u8], out: &mut Vec<f64>) -> Result<&'a MessageLayout, DecodeError> {
+        let m = self.message(id).ok_or(DecodeError::UnknownId(id))?;
+        out.resize(m.signals.len(), 0.0);
+        m.decode_into(data, out)?;
+        Ok(m)
+    }
+}
+
+/// The launcher DBC, compiled in (the same file other tools load).
+pub const LAUNCHER_DBC: &str = include_str!("../../dbc/launcher.dbc");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn launcher_dbc_loads_with_the_contract() {
+        let c = Codec::launcher();
+        let p = c.message(0x101).unwrap();
+        assert_eq!(p.name, "CYL_PRESSURE");
+        assert_eq!(p.signal("PressureGauge").unwrap().1.kind, RawKind::Float32);
+        let amb = c.message(0x102).unwrap().signal("AmbientPressure").unwrap().1;
+        assert!(amb.big_endian);
+        assert_eq!(c.message(0x100).unwrap().signal("State").unwrap().1.value_name(3), Some("firing"));
+        assert_eq!(c.message(0x110).unwrap().cycle_time_ms, Some(1));
+        assert_eq!(c.message(0x201).unwrap().cycle_time_ms, Some(10));
+    }
+
+    #[test]
+    fn motorola_signal_reads_big_endian_bytes() {
+        let c = Codec::launcher();
+        let m = c.message(0x102).unwrap();
+        // 101325 Pa / 2 = 50662 = 0xC5E6 in bytes 0..2 big-endian; 20 °C = raw 60.
+        let data = [0xC5, 0xE6, 60, 0, 0, 0, 0, 0x30];
+        let mut out = vec![0.0; 3];
+        m.decode_into(&data, &mut out).unwrap();
+        assert_eq!(out, vec![101_324.0, 20.0, 3.0]);
+        assert_eq!(m.encode(&out), data);
+    }
+
+    #[test]
+    fn wrong_length_is_an_error_not_a_panic() {
+        let c = Codec::launcher();
+        let mut out = Vec::new();
+        let e = c.decode_into(0x110, &[1, 2, 3], &mut out).unwrap_err();
+        assert_eq!(e.to_string(), "message UPPER_ENCODER (0x110): 3 data bytes, the DBC says 8");
+        assert_eq!(c.decode_into(0x7FF, &[], &mut out).unwrap_err(), DecodeError::UnknownId(0x7FF));
+    }
+
+    const HEADER: &str = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A\n\n";
+
+    #[test]
+    fn overlapping_signals_are_refused_by_name() {
+        let text = format!("{HEADER}BO_ 16 M1: 8 A\n SG_ One : 0|12@1+ (1,0) [0|0] \"\" A\n SG_ Two : 8|8@1+ (1,0) [0|0] \"\" A\n\n");
+        let e = Codec::from_dbc("x.dbc", &text).unwrap_err();
+        assert_eq!(e.to_string(), "message M1: signals One and Two overlap");
+    }
+
+    #[test]
+    fn signal_outside_the_frame_is_refused() {
+        let text = format!("{HEADER}BO_ 16 M1: 4 A\n SG_ Wide : 16|32@1+ (1,0) [0|0] \"\" A\n\n");
+        let e = Codec::from_dbc("x.dbc", &text).unwrap_err();
+        assert_eq!(e.to_string(), "message M1: signal Wide: bits outside the 32-bit frame");
+        let text = format!("{HEADER}BO_ 16 M1: 2 A\n SG_ Moto : 7|24@0+ (1,0) [0|0] \"\" A\n\n");
+        assert!(Codec::from_dbc("x.dbc", &text).is_err());
+    }
+
+    #[test]
+    fn multiplexed_signals_share_bits_and_decode_by_switch() {
+        let text = format!(
+            "{HEADER}BO_ 32 MUX: 8 A\n SG_ Sel M : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ Temp m0 : 8|16@1- (0.1,0) [0|0] \"\" A\n SG_ Volt m1 : 8|16@1+ (0.01,0) [0|0] \"\" A\n\n"
+        );
+        let c = Codec::from_dbc("x.dbc", &text).unwrap();
+        let m = c.message(32).unwrap();
+        let mut out = vec![0.0; 3];
+        m.decode_into(&m.encode(&[1.0, f64::NAN, 12.34]), &mut out).unwrap();
+        assert_eq!(out[0], 1.0);
+        assert!(out[1].is_nan());
+        assert!((out[2] - 12.34).abs() < 1e-9);
+        m.decode_into(&m.encode(&[0.0, -5.5, f64::NAN]), &mut out).unwrap();
+        assert!((out[1] + 5.5).abs() < 1e-9 && out[2].is_nan());
+    }
+
+    #[test]
+    fn encoding_saturates_instead_of_wrapping() {
+        let m = MessageLayout::new(1, "M", 8, vec![SignalLayout::new("S", 0, 8, false, RawKind::Signed, 1.0, 0.0, 8).unwrap()]).unwrap();
+        let mut out = [0.0];
+        m.decode_into(&m.encode(&[1000.0]), &mut out).unwrap();
+        assert_eq!(out[0], 127.0);
+        m.decode_into(&m.encode(&[-1000.0]), &mut out).unwrap();
+        assert_eq!(out[0], -128.0);
+    }
+}

@@ -1,0 +1,8 @@
+//! Everything between the wire and the pure core: frames, the DBC codec, error-frame
+//! classification, and the transports (SocketCAN, candump logs).
+
+pub mod codec;
+pub mod frame;
+
+pub use codec::{Codec, DecodeError};
+pub use frame::{Frame, FrameKind, TimedFrame};

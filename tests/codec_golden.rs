@@ -1,0 +1,90 @@
+//! The codec against golden vectors made by cantools (scripts/make-golden.py), and property
+//! tests: encode → decode round trips over random layouts and values.
+
+use launchbench::can::codec::{Codec, MessageLayout, RawKind, SignalLayout};
+use proptest::prelude::*;
+
+#[test]
+fn launcher_frames_match_cantools() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/launcher_golden.json")).unwrap();
+    let golden: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let codec = Codec::launcher();
+    let vectors = golden["vectors"].as_array().unwrap();
+    assert!(vectors.len() >= 50);
+    let mut out = Vec::new();
+    for v in vectors {
+        let id = v["id"].as_u64().unwrap() as u32;
+        let hex = v["data"].as_str().unwrap();
+        let data: Vec<u8> = (0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap()).collect();
+        let m = codec.decode_into(id, &data, &mut out).unwrap();
+        assert_eq!(m.name, v["name"].as_str().unwrap());
+        let mut values = Vec::new();
+        for (s, got) in m.signals.iter().zip(&out) {
+            let want = v["signals"][&s.name].as_f64().unwrap();
+            let tol = 1e-9 * want.abs().max(1.0);
+            assert!((got - want).abs() <= tol, "{}.{}: {got} vs cantools {want} ({hex})", m.name, s.name);
+            values.push(want);
+        }
+        assert_eq!(m.encode(&values)[..data.len()], data[..], "{}: encode of cantools' values", m.name);
+    }
+}
+
+/// A random signal that fits a 64-bit frame, with a value in its raw range.
+fn signal() -> impl Strategy<Value = (SignalLayout, i64)> {
+    (1u32..=64, any::<bool>(), 0u32..64, prop_oneof![Just(RawKind::Unsigned), Just(RawKind::Signed)], any::<u64>())
+        .prop_filter_map("fits", |(size, big, start, kind, seed)| {
+            let s = SignalLayout::new("S", start, size, big, kind, 1.0, 0.0, 8).ok()?;
+            let raw = match kind {
+                RawKind::Signed if size == 64 => seed as i64,
+                RawKind::Signed => ((seed << (64 - size)) as i64) >> (64 - size),
+                _ if size == 64 => (seed >> 11) as i64, // keep within f64's exact integers
+                _ => (seed & ((1u64 << size) - 1)) as i64,
+            };
+            let raw = if size > 53 { raw >> (size - 53) } else { raw };
+            Some((s, raw))
+        })
+}
+
+proptest! {
+    #[test]
+    fn integer_round_trip(( s, raw) in signal(), factor in prop_oneof![Just(1.0), Just(0.5), Just(1e-5), Just(2.0)], offset in -100.0f64..100.0) {
+        let s = SignalLayout::new("S", s.start_bit, s.size, s.big_endian, s.kind, factor, offset, 8).unwrap();
+        let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
+        let physical = raw as f64 * factor + offset;
+        let mut out = [0.0];
+        m.decode_into(&m.encode(&[physical]), &mut out).unwrap();
+        let decoded_raw = ((out[0] - offset) / factor).round();
+        prop_assert_eq!(decoded_raw, raw as f64);
+    }
+
+    #[test]
+    fn float_round_trip(v in any::<f32>().prop_filter("finite", |v| v.is_finite()), start in 0u32..=32, big in any::<bool>(), d in any::<f64>().prop_filter("finite", |v| v.is_finite())) {
+        let start = if big { [7u32, 15, 23, 31, 39][start as usize % 5] } else { start };
+        let s = SignalLayout::new("F", start, 32, big, RawKind::Float32, 1.0, 0.0, 8).unwrap();
+        let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
+        let mut out = [0.0];
+        m.decode_into(&m.encode(&[v as f64]), &mut out).unwrap();
+        prop_assert_eq!(out[0], v as f64);
+        let s = SignalLayout::new("D", if big { 7 } else { 0 }, 64, big, RawKind::Float64, 1.0, 0.0, 8).unwrap();
+        let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
+        m.decode_into(&m.encode(&[d]), &mut out).unwrap();
+        prop_assert_eq!(out[0], d);
+    }
+
+    #[test]
+    fn two_signals_do_not_disturb_each_other(a in signal(), b in signal()) {
+        let ((sa, ra), (mut sb, rb)) = (a, b);
+        sb.name = "T".into();
+        let Ok(m) = MessageLayout::new(1, "M", 8, vec![sa, sb]) else { return Ok(()) }; // overlapping: refused
+        let mut out = [0.0; 2];
+        m.decode_into(&m.encode(&[ra as f64, rb as f64]), &mut out).unwrap();
+        prop_assert_eq!(out, [ra as f64, rb as f64]);
+    }
+
+    #[test]
+    fn random_bytes_never_panic(id in prop_oneof![Just(0x100u32), Just(0x101), Just(0x102), Just(0x110), Just(0x200), Just(0x201), Just(0x555)], data in proptest::collection::vec(any::<u8>(), 0..=8)) {
+        let codec = Codec::launcher();
+        let mut out = Vec::new();
+        let _ = codec.decode_into(id, &data, &mut out);
+    }
+}
