@@ -6,7 +6,11 @@ use proptest::prelude::*;
 
 #[test]
 fn launcher_frames_match_cantools() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/launcher_golden.json")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/launcher_golden.json"
+    ))
+    .unwrap();
     let golden: serde_json::Value = serde_json::from_str(&text).unwrap();
     let codec = Codec::launcher();
     let vectors = golden["vectors"].as_array().unwrap();
@@ -15,23 +19,42 @@ fn launcher_frames_match_cantools() {
     for v in vectors {
         let id = v["id"].as_u64().unwrap() as u32;
         let hex = v["data"].as_str().unwrap();
-        let data: Vec<u8> = (0..hex.len()).step_by(2).map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap()).collect();
+        let data: Vec<u8> = (0..hex.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+            .collect();
         let m = codec.decode_into(id, &data, &mut out).unwrap();
         assert_eq!(m.name, v["name"].as_str().unwrap());
         let mut values = Vec::new();
         for (s, got) in m.signals.iter().zip(&out) {
             let want = v["signals"][&s.name].as_f64().unwrap();
             let tol = 1e-9 * want.abs().max(1.0);
-            assert!((got - want).abs() <= tol, "{}.{}: {got} vs cantools {want} ({hex})", m.name, s.name);
+            assert!(
+                (got - want).abs() <= tol,
+                "{}.{}: {got} vs cantools {want} ({hex})",
+                m.name,
+                s.name
+            );
             values.push(want);
         }
-        assert_eq!(m.encode(&values)[..data.len()], data[..], "{}: encode of cantools' values", m.name);
+        assert_eq!(
+            m.encode(&values)[..data.len()],
+            data[..],
+            "{}: encode of cantools' values",
+            m.name
+        );
     }
 }
 
 /// A random signal that fits a 64-bit frame, with a value in its raw range.
 fn signal() -> impl Strategy<Value = (SignalLayout, i64)> {
-    (1u32..=64, any::<bool>(), 0u32..64, prop_oneof![Just(RawKind::Unsigned), Just(RawKind::Signed)], any::<u64>())
+    (
+        1u32..=64,
+        any::<bool>(),
+        0u32..64,
+        prop_oneof![Just(RawKind::Unsigned), Just(RawKind::Signed)],
+        any::<u64>(),
+    )
         .prop_filter_map("fits", |(size, big, start, kind, seed)| {
             let s = SignalLayout::new("S", start, size, big, kind, 1.0, 0.0, 8).ok()?;
             let raw = match kind {

@@ -240,11 +240,23 @@ impl MessageLayout {
             for b in &signals[i + 1..] {
                 let exclusive = matches!((a.mux, b.mux), (Mux::When(x), Mux::When(y)) if x != y);
                 if !exclusive && a.occupied & b.occupied != 0 {
-                    return Err(DbcError::Overlap { message: name.to_string(), a: a.name.clone(), b: b.name.clone() });
+                    return Err(DbcError::Overlap {
+                        message: name.to_string(),
+                        a: a.name.clone(),
+                        b: b.name.clone(),
+                    });
                 }
             }
         }
-        Ok(MessageLayout { id, name: name.to_string(), len, sender: String::new(), signals, switch, cycle_time_ms: None })
+        Ok(MessageLayout {
+            id,
+            name: name.to_string(),
+            len,
+            sender: String::new(),
+            signals,
+            switch,
+            cycle_time_ms: None,
+        })
     }
 
     pub fn signal(&self, name: &str) -> Option<(usize, &SignalLayout)> {
@@ -256,7 +268,12 @@ impl MessageLayout {
     #[inline]
     pub fn decode_into(&self, data: &[u8], out: &mut [f64]) -> Result<(), DecodeError> {
         if data.len() != self.len as usize {
-            return Err(DecodeError::WrongLength { id: self.id, name: self.name.clone(), expected: self.len, got: data.len() });
+            return Err(DecodeError::WrongLength {
+                id: self.id,
+                name: self.name.clone(),
+                expected: self.len,
+                got: data.len(),
+            });
         }
         let (le, be) = words(data);
         let switch = self.switch.map(|i| self.signals[i].raw_bits(le, be));
@@ -295,7 +312,11 @@ pub enum DbcError {
     #[error("message {message}: signals {a} and {b} overlap")]
     Overlap { message: String, a: String, b: String },
     #[error("message {message}: signal {signal}: {source}")]
-    Layout { message: String, signal: String, source: LayoutError },
+    Layout {
+        message: String,
+        signal: String,
+        source: LayoutError,
+    },
     #[error("message {message}: signal {signal}: multiplexed on a switch the message does not have")]
     NoSwitch { message: String, signal: String },
     #[error("message {message}: length {len} bytes: classic CAN allows 0..=8")]
@@ -310,7 +331,12 @@ pub enum DecodeError {
     #[error("unknown message id 0x{0:X}")]
     UnknownId(u32),
     #[error("message {name} (0x{id:X}): {got} data bytes, the DBC says {expected}")]
-    WrongLength { id: u32, name: String, expected: u8, got: usize },
+    WrongLength {
+        id: u32,
+        name: String,
+        expected: u8,
+        got: usize,
+    },
 }
 
 /// A loaded DBC.
@@ -323,19 +349,28 @@ pub struct Codec {
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
-        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse { path: path.to_string(), message: format!("{e:?}") })?;
+        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
+            path: path.to_string(),
+            message: format!("{e:?}"),
+        })?;
         let cycle = |id: can_dbc::MessageId| {
-            dbc.attribute_values_message.iter().find(|a| a.name == "GenMsgCycleTime" && a.message_id == id).and_then(|a| match &a.value {
-                can_dbc::AttributeValue::Uint(v) => Some(*v as u32),
-                can_dbc::AttributeValue::Int(v) => u32::try_from(*v).ok(),
-                can_dbc::AttributeValue::Double(v) => Some(*v as u32),
-                _ => None,
-            })
+            dbc.attribute_values_message
+                .iter()
+                .find(|a| a.name == "GenMsgCycleTime" && a.message_id == id)
+                .and_then(|a| match &a.value {
+                    can_dbc::AttributeValue::Uint(v) => Some(*v as u32),
+                    can_dbc::AttributeValue::Int(v) => u32::try_from(*v).ok(),
+                    can_dbc::AttributeValue::Double(v) => Some(*v as u32),
+                    _ => None,
+                })
         };
         let mut messages = Vec::new();
         for m in &dbc.messages {
             if m.size > 8 {
-                return Err(DbcError::Length { message: m.name.clone(), len: m.size });
+                return Err(DbcError::Length {
+                    message: m.name.clone(),
+                    len: m.size,
+                });
             }
             let mut signals = Vec::new();
             for s in &m.signals {
@@ -347,13 +382,27 @@ impl Codec {
                     (_, ValueType::Unsigned) => RawKind::Unsigned,
                 };
                 let big = s.byte_order == ByteOrder::BigEndian;
-                let mut layout = SignalLayout::new(&s.name, s.start_bit as u32, s.size as u32, big, kind, s.factor, s.offset, m.size as u32)
-                    .map_err(|source| DbcError::Layout { message: m.name.clone(), signal: s.name.clone(), source })?;
+                let mut layout = SignalLayout::new(
+                    &s.name,
+                    s.start_bit as u32,
+                    s.size as u32,
+                    big,
+                    kind,
+                    s.factor,
+                    s.offset,
+                    m.size as u32,
+                )
+                .map_err(|source| DbcError::Layout {
+                    message: m.name.clone(),
+                    signal: s.name.clone(),
+                    source,
+                })?;
                 layout.unit = s.unit.clone();
                 layout.mux = match s.multiplexer_indicator {
                     MultiplexIndicator::Plain => Mux::Plain,
                     MultiplexIndicator::Multiplexor => Mux::Switch,
-                    MultiplexIndicator::MultiplexedSignal(v) | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => Mux::When(v),
+                    MultiplexIndicator::MultiplexedSignal(v)
+                    | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => Mux::When(v),
                 };
                 if let Some(vals) = dbc.value_descriptions_for_signal(m.id, &s.name) {
                     layout.values = vals.iter().map(|v| (v.id, v.description.clone())).collect();
@@ -362,7 +411,10 @@ impl Codec {
             }
             let has_switch = signals.iter().any(|s| s.mux == Mux::Switch);
             if let Some(s) = signals.iter().find(|s| matches!(s.mux, Mux::When(_)) && !has_switch) {
-                return Err(DbcError::NoSwitch { message: m.name.clone(), signal: s.name.clone() });
+                return Err(DbcError::NoSwitch {
+                    message: m.name.clone(),
+                    signal: s.name.clone(),
+                });
             }
             let id = match m.id {
                 can_dbc::MessageId::Standard(id) => id as u32,
@@ -380,7 +432,11 @@ impl Codec {
         let mut by_id = HashMap::new();
         for (i, m) in messages.iter().enumerate() {
             if let Some(j) = by_id.insert(m.id, i) {
-                return Err(DbcError::DuplicateId { id: m.id, a: messages[j].name.clone(), b: m.name.clone() });
+                return Err(DbcError::DuplicateId {
+                    id: m.id,
+                    a: messages[j].name.clone(),
+                    b: m.name.clone(),
+                });
             }
         }
         Ok(Codec { messages, by_id })
@@ -406,7 +462,12 @@ impl Codec {
 
     /// Decodes a frame into `out` (resized to the message's signal count).
     #[inline]
-    pub fn decode_into<'a>(&'a self, id: u32, data: &[u8], out: &mut Vec<f64>) -> Result<&'a MessageLayout, DecodeError> {
+    pub fn decode_into<'a>(
+        &'a self,
+        id: u32,
+        data: &[u8],
+        out: &mut Vec<f64>,
+    ) -> Result<&'a MessageLayout, DecodeError> {
         let m = self.message(id).ok_or(DecodeError::UnknownId(id))?;
         out.resize(m.signals.len(), 0.0);
         m.decode_into(data, out)?;
@@ -429,7 +490,10 @@ mod tests {
         assert_eq!(p.signal("PressureGauge").unwrap().1.kind, RawKind::Float32);
         let amb = c.message(0x102).unwrap().signal("AmbientPressure").unwrap().1;
         assert!(amb.big_endian);
-        assert_eq!(c.message(0x100).unwrap().signal("State").unwrap().1.value_name(3), Some("firing"));
+        assert_eq!(
+            c.message(0x100).unwrap().signal("State").unwrap().1.value_name(3),
+            Some("firing")
+        );
         assert_eq!(c.message(0x110).unwrap().cycle_time_ms, Some(1));
         assert_eq!(c.message(0x201).unwrap().cycle_time_ms, Some(10));
     }
@@ -451,15 +515,23 @@ mod tests {
         let c = Codec::launcher();
         let mut out = Vec::new();
         let e = c.decode_into(0x110, &[1, 2, 3], &mut out).unwrap_err();
-        assert_eq!(e.to_string(), "message UPPER_ENCODER (0x110): 3 data bytes, the DBC says 8");
-        assert_eq!(c.decode_into(0x7FF, &[], &mut out).unwrap_err(), DecodeError::UnknownId(0x7FF));
+        assert_eq!(
+            e.to_string(),
+            "message UPPER_ENCODER (0x110): 3 data bytes, the DBC says 8"
+        );
+        assert_eq!(
+            c.decode_into(0x7FF, &[], &mut out).unwrap_err(),
+            DecodeError::UnknownId(0x7FF)
+        );
     }
 
     const HEADER: &str = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A\n\n";
 
     #[test]
     fn overlapping_signals_are_refused_by_name() {
-        let text = format!("{HEADER}BO_ 16 M1: 8 A\n SG_ One : 0|12@1+ (1,0) [0|0] \"\" A\n SG_ Two : 8|8@1+ (1,0) [0|0] \"\" A\n\n");
+        let text = format!(
+            "{HEADER}BO_ 16 M1: 8 A\n SG_ One : 0|12@1+ (1,0) [0|0] \"\" A\n SG_ Two : 8|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
         let e = Codec::from_dbc("x.dbc", &text).unwrap_err();
         assert_eq!(e.to_string(), "message M1: signals One and Two overlap");
     }
@@ -491,7 +563,13 @@ mod tests {
 
     #[test]
     fn encoding_saturates_instead_of_wrapping() {
-        let m = MessageLayout::new(1, "M", 8, vec![SignalLayout::new("S", 0, 8, false, RawKind::Signed, 1.0, 0.0, 8).unwrap()]).unwrap();
+        let m = MessageLayout::new(
+            1,
+            "M",
+            8,
+            vec![SignalLayout::new("S", 0, 8, false, RawKind::Signed, 1.0, 0.0, 8).unwrap()],
+        )
+        .unwrap();
         let mut out = [0.0];
         m.decode_into(&m.encode(&[1000.0]), &mut out).unwrap();
         assert_eq!(out[0], 127.0);

@@ -32,7 +32,13 @@ impl Frame {
         }
         let mut data = [0; 8];
         data[..payload.len()].copy_from_slice(payload);
-        Some(Frame { id, extended: id > 0x7FF, kind: FrameKind::Data, len: payload.len() as u8, data })
+        Some(Frame {
+            id,
+            extended: id > 0x7FF,
+            kind: FrameKind::Data,
+            len: payload.len() as u8,
+            data,
+        })
     }
 
     pub fn payload(&self) -> &[u8] {
@@ -49,8 +55,16 @@ impl fmt::Debug for Frame {
 /// candump's compact form: `123#DEADBEEF`, `12345678#00`, `123#R`, error frames `20000004#...`.
 impl fmt::Display for Frame {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let id_width = if self.extended || self.kind == FrameKind::Error { 8 } else { 3 };
-        let id = if self.kind == FrameKind::Error { self.id | 0x2000_0000 } else { self.id };
+        let id_width = if self.extended || self.kind == FrameKind::Error {
+            8
+        } else {
+            3
+        };
+        let id = if self.kind == FrameKind::Error {
+            self.id | 0x2000_0000
+        } else {
+            self.id
+        };
         write!(f, "{id:0id_width$X}#")?;
         if self.kind == FrameKind::Remote {
             return write!(f, "R");

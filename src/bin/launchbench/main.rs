@@ -1,6 +1,7 @@
 //! The `launchbench` command line: a thin shell over the library. Arguments are parsed here,
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
+mod decode;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +23,7 @@ struct Cli {
 enum Command {
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
+    Decode(decode::DecodeArgs),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
+        Command::Decode(a) => decode::decode(a),
     };
     match result {
         Ok(code) => code,

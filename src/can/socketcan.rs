@@ -1,0 +1,284 @@
+//! SocketCAN on tokio, with the kernel's receive timestamp and drop counter of every frame.
+//!
+//! The socket is opened with the `socketcan` crate (interface lookup, bind, error filter) and
+//! driven by tokio's `AsyncFd`. Frames are read with `recvmsg(2)` ourselves because two things
+//! the bench needs arrive only as control messages, which the crate's readers do not return
+//! together:
+//!
+//! - `SO_TIMESTAMPNS`: the kernel's receive time of the frame (when the driver handed it to the
+//!   stack), not the time user space got around to reading it;
+//! - `SO_RXQ_OVFL`: the socket's cumulative count of frames the kernel dropped because our receive
+//!   queue was full. With it, `received + dropped = sent` can be checked exactly.
+//!
+//! Error frames are enabled (all classes) and classified in [`crate::can::error`].
+//! A full transmit queue answers `ENOBUFS`; [`SocketCan::send`] retries with a bounded backoff
+//! and counts every retry, so a stuck bus ends in an error, never a hang.
+
+use super::frame::{Frame, FrameKind, TimedFrame};
+use super::transport::{FrameSink, FrameSource, SinkStats, SourceStats, TransportError};
+use socketcan::{Socket, SocketOptions};
+use std::os::fd::AsRawFd;
+use tokio::io::unix::AsyncFd;
+use tokio::io::Interest;
+
+const CAN_EFF_FLAG: u32 = 0x8000_0000;
+const CAN_RTR_FLAG: u32 = 0x4000_0000;
+const CAN_ERR_FLAG: u32 = 0x2000_0000;
+
+/// Retry bound for ENOBUFS: 200 attempts with backoff up to 5 ms, about half a second at most.
+const SEND_ATTEMPTS: u32 = 200;
+
+/// A raw CAN socket bound to one interface.
+pub struct SocketCan {
+    fd: AsyncFd<socketcan::CanSocket>,
+    iface: String,
+    stats: SourceStats,
+    sink: SinkStats,
+}
+
+fn setsockopt_int(fd: i32, level: i32, name: i32, value: i32) -> std::io::Result<()> {
+    // SAFETY: plain setsockopt with a pointer to a live i32 and its size.
+    let r = unsafe {
+        libc::setsockopt(
+            fd,
+            level,
+            name,
+            &value as *const i32 as *const libc::c_void,
+            std::mem::size_of::<i32>() as libc::socklen_t,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+impl SocketCan {
+    /// Opens `iface` (e.g. `vcan0`); must be called inside a tokio runtime.
+    pub fn open(iface: &str) -> Result<Self, TransportError> {
+        let io = |context: &'static str| {
+            move |source| TransportError::Io {
+                iface: iface.to_string(),
+                context,
+                source,
+            }
+        };
+        let sock = socketcan::CanSocket::open(iface).map_err(io("open"))?;
+        sock.set_nonblocking(true).map_err(io("set non-blocking"))?;
+        sock.set_error_filter_accept_all().map_err(io("enable error frames"))?;
+        let fd = sock.as_raw_fd();
+        setsockopt_int(fd, libc::SOL_SOCKET, libc::SO_TIMESTAMPNS, 1).map_err(io("enable SO_TIMESTAMPNS"))?;
+        setsockopt_int(fd, libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1).map_err(io("enable SO_RXQ_OVFL"))?;
+        // `AsyncFd::new` is deprecated in this tokio for a replacement it does not ship yet.
+        #[allow(deprecated)]
+        let fd = AsyncFd::new(sock).map_err(io("register with tokio"))?;
+        Ok(SocketCan {
+            fd,
+            iface: iface.to_string(),
+            stats: SourceStats::default(),
+            sink: SinkStats::default(),
+        })
+    }
+
+    /// Sets the receive buffer size (SO_RCVBUF), e.g. to provoke or avoid drops.
+    pub fn set_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
+        setsockopt_int(self.fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUF, bytes).map_err(|source| {
+            TransportError::Io {
+                iface: self.iface.clone(),
+                context: "set SO_RCVBUF",
+                source,
+            }
+        })
+    }
+
+    pub fn iface(&self) -> &str {
+        &self.iface
+    }
+
+    /// Reads one frame if one is queued (never blocks).
+    pub fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        match recv_raw(self.fd.as_raw_fd()) {
+            Ok(r) => Ok(Some(self.account(r))),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
+            Err(source) => Err(TransportError::Io {
+                iface: self.iface.clone(),
+                context: "recvmsg",
+                source,
+            }),
+        }
+    }
+
+    fn account(&mut self, (frame, t_ns, dropped): (Frame, Option<u64>, Option<u32>)) -> TimedFrame {
+        self.stats.received += 1;
+        if frame.kind == FrameKind::Error {
+            self.stats.error_frames += 1;
+        }
+        if let Some(d) = dropped {
+            // Cumulative per socket; 32-bit, so keep the high part ourselves.
+            let low = self.stats.dropped & 0xFFFF_FFFF;
+            let mut total = (self.stats.dropped & !0xFFFF_FFFF) | d as u64;
+            if (d as u64) < low {
+                total += 1 << 32;
+            }
+            self.stats.dropped = total;
+        }
+        let t_ns = t_ns.unwrap_or_else(|| {
+            self.stats.missing_timestamps += 1;
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0)
+        });
+        TimedFrame { t_ns, frame }
+    }
+}
+
+/// `recvmsg` of one `struct can_frame` with its control messages.
+fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
+    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    let mut iov = libc::iovec {
+        iov_base: &mut raw as *mut libc::can_frame as *mut libc::c_void,
+        iov_len: std::mem::size_of::<libc::can_frame>(),
+    };
+    let mut control = [0u64; 16];
+    // SAFETY: msghdr zeroed, then pointed at live buffers of the stated sizes.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if (n as usize) < std::mem::size_of::<libc::can_frame>() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("short CAN frame read: {n} bytes"),
+        ));
+    }
+    let (mut t_ns, mut dropped) = (None, None);
+    // SAFETY: the CMSG_* walk stays inside msg_control as the kernel filled it.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            let h = &*c;
+            if h.cmsg_level == libc::SOL_SOCKET && h.cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
+                t_ns = Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64);
+            } else if h.cmsg_level == libc::SOL_SOCKET && h.cmsg_type == libc::SO_RXQ_OVFL {
+                dropped = Some(std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const u32));
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    let id_field = raw.can_id;
+    let kind = if id_field & CAN_ERR_FLAG != 0 {
+        FrameKind::Error
+    } else if id_field & CAN_RTR_FLAG != 0 {
+        FrameKind::Remote
+    } else {
+        FrameKind::Data
+    };
+    let extended = id_field & CAN_EFF_FLAG != 0 && kind != FrameKind::Error;
+    let id = if kind == FrameKind::Error || extended {
+        id_field & 0x1FFF_FFFF
+    } else {
+        id_field & 0x7FF
+    };
+    let frame = Frame {
+        id,
+        extended,
+        kind,
+        len: raw.can_dlc.min(8),
+        data: raw.data,
+    };
+    Ok((frame, t_ns, dropped))
+}
+
+fn send_raw(fd: i32, f: &Frame) -> std::io::Result<()> {
+    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    raw.can_id = match f.kind {
+        FrameKind::Error => f.id | CAN_ERR_FLAG,
+        FrameKind::Remote => f.id | CAN_RTR_FLAG | if f.extended { CAN_EFF_FLAG } else { 0 },
+        FrameKind::Data => f.id | if f.extended { CAN_EFF_FLAG } else { 0 },
+    };
+    raw.can_dlc = f.len;
+    raw.data = f.data;
+    let size = std::mem::size_of::<libc::can_frame>();
+    // SAFETY: writes one fully initialised can_frame.
+    let n = unsafe { libc::write(fd, &raw as *const libc::can_frame as *const libc::c_void, size) };
+    if n < 0 {
+        Err(std::io::Error::last_os_error())
+    } else if n as usize != size {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::WriteZero,
+            "short CAN frame write",
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+impl FrameSource for SocketCan {
+    async fn recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        let r = self
+            .fd
+            .async_io(Interest::READABLE, |s| recv_raw(s.as_raw_fd()))
+            .await
+            .map_err(|source| TransportError::Io {
+                iface: self.iface.clone(),
+                context: "recvmsg",
+                source,
+            })?;
+        Ok(Some(self.account(r)))
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.stats
+    }
+}
+
+impl FrameSink for SocketCan {
+    async fn send(&mut self, frame: &Frame) -> Result<(), TransportError> {
+        let mut waited_us = 0u64;
+        for attempt in 0..SEND_ATTEMPTS {
+            match self
+                .fd
+                .async_io(Interest::WRITABLE, |s| send_raw(s.as_raw_fd(), frame))
+                .await
+            {
+                Ok(()) => {
+                    self.sink.sent += 1;
+                    return Ok(());
+                }
+                Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) => {
+                    // vcan and many drivers answer ENOBUFS (not EAGAIN) when the queue is full,
+                    // so readiness never fires: back off on a timer instead.
+                    self.sink.retries += 1;
+                    let backoff = (50u64 << attempt.min(7)).min(5_000);
+                    waited_us += backoff;
+                    tokio::time::sleep(std::time::Duration::from_micros(backoff)).await;
+                }
+                Err(source) => {
+                    return Err(TransportError::Io {
+                        iface: self.iface.clone(),
+                        context: "write",
+                        source,
+                    })
+                }
+            }
+        }
+        self.sink.failed += 1;
+        Err(TransportError::SendBufferFull {
+            iface: self.iface.clone(),
+            attempts: SEND_ATTEMPTS,
+            waited_ms: waited_us / 1000,
+        })
+    }
+
+    fn sink_stats(&self) -> SinkStats {
+        self.sink
+    }
+}

@@ -1,0 +1,198 @@
+//! Tests on a real kernel vcan bus (run by scripts/vcan-test: local vcan, or a VM).
+//!
+//! The bus comes from `LAUNCHBENCH_VCAN` (a second one from `LAUNCHBENCH_VCAN2`). Unset, each
+//! test skips with a message — except under `CI=true`, where a missing bus is a failure.
+
+use launchbench::can::codec::Codec;
+use launchbench::can::socketcan::SocketCan;
+use launchbench::can::transport::{FrameSink, FrameSource};
+use launchbench::can::{Frame, FrameKind};
+use std::time::Duration;
+
+fn bus() -> Option<String> {
+    match std::env::var("LAUNCHBENCH_VCAN") {
+        Ok(b) if !b.is_empty() => Some(b),
+        _ if std::env::var("CI").is_ok_and(|v| v == "true") => {
+            panic!("CI=true but LAUNCHBENCH_VCAN is not set: the vcan tests must run (scripts/vcan-test)")
+        }
+        _ => {
+            eprintln!("skipping: LAUNCHBENCH_VCAN is not set (run scripts/vcan-test)");
+            None
+        }
+    }
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn codec_frames_cross_a_real_socket_with_kernel_timestamps() {
+    let Some(iface) = bus() else { return };
+    rt().block_on(async {
+        let codec = Codec::launcher();
+        let mut tx = SocketCan::open(&iface).unwrap();
+        let mut rx = SocketCan::open(&iface).unwrap();
+        let m = codec.message(0x110).unwrap();
+        let before = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        for i in 0..100 {
+            let data = m.encode(&[i as f64 * 0.01, (i % 16) as f64]);
+            tx.send(&Frame::data(0x110, &data).unwrap()).await.unwrap();
+        }
+        let mut out = Vec::new();
+        let mut last_t = 0;
+        for i in 0..100 {
+            let f = tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                .await
+                .expect("frame within 5 s")
+                .unwrap()
+                .unwrap();
+            codec.decode_into(f.frame.id, f.frame.payload(), &mut out).unwrap();
+            assert!((out[0] - i as f64 * 0.01).abs() < 1e-9 && out[1] == (i % 16) as f64);
+            assert!(
+                f.t_ns >= before && f.t_ns >= last_t,
+                "kernel timestamps are wall clock and ordered"
+            );
+            last_t = f.t_ns;
+        }
+        assert_eq!(rx.stats().missing_timestamps, 0, "every frame had a kernel timestamp");
+    });
+}
+
+#[test]
+fn flood_received_plus_dropped_equals_sent() {
+    let Some(iface) = bus() else { return };
+    rt().block_on(async {
+        let mut tx = SocketCan::open(&iface).unwrap();
+        let mut rx = SocketCan::open(&iface).unwrap();
+        rx.set_receive_buffer(4096).unwrap(); // small: the kernel must drop some
+        const N: u64 = 100_000;
+        for i in 0..N {
+            tx.send(&Frame::data(0x123, &i.to_le_bytes()).unwrap()).await.unwrap();
+        }
+        assert_eq!(tx.sink_stats().sent, N);
+        // Drain what was queued; the drop counter arrives with the frames read after the drops.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        while rx.try_recv().unwrap().is_some() {}
+        // One more frame carries the final drop count.
+        tx.send(&Frame::data(0x124, &[0]).unwrap()).await.unwrap();
+        let last = tokio::time::timeout(Duration::from_secs(5), rx.recv())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        assert_eq!(last.frame.id, 0x124);
+        let s = rx.stats();
+        assert!(s.dropped > 0, "the small buffer should have overflowed: {s:?}");
+        assert_eq!(
+            s.received + s.dropped,
+            N + 1,
+            "received {} + dropped {} = sent {}",
+            s.received,
+            s.dropped,
+            N + 1
+        );
+        eprintln!(
+            "flood: sent {N}, received {}, dropped {}, ENOBUFS retries {}",
+            s.received,
+            s.dropped,
+            tx.sink_stats().retries
+        );
+    });
+}
+
+#[test]
+fn error_frames_are_classified() {
+    let Some(iface) = bus() else { return };
+    rt().block_on(async {
+        use launchbench::can::error::{class, classify, controller};
+        let mut tx = SocketCan::open(&iface).unwrap();
+        let mut rx = SocketCan::open(&iface).unwrap();
+        let cases = [
+            (class::BUS_OFF, [0u8; 8]),
+            (
+                class::CONTROLLER | class::BUS_ERROR,
+                [0, controller::RX_PASSIVE, 0, 0, 0, 0, 10, 140],
+            ),
+            (class::PROTOCOL | class::NO_ACK, [0, 0, 0x08, 0x19, 0, 0, 0, 0]),
+        ];
+        for (id, data) in cases {
+            tx.send(&Frame {
+                id,
+                extended: false,
+                kind: FrameKind::Error,
+                len: 8,
+                data,
+            })
+            .await
+            .unwrap();
+        }
+        let mut seen = Vec::new();
+        for _ in 0..cases.len() {
+            let f = tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                .await
+                .expect("error frame delivered")
+                .unwrap()
+                .unwrap();
+            assert_eq!(f.frame.kind, FrameKind::Error);
+            seen.push(classify(&f.frame));
+        }
+        assert!(seen[0].bus_off);
+        assert!(
+            seen[1].error_passive
+                && seen[1].classes == vec!["controller", "bus_error"]
+                && seen[1].rx_error_count == 140
+        );
+        assert_eq!(seen[2].classes, vec!["protocol", "no_ack"]);
+        assert_eq!(rx.stats().error_frames, 3);
+    });
+}
+
+#[test]
+fn candump_sees_the_same_frames_and_timestamps() {
+    let Some(iface) = bus() else { return };
+    if std::process::Command::new("candump").arg("-h").output().is_err() {
+        panic!("candump (can-utils) is not installed");
+    }
+    rt().block_on(async {
+        let log = std::env::temp_dir().join(format!("candump-{}.log", std::process::id()));
+        let mut child = std::process::Command::new("candump")
+            .args(["-L", "-n", "50", &iface])
+            .stdout(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let mut tx = SocketCan::open(&iface).unwrap();
+        let mut rx = SocketCan::open(&iface).unwrap();
+        let mut ours = Vec::new();
+        for i in 0u8..50 {
+            tx.send(&Frame::data(0x200 + i as u32, &[i, 1, 2, 3]).unwrap())
+                .await
+                .unwrap();
+            ours.push(
+                tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                    .await
+                    .unwrap()
+                    .unwrap()
+                    .unwrap(),
+            );
+        }
+        let status = child.wait().unwrap();
+        assert!(status.success());
+        let (theirs, errors) =
+            launchbench::can::candump::read_log(std::io::BufReader::new(std::fs::File::open(&log).unwrap())).unwrap();
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(theirs.len(), 50);
+        for ((t, _), o) in theirs.iter().zip(&ours) {
+            assert_eq!(t.frame, o.frame);
+            // candump prints the kernel timestamp in microseconds: the same instant.
+            assert_eq!(t.t_ns / 1000, o.t_ns / 1000, "timestamps differ for {}", o.frame);
+        }
+    });
+}
