@@ -196,3 +196,54 @@ fn candump_sees_the_same_frames_and_timestamps() {
         }
     });
 }
+
+#[test]
+fn keeps_up_with_a_cangen_flood_like_candump() {
+    let Some(iface) = bus() else { return };
+    const N: u64 = 30_000;
+    rt().block_on(async {
+        let mut rx = SocketCan::open(&iface).unwrap();
+        rx.set_receive_buffer(1 << 20).unwrap();
+        let cpu = || {
+            let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+            unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+            (u.ru_utime.tv_sec as f64 + u.ru_utime.tv_usec as f64 * 1e-6) + (u.ru_stime.tv_sec as f64 + u.ru_stime.tv_usec as f64 * 1e-6)
+        };
+        let dump = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!("timeout 60 candump -n {N} {iface} | wc -l; times"))
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let start = std::time::Instant::now();
+        let cpu0 = cpu();
+        let gen = std::process::Command::new("cangen").args([&iface, "-g", "0", "-I", "333", "-L", "8", "-D", "r", "-n", &N.to_string()]).spawn().unwrap();
+        let mut frames = 0u64;
+        while frames + rx.stats().dropped < N {
+            match tokio::time::timeout(Duration::from_secs(10), rx.recv()).await {
+                Ok(r) => {
+                    r.unwrap();
+                    frames += 1;
+                }
+                Err(_) => break,
+            }
+        }
+        let secs = start.elapsed().as_secs_f64();
+        let ours_cpu = cpu() - cpu0;
+        let gen_status = { let mut g = gen; g.wait().unwrap() };
+        let out = dump.wait_with_output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        let candump_lines: u64 = text.lines().next().unwrap_or("0").trim().parse().unwrap_or(0);
+        // `times`: the last line is the children's user and system time (candump, wc).
+        let candump_cpu = text.lines().last().unwrap_or("").to_string();
+        let s = rx.stats();
+        eprintln!(
+            "cangen flood: {N} frames in {secs:.2} s ({:.0} frames/s); launchbench source: {} received, {} dropped, {:.2} s CPU; candump: {} frames, CPU user/sys {}",
+            N as f64 / secs, s.received, s.dropped, ours_cpu, candump_lines, candump_cpu
+        );
+        assert!(gen_status.success());
+        assert_eq!(s.received + s.dropped, N, "every frame accounted for");
+        assert_eq!(s.dropped, 0, "the source kept up with the flood");
+    });
+}
