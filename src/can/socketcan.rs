@@ -92,6 +92,15 @@ impl SocketCan {
         })
     }
 
+    /// Sets the receive buffer beyond `rmem_max` (SO_RCVBUFFORCE; needs CAP_NET_ADMIN), falling
+    /// back to SO_RCVBUF.
+    pub fn force_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
+        match setsockopt_int(self.fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, bytes) {
+            Ok(()) => Ok(()),
+            Err(_) => self.set_receive_buffer(bytes),
+        }
+    }
+
     pub fn iface(&self) -> &str {
         &self.iface
     }
