@@ -1,7 +1,6 @@
 //! The integration loop allocates nothing (counting global allocator).
 
 use launchbench::config;
-use launchbench::model::integrate::{integrate_launch, UpperSlider};
 use launchbench::model::{Plant, Twin};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -28,26 +27,8 @@ fn integration_loop_does_not_allocate() {
     let twin = Twin::new(&c.launcher);
     let plant = Plant::new(&c.launcher);
     let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let a = integrate_launch(
-        &twin,
-        twin.initial_state(),
-        UpperSlider { x_index: 0, v_index: 1 },
-        c.solver.twin_step_s,
-        1.0,
-        10.0,
-        &mut (),
-    )
-    .unwrap();
-    let b = integrate_launch(
-        &plant,
-        plant.initial_state(),
-        UpperSlider { x_index: 4, v_index: 5 },
-        c.solver.plant_step_s,
-        1.0,
-        10.0,
-        &mut (),
-    )
-    .unwrap();
+    let a = twin.launch(c.solver.twin_step_s, 1.0, 10.0, &mut ()).unwrap();
+    let b = plant.launch(c.solver.plant_step_s, 1.0, 10.0, &mut ()).unwrap();
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(a.t_s > 0.1 && b.t_s > 0.1);
     assert_eq!(after - before, 0, "allocations during two launches");

@@ -2,7 +2,6 @@
 //! without pressure, the plant's limit, and the paper's Fig. 6 effect.
 
 use launchbench::config::{self, Override};
-use launchbench::model::integrate::{integrate_launch, UpperSlider};
 use launchbench::model::{self, ModelError, ModelKind, Plant, Twin};
 
 fn reference_with(sets: &[&str]) -> config::BenchConfig {
@@ -15,16 +14,7 @@ fn twin_energy_balance() {
     for friction in ["twin.friction=true", "twin.friction=false"] {
         let c = reference_with(&[friction]);
         let twin = Twin::new(&c.launcher);
-        let end = integrate_launch(
-            &twin,
-            twin.initial_state(),
-            UpperSlider { x_index: 0, v_index: 1 },
-            c.solver.twin_step_s,
-            1.0,
-            100.0,
-            &mut (),
-        )
-        .unwrap();
+        let end = twin.launch(c.solver.twin_step_s, 1.0, 100.0, &mut ()).unwrap();
         let work = twin.gas_work_j(&end.state);
         let balance = twin.mechanical_energy_j(&end.state) + end.state[2];
         assert!(
@@ -43,16 +33,7 @@ fn twin_energy_balance() {
 fn plant_energy_balance() {
     let c = config::reference();
     let plant = Plant::new(&c.launcher);
-    let end = integrate_launch(
-        &plant,
-        plant.initial_state(),
-        UpperSlider { x_index: 4, v_index: 5 },
-        c.solver.plant_step_s,
-        1.0,
-        100.0,
-        &mut (),
-    )
-    .unwrap();
+    let end = plant.launch(c.solver.plant_step_s, 1.0, 100.0, &mut ()).unwrap();
     let work = plant.gas_work_j(&end.state);
     let balance = plant.mechanical_energy_j(&end.state) + end.state[6];
     assert!(

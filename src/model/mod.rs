@@ -21,7 +21,6 @@ pub use plant::Plant;
 pub use twin::Twin;
 pub use wedge::WedgeProfile;
 
-use integrate::{integrate_launch, UpperSlider};
 use metrics::MetricsAccumulator;
 
 /// Friction factors of the paper's Sect. 2.2.
@@ -117,34 +116,17 @@ pub fn simulate(
     observer: &mut impl Observer,
 ) -> Result<LaunchMetrics, ModelError> {
     let mut acc = MetricsAccumulator::new();
+    let observers = &mut (&mut acc, observer);
     let end = match kind {
         ModelKind::Twin => {
-            let twin = Twin::new(launcher);
-            let upper = UpperSlider { x_index: 0, v_index: 1 };
-            integrate_launch(
-                &twin,
-                twin.initial_state(),
-                upper,
-                solver.twin_step_s,
-                solver.max_time_s,
-                launcher.rail_stop_m,
-                &mut (&mut acc, observer),
-            )
-            .map(|e| (e.sample, e.reason))?
+            let e =
+                Twin::new(launcher).launch(solver.twin_step_s, solver.max_time_s, launcher.rail_stop_m, observers)?;
+            (e.sample, e.reason)
         }
         ModelKind::Plant => {
-            let plant = Plant::new(launcher);
-            let upper = UpperSlider { x_index: 4, v_index: 5 };
-            integrate_launch(
-                &plant,
-                plant.initial_state(),
-                upper,
-                solver.plant_step_s,
-                solver.max_time_s,
-                launcher.rail_stop_m,
-                &mut (&mut acc, observer),
-            )
-            .map(|e| (e.sample, e.reason))?
+            let e =
+                Plant::new(launcher).launch(solver.plant_step_s, solver.max_time_s, launcher.rail_stop_m, observers)?;
+            (e.sample, e.reason)
         }
     };
     Ok(acc.finish(&end.0, end.1))

@@ -42,7 +42,7 @@
 //! State: `[Δ, Δ̇, x_l, ẋ_l, x_u, ẋ_u, dissipated_j]`.
 
 use super::gas::GasCylinder;
-use super::integrate::{Dynamics, Sample};
+use super::integrate::{integrate_launch, Dynamics, LaunchEnd, ModelError, Observer, Sample, UpperSlider};
 use super::twin::coulomb_sign;
 use super::wedge::WedgeProfile;
 use super::Launcher;
@@ -111,6 +111,28 @@ impl Plant {
             x_l = t_link / self.k_link;
         }
         (t_drive, t_link, x_l)
+    }
+
+    /// Where the upper slider sits in the state vector.
+    pub const UPPER: UpperSlider = UpperSlider { x_index: 4, v_index: 5 };
+
+    /// Integrates one launch from the initial state to its located end.
+    pub fn launch(
+        &self,
+        step_s: f64,
+        max_time_s: f64,
+        rail_stop_m: f64,
+        observer: &mut impl Observer,
+    ) -> Result<LaunchEnd<7>, ModelError> {
+        integrate_launch(
+            self,
+            self.initial_state(),
+            Self::UPPER,
+            step_s,
+            max_time_s,
+            rail_stop_m,
+            observer,
+        )
     }
 
     pub fn initial_state(&self) -> PlantState {

@@ -54,7 +54,7 @@
 //! `W_gas = T + V + E_friction` can be checked.
 
 use super::gas::GasCylinder;
-use super::integrate::{Dynamics, Sample};
+use super::integrate::{integrate_launch, Dynamics, LaunchEnd, ModelError, Observer, Sample, UpperSlider};
 use super::wedge::WedgeProfile;
 use super::Launcher;
 use nalgebra::Vector3;
@@ -101,6 +101,28 @@ impl Twin {
             eta_drive,
             eta_link,
         }
+    }
+
+    /// Where the upper slider sits in the state vector.
+    pub const UPPER: UpperSlider = UpperSlider { x_index: 0, v_index: 1 };
+
+    /// Integrates one launch from the initial state to its located end.
+    pub fn launch(
+        &self,
+        step_s: f64,
+        max_time_s: f64,
+        rail_stop_m: f64,
+        observer: &mut impl Observer,
+    ) -> Result<LaunchEnd<3>, ModelError> {
+        integrate_launch(
+            self,
+            self.initial_state(),
+            Self::UPPER,
+            step_s,
+            max_time_s,
+            rail_stop_m,
+            observer,
+        )
     }
 
     pub fn initial_state(&self) -> TwinState {
