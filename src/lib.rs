@@ -6,6 +6,7 @@
 pub mod calibrate;
 pub mod can;
 pub mod config;
+pub mod launcher;
 pub mod model;
 pub mod paper;
 pub mod plot;

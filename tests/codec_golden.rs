@@ -71,6 +71,9 @@ fn signal() -> impl Strategy<Value = (SignalLayout, i64)> {
 proptest! {
     #[test]
     fn integer_round_trip(( s, raw) in signal(), factor in prop_oneof![Just(1.0), Just(0.5), Just(1e-5), Just(2.0)], offset in -100.0f64..100.0) {
+        // Physical values are f64: with a factor or an offset, raw values beyond about 2^40
+        // cannot come back exactly, so wide signals are tested with their top 40 bits there.
+        let raw = if s.size > 40 && (factor != 1.0 || offset != 0.0) { raw >> (s.size - 40) } else { raw };
         let s = SignalLayout::new("S", s.start_bit, s.size, s.big_endian, s.kind, factor, offset, 8).unwrap();
         let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
         let physical = raw as f64 * factor + offset;

@@ -249,3 +249,86 @@ fn cangen_flood_is_accounted_for_beside_candump() {
         assert_eq!(s.received + s.dropped, N, "every frame accounted for");
     });
 }
+
+#[test]
+fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
+    let Some(iface) = bus() else { return };
+    use launchbench::launcher::{shell, LauncherOptions, VirtualLauncher};
+    let cfg = launchbench::config::reference();
+    let codec = Codec::launcher();
+    let launcher_iface = iface.clone();
+    let (launcher, solver) = (cfg.launcher.clone(), cfg.solver);
+    let sim = std::thread::spawn(move || {
+        rt().block_on(async {
+            let mut sock = SocketCan::open(&launcher_iface).unwrap();
+            let opts = LauncherOptions {
+                auto_fire_s: Some(0.8),
+                ..Default::default()
+            };
+            let mut vl = VirtualLauncher::new(&launcher, solver.plant_step_s, &Codec::launcher(), opts);
+            let run = shell::drive(
+                &mut vl,
+                &mut sock,
+                Some(Duration::from_secs_f64(2.6)),
+                std::future::pending(),
+            )
+            .await
+            .unwrap();
+            (run, vl.releases().to_vec())
+        })
+    });
+    let frames = rt().block_on(async {
+        let mut rx = SocketCan::open(&iface).unwrap();
+        rx.force_receive_buffer(8 << 20).unwrap();
+        let mut frames = Vec::new();
+        while let Ok(Some(f)) = tokio::time::timeout(Duration::from_millis(500), rx.recv())
+            .await
+            .map(|r| r.unwrap())
+        {
+            frames.push(f);
+        }
+        assert_eq!(rx.stats().dropped, 0);
+        frames
+    });
+    let (run, releases) = sim.join().unwrap();
+    assert_eq!(run.send_errors, 0);
+    assert_eq!(releases.len(), 1, "one firing");
+    let plant = launchbench::model::simulate(
+        launchbench::model::ModelKind::Plant,
+        &cfg.launcher,
+        &cfg.solver,
+        &mut (),
+    )
+    .unwrap();
+    assert!((releases[0].launch_velocity_mps - plant.launch_velocity_mps).abs() / plant.launch_velocity_mps < 0.01);
+    // Rates over a window well inside the run (kernel timestamps).
+    let t0 = frames.first().unwrap().t_ns + 300_000_000;
+    let window_s = 1.5;
+    let t1 = t0 + (window_s * 1e9) as u64;
+    for m in codec
+        .messages()
+        .iter()
+        .filter(|m| [0x100, 0x101, 0x102, 0x110, 0x111, 0x120].contains(&m.id))
+    {
+        let period_s = m.cycle_time_ms.unwrap() as f64 * 1e-3;
+        let of_id: Vec<_> = frames.iter().filter(|f| f.frame.id == m.id).collect();
+        let n = of_id.iter().filter(|f| (t0..t1).contains(&f.t_ns)).count() as f64;
+        let expected = window_s / period_s;
+        // LAUNCHER_STATE also goes out on each change (a handful during a firing).
+        let slack = if m.id == 0x100 { 6.0 } else { 0.0 };
+        eprintln!("{}: {n} frames in {window_s} s, expected {expected}", m.name);
+        assert!(
+            n >= expected * 0.95 && n <= expected * 1.05 + slack,
+            "{}: {n} frames, expected {expected} ± 5 %",
+            m.name
+        );
+        let layout = codec.message(m.id).unwrap();
+        let (_, counter) = layout.signal("Counter").unwrap();
+        let counters: Vec<i64> = of_id.iter().map(|f| counter.decode_raw(f.frame.payload())).collect();
+        assert!(
+            counters.windows(2).all(|w| w[1] == (w[0] + 1) % 16),
+            "{}: counters not consecutive",
+            m.name
+        );
+    }
+}

@@ -11,6 +11,9 @@
 //! Loading refuses signals that leave the frame or overlap (unless both are multiplexed on
 //! different switch values), naming the message and the signals. Decoding a frame of the wrong
 //! length is an error value, never a panic; callers count them.
+//!
+//! Physical values are `f64`: an integer field wider than 53 bits (or, with a factor or offset,
+//! beyond about 2^40) cannot round-trip every raw value exactly.
 
 use can_dbc::{ByteOrder, Dbc, MultiplexIndicator, SignalExtendedValueType, ValueType};
 use std::collections::HashMap;

@@ -88,7 +88,7 @@ pub struct MemorySocket {
 }
 
 impl MemorySocket {
-    pub fn try_recv(&mut self) -> Option<TimedFrame> {
+    fn take(&mut self) -> Option<TimedFrame> {
         let f = self.rx.try_recv().ok()?;
         self.count(&f);
         Some(f)
@@ -109,6 +109,10 @@ impl FrameSource for MemorySocket {
             self.count(f);
         }
         Ok(f)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        Ok(self.take())
     }
 
     fn stats(&self) -> SourceStats {
@@ -143,11 +147,11 @@ mod tests {
         for _ in 0..3 {
             a.send(&f).await.unwrap();
         }
-        assert!(a.try_recv().is_none(), "no echo to the sender");
-        let got: Vec<_> = std::iter::from_fn(|| b.try_recv()).collect();
+        assert!(a.take().is_none(), "no echo to the sender");
+        let got: Vec<_> = std::iter::from_fn(|| b.take()).collect();
         assert_eq!(got.len(), 3);
         assert_eq!(got[0], TimedFrame { t_ns: 42, frame: f });
-        let got_c = std::iter::from_fn(|| c.try_recv()).count() as u64;
+        let got_c = std::iter::from_fn(|| c.take()).count() as u64;
         assert_eq!(got_c + c.stats().dropped, 3, "received + dropped = sent");
         assert_eq!(c.stats().dropped, 1);
     }

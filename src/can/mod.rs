@@ -6,6 +6,7 @@ pub mod codec;
 pub mod error;
 pub mod frame;
 pub mod memory;
+pub mod permit;
 pub mod socketcan;
 pub mod transport;
 

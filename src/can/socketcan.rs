@@ -105,8 +105,7 @@ impl SocketCan {
         &self.iface
     }
 
-    /// Reads one frame if one is queued (never blocks).
-    pub fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+    fn try_read(&mut self) -> Result<Option<TimedFrame>, TransportError> {
         match recv_raw(self.fd.as_raw_fd()) {
             Ok(r) => Ok(Some(self.account(r))),
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
@@ -242,6 +241,10 @@ impl FrameSource for SocketCan {
                 source,
             })?;
         Ok(Some(self.account(r)))
+    }
+
+    fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        self.try_read()
     }
 
     fn stats(&self) -> SourceStats {

@@ -48,6 +48,8 @@ pub enum TransportError {
 pub trait FrameSource {
     /// The next frame; `None` when the source has ended (a log, a closed bus).
     async fn recv(&mut self) -> Result<Option<TimedFrame>, TransportError>;
+    /// A frame if one is queued now, without waiting.
+    fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError>;
     fn stats(&self) -> SourceStats;
 }
 

@@ -70,6 +70,33 @@ pub struct Plant {
     /// Piston position at which the cylinder holds P1 (the pinned equilibrium).
     delta0_m: f64,
     x_lower0_m: f64,
+    /// The cylinder as built; `gas` is it with the disturbance applied.
+    gas_nominal: GasCylinder,
+    disturbance: Disturbance,
+}
+
+/// Faults the virtual launcher injects into the plant (all neutral by default).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// Fraction of the charged gas still in the cylinder (a leak lowers it below 1).
+    pub charge_fraction: f64,
+    /// Factor on the piston efficiency μ.
+    pub efficiency_factor: f64,
+    /// Extra Coulomb friction on the upper slider.
+    pub extra_friction_n: f64,
+    /// Drive cable slipped through its clamp by this length (less tension for the same stroke).
+    pub drive_slip_m: f64,
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Disturbance {
+            charge_fraction: 1.0,
+            efficiency_factor: 1.0,
+            extra_friction_n: 0.0,
+            drive_slip_m: 0.0,
+        }
+    }
 }
 
 impl Plant {
@@ -93,6 +120,8 @@ impl Plant {
             c_link: cable.link_damping_n_s_per_m,
             delta0_m: 0.0,
             x_lower0_m: 0.0,
+            gas_nominal: l.cylinder,
+            disturbance: Disturbance::default(),
         };
         let (t_drive, _t_link, x_l0) = p.preload();
         p.x_lower0_m = x_l0;
@@ -144,7 +173,7 @@ impl Plant {
 
     #[inline]
     fn tensions(&self, y: &PlantState, slope: f64, f_m: f64) -> (f64, f64) {
-        let e_p = y[0] - f_m;
+        let e_p = y[0] - f_m - self.disturbance.drive_slip_m;
         let de_p = y[1] - slope * y[3];
         let e_l = y[2] - y[4];
         let de_l = y[3] - y[5];
@@ -172,6 +201,24 @@ impl Plant {
         energy(y) - energy(&self.initial_state())
     }
 
+    /// Applies (or, with the default, clears) a disturbance from now on.
+    pub fn set_disturbance(&mut self, d: Disturbance) {
+        let n = &self.gas_nominal;
+        let absolute = (n.inflation_pressure_pa + n.atmospheric_pressure_pa) * d.charge_fraction;
+        self.gas.inflation_pressure_pa = absolute - n.atmospheric_pressure_pa;
+        self.gas.efficiency = n.efficiency * d.efficiency_factor;
+        self.disturbance = d;
+    }
+
+    pub fn disturbance(&self) -> Disturbance {
+        self.disturbance
+    }
+
+    /// Gauge cylinder pressure at state `y`.
+    pub fn pressure_pa(&self, y: &PlantState) -> f64 {
+        self.gas.gauge_pressure_pa(y[0] - self.delta0_m)
+    }
+
     pub fn gas_work_j(&self, y: &PlantState) -> f64 {
         self.gas.work_j(y[0] - self.delta0_m)
     }
@@ -197,12 +244,12 @@ impl Dynamics<7> for Plant {
         let a_l = (drive * s - t_l - m2 * (self.g_sin + s * self.g_cos) - fr_lower * root - m2 * s * c * v_l * v_l)
             / (m2 * (1.0 + s * s));
 
-        let fr_upper = self.rail_friction * m1 * self.g_cos * coulomb_sign(v_u);
+        let fr_upper = (self.rail_friction * m1 * self.g_cos + self.disturbance.extra_friction_n) * coulomb_sign(v_u);
         let a_u = (self.eta_link * t_l - m1 * self.g_sin - fr_upper) / m1;
 
         // Dissipation: friction, pulley bearings, and the cable dampers (tension minus its
         // elastic part, times the stretch rate).
-        let e_p = (y[0] - p.f_m).max(0.0);
+        let e_p = (y[0] - p.f_m - self.disturbance.drive_slip_m).max(0.0);
         let e_l = (y[2] - y[4]).max(0.0);
         let de_p = v_p - s * v_l;
         let de_l = v_l - v_u;
@@ -225,7 +272,7 @@ impl Dynamics<7> for Plant {
             lower_x_m: y[2],
             lower_v_mps: y[3],
             lower_a_mps2: dy[3],
-            pressure_pa: self.gas.gauge_pressure_pa(y[0] - self.delta0_m),
+            pressure_pa: self.pressure_pa(y),
         }
     }
 }

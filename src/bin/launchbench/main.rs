@@ -2,6 +2,7 @@
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
 mod decode;
+mod sim_launcher;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,7 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
     Decode(decode::DecodeArgs),
+    SimLauncher(sim_launcher::SimLauncherArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
         Command::Decode(a) => decode::decode(a),
+        Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
     };
     match result {
         Ok(code) => code,
