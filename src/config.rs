@@ -5,6 +5,7 @@
 //! `--set section.key=VALUE` overrides are applied to the document before it is parsed; an error
 //! in an overridden value names the `--set` argument instead of a line.
 
+use crate::bench::monitor::{MonitorSettings, Tube};
 use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgeProfile};
 use serde::Deserialize;
 use std::fmt;
@@ -17,10 +18,35 @@ use toml::Spanned;
 pub struct BenchConfig {
     pub launcher: Launcher,
     pub solver: Solver,
+    pub bench: BenchSettings,
     /// The TOML text the config was built from (after overrides), for recordings and hashes.
     pub text: String,
     /// Where it came from (a path, or a name for built-in configs).
     pub origin: String,
+}
+
+/// How a trial starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReleaseDetection {
+    /// LAUNCHER_STATE goes to firing.
+    State,
+    /// The upper encoder moves past `release_motion_threshold_m`.
+    Motion,
+}
+
+/// What the live bench needs beyond the physics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchSettings {
+    pub release_detection: ReleaseDetection,
+    pub release_motion_threshold_m: f64,
+    /// Encoder noise (standard deviation) the estimator assumes.
+    pub encoder_noise_m: f64,
+    /// Inflation pressure: mean of the pressure frames this long before release.
+    pub pre_release_window_s: f64,
+    /// Acceleration is compared only this long after release (the estimator settles).
+    pub acceleration_settle_s: f64,
+    pub monitor: MonitorSettings,
 }
 
 /// One `--set KEY=VALUE` override.
@@ -111,6 +137,35 @@ struct RawConfig {
     plant: RawPlant,
     twin: RawTwin,
     solver: RawSolver,
+    bench: RawBench,
+    monitor: RawMonitor,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBench {
+    release_detection: Spanned<String>,
+    release_motion_threshold_m: Num,
+    encoder_noise_m: Num,
+    pre_release_window_s: Num,
+    acceleration_settle_s: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMonitor {
+    velocity_abs_mps: Num,
+    velocity_rel: Num,
+    acceleration_abs_mps2: Num,
+    acceleration_rel: Num,
+    pressure_abs_pa: Num,
+    pressure_rel: Num,
+    mechanical_abs_mps: Num,
+    mechanical_rel: Num,
+    uav_accel_abs_mps2: Num,
+    uav_accel_rel: Num,
+    persistence_s: Num,
+    abort_factor: Num,
 }
 
 #[derive(Deserialize)]
@@ -423,12 +478,8 @@ pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchCo
         plant_step_s: ctx.num(&s.plant_step_s, "solver.plant_step_s", open_lo(0.0, 0.01, "s"))?,
         max_time_s: ctx.num(&s.max_time_s, "solver.max_time_s", open_lo(0.0, 60.0, "s"))?,
     };
-    Ok(BenchConfig {
-        launcher,
-        solver,
-        origin: origin.to_string(),
-        text,
-    })
+    let bench = validate_bench(&ctx, &raw.bench, &raw.monitor)?;
+    Ok(BenchConfig { launcher, solver, bench, origin: origin.to_string(), text })
 }
 
 fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
@@ -513,6 +564,41 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
             open_lo(0.0, 100.0, "m"),
         )?,
         twin_friction: raw.twin.friction,
+    })
+}
+
+fn validate_bench(ctx: &Ctx<'_>, b: &RawBench, m: &RawMonitor) -> Result<BenchSettings, ConfigError> {
+    let release_detection = match b.release_detection.get_ref().as_str() {
+        "state" => ReleaseDetection::State,
+        "motion" => ReleaseDetection::Motion,
+        other => {
+            return Err(ctx.err(
+                "bench.release_detection",
+                Some(&b.release_detection.span()),
+                format!("`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"),
+            ))
+        }
+    };
+    let rel = closed(0.0, 1.0, "");
+    let tube = |abs: &Num, abs_field: &str, r: &Num, rel_field: &str, unit: &'static str| -> Result<Tube, ConfigError> {
+        Ok(Tube { abs: ctx.num(abs, abs_field, closed(0.0, 1.0e7, unit))?, rel: ctx.num(r, rel_field, rel)? })
+    };
+    let monitor = MonitorSettings {
+        velocity: tube(&m.velocity_abs_mps, "monitor.velocity_abs_mps", &m.velocity_rel, "monitor.velocity_rel", "m/s")?,
+        acceleration: tube(&m.acceleration_abs_mps2, "monitor.acceleration_abs_mps2", &m.acceleration_rel, "monitor.acceleration_rel", "m/s²")?,
+        pressure: tube(&m.pressure_abs_pa, "monitor.pressure_abs_pa", &m.pressure_rel, "monitor.pressure_rel", "Pa")?,
+        mechanical: tube(&m.mechanical_abs_mps, "monitor.mechanical_abs_mps", &m.mechanical_rel, "monitor.mechanical_rel", "m/s")?,
+        uav_accel: tube(&m.uav_accel_abs_mps2, "monitor.uav_accel_abs_mps2", &m.uav_accel_rel, "monitor.uav_accel_rel", "m/s²")?,
+        persistence_s: ctx.num(&m.persistence_s, "monitor.persistence_s", closed(0.0, 1.0, "s"))?,
+        abort_factor: ctx.num(&m.abort_factor, "monitor.abort_factor", closed(1.0, 100.0, ""))?,
+    };
+    Ok(BenchSettings {
+        release_detection,
+        release_motion_threshold_m: ctx.num(&b.release_motion_threshold_m, "bench.release_motion_threshold_m", open_lo(0.0, 1.0, "m"))?,
+        encoder_noise_m: ctx.num(&b.encoder_noise_m, "bench.encoder_noise_m", open_lo(0.0, 0.01, "m"))?,
+        pre_release_window_s: ctx.num(&b.pre_release_window_s, "bench.pre_release_window_s", open_lo(0.0, 10.0, "s"))?,
+        acceleration_settle_s: ctx.num(&b.acceleration_settle_s, "bench.acceleration_settle_s", closed(0.0, 1.0, "s"))?,
+        monitor,
     })
 }
 

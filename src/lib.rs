@@ -3,10 +3,13 @@
 //! A pure core ([`model`]) driven by timestamps and parameters, with thin shells around it
 //! (config files, CLI). See `README.md` for the tour.
 
+pub mod bench;
 pub mod calibrate;
 pub mod can;
 pub mod config;
 pub mod launcher;
+pub mod live;
 pub mod model;
 pub mod paper;
 pub mod plot;
+pub mod recorder;

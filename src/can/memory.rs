@@ -39,6 +39,11 @@ impl MemoryBus {
         }
     }
 
+    /// The bus's clock (the timestamps it stamps frames with).
+    pub fn now_ns(&self) -> u64 {
+        (self.clock)()
+    }
+
     /// Attaches a socket with a receive queue of `queue` frames.
     pub fn socket(&self, queue: usize) -> MemorySocket {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);

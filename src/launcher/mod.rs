@@ -482,7 +482,14 @@ impl VirtualLauncher {
                             break;
                         }
                     }
-                    self.sample = fr.plant.observe(&fr.y, &fr.dy);
+                    // Sensors sample the plant at this instant, not at the last whole step.
+                    let rest = target - fr.t_s;
+                    self.sample = if ended.is_none() && rest > 0.0 {
+                        let y = rk4_step(&fr.plant, &fr.y, &fr.dy, rest);
+                        fr.plant.observe(&y, &fr.plant.derivative(&y))
+                    } else {
+                        fr.plant.observe(&fr.y, &fr.dy)
+                    };
                     self.pressure_pa = self.sample.pressure_pa;
                     if let Some(v) = ended {
                         self.releases.push(Release {

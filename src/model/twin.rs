@@ -142,14 +142,25 @@ impl Twin {
     }
 }
 
-impl Dynamics<3> for Twin {
+impl Twin {
+    /// The right-hand side with the cylinder's gauge pressure given (measured) instead of the
+    /// adiabatic law: the pressure-fed twin.
     #[inline]
-    fn derivative(&self, y: &TwinState) -> TwinState {
-        let (x, v) = (y[0], y[1]);
+    pub fn derivative_with_pressure(&self, y: &TwinState, gauge_pressure_pa: f64) -> TwinState {
+        let force = self.gas.efficiency * gauge_pressure_pa * self.gas.piston_area_m2;
+        self.derivative_with_force(y, self.wedge.at(y[0]), force)
+    }
+
+    /// Cylinder gauge pressure the adiabatic twin predicts at position `x_m`.
+    pub fn pressure_at(&self, x_m: f64) -> f64 {
+        self.gas.gauge_pressure_pa(self.wedge.at(x_m).f_m)
+    }
+
+    #[inline]
+    fn derivative_with_force(&self, y: &TwinState, p: super::wedge::ProfilePoint, force: f64) -> TwinState {
+        let v = y[1];
         let (m1, m2) = (self.m1_kg, self.m2_kg);
-        let p = self.wedge.at(x);
         let (s, c) = (p.slope, p.curvature_per_m);
-        let force = self.gas.force_n(p.f_m);
         let drive = self.eta_drive * force;
         let sgn = coulomb_sign(v);
         let fr_upper = self.rail_friction * m1 * self.g_cos * sgn;
@@ -176,6 +187,14 @@ impl Dynamics<3> for Twin {
             + (1.0 - self.eta_link) * link * v
             + (1.0 - self.eta_drive) * force * s * v;
         TwinState::new(v, a, loss_w)
+    }
+}
+
+impl Dynamics<3> for Twin {
+    #[inline]
+    fn derivative(&self, y: &TwinState) -> TwinState {
+        let p = self.wedge.at(y[0]);
+        self.derivative_with_force(y, p, self.gas.force_n(p.f_m))
     }
 
     fn observe(&self, y: &TwinState, dy: &TwinState) -> Sample {

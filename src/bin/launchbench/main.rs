@@ -2,6 +2,7 @@
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
 mod decode;
+mod run;
 mod sim_launcher;
 mod simulate;
 
@@ -22,6 +23,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    Demo(run::DemoArgs),
+    Run(run::RunArgs),
+    Inspect(run::InspectArgs),
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
     Decode(decode::DecodeArgs),
@@ -31,6 +35,9 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => run::demo(a),
+        Command::Run(a) => run::run(a),
+        Command::Inspect(a) => run::inspect(a),
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
         Command::Decode(a) => decode::decode(a),

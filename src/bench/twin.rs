@@ -1,0 +1,179 @@
+//! The twin during a trial: started at release with the measured inflation pressure, ambient
+//! pressure and UAV mass, and compared with the measurement.
+//!
+//! **Alignment.** The adiabatic twin's prediction is compared at the measured **position** of
+//! the upper slider, not at the time since release: its velocity, acceleration and pressure are
+//! functions of how far the slider has travelled, so an error of a few milliseconds in the
+//! detected release time (the state frame's timestamp, or the first motion past a threshold)
+//! does not turn into a residual. The prediction is computed once, at release (a full twin
+//! launch costs about 0.1 ms), sampled finely in position, and interpolated.
+//!
+//! The **pressure-fed twin** takes the measured cylinder pressure as its input instead of the
+//! adiabatic law and is integrated in step with the pressure frames (time since release). Its
+//! velocity against the measured one separates mechanical faults (friction, cable: the motion
+//! differs even given the real pressure) from air-side ones (leak, valve: the pressure differs
+//! from the adiabatic prediction, and the motion follows it).
+
+use crate::model::twin::TwinState;
+use crate::model::{self, Launcher, ModelError, ModelKind, Solver, Twin};
+
+/// The adiabatic twin's prediction along the rail.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    x: Vec<f64>,
+    v: Vec<f64>,
+    a: Vec<f64>,
+    p: Vec<f64>,
+    pub metrics: model::LaunchMetrics,
+}
+
+/// Prediction at one position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Predicted {
+    pub v_mps: f64,
+    pub a_mps2: f64,
+    pub pressure_pa: f64,
+}
+
+/// The launcher as the bench sees it at release.
+pub fn launcher_at_release(base: &Launcher, inflation_pressure_pa: f64, atmospheric_pa: f64, uav_mass_kg: f64) -> Launcher {
+    let mut l = base.clone();
+    l.cylinder.inflation_pressure_pa = inflation_pressure_pa.max(0.0);
+    l.cylinder.atmospheric_pressure_pa = atmospheric_pa;
+    l.uav_mass_kg = uav_mass_kg;
+    l
+}
+
+impl Prediction {
+    pub fn new(launcher: &Launcher, solver: &Solver) -> Result<Self, ModelError> {
+        // A fine step gives a smooth table to interpolate.
+        let fine = Solver { twin_step_s: solver.twin_step_s.min(2e-4), ..*solver };
+        let (metrics, curves) = model::simulate_with_curves(ModelKind::Twin, launcher, &fine)?;
+        let n = curves.samples.len();
+        let (mut x, mut v, mut a, mut p) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for s in &curves.samples {
+            // Keep x strictly increasing for the lookup (the first samples may not move).
+            if x.last().is_some_and(|&l| s.upper_x_m <= l) {
+                continue;
+            }
+            x.push(s.upper_x_m);
+            v.push(s.upper_v_mps);
+            a.push(s.upper_a_mps2);
+            p.push(s.pressure_pa);
+        }
+        Ok(Prediction { x, v, a, p, metrics })
+    }
+
+    /// Where the twin releases the UAV.
+    pub fn end_m(&self) -> f64 {
+        *self.x.last().unwrap_or(&0.0)
+    }
+
+    /// The prediction at `x_m` along the rail (None past the twin's release point).
+    pub fn at(&self, x_m: f64) -> Option<Predicted> {
+        if self.x.is_empty() || x_m > self.end_m() {
+            return None;
+        }
+        if x_m <= self.x[0] {
+            return Some(Predicted { v_mps: self.v[0], a_mps2: self.a[0], pressure_pa: self.p[0] });
+        }
+        let i = self.x.partition_point(|&k| k <= x_m).min(self.x.len() - 1);
+        let (x0, x1) = (self.x[i - 1], self.x[i]);
+        let w = (x_m - x0) / (x1 - x0);
+        let lerp = |s: &[f64]| s[i - 1] + w * (s[i] - s[i - 1]);
+        Some(Predicted { v_mps: lerp(&self.v), a_mps2: lerp(&self.a), pressure_pa: lerp(&self.p) })
+    }
+}
+
+/// The twin driven by the measured pressure, in time since release.
+#[derive(Debug, Clone)]
+pub struct PressureFedTwin {
+    twin: Twin,
+    y: TwinState,
+    dy: TwinState,
+    t_ns: u64,
+    pressure_pa: f64,
+    done: bool,
+}
+
+impl PressureFedTwin {
+    pub fn new(launcher: &Launcher, release_ns: u64, pressure_pa: f64) -> Self {
+        let twin = Twin::new(launcher);
+        let y = twin.initial_state();
+        let dy = twin.derivative_with_pressure(&y, pressure_pa);
+        PressureFedTwin { twin, y, dy, t_ns: release_ns, pressure_pa, done: false }
+    }
+
+    /// Advances to `t_ns` with the pressure measured so far, then takes the new one.
+    pub fn on_pressure(&mut self, t_ns: u64, pressure_pa: f64) {
+        self.advance(t_ns);
+        self.pressure_pa = pressure_pa;
+    }
+
+    fn advance(&mut self, t_ns: u64) {
+        const MAX_STEP_NS: u64 = 500_000;
+        while !self.done && self.t_ns < t_ns {
+            let step_ns = (t_ns - self.t_ns).min(MAX_STEP_NS);
+            let h = step_ns as f64 * 1e-9;
+            let p = self.pressure_pa;
+            let f = |y: &TwinState| self.twin.derivative_with_pressure(y, p);
+            let k1 = self.dy;
+            let k2 = f(&(self.y + k1 * (h / 2.0)));
+            let k3 = f(&(self.y + k2 * (h / 2.0)));
+            let k4 = f(&(self.y + k3 * h));
+            let y = self.y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            let dy = f(&y);
+            // The twin's launch ends at its peak velocity: hold it there.
+            if y[1] > 0.0 && dy[1] <= 0.0 {
+                self.done = true;
+            }
+            self.y = y;
+            self.dy = dy;
+            self.t_ns += step_ns;
+        }
+    }
+
+    /// Velocity at `t_ns` (extrapolated from the last pressure step).
+    pub fn velocity_at(&self, t_ns: u64) -> f64 {
+        if self.done || t_ns <= self.t_ns {
+            return self.y[1];
+        }
+        self.y[1] + self.dy[1] * (t_ns - self.t_ns) as f64 * 1e-9
+    }
+
+    pub fn finished(&self) -> bool {
+        self.done
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    #[test]
+    fn prediction_by_position_matches_the_twin_launch() {
+        let c = config::reference();
+        let p = Prediction::new(&c.launcher, &c.solver).unwrap();
+        assert!((p.end_m() - p.metrics.launch_distance_m).abs() < 1e-3);
+        let at_end = p.at(p.end_m() - 1e-6).unwrap();
+        assert!((at_end.v_mps - p.metrics.launch_velocity_mps).abs() < 0.01);
+        assert!(p.at(p.end_m() + 0.1).is_none());
+    }
+
+    #[test]
+    fn pressure_fed_twin_with_the_adiabatic_pressure_reproduces_the_twin() {
+        let c = config::reference();
+        let twin = Twin::new(&c.launcher);
+        let pred = Prediction::new(&c.launcher, &c.solver).unwrap();
+        let mut fed = PressureFedTwin::new(&c.launcher, 0, c.launcher.cylinder.inflation_pressure_pa);
+        // Feed it the pressure the adiabatic twin has at its own position, every millisecond.
+        for ms in 1..400u64 {
+            let x = fed.y[0];
+            fed.on_pressure(ms * 1_000_000, twin.pressure_at(x));
+        }
+        assert!(fed.finished());
+        let v = fed.velocity_at(400_000_000);
+        assert!((v - pred.metrics.launch_velocity_mps).abs() / v < 0.005, "{v} vs {}", pred.metrics.launch_velocity_mps);
+    }
+}

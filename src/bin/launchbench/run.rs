@@ -1,0 +1,278 @@
+//! `launchbench run`, `launchbench demo` and `launchbench inspect`.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use launchbench::bench::core::{Bench, TrialSummary, Verdict};
+use launchbench::can::codec::LAUNCHER_DBC;
+use launchbench::can::socketcan::SocketCan;
+use launchbench::can::Codec;
+use launchbench::config::{self, BenchConfig, Override};
+use launchbench::live::{self, DemoPlan, Limits, RunSummary};
+use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Run the bench live on a CAN interface: twin in parallel, deviation flags, status and permit
+/// frames, and a recording of everything.
+///
+/// Each firing is a trial: at release (LAUNCHER_STATE → firing, or first encoder motion, as the
+/// config's [bench] says) the twin starts with the inflation pressure measured just before,
+/// the ambient pressure from AMBIENT and the UAV mass; it is compared with the measurement at
+/// the measured position along the rail. A pressure-fed twin separates air-side faults from
+/// mechanical ones. Flags follow the [monitor] tolerance tubes; an abort withdraws BENCH_PERMIT.
+///
+/// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials; the recording is then
+/// finished cleanly. Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+///
+/// Examples:
+///   launchbench run --iface vcan0 --config bench-configs/reference.toml --record recordings/ --trials 1
+///   launchbench run --iface can0 --config bench-configs/reference.toml --record-file trial.mcap --uav-mass 18 --json
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct RunArgs {
+    /// CAN interface, e.g. can0 or vcan0.
+    #[arg(long)]
+    iface: String,
+    /// Bench config (physics, [bench], [monitor]).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Override a config value (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Override>,
+    /// Record into a new file named by the start time in this directory.
+    #[arg(long, value_name = "DIR", conflicts_with = "record_file")]
+    record: Option<PathBuf>,
+    /// Record into this file.
+    #[arg(long, value_name = "FILE")]
+    record_file: Option<PathBuf>,
+    /// Stop after this many trials.
+    #[arg(long, value_name = "N")]
+    trials: Option<usize>,
+    /// Stop after this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    duration: Option<f64>,
+    /// UAV mass for the twin (default: the config's uav.mass_kg).
+    #[arg(long, value_name = "KG")]
+    uav_mass: Option<f64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Recorder flush interval (a crash loses at most this much).
+    #[arg(long, value_name = "MS", default_value_t = 100)]
+    flush_ms: u64,
+}
+
+fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
+    RecordingInfo { config_name: cfg.origin.clone(), config_text: cfg.text.clone(), dbc_text: LAUNCHER_DBC.to_string(), interface: iface.to_string(), notes: String::new() }
+}
+
+fn live_line(b: &Bench) {
+    let (state, p, e, r) = b.live();
+    let mut out = std::io::stdout();
+    let _ = write!(
+        out,
+        "\r{:<10} p {:>8.0} Pa  v {:>6.2} m/s  a {:>7.1} m/s²  res v {:>+6.2} a {:>+6.1} p {:>+7.0}  {:?}   ",
+        state.map_or("-".to_string(), |s| format!("{s:?}")),
+        p,
+        e.v_mps,
+        e.a_mps2,
+        r.velocity_mps,
+        r.acceleration_mps2,
+        r.pressure_pa,
+        b.verdict()
+    );
+    let _ = out.flush();
+}
+
+pub fn run(a: RunArgs) -> Result<ExitCode> {
+    let cfg = config::load(&a.config, &a.set)?;
+    if let Some(m) = a.uav_mass {
+        anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
+    }
+    let path = match (&a.record, &a.record_file) {
+        (Some(dir), _) => Some(dir.join(format!("launchbench-{}.mcap", std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs()))),
+        (None, Some(f)) => Some(f.clone()),
+        _ => None,
+    };
+    let rec = match &path {
+        Some(p) => Some(Recorder::create(p, info(&cfg, &a.iface), Codec::launcher(), 1 << 16, Duration::from_millis(a.flush_ms.max(1)))?),
+        None => None,
+    };
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let tty = std::io::stdout().is_terminal() && !a.json;
+    let summary = rt.block_on(async {
+        let mut sock = SocketCan::open(&a.iface)?;
+        let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
+        let clock = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        let stop = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {},
+                _ = term.recv() => {},
+            }
+        };
+        let limits = Limits { duration: a.duration.map(Duration::from_secs_f64), trials: a.trials };
+        live::run_bench(&mut sock, &mut bench, rec.as_ref(), &clock, limits, stop, |b| if tty { live_line(b) }).await.context("live bench")
+    })?;
+    if tty {
+        println!();
+    }
+    if let Some(r) = rec {
+        r.finish(SessionStats { frames_received: summary.frames_received, frames_dropped: summary.frames_dropped, ..Default::default() })?;
+    }
+    report(&summary, a.json, path.as_ref())?;
+    Ok(if flagged(&summary.trials) { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}
+
+fn flagged(trials: &[TrialSummary]) -> bool {
+    trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
+}
+
+fn report(s: &RunSummary, json: bool, path: Option<&PathBuf>) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    if json {
+        let trials: Vec<serde_json::Value> = s
+            .trials
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "trial": t.trial,
+                    "verdict": t.verdict,
+                    "flags": t.flags,
+                    "launch_velocity_mps": t.launch_velocity_mps,
+                    "twin_launch_velocity_mps": t.twin_launch_velocity_mps,
+                    "max_overload_g": t.max_overload_g,
+                    "twin_max_overload_g": t.twin_max_overload_g,
+                    "launch_time_s": t.launch_time_s,
+                    "inflation_pressure_pa": t.inflation_pressure_pa,
+                    "largest_residuals": t.largest_residuals,
+                })
+            })
+            .collect();
+        let v = serde_json::json!({
+            "trials": trials,
+            "frames_received": s.frames_received,
+            "frames_dropped": s.frames_dropped,
+            "recorder_dropped": s.recorder_dropped,
+            "counts": s.counts,
+            "recording": path.map(|p| p.display().to_string()),
+        });
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        return Ok(());
+    }
+    writeln!(out, "{:<6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9}  verdict", "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max")?;
+    for t in &s.trials {
+        let r = &t.largest_residuals;
+        writeln!(
+            out,
+            "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",
+            t.trial, t.launch_velocity_mps, t.twin_launch_velocity_mps, t.max_overload_g, t.twin_max_overload_g, t.launch_time_s, r.velocity_mps, r.acceleration_mps2, r.pressure_pa, t.verdict
+        )?;
+        for f in &t.flags {
+            writeln!(out, "       {:?} {}: {} — likely cause: {}", f.severity, f.kind, f.detail, f.cause)?;
+        }
+    }
+    writeln!(out, "frames received {}, dropped by the kernel {}, dropped by the recorder {}", s.frames_received, s.frames_dropped, s.recorder_dropped)?;
+    let c = &s.counts;
+    writeln!(out, "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}", c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames)?;
+    if let Some(p) = path {
+        writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
+    }
+    Ok(())
+}
+
+/// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
+/// the bench (twin), one nominal firing and one with an injected fault, recorded.
+///
+/// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise.
+///
+/// Examples:
+///   launchbench demo
+///   launchbench demo --fault friction:n=400,start=3 --json
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct DemoArgs {
+    /// Bench config (default: the built-in reference launcher).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Where to record.
+    #[arg(long, value_name = "FILE", default_value = "recordings/demo.mcap")]
+    record_file: PathBuf,
+    /// The fault of the second firing (virtual launcher syntax, see sim-launcher --help); times
+    /// in launcher seconds, the second firing comes at about 3 s.
+    #[arg(long, value_name = "SPEC", default_value = "leak:rate=1.5,start=3.0")]
+    fault: String,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn demo(a: DemoArgs) -> Result<ExitCode> {
+    let cfg = match &a.config {
+        Some(p) => config::load(p, &[])?,
+        None => config::reference(),
+    };
+    let rec = Recorder::create(&a.record_file, info(&cfg, "memory (demo)"), Codec::launcher(), 1 << 16, Duration::from_millis(100))?;
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    if !a.json {
+        println!("demo: virtual launcher (plant) and bench (twin) on the in-process bus; second firing with fault {}", a.fault);
+    }
+    let plan = DemoPlan { fault: Some(a.fault.clone()), ..DemoPlan::default() };
+    let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), plan))?;
+    rec.finish(SessionStats { frames_received: summary.frames_received, frames_dropped: summary.frames_dropped, ..Default::default() })?;
+    report(&summary, a.json, Some(&a.record_file))?;
+    if !a.json {
+        for r in &releases {
+            println!("virtual launcher (ground truth): released after {:.4} s at {:.3} m/s", (r.t_ns - r.fire_t_ns) as f64 * 1e-9, r.launch_velocity_mps);
+        }
+    }
+    let ok = summary.trials.len() == 2 && !flagged(&summary.trials[..1]) && flagged(&summary.trials[1..]);
+    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// Summarise a recording: channels, message counts, time span, trials with their verdicts,
+/// drop counters. Works on a file cut short by a crash (it reads up to where the data ends).
+///
+/// Example:
+///   launchbench inspect recordings/demo.mcap --json
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct InspectArgs {
+    /// The MCAP recording.
+    file: PathBuf,
+    /// JSON output.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
+    let i = recorder::inspect(&a.file)?;
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&i)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    writeln!(out, "{}", a.file.display())?;
+    for (k, v) in &i.metadata {
+        writeln!(out, "  {k}: {v}")?;
+    }
+    if let (Some(s), Some(e)) = (i.start_ns, i.end_ns) {
+        writeln!(out, "  span: {:.3} s ({} messages)", (e - s) as f64 * 1e-9, i.messages)?;
+    }
+    for (topic, n) in &i.channels {
+        writeln!(out, "  {topic:<24} {n}")?;
+    }
+    for t in &i.trials {
+        writeln!(out, "  trial {}: {} — v {:.3} m/s (twin {:.3}), {} flags", t["trial"], t["verdict"], t["launch_velocity_mps"].as_f64().unwrap_or(f64::NAN), t["twin_launch_velocity_mps"].as_f64().unwrap_or(f64::NAN), t["flags"].as_array().map_or(0, |f| f.len()))?;
+    }
+    match &i.session {
+        Some(s) => writeln!(out, "  frames received {}, dropped by the kernel {}, dropped by the recorder {}", s.frames_received, s.frames_dropped, s.recorder_dropped)?,
+        None => writeln!(out, "  no session counters (the file was cut short)")?,
+    }
+    if let Some(t) = &i.truncated {
+        writeln!(out, "  truncated: {t}")?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

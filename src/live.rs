@@ -1,0 +1,221 @@
+//! The live loop (a shell): frames from a source into the bench core, its status and permit
+//! frames back onto the bus, its records into the recorder. Also the demo: the virtual launcher,
+//! an operator and the bench on one in-process bus.
+
+use crate::bench::core::{Bench, BenchCounts, Record, TrialSummary};
+use crate::can::memory::MemoryBus;
+use crate::can::transport::{FrameSink, FrameSource, TransportError};
+use crate::can::{Codec, Frame, TimedFrame};
+use crate::config::BenchConfig;
+use crate::launcher::{shell, Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
+use crate::recorder::{Recorder, SessionStats};
+use std::future::Future;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// When the live loop stops by itself.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Limits {
+    pub duration: Option<Duration>,
+    pub trials: Option<usize>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RunSummary {
+    pub trials: Vec<TrialSummary>,
+    pub frames_received: u64,
+    pub frames_dropped: u64,
+    pub recorder_dropped: u64,
+    pub counts: BenchCounts,
+}
+
+enum Ev {
+    Frame(Option<TimedFrame>),
+    Tick,
+    Stop,
+}
+
+/// Runs the bench on `sock` until `stop`, the limits, or the source ends.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_bench<S: FrameSource + FrameSink>(
+    sock: &mut S,
+    bench: &mut Bench,
+    recorder: Option<&Recorder>,
+    clock: &(dyn Fn() -> u64 + Sync),
+    limits: Limits,
+    stop: impl Future<Output = ()>,
+    mut on_live: impl FnMut(&Bench),
+) -> Result<RunSummary, TransportError> {
+    let started = Instant::now();
+    let mut records: Vec<Record> = Vec::with_capacity(256);
+    let mut send: Vec<Frame> = Vec::with_capacity(8);
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_stats = Instant::now();
+    let mut last_live = Instant::now();
+    tokio::pin!(stop);
+    loop {
+        let ev = tokio::select! {
+            r = sock.recv() => Ev::Frame(r?),
+            _ = tick.tick() => Ev::Tick,
+            _ = &mut stop => Ev::Stop,
+        };
+        match ev {
+            Ev::Stop | Ev::Frame(None) => break,
+            Ev::Frame(Some(f)) => {
+                bench.on_frame(&f, &mut records, &mut send);
+                // Take what else is queued before waiting again.
+                for _ in 0..256 {
+                    match sock.try_recv()? {
+                        Some(f) => bench.on_frame(&f, &mut records, &mut send),
+                        None => break,
+                    }
+                }
+            }
+            Ev::Tick => {
+                bench.tick(clock(), &mut records, &mut send);
+                if bench.trials().len() >= limits.trials.unwrap_or(usize::MAX) && !bench.in_trial() {
+                    break;
+                }
+                if limits.duration.is_some_and(|d| started.elapsed() >= d) {
+                    break;
+                }
+                if !bench.in_trial() && !bench.permit() && bench.trials().last().is_some() {
+                    // The aborted trial is over: the next firing may be permitted again.
+                    bench.rearm();
+                }
+            }
+        }
+        for f in send.drain(..) {
+            sock.send(&f).await?;
+            records.push(Record::Sent(TimedFrame { t_ns: clock(), frame: f }));
+        }
+        match recorder {
+            Some(r) => records.drain(..).for_each(|rec| r.push(rec)),
+            None => records.clear(),
+        }
+        if last_live.elapsed() >= Duration::from_millis(100) {
+            last_live = Instant::now();
+            on_live(bench);
+        }
+        if let Some(r) = recorder {
+            if last_stats.elapsed() >= Duration::from_secs(1) {
+                last_stats = Instant::now();
+                let s = sock.stats();
+                r.stats(SessionStats { frames_received: s.received, frames_dropped: s.dropped, ..Default::default() });
+            }
+        }
+    }
+    let s = sock.stats();
+    Ok(RunSummary {
+        trials: bench.trials().to_vec(),
+        frames_received: s.received,
+        frames_dropped: s.dropped,
+        recorder_dropped: recorder.map_or(0, |r| r.dropped()),
+        counts: bench.counts(),
+    })
+}
+
+/// FIRE_COMMAND: charge to `target_pa`, fire, or vent.
+pub fn fire_command(command: u8, target_pa: f64) -> Frame {
+    let mut d = [0u8; 8];
+    d[0] = command & 0x0F;
+    d[1..5].copy_from_slice(&(target_pa as f32).to_le_bytes());
+    Frame::data(FIRE_COMMAND_ID, &d).expect("8 bytes")
+}
+
+/// The demo's plan: firings, and the fault of the second one.
+#[derive(Debug, Clone)]
+pub struct DemoPlan {
+    pub firings: usize,
+    /// Fault active from the second firing on (launcher time), e.g. a leak.
+    pub fault: Option<String>,
+    /// Earliest launcher time of the second firing.
+    pub second_fire_s: f64,
+}
+
+impl Default for DemoPlan {
+    fn default() -> Self {
+        DemoPlan { firings: 2, fault: Some("leak:rate=1.5,start=3.0".into()), second_fire_s: 3.0 }
+    }
+}
+
+/// The whole pipeline in one process: virtual launcher (plant), operator, bench (twin).
+pub async fn demo(cfg: &BenchConfig, recorder: Option<&Recorder>, plan: DemoPlan) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
+    let bus = MemoryBus::new();
+    let clock_bus = bus.clone();
+    let clock = move || clock_bus.now_ns();
+    let codec = Codec::launcher();
+    let mut faults: Vec<Fault> = Vec::new();
+    if let Some(f) = &plan.fault {
+        faults.push(f.parse().map_err(|e: String| TransportError::Io { iface: "demo".into(), context: "fault", source: std::io::Error::other(e) })?);
+    }
+    let opts = LauncherOptions { faults, ..LauncherOptions::default() };
+    let mut launcher_sock = bus.socket(4096);
+    let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
+    let (done_tx, done_rx) = tokio::sync::watch::channel(false);
+    let launcher_task = {
+        let mut done = done_rx.clone();
+        tokio::spawn(async move {
+            let stop = async move {
+                let _ = done.wait_for(|d| *d).await;
+            };
+            let r = shell::drive(&mut vl, &mut launcher_sock, None, stop).await;
+            (r, vl.releases().to_vec())
+        })
+    };
+    // The operator: charge, fire when armed, again after the launcher is back to idle.
+    let mut op = bus.socket(4096);
+    let target = cfg.launcher.cylinder.inflation_pressure_pa;
+    let firings = plan.firings;
+    let second_fire_s = plan.second_fire_s;
+    let operator = tokio::spawn(async move {
+        let start = Instant::now();
+        let mut fired = 0usize;
+        let mut last_state = None;
+        op.send(&fire_command(1, target)).await?;
+        let mut charged = true;
+        while fired < firings {
+            let Some(f) = op.recv().await? else { break };
+            if f.frame.id != 0x100 {
+                continue;
+            }
+            let state = LauncherState::from_raw((f.frame.data[0] & 0x0F) as i64);
+            if state == last_state {
+                continue;
+            }
+            last_state = state;
+            match state {
+                Some(LauncherState::Armed) => {
+                    // Permits arrive every 10 ms; give the launcher a few.
+                    tokio::time::sleep(Duration::from_millis(40)).await;
+                    op.send(&fire_command(2, 0.0)).await?;
+                    fired += 1;
+                    charged = false;
+                }
+                Some(LauncherState::Idle) if fired > 0 && !charged && fired < firings => {
+                    let wait = second_fire_s - start.elapsed().as_secs_f64() - 0.6;
+                    if wait > 0.0 {
+                        tokio::time::sleep(Duration::from_secs_f64(wait)).await;
+                    }
+                    op.send(&fire_command(1, target)).await?;
+                    charged = true;
+                }
+                _ => {}
+            }
+        }
+        Ok::<usize, TransportError>(fired)
+    });
+    let mut bench_sock = bus.socket(1 << 16);
+    let mut bench = Bench::new(cfg.clone(), codec, None);
+    let limits = Limits { trials: Some(plan.firings), duration: Some(Duration::from_secs(30)) };
+    let summary = run_bench(&mut bench_sock, &mut bench, recorder, &clock, limits, std::future::pending(), |_| {}).await?;
+    let _ = done_tx.send(true);
+    let _ = operator.await;
+    let (_, releases) = launcher_task.await.map_err(|e| TransportError::Io { iface: "demo".into(), context: "launcher task", source: std::io::Error::other(e.to_string()) })?;
+    Ok((summary, releases))
+}
+
+/// Shared clock type for shells.
+pub type Clock = Arc<dyn Fn() -> u64 + Send + Sync>;

@@ -1,0 +1,339 @@
+//! The MCAP recorder (a shell): the bench's records, written on a thread of their own.
+//!
+//! The real-time path only `push`es into a bounded queue; what the queue cannot take is counted
+//! (and that count must stay 0). The writer thread turns records into JSON messages on
+//! Foxglove-friendly topics (JSON Schema per channel, so Foxglove can plot every field), decodes
+//! raw frames into per-message signal topics itself (off the hot path), and finishes a
+//! zstd-compressed chunk at least every flush interval, so a crash (SIGKILL, power) loses at most
+//! that interval and the file reads back up to there. `finish` writes the summary section.
+//!
+//! Log time of every message = the kernel receive timestamp of the frame it came from.
+//!
+//! Topics: `/can/raw` (every received frame, error frames too), `/can/sent` (frames the bench
+//! sent), `/can/<MESSAGE>` (decoded signals), `/estimate/upper`, `/estimate/lower`, `/twin`,
+//! `/residuals`, `/flags`, `/events`, `/status`, `/trials`, `/session` (counters).
+//! Attachments: the bench config and the DBC as loaded. Metadata `launchbench`: version, config
+//! and DBC SHA-256, origin, interface.
+
+use crate::bench::core::Record;
+use crate::can::codec::Codec;
+use crate::can::{FrameKind, TimedFrame};
+use serde_json::json;
+use sha2::{Digest, Sha256};
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: MCAP: {source}")]
+    Mcap { path: String, source: mcap::McapError },
+    #[error("recorder thread panicked")]
+    Panicked,
+}
+
+/// Session counters written to `/session` at every flush and at the end.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SessionStats {
+    pub frames_received: u64,
+    pub frames_dropped: u64,
+    pub recorder_dropped: u64,
+    pub messages_written: u64,
+}
+
+enum Msg {
+    Record(Record),
+    Stats(SessionStats),
+}
+
+/// What the recording is about (metadata).
+#[derive(Debug, Clone, Default)]
+pub struct RecordingInfo {
+    pub config_name: String,
+    pub config_text: String,
+    pub dbc_text: String,
+    pub interface: String,
+    pub notes: String,
+}
+
+pub fn sha256_hex(data: &[u8]) -> String {
+    format!("{:x}", Sha256::digest(data))
+}
+
+/// Handle to the writer thread.
+pub struct Recorder {
+    tx: Option<SyncSender<Msg>>,
+    dropped: Arc<AtomicU64>,
+    handle: Option<std::thread::JoinHandle<Result<u64, RecorderError>>>,
+    path: PathBuf,
+}
+
+impl Recorder {
+    /// Creates `path` and starts the writer; `queue` records may wait, flushes every `flush`.
+    pub fn create(path: &Path, info: RecordingInfo, codec: Codec, queue: usize, flush: Duration) -> Result<Self, RecorderError> {
+        let p = path.display().to_string();
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io { path: dir.display().to_string(), source })?;
+        }
+        let file = File::create(path).map_err(|source| RecorderError::Io { path: p.clone(), source })?;
+        let mut w = Writer::new(BufWriter::new(file), &p, codec)?;
+        w.header(&info)?;
+        let (tx, rx) = sync_channel::<Msg>(queue);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                let mut last_flush = Instant::now();
+                loop {
+                    match rx.recv_timeout(flush) {
+                        Ok(Msg::Record(r)) => w.record(&r)?,
+                        Ok(Msg::Stats(s)) => w.stats(s)?,
+                        Err(RecvTimeoutError::Timeout) => {}
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                    if last_flush.elapsed() >= flush {
+                        w.flush()?;
+                        last_flush = Instant::now();
+                    }
+                }
+                w.finish()
+            })
+            .map_err(|source| RecorderError::Io { path: p, source })?;
+        Ok(Recorder { tx: Some(tx), dropped, handle: Some(handle), path: path.to_path_buf() })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Queues a record without waiting; a full queue drops it and counts.
+    #[inline]
+    pub fn push(&self, r: Record) {
+        if let Some(tx) = &self.tx {
+            if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(Msg::Record(r)) {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Queues the session counters (waits: they are rare and must not be lost).
+    pub fn stats(&self, mut s: SessionStats) {
+        s.recorder_dropped = self.dropped();
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(Msg::Stats(s));
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Writes the end of the file; returns the number of messages written.
+    pub fn finish(mut self, final_stats: SessionStats) -> Result<u64, RecorderError> {
+        self.stats(final_stats);
+        drop(self.tx.take());
+        self.handle.take().expect("joined once").join().map_err(|_| RecorderError::Panicked)?
+    }
+}
+
+struct Writer {
+    mcap: mcap::Writer<BufWriter<File>>,
+    path: String,
+    codec: Codec,
+    channels: HashMap<String, u16>,
+    sequence: HashMap<u16, u32>,
+    values: Vec<f64>,
+    written: u64,
+}
+
+fn schema(topic: &str) -> serde_json::Value {
+    let num = json!({"type": "number"});
+    let props = match topic {
+        "/can/raw" | "/can/sent" => json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}}),
+        "/estimate/upper" | "/estimate/lower" => json!({"x_m": num, "v_mps": num, "a_mps2": num}),
+        "/twin" => json!({"x_m": num, "v_mps": num, "a_mps2": num, "pressure_pa": num, "pressure_fed_v_mps": num}),
+        "/residuals" => json!({"velocity_mps": num, "acceleration_mps2": num, "pressure_pa": num, "mechanical_mps": num, "uav_accel_mps2": num}),
+        "/status" => json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}}),
+        "/session" => json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num}),
+        _ => json!({}),
+    };
+    json!({"type": "object", "properties": props})
+}
+
+impl Writer {
+    fn new(out: BufWriter<File>, path: &str, codec: Codec) -> Result<Self, RecorderError> {
+        let mcap = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(concat!("launchbench ", env!("CARGO_PKG_VERSION")))
+            .chunk_size(Some(1 << 20))
+            .create(out)
+            .map_err(|source| RecorderError::Mcap { path: path.into(), source })?;
+        Ok(Writer { mcap, path: path.into(), codec, channels: HashMap::new(), sequence: HashMap::new(), values: Vec::new(), written: 0 })
+    }
+
+    fn err(&self) -> impl Fn(mcap::McapError) -> RecorderError + '_ {
+        move |source| RecorderError::Mcap { path: self.path.clone(), source }
+    }
+
+    fn header(&mut self, info: &RecordingInfo) -> Result<(), RecorderError> {
+        let mut meta = BTreeMap::new();
+        meta.insert("software".into(), format!("launchbench {}", env!("CARGO_PKG_VERSION")));
+        meta.insert("config".into(), info.config_name.clone());
+        meta.insert("config_sha256".into(), sha256_hex(info.config_text.as_bytes()));
+        meta.insert("dbc_sha256".into(), sha256_hex(info.dbc_text.as_bytes()));
+        meta.insert("interface".into(), info.interface.clone());
+        meta.insert("notes".into(), info.notes.clone());
+        let r = self.mcap.write_metadata(&mcap::records::Metadata { name: "launchbench".into(), metadata: meta });
+        r.map_err(self.err())?;
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        for (name, media, data) in [("bench-config.toml", "application/toml", &info.config_text), ("launcher.dbc", "text/plain", &info.dbc_text)] {
+            let a = mcap::Attachment { log_time: now, create_time: now, name: name.into(), media_type: media.into(), data: std::borrow::Cow::Borrowed(data.as_bytes()) };
+            let r = self.mcap.attach(&a);
+            r.map_err(self.err())?;
+        }
+        Ok(())
+    }
+
+    fn channel(&mut self, topic: &str) -> Result<u16, RecorderError> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema_text = serde_json::to_vec(&schema(topic)).expect("schema serialises");
+        let name = format!("launchbench{}", topic.replace('/', "."));
+        let sid = self.mcap.add_schema(&name, "jsonschema", &schema_text).map_err(|source| RecorderError::Mcap { path: self.path.clone(), source })?;
+        let id = self.mcap.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|source| RecorderError::Mcap { path: self.path.clone(), source })?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn write(&mut self, topic: &str, t_ns: u64, value: &serde_json::Value) -> Result<(), RecorderError> {
+        let channel_id = self.channel(topic)?;
+        let seq = self.sequence.entry(channel_id).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader { channel_id, sequence: *seq, log_time: t_ns, publish_time: t_ns };
+        let data = serde_json::to_vec(value).expect("JSON serialises");
+        let r = self.mcap.write_to_known_channel(&header, &data);
+        r.map_err(self.err())?;
+        self.written += 1;
+        Ok(())
+    }
+
+    fn frame_json(f: &TimedFrame) -> serde_json::Value {
+        let hex: String = f.frame.payload().iter().map(|b| format!("{b:02X}")).collect();
+        json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended})
+    }
+
+    fn record(&mut self, r: &Record) -> Result<(), RecorderError> {
+        match r {
+            Record::Raw(f) => {
+                self.write("/can/raw", f.t_ns, &Self::frame_json(f))?;
+                if f.frame.kind == FrameKind::Data {
+                    if let Ok(m) = self.codec.decode_into(f.frame.id, f.frame.payload(), &mut self.values) {
+                        let signals: serde_json::Map<String, serde_json::Value> =
+                            m.signals.iter().zip(&self.values).filter(|(_, v)| !v.is_nan()).map(|(s, v)| (s.name.clone(), json!(v))).collect();
+                        let topic = format!("/can/{}", m.name);
+                        self.write(&topic, f.t_ns, &serde_json::Value::Object(signals))?;
+                    }
+                }
+            }
+            Record::Sent(f) => self.write("/can/sent", f.t_ns, &Self::frame_json(f))?,
+            Record::Estimate { t_ns, slider, estimate } => {
+                let topic = if *slider == "upper" { "/estimate/upper" } else { "/estimate/lower" };
+                self.write(topic, *t_ns, &json!({"x_m": estimate.x_m, "v_mps": estimate.v_mps, "a_mps2": estimate.a_mps2}))?
+            }
+            Record::Twin { t_ns, x_m, v_mps, a_mps2, pressure_pa, pressure_fed_v_mps } => self.write(
+                "/twin",
+                *t_ns,
+                &json!({"x_m": x_m, "v_mps": v_mps, "a_mps2": a_mps2, "pressure_pa": pressure_pa, "pressure_fed_v_mps": pressure_fed_v_mps}),
+            )?,
+            Record::Residuals { t_ns, residuals } => self.write("/residuals", *t_ns, &serde_json::to_value(residuals).expect("residuals"))?,
+            Record::Flag(f) => self.write("/flags", f.t_ns, &serde_json::to_value(f).expect("flag"))?,
+            Record::Event { t_ns, kind, detail } => self.write("/events", *t_ns, &json!({"kind": kind, "detail": detail}))?,
+            Record::Status { t_ns, verdict, flags, permit } => {
+                self.write("/status", *t_ns, &json!({"verdict": verdict, "verdict_code": *verdict as u8, "flags": flags, "permit": permit}))?
+            }
+            Record::Trial(t) => self.write("/trials", t.release_t_ns, &serde_json::to_value(t).expect("trial"))?,
+        }
+        Ok(())
+    }
+
+    fn stats(&mut self, mut s: SessionStats) -> Result<(), RecorderError> {
+        s.messages_written = self.written;
+        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        self.write("/session", t, &serde_json::to_value(s).expect("stats"))?;
+        self.flush()
+    }
+
+    fn flush(&mut self) -> Result<(), RecorderError> {
+        let r = self.mcap.flush();
+        r.map_err(self.err())
+    }
+
+    fn finish(mut self) -> Result<u64, RecorderError> {
+        let r = self.mcap.finish();
+        r.map_err(self.err())?;
+        Ok(self.written)
+    }
+}
+
+/// What `inspect` reports of a recording.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Inspection {
+    pub channels: BTreeMap<String, u64>,
+    pub messages: u64,
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+    pub trials: Vec<serde_json::Value>,
+    pub session: Option<SessionStats>,
+    pub metadata: BTreeMap<String, String>,
+    /// Set when the file ends early (a crash): where reading stopped and why.
+    pub truncated: Option<String>,
+}
+
+/// Reads a recording, finished or cut short.
+pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
+    let p = path.display().to_string();
+    let buf = std::fs::read(path).map_err(|source| RecorderError::Io { path: p.clone(), source })?;
+    let mut out = Inspection::default();
+    let stream = mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| RecorderError::Mcap { path: p.clone(), source })?;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                out.truncated = Some(format!("reading stopped: {e}"));
+                break;
+            }
+        };
+        out.messages += 1;
+        *out.channels.entry(m.channel.topic.clone()).or_insert(0) += 1;
+        if m.channel.topic != "/session" {
+            out.start_ns = Some(out.start_ns.map_or(m.log_time, |s: u64| s.min(m.log_time)));
+            out.end_ns = Some(out.end_ns.map_or(m.log_time, |s: u64| s.max(m.log_time)));
+        }
+        match m.channel.topic.as_str() {
+            "/trials" => out.trials.push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
+            "/session" => out.session = serde_json::from_slice(&m.data).ok(),
+            _ => {}
+        }
+    }
+    // Metadata records, scanned linearly (works on a cut file too).
+    if let Ok(reader) = mcap::read::LinearReader::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()) {
+        for rec in reader.flatten() {
+            if let mcap::records::Record::Metadata(md) = rec {
+                out.metadata.extend(md.metadata.clone());
+            }
+        }
+    }
+    if out.truncated.is_none() && !buf.ends_with(mcap::MAGIC) {
+        out.truncated = Some("no footer: the file was not finished (crash or still being written)".into());
+    }
+    Ok(out)
+}
