@@ -479,7 +479,13 @@ pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchCo
         max_time_s: ctx.num(&s.max_time_s, "solver.max_time_s", open_lo(0.0, 60.0, "s"))?,
     };
     let bench = validate_bench(&ctx, &raw.bench, &raw.monitor)?;
-    Ok(BenchConfig { launcher, solver, bench, origin: origin.to_string(), text })
+    Ok(BenchConfig {
+        launcher,
+        solver,
+        bench,
+        origin: origin.to_string(),
+        text,
+    })
 }
 
 fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
@@ -568,36 +574,83 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
 }
 
 fn validate_bench(ctx: &Ctx<'_>, b: &RawBench, m: &RawMonitor) -> Result<BenchSettings, ConfigError> {
-    let release_detection = match b.release_detection.get_ref().as_str() {
-        "state" => ReleaseDetection::State,
-        "motion" => ReleaseDetection::Motion,
-        other => {
-            return Err(ctx.err(
+    let release_detection =
+        match b.release_detection.get_ref().as_str() {
+            "state" => ReleaseDetection::State,
+            "motion" => ReleaseDetection::Motion,
+            other => return Err(ctx.err(
                 "bench.release_detection",
                 Some(&b.release_detection.span()),
-                format!("`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"),
-            ))
-        }
-    };
+                format!(
+                    "`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"
+                ),
+            )),
+        };
     let rel = closed(0.0, 1.0, "");
-    let tube = |abs: &Num, abs_field: &str, r: &Num, rel_field: &str, unit: &'static str| -> Result<Tube, ConfigError> {
-        Ok(Tube { abs: ctx.num(abs, abs_field, closed(0.0, 1.0e7, unit))?, rel: ctx.num(r, rel_field, rel)? })
-    };
+    let tube =
+        |abs: &Num, abs_field: &str, r: &Num, rel_field: &str, unit: &'static str| -> Result<Tube, ConfigError> {
+            Ok(Tube {
+                abs: ctx.num(abs, abs_field, closed(0.0, 1.0e7, unit))?,
+                rel: ctx.num(r, rel_field, rel)?,
+            })
+        };
     let monitor = MonitorSettings {
-        velocity: tube(&m.velocity_abs_mps, "monitor.velocity_abs_mps", &m.velocity_rel, "monitor.velocity_rel", "m/s")?,
-        acceleration: tube(&m.acceleration_abs_mps2, "monitor.acceleration_abs_mps2", &m.acceleration_rel, "monitor.acceleration_rel", "m/s²")?,
-        pressure: tube(&m.pressure_abs_pa, "monitor.pressure_abs_pa", &m.pressure_rel, "monitor.pressure_rel", "Pa")?,
-        mechanical: tube(&m.mechanical_abs_mps, "monitor.mechanical_abs_mps", &m.mechanical_rel, "monitor.mechanical_rel", "m/s")?,
-        uav_accel: tube(&m.uav_accel_abs_mps2, "monitor.uav_accel_abs_mps2", &m.uav_accel_rel, "monitor.uav_accel_rel", "m/s²")?,
+        velocity: tube(
+            &m.velocity_abs_mps,
+            "monitor.velocity_abs_mps",
+            &m.velocity_rel,
+            "monitor.velocity_rel",
+            "m/s",
+        )?,
+        acceleration: tube(
+            &m.acceleration_abs_mps2,
+            "monitor.acceleration_abs_mps2",
+            &m.acceleration_rel,
+            "monitor.acceleration_rel",
+            "m/s²",
+        )?,
+        pressure: tube(
+            &m.pressure_abs_pa,
+            "monitor.pressure_abs_pa",
+            &m.pressure_rel,
+            "monitor.pressure_rel",
+            "Pa",
+        )?,
+        mechanical: tube(
+            &m.mechanical_abs_mps,
+            "monitor.mechanical_abs_mps",
+            &m.mechanical_rel,
+            "monitor.mechanical_rel",
+            "m/s",
+        )?,
+        uav_accel: tube(
+            &m.uav_accel_abs_mps2,
+            "monitor.uav_accel_abs_mps2",
+            &m.uav_accel_rel,
+            "monitor.uav_accel_rel",
+            "m/s²",
+        )?,
         persistence_s: ctx.num(&m.persistence_s, "monitor.persistence_s", closed(0.0, 1.0, "s"))?,
         abort_factor: ctx.num(&m.abort_factor, "monitor.abort_factor", closed(1.0, 100.0, ""))?,
     };
     Ok(BenchSettings {
         release_detection,
-        release_motion_threshold_m: ctx.num(&b.release_motion_threshold_m, "bench.release_motion_threshold_m", open_lo(0.0, 1.0, "m"))?,
+        release_motion_threshold_m: ctx.num(
+            &b.release_motion_threshold_m,
+            "bench.release_motion_threshold_m",
+            open_lo(0.0, 1.0, "m"),
+        )?,
         encoder_noise_m: ctx.num(&b.encoder_noise_m, "bench.encoder_noise_m", open_lo(0.0, 0.01, "m"))?,
-        pre_release_window_s: ctx.num(&b.pre_release_window_s, "bench.pre_release_window_s", open_lo(0.0, 10.0, "s"))?,
-        acceleration_settle_s: ctx.num(&b.acceleration_settle_s, "bench.acceleration_settle_s", closed(0.0, 1.0, "s"))?,
+        pre_release_window_s: ctx.num(
+            &b.pre_release_window_s,
+            "bench.pre_release_window_s",
+            open_lo(0.0, 10.0, "s"),
+        )?,
+        acceleration_settle_s: ctx.num(
+            &b.acceleration_settle_s,
+            "bench.acceleration_settle_s",
+            closed(0.0, 1.0, "s"),
+        )?,
         monitor,
     })
 }

@@ -89,7 +89,10 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         }
         for f in send.drain(..) {
             sock.send(&f).await?;
-            records.push(Record::Sent(TimedFrame { t_ns: clock(), frame: f }));
+            records.push(Record::Sent(TimedFrame {
+                t_ns: clock(),
+                frame: f,
+            }));
         }
         match recorder {
             Some(r) => records.drain(..).for_each(|rec| r.push(rec)),
@@ -103,7 +106,11 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             if last_stats.elapsed() >= Duration::from_secs(1) {
                 last_stats = Instant::now();
                 let s = sock.stats();
-                r.stats(SessionStats { frames_received: s.received, frames_dropped: s.dropped, ..Default::default() });
+                r.stats(SessionStats {
+                    frames_received: s.received,
+                    frames_dropped: s.dropped,
+                    ..Default::default()
+                });
             }
         }
     }
@@ -137,21 +144,36 @@ pub struct DemoPlan {
 
 impl Default for DemoPlan {
     fn default() -> Self {
-        DemoPlan { firings: 2, fault: Some("leak:rate=1.5,start=3.0".into()), second_fire_s: 3.0 }
+        DemoPlan {
+            firings: 2,
+            fault: Some("leak:rate=1.5,start=3.0".into()),
+            second_fire_s: 3.0,
+        }
     }
 }
 
 /// The whole pipeline in one process: virtual launcher (plant), operator, bench (twin).
-pub async fn demo(cfg: &BenchConfig, recorder: Option<&Recorder>, plan: DemoPlan) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
+pub async fn demo(
+    cfg: &BenchConfig,
+    recorder: Option<&Recorder>,
+    plan: DemoPlan,
+) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
     let bus = MemoryBus::new();
     let clock_bus = bus.clone();
     let clock = move || clock_bus.now_ns();
     let codec = Codec::launcher();
     let mut faults: Vec<Fault> = Vec::new();
     if let Some(f) = &plan.fault {
-        faults.push(f.parse().map_err(|e: String| TransportError::Io { iface: "demo".into(), context: "fault", source: std::io::Error::other(e) })?);
+        faults.push(f.parse().map_err(|e: String| TransportError::Io {
+            iface: "demo".into(),
+            context: "fault",
+            source: std::io::Error::other(e),
+        })?);
     }
-    let opts = LauncherOptions { faults, ..LauncherOptions::default() };
+    let opts = LauncherOptions {
+        faults,
+        ..LauncherOptions::default()
+    };
     let mut launcher_sock = bus.socket(4096);
     let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
     let (done_tx, done_rx) = tokio::sync::watch::channel(false);
@@ -209,13 +231,85 @@ pub async fn demo(cfg: &BenchConfig, recorder: Option<&Recorder>, plan: DemoPlan
     });
     let mut bench_sock = bus.socket(1 << 16);
     let mut bench = Bench::new(cfg.clone(), codec, None);
-    let limits = Limits { trials: Some(plan.firings), duration: Some(Duration::from_secs(30)) };
-    let summary = run_bench(&mut bench_sock, &mut bench, recorder, &clock, limits, std::future::pending(), |_| {}).await?;
+    let limits = Limits {
+        trials: Some(plan.firings),
+        duration: Some(Duration::from_secs(30)),
+    };
+    let summary = run_bench(
+        &mut bench_sock,
+        &mut bench,
+        recorder,
+        &clock,
+        limits,
+        std::future::pending(),
+        |_| {},
+    )
+    .await?;
     let _ = done_tx.send(true);
     let _ = operator.await;
-    let (_, releases) = launcher_task.await.map_err(|e| TransportError::Io { iface: "demo".into(), context: "launcher task", source: std::io::Error::other(e.to_string()) })?;
+    let (_, releases) = launcher_task.await.map_err(|e| TransportError::Io {
+        iface: "demo".into(),
+        context: "launcher task",
+        source: std::io::Error::other(e.to_string()),
+    })?;
     Ok((summary, releases))
 }
 
 /// Shared clock type for shells.
 pub type Clock = Arc<dyn Fn() -> u64 + Send + Sync>;
+
+/// A session in lock step, without a clock: the virtual launcher and the bench exchange frames
+/// every millisecond of simulated time. Deterministic; the fault tests and benchmarks use it.
+pub struct Lockstep {
+    pub launcher: VirtualLauncher,
+    pub bench: Bench,
+    pub records: Vec<Record>,
+    /// Frames the launcher put on the bus.
+    pub launcher_frames: u64,
+    t_ns: u64,
+    pending: Vec<Frame>,
+    out: Vec<Frame>,
+}
+
+impl Lockstep {
+    pub fn new(cfg: &BenchConfig, opts: LauncherOptions) -> Self {
+        let codec = Codec::launcher();
+        Lockstep {
+            launcher: VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts),
+            bench: Bench::new(cfg.clone(), codec, None),
+            records: Vec::new(),
+            launcher_frames: 0,
+            t_ns: 0,
+            pending: Vec::new(),
+            out: Vec::new(),
+        }
+    }
+
+    pub fn t_ns(&self) -> u64 {
+        self.t_ns
+    }
+
+    /// An operator's frame (e.g. a FIRE_COMMAND) to the launcher now.
+    pub fn command(&mut self, f: Frame) {
+        self.launcher.handle(self.t_ns, &f);
+    }
+
+    /// Runs until `until_ns` of simulated time.
+    pub fn run_until(&mut self, until_ns: u64) {
+        while self.t_ns < until_ns {
+            self.t_ns += 1_000_000;
+            let t = self.t_ns;
+            self.launcher.tick(t, &mut self.out);
+            self.launcher_frames += self.out.len() as u64;
+            for f in self.out.drain(..) {
+                self.bench
+                    .on_frame(&TimedFrame { t_ns: t, frame: f }, &mut self.records, &mut self.pending);
+            }
+            self.bench.tick(t, &mut self.records, &mut self.pending);
+            for f in self.pending.drain(..) {
+                self.launcher.handle(t, &f);
+                self.records.push(Record::Sent(TimedFrame { t_ns: t, frame: f }));
+            }
+        }
+    }
+}

@@ -77,12 +77,24 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path` and starts the writer; `queue` records may wait, flushes every `flush`.
-    pub fn create(path: &Path, info: RecordingInfo, codec: Codec, queue: usize, flush: Duration) -> Result<Self, RecorderError> {
+    pub fn create(
+        path: &Path,
+        info: RecordingInfo,
+        codec: Codec,
+        queue: usize,
+        flush: Duration,
+    ) -> Result<Self, RecorderError> {
         let p = path.display().to_string();
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io { path: dir.display().to_string(), source })?;
+            std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
+                path: dir.display().to_string(),
+                source,
+            })?;
         }
-        let file = File::create(path).map_err(|source| RecorderError::Io { path: p.clone(), source })?;
+        let file = File::create(path).map_err(|source| RecorderError::Io {
+            path: p.clone(),
+            source,
+        })?;
         let mut w = Writer::new(BufWriter::new(file), &p, codec)?;
         w.header(&info)?;
         let (tx, rx) = sync_channel::<Msg>(queue);
@@ -106,7 +118,12 @@ impl Recorder {
                 w.finish()
             })
             .map_err(|source| RecorderError::Io { path: p, source })?;
-        Ok(Recorder { tx: Some(tx), dropped, handle: Some(handle), path: path.to_path_buf() })
+        Ok(Recorder {
+            tx: Some(tx),
+            dropped,
+            handle: Some(handle),
+            path: path.to_path_buf(),
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -139,7 +156,11 @@ impl Recorder {
     pub fn finish(mut self, final_stats: SessionStats) -> Result<u64, RecorderError> {
         self.stats(final_stats);
         drop(self.tx.take());
-        self.handle.take().expect("joined once").join().map_err(|_| RecorderError::Panicked)?
+        self.handle
+            .take()
+            .expect("joined once")
+            .join()
+            .map_err(|_| RecorderError::Panicked)?
     }
 }
 
@@ -156,12 +177,20 @@ struct Writer {
 fn schema(topic: &str) -> serde_json::Value {
     let num = json!({"type": "number"});
     let props = match topic {
-        "/can/raw" | "/can/sent" => json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}}),
+        "/can/raw" | "/can/sent" => {
+            json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}})
+        }
         "/estimate/upper" | "/estimate/lower" => json!({"x_m": num, "v_mps": num, "a_mps2": num}),
         "/twin" => json!({"x_m": num, "v_mps": num, "a_mps2": num, "pressure_pa": num, "pressure_fed_v_mps": num}),
-        "/residuals" => json!({"velocity_mps": num, "acceleration_mps2": num, "pressure_pa": num, "mechanical_mps": num, "uav_accel_mps2": num}),
-        "/status" => json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}}),
-        "/session" => json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num}),
+        "/residuals" => {
+            json!({"velocity_mps": num, "acceleration_mps2": num, "pressure_pa": num, "mechanical_mps": num, "uav_accel_mps2": num})
+        }
+        "/status" => {
+            json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}})
+        }
+        "/session" => {
+            json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
+        }
         _ => json!({}),
     };
     json!({"type": "object", "properties": props})
@@ -175,12 +204,26 @@ impl Writer {
             .library(concat!("launchbench ", env!("CARGO_PKG_VERSION")))
             .chunk_size(Some(1 << 20))
             .create(out)
-            .map_err(|source| RecorderError::Mcap { path: path.into(), source })?;
-        Ok(Writer { mcap, path: path.into(), codec, channels: HashMap::new(), sequence: HashMap::new(), values: Vec::new(), written: 0 })
+            .map_err(|source| RecorderError::Mcap {
+                path: path.into(),
+                source,
+            })?;
+        Ok(Writer {
+            mcap,
+            path: path.into(),
+            codec,
+            channels: HashMap::new(),
+            sequence: HashMap::new(),
+            values: Vec::new(),
+            written: 0,
+        })
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> RecorderError + '_ {
-        move |source| RecorderError::Mcap { path: self.path.clone(), source }
+        move |source| RecorderError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
     }
 
     fn header(&mut self, info: &RecordingInfo) -> Result<(), RecorderError> {
@@ -191,11 +234,26 @@ impl Writer {
         meta.insert("dbc_sha256".into(), sha256_hex(info.dbc_text.as_bytes()));
         meta.insert("interface".into(), info.interface.clone());
         meta.insert("notes".into(), info.notes.clone());
-        let r = self.mcap.write_metadata(&mcap::records::Metadata { name: "launchbench".into(), metadata: meta });
+        let r = self.mcap.write_metadata(&mcap::records::Metadata {
+            name: "launchbench".into(),
+            metadata: meta,
+        });
         r.map_err(self.err())?;
-        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
-        for (name, media, data) in [("bench-config.toml", "application/toml", &info.config_text), ("launcher.dbc", "text/plain", &info.dbc_text)] {
-            let a = mcap::Attachment { log_time: now, create_time: now, name: name.into(), media_type: media.into(), data: std::borrow::Cow::Borrowed(data.as_bytes()) };
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        for (name, media, data) in [
+            ("bench-config.toml", "application/toml", &info.config_text),
+            ("launcher.dbc", "text/plain", &info.dbc_text),
+        ] {
+            let a = mcap::Attachment {
+                log_time: now,
+                create_time: now,
+                name: name.into(),
+                media_type: media.into(),
+                data: std::borrow::Cow::Borrowed(data.as_bytes()),
+            };
             let r = self.mcap.attach(&a);
             r.map_err(self.err())?;
         }
@@ -208,8 +266,20 @@ impl Writer {
         }
         let schema_text = serde_json::to_vec(&schema(topic)).expect("schema serialises");
         let name = format!("launchbench{}", topic.replace('/', "."));
-        let sid = self.mcap.add_schema(&name, "jsonschema", &schema_text).map_err(|source| RecorderError::Mcap { path: self.path.clone(), source })?;
-        let id = self.mcap.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(|source| RecorderError::Mcap { path: self.path.clone(), source })?;
+        let sid = self
+            .mcap
+            .add_schema(&name, "jsonschema", &schema_text)
+            .map_err(|source| RecorderError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
+        let id = self
+            .mcap
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(|source| RecorderError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
         self.channels.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -218,7 +288,12 @@ impl Writer {
         let channel_id = self.channel(topic)?;
         let seq = self.sequence.entry(channel_id).or_insert(0);
         *seq += 1;
-        let header = mcap::records::MessageHeader { channel_id, sequence: *seq, log_time: t_ns, publish_time: t_ns };
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: *seq,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
         let data = serde_json::to_vec(value).expect("JSON serialises");
         let r = self.mcap.write_to_known_channel(&header, &data);
         r.map_err(self.err())?;
@@ -267,7 +342,10 @@ impl Writer {
 
     fn stats(&mut self, mut s: SessionStats) -> Result<(), RecorderError> {
         s.messages_written = self.written;
-        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
         self.write("/session", t, &serde_json::to_value(s).expect("stats"))?;
         self.flush()
     }
@@ -301,9 +379,18 @@ pub struct Inspection {
 /// Reads a recording, finished or cut short.
 pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     let p = path.display().to_string();
-    let buf = std::fs::read(path).map_err(|source| RecorderError::Io { path: p.clone(), source })?;
+    let buf = std::fs::read(path).map_err(|source| RecorderError::Io {
+        path: p.clone(),
+        source,
+    })?;
     let mut out = Inspection::default();
-    let stream = mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| RecorderError::Mcap { path: p.clone(), source })?;
+    let stream =
+        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| {
+            RecorderError::Mcap {
+                path: p.clone(),
+                source,
+            }
+        })?;
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -319,7 +406,9 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             out.end_ns = Some(out.end_ns.map_or(m.log_time, |s: u64| s.max(m.log_time)));
         }
         match m.channel.topic.as_str() {
-            "/trials" => out.trials.push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
+            "/trials" => out
+                .trials
+                .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
             "/session" => out.session = serde_json::from_slice(&m.data).ok(),
             _ => {}
         }

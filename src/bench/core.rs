@@ -74,12 +74,35 @@ pub struct Residuals {
 pub enum Record {
     /// Every frame, as received (error frames and bad frames included).
     Raw(TimedFrame),
-    Estimate { t_ns: u64, slider: &'static str, estimate: Estimate },
-    Twin { t_ns: u64, x_m: f64, v_mps: f64, a_mps2: f64, pressure_pa: f64, pressure_fed_v_mps: f64 },
-    Residuals { t_ns: u64, residuals: Residuals },
+    Estimate {
+        t_ns: u64,
+        slider: &'static str,
+        estimate: Estimate,
+    },
+    Twin {
+        t_ns: u64,
+        x_m: f64,
+        v_mps: f64,
+        a_mps2: f64,
+        pressure_pa: f64,
+        pressure_fed_v_mps: f64,
+    },
+    Residuals {
+        t_ns: u64,
+        residuals: Residuals,
+    },
     Flag(Flag),
-    Event { t_ns: u64, kind: &'static str, detail: String },
-    Status { t_ns: u64, verdict: Verdict, flags: u16, permit: bool },
+    Event {
+        t_ns: u64,
+        kind: &'static str,
+        detail: String,
+    },
+    Status {
+        t_ns: u64,
+        verdict: Verdict,
+        flags: u16,
+        permit: bool,
+    },
     Trial(TrialSummary),
     /// A frame the bench sent.
     Sent(TimedFrame),
@@ -204,7 +227,12 @@ impl Bench {
     /// Live view: state, pressure, upper slider estimate, last residuals.
     pub fn live(&self) -> (Option<LauncherState>, f64, Estimate, Residuals) {
         let p = self.pressure.back().map_or(f64::NAN, |x| x.1);
-        (self.launcher_state, p, self.upper.estimate(), self.trial.as_ref().map_or(Residuals::default(), |t| t.last))
+        (
+            self.launcher_state,
+            p,
+            self.upper.estimate(),
+            self.trial.as_ref().map_or(Residuals::default(), |t| t.last),
+        )
     }
 
     /// One received frame. `records` and `send` are appended to (the caller drains them).
@@ -220,7 +248,11 @@ impl Bench {
                 self.counts.error_passive += e.error_passive as u64;
                 self.session_bits |= flag_bits::BUS_ERROR;
                 if e.bus_off || e.error_passive {
-                    records.push(Record::Event { t_ns: t, kind: if e.bus_off { "bus_off" } else { "error_passive" }, detail: format!("{:?}", e.classes) });
+                    records.push(Record::Event {
+                        t_ns: t,
+                        kind: if e.bus_off { "bus_off" } else { "error_passive" },
+                        detail: format!("{:?}", e.classes),
+                    });
                 }
                 return;
             }
@@ -248,10 +280,18 @@ impl Bench {
                 let previous = self.launcher_state;
                 self.launcher_state = state;
                 if state != previous {
-                    records.push(Record::Event { t_ns: t, kind: "state", detail: format!("{previous:?} → {state:?}") });
+                    records.push(Record::Event {
+                        t_ns: t,
+                        kind: "state",
+                        detail: format!("{previous:?} → {state:?}"),
+                    });
                     match state {
-                        Some(LauncherState::Firing) if self.cfg.bench.release_detection == ReleaseDetection::State => self.start_trial(t, records),
-                        Some(LauncherState::Stopped | LauncherState::Idle | LauncherState::Fault) => self.end_trial(t, records),
+                        Some(LauncherState::Firing) if self.cfg.bench.release_detection == ReleaseDetection::State => {
+                            self.start_trial(t, records)
+                        }
+                        Some(LauncherState::Stopped | LauncherState::Idle | LauncherState::Fault) => {
+                            self.end_trial(t, records)
+                        }
                         _ => {}
                     }
                 }
@@ -260,7 +300,11 @@ impl Bench {
                 let p = v[0];
                 self.pressure.push_back((t, p));
                 let keep_ns = (self.cfg.bench.pre_release_window_s * 1e9) as u64 * 4;
-                while self.pressure.front().is_some_and(|&(t0, _)| t.saturating_sub(t0) > keep_ns) {
+                while self
+                    .pressure
+                    .front()
+                    .is_some_and(|&(t0, _)| t.saturating_sub(t0) > keep_ns)
+                {
                     self.pressure.pop_front();
                 }
                 if let Some(tr) = self.trial.as_mut() {
@@ -269,7 +313,15 @@ impl Bench {
                     if tr.powered {
                         if let Some(pred) = tr.prediction.as_ref().and_then(|pr| pr.at(x)) {
                             tr.last.pressure_pa = p - pred.pressure_pa;
-                            self.monitor.check(Quantity::Pressure, t, tr.release_ns, p, pred.pressure_pa, x, &mut self.deviations);
+                            self.monitor.check(
+                                Quantity::Pressure,
+                                t,
+                                tr.release_ns,
+                                p,
+                                pred.pressure_pa,
+                                x,
+                                &mut self.deviations,
+                            );
                         }
                     }
                 }
@@ -286,15 +338,31 @@ impl Bench {
                     FrameCheck::Ok => {}
                     FrameCheck::Gap { lost } => {
                         self.session_bits |= flag_bits::COUNTER_GAP;
-                        records.push(Record::Event { t_ns: t, kind: "counter_gap", detail: format!("{} encoder: {lost} frames lost", if upper { "upper" } else { "lower" }) });
+                        records.push(Record::Event {
+                            t_ns: t,
+                            kind: "counter_gap",
+                            detail: format!("{} encoder: {lost} frames lost", if upper { "upper" } else { "lower" }),
+                        });
                     }
                     FrameCheck::Duplicate | FrameCheck::OutOfOrder => {
-                        records.push(Record::Event { t_ns: t, kind: if check == FrameCheck::Duplicate { "duplicate" } else { "out_of_order" }, detail: format!("0x{id:X}") });
+                        records.push(Record::Event {
+                            t_ns: t,
+                            kind: if check == FrameCheck::Duplicate {
+                                "duplicate"
+                            } else {
+                                "out_of_order"
+                            },
+                            detail: format!("0x{id:X}"),
+                        });
                         return;
                     }
                 }
                 let e = est.estimate();
-                records.push(Record::Estimate { t_ns: t, slider: if upper { "upper" } else { "lower" }, estimate: e });
+                records.push(Record::Estimate {
+                    t_ns: t,
+                    slider: if upper { "upper" } else { "lower" },
+                    estimate: e,
+                });
                 if upper {
                     self.on_upper(t, e, records);
                 }
@@ -304,7 +372,15 @@ impl Bench {
                     let e = self.upper.estimate();
                     if tr.powered && (t - tr.release_ns) as f64 * 1e-9 > self.cfg.bench.acceleration_settle_s {
                         tr.last.uav_accel_mps2 = v[0] - e.a_mps2;
-                        self.monitor.check(Quantity::UavAccel, t, tr.release_ns, v[0], e.a_mps2, e.x_m - tr.x0_m, &mut self.deviations);
+                        self.monitor.check(
+                            Quantity::UavAccel,
+                            t,
+                            tr.release_ns,
+                            v[0],
+                            e.a_mps2,
+                            e.x_m - tr.x0_m,
+                            &mut self.deviations,
+                        );
                     }
                 }
             }
@@ -316,7 +392,11 @@ impl Bench {
     fn on_upper(&mut self, t: u64, e: Estimate, records: &mut Vec<Record>) {
         if self.trial.is_none() {
             // Motion release: the first position past the threshold from where the slider rested.
-            if self.cfg.bench.release_detection == ReleaseDetection::Motion && self.rest_x_m.is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m) {
+            if self.cfg.bench.release_detection == ReleaseDetection::Motion
+                && self
+                    .rest_x_m
+                    .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
+            {
                 self.start_trial(t, records);
             } else if e.v_mps.abs() < 0.05 {
                 self.rest_x_m = Some(e.x_m);
@@ -328,7 +408,7 @@ impl Bench {
         // The powered phase ends where the twin releases the UAV, or when the slider clearly
         // slows (it has hit the buffers); the launch figures are taken inside it.
         let end = tr.prediction.as_ref().map_or(0.0, |p| p.end_m());
-        if tr.powered && (x > end + 0.05 || (tr.peak_v > 2.0 && e.v_mps < 0.8 * tr.peak_v)) {
+        if tr.powered && (x > end + 0.05 || (x > 0.9 * end && tr.peak_v > 2.0 && e.v_mps < 0.8 * tr.peak_v)) {
             tr.powered = false;
         }
         if !tr.powered {
@@ -341,16 +421,42 @@ impl Bench {
         if (t - tr.release_ns) as f64 * 1e-9 > settle {
             tr.peak_a = tr.peak_a.max(e.a_mps2);
         }
-        let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else { return };
+        let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
+            return;
+        };
         let fed_v = tr.fed.velocity_at(t);
         let since = (t - tr.release_ns) as f64 * 1e-9;
         tr.last.velocity_mps = e.v_mps - pred.v_mps;
         tr.last.mechanical_mps = e.v_mps - fed_v;
-        self.monitor.check(Quantity::Velocity, t, tr.release_ns, e.v_mps, pred.v_mps, x, &mut self.deviations);
-        self.monitor.check(Quantity::Mechanical, t, tr.release_ns, e.v_mps, fed_v, x, &mut self.deviations);
+        self.monitor.check(
+            Quantity::Velocity,
+            t,
+            tr.release_ns,
+            e.v_mps,
+            pred.v_mps,
+            x,
+            &mut self.deviations,
+        );
+        self.monitor.check(
+            Quantity::Mechanical,
+            t,
+            tr.release_ns,
+            e.v_mps,
+            fed_v,
+            x,
+            &mut self.deviations,
+        );
         if since > settle {
             tr.last.acceleration_mps2 = e.a_mps2 - pred.a_mps2;
-            self.monitor.check(Quantity::Acceleration, t, tr.release_ns, e.a_mps2, pred.a_mps2, x, &mut self.deviations);
+            self.monitor.check(
+                Quantity::Acceleration,
+                t,
+                tr.release_ns,
+                e.a_mps2,
+                pred.a_mps2,
+                x,
+                &mut self.deviations,
+            );
         }
         // A stuck encoder: the same count again and again while the twin says it moves fast.
         if self.upper.repeated_positions >= 5 && pred.v_mps > 1.0 && !tr.stuck_reported {
@@ -362,7 +468,10 @@ impl Bench {
                 severity: Severity::Warn,
                 t_ns: t,
                 since_release_s: since,
-                detail: format!("upper encoder repeated {:.5} m for {} frames at a predicted {:.1} m/s", e.x_m, self.upper.repeated_positions, pred.v_mps),
+                detail: format!(
+                    "upper encoder repeated {:.5} m for {} frames at a predicted {:.1} m/s",
+                    e.x_m, self.upper.repeated_positions, pred.v_mps
+                ),
                 cause: "upper encoder stuck (repeats its value)".into(),
                 deviation: None,
             };
@@ -370,23 +479,45 @@ impl Bench {
             tr.verdict = tr.verdict.max(Verdict::Warn);
             records.push(Record::Flag(f));
         }
-        records.push(Record::Twin { t_ns: t, x_m: x, v_mps: pred.v_mps, a_mps2: pred.a_mps2, pressure_pa: pred.pressure_pa, pressure_fed_v_mps: fed_v });
-        records.push(Record::Residuals { t_ns: t, residuals: tr.last });
+        records.push(Record::Twin {
+            t_ns: t,
+            x_m: x,
+            v_mps: pred.v_mps,
+            a_mps2: pred.a_mps2,
+            pressure_pa: pred.pressure_pa,
+            pressure_fed_v_mps: fed_v,
+        });
+        records.push(Record::Residuals {
+            t_ns: t,
+            residuals: tr.last,
+        });
     }
-
 
     fn start_trial(&mut self, t: u64, records: &mut Vec<Record>) {
         if self.trial.is_some() {
             return;
         }
         let window = (self.cfg.bench.pre_release_window_s * 1e9) as u64;
-        let before: Vec<f64> = self.pressure.iter().filter(|&&(tp, _)| tp <= t && t - tp <= window).map(|&(_, p)| p).collect();
-        let inflation = if before.is_empty() { self.pressure.back().map_or(0.0, |x| x.1) } else { before.iter().sum::<f64>() / before.len() as f64 };
+        let before: Vec<f64> = self
+            .pressure
+            .iter()
+            .filter(|&&(tp, _)| tp <= t && t - tp <= window)
+            .map(|&(_, p)| p)
+            .collect();
+        let inflation = if before.is_empty() {
+            self.pressure.back().map_or(0.0, |x| x.1)
+        } else {
+            before.iter().sum::<f64>() / before.len() as f64
+        };
         let launcher = launcher_at_release(&self.cfg.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
         let prediction = match Prediction::new(&launcher, &self.cfg.solver) {
             Ok(p) => Some(p),
             Err(e) => {
-                records.push(Record::Event { t_ns: t, kind: "twin_failed", detail: e.to_string() });
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: "twin_failed",
+                    detail: e.to_string(),
+                });
                 None
             }
         };
@@ -400,7 +531,13 @@ impl Bench {
         records.push(Record::Event {
             t_ns: t,
             kind: "release",
-            detail: format!("trial {id}: inflation {:.0} Pa, ambient {:.0} Pa, UAV {:.2} kg, twin predicts {:.3} m/s", inflation, self.ambient_pa, self.uav_mass_kg, prediction.as_ref().map_or(f64::NAN, |p| p.metrics.launch_velocity_mps)),
+            detail: format!(
+                "trial {id}: inflation {:.0} Pa, ambient {:.0} Pa, UAV {:.2} kg, twin predicts {:.3} m/s",
+                inflation,
+                self.ambient_pa,
+                self.uav_mass_kg,
+                prediction.as_ref().map_or(f64::NAN, |p| p.metrics.launch_velocity_mps)
+            ),
         });
         self.verdict = Verdict::Ok;
         self.trial = Some(Trial {
@@ -450,7 +587,11 @@ impl Bench {
                 uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
             },
         };
-        records.push(Record::Event { t_ns: t, kind: "trial_end", detail: format!("trial {}: {:?}", summary.trial, summary.verdict) });
+        records.push(Record::Event {
+            t_ns: t,
+            kind: "trial_end",
+            detail: format!("trial {}: {:?}", summary.trial, summary.verdict),
+        });
         records.push(Record::Trial(summary.clone()));
         self.trials.push(summary);
     }
@@ -458,7 +599,9 @@ impl Bench {
     fn cause(&self, d: &Deviation) -> String {
         let outside = |q: Quantity| self.deviations_active(q);
         match d.quantity {
-            Quantity::Pressure if d.residual < 0.0 => "air side: cylinder pressure below the twin's (leak, valve or low charge)".into(),
+            Quantity::Pressure if d.residual < 0.0 => {
+                "air side: cylinder pressure below the twin's at this position (leak, valve or low charge; or the drive cable slipping, so the piston travels further than the wedge says)".into()
+            }
             Quantity::Pressure => "air side: cylinder pressure above the twin's (sensor bias or restricted expansion)".into(),
             Quantity::Mechanical if d.residual < 0.0 => "mechanical: slower than the pressure-fed twin (friction, cable slip or binding)".into(),
             Quantity::Mechanical => "mechanical: faster than the pressure-fed twin (lighter payload or less friction than modelled)".into(),
@@ -476,7 +619,11 @@ impl Bench {
             Quantity::Mechanical => r.mechanical_mps,
             _ => 0.0,
         };
-        self.trial.as_ref().is_some_and(|t| t.flags.iter().any(|f| f.deviation.as_ref().is_some_and(|d| d.quantity == q))) || value.abs() > self.cfg.bench.monitor.tube(q).abs
+        self.trial.as_ref().is_some_and(|t| {
+            t.flags
+                .iter()
+                .any(|f| f.deviation.as_ref().is_some_and(|d| d.quantity == q))
+        }) || value.abs() > self.cfg.bench.monitor.tube(q).abs
     }
 
     fn raise_deviations(&mut self, t: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
@@ -518,7 +665,11 @@ impl Bench {
                 deviation: Some(d.clone()),
             };
             tr.flag_bits |= d.quantity.bit();
-            let v = if d.severity == Severity::Abort { Verdict::Abort } else { Verdict::Warn };
+            let v = if d.severity == Severity::Abort {
+                Verdict::Abort
+            } else {
+                Verdict::Warn
+            };
             tr.verdict = tr.verdict.max(v);
             self.verdict = self.verdict.max(v);
             tr.flags.push(f.clone());
@@ -529,7 +680,11 @@ impl Bench {
                 self.permit_counter = (self.permit_counter + 1) % 16;
                 let pf = permit_frame(false, self.permit_counter);
                 send.push(pf);
-                records.push(Record::Event { t_ns: t, kind: "permit_withdrawn", detail: format!("abort: {:?}", d.quantity) });
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: "permit_withdrawn",
+                    detail: format!("abort: {:?}", d.quantity),
+                });
             }
         }
     }
@@ -550,7 +705,10 @@ impl Bench {
                         severity: Severity::Warn,
                         t_ns: now_ns,
                         since_release_s: now_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
-                        detail: format!("{name} encoder silent for {:.1} ms (3 periods: 3 ms)", since as f64 * 1e-6),
+                        detail: format!(
+                            "{name} encoder silent for {:.1} ms (3 periods: 3 ms)",
+                            since as f64 * 1e-6
+                        ),
                         cause: format!("{name} encoder dropout (sensor, cable or connector)"),
                         deviation: None,
                     };
@@ -568,16 +726,31 @@ impl Bench {
         if now_ns < self.next_status_ns {
             return;
         }
-        self.next_status_ns = if self.next_status_ns == 0 || now_ns - self.next_status_ns > STATUS_PERIOD_NS { now_ns + STATUS_PERIOD_NS } else { self.next_status_ns + STATUS_PERIOD_NS };
+        self.next_status_ns = if self.next_status_ns == 0 || now_ns - self.next_status_ns > STATUS_PERIOD_NS {
+            now_ns + STATUS_PERIOD_NS
+        } else {
+            self.next_status_ns + STATUS_PERIOD_NS
+        };
         let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits);
         let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
         self.status_counter = (self.status_counter + 1) % 16;
         let m = self.codec.message(STATUS_ID).expect("BENCH_STATUS in the launcher DBC");
-        let data = m.encode(&[self.verdict as u8 as f64, bits as f64, r.velocity_mps, r.acceleration_mps2, self.status_counter as f64]);
+        let data = m.encode(&[
+            self.verdict as u8 as f64,
+            bits as f64,
+            r.velocity_mps,
+            r.acceleration_mps2,
+            self.status_counter as f64,
+        ]);
         send.push(Frame::data(STATUS_ID, &data).expect("8 bytes"));
         self.permit_counter = (self.permit_counter + 1) % 16;
         send.push(permit_frame(self.permit, self.permit_counter));
-        records.push(Record::Status { t_ns: now_ns, verdict: self.verdict, flags: bits, permit: self.permit });
+        records.push(Record::Status {
+            t_ns: now_ns,
+            verdict: self.verdict,
+            flags: bits,
+            permit: self.permit,
+        });
     }
 
     /// A new session state for the next firing: the permit comes back once the trial is over.

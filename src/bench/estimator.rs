@@ -35,7 +35,9 @@ pub struct Estimate {
 pub enum FrameCheck {
     Ok,
     /// `lost` frames are missing before this one (counter gap).
-    Gap { lost: u8 },
+    Gap {
+        lost: u8,
+    },
     Duplicate,
     OutOfOrder,
 }
@@ -82,12 +84,18 @@ impl SliderEstimator {
     }
 
     pub fn estimate(&self) -> Estimate {
-        Estimate { t_ns: self.last_t_ns.unwrap_or(0), x_m: self.x[0], v_mps: self.x[1], a_mps2: self.x[2] }
+        Estimate {
+            t_ns: self.last_t_ns.unwrap_or(0),
+            x_m: self.x[0],
+            v_mps: self.x[1],
+            a_mps2: self.x[2],
+        }
     }
 
     /// True when no frame came for three periods by `now_ns`.
     pub fn stale(&self, now_ns: u64) -> bool {
-        self.last_t_ns.is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
+        self.last_t_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
     }
 
     pub fn last_t_ns(&self) -> Option<u64> {
@@ -142,7 +150,17 @@ impl SliderEstimator {
         }
         let f = Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
         let (d2, d3, d4, d5) = (dt * dt, dt * dt * dt, dt.powi(4), dt.powi(5));
-        let q = Matrix3::new(d5 / 20.0, d4 / 8.0, d3 / 6.0, d4 / 8.0, d3 / 3.0, d2 / 2.0, d3 / 6.0, d2 / 2.0, dt) * self.q;
+        let q = Matrix3::new(
+            d5 / 20.0,
+            d4 / 8.0,
+            d3 / 6.0,
+            d4 / 8.0,
+            d3 / 3.0,
+            d2 / 2.0,
+            d3 / 6.0,
+            d2 / 2.0,
+            dt,
+        ) * self.q;
         self.x = f * self.x;
         self.p = f * self.p * f.transpose() + q;
     }

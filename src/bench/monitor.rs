@@ -22,7 +22,13 @@ pub enum Quantity {
 }
 
 impl Quantity {
-    pub const ALL: [Quantity; 5] = [Quantity::Velocity, Quantity::Acceleration, Quantity::Pressure, Quantity::Mechanical, Quantity::UavAccel];
+    pub const ALL: [Quantity; 5] = [
+        Quantity::Velocity,
+        Quantity::Acceleration,
+        Quantity::Pressure,
+        Quantity::Mechanical,
+        Quantity::UavAccel,
+    ];
 
     /// Bit in BENCH_STATUS.Flags.
     pub fn bit(self) -> u16 {
@@ -139,7 +145,11 @@ pub struct Monitor {
 impl Monitor {
     pub fn new(settings: MonitorSettings) -> Self {
         let persistence_ns = (settings.persistence_s * 1e9) as u64;
-        Monitor { settings, tracks: [Track::default(); 5], persistence_ns }
+        Monitor {
+            settings,
+            tracks: [Track::default(); 5],
+            persistence_ns,
+        }
     }
 
     pub fn reset(&mut self) {
@@ -153,7 +163,16 @@ impl Monitor {
 
     /// One residual sample; returns the flags it raises.
     #[allow(clippy::too_many_arguments)]
-    pub fn check(&mut self, q: Quantity, t_ns: u64, release_ns: u64, measured: f64, reference: f64, position_m: f64, out: &mut Vec<Deviation>) {
+    pub fn check(
+        &mut self,
+        q: Quantity,
+        t_ns: u64,
+        release_ns: u64,
+        measured: f64,
+        reference: f64,
+        position_m: f64,
+        out: &mut Vec<Deviation>,
+    ) {
         let tube = self.settings.tube(q).width(reference);
         let residual = measured - reference;
         let abort_factor = self.settings.abort_factor;
@@ -163,8 +182,15 @@ impl Monitor {
         let outside = residual.abs() > tube;
         let beyond = residual.abs() > abort_factor * tube;
         tr.outside_since = if outside { tr.outside_since.or(Some(t_ns)) } else { None };
-        tr.beyond_abort_since = if beyond { tr.beyond_abort_since.or(Some(t_ns)) } else { None };
-        for (sev, since) in [(Severity::Warn, tr.outside_since), (Severity::Abort, tr.beyond_abort_since)] {
+        tr.beyond_abort_since = if beyond {
+            tr.beyond_abort_since.or(Some(t_ns))
+        } else {
+            None
+        };
+        for (sev, since) in [
+            (Severity::Warn, tr.outside_since),
+            (Severity::Abort, tr.beyond_abort_since),
+        ] {
             let idx = sev as usize;
             if let Some(s) = since {
                 if !tr.raised[idx] && t_ns - s >= persistence {
@@ -178,7 +204,11 @@ impl Monitor {
                         measured,
                         reference,
                         residual,
-                        tube: if sev == Severity::Abort { abort_factor * tube } else { tube },
+                        tube: if sev == Severity::Abort {
+                            abort_factor * tube
+                        } else {
+                            tube
+                        },
                         unit: q.unit(),
                         position_m,
                     });
@@ -194,7 +224,15 @@ mod tests {
 
     fn settings() -> MonitorSettings {
         let t = Tube { abs: 1.0, rel: 0.1 };
-        MonitorSettings { velocity: t, acceleration: t, pressure: t, mechanical: t, uav_accel: t, persistence_s: 0.01, abort_factor: 2.0 }
+        MonitorSettings {
+            velocity: t,
+            acceleration: t,
+            pressure: t,
+            mechanical: t,
+            uav_accel: t,
+            persistence_s: 0.01,
+            abort_factor: 2.0,
+        }
     }
 
     #[test]

@@ -36,7 +36,12 @@ pub struct Predicted {
 }
 
 /// The launcher as the bench sees it at release.
-pub fn launcher_at_release(base: &Launcher, inflation_pressure_pa: f64, atmospheric_pa: f64, uav_mass_kg: f64) -> Launcher {
+pub fn launcher_at_release(
+    base: &Launcher,
+    inflation_pressure_pa: f64,
+    atmospheric_pa: f64,
+    uav_mass_kg: f64,
+) -> Launcher {
     let mut l = base.clone();
     l.cylinder.inflation_pressure_pa = inflation_pressure_pa.max(0.0);
     l.cylinder.atmospheric_pressure_pa = atmospheric_pa;
@@ -47,10 +52,18 @@ pub fn launcher_at_release(base: &Launcher, inflation_pressure_pa: f64, atmosphe
 impl Prediction {
     pub fn new(launcher: &Launcher, solver: &Solver) -> Result<Self, ModelError> {
         // A fine step gives a smooth table to interpolate.
-        let fine = Solver { twin_step_s: solver.twin_step_s.min(2e-4), ..*solver };
+        let fine = Solver {
+            twin_step_s: solver.twin_step_s.min(2e-4),
+            ..*solver
+        };
         let (metrics, curves) = model::simulate_with_curves(ModelKind::Twin, launcher, &fine)?;
         let n = curves.samples.len();
-        let (mut x, mut v, mut a, mut p) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut x, mut v, mut a, mut p) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
         for s in &curves.samples {
             // Keep x strictly increasing for the lookup (the first samples may not move).
             if x.last().is_some_and(|&l| s.upper_x_m <= l) {
@@ -75,13 +88,21 @@ impl Prediction {
             return None;
         }
         if x_m <= self.x[0] {
-            return Some(Predicted { v_mps: self.v[0], a_mps2: self.a[0], pressure_pa: self.p[0] });
+            return Some(Predicted {
+                v_mps: self.v[0],
+                a_mps2: self.a[0],
+                pressure_pa: self.p[0],
+            });
         }
         let i = self.x.partition_point(|&k| k <= x_m).min(self.x.len() - 1);
         let (x0, x1) = (self.x[i - 1], self.x[i]);
         let w = (x_m - x0) / (x1 - x0);
         let lerp = |s: &[f64]| s[i - 1] + w * (s[i] - s[i - 1]);
-        Some(Predicted { v_mps: lerp(&self.v), a_mps2: lerp(&self.a), pressure_pa: lerp(&self.p) })
+        Some(Predicted {
+            v_mps: lerp(&self.v),
+            a_mps2: lerp(&self.a),
+            pressure_pa: lerp(&self.p),
+        })
     }
 }
 
@@ -101,7 +122,14 @@ impl PressureFedTwin {
         let twin = Twin::new(launcher);
         let y = twin.initial_state();
         let dy = twin.derivative_with_pressure(&y, pressure_pa);
-        PressureFedTwin { twin, y, dy, t_ns: release_ns, pressure_pa, done: false }
+        PressureFedTwin {
+            twin,
+            y,
+            dy,
+            t_ns: release_ns,
+            pressure_pa,
+            done: false,
+        }
     }
 
     /// Advances to `t_ns` with the pressure measured so far, then takes the new one.
@@ -174,6 +202,10 @@ mod tests {
         }
         assert!(fed.finished());
         let v = fed.velocity_at(400_000_000);
-        assert!((v - pred.metrics.launch_velocity_mps).abs() / v < 0.005, "{v} vs {}", pred.metrics.launch_velocity_mps);
+        assert!(
+            (v - pred.metrics.launch_velocity_mps).abs() / v < 0.005,
+            "{v} vs {}",
+            pred.metrics.launch_velocity_mps
+        );
     }
 }

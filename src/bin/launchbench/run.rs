@@ -65,7 +65,13 @@ pub struct RunArgs {
 }
 
 fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
-    RecordingInfo { config_name: cfg.origin.clone(), config_text: cfg.text.clone(), dbc_text: LAUNCHER_DBC.to_string(), interface: iface.to_string(), notes: String::new() }
+    RecordingInfo {
+        config_name: cfg.origin.clone(),
+        config_text: cfg.text.clone(),
+        dbc_text: LAUNCHER_DBC.to_string(),
+        interface: iface.to_string(),
+        notes: String::new(),
+    }
 }
 
 fn live_line(b: &Bench) {
@@ -92,12 +98,25 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
     }
     let path = match (&a.record, &a.record_file) {
-        (Some(dir), _) => Some(dir.join(format!("launchbench-{}.mcap", std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs()))),
+        (Some(dir), _) => Some(
+            dir.join(format!(
+                "launchbench-{}.mcap",
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)?
+                    .as_secs()
+            )),
+        ),
         (None, Some(f)) => Some(f.clone()),
         _ => None,
     };
     let rec = match &path {
-        Some(p) => Some(Recorder::create(p, info(&cfg, &a.iface), Codec::launcher(), 1 << 16, Duration::from_millis(a.flush_ms.max(1)))?),
+        Some(p) => Some(Recorder::create(
+            p,
+            info(&cfg, &a.iface),
+            Codec::launcher(),
+            1 << 16,
+            Duration::from_millis(a.flush_ms.max(1)),
+        )?),
         None => None,
     };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
@@ -105,25 +124,48 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let summary = rt.block_on(async {
         let mut sock = SocketCan::open(&a.iface)?;
         let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
-        let clock = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+        let clock = || {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0)
+        };
         let stop = async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {},
                 _ = term.recv() => {},
             }
         };
-        let limits = Limits { duration: a.duration.map(Duration::from_secs_f64), trials: a.trials };
-        live::run_bench(&mut sock, &mut bench, rec.as_ref(), &clock, limits, stop, |b| if tty { live_line(b) }).await.context("live bench")
+        let limits = Limits {
+            duration: a.duration.map(Duration::from_secs_f64),
+            trials: a.trials,
+        };
+        live::run_bench(&mut sock, &mut bench, rec.as_ref(), &clock, limits, stop, |b| {
+            if tty {
+                live_line(b)
+            }
+        })
+        .await
+        .context("live bench")
     })?;
     if tty {
         println!();
     }
     if let Some(r) = rec {
-        r.finish(SessionStats { frames_received: summary.frames_received, frames_dropped: summary.frames_dropped, ..Default::default() })?;
+        r.finish(SessionStats {
+            frames_received: summary.frames_received,
+            frames_dropped: summary.frames_dropped,
+            ..Default::default()
+        })?;
     }
     report(&summary, a.json, path.as_ref())?;
-    Ok(if flagged(&summary.trials) { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if flagged(&summary.trials) {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn flagged(trials: &[TrialSummary]) -> bool {
@@ -162,21 +204,46 @@ fn report(s: &RunSummary, json: bool, path: Option<&PathBuf>) -> Result<()> {
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(());
     }
-    writeln!(out, "{:<6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9}  verdict", "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max")?;
+    writeln!(
+        out,
+        "{:<6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9}  verdict",
+        "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max"
+    )?;
     for t in &s.trials {
         let r = &t.largest_residuals;
         writeln!(
             out,
             "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",
-            t.trial, t.launch_velocity_mps, t.twin_launch_velocity_mps, t.max_overload_g, t.twin_max_overload_g, t.launch_time_s, r.velocity_mps, r.acceleration_mps2, r.pressure_pa, t.verdict
+            t.trial,
+            t.launch_velocity_mps,
+            t.twin_launch_velocity_mps,
+            t.max_overload_g,
+            t.twin_max_overload_g,
+            t.launch_time_s,
+            r.velocity_mps,
+            r.acceleration_mps2,
+            r.pressure_pa,
+            t.verdict
         )?;
         for f in &t.flags {
-            writeln!(out, "       {:?} {}: {} — likely cause: {}", f.severity, f.kind, f.detail, f.cause)?;
+            writeln!(
+                out,
+                "       {:?} {}: {} — likely cause: {}",
+                f.severity, f.kind, f.detail, f.cause
+            )?;
         }
     }
-    writeln!(out, "frames received {}, dropped by the kernel {}, dropped by the recorder {}", s.frames_received, s.frames_dropped, s.recorder_dropped)?;
+    writeln!(
+        out,
+        "frames received {}, dropped by the kernel {}, dropped by the recorder {}",
+        s.frames_received, s.frames_dropped, s.recorder_dropped
+    )?;
     let c = &s.counts;
-    writeln!(out, "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}", c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames)?;
+    writeln!(
+        out,
+        "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}",
+        c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames
+    )?;
     if let Some(p) = path {
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
     }
@@ -214,18 +281,41 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         Some(p) => config::load(p, &[])?,
         None => config::reference(),
     };
-    let rec = Recorder::create(&a.record_file, info(&cfg, "memory (demo)"), Codec::launcher(), 1 << 16, Duration::from_millis(100))?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let rec = Recorder::create(
+        &a.record_file,
+        info(&cfg, "memory (demo)"),
+        Codec::launcher(),
+        1 << 16,
+        Duration::from_millis(100),
+    )?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     if !a.json {
-        println!("demo: virtual launcher (plant) and bench (twin) on the in-process bus; second firing with fault {}", a.fault);
+        println!(
+            "demo: virtual launcher (plant) and bench (twin) on the in-process bus; second firing with fault {}",
+            a.fault
+        );
     }
-    let plan = DemoPlan { fault: Some(a.fault.clone()), ..DemoPlan::default() };
+    let plan = DemoPlan {
+        fault: Some(a.fault.clone()),
+        ..DemoPlan::default()
+    };
     let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), plan))?;
-    rec.finish(SessionStats { frames_received: summary.frames_received, frames_dropped: summary.frames_dropped, ..Default::default() })?;
+    rec.finish(SessionStats {
+        frames_received: summary.frames_received,
+        frames_dropped: summary.frames_dropped,
+        ..Default::default()
+    })?;
     report(&summary, a.json, Some(&a.record_file))?;
     if !a.json {
         for r in &releases {
-            println!("virtual launcher (ground truth): released after {:.4} s at {:.3} m/s", (r.t_ns - r.fire_t_ns) as f64 * 1e-9, r.launch_velocity_mps);
+            println!(
+                "virtual launcher (ground truth): released after {:.4} s at {:.3} m/s",
+                (r.t_ns - r.fire_t_ns) as f64 * 1e-9,
+                r.launch_velocity_mps
+            );
         }
     }
     let ok = summary.trials.len() == 2 && !flagged(&summary.trials[..1]) && flagged(&summary.trials[1..]);
@@ -265,10 +355,22 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
         writeln!(out, "  {topic:<24} {n}")?;
     }
     for t in &i.trials {
-        writeln!(out, "  trial {}: {} — v {:.3} m/s (twin {:.3}), {} flags", t["trial"], t["verdict"], t["launch_velocity_mps"].as_f64().unwrap_or(f64::NAN), t["twin_launch_velocity_mps"].as_f64().unwrap_or(f64::NAN), t["flags"].as_array().map_or(0, |f| f.len()))?;
+        writeln!(
+            out,
+            "  trial {}: {} — v {:.3} m/s (twin {:.3}), {} flags",
+            t["trial"],
+            t["verdict"],
+            t["launch_velocity_mps"].as_f64().unwrap_or(f64::NAN),
+            t["twin_launch_velocity_mps"].as_f64().unwrap_or(f64::NAN),
+            t["flags"].as_array().map_or(0, |f| f.len())
+        )?;
     }
     match &i.session {
-        Some(s) => writeln!(out, "  frames received {}, dropped by the kernel {}, dropped by the recorder {}", s.frames_received, s.frames_dropped, s.recorder_dropped)?,
+        Some(s) => writeln!(
+            out,
+            "  frames received {}, dropped by the kernel {}, dropped by the recorder {}",
+            s.frames_received, s.frames_dropped, s.recorder_dropped
+        )?,
         None => writeln!(out, "  no session counters (the file was cut short)")?,
     }
     if let Some(t) = &i.truncated {
