@@ -574,18 +574,19 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
 }
 
 fn validate_bench(ctx: &Ctx<'_>, b: &RawBench, m: &RawMonitor) -> Result<BenchSettings, ConfigError> {
-    let release_detection =
-        match b.release_detection.get_ref().as_str() {
-            "state" => ReleaseDetection::State,
-            "motion" => ReleaseDetection::Motion,
-            other => return Err(ctx.err(
+    let release_detection = match b.release_detection.get_ref().as_str() {
+        "state" => ReleaseDetection::State,
+        "motion" => ReleaseDetection::Motion,
+        other => {
+            return Err(ctx.err(
                 "bench.release_detection",
                 Some(&b.release_detection.span()),
                 format!(
                     "`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     let rel = closed(0.0, 1.0, "");
     let tube =
         |abs: &Num, abs_field: &str, r: &Num, rel_field: &str, unit: &'static str| -> Result<Tube, ConfigError> {

@@ -246,6 +246,8 @@ pub async fn demo(
     )
     .await?;
     let _ = done_tx.send(true);
+    // The operator may still wait for a state frame that will not come.
+    operator.abort();
     let _ = operator.await;
     let (_, releases) = launcher_task.await.map_err(|e| TransportError::Io {
         iface: "demo".into(),

@@ -415,7 +415,8 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     }
     // Metadata records, scanned linearly (works on a cut file too).
     if let Ok(reader) = mcap::read::LinearReader::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        for rec in reader.flatten() {
+        // Stop at the first damaged record: the reader would report it again and again.
+        for rec in reader.map_while(Result::ok) {
             if let mcap::records::Record::Metadata(md) = rec {
                 out.metadata.extend(md.metadata.clone());
             }

@@ -130,3 +130,39 @@ fn set_override_changes_the_launch() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no launch"));
 }
+
+#[test]
+fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
+    let rec = tmp("demo.mcap");
+    let out = bin()
+        .args(["demo", "--json", "--record-file"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let trials = v["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 2);
+    assert!(
+        trials[0]["flags"].as_array().unwrap().is_empty(),
+        "nominal: {}",
+        trials[0]
+    );
+    assert!(
+        !trials[1]["flags"].as_array().unwrap().is_empty(),
+        "leak: {}",
+        trials[1]
+    );
+    for key in ["frames_received", "frames_dropped", "recorder_dropped"] {
+        assert!(v[key].is_u64(), "{key}");
+    }
+    let i = bin().arg("inspect").arg(&rec).output().unwrap();
+    let text = String::from_utf8_lossy(&i.stdout);
+    assert!(text.contains("/can/raw") && text.contains("trial 2"), "{text}");
+}

@@ -332,3 +332,209 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
         );
     }
 }
+
+fn launchbench() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_launchbench"))
+}
+
+fn reference_config() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/bench-configs/reference.toml").to_string()
+}
+
+fn inspect_json(path: &std::path::Path) -> serde_json::Value {
+    let out = launchbench().arg("inspect").arg(path).arg("--json").output().unwrap();
+    assert!(
+        out.status.success(),
+        "inspect: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn sent_by_launcher(stderr: &[u8]) -> u64 {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text
+        .lines()
+        .find(|l| l.contains("frames sent"))
+        .unwrap_or_else(|| panic!("sim-launcher said: {text}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn nominal_firing_over_vcan_flags_nothing_and_records_every_frame() {
+    let Some(iface) = bus() else { return };
+    let rec = std::env::temp_dir().join(format!("nominal-{}.mcap", std::process::id()));
+    let run = launchbench()
+        .args([
+            "run",
+            "--iface",
+            &iface,
+            "--config",
+            &reference_config(),
+            "--duration",
+            "5",
+            "--json",
+            "--record-file",
+        ])
+        .arg(&rec)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let sim = launchbench()
+        .args([
+            "sim-launcher",
+            "--iface",
+            &iface,
+            "--config",
+            &reference_config(),
+            "--auto-fire",
+            "1.0",
+            "--duration",
+            "3.5",
+        ])
+        .output()
+        .unwrap();
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let out = run.wait_with_output().unwrap();
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "run: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let t = &summary["trials"][0];
+    // Under TCG the emulated launcher's 1 ms loop stalls and then catches up in bursts whose
+    // kernel timestamps spread over milliseconds, which a 1 kHz velocity estimate cannot survive:
+    // the measured figures here say more about the emulator than the bench, so they are
+    // reported, not asserted. What must hold: the trial is seen, the twin starts from the
+    // measured pressure and predicts the launcher's own (plant) launch within 1 %, every frame is
+    // recorded, nothing is dropped. The accuracy of the measured figures is tested in lock step
+    // (tests/faults.rs) and on the in-process bus in real time (tests/recording.rs, demo).
+    let truth: f64 = String::from_utf8_lossy(&sim.stderr)
+        .lines()
+        .find_map(|l| {
+            l.rsplit(" at ")
+                .next()
+                .and_then(|r| r.strip_suffix(" m/s"))
+                .and_then(|v| v.parse().ok())
+        })
+        .expect("sim-launcher reports its release");
+    let (v, twin) = (
+        t["launch_velocity_mps"].as_f64().unwrap(),
+        t["twin_launch_velocity_mps"].as_f64().unwrap(),
+    );
+    assert!((twin - truth).abs() / truth < 0.01, "twin {twin} vs launcher {truth}");
+    let kinds: Vec<&str> = t["flags"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["kind"].as_str().unwrap())
+        .collect();
+    eprintln!(
+        "nominal over vcan (TCG): measured {v:.3} m/s, twin {twin:.3} m/s, launcher {truth:.3} m/s, flags {kinds:?}"
+    );
+    assert_eq!(summary["recorder_dropped"], 0);
+    assert_eq!(summary["frames_dropped"], 0);
+    let sent = sent_by_launcher(&sim.stderr);
+    let i = inspect_json(&rec);
+    assert_eq!(
+        i["channels"]["/can/raw"].as_u64().unwrap(),
+        sent,
+        "recording holds every frame the launcher sent"
+    );
+    assert!(i["truncated"].is_null());
+    eprintln!("nominal over vcan: {sent} frames sent and recorded");
+    let _ = std::fs::remove_file(&rec);
+}
+
+#[test]
+fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
+    let Some(iface) = bus() else { return };
+    for signal in [libc::SIGINT, libc::SIGKILL] {
+        let rec = std::env::temp_dir().join(format!("signal-{signal}-{}.mcap", std::process::id()));
+        let run = launchbench()
+            .args([
+                "run",
+                "--iface",
+                &iface,
+                "--config",
+                &reference_config(),
+                "--json",
+                "--flush-ms",
+                "100",
+                "--record-file",
+            ])
+            .arg(&rec)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        let sim = launchbench()
+            .args([
+                "sim-launcher",
+                "--iface",
+                &iface,
+                "--config",
+                &reference_config(),
+                "--auto-fire",
+                "0.8",
+                "--duration",
+                "3",
+            ])
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        // SIGINT after the firing; SIGKILL during it (release at about 0.8 s, launch 0.22 s).
+        std::thread::sleep(Duration::from_millis(if signal == libc::SIGINT { 2500 } else { 950 }));
+        let kill_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        unsafe { libc::kill(run.id() as i32, signal) };
+        let out = run.wait_with_output().unwrap();
+        let _ = {
+            let mut s = sim;
+            s.wait()
+        };
+        let i = inspect_json(&rec);
+        if signal == libc::SIGINT {
+            // 0 or 1 (a flagged deviation), but not an error.
+            assert!(
+                matches!(out.status.code(), Some(0 | 1)),
+                "{:?}: {}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert!(
+                i["truncated"].is_null(),
+                "SIGINT leaves a finished file: {}",
+                i["truncated"]
+            );
+            let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(summary["trials"].as_array().unwrap().len(), 1);
+            assert_eq!(i["trials"].as_array().unwrap().len(), 1);
+            assert_eq!(
+                i["trials"][0]["launch_velocity_mps"], summary["trials"][0]["launch_velocity_mps"],
+                "summary agrees with inspect"
+            );
+            assert_eq!(i["session"]["frames_received"], summary["frames_received"]);
+        } else {
+            assert!(!i["truncated"].is_null(), "a killed run leaves an unfinished file");
+            let end = i["end_ns"].as_u64().unwrap_or_else(|| {
+                panic!(
+                    "no messages before the kill: {i}; run said {}",
+                    String::from_utf8_lossy(&out.stderr)
+                )
+            });
+            let lost_ms = kill_ns.saturating_sub(end) as f64 * 1e-6;
+            eprintln!("SIGKILL: the file reads back to {lost_ms:.0} ms before the kill (flush interval 100 ms)");
+            // The flush interval, plus the time the VM takes to schedule the writer.
+            assert!(lost_ms <= 300.0, "lost {lost_ms} ms");
+        }
+        let _ = std::fs::remove_file(&rec);
+    }
+}

@@ -98,14 +98,12 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
     }
     let path = match (&a.record, &a.record_file) {
-        (Some(dir), _) => Some(
-            dir.join(format!(
+        (Some(dir), _) => Some(dir.join(format!(
                 "launchbench-{}.mcap",
                 std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)?
                     .as_secs()
-            )),
-        ),
+            ))),
         (None, Some(f)) => Some(f.clone()),
         _ => None,
     };
