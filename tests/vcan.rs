@@ -351,6 +351,43 @@ fn inspect_json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// `launchbench run` on the bus, recording to `rec`, with JSON output and `extra` options.
+fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> std::process::Child {
+    launchbench()
+        .args([
+            "run",
+            "--iface",
+            iface,
+            "--config",
+            &reference_config(),
+            "--json",
+            "--record-file",
+        ])
+        .arg(rec)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// `launchbench sim-launcher` on the bus, firing by itself at `auto_fire` seconds.
+fn sim_launcher(iface: &str, auto_fire: &str, duration: &str) -> std::process::Command {
+    let mut c = launchbench();
+    c.args([
+        "sim-launcher",
+        "--iface",
+        iface,
+        "--config",
+        &reference_config(),
+        "--auto-fire",
+        auto_fire,
+        "--duration",
+        duration,
+    ]);
+    c
+}
+
 fn sent_by_launcher(stderr: &[u8]) -> u64 {
     let text = String::from_utf8_lossy(stderr);
     let line = text
@@ -364,38 +401,9 @@ fn sent_by_launcher(stderr: &[u8]) -> u64 {
 fn nominal_firing_over_vcan_flags_nothing_and_records_every_frame() {
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("nominal-{}.mcap", std::process::id()));
-    let run = launchbench()
-        .args([
-            "run",
-            "--iface",
-            &iface,
-            "--config",
-            &reference_config(),
-            "--duration",
-            "5",
-            "--json",
-            "--record-file",
-        ])
-        .arg(&rec)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = spawn_run(&iface, &rec, &["--duration", "5"]);
     std::thread::sleep(Duration::from_millis(500));
-    let sim = launchbench()
-        .args([
-            "sim-launcher",
-            "--iface",
-            &iface,
-            "--config",
-            &reference_config(),
-            "--auto-fire",
-            "1.0",
-            "--duration",
-            "3.5",
-        ])
-        .output()
-        .unwrap();
+    let sim = sim_launcher(&iface, "1.0", "3.5").output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let out = run.wait_with_output().unwrap();
     assert!(
@@ -455,36 +463,9 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
     let Some(iface) = bus() else { return };
     for signal in [libc::SIGINT, libc::SIGKILL] {
         let rec = std::env::temp_dir().join(format!("signal-{signal}-{}.mcap", std::process::id()));
-        let run = launchbench()
-            .args([
-                "run",
-                "--iface",
-                &iface,
-                "--config",
-                &reference_config(),
-                "--json",
-                "--flush-ms",
-                "100",
-                "--record-file",
-            ])
-            .arg(&rec)
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
+        let run = spawn_run(&iface, &rec, &["--flush-ms", "100"]);
         std::thread::sleep(Duration::from_millis(500));
-        let sim = launchbench()
-            .args([
-                "sim-launcher",
-                "--iface",
-                &iface,
-                "--config",
-                &reference_config(),
-                "--auto-fire",
-                "0.8",
-                "--duration",
-                "3",
-            ])
+        let sim = sim_launcher(&iface, "0.8", "3")
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();

@@ -1,6 +1,7 @@
 //! The `launchbench` command line: a thin shell over the library. Arguments are parsed here,
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
+mod common;
 mod decode;
 mod run;
 mod sim_launcher;

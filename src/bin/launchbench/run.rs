@@ -1,12 +1,13 @@
 //! `launchbench run`, `launchbench demo` and `launchbench inspect`.
 
+use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::core::{Bench, TrialSummary, Verdict};
 use launchbench::can::codec::LAUNCHER_DBC;
 use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
-use launchbench::config::{self, BenchConfig, Override};
+use launchbench::config::{self, BenchConfig};
 use launchbench::live::{self, DemoPlan, Limits, RunSummary};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::io::{IsTerminal, Write};
@@ -35,12 +36,8 @@ pub struct RunArgs {
     /// CAN interface, e.g. can0 or vcan0.
     #[arg(long)]
     iface: String,
-    /// Bench config (physics, [bench], [monitor]).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Override a config value (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
+    #[command(flatten)]
+    cfg: ConfigArgs,
     /// Record into a new file named by the start time in this directory.
     #[arg(long, value_name = "DIR", conflicts_with = "record_file")]
     record: Option<PathBuf>,
@@ -93,7 +90,7 @@ fn live_line(b: &Bench) {
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
-    let cfg = config::load(&a.config, &a.set)?;
+    let cfg = a.cfg.load()?;
     if let Some(m) = a.uav_mass {
         anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
     }

@@ -1,12 +1,11 @@
 //! `launchbench sim-launcher`: the virtual launcher on a SocketCAN interface.
 
+use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
-use launchbench::config::{self, Override};
 use launchbench::launcher::{shell, Fault, LauncherOptions, SensorNoise, VirtualLauncher};
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -29,12 +28,8 @@ pub struct SimLauncherArgs {
     /// CAN interface, e.g. vcan0.
     #[arg(long)]
     iface: String,
-    /// Bench config: the launcher's physics (plant model).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Override a config value (repeatable), e.g. --set uav.mass_kg=18.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
+    #[command(flatten)]
+    cfg: ConfigArgs,
     /// Inject a fault (repeatable), KIND[:key=value,...]; kinds listed below.
     #[arg(long = "fault", value_name = "SPEC")]
     faults: Vec<Fault>,
@@ -59,7 +54,7 @@ pub struct SimLauncherArgs {
 }
 
 pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
-    let cfg = config::load(&a.config, &a.set)?;
+    let cfg = a.cfg.load()?;
     let opts = LauncherOptions {
         charge_time_s: a.charge_time,
         auto_fire_s: a.auto_fire,

@@ -1,8 +1,9 @@
 //! `launchbench simulate` and `launchbench calibrate`.
 
+use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use launchbench::config::{self, Override};
+use launchbench::config;
 use launchbench::model::{self, Curves, LaunchMetrics, ModelKind};
 use launchbench::paper;
 use std::io::Write;
@@ -33,15 +34,11 @@ pub enum ModelChoice {
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct SimulateArgs {
-    /// Bench config (TOML), e.g. bench-configs/reference.toml.
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
+    #[command(flatten)]
+    cfg: ConfigArgs,
     /// Which model to run.
     #[arg(long, value_enum, default_value = "both")]
     model: ModelChoice,
-    /// Override a config value, e.g. --set uav.mass_kg=18 (repeatable; the key must exist).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<Override>,
     /// Print JSON instead of the table: one object per model, an array when both run.
     #[arg(long)]
     json: bool,
@@ -62,7 +59,7 @@ fn kinds(choice: ModelChoice) -> Vec<ModelKind> {
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
-    let cfg = config::load(&a.config, &a.set)?;
+    let cfg = a.cfg.load()?;
     let mut runs: Vec<(ModelKind, LaunchMetrics, Curves)> = Vec::new();
     for kind in kinds(a.model) {
         let (m, c) = model::simulate_with_curves(kind, &cfg.launcher, &cfg.solver)
