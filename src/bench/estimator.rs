@@ -12,6 +12,14 @@
 //! velocity lags the true one by roughly a few milliseconds; the monitor's persistence time
 //! (10 ms) is longer than that.
 //!
+//! **Sample times.** The filter runs at each frame's *sample* time, reconstructed like a sensor
+//! clock: the previous sample time plus one nominal period per counter step, pulled towards the
+//! kernel receive timestamp by 1/16 of their difference (so clock drift is followed, jitter is
+//! not) and kept within ½ to 1½ periods. A sender or adapter that stalls and then delivers its
+//! backlog in a burst stamps those frames within microseconds of each other; a 1 kHz velocity
+//! estimate taken at those stamps would be garbage. After a long silence (more than 20 periods
+//! per step) the arrival time is used as it is. On a healthy bus arrival and reconstruction agree.
+//!
 //! The frame stream is checked at the same time: rolling-counter gaps (lost frames, counter
 //! wrap included), repeated counters (duplicates, dropped), timestamps going back
 //! (out-of-order, dropped), and silence for three periods (stale sensor, see [`SliderEstimator::stale`]).
@@ -20,6 +28,11 @@ use nalgebra::{Matrix3, RowVector3, Vector3};
 
 /// Jerk spectral density that fits a wedge launcher's encoders (see the module doc).
 pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
+
+/// A frame later than this many periods (per counter step) restarts the sample clock at its
+/// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
+/// (a backlog sent late), whose samples still belong to their own periods.
+const RESYNC_PERIODS: u64 = 20;
 
 /// One estimate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -48,7 +61,9 @@ pub struct SliderEstimator {
     p: Matrix3<f64>,
     q: f64,
     r: f64,
+    /// Sample time of the last frame (see the module doc) and its arrival time.
     last_t_ns: Option<u64>,
+    last_arrival_ns: Option<u64>,
     last_counter: Option<u8>,
     last_position: Option<f64>,
     pub repeated_positions: u32,
@@ -67,6 +82,7 @@ impl SliderEstimator {
             q: jerk_density,
             r: noise_m * noise_m + quant,
             last_t_ns: None,
+            last_arrival_ns: None,
             last_counter: None,
             last_position: None,
             repeated_positions: 0,
@@ -104,7 +120,7 @@ impl SliderEstimator {
 
     /// One encoder frame: checks the stream, then updates the filter (unless dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
-        let check = match (self.last_t_ns, self.last_counter) {
+        let check = match (self.last_arrival_ns, self.last_counter) {
             (Some(t), _) if t_ns < t => FrameCheck::OutOfOrder,
             (_, Some(c)) if c == counter => FrameCheck::Duplicate,
             (_, Some(c)) => match (counter + 16 - c) % 16 {
@@ -131,15 +147,33 @@ impl SliderEstimator {
             self.repeated_positions = 0;
         }
         self.last_position = Some(position_m);
-        match self.last_t_ns {
-            None => self.reset_at(position_m),
-            Some(t0) => {
-                let dt = (t_ns - t0) as f64 * 1e-9;
-                self.predict(dt);
-                self.correct(position_m);
+        let steps = match check {
+            FrameCheck::Gap { lost } => lost as u64 + 1,
+            _ => 1,
+        };
+        let sample_t = match self.last_t_ns {
+            None => {
+                self.reset_at(position_m);
+                t_ns
             }
-        }
-        self.last_t_ns = Some(t_ns);
+            Some(t0) => {
+                let p = steps * self.period_ns;
+                let t = if t_ns > t0 + RESYNC_PERIODS * p {
+                    t_ns
+                } else {
+                    // The sensor's own clock: one period per counter step, pulled towards the
+                    // arrival times by 1/16 of the difference (drift, not jitter).
+                    let predicted = t0 + p;
+                    let pulled = predicted as i64 + (t_ns as i64 - predicted as i64) / 16;
+                    (pulled.max(0) as u64).clamp(t0 + p / 2, t0 + p + p / 2)
+                };
+                self.predict((t - t0) as f64 * 1e-9);
+                self.correct(position_m);
+                t
+            }
+        };
+        self.last_t_ns = Some(sample_t);
+        self.last_arrival_ns = Some(t_ns);
         self.last_counter = Some(counter);
         check
     }

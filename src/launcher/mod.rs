@@ -284,6 +284,9 @@ pub struct VirtualLauncher {
     target_pa: f64,
     firing: Option<Firing>,
     sample: Sample,
+    /// The sample of the previous tick, so frames owed from a late tick carry the values of
+    /// their own due time, as a sensor that buffered them would send.
+    prev_sample: (u64, Sample),
     last_positions: [f64; 2],
     released: bool,
     releases: Vec<Release>,
@@ -321,6 +324,7 @@ impl VirtualLauncher {
             pressure_pa: 0.0,
             firing: None,
             sample: Sample::default(),
+            prev_sample: (0, Sample::default()),
             last_positions: [0.0; 2],
             released: false,
             releases: Vec::new(),
@@ -384,6 +388,8 @@ impl VirtualLauncher {
         let plant = Plant::new(&l);
         let y = plant.initial_state();
         let dy = plant.derivative(&y);
+        // The sensors see the pinned launcher until the first step.
+        self.sample = plant.observe(&y, &dy);
         self.firing = Some(Firing {
             plant,
             y,
@@ -548,11 +554,13 @@ impl VirtualLauncher {
                 self.next_due_ns[i] = t_ns - t_ns % self.period_ns[i];
             }
             while self.next_due_ns[i] <= t_ns {
+                let due = self.next_due_ns[i];
                 self.next_due_ns[i] += self.period_ns[i];
                 if silent {
                     continue;
                 }
-                if let Some(values) = self.sensor_values(i, t_s) {
+                let sample = self.sample_at(due, t_ns);
+                if let Some(values) = self.sensor_values(i, t_s, &sample) {
                     let c = &mut self.counters[i];
                     *c = (*c + 1) % 16;
                     if skip_every.is_some_and(|n| n > 0 && (self.frames_sent[i] + 1) % n as u64 == 0) {
@@ -570,13 +578,40 @@ impl VirtualLauncher {
         if !silent {
             self.extra_frames(t_ns, out);
         }
+        // Interpolate only within a firing (before it the plant has no sample yet).
+        self.prev_sample = if self.state == LauncherState::Firing {
+            (t_ns, self.sample)
+        } else {
+            (0, Sample::default())
+        };
     }
 
     /// Physical values (counter last, filled in by the caller), or None when the sensor is silent.
-    fn sensor_values(&mut self, i: usize, t_s: f64) -> Option<Vec<f64>> {
+    /// The plant's sample at `due_ns`, between the previous tick and this one (`t_ns`).
+    fn sample_at(&self, due_ns: u64, t_ns: u64) -> Sample {
+        let (t0, s0) = self.prev_sample;
+        let s1 = self.sample;
+        if t0 == 0 || due_ns >= t_ns || t0 >= t_ns || due_ns <= t0 {
+            return s1;
+        }
+        let w = (due_ns - t0) as f64 / (t_ns - t0) as f64;
+        let lerp = |a: f64, b: f64| a + w * (b - a);
+        Sample {
+            t_s: due_ns as f64 * 1e-9,
+            upper_x_m: lerp(s0.upper_x_m, s1.upper_x_m),
+            upper_v_mps: lerp(s0.upper_v_mps, s1.upper_v_mps),
+            upper_a_mps2: lerp(s0.upper_a_mps2, s1.upper_a_mps2),
+            lower_x_m: lerp(s0.lower_x_m, s1.lower_x_m),
+            lower_v_mps: lerp(s0.lower_v_mps, s1.lower_v_mps),
+            lower_a_mps2: lerp(s0.lower_a_mps2, s1.lower_a_mps2),
+            pressure_pa: lerp(s0.pressure_pa, s1.pressure_pa),
+        }
+    }
+
+    fn sensor_values(&mut self, i: usize, t_s: f64, sample: &Sample) -> Option<Vec<f64>> {
         let id = SENSORS[i];
         let active: Vec<FaultKind> = self.active(t_s).copied().collect();
-        let s = self.sample;
+        let s = *sample;
         Some(match id {
             0x100 => vec![
                 self.state as u8 as f64,
@@ -595,7 +630,12 @@ impl VirtualLauncher {
                         }
                     })
                     .sum();
-                let p = self.pressure_pa + bias + self.opts.noise.pressure_pa * self.gauss();
+                let p = if self.state == LauncherState::Firing {
+                    s.pressure_pa
+                } else {
+                    self.pressure_pa
+                };
+                let p = p + bias + self.opts.noise.pressure_pa * self.gauss();
                 vec![p, self.opts.air_temp_c + 5.0, 0.0]
             }
             0x102 => vec![
