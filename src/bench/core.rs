@@ -91,7 +91,7 @@ pub enum Record {
         t_ns: u64,
         residuals: Residuals,
     },
-    Flag(Flag),
+    Flag(Box<Flag>),
     Event {
         t_ns: u64,
         kind: &'static str,
@@ -103,7 +103,7 @@ pub enum Record {
         flags: u16,
         permit: bool,
     },
-    Trial(TrialSummary),
+    Trial(Box<TrialSummary>),
     /// A frame the bench sent.
     Sent(TimedFrame),
 }
@@ -477,7 +477,7 @@ impl Bench {
             };
             tr.flags.push(f.clone());
             tr.verdict = tr.verdict.max(Verdict::Warn);
-            records.push(Record::Flag(f));
+            records.push(Record::Flag(Box::new(f)));
         }
         records.push(Record::Twin {
             t_ns: t,
@@ -592,7 +592,7 @@ impl Bench {
             kind: "trial_end",
             detail: format!("trial {}: {:?}", summary.trial, summary.verdict),
         });
-        records.push(Record::Trial(summary.clone()));
+        records.push(Record::Trial(Box::new(summary.clone())));
         self.trials.push(summary);
     }
 
@@ -673,7 +673,7 @@ impl Bench {
             tr.verdict = tr.verdict.max(v);
             self.verdict = self.verdict.max(v);
             tr.flags.push(f.clone());
-            records.push(Record::Flag(f));
+            records.push(Record::Flag(Box::new(f)));
             if d.severity == Severity::Abort && self.permit {
                 // Withdraw the permit at once, not at the next period.
                 self.permit = false;
@@ -715,7 +715,7 @@ impl Bench {
                     tr.verdict = tr.verdict.max(Verdict::Warn);
                     self.verdict = self.verdict.max(Verdict::Warn);
                     tr.flags.push(f.clone());
-                    records.push(Record::Flag(f));
+                    records.push(Record::Flag(Box::new(f)));
                 }
             }
             // A trial whose launcher never reports the stop ends 3 s after release.

@@ -15,6 +15,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// Records that may wait for the writer: deep enough to ride out a slow disk (or an emulated
+/// machine) for several seconds at a full bus; each is at most a few dozen bytes.
+const RECORDER_QUEUE: usize = 1 << 18;
+
 /// Run the bench live on a CAN interface: twin in parallel, deviation flags, status and permit
 /// frames, and a recording of everything.
 ///
@@ -109,7 +113,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             p,
             info(&cfg, &a.iface),
             Codec::launcher(),
-            1 << 16,
+            RECORDER_QUEUE,
             Duration::from_millis(a.flush_ms.max(1)),
         )?),
         None => None,
@@ -280,7 +284,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         &a.record_file,
         info(&cfg, "memory (demo)"),
         Codec::launcher(),
-        1 << 16,
+        RECORDER_QUEUE,
         Duration::from_millis(100),
     )?;
     let rt = tokio::runtime::Builder::new_multi_thread()
