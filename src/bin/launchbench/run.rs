@@ -122,6 +122,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let tty = std::io::stdout().is_terminal() && !a.json;
     let summary = rt.block_on(async {
         let mut sock = SocketCan::open(&a.iface)?;
+        // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
+        // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
+        sock.force_receive_buffer(4 << 20)?;
         let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
         let clock = || {
             std::time::SystemTime::now()
