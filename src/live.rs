@@ -10,7 +10,6 @@ use crate::config::BenchConfig;
 use crate::launcher::{shell, Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
 use crate::recorder::{Recorder, SessionStats};
 use std::future::Future;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// When the live loop stops by itself.
@@ -256,9 +255,6 @@ pub async fn demo(
     })?;
     Ok((summary, releases))
 }
-
-/// Shared clock type for shells.
-pub type Clock = Arc<dyn Fn() -> u64 + Send + Sync>;
 
 /// A session in lock step, without a clock: the virtual launcher and the bench exchange frames
 /// every millisecond of simulated time. Deterministic; the fault tests and benchmarks use it.

@@ -467,17 +467,18 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     let i = inspect_json(&rec);
     let recorded = i["channels"]["/can/raw"].as_u64().unwrap();
     let kernel_dropped = summary["frames_dropped"].as_u64().unwrap();
-    let recorder_dropped = summary["recorder_dropped"].as_u64().unwrap() + kernel_dropped;
+    let dropped = summary["recorder_dropped"].as_u64().unwrap() + kernel_dropped;
     // Nothing is lost silently: every frame the launcher sent is in the recording or counted
     // (by the kernel's drop counter or as a record the writer could not take). (On the in-process bus, tests/recording.rs asserts 0
     // drops; under TCG the writer thread sometimes falls behind, and the count says so.)
     assert!(
-        recorded <= sent && recorded + recorder_dropped >= sent,
-        "sent {sent}, recorded {recorded}, recorder dropped {recorder_dropped}"
+        recorded <= sent && recorded + dropped >= sent,
+        "sent {sent}, recorded {recorded}, dropped {dropped} (kernel {kernel_dropped})"
     );
     assert!(i["truncated"].is_null());
     eprintln!(
-        "nominal over vcan: {sent} frames sent, {recorded} recorded, recorder dropped {recorder_dropped} records"
+        "nominal over vcan: {sent} frames sent, {recorded} recorded, {kernel_dropped} dropped by the kernel, {} by the recorder",
+        dropped - kernel_dropped
     );
     let _ = std::fs::remove_file(&rec);
 }
