@@ -13,3 +13,4 @@ pub mod model;
 pub mod paper;
 pub mod plot;
 pub mod recorder;
+pub mod study;

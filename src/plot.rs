@@ -107,3 +107,278 @@ pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), Plot
     root.present().map_err(err)?;
     Ok(())
 }
+
+/// Draws a sweep: one axis as maximum overload and launch velocity over the variable, one axis
+/// with curves as a(t) per value (the paper's Fig. 10), two axes as a heat map of the maximum
+/// overload (Fig. 9) with a colour scale.
+pub fn sweep_svg(path: &Path, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (1000, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    match sw.axes.len() {
+        1 if sw.points.iter().any(|p| p.curves.is_some()) => sweep_curves(&root, sw)?,
+        1 => sweep_line(&root, sw)?,
+        2 => sweep_heat_map(&root, sw)?,
+        n => return Err(PlotError(format!("cannot draw a sweep of {n} variables"))),
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+type Area<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
+fn palette(i: usize, n: usize) -> RGBColor {
+    let h = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 };
+    viridis(h)
+}
+
+/// An approximation of the viridis colour map (perceptually even, readable in grey).
+fn viridis(t: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let t = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (t.floor() as usize).min(STOPS.len() - 2);
+    let f = t - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let mix = |x: f64, y: f64| (x + (y - x) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Axis numbers without trailing noise: 250000, 0.045, 12.5.
+fn tick(v: &f64) -> String {
+    let v = *v;
+    if v.abs() >= 1e4 {
+        format!("{v:.0}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        0.5 * lo.abs().max(1.0)
+    };
+    (lo - pad, hi + pad)
+}
+
+fn sweep_line(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+    let axis = &sw.axes[0];
+    let panels = root.split_evenly((2, 1));
+    type Pick = fn(&crate::model::LaunchMetrics) -> f64;
+    let quantities: [(&str, &str, Pick); 2] = [
+        ("Maximum overload", "overload [g]", |m| m.max_overload_g),
+        ("Launch velocity", "v [m/s]", |m| m.launch_velocity_mps),
+    ];
+    let (x_lo, x_hi) = range_of([axis.from, axis.to].into_iter());
+    for (panel, (title, ylabel, pick)) in panels.iter().zip(quantities) {
+        let pts: Vec<(f64, f64)> = sw
+            .points
+            .iter()
+            .filter_map(|p| p.outcome.as_ref().ok().map(|m| (p.values[0], pick(m))))
+            .collect();
+        let (lo, hi) = range_of(pts.iter().map(|p| p.1));
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{title} over {}", axis.variable.label()), ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x_lo..x_hi, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(axis.variable.label())
+            .y_desc(ylabel)
+            .x_label_formatter(&tick)
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), BLUE.stroke_width(2)))
+            .map_err(err)?;
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn sweep_curves(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+    let axis = &sw.axes[0];
+    let runs: Vec<(f64, &Curves)> = sw
+        .points
+        .iter()
+        .filter_map(|p| p.curves.as_ref().map(|c| (p.values[0], c)))
+        .collect();
+    let t_max = runs
+        .iter()
+        .filter_map(|(_, c)| c.samples.last().map(|s| s.t_s))
+        .fold(1e-3, f64::max);
+    let (lo, hi) = range_of(runs.iter().flat_map(|(_, c)| c.samples.iter().map(|s| s.upper_a_mps2)));
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            format!(
+                "UAV acceleration for different {} ({} model)",
+                axis.variable.name(),
+                sw.kind.name()
+            ),
+            ("sans-serif", 24),
+        )
+        .margin(16)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(0.0..t_max * 1.02, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc("a [m/s²]")
+        .draw()
+        .map_err(err)?;
+    for (i, (value, c)) in runs.iter().enumerate() {
+        let colour = palette(i, runs.len());
+        chart
+            .draw_series(LineSeries::new(
+                c.samples.iter().map(|s| (s.t_s, s.upper_a_mps2)),
+                colour.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(format!("{} = {value:.4}", axis.variable.name()))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+fn sweep_heat_map(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+    let (ax, ay) = (&sw.axes[0], &sw.axes[1]);
+    let (xs, ys) = (ax.values(), ay.values());
+    // Cell edges halfway between the grid values.
+    let edges = |v: &[f64]| -> Vec<f64> {
+        if v.len() == 1 {
+            let h = 0.5 * v[0].abs().max(1e-9) * 0.1;
+            return vec![v[0] - h, v[0] + h];
+        }
+        let mut e = vec![v[0] - 0.5 * (v[1] - v[0])];
+        e.extend(v.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+        e.push(v[v.len() - 1] + 0.5 * (v[v.len() - 1] - v[v.len() - 2]));
+        e
+    };
+    let (ex, ey) = (edges(&xs), edges(&ys));
+    let vals: Vec<Option<f64>> = sw
+        .points
+        .iter()
+        .map(|p| p.outcome.as_ref().ok().map(|m| m.max_overload_g))
+        .collect();
+    let (lo, hi) = vals
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+    let (lo, hi) = if lo.is_finite() {
+        (lo, hi.max(lo + 1e-9))
+    } else {
+        (0.0, 1.0)
+    };
+    let (main, bar) = root.split_horizontally(860);
+    let (x0, x1) = (ex[0].min(ex[ex.len() - 1]), ex[0].max(ex[ex.len() - 1]));
+    let (y0, y1) = (ey[0].min(ey[ey.len() - 1]), ey[0].max(ey[ey.len() - 1]));
+    let mut chart = ChartBuilder::on(&main)
+        .caption(
+            format!(
+                "Maximum overload [g] over {} and {} ({} model)",
+                ax.variable.name(),
+                ay.variable.name(),
+                sw.kind.name()
+            ),
+            ("sans-serif", 22),
+        )
+        .margin(16)
+        .x_label_area_size(45)
+        .y_label_area_size(75)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(ax.variable.label())
+        .y_desc(ay.variable.label())
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(err)?;
+    let label_cells = xs.len() * ys.len() <= 400;
+    for (i, _) in xs.iter().enumerate() {
+        for (j, _) in ys.iter().enumerate() {
+            let rect = [(ex[i], ey[j]), (ex[i + 1], ey[j + 1])];
+            match vals[i * ys.len() + j] {
+                Some(v) => {
+                    let c = viridis((v - lo) / (hi - lo));
+                    chart.draw_series([Rectangle::new(rect, c.filled())]).map_err(err)?;
+                    if label_cells && xs.len() <= 12 && ys.len() <= 12 {
+                        let ink = if (v - lo) / (hi - lo) > 0.6 { BLACK } else { WHITE };
+                        chart
+                            .draw_series([Text::new(
+                                format!("{v:.1}"),
+                                ((ex[i] + ex[i + 1]) / 2.0, (ey[j] + ey[j + 1]) / 2.0),
+                                ("sans-serif", 13).into_font().color(&ink),
+                            )])
+                            .map_err(err)?;
+                    }
+                }
+                // No launch: hatched grey.
+                None => {
+                    chart
+                        .draw_series([Rectangle::new(rect, RGBColor(200, 200, 200).filled())])
+                        .map_err(err)?;
+                }
+            }
+        }
+    }
+    // The colour scale.
+    let mut scale = ChartBuilder::on(&bar)
+        .margin_top(60)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(err)?;
+    scale
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc("overload [g]")
+        .y_label_formatter(&tick)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(err)?;
+    let n = 100;
+    for k in 0..n {
+        let (a, b) = (
+            lo + (hi - lo) * k as f64 / n as f64,
+            lo + (hi - lo) * (k + 1) as f64 / n as f64,
+        );
+        scale
+            .draw_series([Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                viridis(k as f64 / (n - 1) as f64).filled(),
+            )])
+            .map_err(err)?;
+    }
+    Ok(())
+}

@@ -6,6 +6,7 @@ mod decode;
 mod run;
 mod sim_launcher;
 mod simulate;
+mod study;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -29,6 +30,8 @@ enum Command {
     Inspect(run::InspectArgs),
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
+    Sweep(study::SweepArgs),
+    Optimize(study::OptimizeArgs),
     Decode(decode::DecodeArgs),
     SimLauncher(sim_launcher::SimLauncherArgs),
 }
@@ -41,6 +44,8 @@ fn main() -> ExitCode {
         Command::Inspect(a) => run::inspect(a),
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
+        Command::Sweep(a) => study::sweep(a),
+        Command::Optimize(a) => study::optimize(a),
         Command::Decode(a) => decode::decode(a),
         Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
     };
