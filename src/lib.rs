@@ -13,4 +13,5 @@ pub mod model;
 pub mod paper;
 pub mod plot;
 pub mod recorder;
+pub mod replay;
 pub mod study;

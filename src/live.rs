@@ -80,10 +80,6 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 if limits.duration.is_some_and(|d| started.elapsed() >= d) {
                     break;
                 }
-                if !bench.in_trial() && !bench.permit() && bench.trials().last().is_some() {
-                    // The aborted trial is over: the next firing may be permitted again.
-                    bench.rearm();
-                }
             }
         }
         for f in send.drain(..) {

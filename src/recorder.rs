@@ -11,7 +11,8 @@
 //!
 //! Topics: `/can/raw` (every received frame, error frames too), `/can/sent` (frames the bench
 //! sent), `/can/<MESSAGE>` (decoded signals), `/estimate/upper`, `/estimate/lower`, `/twin`,
-//! `/residuals`, `/flags`, `/events`, `/status`, `/trials`, `/session` (counters).
+//! `/residuals`, `/flags`, `/events`, `/status`, `/trials`, `/session` (counters), and the core's
+//! other inputs: `/bench/clock` (every tick) and `/bench/uav_mass` (what `replay` needs).
 //! Attachments: the bench config and the DBC as loaded. Metadata `launchbench`: version, config
 //! and DBC SHA-256, origin, interface.
 
@@ -188,12 +189,67 @@ fn schema(topic: &str) -> serde_json::Value {
         "/status" => {
             json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}})
         }
+        "/bench/clock" => json!({"t_ns": num}),
+        "/bench/uav_mass" => json!({"uav_mass_kg": num}),
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
         }
         _ => json!({}),
     };
     json!({"type": "object", "properties": props})
+}
+
+fn frame_json(f: &TimedFrame) -> serde_json::Value {
+    let hex: String = f.frame.payload().iter().map(|b| format!("{b:02X}")).collect();
+    json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended})
+}
+
+/// The message a record becomes: topic, log time, JSON payload. One place, shared by the
+/// writer and by `replay`, which compares what it produces with what was recorded.
+pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
+    match r {
+        Record::Raw(f) => ("/can/raw", f.t_ns, frame_json(f)),
+        Record::Sent(f) => ("/can/sent", f.t_ns, frame_json(f)),
+        Record::Estimate { t_ns, slider, estimate } => (
+            if *slider == "upper" {
+                "/estimate/upper"
+            } else {
+                "/estimate/lower"
+            },
+            *t_ns,
+            json!({"x_m": estimate.x_m, "v_mps": estimate.v_mps, "a_mps2": estimate.a_mps2}),
+        ),
+        Record::Twin {
+            t_ns,
+            x_m,
+            v_mps,
+            a_mps2,
+            pressure_pa,
+            pressure_fed_v_mps,
+        } => (
+            "/twin",
+            *t_ns,
+            json!({"x_m": x_m, "v_mps": v_mps, "a_mps2": a_mps2, "pressure_pa": pressure_pa, "pressure_fed_v_mps": pressure_fed_v_mps}),
+        ),
+        Record::Residuals { t_ns, residuals } => {
+            ("/residuals", *t_ns, serde_json::to_value(residuals).expect("residuals"))
+        }
+        Record::Flag(f) => ("/flags", f.t_ns, serde_json::to_value(f).expect("flag")),
+        Record::Event { t_ns, kind, detail } => ("/events", *t_ns, json!({"kind": kind, "detail": detail})),
+        Record::Status {
+            t_ns,
+            verdict,
+            flags,
+            permit,
+        } => (
+            "/status",
+            *t_ns,
+            json!({"verdict": verdict, "verdict_code": *verdict as u8, "flags": flags, "permit": permit}),
+        ),
+        Record::Trial(t) => ("/trials", t.release_t_ns, serde_json::to_value(t).expect("trial")),
+        Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),
+        Record::UavMass { t_ns, kg } => ("/bench/uav_mass", *t_ns, json!({"uav_mass_kg": kg})),
+    }
 }
 
 impl Writer {
@@ -301,41 +357,23 @@ impl Writer {
         Ok(())
     }
 
-    fn frame_json(f: &TimedFrame) -> serde_json::Value {
-        let hex: String = f.frame.payload().iter().map(|b| format!("{b:02X}")).collect();
-        json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended})
-    }
-
     fn record(&mut self, r: &Record) -> Result<(), RecorderError> {
-        match r {
-            Record::Raw(f) => {
-                self.write("/can/raw", f.t_ns, &Self::frame_json(f))?;
-                if f.frame.kind == FrameKind::Data {
-                    if let Ok(m) = self.codec.decode_into(f.frame.id, f.frame.payload(), &mut self.values) {
-                        let signals: serde_json::Map<String, serde_json::Value> =
-                            m.signals.iter().zip(&self.values).filter(|(_, v)| !v.is_nan()).map(|(s, v)| (s.name.clone(), json!(v))).collect();
-                        let topic = format!("/can/{}", m.name);
-                        self.write(&topic, f.t_ns, &serde_json::Value::Object(signals))?;
-                    }
+        let (topic, t_ns, value) = message(r);
+        self.write(topic, t_ns, &value)?;
+        if let Record::Raw(f) = r {
+            if f.frame.kind == FrameKind::Data {
+                if let Ok(m) = self.codec.decode_into(f.frame.id, f.frame.payload(), &mut self.values) {
+                    let signals: serde_json::Map<String, serde_json::Value> = m
+                        .signals
+                        .iter()
+                        .zip(&self.values)
+                        .filter(|(_, v)| !v.is_nan())
+                        .map(|(s, v)| (s.name.clone(), json!(v)))
+                        .collect();
+                    let topic = format!("/can/{}", m.name);
+                    self.write(&topic, f.t_ns, &serde_json::Value::Object(signals))?;
                 }
             }
-            Record::Sent(f) => self.write("/can/sent", f.t_ns, &Self::frame_json(f))?,
-            Record::Estimate { t_ns, slider, estimate } => {
-                let topic = if *slider == "upper" { "/estimate/upper" } else { "/estimate/lower" };
-                self.write(topic, *t_ns, &json!({"x_m": estimate.x_m, "v_mps": estimate.v_mps, "a_mps2": estimate.a_mps2}))?
-            }
-            Record::Twin { t_ns, x_m, v_mps, a_mps2, pressure_pa, pressure_fed_v_mps } => self.write(
-                "/twin",
-                *t_ns,
-                &json!({"x_m": x_m, "v_mps": v_mps, "a_mps2": a_mps2, "pressure_pa": pressure_pa, "pressure_fed_v_mps": pressure_fed_v_mps}),
-            )?,
-            Record::Residuals { t_ns, residuals } => self.write("/residuals", *t_ns, &serde_json::to_value(residuals).expect("residuals"))?,
-            Record::Flag(f) => self.write("/flags", f.t_ns, &serde_json::to_value(f).expect("flag"))?,
-            Record::Event { t_ns, kind, detail } => self.write("/events", *t_ns, &json!({"kind": kind, "detail": detail}))?,
-            Record::Status { t_ns, verdict, flags, permit } => {
-                self.write("/status", *t_ns, &json!({"verdict": verdict, "verdict_code": *verdict as u8, "flags": flags, "permit": permit}))?
-            }
-            Record::Trial(t) => self.write("/trials", t.release_t_ns, &serde_json::to_value(t).expect("trial"))?,
         }
         Ok(())
     }

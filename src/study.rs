@@ -696,7 +696,11 @@ pub fn config_text(d: &Design, wedge: bool) -> Result<String, StudyError> {
          # Maximum acceleration {:.2} m/s², launch velocity {:.3} m/s.\n{body}",
         if wedge { " --wedge" } else { "" },
         d.config.origin,
-        if vars.is_empty() { "wedge only".to_string() } else { vars.join(", ") },
+        if vars.is_empty() {
+            "wedge only".to_string()
+        } else {
+            vars.join(", ")
+        },
         d.metrics.max_acceleration_mps2,
         d.metrics.launch_velocity_mps,
     ))

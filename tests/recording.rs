@@ -1,10 +1,11 @@
 //! The recording: everything the bench received is in it, nothing dropped, and `inspect` reads
 //! it back whole, or up to where a crash cut it.
 
-use launchbench::can::Codec;
+use launchbench::can::{candump, Codec};
 use launchbench::config;
 use launchbench::live::{self, DemoPlan};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::replay;
 use std::time::Duration;
 
 #[test]
@@ -79,5 +80,63 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         c.messages,
         i.messages
     );
+
+    // Replay with the recorded config: every compared channel byte for byte, same verdicts.
+    let session = replay::read(&path).unwrap();
+    assert!(!session.synthetic_clock, "the clock is recorded");
+    let again = replay::replay(
+        &session,
+        replay::session_config(&session, None).unwrap(),
+        Codec::launcher(),
+    );
+    for c in replay::compare(&session, &again) {
+        assert!(c.recorded > 0 || c.topic == "/flags", "{} recorded nothing", c.topic);
+        assert!(c.identical, "{c:?}");
+    }
+    assert_eq!(again.trials, summary.trials, "replayed trials equal the live ones");
+    // Re-judged with a tube a tenth as wide, the nominal trial is flagged too.
+    let strict = config::parse(
+        "strict",
+        &cfg.text,
+        &[
+            "monitor.velocity_abs_mps=0.01".parse().unwrap(),
+            "monitor.velocity_rel=0.001".parse().unwrap(),
+        ],
+    )
+    .unwrap();
+    let rejudged = replay::replay(&session, strict, Codec::launcher());
+    assert!(summary.trials[0].flags.is_empty());
+    assert!(
+        !rejudged.trials[0].flags.is_empty(),
+        "the strict tube flags the nominal trial"
+    );
+    // The cut file replays up to the cut.
+    let cut_session = replay::read(&cut).unwrap();
+    assert!(cut_session.truncated.is_some());
+    let partial = replay::replay(&cut_session, cfg.clone(), Codec::launcher());
+    assert!(partial.frames > 0 && partial.frames < again.frames);
+    // The same frames as a candump log (the clock synthesised): the same trials and verdicts.
+    let log = dir.join("demo.log");
+    {
+        let mut w = candump::LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap()), "vcan0");
+        for input in &session.inputs {
+            if let replay::Input::Frame(f) = input {
+                w.write(f).unwrap();
+            }
+        }
+        w.flush().unwrap();
+    }
+    let dump = replay::read(&log).unwrap();
+    assert_eq!(dump.format, "candump");
+    let from_log = replay::replay(&dump, cfg.clone(), Codec::launcher());
+    let verdicts = |t: &[launchbench::bench::core::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();
+    assert_eq!(verdicts(&from_log.trials), verdicts(&summary.trials));
+    for (a, b) in from_log.trials.iter().zip(&summary.trials) {
+        // candump keeps microseconds: the figures agree closely, not bit for bit.
+        assert!(
+            (a.launch_velocity_mps - b.launch_velocity_mps).abs() < 0.01,
+            "{a:?} vs {b:?}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -370,6 +370,21 @@ fn inspect_json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// Waits until `run` has opened its recording (starting a process from the 9p root under TCG
+/// can take over a second), then a little more for it to bind its socket.
+fn wait_until_recording(rec: &std::path::Path) {
+    let start = std::time::Instant::now();
+    while !rec.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "{} never appeared",
+            rec.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+}
+
 /// `launchbench run` on the bus, recording to `rec`, with JSON output and `extra` options.
 fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> std::process::Child {
     launchbench()
@@ -421,7 +436,7 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("nominal-{}.mcap", std::process::id()));
     let run = spawn_run(&iface, &rec, &["--duration", "5"]);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_until_recording(&rec);
     let sim = sim_launcher(&iface, "1.0", "3.5").output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let out = run.wait_with_output().unwrap();
@@ -489,7 +504,7 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
     for signal in [libc::SIGINT, libc::SIGKILL] {
         let rec = std::env::temp_dir().join(format!("signal-{signal}-{}.mcap", std::process::id()));
         let run = spawn_run(&iface, &rec, &["--flush-ms", "100"]);
-        std::thread::sleep(Duration::from_millis(500));
+        wait_until_recording(&rec);
         let sim = sim_launcher(&iface, "0.8", "3")
             .stderr(std::process::Stdio::null())
             .spawn()

@@ -56,6 +56,8 @@ pub struct TrialSummary {
     pub twin_max_overload_g: f64,
     pub launch_time_s: f64,
     pub twin_launch_time_s: f64,
+    /// Measured peak acceleration minus the lowest before it (after the settle time).
+    pub acceleration_fluctuation_mps2: f64,
     pub largest_residuals: Residuals,
 }
 
@@ -106,6 +108,14 @@ pub enum Record {
     Trial(Box<TrialSummary>),
     /// A frame the bench sent.
     Sent(TimedFrame),
+    /// The core's clock: every [`Bench::tick`]. With the raw frames, these are all of the core's
+    /// inputs, in the order it saw them, so a replay reproduces the session exactly.
+    Tick(u64),
+    /// The UAV mass the trials are compared for from now on (an input, like the ticks).
+    UavMass {
+        t_ns: u64,
+        kg: f64,
+    },
 }
 
 /// Counters over the whole session.
@@ -134,6 +144,8 @@ struct Trial {
     peak_v: f64,
     peak_v_t_ns: u64,
     peak_a: f64,
+    min_a_before_peak: f64,
+    min_a: f64,
     flags: Vec<Flag>,
     verdict: Verdict,
     flag_bits: u16,
@@ -168,6 +180,8 @@ pub struct Bench {
     permit_counter: u8,
     next_status_ns: u64,
     rest_x_m: Option<f64>,
+    /// Whether the UAV mass has been put on record (at the first input).
+    mass_recorded: bool,
 }
 
 impl Bench {
@@ -197,6 +211,7 @@ impl Bench {
             permit_counter: 0,
             next_status_ns: 0,
             rest_x_m: None,
+            mass_recorded: false,
         }
     }
 
@@ -237,6 +252,7 @@ impl Bench {
 
     /// One received frame. `records` and `send` are appended to (the caller drains them).
     pub fn on_frame(&mut self, tf: &TimedFrame, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
+        self.record_mass_once(tf.t_ns, records);
         self.counts.frames += 1;
         records.push(Record::Raw(*tf));
         let t = tf.t_ns;
@@ -419,7 +435,11 @@ impl Bench {
             tr.peak_v_t_ns = t;
         }
         if (t - tr.release_ns) as f64 * 1e-9 > settle {
-            tr.peak_a = tr.peak_a.max(e.a_mps2);
+            tr.min_a = tr.min_a.min(e.a_mps2);
+            if e.a_mps2 > tr.peak_a {
+                tr.peak_a = e.a_mps2;
+                tr.min_a_before_peak = tr.min_a;
+            }
         }
         let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
             return;
@@ -552,6 +572,8 @@ impl Bench {
             peak_v: 0.0,
             peak_v_t_ns: t,
             peak_a: 0.0,
+            min_a_before_peak: f64::INFINITY,
+            min_a: f64::INFINITY,
             flags: Vec::new(),
             verdict: Verdict::Ok,
             flag_bits: 0,
@@ -579,6 +601,11 @@ impl Bench {
             twin_max_overload_g: pred.map_or(f64::NAN, |m| m.max_overload_g),
             launch_time_s: (tr.peak_v_t_ns - tr.release_ns) as f64 * 1e-9,
             twin_launch_time_s: pred.map_or(f64::NAN, |m| m.launch_time_s),
+            acceleration_fluctuation_mps2: if tr.min_a_before_peak.is_finite() {
+                tr.peak_a - tr.min_a_before_peak
+            } else {
+                f64::NAN
+            },
             largest_residuals: Residuals {
                 velocity_mps: self.monitor.peak(Quantity::Velocity),
                 acceleration_mps2: self.monitor.peak(Quantity::Acceleration),
@@ -692,6 +719,37 @@ impl Bench {
     /// Periodic work at `now_ns` (same clock as the frames): status and permit at 100 Hz,
     /// stale sensors.
     pub fn tick(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
+        self.record_mass_once(now_ns, records);
+        records.push(Record::Tick(now_ns));
+        self.periodic(now_ns, records, send);
+        if !self.in_trial() && !self.permit && !self.trials.is_empty() {
+            // The aborted trial is over: the next firing may be permitted again.
+            self.rearm();
+        }
+    }
+
+    /// Sets the UAV mass the next trials are compared for (a campaign changes it between
+    /// firings); recorded, so a replay sees it at the same point.
+    pub fn set_uav_mass(&mut self, t_ns: u64, kg: f64, records: &mut Vec<Record>) {
+        self.uav_mass_kg = kg;
+        records.push(Record::UavMass { t_ns, kg });
+    }
+
+    fn record_mass_once(&mut self, t_ns: u64, records: &mut Vec<Record>) {
+        if !self.mass_recorded {
+            self.mass_recorded = true;
+            records.push(Record::UavMass {
+                t_ns,
+                kg: self.uav_mass_kg,
+            });
+        }
+    }
+
+    pub fn uav_mass_kg(&self) -> f64 {
+        self.uav_mass_kg
+    }
+
+    fn periodic(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
         if let Some(tr) = self.trial.as_mut() {
             for (i, est) in [&self.upper, &self.lower].into_iter().enumerate() {
                 if tr.powered && est.stale(now_ns) && !tr.stale_reported[i] {

@@ -13,12 +13,16 @@
 //! (10 ms) is longer than that.
 //!
 //! **Sample times.** The filter runs at each frame's *sample* time, reconstructed like a sensor
-//! clock: the previous sample time plus one nominal period per counter step, pulled towards the
-//! kernel receive timestamp by 1/16 of their difference (so clock drift is followed, jitter is
-//! not) and kept within ½ to 1½ periods. A sender or adapter that stalls and then delivers its
-//! backlog in a burst stamps those frames within microseconds of each other; a 1 kHz velocity
-//! estimate taken at those stamps would be garbage. After a long silence (more than 20 periods
-//! per step) the arrival time is used as it is. On a healthy bus arrival and reconstruction agree.
+//! clock: the previous sample time plus one nominal period per counter step. A sample cannot
+//! arrive before it was taken, so the clock follows the *lower envelope* of the kernel receive
+//! timestamps: a frame that arrives earlier than its grid time moves the grid back to it at
+//! once, and a late one (a delivery delay) moves it forward by at most 1/2000 of a period, which
+//! follows a sensor crystal off by up to 500 ppm and ignores jitter. A sender or adapter that
+//! stalls and then delivers its backlog in a burst stamps those frames within microseconds of
+//! each other; a 1 kHz velocity estimate taken at those stamps (or pulled towards them) would be
+//! garbage: 0.1 ms of clock error is 2.7 mm of position at 27 m/s, a hundred times the encoder
+//! noise. After a long silence (more than 20 periods per step) the arrival time is used as it
+//! is. On a healthy bus arrival and reconstruction differ by the (constant) bus latency.
 //!
 //! The frame stream is checked at the same time: rolling-counter gaps (lost frames, counter
 //! wrap included), repeated counters (duplicates, dropped), timestamps going back
@@ -33,6 +37,9 @@ pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 /// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
 /// (a backlog sent late), whose samples still belong to their own periods.
 const RESYNC_PERIODS: u64 = 20;
+
+/// A late frame moves the sample clock forward by at most 1/DRIFT_DIVISOR of a period.
+const DRIFT_DIVISOR: u64 = 2000;
 
 /// One estimate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -158,14 +165,17 @@ impl SliderEstimator {
             }
             Some(t0) => {
                 let p = steps * self.period_ns;
+                let predicted = t0 + p;
                 let t = if t_ns > t0 + RESYNC_PERIODS * p {
                     t_ns
+                } else if t_ns <= predicted {
+                    // Earlier than the grid: the grid was late (the first frame came late, or
+                    // the sensor's clock runs fast). Never before the previous sample, though.
+                    t_ns.max(t0 + 1)
                 } else {
-                    // The sensor's own clock: one period per counter step, pulled towards the
-                    // arrival times by 1/16 of the difference (drift, not jitter).
-                    let predicted = t0 + p;
-                    let pulled = predicted as i64 + (t_ns as i64 - predicted as i64) / 16;
-                    (pulled.max(0) as u64).clamp(t0 + p / 2, t0 + p + p / 2)
+                    // A delivery delay: the sample belongs to its own period; creep towards the
+                    // arrival by at most 1/2000 period (drift, not jitter).
+                    predicted + (t_ns - predicted).min(self.period_ns / DRIFT_DIVISOR)
                 };
                 self.predict((t - t0) as f64 * 1e-9);
                 self.correct(position_m);
@@ -245,6 +255,65 @@ mod tests {
         let (rv, ra) = ((ev / n).sqrt(), (ea / n).sqrt());
         assert!(rv < 0.03, "velocity RMS error {rv} m/s");
         assert!(ra < 8.0, "acceleration RMS error {ra} m/s²");
+    }
+
+    #[test]
+    fn bursts_of_late_frames_do_not_disturb_the_velocity() {
+        // The emulator's pattern: the sender stalls for up to 8 ms every so often and then
+        // delivers its backlog within microseconds; otherwise 50–400 µs of latency.
+        let c = config::reference();
+        let mut solver = c.solver;
+        solver.plant_step_s = 1e-4;
+        let (_, curves) = model::simulate_with_curves(ModelKind::Plant, &c.launcher, &solver).unwrap();
+        let mut rng = 987654321u64;
+        let mut uniform = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let start_ns = 500_000_000u64; // frames flow long before the firing
+        let mut est = SliderEstimator::new(2e-5, DEFAULT_JERK_DENSITY, 1_000_000);
+        let mut stall_until = 0u64;
+        let mut last_arrival = 0u64;
+        let mut k = 0usize;
+        let (mut ev, mut n, mut peak) = (0.0, 0.0, 0.0f64);
+        let mut feed = |due: u64, x: f64, truth: Option<f64>, est: &mut SliderEstimator, u: &mut dyn FnMut() -> f64| {
+            if due >= stall_until && u() < 0.03 {
+                stall_until = due + (u() * 8e6) as u64;
+            }
+            let arrival = if due < stall_until {
+                stall_until + 2_000
+            } else {
+                due + 50_000 + (u() * 350_000.0) as u64
+            }
+            .max(last_arrival + 1_000);
+            last_arrival = arrival;
+            let z = (x / 1e-5).round() * 1e-5;
+            est.update(arrival, z, (k % 16) as u8);
+            k += 1;
+            if let Some(v) = truth {
+                let e = est.estimate();
+                ev += (e.v_mps - v).powi(2);
+                n += 1.0;
+                peak = peak.max(e.v_mps);
+            }
+        };
+        for i in 0..start_ns / 1_000_000 {
+            feed(i * 1_000_000, 0.0, None, &mut est, &mut uniform);
+        }
+        let mut v_true = 0.0f64;
+        for (i, s) in curves.samples.iter().enumerate().filter(|(i, _)| i % 10 == 0) {
+            let due = start_ns + (i as u64 / 10) * 1_000_000;
+            let truth = (s.t_s > 0.02).then_some(s.upper_v_mps);
+            v_true = v_true.max(s.upper_v_mps);
+            feed(due, s.upper_x_m, truth, &mut est, &mut uniform);
+        }
+        let rv = (ev / n).sqrt();
+        // Measured: 0.053 m/s RMS and the peak 0.03 % low; pulling the clock towards the arrival
+        // times by 1/16 (the previous method) gave 1.08 m/s RMS and a peak 7 % high.
+        assert!(rv < 0.1, "velocity RMS error {rv} m/s under bursts");
+        assert!((peak - v_true).abs() / v_true < 0.005, "peak {peak} vs {v_true} m/s");
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 mod common;
 mod decode;
+mod replay;
 mod run;
 mod sim_launcher;
 mod simulate;
@@ -28,6 +29,7 @@ enum Command {
     Demo(run::DemoArgs),
     Run(run::RunArgs),
     Inspect(run::InspectArgs),
+    Replay(replay::ReplayArgs),
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
     Sweep(study::SweepArgs),
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => run::demo(a),
         Command::Run(a) => run::run(a),
         Command::Inspect(a) => run::inspect(a),
+        Command::Replay(a) => replay::replay(a),
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
         Command::Sweep(a) => study::sweep(a),

@@ -1,14 +1,14 @@
 //! `launchbench run`, `launchbench demo` and `launchbench inspect`.
 
-use crate::common::ConfigArgs;
+use crate::common::{flagged, print_summary, ConfigArgs};
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::bench::core::{Bench, TrialSummary, Verdict};
+use launchbench::bench::core::Bench;
 use launchbench::can::codec::LAUNCHER_DBC;
 use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
 use launchbench::config::{self, BenchConfig};
-use launchbench::live::{self, DemoPlan, Limits, RunSummary};
+use launchbench::live::{self, DemoPlan, Limits};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -162,94 +162,12 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             ..Default::default()
         })?;
     }
-    report(&summary, a.json, path.as_ref())?;
+    print_summary(&summary, a.json, path.as_ref())?;
     Ok(if flagged(&summary.trials) {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
-}
-
-fn flagged(trials: &[TrialSummary]) -> bool {
-    trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
-}
-
-fn report(s: &RunSummary, json: bool, path: Option<&PathBuf>) -> Result<()> {
-    let mut out = std::io::stdout().lock();
-    if json {
-        let trials: Vec<serde_json::Value> = s
-            .trials
-            .iter()
-            .map(|t| {
-                serde_json::json!({
-                    "trial": t.trial,
-                    "verdict": t.verdict,
-                    "flags": t.flags,
-                    "launch_velocity_mps": t.launch_velocity_mps,
-                    "twin_launch_velocity_mps": t.twin_launch_velocity_mps,
-                    "max_overload_g": t.max_overload_g,
-                    "twin_max_overload_g": t.twin_max_overload_g,
-                    "launch_time_s": t.launch_time_s,
-                    "inflation_pressure_pa": t.inflation_pressure_pa,
-                    "largest_residuals": t.largest_residuals,
-                })
-            })
-            .collect();
-        let v = serde_json::json!({
-            "trials": trials,
-            "frames_received": s.frames_received,
-            "frames_dropped": s.frames_dropped,
-            "recorder_dropped": s.recorder_dropped,
-            "counts": s.counts,
-            "recording": path.map(|p| p.display().to_string()),
-        });
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
-        return Ok(());
-    }
-    writeln!(
-        out,
-        "{:<6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9}  verdict",
-        "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max"
-    )?;
-    for t in &s.trials {
-        let r = &t.largest_residuals;
-        writeln!(
-            out,
-            "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",
-            t.trial,
-            t.launch_velocity_mps,
-            t.twin_launch_velocity_mps,
-            t.max_overload_g,
-            t.twin_max_overload_g,
-            t.launch_time_s,
-            r.velocity_mps,
-            r.acceleration_mps2,
-            r.pressure_pa,
-            t.verdict
-        )?;
-        for f in &t.flags {
-            writeln!(
-                out,
-                "       {:?} {}: {} — likely cause: {}",
-                f.severity, f.kind, f.detail, f.cause
-            )?;
-        }
-    }
-    writeln!(
-        out,
-        "frames received {}, dropped by the kernel {}, dropped by the recorder {}",
-        s.frames_received, s.frames_dropped, s.recorder_dropped
-    )?;
-    let c = &s.counts;
-    writeln!(
-        out,
-        "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}",
-        c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames
-    )?;
-    if let Some(p) = path {
-        writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
-    }
-    Ok(())
 }
 
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
@@ -310,7 +228,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         frames_dropped: summary.frames_dropped,
         ..Default::default()
     })?;
-    report(&summary, a.json, Some(&a.record_file))?;
+    print_summary(&summary, a.json, Some(&a.record_file))?;
     if !a.json {
         for r in &releases {
             println!(

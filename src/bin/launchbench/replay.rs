@@ -1,0 +1,149 @@
+//! `launchbench replay`: the bench core run again on a recording's inputs.
+
+use crate::common::print_summary;
+use anyhow::{Context, Result};
+use clap::Args;
+use launchbench::can::Codec;
+use launchbench::config::{self, Override};
+use launchbench::live::RunSummary;
+use launchbench::replay;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Run the bench core again on a recording: the same frames, timestamps, clock ticks and UAV mass.
+///
+/// With the config attached to the recording (the default) the replay reproduces the live run:
+/// its verdicts and its twin, residual, flag, status and estimate channels, compared message by
+/// message, byte for byte; a difference is an error (exit 2), unless the recording is cut short
+/// or its recorder dropped records, which the output says. With --config (and --set) it
+/// re-judges old trials with other tolerances or another launcher. It also reads candump logs
+/// (`candump -l`), whose clock it synthesises at 1 kHz.
+///
+/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+///
+/// Examples:
+///   launchbench replay recordings/demo.mcap
+///   launchbench replay recordings/demo.mcap --config bench-configs/reference.toml --set monitor.velocity_abs_mps=0.2 --json
+///   launchbench replay candump-2026-12-13.log --config bench-configs/reference.toml
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct ReplayArgs {
+    /// An MCAP recording of launchbench, or a candump log.
+    file: PathBuf,
+    /// Judge with this bench config instead of the one attached to the recording.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override a config value (of --config, or of the attached one).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Override>,
+    /// Print JSON: the trials, the channel comparisons, counters and speed.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
+    let session = replay::read(&a.file)?;
+    let other = match (&a.config, a.set.is_empty()) {
+        (Some(p), _) => Some(config::load(p, &a.set)?),
+        (None, false) => {
+            let text = session
+                .config_text
+                .as_ref()
+                .context("--set without --config needs a recording with a bench config attached")?;
+            Some(config::parse(&format!("{} (attached)", session.source), text, &a.set)?)
+        }
+        (None, true) => None,
+    };
+    let rejudge = other.is_some();
+    let cfg = replay::session_config(&session, other)?;
+    let started = std::time::Instant::now();
+    let outcome = replay::replay(&session, cfg, Codec::launcher());
+    let elapsed_s = started.elapsed().as_secs_f64().max(1e-9);
+    let comparisons = replay::compare(&session, &outcome);
+    let exact_expected = !rejudge
+        && session.format == "mcap"
+        && !session.synthetic_clock
+        && session.truncated.is_none()
+        && session.recorder_dropped == 0;
+    let identical = comparisons.iter().all(|c| c.identical);
+    let span_s = (outcome.span_ns.1 - outcome.span_ns.0) as f64 * 1e-9;
+    let summary = RunSummary {
+        trials: outcome.trials.clone(),
+        frames_received: outcome.frames,
+        frames_dropped: 0,
+        recorder_dropped: session.recorder_dropped,
+        counts: outcome.counts,
+    };
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        let v = serde_json::json!({
+            "source": session.source,
+            "format": session.format,
+            "rejudged": rejudge,
+            "identical": identical,
+            "comparisons": comparisons,
+            "trials": summary.trials,
+            "frames": outcome.frames,
+            "counts": outcome.counts,
+            "recorder_dropped": session.recorder_dropped,
+            "truncated": session.truncated,
+            "synthetic_clock": session.synthetic_clock,
+            "unreadable_lines": session.unreadable_lines,
+            "span_s": span_s,
+            "elapsed_s": elapsed_s,
+            "frames_per_s": outcome.frames as f64 / elapsed_s,
+        });
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+    } else {
+        writeln!(
+            out,
+            "replayed {} ({}): {} frames, {:.2} s of bus time in {:.3} s ({:.0}× real time, {:.2} M frames/s)",
+            session.source,
+            session.format,
+            outcome.frames,
+            span_s,
+            elapsed_s,
+            span_s / elapsed_s,
+            outcome.frames as f64 / elapsed_s * 1e-6
+        )?;
+        if let Some(t) = &session.truncated {
+            writeln!(out, "the recording is cut short ({t}): replayed up to there")?;
+        }
+        if session.recorder_dropped > 0 {
+            writeln!(
+                out,
+                "the recorder dropped {} records: the inputs are incomplete",
+                session.recorder_dropped
+            )?;
+        }
+        if session.unreadable_lines > 0 {
+            writeln!(out, "{} lines of the log were not frames", session.unreadable_lines)?;
+        }
+        if session.format == "mcap" {
+            for c in &comparisons {
+                writeln!(
+                    out,
+                    "  {:<18} recorded {:>7}  replayed {:>7}  {}",
+                    c.topic,
+                    c.recorded,
+                    c.replayed,
+                    match c.first_difference {
+                        None => "identical".to_string(),
+                        Some(i) => format!("differs from message {i}"),
+                    }
+                )?;
+            }
+        }
+        drop(out);
+        print_summary(&summary, false, None)?;
+    }
+    if exact_expected && !identical {
+        anyhow::bail!("the replay with the recording's own config differs from the recording (see above): the core is not deterministic");
+    }
+    Ok(if crate::common::flagged(&summary.trials) {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

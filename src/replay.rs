@@ -1,0 +1,343 @@
+//! Replay: the bench core run again on a session's recorded inputs.
+//!
+//! The core's inputs are the received frames (with their kernel timestamps), its clock ticks and
+//! the UAV mass; a recording holds all three, in the order the core saw them (`/can/raw`,
+//! `/bench/clock`, `/bench/uav_mass`, written in push order by one thread). Fed through a new
+//! [`Bench`] with the same config, they give the same records, so replay compares what it
+//! produces with what was recorded, message by message and byte by byte (serde_json writes the
+//! shortest round-trip form of every float, so equal text is equal bits). With another config
+//! the same inputs re-judge old trials.
+//!
+//! A candump log (`candump -l`) has frames only: the clock is then synthesised, one tick per
+//! millisecond of frame time, as the live loop would have ticked.
+
+use crate::bench::core::{Bench, BenchCounts, Record, TrialSummary};
+use crate::can::{candump, Codec, Frame, FrameKind, TimedFrame};
+use crate::config::{self, BenchConfig, ConfigError};
+use crate::recorder;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One input of the core.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Input {
+    Frame(TimedFrame),
+    Tick(u64),
+    UavMass { t_ns: u64, kg: f64 },
+}
+
+/// The channels replay compares with the recording.
+pub const COMPARED_TOPICS: [&str; 8] = [
+    "/twin",
+    "/residuals",
+    "/flags",
+    "/trials",
+    "/status",
+    "/estimate/upper",
+    "/estimate/lower",
+    "/events",
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("{path}: {message}")]
+    Read { path: String, message: String },
+    #[error("{path}: the recording has no bench config attached; give --config")]
+    NoConfig { path: String },
+    #[error("bench config attached to {path}: {source}")]
+    Config {
+        path: String,
+        #[source]
+        source: ConfigError,
+    },
+}
+
+/// A recorded session, ready to replay.
+#[derive(Debug, Clone, Default)]
+pub struct Session {
+    pub source: String,
+    /// "mcap" or "candump".
+    pub format: &'static str,
+    pub inputs: Vec<Input>,
+    /// The attachments of an MCAP recording.
+    pub config_text: Option<String>,
+    pub dbc_text: Option<String>,
+    pub plan_text: Option<String>,
+    pub metadata: BTreeMap<String, String>,
+    /// The recorded messages of [`COMPARED_TOPICS`], payloads in order.
+    pub recorded: BTreeMap<String, Vec<Vec<u8>>>,
+    /// Where reading stopped early, for a file cut short.
+    pub truncated: Option<String>,
+    /// The recorder's own drop count (then the comparison cannot be exact).
+    pub recorder_dropped: u64,
+    /// Lines of a candump log that were not frames.
+    pub unreadable_lines: usize,
+    /// Whether the clock was synthesised (no `/bench/clock` in the source).
+    pub synthetic_clock: bool,
+}
+
+fn read_err(path: &Path, message: impl Into<String>) -> ReplayError {
+    ReplayError::Read {
+        path: path.display().to_string(),
+        message: message.into(),
+    }
+}
+
+fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
+    let t_ns = v["t_ns"].as_u64()?;
+    let id = u32::try_from(v["id"].as_u64()?).ok()?;
+    let kind = match v["kind"].as_str()? {
+        "data" => FrameKind::Data,
+        "remote" => FrameKind::Remote,
+        "error" => FrameKind::Error,
+        _ => return None,
+    };
+    let len = u8::try_from(v["len"].as_u64()?).ok().filter(|&l| l <= 8)?;
+    let hex = v["data"].as_str()?;
+    let mut data = [0u8; 8];
+    if hex.len() % 2 != 0 || hex.len() / 2 > 8 {
+        return None;
+    }
+    for (i, b) in data.iter_mut().enumerate().take(hex.len() / 2) {
+        *b = u8::from_str_radix(hex.get(2 * i..2 * i + 2)?, 16).ok()?;
+    }
+    Some(TimedFrame {
+        t_ns,
+        frame: Frame {
+            id,
+            extended: v["extended"].as_bool()?,
+            kind,
+            len,
+            data,
+        },
+    })
+}
+
+/// Reads a recording (MCAP, by its magic) or a candump log.
+pub fn read(path: &Path) -> Result<Session, ReplayError> {
+    let buf = std::fs::read(path).map_err(|e| read_err(path, e.to_string()))?;
+    if buf.starts_with(mcap::MAGIC) {
+        read_mcap(path, &buf)
+    } else {
+        read_candump(path, &buf)
+    }
+}
+
+fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
+    let mut s = Session {
+        source: path.display().to_string(),
+        format: "mcap",
+        ..Default::default()
+    };
+    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|e| read_err(path, format!("MCAP: {e}")))?;
+    let mut has_clock = false;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                s.truncated = Some(format!("reading stopped: {e}"));
+                break;
+            }
+        };
+        let topic = m.channel.topic.as_str();
+        match topic {
+            "/can/raw" | "/bench/clock" | "/bench/uav_mass" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data)
+                    .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
+                let bad = || {
+                    read_err(
+                        path,
+                        format!("{topic} message {} is not a launchbench record", m.sequence),
+                    )
+                };
+                s.inputs.push(match topic {
+                    "/can/raw" => Input::Frame(frame_from_json(&v).ok_or_else(bad)?),
+                    "/bench/clock" => {
+                        has_clock = true;
+                        Input::Tick(v["t_ns"].as_u64().ok_or_else(bad)?)
+                    }
+                    _ => Input::UavMass {
+                        t_ns: m.log_time,
+                        kg: v["uav_mass_kg"].as_f64().ok_or_else(bad)?,
+                    },
+                });
+            }
+            "/session" => {
+                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(&m.data) {
+                    s.recorder_dropped = s.recorder_dropped.max(st.recorder_dropped);
+                }
+            }
+            t if COMPARED_TOPICS.contains(&t) => {
+                s.recorded.entry(t.to_string()).or_default().push(m.data.to_vec());
+            }
+            _ => {}
+        }
+    }
+    if let Ok(reader) = mcap::read::LinearReader::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into()) {
+        for rec in reader.map_while(Result::ok) {
+            match rec {
+                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata.clone()),
+                mcap::records::Record::Attachment { header, data, .. } => {
+                    let text = String::from_utf8_lossy(&data).into_owned();
+                    match header.name.as_str() {
+                        "bench-config.toml" => s.config_text = Some(text),
+                        "launcher.dbc" => s.dbc_text = Some(text),
+                        "plan.toml" => s.plan_text = Some(text),
+                        _ => {}
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    if !has_clock {
+        s.synthetic_clock = true;
+        s.inputs = with_synthetic_clock(std::mem::take(&mut s.inputs));
+    }
+    Ok(s)
+}
+
+fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
+    let (frames, errors) = candump::read_log(buf).map_err(|e| read_err(path, e.to_string()))?;
+    if frames.is_empty() {
+        let why = errors.first().map_or("no frames".to_string(), |e| e.to_string());
+        return Err(read_err(
+            path,
+            format!("neither an MCAP recording nor a candump log with frames ({why})"),
+        ));
+    }
+    let inputs = frames.into_iter().map(|(f, _)| Input::Frame(f)).collect();
+    Ok(Session {
+        source: path.display().to_string(),
+        format: "candump",
+        inputs: with_synthetic_clock(inputs),
+        unreadable_lines: errors.len(),
+        synthetic_clock: true,
+        ..Default::default()
+    })
+}
+
+/// Inserts a tick at every millisecond of frame time, before the first frame at or after it.
+fn with_synthetic_clock(inputs: Vec<Input>) -> Vec<Input> {
+    let mut out = Vec::with_capacity(inputs.len() * 2);
+    let mut next_tick: Option<u64> = None;
+    for i in inputs {
+        if let Input::Frame(f) = &i {
+            let t = f.t_ns;
+            let mut k = *next_tick.get_or_insert(t);
+            while k <= t {
+                out.push(Input::Tick(k));
+                k += 1_000_000;
+            }
+            next_tick = Some(k);
+        }
+        out.push(i);
+    }
+    out
+}
+
+/// What a replay produced.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    pub trials: Vec<TrialSummary>,
+    pub counts: BenchCounts,
+    pub frames: u64,
+    /// First and last input time.
+    pub span_ns: (u64, u64),
+    /// The produced messages of [`COMPARED_TOPICS`].
+    pub produced: BTreeMap<String, Vec<Vec<u8>>>,
+}
+
+/// The config a session replays with: `other` if given, else the one attached to it.
+pub fn session_config(s: &Session, other: Option<BenchConfig>) -> Result<BenchConfig, ReplayError> {
+    if let Some(c) = other {
+        return Ok(c);
+    }
+    let text = s
+        .config_text
+        .as_ref()
+        .ok_or_else(|| ReplayError::NoConfig { path: s.source.clone() })?;
+    let origin = format!("{} (attached bench-config.toml)", s.source);
+    config::parse(&origin, text, &[]).map_err(|source| ReplayError::Config {
+        path: s.source.clone(),
+        source,
+    })
+}
+
+/// Runs the core on the session's inputs. Pure: no clock, no I/O.
+pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
+    let mut bench = Bench::new(cfg, codec, None);
+    let mut records: Vec<Record> = Vec::with_capacity(64);
+    let mut send: Vec<Frame> = Vec::with_capacity(8);
+    let mut out = Outcome::default();
+    let mut first = None;
+    let mut last = 0;
+    for input in &s.inputs {
+        let t = match input {
+            Input::Frame(f) => {
+                bench.on_frame(f, &mut records, &mut send);
+                out.frames += 1;
+                f.t_ns
+            }
+            Input::Tick(t) => {
+                bench.tick(*t, &mut records, &mut send);
+                *t
+            }
+            Input::UavMass { t_ns, kg } => {
+                // The first one is the mass the bench started with; record it like the bench did.
+                bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
+                *t_ns
+            }
+        };
+        first.get_or_insert(t);
+        last = last.max(t);
+        send.clear();
+        for r in records.drain(..) {
+            let (topic, _, value) = recorder::message(&r);
+            if COMPARED_TOPICS.contains(&topic) {
+                let bytes = serde_json::to_vec(&value).expect("JSON serialises");
+                out.produced.entry(topic.to_string()).or_default().push(bytes);
+            }
+        }
+    }
+    out.trials = bench.trials().to_vec();
+    out.counts = bench.counts();
+    out.span_ns = (first.unwrap_or(0), last);
+    out
+}
+
+/// One channel, recorded against replayed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Comparison {
+    pub topic: String,
+    pub recorded: usize,
+    pub replayed: usize,
+    pub identical: bool,
+    /// Index of the first message that differs (or that one side lacks).
+    pub first_difference: Option<usize>,
+}
+
+/// Compares the replayed channels with the recorded ones.
+pub fn compare(s: &Session, o: &Outcome) -> Vec<Comparison> {
+    let empty = Vec::new();
+    COMPARED_TOPICS
+        .iter()
+        .map(|&topic| {
+            let a = s.recorded.get(topic).unwrap_or(&empty);
+            let b = o.produced.get(topic).unwrap_or(&empty);
+            let first_difference = a
+                .iter()
+                .zip(b)
+                .position(|(x, y)| x != y)
+                .or((a.len() != b.len()).then_some(a.len().min(b.len())));
+            Comparison {
+                topic: topic.to_string(),
+                recorded: a.len(),
+                replayed: b.len(),
+                identical: first_difference.is_none(),
+                first_difference,
+            }
+        })
+        .collect()
+}
