@@ -122,7 +122,7 @@ impl ConfigError {
 // ---------------------------------------------------------------------------------------------
 // Raw layer: exactly the file's shape.
 
-type Num = Spanned<f64>;
+pub(crate) type Num = Spanned<f64>;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -252,7 +252,7 @@ struct RawSolver {
 
 /// Allowed range of a number, for checks and messages.
 #[derive(Clone, Copy)]
-struct Allowed {
+pub(crate) struct Allowed {
     lo: f64,
     lo_open: bool,
     hi: f64,
@@ -260,7 +260,7 @@ struct Allowed {
     unit: &'static str,
 }
 
-const fn closed(lo: f64, hi: f64, unit: &'static str) -> Allowed {
+pub(crate) const fn closed(lo: f64, hi: f64, unit: &'static str) -> Allowed {
     Allowed {
         lo,
         lo_open: false,
@@ -269,7 +269,7 @@ const fn closed(lo: f64, hi: f64, unit: &'static str) -> Allowed {
         unit,
     }
 }
-const fn open_lo(lo: f64, hi: f64, unit: &'static str) -> Allowed {
+pub(crate) const fn open_lo(lo: f64, hi: f64, unit: &'static str) -> Allowed {
     Allowed {
         lo,
         lo_open: true,
@@ -308,10 +308,10 @@ impl fmt::Display for Allowed {
     }
 }
 
-struct Ctx<'a> {
-    origin: &'a str,
-    text: &'a str,
-    overrides: &'a [Override],
+pub(crate) struct Ctx<'a> {
+    pub(crate) origin: &'a str,
+    pub(crate) text: &'a str,
+    pub(crate) overrides: &'a [Override],
 }
 
 impl Ctx<'_> {
@@ -334,7 +334,7 @@ impl Ctx<'_> {
         }
     }
 
-    fn err(&self, field: &str, span: Option<&Range<usize>>, message: impl Into<String>) -> ConfigError {
+    pub(crate) fn err(&self, field: &str, span: Option<&Range<usize>>, message: impl Into<String>) -> ConfigError {
         ConfigError::Invalid {
             location: self.location(field, span),
             field: field.to_string(),
@@ -342,7 +342,7 @@ impl Ctx<'_> {
         }
     }
 
-    fn num(&self, v: &Num, field: &str, allowed: Allowed) -> Result<f64, ConfigError> {
+    pub(crate) fn num(&self, v: &Num, field: &str, allowed: Allowed) -> Result<f64, ConfigError> {
         let x = *v.get_ref();
         if allowed.contains(x) {
             Ok(x)
@@ -355,7 +355,7 @@ impl Ctx<'_> {
         }
     }
 
-    fn count(&self, v: &Spanned<i64>, field: &str, max: i64) -> Result<u32, ConfigError> {
+    pub(crate) fn count(&self, v: &Spanned<i64>, field: &str, max: i64) -> Result<u32, ConfigError> {
         let x = *v.get_ref();
         if (0..=max).contains(&x) {
             Ok(x as u32)
@@ -370,7 +370,7 @@ impl Ctx<'_> {
 }
 
 /// Field path (`section.key`) of the key on the error's line, for serde errors.
-fn field_at(text: &str, span: &Range<usize>) -> String {
+pub(crate) fn field_at(text: &str, span: &Range<usize>) -> String {
     let start = span.start.min(text.len());
     let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
     let line = text[line_start..].lines().next().unwrap_or("");

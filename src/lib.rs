@@ -3,6 +3,7 @@
 //! A pure core ([`model`]) driven by timestamps and parameters, with thin shells around it
 //! (config files, CLI). See `README.md` for the tour.
 
+pub mod acceptance;
 pub mod bench;
 pub mod calibrate;
 pub mod can;

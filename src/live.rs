@@ -2,6 +2,7 @@
 //! frames back onto the bus, its records into the recorder. Also the demo: the virtual launcher,
 //! an operator and the bench on one in-process bus.
 
+use crate::acceptance::{Campaign, Operator, SessionCounters};
 use crate::bench::core::{Bench, BenchCounts, Record, TrialSummary};
 use crate::can::memory::MemoryBus;
 use crate::can::transport::{FrameSink, FrameSource, TransportError};
@@ -29,6 +30,38 @@ pub struct RunSummary {
     pub counts: BenchCounts,
 }
 
+/// Drives a live loop besides the bus (a campaign): called after every bench tick.
+pub trait Controller {
+    /// Frames pushed to `send` go on the bus (and into the recording); false stops the loop.
+    fn on_tick(
+        &mut self,
+        now_ns: u64,
+        bench: &mut Bench,
+        session: SessionCounters,
+        records: &mut Vec<Record>,
+        send: &mut Vec<Frame>,
+    ) -> bool;
+}
+
+/// A campaign and its operator, as a [`Controller`].
+pub struct CampaignControl<'a> {
+    pub campaign: &'a mut Campaign,
+    pub operator: &'a mut dyn Operator,
+}
+
+impl Controller for CampaignControl<'_> {
+    fn on_tick(
+        &mut self,
+        now_ns: u64,
+        bench: &mut Bench,
+        session: SessionCounters,
+        records: &mut Vec<Record>,
+        send: &mut Vec<Frame>,
+    ) -> bool {
+        self.campaign.step(now_ns, bench, session, self.operator, records, send)
+    }
+}
+
 enum Ev {
     Frame(Option<TimedFrame>),
     Tick,
@@ -45,6 +78,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     limits: Limits,
     stop: impl Future<Output = ()>,
     mut on_live: impl FnMut(&Bench),
+    mut controller: Option<&mut dyn Controller>,
 ) -> Result<RunSummary, TransportError> {
     let started = Instant::now();
     let mut records: Vec<Record> = Vec::with_capacity(256);
@@ -53,6 +87,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_stats = Instant::now();
     let mut last_live = Instant::now();
+    let mut break_after = false;
     tokio::pin!(stop);
     loop {
         let ev = tokio::select! {
@@ -73,7 +108,17 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 }
             }
             Ev::Tick => {
-                bench.tick(clock(), &mut records, &mut send);
+                let now = clock();
+                bench.tick(now, &mut records, &mut send);
+                if let Some(c) = controller.as_deref_mut() {
+                    let session = SessionCounters {
+                        kernel_dropped: sock.stats().dropped,
+                        recorder_dropped: recorder.map_or(0, |r| r.dropped()),
+                    };
+                    if !c.on_tick(now, bench, session, &mut records, &mut send) {
+                        break_after = true;
+                    }
+                }
                 if bench.trials().len() >= limits.trials.unwrap_or(usize::MAX) && !bench.in_trial() {
                     break;
                 }
@@ -96,6 +141,9 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         if last_live.elapsed() >= Duration::from_millis(100) {
             last_live = Instant::now();
             on_live(bench);
+        }
+        if break_after {
+            break;
         }
         if let Some(r) = recorder {
             if last_stats.elapsed() >= Duration::from_secs(1) {
@@ -121,9 +169,16 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
 
 /// FIRE_COMMAND: charge to `target_pa`, fire, or vent.
 pub fn fire_command(command: u8, target_pa: f64) -> Frame {
+    charge_command(command, target_pa, 0.0)
+}
+
+/// FIRE_COMMAND with the payload mass mounted for this firing (0: unchanged).
+pub fn charge_command(command: u8, target_pa: f64, payload_kg: f64) -> Frame {
     let mut d = [0u8; 8];
     d[0] = command & 0x0F;
     d[1..5].copy_from_slice(&(target_pa as f32).to_le_bytes());
+    let mass = (payload_kg / 0.01).round().clamp(0.0, u16::MAX as f64) as u16;
+    d[5..7].copy_from_slice(&mass.to_le_bytes());
     Frame::data(FIRE_COMMAND_ID, &d).expect("8 bytes")
 }
 
@@ -238,6 +293,7 @@ pub async fn demo(
         limits,
         std::future::pending(),
         |_| {},
+        None,
     )
     .await?;
     let _ = done_tx.send(true);
@@ -290,6 +346,15 @@ impl Lockstep {
 
     /// Runs until `until_ns` of simulated time.
     pub fn run_until(&mut self, until_ns: u64) {
+        self.run(until_ns, None);
+    }
+
+    /// Runs `controller` (a campaign) until it stops or `until_ns`; true if it stopped by itself.
+    pub fn run_controlled(&mut self, controller: &mut dyn Controller, until_ns: u64) -> bool {
+        self.run(until_ns, Some(controller))
+    }
+
+    fn run(&mut self, until_ns: u64, mut controller: Option<&mut dyn Controller>) -> bool {
         while self.t_ns < until_ns {
             self.t_ns += 1_000_000;
             let t = self.t_ns;
@@ -300,10 +365,24 @@ impl Lockstep {
                     .on_frame(&TimedFrame { t_ns: t, frame: f }, &mut self.records, &mut self.pending);
             }
             self.bench.tick(t, &mut self.records, &mut self.pending);
+            let go_on = match controller.as_deref_mut() {
+                Some(c) => c.on_tick(
+                    t,
+                    &mut self.bench,
+                    SessionCounters::default(),
+                    &mut self.records,
+                    &mut self.pending,
+                ),
+                None => true,
+            };
             for f in self.pending.drain(..) {
                 self.launcher.handle(t, &f);
                 self.records.push(Record::Sent(TimedFrame { t_ns: t, frame: f }));
             }
+            if !go_on {
+                return true;
+            }
         }
+        false
     }
 }

@@ -72,12 +72,15 @@ impl Default for SensorNoise {
     }
 }
 
-/// A fault of the virtual launcher, active in `[start_s, end_s)` of launcher time.
+/// A fault of the virtual launcher, active in `[start_s, end_s)` of launcher time, or (with
+/// `firing`) from the N-th charge command to the next one only.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fault {
     pub kind: FaultKind,
     pub start_s: f64,
     pub end_s: f64,
+    /// Only during the N-th firing (1-based, counted by charge commands): for campaigns.
+    pub firing: Option<u32>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,7 +113,8 @@ pub enum FaultKind {
 
 /// The `--fault` syntax, for `--help`.
 pub const FAULT_HELP: &str = "\
-Faults (--fault KIND[:key=value,...]); every fault takes start=S and end=S (launcher seconds, default 0 and forever).
+Faults (--fault KIND[:key=value,...]); every fault takes start=S and end=S (launcher seconds, default 0 and forever),
+or firing=N: only from the N-th charge command to the next (a campaign's N-th trial).
   leak:rate=0.5            cylinder leak, charge fraction lost per second
   friction:n=300           extra friction on the upper slider, N
   efficiency:factor=0.8    piston efficiency multiplied by factor
@@ -135,6 +139,15 @@ impl FromStr for Fault {
                 .ok_or_else(|| format!("fault `{spec}`: `{kv}` is not key=value"))?;
             params.insert(k.trim().to_string(), v.trim().to_string());
         }
+        let firing = match params.remove("firing") {
+            None => None,
+            Some(v) => Some(
+                v.parse::<u32>()
+                    .ok()
+                    .filter(|&n| n >= 1)
+                    .ok_or_else(|| format!("fault `{spec}`: firing={v} is not a firing number (1, 2, …)"))?,
+            ),
+        };
         let mut take_num = |key: &str, default: Option<f64>| -> Result<f64, String> {
             match params.remove(key) {
                 Some(v) => v
@@ -145,7 +158,7 @@ impl FromStr for Fault {
                 None => default.ok_or_else(|| format!("fault `{spec}`: needs {key}=...")),
             }
         };
-        let start_s = take_num("start", Some(0.0))?;
+        let start_s = take_num("start", Some(if firing.is_some() { f64::INFINITY } else { 0.0 }))?;
         let end_s = take_num("end", Some(f64::INFINITY))?;
         let positive = |x: f64, what: &str| {
             if x > 0.0 {
@@ -204,16 +217,27 @@ impl FromStr for Fault {
         if let Some(k) = params.keys().next() {
             return Err(format!("fault `{spec}`: unknown parameter `{k}`"));
         }
-        if end_s <= start_s {
+        if firing.is_some() && (start_s.is_finite() || end_s.is_finite()) {
+            return Err(format!("fault `{spec}`: firing=N and start/end exclude each other"));
+        }
+        if firing.is_none() && end_s <= start_s {
             return Err(format!("fault `{spec}`: end must be after start"));
         }
-        Ok(Fault { kind, start_s, end_s })
+        Ok(Fault {
+            kind,
+            start_s,
+            end_s,
+            firing,
+        })
     }
 }
 
 impl fmt::Display for Fault {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{:?} in [{}, {}) s", self.kind, self.start_s, self.end_s)
+        match self.firing {
+            Some(n) => write!(f, "{:?} in firing {n}", self.kind),
+            None => write!(f, "{:?} in [{}, {}) s", self.kind, self.start_s, self.end_s),
+        }
     }
 }
 
@@ -289,6 +313,8 @@ pub struct VirtualLauncher {
     prev_sample: (u64, Sample),
     last_positions: [f64; 2],
     released: bool,
+    /// Charge commands taken (numbers the firings for `firing=N` faults).
+    charges: u32,
     releases: Vec<Release>,
     permit: PermitWatch,
     rng: u64,
@@ -327,6 +353,7 @@ impl VirtualLauncher {
             prev_sample: (0, Sample::default()),
             last_positions: [0.0; 2],
             released: false,
+            charges: 0,
             releases: Vec::new(),
             started: false,
         }
@@ -368,6 +395,19 @@ impl VirtualLauncher {
                 match (command, self.state) {
                     (1, LauncherState::Idle) if target.is_finite() && target > 0.0 => {
                         self.target_pa = target.min(2.0e6);
+                        self.charges += 1;
+                        let (n, now_s) = (self.charges, t_ns as f64 * 1e-9);
+                        for fault in self.opts.faults.iter_mut() {
+                            match fault.firing {
+                                Some(k) if k == n => (fault.start_s, fault.end_s) = (now_s, f64::INFINITY),
+                                Some(k) if k + 1 == n => fault.end_s = now_s,
+                                _ => {}
+                            }
+                        }
+                        let payload_kg = u16::from_le_bytes([f.data[5], f.data[6]]) as f64 * 0.01;
+                        if payload_kg > 0.0 {
+                            self.launcher.uav_mass_kg = payload_kg;
+                        }
                         self.set_state(LauncherState::Charging, t_ns);
                     }
                     (2, LauncherState::Armed) if self.permit.permitted(t_ns) => self.fire(t_ns),
@@ -417,6 +457,10 @@ impl VirtualLauncher {
     fn disturbance(&self, t_s: f64) -> Disturbance {
         let mut d = Disturbance::default();
         for f in &self.opts.faults {
+            if f.firing.is_some() && !self.in_window(f, t_s) {
+                // A firing's fault ends with that firing; the next charge starts afresh.
+                continue;
+            }
             let elapsed = (t_s.min(f.end_s) - f.start_s).max(0.0);
             match f.kind {
                 FaultKind::Leak { rate_per_s } => d.charge_fraction *= (-rate_per_s * elapsed).exp(),
@@ -789,9 +833,14 @@ mod tests {
             Fault {
                 kind: FaultKind::Leak { rate_per_s: 0.5 },
                 start_s: 0.7,
-                end_s: 1.2
+                end_s: 1.2,
+                firing: None,
             }
         );
+        let f: Fault = "friction:n=400,firing=2".parse().unwrap();
+        assert_eq!(f.firing, Some(2));
+        assert!("friction:n=400,firing=2,start=1".parse::<Fault>().is_err());
+        assert!("friction:n=400,firing=0".parse::<Fault>().is_err());
         assert!("encoder-stuck:which=lower".parse::<Fault>().is_ok());
         assert!("silence".parse::<Fault>().is_ok());
         for bad in [

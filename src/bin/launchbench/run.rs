@@ -144,11 +144,20 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             duration: a.duration.map(Duration::from_secs_f64),
             trials: a.trials,
         };
-        live::run_bench(&mut sock, &mut bench, rec.as_ref(), &clock, limits, stop, |b| {
-            if tty {
-                live_line(b)
-            }
-        })
+        live::run_bench(
+            &mut sock,
+            &mut bench,
+            rec.as_ref(),
+            &clock,
+            limits,
+            stop,
+            |b| {
+                if tty {
+                    live_line(b)
+                }
+            },
+            None,
+        )
         .await
         .context("live bench")
     })?;
