@@ -149,7 +149,7 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
             open_lo(0.0, 2.0e6, "Pa (gauge)"),
         )?;
         let repeats = match &t.repeats {
-            Some(r) => ctx.count(r, &f("repeats"), 1000)?.max(0),
+            Some(r) => ctx.count(r, &f("repeats"), 1000)?,
             None => 1,
         };
         if repeats == 0 {
