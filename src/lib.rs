@@ -15,4 +15,5 @@ pub mod paper;
 pub mod plot;
 pub mod recorder;
 pub mod replay;
+pub mod report;
 pub mod study;

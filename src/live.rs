@@ -224,19 +224,7 @@ pub async fn demo(
         faults,
         ..LauncherOptions::default()
     };
-    let mut launcher_sock = bus.socket(4096);
-    let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
-    let (done_tx, done_rx) = tokio::sync::watch::channel(false);
-    let launcher_task = {
-        let mut done = done_rx.clone();
-        tokio::spawn(async move {
-            let stop = async move {
-                let _ = done.wait_for(|d| *d).await;
-            };
-            let r = shell::drive(&mut vl, &mut launcher_sock, None, stop).await;
-            (r, vl.releases().to_vec())
-        })
-    };
+    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
     // The operator: charge, fire when armed, again after the launcher is back to idle.
     let mut op = bus.socket(4096);
     let target = cfg.launcher.cylinder.inflation_pressure_pa;
@@ -296,15 +284,96 @@ pub async fn demo(
         None,
     )
     .await?;
-    let _ = done_tx.send(true);
     // The operator may still wait for a state frame that will not come.
     operator.abort();
     let _ = operator.await;
-    let (_, releases) = launcher_task.await.map_err(|e| TransportError::Io {
-        iface: "demo".into(),
-        context: "launcher task",
-        source: std::io::Error::other(e.to_string()),
-    })?;
+    let releases = launcher.stop().await?;
+    Ok((summary, releases))
+}
+
+/// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
+/// hardware would be): sharing the bench's runtime, it would wait whenever the bench's worker
+/// is busy, and its frames would come late and in bursts.
+pub struct VirtualOnBus {
+    done: tokio::sync::watch::Sender<bool>,
+    thread: std::thread::JoinHandle<Vec<crate::launcher::Release>>,
+}
+
+impl VirtualOnBus {
+    pub fn spawn(bus: &MemoryBus, cfg: &BenchConfig, opts: LauncherOptions) -> Self {
+        let codec = Codec::launcher();
+        let mut sock = bus.socket(4096);
+        let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
+        let (done, mut rx) = tokio::sync::watch::channel(false);
+        let thread = std::thread::Builder::new()
+            .name("virtual-launcher".into())
+            .spawn(move || {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .expect("a runtime for the virtual launcher");
+                rt.block_on(async {
+                    let stop = async move {
+                        let _ = rx.wait_for(|d| *d).await;
+                    };
+                    let _ = shell::drive(&mut vl, &mut sock, None, stop).await;
+                });
+                vl.releases().to_vec()
+            })
+            .expect("spawning the virtual launcher thread");
+        VirtualOnBus { done, thread }
+    }
+
+    /// Stops it; returns its releases (ground truth).
+    pub async fn stop(self) -> Result<Vec<crate::launcher::Release>, TransportError> {
+        let _ = self.done.send(true);
+        let thread = self.thread;
+        tokio::task::spawn_blocking(move || thread.join())
+            .await
+            .ok()
+            .and_then(Result::ok)
+            .ok_or_else(|| TransportError::Io {
+                iface: "memory".into(),
+                context: "virtual launcher thread",
+                source: std::io::Error::other("the virtual launcher thread panicked"),
+            })
+    }
+}
+
+/// A campaign on the in-process bus against the virtual launcher, in real time.
+pub async fn campaign_on_virtual_launcher(
+    cfg: &BenchConfig,
+    campaign: &mut Campaign,
+    faults: Vec<Fault>,
+    recorder: Option<&Recorder>,
+) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
+    let bus = MemoryBus::new();
+    let clock_bus = bus.clone();
+    let clock = move || clock_bus.now_ns();
+    let opts = LauncherOptions {
+        faults,
+        charge_time_s: campaign.plan.charge_time_s,
+        ..LauncherOptions::default()
+    };
+    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let mut sock = bus.socket(1 << 16);
+    let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+    let mut ctl = CampaignControl {
+        campaign,
+        operator: &mut crate::acceptance::Unattended,
+    };
+    let summary = run_bench(
+        &mut sock,
+        &mut bench,
+        recorder,
+        &clock,
+        Limits::default(),
+        std::future::pending(),
+        |_| {},
+        Some(&mut ctl),
+    )
+    .await?;
+    let releases = launcher.stop().await?;
     Ok((summary, releases))
 }
 

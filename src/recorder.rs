@@ -62,6 +62,8 @@ pub struct RecordingInfo {
     pub dbc_text: String,
     pub interface: String,
     pub notes: String,
+    /// More text attachments: (name, text), e.g. a campaign's plan.toml.
+    pub attachments: Vec<(String, String)>,
 }
 
 pub fn sha256_hex(data: &[u8]) -> String {
@@ -299,10 +301,12 @@ impl Writer {
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0);
-        for (name, media, data) in [
+        let base = [
             ("bench-config.toml", "application/toml", &info.config_text),
             ("launcher.dbc", "text/plain", &info.dbc_text),
-        ] {
+        ];
+        let extra = info.attachments.iter().map(|(n, t)| (n.as_str(), "text/plain", t));
+        for (name, media, data) in base.into_iter().chain(extra) {
             let a = mcap::Attachment {
                 log_time: now,
                 create_time: now,

@@ -19,6 +19,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         dbc_text: "dbc".into(),
         interface: "memory".into(),
         notes: String::new(),
+        attachments: Vec::new(),
     };
     let rec = Recorder::create(&path, info, Codec::launcher(), 1 << 16, Duration::from_millis(100)).unwrap();
     let rt = tokio::runtime::Builder::new_multi_thread()

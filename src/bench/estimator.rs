@@ -13,16 +13,16 @@
 //! (10 ms) is longer than that.
 //!
 //! **Sample times.** The filter runs at each frame's *sample* time, reconstructed like a sensor
-//! clock: the previous sample time plus one nominal period per counter step. A sample cannot
-//! arrive before it was taken, so the clock follows the *lower envelope* of the kernel receive
-//! timestamps: a frame that arrives earlier than its grid time moves the grid back to it at
-//! once, and a late one (a delivery delay) moves it forward by at most 1/2000 of a period, which
-//! follows a sensor crystal off by up to 500 ppm and ignores jitter. A sender or adapter that
-//! stalls and then delivers its backlog in a burst stamps those frames within microseconds of
-//! each other; a 1 kHz velocity estimate taken at those stamps (or pulled towards them) would be
-//! garbage: 0.1 ms of clock error is 2.7 mm of position at 27 m/s, a hundred times the encoder
-//! noise. After a long silence (more than 20 periods per step) the arrival time is used as it
-//! is. On a healthy bus arrival and reconstruction differ by the (constant) bus latency.
+//! clock: a grid of one nominal period per counter step, plus an offset that follows the *lower
+//! envelope* of the kernel receive timestamps (a sample cannot arrive before it was taken, and
+//! the least-delayed frames show when it was). The envelope takes an earlier arrival at once and
+//! relaxes upwards by 50 ppm of a period per frame; the offset slews towards it by the same
+//! (faster only for large errors, such as a late first frame), so consecutive sample times
+//! differ from the nominal period by nanoseconds, not by the delivery jitter. This matters: a
+//! sender or adapter that stalls and then delivers its backlog in a burst stamps those frames
+//! within microseconds of each other, and 0.1 ms of clock error is 2.7 mm of position at 27 m/s,
+//! a hundred times the encoder noise. A crystal off by up to 50 ppm is followed. After a long
+//! silence (more than 20 periods per counter step) the grid restarts at the arrival time.
 //!
 //! The frame stream is checked at the same time: rolling-counter gaps (lost frames, counter
 //! wrap included), repeated counters (duplicates, dropped), timestamps going back
@@ -38,8 +38,9 @@ pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 /// (a backlog sent late), whose samples still belong to their own periods.
 const RESYNC_PERIODS: u64 = 20;
 
-/// A late frame moves the sample clock forward by at most 1/DRIFT_DIVISOR of a period.
-const DRIFT_DIVISOR: u64 = 2000;
+/// The arrival envelope relaxes, and the applied offset slews, by 1/SLEW_DIVISOR of a period
+/// per frame: 50 ppm, more than a sensor crystal drifts, far less than delivery jitter.
+const SLEW_DIVISOR: i64 = 20_000;
 
 /// One estimate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -71,6 +72,11 @@ pub struct SliderEstimator {
     /// Sample time of the last frame (see the module doc) and its arrival time.
     last_t_ns: Option<u64>,
     last_arrival_ns: Option<u64>,
+    /// The sensor's grid: the last sample's nominal time (counter steps × period).
+    grid_ns: u64,
+    /// Lower envelope of (arrival − grid), and the offset applied to the grid.
+    envelope_ns: i64,
+    offset_ns: i64,
     last_counter: Option<u8>,
     last_position: Option<f64>,
     pub repeated_positions: u32,
@@ -90,6 +96,9 @@ impl SliderEstimator {
             r: noise_m * noise_m + quant,
             last_t_ns: None,
             last_arrival_ns: None,
+            grid_ns: 0,
+            envelope_ns: 0,
+            offset_ns: 0,
             last_counter: None,
             last_position: None,
             repeated_positions: 0,
@@ -159,33 +168,44 @@ impl SliderEstimator {
             _ => 1,
         };
         let sample_t = match self.last_t_ns {
-            None => {
-                self.reset_at(position_m);
-                t_ns
-            }
-            Some(t0) => {
-                let p = steps * self.period_ns;
-                let predicted = t0 + p;
-                let t = if t_ns > t0 + RESYNC_PERIODS * p {
-                    t_ns
-                } else if t_ns <= predicted {
-                    // Earlier than the grid: the grid was late (the first frame came late, or
-                    // the sensor's clock runs fast). Never before the previous sample, though.
-                    t_ns.max(t0 + 1)
-                } else {
-                    // A delivery delay: the sample belongs to its own period; creep towards the
-                    // arrival by at most 1/2000 period (drift, not jitter).
-                    predicted + (t_ns - predicted).min(self.period_ns / DRIFT_DIVISOR)
-                };
+            Some(t0) if t_ns <= self.grid_ns + steps * self.period_ns + RESYNC_PERIODS * steps * self.period_ns => {
+                self.grid_ns += steps * self.period_ns;
+                let lead = t_ns as i64 - self.grid_ns as i64;
+                // The envelope follows an earlier arrival at once and relaxes slowly; the offset
+                // applied to the grid slews towards it, so a sample step differs from the nominal
+                // period by nanoseconds, not by the delivery jitter.
+                self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
+                let gap = self.envelope_ns - self.offset_ns;
+                let slew = (self.period_ns as i64 / SLEW_DIVISOR).max(gap.abs() / 256);
+                self.offset_ns += gap.clamp(-slew, slew);
+                let t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
                 self.predict((t - t0) as f64 * 1e-9);
                 self.correct(position_m);
                 t
+            }
+            resync => {
+                // The first frame, or a sensor back after a long silence: a new grid at arrival.
+                if resync.is_none() {
+                    self.reset_at(position_m);
+                } else {
+                    let t0 = resync.unwrap_or(t_ns);
+                    self.predict(t_ns.saturating_sub(t0) as f64 * 1e-9);
+                    self.correct(position_m);
+                }
+                self.grid_ns = t_ns;
+                self.envelope_ns = 0;
+                self.offset_ns = 0;
+                t_ns
             }
         };
         self.last_t_ns = Some(sample_t);
         self.last_arrival_ns = Some(t_ns);
         self.last_counter = Some(counter);
         check
+    }
+
+    fn relax_ns(&self) -> i64 {
+        self.period_ns as i64 / SLEW_DIVISOR
     }
 
     fn predict(&mut self, dt: f64) {

@@ -638,15 +638,26 @@ impl VirtualLauncher {
         if t0 == 0 || due_ns >= t_ns || t0 >= t_ns || due_ns <= t0 {
             return s1;
         }
+        let h = (t_ns - t0) as f64 * 1e-9;
         let w = (due_ns - t0) as f64 / (t_ns - t0) as f64;
         let lerp = |a: f64, b: f64| a + w * (b - a);
+        // Cubic Hermite with the derivatives the plant gives: after a late tick (ms apart) a
+        // straight line between the samples would be off by a·h²/8 in position, half a
+        // millimetre at 180 m/s² and 5 ms, which an encoder at 0.01 mm resolves.
+        let hermite = |y0: f64, d0: f64, y1: f64, d1: f64| {
+            let (w2, w3) = (w * w, w * w * w);
+            (2.0 * w3 - 3.0 * w2 + 1.0) * y0
+                + (w3 - 2.0 * w2 + w) * h * d0
+                + (-2.0 * w3 + 3.0 * w2) * y1
+                + (w3 - w2) * h * d1
+        };
         Sample {
             t_s: due_ns as f64 * 1e-9,
-            upper_x_m: lerp(s0.upper_x_m, s1.upper_x_m),
-            upper_v_mps: lerp(s0.upper_v_mps, s1.upper_v_mps),
+            upper_x_m: hermite(s0.upper_x_m, s0.upper_v_mps, s1.upper_x_m, s1.upper_v_mps),
+            upper_v_mps: hermite(s0.upper_v_mps, s0.upper_a_mps2, s1.upper_v_mps, s1.upper_a_mps2),
             upper_a_mps2: lerp(s0.upper_a_mps2, s1.upper_a_mps2),
-            lower_x_m: lerp(s0.lower_x_m, s1.lower_x_m),
-            lower_v_mps: lerp(s0.lower_v_mps, s1.lower_v_mps),
+            lower_x_m: hermite(s0.lower_x_m, s0.lower_v_mps, s1.lower_x_m, s1.lower_v_mps),
+            lower_v_mps: hermite(s0.lower_v_mps, s0.lower_a_mps2, s1.lower_v_mps, s1.lower_a_mps2),
             lower_a_mps2: lerp(s0.lower_a_mps2, s1.lower_a_mps2),
             pressure_pa: lerp(s0.pressure_pa, s1.pressure_pa),
         }

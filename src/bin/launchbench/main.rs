@@ -1,6 +1,7 @@
 //! The `launchbench` command line: a thin shell over the library. Arguments are parsed here,
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
+mod accept;
 mod common;
 mod decode;
 mod replay;
@@ -28,6 +29,7 @@ struct Cli {
 enum Command {
     Demo(run::DemoArgs),
     Run(run::RunArgs),
+    Accept(accept::AcceptArgs),
     Inspect(run::InspectArgs),
     Replay(replay::ReplayArgs),
     Simulate(simulate::SimulateArgs),
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(a) => run::demo(a),
         Command::Run(a) => run::run(a),
+        Command::Accept(a) => accept::accept(a),
         Command::Inspect(a) => run::inspect(a),
         Command::Replay(a) => replay::replay(a),
         Command::Simulate(a) => simulate::simulate(a),

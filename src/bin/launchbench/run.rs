@@ -72,6 +72,7 @@ fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
         dbc_text: LAUNCHER_DBC.to_string(),
         interface: iface.to_string(),
         notes: String::new(),
+        attachments: Vec::new(),
     }
 }
 

@@ -1,0 +1,504 @@
+//! Campaign reports (a shell): JSON for machines, a self-contained HTML page for people, JUnit
+//! XML for CI systems. All three carry the same traceability: software version and git commit,
+//! SHA-256 of config, plan, DBC and recording, interface and kernel, drop counters.
+//!
+//! The HTML page has no external fetches: inline CSS and inline SVG plots of measured vs twin
+//! v(t), a(t) and p(t) per trial, with the monitor's tolerance tubes and the flags marked.
+
+use crate::acceptance::{twin_agreement, Plan, TrialResult, TwinAgreement};
+use crate::bench::monitor::{MonitorSettings, Quantity};
+use plotters::prelude::*;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Recording { path: String, message: String },
+    #[error("plot: {0}")]
+    Plot(String),
+}
+
+/// Where the evidence came from.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Traceability {
+    pub software: String,
+    pub git_commit: String,
+    pub config: String,
+    pub config_sha256: String,
+    pub plan: String,
+    pub plan_sha256: String,
+    pub dbc_sha256: String,
+    pub recording: String,
+    pub recording_sha256: String,
+    pub interface: String,
+    pub kernel: String,
+    pub frames_received: u64,
+    pub frames_dropped: u64,
+    pub recorder_dropped: u64,
+    /// Unix seconds.
+    pub generated_at: u64,
+    /// "accept" or "replay".
+    pub source: String,
+}
+
+/// The git commit this binary was built from (build.rs), or "unknown".
+pub const GIT_COMMIT: &str = match option_env!("LAUNCHBENCH_GIT_COMMIT") {
+    Some(c) => c,
+    None => "unknown",
+};
+
+/// The running kernel (Linux), or "unknown".
+pub fn kernel() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| format!("Linux {}", s.trim()))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// One trial's curves, times relative to release.
+#[derive(Debug, Clone, Default)]
+pub struct TrialCurves {
+    /// (t, v, a) of the upper slider estimate.
+    pub measured: Vec<(f64, f64, f64)>,
+    /// (t, v, a, p) of the twin at the measured positions.
+    pub twin: Vec<(f64, f64, f64, f64)>,
+    /// (t, p) of the pressure sensor.
+    pub pressure: Vec<(f64, f64)>,
+    /// (t, kind) of the trial's flags.
+    pub flags: Vec<(f64, String)>,
+}
+
+/// Reads the curves of the given trials (by release time) from a recording.
+pub fn curves_from_recording(path: &Path, releases: &[(u32, u64, f64)]) -> Result<Vec<TrialCurves>, ReportError> {
+    let bad = |message: String| ReportError::Recording {
+        path: path.display().to_string(),
+        message,
+    };
+    let buf = std::fs::read(path).map_err(|source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+        .map_err(|e| bad(format!("MCAP: {e}")))?;
+    let mut out = vec![TrialCurves::default(); releases.len()];
+    // Each trial's window: 30 ms before release to 20 ms after the UAV left (the slider's
+    // braking at the buffers would swamp the plots' scale).
+    let window = |t: u64| {
+        releases.iter().position(|&(_, r, launch_s)| {
+            t + 30_000_000 >= r && t <= r + ((launch_s.max(0.05) + 0.02) * 1e9) as u64
+        })
+    };
+    for m in stream.map_while(Result::ok) {
+        let topic = m.channel.topic.as_str();
+        if !matches!(topic, "/estimate/upper" | "/twin" | "/can/CYL_PRESSURE" | "/flags") {
+            continue;
+        }
+        let Some(k) = window(m.log_time) else { continue };
+        let t = (m.log_time as f64 - releases[k].1 as f64) * 1e-9;
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+        let num = |key: &str| v[key].as_f64().unwrap_or(f64::NAN);
+        let c = &mut out[k];
+        match topic {
+            "/estimate/upper" => c.measured.push((t, num("v_mps"), num("a_mps2"))),
+            "/twin" => c.twin.push((t, num("v_mps"), num("a_mps2"), num("pressure_pa"))),
+            "/can/CYL_PRESSURE" => c.pressure.push((t, num("PressureGauge"))),
+            _ => {
+                if v["trial"].as_u64() == Some(releases[k].0 as u64) {
+                    c.flags.push((t, v["kind"].as_str().unwrap_or("?").to_string()));
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A whole campaign's report.
+#[derive(Debug, Clone)]
+pub struct CampaignReport {
+    pub plan: Plan,
+    pub results: Vec<TrialResult>,
+    pub trace: Traceability,
+    pub monitor: MonitorSettings,
+    pub curves: Vec<TrialCurves>,
+    /// Why the campaign stopped early, if it did.
+    pub stopped: Option<String>,
+}
+
+impl CampaignReport {
+    pub fn pass(&self) -> bool {
+        self.stopped.is_none() && self.results.len() == self.plan.trials.len() && self.results.iter().all(|r| r.pass)
+    }
+
+    pub fn agreement(&self) -> TwinAgreement {
+        twin_agreement(&self.results)
+    }
+
+    fn failures(&self) -> usize {
+        self.results
+            .iter()
+            .map(|r| r.criteria.iter().filter(|c| !c.pass).count())
+            .sum()
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        json!({
+            "campaign": self.plan.name,
+            "pass": self.pass(),
+            "trials_planned": self.plan.trials.len(),
+            "trials_judged": self.results.len(),
+            "trials_passed": self.results.iter().filter(|r| r.pass).count(),
+            "criteria_failed": self.failures(),
+            "stopped": self.stopped,
+            "twin_agreement": self.agreement(),
+            "criteria": self.plan.criteria,
+            "trials": self.results,
+            "traceability": self.trace,
+        })
+    }
+
+    /// Writes report.json, report.html and junit.xml into `dir`; returns their paths.
+    pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+        std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let files = [
+            ("report.json", serde_json::to_string_pretty(&self.to_json()).expect("JSON")),
+            ("report.html", self.html()?),
+            ("junit.xml", self.junit()),
+        ];
+        let mut paths = Vec::new();
+        for (name, text) in files {
+            let p = dir.join(name);
+            std::fs::write(&p, text).map_err(|source| ReportError::Io {
+                path: p.display().to_string(),
+                source,
+            })?;
+            paths.push(p);
+        }
+        Ok(paths)
+    }
+
+    /// JUnit XML: one test suite, one test case per trial × criterion.
+    pub fn junit(&self) -> String {
+        let cases: usize = self.results.iter().map(|r| r.criteria.len()).sum::<usize>()
+            + self.plan.trials.len().saturating_sub(self.results.len());
+        let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+        let _ = writeln!(
+            x,
+            "<testsuites name=\"launchbench accept\" tests=\"{cases}\" failures=\"{}\" errors=\"0\">",
+            self.failures() + self.plan.trials.len().saturating_sub(self.results.len())
+        );
+        let _ = writeln!(
+            x,
+            "  <testsuite name=\"{}\" tests=\"{cases}\" failures=\"{}\" errors=\"0\" skipped=\"0\" timestamp=\"{}\">",
+            esc(&self.plan.name),
+            self.failures() + self.plan.trials.len().saturating_sub(self.results.len()),
+            self.trace.generated_at
+        );
+        x += "    <properties>\n";
+        if let serde_json::Value::Object(m) = serde_json::to_value(&self.trace).expect("trace") {
+            for (k, v) in m {
+                let v = v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
+                let _ = writeln!(x, "      <property name=\"{}\" value=\"{}\"/>", esc(&k), esc(&v));
+            }
+        }
+        x += "    </properties>\n";
+        for r in &self.results {
+            let class = format!("trial-{:02} ({})", r.planned.index, r.planned.label);
+            for c in &r.criteria {
+                let _ = write!(
+                    x,
+                    "    <testcase classname=\"{}\" name=\"{}\" time=\"0\"",
+                    esc(&class),
+                    esc(c.name)
+                );
+                let what = format!("{} {} (limit {}) {}", fmt_num(c.measured), c.unit, c.limit, c.detail);
+                if c.pass {
+                    let _ = writeln!(x, "><system-out>{}</system-out></testcase>", esc(what.trim()));
+                } else {
+                    let _ = writeln!(
+                        x,
+                        ">\n      <failure type=\"criterion\" message=\"{}\">{}</failure>\n    </testcase>",
+                        esc(what.trim()),
+                        esc(what.trim())
+                    );
+                }
+            }
+        }
+        for t in self.plan.trials.iter().skip(self.results.len()) {
+            let _ = writeln!(
+                x,
+                "    <testcase classname=\"trial-{:02} ({})\" name=\"fired\" time=\"0\">\n      <failure type=\"not run\" message=\"{}\"/>\n    </testcase>",
+                t.index,
+                esc(&t.label),
+                esc(self.stopped.as_deref().unwrap_or("the campaign ended before this trial"))
+            );
+        }
+        x += "  </testsuite>\n</testsuites>\n";
+        x
+    }
+
+    /// The self-contained HTML page.
+    pub fn html(&self) -> Result<String, ReportError> {
+        let mut h = String::new();
+        let verdict = if self.pass() { "PASS" } else { "FAIL" };
+        let _ = write!(
+            h,
+            "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{} — {verdict}</title>\n<style>{CSS}</style></head><body>\n",
+            esc(&self.plan.name)
+        );
+        let _ = writeln!(h, "<h1>{}</h1>", esc(&self.plan.name));
+        let a = self.agreement();
+        let _ = writeln!(
+            h,
+            "<p class=\"verdict {}\">Campaign {verdict}: {} of {} trials passed{}.</p>",
+            verdict.to_lowercase(),
+            self.results.iter().filter(|r| r.pass).count(),
+            self.plan.trials.len(),
+            self.stopped.as_ref().map(|s| format!(" — {}", esc(s))).unwrap_or_default()
+        );
+        let _ = writeln!(
+            h,
+            "<p>Twin vs measured launch velocity over {} trials: mean error {:.3} %, maximum {:.3} % (the paper's Fig. 8: 0.578 %, 1.981 %).</p>",
+            a.trials,
+            a.mean_abs_error_rel * 100.0,
+            a.max_abs_error_rel * 100.0
+        );
+        h += "<h2>Summary</h2>\n<table><tr><th>trial</th><th>set</th><th>verdict</th><th>v [m/s]</th><th>twin v [m/s]</th><th>max overload [g]</th><th>launch time [s]</th><th>failed criteria</th></tr>\n";
+        for r in &self.results {
+            let s = r.summary.as_ref();
+            let f = |x: Option<f64>| x.map(fmt_num).unwrap_or_else(|| "—".into());
+            let failed: Vec<&str> = r.criteria.iter().filter(|c| !c.pass).map(|c| c.name).collect();
+            let _ = writeln!(
+                h,
+                "<tr class=\"{}\"><td><a href=\"#trial-{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                if r.pass { "pass" } else { "fail" },
+                r.planned.index,
+                r.planned.index,
+                esc(&r.planned.label),
+                if r.pass { "pass" } else { "FAIL" },
+                f(s.map(|t| t.launch_velocity_mps)),
+                f(s.map(|t| t.twin_launch_velocity_mps)),
+                f(s.map(|t| t.max_overload_g)),
+                f(s.map(|t| t.launch_time_s)),
+                esc(&failed.join(", "))
+            );
+        }
+        h += "</table>\n";
+        for (i, r) in self.results.iter().enumerate() {
+            let _ = writeln!(
+                h,
+                "<section id=\"trial-{}\"><h2>Trial {}: {} — {}</h2>",
+                r.planned.index,
+                r.planned.index,
+                esc(&r.planned.label),
+                if r.pass { "pass" } else { "FAIL" }
+            );
+            h += "<table><tr><th>criterion</th><th>measured</th><th>limit</th><th>result</th><th>detail</th></tr>\n";
+            for c in &r.criteria {
+                let _ = writeln!(
+                    h,
+                    "<tr class=\"{}\"><td>{}</td><td>{} {}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    if c.pass { "pass" } else { "fail" },
+                    esc(c.name),
+                    fmt_num(c.measured),
+                    esc(c.unit),
+                    esc(&c.limit),
+                    if c.pass { "pass" } else { "FAIL" },
+                    esc(&c.detail)
+                );
+            }
+            h += "</table>\n";
+            if let Some(t) = &r.summary {
+                for f in &t.flags {
+                    let _ = writeln!(
+                        h,
+                        "<p class=\"flag\">{:?} <b>{}</b> at {:.1} ms: {} — likely cause: {}</p>",
+                        f.severity,
+                        esc(f.kind),
+                        f.since_release_s * 1e3,
+                        esc(&f.detail),
+                        esc(&f.cause)
+                    );
+                }
+            }
+            if let Some(c) = self.curves.get(i).filter(|c| !c.measured.is_empty()) {
+                h += &self.plots(c)?;
+            }
+            h += "</section>\n";
+        }
+        h += "<h2>Traceability</h2>\n<table>\n";
+        if let serde_json::Value::Object(m) = serde_json::to_value(&self.trace).expect("trace") {
+            for (k, v) in m {
+                let v = v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
+                let _ = writeln!(h, "<tr><th>{}</th><td><code>{}</code></td></tr>", esc(&k), esc(&v));
+            }
+        }
+        h += "</table>\n</body></html>\n";
+        Ok(h)
+    }
+
+    /// v(t), a(t), p(t): measured and twin, the tube around the twin, the flags.
+    fn plots(&self, c: &TrialCurves) -> Result<String, ReportError> {
+        type Pick = fn(&(f64, f64, f64, f64)) -> f64;
+        let panels: [(&str, &str, Quantity, Pick, Vec<(f64, f64)>, f64); 3] = [
+            (
+                "Velocity",
+                "v [m/s]",
+                Quantity::Velocity,
+                |t| t.1,
+                c.measured.iter().map(|m| (m.0, m.1)).collect(),
+                1.0,
+            ),
+            (
+                "Acceleration",
+                "a [m/s²]",
+                Quantity::Acceleration,
+                |t| t.2,
+                c.measured.iter().map(|m| (m.0, m.2)).collect(),
+                1.0,
+            ),
+            (
+                "Cylinder pressure",
+                "p [kPa]",
+                Quantity::Pressure,
+                |t| t.3,
+                c.pressure.iter().copied().collect(),
+                1e-3,
+            ),
+        ];
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, (900, 780)).into_drawing_area();
+            root.fill(&WHITE).map_err(plot_err)?;
+            let areas = root.split_evenly((3, 1));
+            let (t0, t1) = c
+                .measured
+                .iter()
+                .map(|m| m.0)
+                .chain(c.pressure.iter().map(|p| p.0))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), t| (l.min(t), h.max(t)));
+            let (t0, t1) = if t0.is_finite() { (t0, t1.max(t0 + 1e-3)) } else { (0.0, 1.0) };
+            for (area, (title, unit, q, pick, measured, scale)) in areas.iter().zip(panels) {
+                let tube = self.monitor.tube(q);
+                let twin: Vec<(f64, f64, f64)> = c
+                    .twin
+                    .iter()
+                    .map(|t| (t.0, pick(t), tube.width(pick(t))))
+                    .filter(|p| p.1.is_finite())
+                    .collect();
+                let values = measured
+                    .iter()
+                    .map(|p| p.1)
+                    .chain(twin.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]))
+                    .filter(|v| v.is_finite())
+                    .map(|v| v * scale);
+                let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+                let (lo, hi) = if lo.is_finite() { (lo, hi.max(lo + 1e-6)) } else { (0.0, 1.0) };
+                let pad = 0.05 * (hi - lo);
+                let mut chart = ChartBuilder::on(area)
+                    .caption(title, ("sans-serif", 18))
+                    .margin(8)
+                    .x_label_area_size(32)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+                    .map_err(plot_err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("t since release [s]")
+                    .y_desc(unit)
+                    .draw()
+                    .map_err(plot_err)?;
+                if !twin.is_empty() {
+                    let band: Vec<(f64, f64)> = twin
+                        .iter()
+                        .map(|p| (p.0, (p.1 + p.2) * scale))
+                        .chain(twin.iter().rev().map(|p| (p.0, (p.1 - p.2) * scale)))
+                        .collect();
+                    chart
+                        .draw_series([Polygon::new(band, RGBColor(120, 160, 230).mix(0.25).filled())])
+                        .map_err(plot_err)?
+                        .label("tolerance tube (warn)")
+                        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(120, 160, 230).mix(0.4).filled()));
+                    chart
+                        .draw_series(LineSeries::new(twin.iter().map(|p| (p.0, p.1 * scale)), BLUE.stroke_width(2)))
+                        .map_err(plot_err)?
+                        .label("twin")
+                        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+                }
+                chart
+                    .draw_series(LineSeries::new(
+                        measured.iter().filter(|p| p.1.is_finite()).map(|p| (p.0, p.1 * scale)),
+                        RED.stroke_width(1),
+                    ))
+                    .map_err(plot_err)?
+                    .label("measured")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+                for (t, kind) in &c.flags {
+                    chart
+                        .draw_series([PathElement::new(
+                            vec![(*t, lo - pad), (*t, hi + pad)],
+                            RGBColor(200, 0, 120).stroke_width(2),
+                        )])
+                        .map_err(plot_err)?;
+                    chart
+                        .draw_series([Text::new(
+                            kind.clone(),
+                            (*t, hi),
+                            ("sans-serif", 13).into_font().color(&RGBColor(200, 0, 120)),
+                        )])
+                        .map_err(plot_err)?;
+                }
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::LowerRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(plot_err)?;
+            }
+            root.present().map_err(plot_err)?;
+        }
+        Ok(format!("<div class=\"plot\">{svg}</div>\n"))
+    }
+}
+
+fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
+    ReportError::Plot(e.to_string())
+}
+
+fn fmt_num(v: f64) -> String {
+    if v == v.trunc() && v.abs() < 1e9 {
+        format!("{v:.0}")
+    } else if v.abs() >= 1000.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+/// Escapes text for XML and HTML.
+pub fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => o += "&amp;",
+            '<' => o += "&lt;",
+            '>' => o += "&gt;",
+            '"' => o += "&quot;",
+            '\'' => o += "&apos;",
+            c if (c as u32) < 0x20 && !matches!(c, '\n' | '\t' | '\r') => {}
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+const CSS: &str = "body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:left}\
+tr.fail td{background:#fde2e2}tr.pass td{background:#e8f6e8}.verdict{font-size:1.3em;font-weight:bold}\
+.verdict.pass{color:#176917}.verdict.fail{color:#b00020}.flag{color:#8a005a}code{font-size:0.9em}";
