@@ -506,6 +506,8 @@ enum Phase {
 const ARM_TIMEOUT_S: f64 = 10.0;
 const FIRE_TIMEOUT_S: f64 = 6.0;
 const IDLE_TIMEOUT_S: f64 = 10.0;
+/// The bench listens this long before the first charge.
+const SETTLE_BEFORE_FIRST_S: f64 = 1.0;
 
 /// Runs a plan: for each trial, set the UAV mass, charge (FIRE_COMMAND with the pressure and
 /// payload), fire when armed, wait for the bench's trial summary, judge it, wait for idle.
@@ -583,6 +585,10 @@ impl Campaign {
                 if self.next >= self.plan.trials.len() {
                     self.enter(Phase::Done, now_ns);
                     return false;
+                }
+                if self.next == 0 && self.waited(now_ns) < SETTLE_BEFORE_FIRST_S {
+                    // Let the bench see the sensors for a while first (sample clocks, ambient).
+                    return true;
                 }
                 let t = self.plan.trials[self.next].clone();
                 if !asked {

@@ -247,6 +247,8 @@ pub struct Outcome {
     pub span_ns: (u64, u64),
     /// The produced messages of [`COMPARED_TOPICS`].
     pub produced: BTreeMap<String, Vec<Vec<u8>>>,
+    /// Encoder frames lost (counter gaps) since the previous trial ended, per trial.
+    pub lost_frames_per_trial: Vec<u64>,
 }
 
 /// The config a session replays with: `other` if given, else the one attached to it.
@@ -273,6 +275,7 @@ pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
     let mut out = Outcome::default();
     let mut first = None;
     let mut last = 0;
+    let mut lost_at_last_trial = 0;
     for input in &s.inputs {
         let t = match input {
             Input::Frame(f) => {
@@ -292,6 +295,11 @@ pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
         };
         first.get_or_insert(t);
         last = last.max(t);
+        if bench.trials().len() > out.lost_frames_per_trial.len() {
+            let lost = bench.counts().lost_frames;
+            out.lost_frames_per_trial.push(lost - lost_at_last_trial);
+            lost_at_last_trial = lost;
+        }
         send.clear();
         for r in records.drain(..) {
             let (topic, _, value) = recorder::message(&r);

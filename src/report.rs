@@ -87,9 +87,9 @@ pub fn curves_from_recording(path: &Path, releases: &[(u32, u64, f64)]) -> Resul
     // Each trial's window: 30 ms before release to 20 ms after the UAV left (the slider's
     // braking at the buffers would swamp the plots' scale).
     let window = |t: u64| {
-        releases.iter().position(|&(_, r, launch_s)| {
-            t + 30_000_000 >= r && t <= r + ((launch_s.max(0.05) + 0.02) * 1e9) as u64
-        })
+        releases
+            .iter()
+            .position(|&(_, r, launch_s)| t + 30_000_000 >= r && t <= r + ((launch_s.max(0.05) + 0.02) * 1e9) as u64)
     };
     for m in stream.map_while(Result::ok) {
         let topic = m.channel.topic.as_str();
@@ -166,7 +166,10 @@ impl CampaignReport {
             source,
         })?;
         let files = [
-            ("report.json", serde_json::to_string_pretty(&self.to_json()).expect("JSON")),
+            (
+                "report.json",
+                serde_json::to_string_pretty(&self.to_json()).expect("JSON"),
+            ),
             ("report.html", self.html()?),
             ("junit.xml", self.junit()),
         ];
@@ -259,7 +262,10 @@ impl CampaignReport {
             verdict.to_lowercase(),
             self.results.iter().filter(|r| r.pass).count(),
             self.plan.trials.len(),
-            self.stopped.as_ref().map(|s| format!(" — {}", esc(s))).unwrap_or_default()
+            self.stopped
+                .as_ref()
+                .map(|s| format!(" — {}", esc(s)))
+                .unwrap_or_default()
         );
         let _ = writeln!(
             h,
@@ -345,7 +351,9 @@ impl CampaignReport {
     /// v(t), a(t), p(t): measured and twin, the tube around the twin, the flags.
     fn plots(&self, c: &TrialCurves) -> Result<String, ReportError> {
         type Pick = fn(&(f64, f64, f64, f64)) -> f64;
-        let panels: [(&str, &str, Quantity, Pick, Vec<(f64, f64)>, f64); 3] = [
+        /// Title, unit, tube, twin value, measured (t, value), scale to the unit.
+        type Panel<'a> = (&'a str, &'a str, Quantity, Pick, Vec<(f64, f64)>, f64);
+        let panels: [Panel; 3] = [
             (
                 "Velocity",
                 "v [m/s]",
@@ -367,7 +375,7 @@ impl CampaignReport {
                 "p [kPa]",
                 Quantity::Pressure,
                 |t| t.3,
-                c.pressure.iter().copied().collect(),
+                c.pressure.to_vec(),
                 1e-3,
             ),
         ];
@@ -382,7 +390,11 @@ impl CampaignReport {
                 .map(|m| m.0)
                 .chain(c.pressure.iter().map(|p| p.0))
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), t| (l.min(t), h.max(t)));
-            let (t0, t1) = if t0.is_finite() { (t0, t1.max(t0 + 1e-3)) } else { (0.0, 1.0) };
+            let (t0, t1) = if t0.is_finite() {
+                (t0, t1.max(t0 + 1e-3))
+            } else {
+                (0.0, 1.0)
+            };
             for (area, (title, unit, q, pick, measured, scale)) in areas.iter().zip(panels) {
                 let tube = self.monitor.tube(q);
                 let twin: Vec<(f64, f64, f64)> = c
@@ -391,14 +403,27 @@ impl CampaignReport {
                     .map(|t| (t.0, pick(t), tube.width(pick(t))))
                     .filter(|p| p.1.is_finite())
                     .collect();
-                let values = measured
-                    .iter()
-                    .map(|p| p.1)
-                    .chain(twin.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]))
-                    .filter(|v| v.is_finite())
-                    .map(|v| v * scale);
-                let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
-                let (lo, hi) = if lo.is_finite() { (lo, hi.max(lo + 1e-6)) } else { (0.0, 1.0) };
+                // The scale follows the twin and its tube (the measurement beyond it, e.g. the
+                // slider braking at the buffers, is drawn clipped at the edge).
+                let band_values = twin.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]);
+                let all_values = measured.iter().map(|p| p.1);
+                let pick_range = |it: &mut dyn Iterator<Item = f64>| {
+                    it.filter(|v| v.is_finite())
+                        .map(|v| v * scale)
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)))
+                };
+                let (lo, hi) = if twin.is_empty() {
+                    pick_range(&mut all_values.into_iter())
+                } else {
+                    let (l, h) = pick_range(&mut band_values.into_iter());
+                    let span = (h - l).max(1e-6);
+                    (l - 0.3 * span, h + 0.3 * span)
+                };
+                let (lo, hi) = if lo.is_finite() {
+                    (lo, hi.max(lo + 1e-6))
+                } else {
+                    (0.0, 1.0)
+                };
                 let pad = 0.05 * (hi - lo);
                 let mut chart = ChartBuilder::on(area)
                     .caption(title, ("sans-serif", 18))
@@ -423,16 +448,24 @@ impl CampaignReport {
                         .draw_series([Polygon::new(band, RGBColor(120, 160, 230).mix(0.25).filled())])
                         .map_err(plot_err)?
                         .label("tolerance tube (warn)")
-                        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(120, 160, 230).mix(0.4).filled()));
+                        .legend(|(x, y)| {
+                            Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(120, 160, 230).mix(0.4).filled())
+                        });
                     chart
-                        .draw_series(LineSeries::new(twin.iter().map(|p| (p.0, p.1 * scale)), BLUE.stroke_width(2)))
+                        .draw_series(LineSeries::new(
+                            twin.iter().map(|p| (p.0, p.1 * scale)),
+                            BLUE.stroke_width(2),
+                        ))
                         .map_err(plot_err)?
                         .label("twin")
                         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
                 }
                 chart
                     .draw_series(LineSeries::new(
-                        measured.iter().filter(|p| p.1.is_finite()).map(|p| (p.0, p.1 * scale)),
+                        measured
+                            .iter()
+                            .filter(|p| p.1.is_finite())
+                            .map(|p| (p.0, (p.1 * scale).clamp(lo - pad, hi + pad))),
                         RED.stroke_width(1),
                     ))
                     .map_err(plot_err)?
@@ -472,9 +505,7 @@ fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
 }
 
 fn fmt_num(v: f64) -> String {
-    if v == v.trunc() && v.abs() < 1e9 {
-        format!("{v:.0}")
-    } else if v.abs() >= 1000.0 {
+    if (v == v.trunc() && v.abs() < 1e9) || v.abs() >= 1000.0 {
         format!("{v:.0}")
     } else {
         format!("{v:.4}")

@@ -566,3 +566,113 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
         let _ = std::fs::remove_file(&rec);
     }
 }
+
+/// `accept` on the bus against `sim-launcher` (a process): report.json, and the replay of its
+/// recording.
+fn campaign_over_vcan(
+    iface: &str,
+    fault: Option<&str>,
+    tag: &str,
+) -> (Option<i32>, serde_json::Value, serde_json::Value) {
+    let dir = std::env::temp_dir().join(format!("accept-{tag}-{}", std::process::id()));
+    let mut sim = launchbench();
+    sim.args([
+        "sim-launcher",
+        "--iface",
+        iface,
+        "--config",
+        &reference_config(),
+        "--charge-time",
+        "0.3",
+        "--duration",
+        "60",
+    ]);
+    if let Some(f) = fault {
+        sim.args(["--fault", f]);
+    }
+    let mut sim = sim.stderr(std::process::Stdio::null()).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    let plan = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/bench-configs/acceptance/vcan-nominal.toml"
+    );
+    let out = launchbench()
+        .args([
+            "accept",
+            "--iface",
+            iface,
+            "--config",
+            &reference_config(),
+            "--plan",
+            plan,
+            "--yes",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    eprintln!("accept over vcan ({tag}):\n{}", String::from_utf8_lossy(&out.stdout));
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(dir.join("report.json"))
+            .unwrap_or_else(|e| panic!("no report ({e}): {}", String::from_utf8_lossy(&out.stderr))),
+    )
+    .unwrap();
+    let rep = launchbench()
+        .arg("replay")
+        .arg(dir.join("campaign.mcap"))
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(
+        matches!(rep.status.code(), Some(0 | 1)),
+        "replay: {}",
+        String::from_utf8_lossy(&rep.stderr)
+    );
+    let replayed: serde_json::Value = serde_json::from_slice(&rep.stdout).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (out.status.code(), report, replayed)
+}
+
+#[test]
+fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
+    let Some(iface) = bus() else { return };
+    let (code, report, replayed) = campaign_over_vcan(&iface, None, "nominal");
+    assert_eq!(report["trials_judged"], 3, "{report}");
+    assert_eq!(code, Some(0), "nominal plan over vcan: {}", report["trials"]);
+    assert_eq!(report["pass"], true);
+    assert_eq!(replayed["identical"], true, "replay: {}", replayed["comparisons"]);
+    let verdicts = |v: &serde_json::Value, path: &[&str]| -> Vec<String> {
+        v["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| path.iter().fold(t, |x, k| &x[*k])["verdict"].to_string())
+            .collect()
+    };
+    assert_eq!(
+        verdicts(&replayed, &[]),
+        verdicts(&report, &["summary"]),
+        "replayed verdicts"
+    );
+
+    let (code, report, replayed) = campaign_over_vcan(&iface, Some("friction:n=400,firing=2"), "fault");
+    assert_eq!(code, Some(1), "the faulty campaign fails");
+    let trials = report["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 3);
+    assert_eq!(trials[0]["pass"], true, "trial 1: {}", trials[0]["criteria"]);
+    assert_eq!(trials[2]["pass"], true, "trial 3: {}", trials[2]["criteria"]);
+    let failed: Vec<&str> = trials[1]["criteria"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["pass"] == false)
+        .map(|c| c["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        failed.contains(&"no_deviation_flags") && failed.contains(&"twin_velocity_error"),
+        "trial 2 failed {failed:?}"
+    );
+    assert_eq!(replayed["identical"], true);
+}

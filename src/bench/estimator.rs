@@ -17,7 +17,7 @@
 //! envelope* of the kernel receive timestamps (a sample cannot arrive before it was taken, and
 //! the least-delayed frames show when it was). The envelope takes an earlier arrival at once and
 //! relaxes upwards by 50 ppm of a period per frame; the offset slews towards it by the same
-//! (faster only for large errors, such as a late first frame), so consecutive sample times
+//! (at once while the slider is at rest, faster for large errors), so consecutive sample times
 //! differ from the nominal period by nanoseconds, not by the delivery jitter. This matters: a
 //! sender or adapter that stalls and then delivers its backlog in a burst stamps those frames
 //! within microseconds of each other, and 0.1 ms of clock error is 2.7 mm of position at 27 m/s,
@@ -176,7 +176,14 @@ impl SliderEstimator {
                 // period by nanoseconds, not by the delivery jitter.
                 self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
                 let gap = self.envelope_ns - self.offset_ns;
-                let slew = (self.period_ns as i64 / SLEW_DIVISOR).max(gap.abs() / 256);
+                // At rest the sample times do not matter for the estimate: take the envelope at
+                // once (a late first frame, a sensor back after a dropout). In motion, slew.
+                let at_rest = self.x[1].abs() < 0.05;
+                let slew = if at_rest {
+                    gap.abs()
+                } else {
+                    (self.period_ns as i64 / SLEW_DIVISOR).max(gap.abs() / 256)
+                };
                 self.offset_ns += gap.clamp(-slew, slew);
                 let t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
                 self.predict((t - t0) as f64 * 1e-9);

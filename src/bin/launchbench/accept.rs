@@ -133,8 +133,13 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             .enable_all()
             .build()?;
         let faults = a.fault.clone();
-        rt.block_on(live::campaign_on_virtual_launcher(&cfg, &mut campaign, faults, Some(&rec)))?
-            .0
+        rt.block_on(live::campaign_on_virtual_launcher(
+            &cfg,
+            &mut campaign,
+            faults,
+            Some(&rec),
+        ))?
+        .0
     } else {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         rt.block_on(async {
@@ -172,14 +177,19 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         frames_dropped: summary.frames_dropped,
         ..Default::default()
     })?;
-    let stopped = campaign.stopped().map(str::to_string).or_else(|| {
-        (!campaign.done()).then(|| "interrupted (Ctrl-C) before the plan was finished".to_string())
-    });
+    let stopped = campaign
+        .stopped()
+        .map(str::to_string)
+        .or_else(|| (!campaign.done()).then(|| "interrupted (Ctrl-C) before the plan was finished".to_string()));
     let trace = traceability(&cfg, &campaign.plan, &recording, &a.iface, &summary, "accept")?;
     let report = build_report(&cfg, campaign.plan, campaign.results, trace, &recording, stopped)?;
     let files = report.write(&a.report)?;
     print_report(&report, a.json, &files)?;
-    Ok(if report.pass() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if report.pass() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 /// The traceability block of a report.
@@ -232,7 +242,13 @@ pub fn build_report(
     let mut curves = report::curves_from_recording(recording, &releases)?.into_iter();
     let curves = results
         .iter()
-        .map(|r| if r.summary.is_some() { curves.next().unwrap_or_default() } else { Default::default() })
+        .map(|r| {
+            if r.summary.is_some() {
+                curves.next().unwrap_or_default()
+            } else {
+                Default::default()
+            }
+        })
         .collect();
     Ok(CampaignReport {
         plan,
@@ -274,7 +290,11 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
             f(s.map(|x| x.twin_launch_velocity_mps), 3),
             f(s.map(|x| x.max_overload_g), 2),
             f(s.map(|x| x.launch_time_s), 3),
-            if t.pass { "pass".to_string() } else { format!("FAIL: {}", failed.join("; ")) }
+            if t.pass {
+                "pass".to_string()
+            } else {
+                format!("FAIL: {}", failed.join("; "))
+            }
         )?;
     }
     let a = r.agreement();

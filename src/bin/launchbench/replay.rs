@@ -3,6 +3,7 @@
 use crate::common::print_summary;
 use anyhow::{Context, Result};
 use clap::Args;
+use launchbench::acceptance;
 use launchbench::can::Codec;
 use launchbench::config::{self, Override};
 use launchbench::live::RunSummary;
@@ -40,6 +41,13 @@ pub struct ReplayArgs {
     /// Print JSON: the trials, the channel comparisons, counters and speed.
     #[arg(long)]
     json: bool,
+    /// Judge the replayed trials and write report.json, report.html and junit.xml here.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// The campaign plan whose criteria judge the trials (default: the plan attached to a
+    /// campaign recording); trials are matched to the plan in order.
+    #[arg(long, value_name = "PLAN")]
+    plan: Option<PathBuf>,
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
@@ -57,6 +65,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     };
     let rejudge = other.is_some();
     let cfg = replay::session_config(&session, other)?;
+    let used_cfg = cfg.clone();
     let started = std::time::Instant::now();
     let outcome = replay::replay(&session, cfg, Codec::launcher());
     let elapsed_s = started.elapsed().as_secs_f64().max(1e-9);
@@ -137,6 +146,42 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         }
         drop(out);
         print_summary(&summary, false, None)?;
+    }
+    if let Some(dir) = &a.report {
+        let plan = match (&a.plan, &session.plan_text) {
+            (Some(p), _) => acceptance::load_plan(p)?,
+            (None, Some(text)) => acceptance::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
+            (None, None) => anyhow::bail!("--report needs criteria: give --plan (the recording has no plan attached)"),
+        };
+        let results: Vec<_> = plan
+            .trials
+            .iter()
+            .enumerate()
+            .filter_map(|(i, planned)| {
+                let t = outcome.trials.get(i)?;
+                let counters = acceptance::TrialCounters {
+                    kernel_dropped: 0,
+                    recorder_dropped: 0,
+                    encoder_frames_lost: outcome.lost_frames_per_trial.get(i).copied().unwrap_or(0),
+                };
+                Some(acceptance::judge(planned, Some(t), counters, &plan.criteria, ""))
+            })
+            .collect();
+        let stopped = (results.len() < plan.trials.len()).then(|| {
+            format!(
+                "the recording holds {} of the plan's {} trials",
+                results.len(),
+                plan.trials.len()
+            )
+        });
+        let cfg_ref = &used_cfg;
+        let mut trace = crate::accept::traceability(cfg_ref, &plan, &a.file, "replay", &summary, "replay")?;
+        trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
+        let report = crate::accept::build_report(cfg_ref, plan, results, trace, &a.file, stopped)?;
+        let files = report.write(dir)?;
+        if !a.json {
+            crate::accept::print_report(&report, false, &files)?;
+        }
     }
     if exact_expected && !identical {
         anyhow::bail!("the replay with the recording's own config differs from the recording (see above): the core is not deterministic");
