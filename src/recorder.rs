@@ -416,7 +416,38 @@ pub struct Inspection {
     pub metadata: BTreeMap<String, String>,
     /// Set when the file ends early (a crash): where reading stopped and why.
     pub truncated: Option<String>,
+    /// From a sensor frame's kernel timestamp to the first BENCH_STATUS sent after the core took
+    /// it (records are in the order the core saw them), over the session.
+    pub status_latency: Option<LatencySummary>,
 }
+
+/// Percentiles of a latency, in milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct LatencySummary {
+    pub count: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl LatencySummary {
+    pub fn of(mut ns: Vec<u64>) -> Option<Self> {
+        if ns.is_empty() {
+            return None;
+        }
+        ns.sort_unstable();
+        let q = |f: f64| ns[((ns.len() - 1) as f64 * f).round() as usize] as f64 * 1e-6;
+        Some(LatencySummary {
+            count: ns.len(),
+            p50_ms: q(0.5),
+            p99_ms: q(0.99),
+            max_ms: q(1.0),
+        })
+    }
+}
+
+/// Sensor frames (pressure and encoders) whose effect BENCH_STATUS carries.
+const SENSOR_IDS: [u64; 3] = [0x101, 0x110, 0x111];
 
 /// Reads a recording, finished or cut short.
 pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
@@ -426,6 +457,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
         source,
     })?;
     let mut out = Inspection::default();
+    let (mut pending, mut latencies): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
     let stream =
         mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| {
             RecorderError::Mcap {
@@ -448,6 +480,18 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             out.end_ns = Some(out.end_ns.map_or(m.log_time, |s: u64| s.max(m.log_time)));
         }
         match m.channel.topic.as_str() {
+            "/can/raw" | "/can/sent" => {
+                let id = serde_json::from_slice::<serde_json::Value>(&m.data)
+                    .ok()
+                    .and_then(|v| v["id"].as_u64());
+                match (m.channel.topic.as_str(), id) {
+                    ("/can/raw", Some(id)) if SENSOR_IDS.contains(&id) => pending.push(m.log_time),
+                    ("/can/sent", Some(id)) if id == crate::bench::core::STATUS_ID as u64 => {
+                        latencies.extend(pending.drain(..).map(|t| m.log_time.saturating_sub(t)));
+                    }
+                    _ => {}
+                }
+            }
             "/trials" => out
                 .trials
                 .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
@@ -464,6 +508,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             }
         }
     }
+    out.status_latency = LatencySummary::of(latencies);
     if out.truncated.is_none() && !buf.ends_with(mcap::MAGIC) {
         out.truncated = Some("no footer: the file was not finished (crash or still being written)".into());
     }

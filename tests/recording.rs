@@ -106,7 +106,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     )
     .unwrap();
     let rejudged = replay::replay(&session, strict, Codec::launcher());
-    assert!(summary.trials[0].flags.is_empty());
+    assert!(summary.trials[0].flags.is_empty(), "{:?}", summary.trials[0].flags);
     assert!(
         !rejudged.trials[0].flags.is_empty(),
         "the strict tube flags the nominal trial"

@@ -480,6 +480,15 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     );
     let sent = sent_by_launcher(&sim.stderr);
     let i = inspect_json(&rec);
+    let l = &i["status_latency"];
+    eprintln!(
+        "nominal over vcan: sensor frame → BENCH_STATUS median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} frames (status every 10 ms)",
+        l["p50_ms"].as_f64().unwrap_or(f64::NAN),
+        l["p99_ms"].as_f64().unwrap_or(f64::NAN),
+        l["max_ms"].as_f64().unwrap_or(f64::NAN),
+        l["count"]
+    );
+    assert!(l["count"].as_u64().unwrap_or(0) > 1000, "latencies measured: {l}");
     let recorded = i["channels"]["/can/raw"].as_u64().unwrap();
     let kernel_dropped = summary["frames_dropped"].as_u64().unwrap();
     let dropped = summary["recorder_dropped"].as_u64().unwrap() + kernel_dropped;
@@ -675,4 +684,54 @@ fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
         "trial 2 failed {failed:?}"
     );
     assert_eq!(replayed["identical"], true);
+}
+
+#[test]
+fn recorder_keeps_up_with_a_full_bus() {
+    // A full 1 Mbit/s bus carries about 8 700 frames/s of 8 bytes: cangen at a 0.115 ms gap for
+    // 3 s, recorded by `run`. Every frame received must be in the file; recorder drops 0.
+    let Some(iface) = bus() else { return };
+    let rec = std::env::temp_dir().join(format!("fullbus-{}.mcap", std::process::id()));
+    let run = spawn_run(&iface, &rec, &["--duration", "6"]);
+    wait_until_recording(&rec);
+    let n = 26_000;
+    let start = std::time::Instant::now();
+    let gen = std::process::Command::new("cangen")
+        .args([
+            &iface,
+            "-g",
+            "0.115",
+            "-I",
+            "333",
+            "-L",
+            "8",
+            "-D",
+            "r",
+            "-n",
+            &n.to_string(),
+        ])
+        .status()
+        .unwrap();
+    let secs = start.elapsed().as_secs_f64();
+    assert!(gen.success());
+    let out = run.wait_with_output().unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    let i = inspect_json(&rec);
+    let recorded = i["channels"]["/can/raw"].as_u64().unwrap();
+    let received = summary["frames_received"].as_u64().unwrap();
+    eprintln!(
+        "full bus: {n} frames in {secs:.2} s ({:.0} frames/s offered); received {received}, recorded {recorded}, kernel drops {}, recorder drops {}",
+        n as f64 / secs,
+        summary["frames_dropped"],
+        summary["recorder_dropped"]
+    );
+    assert_eq!(summary["recorder_dropped"], 0, "the recorder kept up");
+    assert_eq!(recorded, received, "every received frame is in the recording");
+    assert!(
+        received >= n,
+        "all {n} frames received (kernel drops {})",
+        summary["frames_dropped"]
+    );
+    let _ = std::fs::remove_file(&rec);
 }

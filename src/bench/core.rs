@@ -444,7 +444,7 @@ impl Bench {
         let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
             return;
         };
-        let fed_v = tr.fed.velocity_at(t);
+        let fed_v = tr.fed.velocity_at_position(x);
         let since = (t - tr.release_ns) as f64 * 1e-9;
         tr.last.velocity_mps = e.v_mps - pred.v_mps;
         tr.last.mechanical_mps = e.v_mps - fed_v;
@@ -756,7 +756,7 @@ impl Bench {
                     tr.stale_reported[i] = true;
                     tr.flag_bits |= flag_bits::SENSOR_STALE;
                     let name = if i == 0 { "upper" } else { "lower" };
-                    let since = now_ns.saturating_sub(est.last_t_ns().unwrap_or(now_ns));
+                    let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
                     let f = Flag {
                         trial: tr.id,
                         kind: "sensor_stale",

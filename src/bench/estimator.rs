@@ -126,8 +126,14 @@ impl SliderEstimator {
 
     /// True when no frame came for three periods by `now_ns`.
     pub fn stale(&self, now_ns: u64) -> bool {
-        self.last_t_ns
+        // By arrival: a frame delivered late but on its grid was still heard.
+        self.last_arrival_ns
             .is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
+    }
+
+    /// Kernel timestamp of the last frame taken.
+    pub fn last_arrival_ns(&self) -> Option<u64> {
+        self.last_arrival_ns
     }
 
     pub fn last_t_ns(&self) -> Option<u64> {

@@ -106,7 +106,9 @@ impl Prediction {
     }
 }
 
-/// The twin driven by the measured pressure, in time since release.
+/// The twin driven by the measured pressure, integrated in time since release and compared,
+/// like the other twin, at the measured position (so a late release detection, a few frames,
+/// does not show as a motion residual).
 #[derive(Debug, Clone)]
 pub struct PressureFedTwin {
     twin: Twin,
@@ -115,6 +117,8 @@ pub struct PressureFedTwin {
     t_ns: u64,
     pressure_pa: f64,
     done: bool,
+    /// (x, v) after every step, x increasing.
+    path: Vec<(f64, f64)>,
 }
 
 impl PressureFedTwin {
@@ -129,6 +133,11 @@ impl PressureFedTwin {
             t_ns: release_ns,
             pressure_pa,
             done: false,
+            path: {
+                let mut p = Vec::with_capacity(2048);
+                p.push((0.0, 0.0));
+                p
+            },
         }
     }
 
@@ -158,6 +167,19 @@ impl PressureFedTwin {
             self.y = y;
             self.dy = dy;
             self.t_ns += step_ns;
+            if self.path.last().is_none_or(|&(x, _)| y[0] > x) {
+                self.path.push((y[0], y[1]));
+            }
+        }
+    }
+
+    /// Velocity where the twin's slider is at `x_m` (past its last step: its last velocity).
+    pub fn velocity_at_position(&self, x_m: f64) -> f64 {
+        let i = self.path.partition_point(|&(x, _)| x < x_m);
+        match (i.checked_sub(1).map(|j| self.path[j]), self.path.get(i)) {
+            (Some((x0, v0)), Some(&(x1, v1))) if x1 > x0 => v0 + (v1 - v0) * (x_m - x0) / (x1 - x0),
+            (None, Some(&(_, v))) => v,
+            _ => self.y[1],
         }
     }
 

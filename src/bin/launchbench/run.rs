@@ -303,6 +303,13 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
         )?,
         None => writeln!(out, "  no session counters (the file was cut short)")?,
     }
+    if let Some(l) = &i.status_latency {
+        writeln!(
+            out,
+            "  sensor frame → BENCH_STATUS: median {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} frames)",
+            l.p50_ms, l.p99_ms, l.max_ms, l.count
+        )?;
+    }
     if let Some(t) = &i.truncated {
         writeln!(out, "  truncated: {t}")?;
     }
