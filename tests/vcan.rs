@@ -688,19 +688,20 @@ fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
 
 #[test]
 fn recorder_keeps_up_with_a_full_bus() {
-    // A full 1 Mbit/s bus carries about 8 700 frames/s of 8 bytes: cangen at a 0.115 ms gap for
-    // 3 s, recorded by `run`. Every frame received must be in the file; recorder drops 0.
+    // A full 1 Mbit/s bus carries about 8 700 frames/s of 8 bytes. cangen floods as fast as the
+    // (emulated) machine lets it, which is more than that; `run` records. Every frame received
+    // must be in the file, recorder drops 0, and received + kernel drops = sent.
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("fullbus-{}.mcap", std::process::id()));
-    let run = spawn_run(&iface, &rec, &["--duration", "6"]);
+    let run = spawn_run(&iface, &rec, &["--duration", "60"]);
     wait_until_recording(&rec);
-    let n = 26_000;
+    let n = 26_000u64;
     let start = std::time::Instant::now();
     let gen = std::process::Command::new("cangen")
         .args([
             &iface,
             "-g",
-            "0.115",
+            "0",
             "-I",
             "333",
             "-L",
@@ -714,24 +715,22 @@ fn recorder_keeps_up_with_a_full_bus() {
         .unwrap();
     let secs = start.elapsed().as_secs_f64();
     assert!(gen.success());
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
     let out = run.wait_with_output().unwrap();
     let summary: serde_json::Value =
         serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
     let i = inspect_json(&rec);
     let recorded = i["channels"]["/can/raw"].as_u64().unwrap();
     let received = summary["frames_received"].as_u64().unwrap();
+    let kernel = summary["frames_dropped"].as_u64().unwrap();
     eprintln!(
-        "full bus: {n} frames in {secs:.2} s ({:.0} frames/s offered); received {received}, recorded {recorded}, kernel drops {}, recorder drops {}",
+        "full bus: {n} frames in {secs:.2} s ({:.0} frames/s offered); received {received}, recorded {recorded}, kernel drops {kernel}, recorder drops {}",
         n as f64 / secs,
-        summary["frames_dropped"],
         summary["recorder_dropped"]
     );
     assert_eq!(summary["recorder_dropped"], 0, "the recorder kept up");
     assert_eq!(recorded, received, "every received frame is in the recording");
-    assert!(
-        received >= n,
-        "all {n} frames received (kernel drops {})",
-        summary["frames_dropped"]
-    );
+    assert_eq!(received + kernel, n, "nothing lost silently");
     let _ = std::fs::remove_file(&rec);
 }

@@ -22,7 +22,8 @@
 //! sender or adapter that stalls and then delivers its backlog in a burst stamps those frames
 //! within microseconds of each other, and 0.1 ms of clock error is 2.7 mm of position at 27 m/s,
 //! a hundred times the encoder noise. A crystal off by up to 50 ppm is followed. After a long
-//! silence (more than 20 periods per counter step) the grid restarts at the arrival time.
+//! silence with a counter gap (more than 20 periods per counter step), or more than a second
+//! even with consecutive counters, the grid restarts at the arrival time.
 //!
 //! The frame stream is checked at the same time: rolling-counter gaps (lost frames, counter
 //! wrap included), repeated counters (duplicates, dropped), timestamps going back
@@ -37,6 +38,8 @@ pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 /// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
 /// (a backlog sent late), whose samples still belong to their own periods.
 const RESYNC_PERIODS: u64 = 20;
+/// Consecutive counters this late are still taken as a backlog; later, the grid restarts.
+const RESYNC_BACKLOG_NS: u64 = 1_000_000_000;
 
 /// The arrival envelope relaxes, and the applied offset slews, by 1/SLEW_DIVISOR of a period
 /// per frame: 50 ppm, more than a sensor crystal drifts, far less than delivery jitter.
@@ -174,7 +177,12 @@ impl SliderEstimator {
             _ => 1,
         };
         let sample_t = match self.last_t_ns {
-            Some(t0) if t_ns <= self.grid_ns + steps * self.period_ns + RESYNC_PERIODS * steps * self.period_ns => {
+            // Consecutive counters that come late are a delivery delay (a backlog), however
+            // late; a counter gap after a long silence is a sensor back from a dropout.
+            Some(t0)
+                if t_ns <= self.grid_ns + (RESYNC_PERIODS + 1) * steps * self.period_ns
+                    || (steps == 1 && t_ns <= self.grid_ns + RESYNC_BACKLOG_NS) =>
+            {
                 self.grid_ns += steps * self.period_ns;
                 let lead = t_ns as i64 - self.grid_ns as i64;
                 // The envelope follows an earlier arrival at once and relaxes slowly; the offset

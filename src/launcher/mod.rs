@@ -595,7 +595,11 @@ impl VirtualLauncher {
             // Catch up on missed periods (a late tick sends the frames it owes, so the rate holds
             // on average), but after 100 ms behind give up the backlog instead of flooding.
             if t_ns > self.next_due_ns[i] + 100_000_000 {
-                self.next_due_ns[i] = t_ns - t_ns % self.period_ns[i];
+                let resumed = t_ns - t_ns % self.period_ns[i];
+                // Those samples are lost, as on a real sensor: the counter says so.
+                let skipped = (resumed - self.next_due_ns[i]) / self.period_ns[i];
+                self.counters[i] = ((self.counters[i] as u64 + skipped) % 16) as u8;
+                self.next_due_ns[i] = resumed;
             }
             while self.next_due_ns[i] <= t_ns {
                 let due = self.next_due_ns[i];
