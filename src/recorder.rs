@@ -11,6 +11,7 @@
 //!
 //! Topics: `/can/raw` (every received frame, error frames too), `/can/sent` (frames the bench
 //! sent), `/can/<MESSAGE>` (decoded signals), `/estimate/upper`, `/estimate/lower`, `/twin`,
+//! `/tube` (the warn tube's edges around the twin),
 //! `/residuals`, `/flags`, `/events`, `/status`, `/trials`, `/session` (counters), and the core's
 //! other inputs: `/bench/clock` (every tick) and `/bench/uav_mass` (what `replay` needs).
 //! Attachments: the bench config and the DBC as loaded. Metadata `launchbench`: version, config
@@ -177,7 +178,8 @@ struct Writer {
     written: u64,
 }
 
-fn schema(topic: &str) -> serde_json::Value {
+/// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
+pub fn schema(topic: &str) -> serde_json::Value {
     let num = json!({"type": "number"});
     let props = match topic {
         "/can/raw" | "/can/sent" => {
@@ -192,6 +194,9 @@ fn schema(topic: &str) -> serde_json::Value {
             json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}})
         }
         "/bench/clock" => json!({"t_ns": num}),
+        "/tube" => {
+            json!({"v_lo_mps": num, "v_hi_mps": num, "a_lo_mps2": num, "a_hi_mps2": num, "p_lo_pa": num, "p_hi_pa": num})
+        }
         "/bench/uav_mass" => json!({"uav_mass_kg": num}),
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
@@ -233,6 +238,16 @@ pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
             *t_ns,
             json!({"x_m": x_m, "v_mps": v_mps, "a_mps2": a_mps2, "pressure_pa": pressure_pa, "pressure_fed_v_mps": pressure_fed_v_mps}),
         ),
+        Record::Tube {
+            t_ns,
+            v_mps,
+            a_mps2,
+            pressure_pa,
+        } => (
+            "/tube",
+            *t_ns,
+            json!({"v_lo_mps": v_mps[0], "v_hi_mps": v_mps[1], "a_lo_mps2": a_mps2[0], "a_hi_mps2": a_mps2[1], "p_lo_pa": pressure_pa[0], "p_hi_pa": pressure_pa[1]}),
+        ),
         Record::Residuals { t_ns, residuals } => {
             ("/residuals", *t_ns, serde_json::to_value(residuals).expect("residuals"))
         }
@@ -252,6 +267,23 @@ pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
         Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),
         Record::UavMass { t_ns, kg } => ("/bench/uav_mass", *t_ns, json!({"uav_mass_kg": kg})),
     }
+}
+
+/// The decoded signals of a raw data frame the DBC knows: `/can/<MESSAGE>`.
+pub fn decoded(r: &Record, codec: &Codec, values: &mut Vec<f64>) -> Option<(String, u64, serde_json::Value)> {
+    let Record::Raw(f) = r else { return None };
+    if f.frame.kind != FrameKind::Data {
+        return None;
+    }
+    let m = codec.decode_into(f.frame.id, f.frame.payload(), values).ok()?;
+    let signals: serde_json::Map<String, serde_json::Value> = m
+        .signals
+        .iter()
+        .zip(values.iter())
+        .filter(|(_, v)| !v.is_nan())
+        .map(|(s, v)| (s.name.clone(), json!(v)))
+        .collect();
+    Some((format!("/can/{}", m.name), f.t_ns, serde_json::Value::Object(signals)))
 }
 
 impl Writer {
@@ -364,20 +396,8 @@ impl Writer {
     fn record(&mut self, r: &Record) -> Result<(), RecorderError> {
         let (topic, t_ns, value) = message(r);
         self.write(topic, t_ns, &value)?;
-        if let Record::Raw(f) = r {
-            if f.frame.kind == FrameKind::Data {
-                if let Ok(m) = self.codec.decode_into(f.frame.id, f.frame.payload(), &mut self.values) {
-                    let signals: serde_json::Map<String, serde_json::Value> = m
-                        .signals
-                        .iter()
-                        .zip(&self.values)
-                        .filter(|(_, v)| !v.is_nan())
-                        .map(|(s, v)| (s.name.clone(), json!(v)))
-                        .collect();
-                    let topic = format!("/can/{}", m.name);
-                    self.write(&topic, f.t_ns, &serde_json::Value::Object(signals))?;
-                }
-            }
+        if let Some((topic, t_ns, signals)) = decoded(r, &self.codec, &mut self.values) {
+            self.write(&topic, t_ns, &signals)?;
         }
         Ok(())
     }

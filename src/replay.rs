@@ -27,8 +27,9 @@ pub enum Input {
 }
 
 /// The channels replay compares with the recording.
-pub const COMPARED_TOPICS: [&str; 8] = [
+pub const COMPARED_TOPICS: [&str; 9] = [
     "/twin",
+    "/tube",
     "/residuals",
     "/flags",
     "/trials",

@@ -89,6 +89,13 @@ pub enum Record {
         pressure_pa: f64,
         pressure_fed_v_mps: f64,
     },
+    /// The warn tube around the twin at the same instant: [low, high] edges, for plots.
+    Tube {
+        t_ns: u64,
+        v_mps: [f64; 2],
+        a_mps2: [f64; 2],
+        pressure_pa: [f64; 2],
+    },
     Residuals {
         t_ns: u64,
         residuals: Residuals,
@@ -182,6 +189,9 @@ pub struct Bench {
     rest_x_m: Option<f64>,
     /// Whether the UAV mass has been put on record (at the first input).
     mass_recorded: bool,
+    /// When the upper slider left its rest position, and its acceleration then, while no trial
+    /// had started yet.
+    motion_since: Option<(u64, f64)>,
 }
 
 impl Bench {
@@ -212,6 +222,7 @@ impl Bench {
             next_status_ns: 0,
             rest_x_m: None,
             mass_recorded: false,
+            motion_since: None,
         }
     }
 
@@ -416,6 +427,15 @@ impl Bench {
                 self.start_trial(t, records);
             } else if e.v_mps.abs() < 0.05 {
                 self.rest_x_m = Some(e.x_m);
+                self.motion_since = None;
+            } else if self.motion_since.is_none()
+                && self
+                    .rest_x_m
+                    .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
+            {
+                // Moving before the state says so (a late LAUNCHER_STATE frame): remember
+                // when, and how fast it was accelerating, to date the release.
+                self.motion_since = Some((t, e.a_mps2));
             }
         }
         let settle = self.cfg.bench.acceleration_settle_s;
@@ -507,16 +527,41 @@ impl Bench {
             pressure_pa: pred.pressure_pa,
             pressure_fed_v_mps: fed_v,
         });
+        let m = &self.cfg.bench.monitor;
+        let edges = |reference: f64, tube: super::monitor::Tube| {
+            let w = tube.width(reference);
+            [reference - w, reference + w]
+        };
+        records.push(Record::Tube {
+            t_ns: t,
+            v_mps: edges(pred.v_mps, m.velocity),
+            a_mps2: edges(pred.a_mps2, m.acceleration),
+            pressure_pa: edges(pred.pressure_pa, m.pressure),
+        });
         records.push(Record::Residuals {
             t_ns: t,
             residuals: tr.last,
         });
     }
 
-    fn start_trial(&mut self, t: u64, records: &mut Vec<Record>) {
+    fn start_trial(&mut self, t_seen: u64, records: &mut Vec<Record>) {
         if self.trial.is_some() {
             return;
         }
+        // If the slider already moved when the release was seen, the release was earlier:
+        // when it crossed the motion threshold, less the time that travel took from rest.
+        let moving = self.motion_since.take();
+        let t = match moving {
+            Some((tm, a)) if tm <= t_seen => {
+                let travel_s = if a > 1.0 {
+                    (2.0 * self.cfg.bench.release_motion_threshold_m / a).sqrt()
+                } else {
+                    0.0
+                };
+                tm.saturating_sub((travel_s * 1e9) as u64)
+            }
+            _ => t_seen,
+        };
         let window = (self.cfg.bench.pre_release_window_s * 1e9) as u64;
         let before: Vec<f64> = self
             .pressure
@@ -542,9 +587,12 @@ impl Bench {
             }
         };
         let x0 = self.rest_x_m.unwrap_or(self.upper.estimate().x_m);
-        self.upper.reset_at(self.upper.estimate().x_m);
-        let x0_lower = self.lower.estimate().x_m;
-        self.lower.reset_at(x0_lower);
+        if moving.is_none() {
+            // At rest: start the filters afresh there. (Moving, they are tracking: leave them.)
+            self.upper.reset_at(self.upper.estimate().x_m);
+            let x0_lower = self.lower.estimate().x_m;
+            self.lower.reset_at(x0_lower);
+        }
         self.monitor.reset();
         let id = self.next_trial;
         self.next_trial += 1;
