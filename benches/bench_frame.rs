@@ -10,6 +10,7 @@ use launchbench::can::{Codec, TimedFrame};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
 use launchbench::live::Lockstep;
+use launchbench::liveview::LiveView;
 use launchbench::recorder::{Recorder, RecordingInfo};
 use std::time::{Duration, Instant};
 
@@ -30,46 +31,62 @@ fn main() {
         .collect();
     println!("{} frames from a lock-step session (one firing)", frames.len());
 
-    // Per frame, with a recorder behind the queue (as in a live run).
-    let path = std::env::temp_dir().join(format!("launchbench-bench-{}.mcap", std::process::id()));
-    let rec = Recorder::create(
-        &path,
-        RecordingInfo::default(),
-        Codec::launcher(),
-        1 << 20,
-        Duration::from_millis(100),
-    )
-    .unwrap();
-    let mut times = Vec::with_capacity(frames.len() * 3);
+    // Per frame, with a recorder behind the queue (as in a live run); then with the live view
+    // too, a Foxglove client connected that subscribed to everything and stopped reading.
     let (mut records, mut send) = (Vec::with_capacity(64), Vec::with_capacity(8));
-    for round in 0..3 {
-        let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
-        for f in &frames {
-            let t0 = Instant::now();
-            bench.on_frame(f, &mut records, &mut send);
-            for r in records.drain(..) {
-                rec.push(r);
+    let mut per_frame = |view: Option<&LiveView>| {
+        let path = std::env::temp_dir().join(format!("launchbench-bench-{}.mcap", std::process::id()));
+        let rec = Recorder::create(
+            &path,
+            RecordingInfo::default(),
+            Codec::launcher(),
+            1 << 20,
+            Duration::from_millis(100),
+        )
+        .unwrap();
+        let mut times = Vec::with_capacity(frames.len() * 3);
+        for round in 0..3 {
+            let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+            for f in &frames {
+                let t0 = Instant::now();
+                bench.on_frame(f, &mut records, &mut send);
+                if let Some(v) = view {
+                    records.iter().for_each(|r| v.push(r));
+                }
+                for r in records.drain(..) {
+                    rec.push(r);
+                }
+                let dt = t0.elapsed();
+                send.clear();
+                if round > 0 {
+                    times.push(dt.as_nanos() as u64);
+                }
             }
-            let dt = t0.elapsed();
-            send.clear();
-            if round > 0 {
-                times.push(dt.as_nanos() as u64);
-            }
+            assert_eq!(bench.trials().len(), 1);
         }
-        assert_eq!(bench.trials().len(), 1);
-    }
-    let dropped = rec.dropped();
-    rec.finish(Default::default()).unwrap();
-    let _ = std::fs::remove_file(&path);
-    times.sort_unstable();
-    let q = |p: f64| times[((times.len() as f64 - 1.0) * p) as usize];
+        let dropped = rec.dropped();
+        rec.finish(Default::default()).unwrap();
+        let _ = std::fs::remove_file(&path);
+        times.sort_unstable();
+        let q = |p: f64| times[((times.len() as f64 - 1.0) * p) as usize];
+        (q(0.5), q(0.99), q(0.999), q(1.0), dropped)
+    };
+    let (m, p99, p999, max, dropped) = per_frame(None);
     println!(
-        "per frame (with recorder queue): median {} ns, p99 {} ns, p99.9 {} ns, max {} ns; recorder dropped {dropped}",
-        q(0.5),
-        q(0.99),
-        q(0.999),
-        q(1.0)
+        "per frame (with recorder queue): median {m} ns, p99 {p99} ns, p99.9 {p999} ns, max {max} ns; recorder dropped {dropped}"
     );
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), 1 << 20).unwrap();
+    stuck_client(view.port());
+    // A first pass creates (and advertises) the channels; the client subscribes and goes quiet.
+    per_frame(Some(&view));
+    std::thread::sleep(Duration::from_millis(2000));
+    let (m, p99, p999, max, dropped) = per_frame(Some(&view));
+    println!(
+        "per frame (recorder queue + live view, a stuck client subscribed to everything): median {m} ns, p99 {p99} ns, p99.9 {p999} ns, max {max} ns; recorder dropped {dropped}, live view queue dropped {}, messages served {}",
+        view.dropped(),
+        view.sent()
+    );
+    view.finish();
 
     // Replay throughput: the core alone over the recorded frames.
     let n_rounds = 10;
@@ -88,4 +105,47 @@ fn main() {
         rate,
         rate / (frames.len() as f64 / 2.0)
     );
+}
+
+/// A Foxglove client that subscribes to every channel it is told of and never reads again.
+fn stuck_client(port: u16) {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::{client::IntoClientRequest, Message};
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let mut req = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+            req.headers_mut()
+                .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+            let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+            let _ = ready_tx.send(());
+            let mut id = 0u32;
+            // Read only advertisements (they come first) for a moment, subscribing to all; then stop.
+            let until = tokio::time::Instant::now() + Duration::from_millis(1500);
+            while let Ok(Some(Ok(msg))) = tokio::time::timeout_at(until, ws.next()).await {
+                if let Message::Text(t) = msg {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if v["op"] == "advertise" {
+                        let subs: Vec<_> = v["channels"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|c| {
+                                id += 1;
+                                serde_json::json!({"id": id, "channelId": c["id"]})
+                            })
+                            .collect();
+                        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+                    }
+                }
+            }
+            std::future::pending::<()>().await;
+        });
+    });
+    ready_rx.recv().unwrap();
 }

@@ -10,6 +10,7 @@ pub mod can;
 pub mod config;
 pub mod launcher;
 pub mod live;
+pub mod liveview;
 pub mod model;
 pub mod paper;
 pub mod plot;

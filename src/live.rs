@@ -9,6 +9,7 @@ use crate::can::transport::{FrameSink, FrameSource, TransportError};
 use crate::can::{Codec, Frame, TimedFrame};
 use crate::config::BenchConfig;
 use crate::launcher::{shell, Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
+use crate::liveview::LiveView;
 use crate::recorder::{Recorder, SessionStats};
 use std::future::Future;
 use std::time::{Duration, Instant};
@@ -79,6 +80,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     stop: impl Future<Output = ()>,
     mut on_live: impl FnMut(&Bench),
     mut controller: Option<&mut dyn Controller>,
+    view: Option<&LiveView>,
 ) -> Result<RunSummary, TransportError> {
     let started = Instant::now();
     let mut records: Vec<Record> = Vec::with_capacity(256);
@@ -133,6 +135,9 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 t_ns: clock(),
                 frame: f,
             }));
+        }
+        if let Some(v) = view {
+            records.iter().for_each(|rec| v.push(rec));
         }
         match recorder {
             Some(r) => records.drain(..).for_each(|rec| r.push(rec)),
@@ -206,6 +211,7 @@ impl Default for DemoPlan {
 pub async fn demo(
     cfg: &BenchConfig,
     recorder: Option<&Recorder>,
+    view: Option<&LiveView>,
     plan: DemoPlan,
 ) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
     let bus = MemoryBus::new();
@@ -282,6 +288,7 @@ pub async fn demo(
         std::future::pending(),
         |_| {},
         None,
+        view,
     )
     .await?;
     // The operator may still wait for a state frame that will not come.
@@ -371,6 +378,7 @@ pub async fn campaign_on_virtual_launcher(
         std::future::pending(),
         |_| {},
         Some(&mut ctl),
+        None,
     )
     .await?;
     let releases = launcher.stop().await?;

@@ -27,7 +27,9 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         .enable_all()
         .build()
         .unwrap();
-    let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), DemoPlan::default())).unwrap();
+    let (summary, releases) = rt
+        .block_on(live::demo(&cfg, Some(&rec), None, DemoPlan::default()))
+        .unwrap();
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
         frames_dropped: summary.frames_dropped,

@@ -518,7 +518,11 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
         // below lands during the firing even on a slow emulated machine.
         let start = std::time::Instant::now();
         while inspect_json(&rec)["messages"].as_u64().unwrap_or(0) == 0 {
-            assert!(start.elapsed() < Duration::from_secs(20), "nothing flushed to {}", rec.display());
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "nothing flushed to {}",
+                rec.display()
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         let sim = sim_launcher(&iface, "0.8", "3")

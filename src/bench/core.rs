@@ -160,6 +160,9 @@ struct Trial {
     stuck_reported: bool,
     last: Residuals,
     powered: bool,
+    /// Whether the release time has been checked against the first motion.
+    release_dated: bool,
+    inflation_launcher: crate::model::Launcher,
 }
 
 /// The live bench core.
@@ -441,6 +444,32 @@ impl Bench {
         let settle = self.cfg.bench.acceleration_settle_s;
         let Some(tr) = self.trial.as_mut() else { return };
         let x = e.x_m - tr.x0_m;
+        if !tr.release_dated && x > self.cfg.bench.release_motion_threshold_m {
+            // The first motion dates the release on the sensor's own clock: the state frame
+            // may have come late (the launcher stalled after firing and then sent its backlog).
+            tr.release_dated = true;
+            let a0 = tr
+                .prediction
+                .as_ref()
+                .and_then(|p| p.at(0.0))
+                .map_or(e.a_mps2, |p| p.a_mps2)
+                .max(1.0);
+            let from_motion = t.saturating_sub(((2.0 * x / a0).sqrt() * 1e9) as u64);
+            if from_motion + 1_000_000 < tr.release_ns {
+                let shift_ms = (tr.release_ns - from_motion) as f64 * 1e-6;
+                tr.release_ns = from_motion;
+                tr.fed = PressureFedTwin::new(&tr.inflation_launcher, from_motion, tr.inflation_pa);
+                for &(tp, p) in self.pressure.iter().filter(|&&(tp, _)| tp > from_motion) {
+                    tr.fed.on_pressure(tp, p);
+                }
+                tr.peak_v_t_ns = tr.peak_v_t_ns.max(from_motion);
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: "release_dated",
+                    detail: format!("release dated {shift_ms:.1} ms earlier, from the first motion"),
+                });
+            }
+        }
         // The powered phase ends where the twin releases the UAV, or when the slider clearly
         // slows (it has hit the buffers); the launch figures are taken inside it.
         let end = tr.prediction.as_ref().map_or(0.0, |p| p.end_m());
@@ -464,10 +493,13 @@ impl Bench {
         let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
             return;
         };
-        let fed_v = tr.fed.velocity_at_position(x);
+        let fed = tr.fed.velocity_at_position(x);
+        let fed_v = fed.unwrap_or(f64::NAN);
         let since = (t - tr.release_ns) as f64 * 1e-9;
         tr.last.velocity_mps = e.v_mps - pred.v_mps;
-        tr.last.mechanical_mps = e.v_mps - fed_v;
+        if fed.is_some() {
+            tr.last.mechanical_mps = e.v_mps - fed_v;
+        }
         self.monitor.check(
             Quantity::Velocity,
             t,
@@ -477,15 +509,17 @@ impl Bench {
             x,
             &mut self.deviations,
         );
-        self.monitor.check(
-            Quantity::Mechanical,
-            t,
-            tr.release_ns,
-            e.v_mps,
-            fed_v,
-            x,
-            &mut self.deviations,
-        );
+        if fed.is_some() {
+            self.monitor.check(
+                Quantity::Mechanical,
+                t,
+                tr.release_ns,
+                e.v_mps,
+                fed_v,
+                x,
+                &mut self.deviations,
+            );
+        }
         if since > settle {
             tr.last.acceleration_mps2 = e.a_mps2 - pred.a_mps2;
             self.monitor.check(
@@ -629,6 +663,8 @@ impl Bench {
             stuck_reported: false,
             last: Residuals::default(),
             powered: true,
+            release_dated: false,
+            inflation_launcher: launcher.clone(),
         });
     }
 

@@ -173,13 +173,15 @@ impl PressureFedTwin {
         }
     }
 
-    /// Velocity where the twin's slider is at `x_m` (past its last step: its last velocity).
-    pub fn velocity_at_position(&self, x_m: f64) -> f64 {
+    /// Velocity where the twin's slider is at `x_m`; None past where the measured pressure has
+    /// taken it so far (no pressure frames yet for that stretch), unless it has finished.
+    pub fn velocity_at_position(&self, x_m: f64) -> Option<f64> {
         let i = self.path.partition_point(|&(x, _)| x < x_m);
         match (i.checked_sub(1).map(|j| self.path[j]), self.path.get(i)) {
-            (Some((x0, v0)), Some(&(x1, v1))) if x1 > x0 => v0 + (v1 - v0) * (x_m - x0) / (x1 - x0),
-            (None, Some(&(_, v))) => v,
-            _ => self.y[1],
+            (Some((x0, v0)), Some(&(x1, v1))) if x1 > x0 => Some(v0 + (v1 - v0) * (x_m - x0) / (x1 - x0)),
+            (None, Some(&(_, v))) => Some(v),
+            _ if self.done => Some(self.y[1]),
+            _ => None,
         }
     }
 

@@ -167,6 +167,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                 },
                 |_| {},
                 Some(&mut ctl),
+                None,
             )
             .await
             .context("campaign")

@@ -9,6 +9,7 @@ use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
 use launchbench::config::{self, BenchConfig};
 use launchbench::live::{self, DemoPlan, Limits};
+use launchbench::liveview::{self, LiveView};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -63,6 +64,11 @@ pub struct RunArgs {
     /// Recorder flush interval (a crash loses at most this much).
     #[arg(long, value_name = "MS", default_value_t = 100)]
     flush_ms: u64,
+    /// Serve the channels live to Foxglove (WebSocket) on ADDR, by default 127.0.0.1:8765
+    /// (loopback; any other address must be given). In Foxglove: Open connection → Foxglove
+    /// WebSocket → ws://ADDR; bench-configs/foxglove-layout.json has the plots.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
 }
 
 fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
@@ -119,6 +125,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         )?),
         None => None,
     };
+    let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
     let summary = rt.block_on(async {
@@ -158,6 +165,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 }
             },
             None,
+            view.as_ref(),
         )
         .await
         .context("live bench")
@@ -173,11 +181,36 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         })?;
     }
     print_summary(&summary, a.json, path.as_ref())?;
+    finish_view(view, a.json);
     Ok(if flagged(&summary.trials) {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Starts the live view if asked for, and says where.
+fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
+    let Some(addr) = addr else { return Ok(None) };
+    let v = LiveView::start(addr, Codec::launcher(), RECORDER_QUEUE)?;
+    eprintln!(
+        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
+        v.addr()
+    );
+    Ok(Some(v))
+}
+
+fn finish_view(view: Option<LiveView>, quiet: bool) {
+    if let Some(v) = view {
+        if !quiet {
+            eprintln!(
+                "live view: {} messages served, {} dropped by its queue",
+                v.sent(),
+                v.dropped()
+            );
+        }
+        v.finish();
+    }
 }
 
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
@@ -204,6 +237,13 @@ pub struct DemoArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Serve the channels live to Foxglove on ADDR (default 127.0.0.1:8765); the demo then
+    /// waits --live-wait seconds before firing, so a viewer can connect.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
+    /// With --live: seconds to wait for a viewer before the first firing.
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+    live_wait: f64,
 }
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
@@ -232,7 +272,12 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         fault: Some(a.fault.clone()),
         ..DemoPlan::default()
     };
-    let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), plan))?;
+    let view = start_view(a.live)?;
+    if view.is_some() {
+        std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
+    }
+    let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
+    finish_view(view, a.json);
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
         frames_dropped: summary.frames_dropped,
