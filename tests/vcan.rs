@@ -448,13 +448,11 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let t = &summary["trials"][0];
-    // Under TCG the emulated launcher's 1 ms loop stalls and then catches up in bursts whose
-    // kernel timestamps spread over milliseconds, which a 1 kHz velocity estimate cannot survive:
-    // the measured figures here say more about the emulator than the bench, so they are
-    // reported, not asserted. What must hold: the trial is seen, the twin starts from the
-    // measured pressure and predicts the launcher's own (plant) launch within 1 %, every frame is
-    // recorded, nothing is dropped. The accuracy of the measured figures is tested in lock step
-    // (tests/faults.rs) and on the in-process bus in real time (tests/recording.rs, demo).
+    // Under TCG the emulated launcher's 1 ms loop stalls now and then for several milliseconds
+    // and catches up in bursts; the bench's sensor clock rides that out, so the measured launch
+    // velocity must be within 1 % of the twin, and no deviation may be flagged. The stalls are
+    // real silences of the encoders, though, so `sensor_stale` may be flagged here, and is
+    // reported, not asserted against.
     let truth: f64 = String::from_utf8_lossy(&sim.stderr)
         .lines()
         .find_map(|l| {
@@ -469,6 +467,7 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
         t["twin_launch_velocity_mps"].as_f64().unwrap(),
     );
     assert!((twin - truth).abs() / truth < 0.01, "twin {twin} vs launcher {truth}");
+    assert!((v - twin).abs() / twin < 0.01, "measured {v} vs twin {twin} m/s");
     let kinds: Vec<&str> = t["flags"]
         .as_array()
         .unwrap()
@@ -477,6 +476,10 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
         .collect();
     eprintln!(
         "nominal over vcan (TCG): measured {v:.3} m/s, twin {twin:.3} m/s, launcher {truth:.3} m/s, flags {kinds:?}"
+    );
+    assert!(
+        kinds.iter().all(|k| *k == "sensor_stale"),
+        "no deviation flagged on a nominal firing: {kinds:?}"
     );
     let sent = sent_by_launcher(&sim.stderr);
     let i = inspect_json(&rec);
