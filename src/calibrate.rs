@@ -66,7 +66,8 @@ impl AccelShape {
         }
     }
 
-    fn from_params(p: &[f64]) -> Self {
+    /// From the five parameters, in the order of [`AccelShape::params`].
+    pub fn from_params(p: &[f64]) -> Self {
         AccelShape {
             peak_mps2: p[0],
             start_ratio: p[1],
@@ -76,7 +77,8 @@ impl AccelShape {
         }
     }
 
-    fn params(&self) -> Vec<f64> {
+    /// Peak, start ratio, peak position, zero position, rise exponent.
+    pub fn params(&self) -> Vec<f64> {
         vec![
             self.peak_mps2,
             self.start_ratio,

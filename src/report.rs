@@ -45,6 +45,19 @@ pub struct Traceability {
     pub source: String,
 }
 
+impl Traceability {
+    /// Every field as (name, text), in the order of the JSON.
+    pub fn pairs(&self) -> Vec<(String, String)> {
+        match serde_json::to_value(self).expect("traceability serialises") {
+            serde_json::Value::Object(m) => m
+                .into_iter()
+                .map(|(k, v)| (k, v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string())))
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+}
+
 /// The git commit this binary was built from (build.rs), or "unknown".
 pub const GIT_COMMIT: &str = match option_env!("LAUNCHBENCH_GIT_COMMIT") {
     Some(c) => c,
@@ -203,11 +216,8 @@ impl CampaignReport {
             self.trace.generated_at
         );
         x += "    <properties>\n";
-        if let serde_json::Value::Object(m) = serde_json::to_value(&self.trace).expect("trace") {
-            for (k, v) in m {
-                let v = v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
-                let _ = writeln!(x, "      <property name=\"{}\" value=\"{}\"/>", esc(&k), esc(&v));
-            }
+        for (k, v) in self.trace.pairs() {
+            let _ = writeln!(x, "      <property name=\"{}\" value=\"{}\"/>", esc(&k), esc(&v));
         }
         x += "    </properties>\n";
         for r in &self.results {
@@ -338,11 +348,8 @@ impl CampaignReport {
             h += "</section>\n";
         }
         h += "<h2>Traceability</h2>\n<table>\n";
-        if let serde_json::Value::Object(m) = serde_json::to_value(&self.trace).expect("trace") {
-            for (k, v) in m {
-                let v = v.as_str().map(str::to_string).unwrap_or_else(|| v.to_string());
-                let _ = writeln!(h, "<tr><th>{}</th><td><code>{}</code></td></tr>", esc(&k), esc(&v));
-            }
+        for (k, v) in self.trace.pairs() {
+            let _ = writeln!(h, "<tr><th>{}</th><td><code>{}</code></td></tr>", esc(&k), esc(&v));
         }
         h += "</table>\n</body></html>\n";
         Ok(h)

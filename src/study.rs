@@ -443,7 +443,7 @@ impl Problem<'_> {
         }
         let mut cfg = configure(self.base, &assignments)?;
         if self.spec.wedge {
-            let shape = shape_from(&p[n..]);
+            let shape = AccelShape::from_params(&p[n..]);
             if !shape_is_sane(&shape, &self.knots) {
                 return Err(StudyError::Spec("shape out of bounds".into()));
             }
@@ -482,16 +482,6 @@ impl CostFunction for Problem<'_> {
             Some(e) => e.metrics.max_acceleration_mps2 + PENALTY * e.violation,
             None => 1e9,
         })
-    }
-}
-
-fn shape_from(p: &[f64]) -> AccelShape {
-    AccelShape {
-        peak_mps2: p[0],
-        start_ratio: p[1],
-        peak_at_m: p[2],
-        zero_at_m: p[3],
-        rise_exponent: p[4],
     }
 }
 
@@ -615,10 +605,7 @@ pub fn optimize(base: &BenchConfig, spec: &OptimizeSpec) -> Result<Optimum, Stud
             zero_at_m: 0.99 * d,
             rise_exponent: 1.0,
         };
-        (
-            vec![s.peak_mps2, s.start_ratio, s.peak_at_m, s.zero_at_m, s.rise_exponent],
-            vec![0.03 * flat, -0.03, -0.2, -0.05, 0.3],
-        )
+        (s.params(), vec![0.03 * flat, -0.03, -0.2, -0.05, 0.3])
     } else {
         (Vec::new(), Vec::new())
     };
@@ -658,7 +645,7 @@ pub fn optimize(base: &BenchConfig, spec: &OptimizeSpec) -> Result<Optimum, Stud
         let bound_mps2 = vmin * vmin / (2.0 * problem.max_distance_m);
         let achieved = m.launch_velocity_mps.powi(2) / (2.0 * m.launch_distance_m);
         (
-            Some(shape_from(&p[n..])),
+            Some(AccelShape::from_params(&p[n..])),
             Some(WedgeBound {
                 bound_mps2,
                 ratio: m.max_acceleration_mps2 / bound_mps2,
