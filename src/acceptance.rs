@@ -495,7 +495,7 @@ impl Operator for Unattended {
 enum Phase {
     Confirm { asked: bool },
     Charging,
-    Armed { since_ns: u64 },
+    Armed,
     Firing { trials_before: usize },
     Settling,
     Pause { until_ns: u64 },
@@ -612,16 +612,16 @@ impl Campaign {
             }
             Phase::Charging => {
                 if state == Some(LauncherState::Armed) {
-                    self.enter(Phase::Armed { since_ns: now_ns }, now_ns);
+                    self.enter(Phase::Armed, now_ns);
                 } else if self.waited(now_ns) > ARM_TIMEOUT_S + self.plan.charge_time_s {
                     send.push(fire_command(3, 0.0));
                     self.finish_trial(bench, session, None, "the launcher did not arm (charge timed out)");
                     self.enter(Phase::Settling, now_ns);
                 }
             }
-            Phase::Armed { since_ns } => {
+            Phase::Armed => {
                 // A few permit periods of margin after arming.
-                if now_ns.saturating_sub(since_ns) >= 40_000_000 {
+                if self.waited(now_ns) >= 0.04 {
                     let trials_before = bench.trials().len();
                     send.push(fire_command(2, 0.0));
                     self.enter(Phase::Firing { trials_before }, now_ns);

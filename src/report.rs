@@ -85,16 +85,17 @@ pub struct TrialCurves {
 }
 
 /// Reads the curves of the given trials (by release time) from a recording.
-pub fn curves_from_recording(path: &Path, releases: &[(u32, u64, f64)]) -> Result<Vec<TrialCurves>, ReportError> {
+/// `buf` is the file's content (the caller has it for the recording's hash already).
+pub fn curves_from_recording(
+    path: &Path,
+    buf: &[u8],
+    releases: &[(u32, u64, f64)],
+) -> Result<Vec<TrialCurves>, ReportError> {
     let bad = |message: String| ReportError::Recording {
         path: path.display().to_string(),
         message,
     };
-    let buf = std::fs::read(path).map_err(|source| ReportError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let stream = mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
         .map_err(|e| bad(format!("MCAP: {e}")))?;
     let mut out = vec![TrialCurves::default(); releases.len()];
     // Each trial's window: 30 ms before release to 20 ms after the UAV left (the slider's

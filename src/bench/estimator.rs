@@ -196,7 +196,7 @@ impl SliderEstimator {
                 let slew = if at_rest {
                     gap.abs()
                 } else {
-                    (self.period_ns as i64 / SLEW_DIVISOR).max(gap.abs() / 256)
+                    self.relax_ns().max(gap.abs() / 256)
                 };
                 self.offset_ns += gap.clamp(-slew, slew);
                 let t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
@@ -225,6 +225,7 @@ impl SliderEstimator {
         check
     }
 
+    /// 50 ppm of a period: the envelope's relaxation and the offset's slew per frame.
     fn relax_ns(&self) -> i64 {
         self.period_ns as i64 / SLEW_DIVISOR
     }

@@ -185,14 +185,6 @@ impl PressureFedTwin {
         }
     }
 
-    /// Velocity at `t_ns` (extrapolated from the last pressure step).
-    pub fn velocity_at(&self, t_ns: u64) -> f64 {
-        if self.done || t_ns <= self.t_ns {
-            return self.y[1];
-        }
-        self.y[1] + self.dy[1] * (t_ns - self.t_ns) as f64 * 1e-9
-    }
-
     pub fn finished(&self) -> bool {
         self.done
     }
@@ -225,7 +217,9 @@ mod tests {
             fed.on_pressure(ms * 1_000_000, twin.pressure_at(x));
         }
         assert!(fed.finished());
-        let v = fed.velocity_at(400_000_000);
+        let v = fed
+            .velocity_at_position(f64::INFINITY)
+            .expect("finished: its release velocity");
         assert!(
             (v - pred.metrics.launch_velocity_mps).abs() / v < 0.005,
             "{v} vs {}",

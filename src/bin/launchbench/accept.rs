@@ -182,8 +182,25 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         .stopped()
         .map(str::to_string)
         .or_else(|| (!campaign.done()).then(|| "interrupted (Ctrl-C) before the plan was finished".to_string()));
-    let trace = traceability(&cfg, &campaign.plan, &recording, &a.iface, &summary, "accept")?;
-    let report = build_report(&cfg, campaign.plan, campaign.results, trace, &recording, stopped)?;
+    let rec_bytes = std::fs::read(&recording).with_context(|| format!("reading {}", recording.display()))?;
+    let trace = traceability(
+        &cfg,
+        &campaign.plan,
+        &recording,
+        &rec_bytes,
+        &a.iface,
+        &summary,
+        "accept",
+    )?;
+    let report = build_report(
+        &cfg,
+        campaign.plan,
+        campaign.results,
+        trace,
+        &recording,
+        &rec_bytes,
+        stopped,
+    )?;
     let files = report.write(&a.report)?;
     print_report(&report, a.json, &files)?;
     Ok(if report.pass() {
@@ -198,11 +215,11 @@ pub fn traceability(
     cfg: &BenchConfig,
     plan: &acceptance::Plan,
     recording: &Path,
+    rec_bytes: &[u8],
     iface: &str,
     s: &RunSummary,
     source: &str,
 ) -> Result<Traceability> {
-    let rec_bytes = std::fs::read(recording).with_context(|| format!("reading {}", recording.display()))?;
     Ok(Traceability {
         software: format!("launchbench {}", env!("CARGO_PKG_VERSION")),
         git_commit: report::GIT_COMMIT.to_string(),
@@ -212,7 +229,7 @@ pub fn traceability(
         plan_sha256: sha256_hex(plan.text.as_bytes()),
         dbc_sha256: sha256_hex(LAUNCHER_DBC.as_bytes()),
         recording: recording.display().to_string(),
-        recording_sha256: sha256_hex(&rec_bytes),
+        recording_sha256: sha256_hex(rec_bytes),
         interface: iface.to_string(),
         kernel: report::kernel(),
         frames_received: s.frames_received,
@@ -233,6 +250,7 @@ pub fn build_report(
     results: Vec<TrialResult>,
     trace: Traceability,
     recording: &Path,
+    rec_bytes: &[u8],
     stopped: Option<String>,
 ) -> Result<CampaignReport> {
     let releases: Vec<(u32, u64, f64)> = results
@@ -240,7 +258,7 @@ pub fn build_report(
         .filter_map(|r| r.summary.as_ref())
         .map(|t| (t.trial, t.release_t_ns, t.launch_time_s))
         .collect();
-    let mut curves = report::curves_from_recording(recording, &releases)?.into_iter();
+    let mut curves = report::curves_from_recording(recording, rec_bytes, &releases)?.into_iter();
     let curves = results
         .iter()
         .map(|r| {
