@@ -10,7 +10,7 @@ use launchbench::can::{Codec, TimedFrame};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
 use launchbench::live::Lockstep;
-use launchbench::liveview::LiveView;
+use launchbench::liveview::{Capacity, LiveView};
 use launchbench::recorder::{Recorder, RecordingInfo};
 use std::time::{Duration, Instant};
 
@@ -75,18 +75,23 @@ fn main() {
     println!(
         "per frame (with recorder queue): median {m} ns, p99 {p99} ns, p99.9 {p999} ns, max {max} ns; recorder dropped {dropped}"
     );
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), 1 << 20).unwrap();
+    let capacity = Capacity {
+        queue: 1 << 20,
+        ..Default::default()
+    };
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), capacity).unwrap();
     stuck_client(view.port());
     // A first pass creates (and advertises) the channels; the client subscribes and goes quiet.
     per_frame(Some(&view));
     std::thread::sleep(Duration::from_millis(2000));
     let (m, p99, p999, max, dropped) = per_frame(Some(&view));
+    let s = view.finish();
     println!(
-        "per frame (recorder queue + live view, a stuck client subscribed to everything): median {m} ns, p99 {p99} ns, p99.9 {p999} ns, max {max} ns; recorder dropped {dropped}, live view queue dropped {}, messages served {}",
-        view.dropped(),
-        view.sent()
+        "per frame (recorder queue + live view, a stuck client subscribed to everything): median {m} ns, p99 {p99} ns, p99.9 {p999} ns, max {max} ns; recorder dropped {dropped}, live view queue dropped {}, {} messages; the stuck viewer: {:?}",
+        s.queue_dropped,
+        s.messages,
+        s.viewers
     );
-    view.finish();
 
     // Replay throughput: the core alone over the recorded frames.
     let n_rounds = 10;

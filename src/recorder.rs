@@ -178,6 +178,23 @@ struct Writer {
     written: u64,
 }
 
+/// Every topic a [`Record`] becomes ([`message`]); the DBC's messages add `/can/<MESSAGE>`.
+pub const TOPICS: [&str; 13] = [
+    "/can/raw",
+    "/can/sent",
+    "/estimate/upper",
+    "/estimate/lower",
+    "/twin",
+    "/tube",
+    "/residuals",
+    "/flags",
+    "/events",
+    "/status",
+    "/trials",
+    "/bench/clock",
+    "/bench/uav_mass",
+];
+
 /// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
 pub fn schema(topic: &str) -> serde_json::Value {
     let num = json!({"type": "number"});

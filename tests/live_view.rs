@@ -1,87 +1,114 @@
-//! The live view: a Foxglove WebSocket client connected during a demo firing receives the twin
-//! and the measurement as recorded; a client that stops reading costs the bench nothing; the
+//! The live view: Foxglove WebSocket clients connected during a demo firing. One that reads
+//! receives exactly what is recorded on its channels; one that stops reading loses messages,
+//! and the view counts them exactly, while the bench and the recording lose nothing. The
 //! shipped Foxglove layout plots channels and fields that exist.
 
 use futures_util::{SinkExt, StreamExt};
 use launchbench::can::Codec;
 use launchbench::config;
 use launchbench::live::{self, DemoPlan};
-use launchbench::liveview::LiveView;
+use launchbench::liveview::{Capacity, LiveView, ViewerStats};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::collections::{BTreeMap, HashMap};
+use std::net::SocketAddr;
 use std::time::Duration;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
 type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-async fn connect(port: u16) -> Ws {
+async fn connect(port: u16, offer: &str) -> Result<Ws, tokio_tungstenite::tungstenite::Error> {
     let mut req = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
-    req.headers_mut()
-        .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (ws, resp) = tokio_tungstenite::connect_async(req).await.expect("connects");
+    if !offer.is_empty() {
+        req.headers_mut()
+            .insert("sec-websocket-protocol", offer.parse().unwrap());
+    }
+    // A small receive buffer, as over a slow link: a client that stops reading soon stops the
+    // server's writes (loopback would otherwise buffer megabytes).
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(64 << 10).unwrap();
+    let tcp = socket.connect(([127, 0, 0, 1], port).into()).await.unwrap();
+    let (ws, resp) = tokio_tungstenite::client_async(req, tokio_tungstenite::MaybeTlsStream::Plain(tcp)).await?;
     assert_eq!(
         resp.headers()
             .get("sec-websocket-protocol")
             .map(|v| v.to_str().unwrap()),
-        Some("foxglove.sdk.v1")
+        Some("foxglove.sdk.v1"),
+        "the newest subprotocol offered is chosen"
     );
-    ws
+    Ok(ws)
 }
 
-/// Subscribes to every channel advertised on `topics` as they appear; collects the payloads
-/// per topic until `until` resolves. With `stuck`, subscribes and then never reads again.
-async fn client(
-    port: u16,
-    topics: &[&str],
-    stuck: bool,
-    done: tokio::sync::watch::Receiver<bool>,
-) -> BTreeMap<String, Vec<Vec<u8>>> {
-    let mut ws = connect(port).await;
+fn local_addr(ws: &Ws) -> SocketAddr {
+    match ws.get_ref() {
+        tokio_tungstenite::MaybeTlsStream::Plain(s) => s.local_addr().unwrap(),
+        _ => unreachable!("plain ws://"),
+    }
+}
+
+/// What a client saw: payloads per topic, its own address, and the status messages.
+#[derive(Default, Debug)]
+struct Seen {
+    addr: Option<SocketAddr>,
+    by_topic: BTreeMap<String, Vec<Vec<u8>>>,
+    statuses: Vec<String>,
+}
+
+impl Seen {
+    fn messages(&self) -> u64 {
+        self.by_topic.values().map(|v| v.len() as u64).sum()
+    }
+}
+
+/// Subscribes to the advertised channels on `topics` (all, if empty) and reads until the server
+/// closes. With `stuck`, it stops reading once subscribed and resumes only when `resume` fires.
+async fn client(port: u16, topics: &[&str], stuck: bool, resume: tokio::sync::watch::Receiver<bool>) -> Seen {
+    let mut ws = connect(port, "foxglove.websocket.v1, foxglove.sdk.v1")
+        .await
+        .expect("connects");
+    let mut seen = Seen {
+        addr: Some(local_addr(&ws)),
+        ..Default::default()
+    };
     let mut by_sub: HashMap<u32, String> = HashMap::new();
-    let mut got: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    let mut next_sub = 1u32;
-    let mut done = done;
-    loop {
-        let msg = tokio::select! {
-            m = ws.next() => m,
-            _ = done.wait_for(|d| *d) => break,
-        };
-        let Some(Ok(msg)) = msg else { break };
+    let mut resume = resume;
+    while let Some(Ok(msg)) = ws.next().await {
         match msg {
             Message::Text(t) => {
                 let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "status" {
+                    seen.statuses.push(v["message"].as_str().unwrap().to_string());
+                }
                 if v["op"] == "advertise" {
                     let mut subs = Vec::new();
                     for c in v["channels"].as_array().unwrap() {
                         let topic = c["topic"].as_str().unwrap();
                         if topics.contains(&topic) || topics.is_empty() {
-                            by_sub.insert(next_sub, topic.to_string());
-                            subs.push(serde_json::json!({"id": next_sub, "channelId": c["id"]}));
-                            next_sub += 1;
+                            let id = by_sub.len() as u32 + 1;
+                            by_sub.insert(id, topic.to_string());
+                            subs.push(serde_json::json!({"id": id, "channelId": c["id"]}));
                         }
                     }
                     if !subs.is_empty() {
                         let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
                         ws.send(Message::Text(m.to_string().into())).await.unwrap();
                         if stuck {
-                            // Never read again: the server's backlog for us fills and drops.
-                            let _ = done.wait_for(|d| *d).await;
-                            return got;
+                            // Stop reading: the socket's buffers fill, then the view's outbox.
+                            let _ = resume.wait_for(|d| *d).await;
                         }
                     }
                 }
             }
             Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
                 let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-                if let Some(topic) = by_sub.get(&sub) {
-                    got.entry(topic.clone()).or_default().push(b[13..].to_vec());
-                }
+                let topic = by_sub.get(&sub).expect("data only on our subscriptions");
+                seen.by_topic.entry(topic.clone()).or_default().push(b[13..].to_vec());
             }
+            Message::Close(_) => break,
             _ => {}
         }
     }
-    got
+    seen
 }
 
 fn recorded(path: &std::path::Path, topic: &str) -> Vec<Vec<u8>> {
@@ -94,8 +121,14 @@ fn recorded(path: &std::path::Path, topic: &str) -> Vec<Vec<u8>> {
         .collect()
 }
 
+/// Whether `part` is `whole` with some messages left out (order kept).
+fn is_subsequence(part: &[Vec<u8>], whole: &[Vec<u8>]) -> bool {
+    let mut it = whole.iter();
+    part.iter().all(|p| it.any(|w| w == p))
+}
+
 #[test]
-fn a_viewer_sees_what_is_recorded_and_a_stuck_one_costs_nothing() {
+fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_messages() {
     let cfg = config::reference();
     let dir = std::env::temp_dir().join(format!("launchbench-live-{}", std::process::id()));
     let path = dir.join("demo.mcap");
@@ -105,20 +138,37 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_costs_nothing() {
         ..Default::default()
     };
     let rec = Recorder::create(&path, info, Codec::launcher(), 1 << 18, Duration::from_millis(100)).unwrap();
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), 1 << 18).unwrap();
+    // A small backlog per viewer, so that the stuck one overflows within one firing.
+    let capacity = Capacity {
+        viewer_backlog: 256,
+        drain: Duration::from_secs(5),
+        ..Default::default()
+    };
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), capacity).unwrap();
     let port = view.port();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .unwrap();
-    let (done_tx, done_rx) = tokio::sync::watch::channel(false);
-    // (Channels are advertised with their first message; a one-off like /trials comes and goes
-    // before a subscription can follow it.)
-    const TOPICS: [&str; 4] = ["/twin", "/estimate/upper", "/can/CYL_PRESSURE", "/status"];
-    let topics = TOPICS;
-    let reader = rt.spawn(client(port, &TOPICS, false, done_rx.clone()));
-    let stuck = rt.spawn(client(port, &[], true, done_rx));
+    let (resume_tx, resume_rx) = tokio::sync::watch::channel(false);
+    // Every channel is advertised from the start, one-off ones (/trials) included.
+    const TOPICS: [&str; 6] = [
+        "/twin",
+        "/estimate/upper",
+        "/can/CYL_PRESSURE",
+        "/status",
+        "/trials",
+        "/events",
+    ];
+    let reader = rt.spawn(client(port, &TOPICS, false, resume_rx.clone()));
+    let stuck = rt.spawn(client(port, &[], true, resume_rx));
+    let t0 = std::time::Instant::now();
+    while view.stats().viewers.len() < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the clients did not connect");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // (Their subscriptions follow the greeting within a few milliseconds.)
     std::thread::sleep(Duration::from_millis(300));
     let plan = DemoPlan {
         firings: 1,
@@ -126,53 +176,90 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_costs_nothing() {
         ..DemoPlan::default()
     };
     let (summary, _) = rt.block_on(live::demo(&cfg, Some(&rec), Some(&view), plan)).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    let (sent, view_dropped) = (view.sent(), view.dropped());
-    view.finish();
-    let _ = done_tx.send(true);
+    let _ = resume_tx.send(true);
+    let stats = view.finish();
     let got = rt.block_on(reader).unwrap();
-    let _ = rt.block_on(stuck);
+    let late = rt.block_on(stuck).unwrap();
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
         ..Default::default()
     })
     .unwrap();
+    eprintln!("{stats:#?}");
+    let account = |seen: &Seen| -> ViewerStats {
+        stats
+            .viewers
+            .iter()
+            .find(|v| Some(v.addr) == seen.addr)
+            .cloned()
+            .expect("the view accounts for every viewer")
+    };
+    let (reader_account, stuck_account) = (account(&got), account(&late));
 
     // The bench lost nothing and recorded everything, the stuck viewer notwithstanding.
     assert_eq!(summary.recorder_dropped, 0);
+    assert_eq!(stats.queue_dropped, 0, "the view's own queue kept up");
     let i = recorder::inspect(&path).unwrap();
     assert_eq!(i.channels["/can/raw"], summary.frames_received);
-    assert_eq!(view_dropped, 0, "the view's own queue kept up");
-    eprintln!(
-        "live view: {sent} messages served; the reading client got {:?}",
-        got.iter().map(|(k, v)| (k.clone(), v.len())).collect::<Vec<_>>()
-    );
-    // What the reader received is what was recorded: the same messages, in order (it may have
-    // subscribed after the first few of a channel).
-    for topic in topics {
-        let live = got.get(topic).cloned().unwrap_or_default();
+
+    // The reader, subscribed before the firing, received every recorded message of its
+    // channels, byte for byte and in order; the view's account says so too.
+    for topic in TOPICS {
+        let live = got.by_topic.get(topic).cloned().unwrap_or_default();
         let file = recorded(&path, topic);
-        assert!(!live.is_empty(), "{topic}: nothing received");
-        // Where the live stream sits in the recording (identical status messages repeat, so
-        // look for the whole run, not the first match).
-        let start = (0..file.len().saturating_sub(live.len()) + 1)
-            .find(|&s| file[s..s + live.len()] == live[..])
-            .unwrap_or_else(|| {
-                panic!(
-                    "{topic}: the {} live messages are not a run of the {} recorded",
-                    live.len(),
-                    file.len()
-                )
-            });
+        assert!(!file.is_empty(), "{topic}: nothing recorded");
         assert!(
-            file.len() - start - live.len() <= 5,
-            "{topic}: the viewer missed the end ({} of {})",
+            live == file,
+            "{topic}: {} live messages, {} recorded, or not the same",
             live.len(),
             file.len()
         );
     }
-    assert!(got["/twin"].len() > 100 && got["/estimate/upper"].len() > 500);
+    assert_eq!(reader_account.lost, 0);
+    assert_eq!(reader_account.sent, got.messages());
+    assert_eq!(reader_account.offered, reader_account.sent);
+    assert!(got.statuses.is_empty(), "{:?}", got.statuses);
+
+    // The stuck one lost messages, exactly as many as counted: everything sent to it arrived,
+    // the rest is its loss, and what it got is the recording with gaps.
+    assert!(stuck_account.lost > 0, "{stuck_account:?}");
+    assert_eq!(stuck_account.offered, stuck_account.sent + stuck_account.lost);
+    assert_eq!(stuck_account.queued, 0);
+    assert_eq!(late.messages(), stuck_account.sent, "received = sent");
+    for (topic, live) in &late.by_topic {
+        assert!(
+            is_subsequence(live, &recorded(&path, topic)),
+            "{topic}: not the recording with gaps"
+        );
+    }
+    assert!(
+        late.statuses.iter().any(|s| s.contains("reads too slowly")),
+        "the stuck viewer is told: {:?}",
+        late.statuses
+    );
+    assert!(stats.viewers_lost() == stuck_account.lost);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_client_that_does_not_speak_the_foxglove_protocol_is_turned_away() {
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), Capacity::default()).unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    for offer in ["", "chat"] {
+        match rt.block_on(connect(view.port(), offer)) {
+            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                assert_eq!(resp.status(), 400);
+                let body = String::from_utf8(resp.body().clone().unwrap_or_default()).unwrap();
+                assert!(body.contains("foxglove.sdk.v1"), "{body}");
+            }
+            other => panic!("offering {offer:?}: {:?}", other.map(|_| ())),
+        }
+    }
+    // And it is not counted as a viewer.
+    assert!(view.finish().viewers.is_empty());
 }
 
 #[test]

@@ -66,7 +66,9 @@ pub struct RunArgs {
     flush_ms: u64,
     /// Serve the channels live to Foxglove (WebSocket) on ADDR, by default 127.0.0.1:8765
     /// (loopback; any other address must be given). In Foxglove: Open connection → Foxglove
-    /// WebSocket → ws://ADDR; bench-configs/foxglove-layout.json has the plots.
+    /// WebSocket → ws://ADDR; bench-configs/foxglove-layout.json has the plots. A viewer that
+    /// reads too slowly loses messages (counted per viewer, told so in Foxglove, listed at the
+    /// end); the bench and the recording lose nothing.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
 }
@@ -181,7 +183,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         })?;
     }
     print_summary(&summary, a.json, path.as_ref())?;
-    finish_view(view, a.json);
+    finish_view(view);
     Ok(if flagged(&summary.trials) {
         ExitCode::from(1)
     } else {
@@ -192,7 +194,14 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 /// Starts the live view if asked for, and says where.
 fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
     let Some(addr) = addr else { return Ok(None) };
-    let v = LiveView::start(addr, Codec::launcher(), RECORDER_QUEUE)?;
+    let v = LiveView::start(
+        addr,
+        Codec::launcher(),
+        liveview::Capacity {
+            queue: RECORDER_QUEUE,
+            ..Default::default()
+        },
+    )?;
     eprintln!(
         "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
         v.addr()
@@ -200,16 +209,30 @@ fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
     Ok(Some(v))
 }
 
-fn finish_view(view: Option<LiveView>, quiet: bool) {
-    if let Some(v) = view {
-        if !quiet {
-            eprintln!(
-                "live view: {} messages served, {} dropped by its queue",
-                v.sent(),
-                v.dropped()
-            );
-        }
-        v.finish();
+/// Stops the live view (viewers get a moment to catch up) and gives its account on stderr.
+fn finish_view(view: Option<LiveView>) {
+    let Some(v) = view else { return };
+    let s = v.finish();
+    eprintln!(
+        "live view: {} messages, {} records dropped by its queue; {} viewer(s){}",
+        s.messages,
+        s.queue_dropped,
+        s.viewers.len(),
+        if s.viewers.is_empty() { "" } else { ":" }
+    );
+    for v in &s.viewers {
+        eprintln!(
+            "  {}: {} messages on its subscriptions, {} sent, {} lost{}",
+            v.addr,
+            v.offered,
+            v.sent,
+            v.lost,
+            if v.lost > 0 {
+                " (it read too slowly; the recording has them all)"
+            } else {
+                ""
+            }
+        );
     }
 }
 
@@ -277,7 +300,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
     let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
-    finish_view(view, a.json);
+    finish_view(view);
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
         frames_dropped: summary.frames_dropped,
