@@ -84,7 +84,7 @@ pub struct ViewerStats {
     pub sent: u64,
     /// Messages dropped because it read too slowly (or had not read them when it went).
     pub lost: u64,
-    /// Messages waiting in its outbox now.
+    /// Messages waiting in its outbox (or being written) now.
     pub queued: u64,
 }
 
@@ -327,6 +327,9 @@ struct Viewer {
     offered: AtomicU64,
     sent: AtomicU64,
     lost: AtomicU64,
+    /// A data message taken from the outbox and being written (0 or 1): lost if the write
+    /// fails or is cut short.
+    in_flight: AtomicU64,
 }
 
 #[derive(Default)]
@@ -354,6 +357,7 @@ impl Viewer {
             offered: AtomicU64::new(0),
             sent: AtomicU64::new(0),
             lost: AtomicU64::new(0),
+            in_flight: AtomicU64::new(0),
         }
     }
 
@@ -397,7 +401,15 @@ impl Viewer {
                 "launchbench: this viewer reads too slowly; {n} more messages dropped ({lost} in all). The recording has them all."
             )), false));
         }
-        o.data.pop_front().map(|m| (m, true))
+        let m = o.data.pop_front()?;
+        self.in_flight.store(1, Ordering::Relaxed);
+        Some((m, true))
+    }
+
+    /// The data message in flight was written.
+    fn delivered(&self) {
+        self.in_flight.store(0, Ordering::Relaxed);
+        self.sent.fetch_add(1, Ordering::Relaxed);
     }
 
     /// Marks it gone: what is still queued counts as lost and nothing more is queued.
@@ -405,13 +417,14 @@ impl Viewer {
         lock(&self.subscriptions).clear();
         let mut o = lock(&self.outbox);
         o.gone = true;
-        self.lost.fetch_add(o.data.len() as u64, Ordering::Relaxed);
+        let undelivered = o.data.len() as u64 + self.in_flight.swap(0, Ordering::Relaxed);
+        self.lost.fetch_add(undelivered, Ordering::Relaxed);
         o.data.clear();
         o.control.clear();
     }
 
     fn stats(&self) -> ViewerStats {
-        let queued = lock(&self.outbox).data.len() as u64;
+        let queued = lock(&self.outbox).data.len() as u64 + self.in_flight.load(Ordering::Relaxed);
         ViewerStats {
             addr: self.addr,
             offered: self.offered.load(Ordering::Relaxed),
@@ -579,7 +592,7 @@ async fn connection(
                         return;
                     }
                     if is_data {
-                        viewer.sent.fetch_add(1, Ordering::Relaxed);
+                        viewer.delivered();
                     }
                 }
                 // Drained after closing: say goodbye.
@@ -696,13 +709,19 @@ mod tests {
         assert!(status["message"].as_str().unwrap().contains("7 more messages dropped"));
         // The newest three remain, in order.
         let times: Vec<u64> = std::iter::from_fn(|| v.next())
-            .map(|(m, _)| u64::from_le_bytes(m.into_data()[5..13].try_into().unwrap()))
+            .map(|(m, _)| {
+                v.delivered();
+                u64::from_le_bytes(m.into_data()[5..13].try_into().unwrap())
+            })
             .collect();
         assert_eq!(times, [7, 8, 9]);
+        // One queued, one taken but never written: both lost when the viewer goes.
         h.publish("/twin", 10, &json!({}));
+        h.publish("/twin", 11, &json!({}));
+        assert!(v.next().is_some());
         v.leave();
         let s = v.stats();
-        assert_eq!((s.offered, s.lost, s.queued), (11, 8, 0));
+        assert_eq!((s.offered, s.sent, s.lost, s.queued), (12, 3, 9, 0));
     }
 
     #[test]

@@ -127,8 +127,13 @@ fn is_subsequence(part: &[Vec<u8>], whole: &[Vec<u8>]) -> bool {
     part.iter().all(|p| it.any(|w| w == p))
 }
 
+/// The demos run in real time against a launcher on a thread of its own: two at once on a
+/// two-core machine would starve each other's launcher.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_messages() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config::reference();
     let dir = std::env::temp_dir().join(format!("launchbench-live-{}", std::process::id()));
     let path = dir.join("demo.mcap");
@@ -238,6 +243,114 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
         late.statuses
     );
     assert!(stats.viewers_lost() == stuck_account.lost);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Viewers that come and go mid-firing (cut off without a goodbye) and one that sends nonsense:
+/// the bench and the recording lose nothing, the nonsense is answered, and every viewer's
+/// account adds up.
+#[test]
+fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config::reference();
+    let dir = std::env::temp_dir().join(format!("launchbench-live-churn-{}", std::process::id()));
+    let path = dir.join("demo.mcap");
+    let rec = Recorder::create(
+        &path,
+        RecordingInfo::default(),
+        Codec::launcher(),
+        1 << 18,
+        Duration::from_millis(100),
+    )
+    .unwrap();
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), Capacity::default()).unwrap();
+    let port = view.port();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    const COMERS: usize = 20;
+    let churn = rt.spawn(async move {
+        for _ in 0..COMERS {
+            let mut ws = connect(port, "foxglove.sdk.v1").await.unwrap();
+            let mut data = 0;
+            while let Some(Ok(m)) = ws.next().await {
+                match m {
+                    Message::Text(t) if t.contains("\"advertise\"") => {
+                        let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                        let subs: Vec<_> = v["channels"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .enumerate()
+                            .map(|(i, c)| serde_json::json!({"id": i, "channelId": c["id"]}))
+                            .collect();
+                        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+                    }
+                    Message::Binary(_) => {
+                        data += 1;
+                        if data == 200 {
+                            break;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            drop(ws); // cut off: no close handshake
+        }
+    });
+    let rude = rt.spawn(async move {
+        let mut ws = connect(port, "foxglove.sdk.v1").await.unwrap();
+        for junk in [
+            "{",
+            r#"{"op":"subscribe","subscriptions":[{"id":1,"channelId":4096}]}"#,
+            r#"{"op":"getParameters","parameterNames":[]}"#,
+        ] {
+            ws.send(Message::Text(junk.into())).await.unwrap();
+        }
+        ws.send(Message::Binary(vec![2, 0, 0, 0, 0].into())).await.unwrap();
+        let mut statuses = 0;
+        while let Some(Ok(m)) = ws.next().await {
+            if let Message::Text(t) = m {
+                if t.contains("\"status\"") {
+                    statuses += 1;
+                }
+            }
+        }
+        statuses
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let plan = DemoPlan {
+        firings: 1,
+        fault: None,
+        ..DemoPlan::default()
+    };
+    let (summary, _) = rt.block_on(live::demo(&cfg, Some(&rec), Some(&view), plan)).unwrap();
+    rt.block_on(churn).unwrap();
+    let stats = view.finish();
+    let statuses = rt.block_on(rude).unwrap();
+    rec.finish(SessionStats {
+        frames_received: summary.frames_received,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(summary.recorder_dropped, 0);
+    assert_eq!(stats.queue_dropped, 0);
+    assert_eq!(
+        recorder::inspect(&path).unwrap().channels["/can/raw"],
+        summary.frames_received
+    );
+    assert_eq!(
+        statuses, 3,
+        "each piece of nonsense is answered (a binary message is ignored)"
+    );
+    assert_eq!(stats.viewers.len(), COMERS + 1);
+    for v in &stats.viewers {
+        assert_eq!(v.queued, 0, "{v:?}");
+        assert_eq!(v.offered, v.sent + v.lost, "{v:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
