@@ -124,12 +124,7 @@ impl LiveView {
         let listener = std::net::TcpListener::bind(addr).map_err(err)?;
         listener.set_nonblocking(true).map_err(err)?;
         let local = listener.local_addr().map_err(err)?;
-        let hub = Arc::new(Hub {
-            channels: Mutex::new(Vec::new()),
-            viewers: Mutex::new(Vec::new()),
-            backlog: capacity.viewer_backlog.max(1),
-            messages: AtomicU64::new(0),
-        });
+        let hub = Arc::new(Hub::new(capacity.viewer_backlog));
         // Every topic the bench can produce is advertised from the start, so a viewer connected
         // before a firing can follow one-off channels such as /trials; anything else is added
         // (and advertised) with its first message.
@@ -248,6 +243,15 @@ struct Hub {
 }
 
 impl Hub {
+    fn new(backlog: usize) -> Self {
+        Hub {
+            channels: Mutex::new(Vec::new()),
+            viewers: Mutex::new(Vec::new()),
+            backlog: backlog.max(1),
+            messages: AtomicU64::new(0),
+        }
+    }
+
     /// The id of `topic`'s channel, created and advertised to every viewer if new.
     fn channel(&self, topic: &str) -> u32 {
         let mut channels = lock(&self.channels);
@@ -449,10 +453,13 @@ impl Viewer {
                         continue;
                     };
                     let (id, channel) = (id as u32, channel as u32);
-                    let mut subs = lock(&self.subscriptions);
                     if !hub.channel_exists(channel) {
                         self.control(status(1, &format!("launchbench: no channel {channel}")));
-                    } else if subs.values().any(|&s| s == id) {
+                        continue;
+                    }
+                    let mut subs = lock(&self.subscriptions);
+                    if subs.values().any(|&s| s == id) {
+                        drop(subs);
                         self.control(status(1, &format!("launchbench: subscription {id} already in use")));
                     } else {
                         subs.insert(channel, id);
@@ -621,12 +628,7 @@ mod tests {
     use super::*;
 
     fn hub(backlog: usize) -> Hub {
-        Hub {
-            channels: Mutex::new(Vec::new()),
-            viewers: Mutex::new(Vec::new()),
-            backlog,
-            messages: AtomicU64::new(0),
-        }
+        Hub::new(backlog)
     }
 
     fn texts(v: &Viewer) -> Vec<serde_json::Value> {

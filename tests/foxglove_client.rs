@@ -46,7 +46,7 @@ fn foxglove_reference_client_receives_every_recorded_message() {
             "--record-file",
         ])
         .arg(&record)
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -66,8 +66,15 @@ fn foxglove_reference_client_receives_every_recorded_message() {
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
+    let mut stdout = demo.stdout.take().unwrap();
+    let summary = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stdout, &mut text).unwrap();
+        text
+    });
     let rest: Vec<String> = stderr.map_while(Result::ok).collect();
     let status = demo.wait().unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&summary.join().unwrap()).expect("demo --json");
     let out = client.wait_with_output().unwrap();
     assert!(status.code().is_some(), "demo: {status}\n{}", rest.join("\n"));
     let seen: serde_json::Value = serde_json::from_slice(&out.stdout)
@@ -96,6 +103,13 @@ fn foxglove_reference_client_receives_every_recorded_message() {
     let counts = seen["counts"].as_object().unwrap();
     let received: u64 = counts.values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!((lost, sent, offered), (0, received, received), "{rest:?}");
+    // The same account in the JSON summary.
+    let viewers = summary["live_view"]["viewers"].as_array().unwrap();
+    assert_eq!(viewers.len(), 1);
+    assert_eq!(
+        (viewers[0]["sent"].as_u64(), viewers[0]["lost"].as_u64()),
+        (Some(received), Some(0))
+    );
 
     // Every recorded channel, message for message (/session is written when the file closes).
     let info = launchbench::recorder::inspect(&record).unwrap();

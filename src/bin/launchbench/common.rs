@@ -31,7 +31,13 @@ pub fn flagged(trials: &[TrialSummary]) -> bool {
 }
 
 /// The per-trial table (or the JSON summary) of a run, demo or replay.
-pub fn print_summary(s: &RunSummary, json: bool, path: Option<&PathBuf>) -> Result<()> {
+/// The run's summary: a table, or JSON (with the live view's account when there was one).
+pub fn print_summary(
+    s: &RunSummary,
+    json: bool,
+    path: Option<&PathBuf>,
+    live_view: Option<&launchbench::liveview::LiveViewStats>,
+) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if json {
         let trials: Vec<serde_json::Value> = s
@@ -59,6 +65,7 @@ pub fn print_summary(s: &RunSummary, json: bool, path: Option<&PathBuf>) -> Resu
             "recorder_dropped": s.recorder_dropped,
             "counts": s.counts,
             "recording": path.map(|p| p.display().to_string()),
+            "live_view": live_view,
         });
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(());

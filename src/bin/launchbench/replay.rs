@@ -145,7 +145,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             }
         }
         drop(out);
-        print_summary(&summary, false, None)?;
+        print_summary(&summary, false, None, None)?;
     }
     if let Some(dir) = &a.report {
         let plan = match (&a.plan, &session.plan_text) {

@@ -182,8 +182,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             ..Default::default()
         })?;
     }
-    print_summary(&summary, a.json, path.as_ref())?;
-    finish_view(view);
+    let live_view = finish_view(view);
+    print_summary(&summary, a.json, path.as_ref(), live_view.as_ref())?;
     Ok(if flagged(&summary.trials) {
         ExitCode::from(1)
     } else {
@@ -210,8 +210,8 @@ fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
 }
 
 /// Stops the live view (viewers get a moment to catch up) and gives its account on stderr.
-fn finish_view(view: Option<LiveView>) {
-    let Some(v) = view else { return };
+fn finish_view(view: Option<LiveView>) -> Option<liveview::LiveViewStats> {
+    let v = view?;
     let s = v.finish();
     eprintln!(
         "live view: {} messages, {} records dropped by its queue; {} viewer(s){}",
@@ -234,6 +234,7 @@ fn finish_view(view: Option<LiveView>) {
             }
         );
     }
+    Some(s)
 }
 
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
@@ -300,13 +301,13 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
     let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
-    finish_view(view);
+    let live_view = finish_view(view);
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
         frames_dropped: summary.frames_dropped,
         ..Default::default()
     })?;
-    print_summary(&summary, a.json, Some(&a.record_file))?;
+    print_summary(&summary, a.json, Some(&a.record_file), live_view.as_ref())?;
     if !a.json {
         for r in &releases {
             println!(
