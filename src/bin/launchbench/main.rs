@@ -84,3 +84,26 @@ fn chain(e: &anyhow::Error) -> String {
     }
     text
 }
+
+#[cfg(test)]
+mod tests {
+    #[derive(Debug, thiserror::Error)]
+    #[error("{path}: {source}")]
+    struct Quoting {
+        path: String,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn each_cause_is_said_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(Quoting {
+            path: "a.toml".into(),
+            source: io,
+        })
+        .context("loading the plan");
+        assert_eq!(super::chain(&e), "loading the plan: a.toml: no such file");
+        let plain = anyhow::anyhow!("bare").context("outer");
+        assert_eq!(super::chain(&plain), "outer: bare");
+    }
+}
