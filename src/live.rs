@@ -102,14 +102,12 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             Ev::Frame(Some(f)) => {
                 bench.on_frame(&f, &mut records, &mut send);
                 // Take what else is queued before waiting again.
-                for _ in 0..256 {
-                    match sock.try_recv()? {
-                        Some(f) => bench.on_frame(&f, &mut records, &mut send),
-                        None => break,
-                    }
-                }
+                take_queued(sock, bench, 256, &mut records, &mut send)?;
             }
             Ev::Tick => {
+                // Frames already queued came before this tick: take them first, or a bench that
+                // was itself descheduled would judge the sensors silent on stale knowledge.
+                take_queued(sock, bench, 4096, &mut records, &mut send)?;
                 let now = clock();
                 bench.tick(now, &mut records, &mut send);
                 if let Some(c) = controller.as_deref_mut() {
@@ -213,7 +211,7 @@ pub async fn demo(
     recorder: Option<&Recorder>,
     view: Option<&LiveView>,
     plan: DemoPlan,
-) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
+) -> Result<(RunSummary, VirtualOutcome), TransportError> {
     let bus = MemoryBus::new();
     let clock_bus = bus.clone();
     let clock = move || clock_bus.now_ns();
@@ -294,8 +292,25 @@ pub async fn demo(
     // The operator may still wait for a state frame that will not come.
     operator.abort();
     let _ = operator.await;
-    let releases = launcher.stop().await?;
-    Ok((summary, releases))
+    let launcher = launcher.stop().await?;
+    Ok((summary, launcher))
+}
+
+/// Feeds the bench up to `max` frames already queued on `sock`, without waiting.
+fn take_queued<S: FrameSource>(
+    sock: &mut S,
+    bench: &mut Bench,
+    max: usize,
+    records: &mut Vec<Record>,
+    send: &mut Vec<Frame>,
+) -> Result<(), TransportError> {
+    for _ in 0..max {
+        match sock.try_recv()? {
+            Some(f) => bench.on_frame(&f, records, send),
+            None => break,
+        }
+    }
+    Ok(())
 }
 
 /// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
@@ -303,13 +318,23 @@ pub async fn demo(
 /// is busy, and its frames would come late and in bursts.
 pub struct VirtualOnBus {
     done: tokio::sync::watch::Sender<bool>,
-    thread: std::thread::JoinHandle<Vec<crate::launcher::Release>>,
+    thread: std::thread::JoinHandle<VirtualOutcome>,
+}
+
+/// What the virtual launcher did: its releases (ground truth), and where this machine did not
+/// run it for a while (its sensors were silent then: a `sensor_stale` flag there is the
+/// machine's, not the bench's), on the bus's clock like the bench's records.
+#[derive(Debug, Clone, Default)]
+pub struct VirtualOutcome {
+    pub releases: Vec<crate::launcher::Release>,
+    pub stalls: Vec<shell::Stall>,
 }
 
 impl VirtualOnBus {
     pub fn spawn(bus: &MemoryBus, cfg: &BenchConfig, opts: LauncherOptions) -> Self {
         let codec = Codec::launcher();
         let mut sock = bus.socket(4096);
+        let clock = bus.clone();
         let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
         let (done, mut rx) = tokio::sync::watch::channel(false);
         let thread = std::thread::Builder::new()
@@ -319,20 +344,32 @@ impl VirtualOnBus {
                     .enable_all()
                     .build()
                     .expect("a runtime for the virtual launcher");
-                rt.block_on(async {
+                // The launcher's own clock starts here; the bus's started earlier.
+                let started_ns = clock.now_ns();
+                let run = rt.block_on(async {
                     let stop = async move {
                         let _ = rx.wait_for(|d| *d).await;
                     };
-                    let _ = shell::drive(&mut vl, &mut sock, None, stop).await;
+                    shell::drive(&mut vl, &mut sock, None, stop).await.unwrap_or_default()
                 });
-                vl.releases().to_vec()
+                VirtualOutcome {
+                    releases: vl.releases().to_vec(),
+                    stalls: run
+                        .stalls
+                        .iter()
+                        .map(|s| shell::Stall {
+                            from_ns: s.from_ns + started_ns,
+                            to_ns: s.to_ns + started_ns,
+                        })
+                        .collect(),
+                }
             })
             .expect("spawning the virtual launcher thread");
         VirtualOnBus { done, thread }
     }
 
-    /// Stops it; returns its releases (ground truth).
-    pub async fn stop(self) -> Result<Vec<crate::launcher::Release>, TransportError> {
+    /// Stops it; returns what it did.
+    pub async fn stop(self) -> Result<VirtualOutcome, TransportError> {
         let _ = self.done.send(true);
         let thread = self.thread;
         tokio::task::spawn_blocking(move || thread.join())
@@ -353,7 +390,7 @@ pub async fn campaign_on_virtual_launcher(
     campaign: &mut Campaign,
     faults: Vec<Fault>,
     recorder: Option<&Recorder>,
-) -> Result<(RunSummary, Vec<crate::launcher::Release>), TransportError> {
+) -> Result<(RunSummary, VirtualOutcome), TransportError> {
     let bus = MemoryBus::new();
     let clock_bus = bus.clone();
     let clock = move || clock_bus.now_ns();
@@ -381,8 +418,8 @@ pub async fn campaign_on_virtual_launcher(
         None,
     )
     .await?;
-    let releases = launcher.stop().await?;
-    Ok((summary, releases))
+    let launcher = launcher.stop().await?;
+    Ok((summary, launcher))
 }
 
 /// A session in lock step, without a clock: the virtual launcher and the bench exchange frames

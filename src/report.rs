@@ -139,6 +139,9 @@ pub struct CampaignReport {
     pub curves: Vec<TrialCurves>,
     /// Why the campaign stopped early, if it did.
     pub stopped: Option<String>,
+    /// Against the virtual launcher: where this machine did not run it (its sensors were silent
+    /// then; bus clock, like the flags). Empty for real hardware and replays.
+    pub launcher_stalls: Vec<crate::launcher::shell::Stall>,
 }
 
 impl CampaignReport {
@@ -170,6 +173,7 @@ impl CampaignReport {
             "criteria": self.plan.criteria,
             "trials": self.results,
             "traceability": self.trace,
+            "virtual_launcher_stalls": self.launcher_stalls,
         })
     }
 

@@ -36,7 +36,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         ..Default::default()
     })
     .unwrap();
-    assert_eq!(releases.len(), 2);
+    assert_eq!(releases.releases.len(), 2);
     assert_eq!(summary.trials.len(), 2);
     assert_eq!(summary.recorder_dropped, 0);
     assert_eq!(summary.frames_dropped, 0);

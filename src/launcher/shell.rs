@@ -13,7 +13,21 @@ pub struct LauncherRun {
     pub frames_received: u64,
     pub send_errors: u64,
     pub late_ticks: u64,
+    /// Where its 1 ms loop did not run for [`STALL_NS`] or more (this machine's scheduling):
+    /// the sensors really were silent then. The first [`MAX_STALLS`] are kept.
+    pub stalls: Vec<Stall>,
 }
+
+/// A stretch of launcher time (ns since its start) in which the launcher sent nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Stall {
+    pub from_ns: u64,
+    pub to_ns: u64,
+}
+
+/// A loop gap this long is a stall (the bench calls an encoder stale after 3 ms).
+pub const STALL_NS: u64 = 2_000_000;
+pub const MAX_STALLS: usize = 10_000;
 
 /// Runs `vl` on `sock` until `duration` has passed or `stop` resolves.
 pub async fn drive<S: FrameSource + FrameSink>(
@@ -27,6 +41,7 @@ pub async fn drive<S: FrameSource + FrameSink>(
     let mut interval = tokio::time::interval(Duration::from_millis(1));
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut out = Vec::with_capacity(64);
+    let mut last_ns = 0u64;
     tokio::pin!(stop);
     loop {
         tokio::select! {
@@ -38,6 +53,13 @@ pub async fn drive<S: FrameSource + FrameSink>(
             break;
         }
         let t_ns = elapsed.as_nanos() as u64;
+        if t_ns.saturating_sub(last_ns) >= STALL_NS && run.stalls.len() < MAX_STALLS {
+            run.stalls.push(Stall {
+                from_ns: last_ns,
+                to_ns: t_ns,
+            });
+        }
+        last_ns = t_ns;
         while let Some(f) = sock.try_recv()? {
             run.frames_received += 1;
             vl.handle(t_ns, &f.frame);

@@ -1,6 +1,6 @@
 //! `launchbench accept`: an acceptance campaign, recorded, judged and reported.
 
-use crate::common::ConfigArgs;
+use crate::common::{stalls_note, ConfigArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::acceptance::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
@@ -127,19 +127,21 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     };
     let rec = Recorder::create(&recording, info, Codec::launcher(), 1 << 18, Duration::from_millis(100))?;
     let mut campaign = Campaign::new(plan);
+    let mut stalls = Vec::new();
     let summary = if virtual_launcher {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()
             .build()?;
         let faults = a.fault.clone();
-        rt.block_on(live::campaign_on_virtual_launcher(
+        let (summary, launcher) = rt.block_on(live::campaign_on_virtual_launcher(
             &cfg,
             &mut campaign,
             faults,
             Some(&rec),
-        ))?
-        .0
+        ))?;
+        stalls = launcher.stalls;
+        summary
     } else {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         rt.block_on(async {
@@ -192,7 +194,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         &summary,
         "accept",
     )?;
-    let report = build_report(
+    let mut report = build_report(
         &cfg,
         campaign.plan,
         campaign.results,
@@ -201,8 +203,12 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         &rec_bytes,
         stopped,
     )?;
+    report.launcher_stalls = stalls;
     let files = report.write(&a.report)?;
     print_report(&report, a.json, &files)?;
+    if let Some(note) = stalls_note(&report.launcher_stalls) {
+        eprintln!("{note}");
+    }
     Ok(if report.pass() {
         ExitCode::SUCCESS
     } else {
@@ -276,6 +282,7 @@ pub fn build_report(
         monitor: cfg.bench.monitor.clone(),
         curves,
         stopped,
+        launcher_stalls: Vec::new(),
     })
 }
 

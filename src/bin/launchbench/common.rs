@@ -25,13 +25,27 @@ impl ConfigArgs {
     }
 }
 
+/// A note on the virtual launcher's stalls, if it had any: its sensors were really silent then,
+/// and a `sensor_stale` flag at those times is this machine's scheduling.
+pub fn stalls_note(stalls: &[launchbench::launcher::shell::Stall]) -> Option<String> {
+    let longest = stalls.iter().max_by_key(|s| s.to_ns - s.from_ns)?;
+    Some(format!(
+        "virtual launcher: this machine did not run it {} time(s) for {:.0} ms or more (longest {:.1} ms, from {:.3} s); \
+         its sensors were silent then, so a sensor_stale flag there is this machine's scheduling, not the bench's",
+        stalls.len(),
+        launchbench::launcher::shell::STALL_NS as f64 * 1e-6,
+        (longest.to_ns - longest.from_ns) as f64 * 1e-6,
+        longest.from_ns as f64 * 1e-9
+    ))
+}
+
 /// Whether any trial was flagged (exit code 1).
 pub fn flagged(trials: &[TrialSummary]) -> bool {
     trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
 }
 
-/// The per-trial table (or the JSON summary) of a run, demo or replay.
-/// The run's summary: a table, or JSON (with the live view's account when there was one).
+/// The per-trial table of a run, demo or replay, or its JSON summary (with the live view's
+/// account when there was one).
 pub fn print_summary(
     s: &RunSummary,
     json: bool,

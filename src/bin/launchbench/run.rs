@@ -1,6 +1,6 @@
 //! `launchbench run`, `launchbench demo` and `launchbench inspect`.
 
-use crate::common::{flagged, print_summary, ConfigArgs};
+use crate::common::{flagged, print_summary, stalls_note, ConfigArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::core::Bench;
@@ -300,7 +300,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if view.is_some() {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
-    let (summary, releases) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
+    let (summary, launcher) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
     let live_view = finish_view(view);
     rec.finish(SessionStats {
         frames_received: summary.frames_received,
@@ -309,13 +309,16 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     })?;
     print_summary(&summary, a.json, Some(&a.record_file), live_view.as_ref())?;
     if !a.json {
-        for r in &releases {
+        for r in &launcher.releases {
             println!(
                 "virtual launcher (ground truth): released after {:.4} s at {:.3} m/s",
                 (r.t_ns - r.fire_t_ns) as f64 * 1e-9,
                 r.launch_velocity_mps
             );
         }
+    }
+    if let Some(note) = stalls_note(&launcher.stalls) {
+        eprintln!("{note}");
     }
     let ok = summary.trials.len() == 2 && !flagged(&summary.trials[..1]) && flagged(&summary.trials[1..]);
     Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
