@@ -89,6 +89,10 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
             "sim-launcher: {} frames sent, {} received, {} send failures, {} late ticks",
             run.frames_sent, run.frames_received, run.send_errors, run.late_ticks
         );
+        // (Its stalls in launcher seconds, since its start.)
+        if let Some(note) = crate::common::stalls_note(&run.stalls) {
+            eprintln!("sim-launcher: {note}");
+        }
         Ok(ExitCode::SUCCESS)
     })
 }
