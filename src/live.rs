@@ -28,6 +28,9 @@ pub struct RunSummary {
     pub frames_received: u64,
     pub frames_dropped: u64,
     pub recorder_dropped: u64,
+    /// Frames the interface dropped below the socket during the run (its own counters; 0 where
+    /// it has none, as on the in-process bus). Set by the shell that knows the interface.
+    pub interface_dropped: u64,
     pub counts: BenchCounts,
 }
 
@@ -166,6 +169,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         frames_received: s.received,
         frames_dropped: s.dropped,
         recorder_dropped: recorder.map_or(0, |r| r.dropped()),
+        interface_dropped: 0,
         counts: bench.counts(),
     })
 }

@@ -704,7 +704,9 @@ fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
 fn recorder_keeps_up_with_a_full_bus() {
     // A full 1 Mbit/s bus carries about 8 700 frames/s of 8 bytes. cangen floods as fast as the
     // (emulated) machine lets it, which is more than that; `run` records. Every frame received
-    // must be in the file, recorder drops 0, and received + kernel drops = sent.
+    // must be in the file, recorder drops 0, and received + kernel drops = sent (the socket's
+    // overflow counter and the interface's own: a slow emulated machine's backlog overflows
+    // below any socket, and the interface counts that).
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("fullbus-{}.mcap", std::process::id()));
     let run = spawn_run(&iface, &rec, &["--duration", "60"]);
@@ -737,14 +739,15 @@ fn recorder_keeps_up_with_a_full_bus() {
     let i = inspect_json(&rec);
     let recorded = i["channels"]["/can/raw"].as_u64().unwrap();
     let received = summary["frames_received"].as_u64().unwrap();
-    let kernel = summary["frames_dropped"].as_u64().unwrap();
+    let socket = summary["frames_dropped"].as_u64().unwrap();
+    let interface = summary["interface_dropped"].as_u64().unwrap();
     eprintln!(
-        "full bus: {n} frames in {secs:.2} s ({:.0} frames/s offered); received {received}, recorded {recorded}, kernel drops {kernel}, recorder drops {}",
+        "full bus: {n} frames in {secs:.2} s ({:.0} frames/s offered); received {received}, recorded {recorded}, kernel drops {socket} (socket) + {interface} (interface), recorder drops {}",
         n as f64 / secs,
         summary["recorder_dropped"]
     );
     assert_eq!(summary["recorder_dropped"], 0, "the recorder kept up");
     assert_eq!(recorded, received, "every received frame is in the recording");
-    assert_eq!(received + kernel, n, "nothing lost silently");
+    assert_eq!(received + socket + interface, n, "nothing lost silently");
     let _ = std::fs::remove_file(&rec);
 }

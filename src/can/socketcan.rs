@@ -54,6 +54,23 @@ fn setsockopt_int(fd: i32, level: i32, name: i32, value: i32) -> std::io::Result
     }
 }
 
+/// Frames the interface itself dropped on receive so far, below any socket (a controller
+/// overrun on hardware, a full backlog on vcan): the sum of its `rx_dropped`, `rx_over_errors`
+/// and `rx_fifo_errors` counters in sysfs; `None` where the interface has no statistics.
+pub fn interface_rx_drops(iface: &str) -> Option<u64> {
+    let dir = std::path::Path::new("/sys/class/net").join(iface).join("statistics");
+    if !dir.is_dir() {
+        return None;
+    }
+    let read = |name: &str| -> u64 {
+        std::fs::read_to_string(dir.join(name))
+            .ok()
+            .and_then(|t| t.trim().parse().ok())
+            .unwrap_or(0)
+    };
+    Some(read("rx_dropped") + read("rx_over_errors") + read("rx_fifo_errors"))
+}
+
 impl SocketCan {
     /// Opens `iface` (e.g. `vcan0`); must be called inside a tokio runtime.
     pub fn open(iface: &str) -> Result<Self, TransportError> {

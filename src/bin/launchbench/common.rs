@@ -76,6 +76,7 @@ pub fn print_summary(
             "trials": trials,
             "frames_received": s.frames_received,
             "frames_dropped": s.frames_dropped,
+            "interface_dropped": s.interface_dropped,
             "recorder_dropped": s.recorder_dropped,
             "counts": s.counts,
             "recording": path.map(|p| p.display().to_string()),
@@ -115,8 +116,8 @@ pub fn print_summary(
     }
     writeln!(
         out,
-        "frames received {}, dropped by the kernel {}, dropped by the recorder {}",
-        s.frames_received, s.frames_dropped, s.recorder_dropped
+        "frames received {}, dropped by the kernel {} (socket) and {} (interface), dropped by the recorder {}",
+        s.frames_received, s.frames_dropped, s.interface_dropped, s.recorder_dropped
     )?;
     let c = &s.counts;
     writeln!(

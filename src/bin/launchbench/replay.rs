@@ -82,6 +82,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         frames_received: outcome.frames,
         frames_dropped: 0,
         recorder_dropped: session.recorder_dropped,
+        interface_dropped: 0,
         counts: outcome.counts,
     };
     let mut out = std::io::stdout().lock();

@@ -130,7 +130,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
-    let summary = rt.block_on(async {
+    let interface_drops_before = launchbench::can::socketcan::interface_rx_drops(&a.iface);
+    let mut summary = rt.block_on(async {
         let mut sock = SocketCan::open(&a.iface)?;
         // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
         // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
@@ -174,6 +175,12 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     })?;
     if tty {
         println!();
+    }
+    if let (Some(before), Some(after)) = (
+        interface_drops_before,
+        launchbench::can::socketcan::interface_rx_drops(&a.iface),
+    ) {
+        summary.interface_dropped = after.saturating_sub(before);
     }
     if let Some(r) = rec {
         r.finish(SessionStats {
