@@ -77,26 +77,18 @@ fn flood_received_plus_dropped_equals_sent() {
             tx.send(&Frame::data(0x123, &i.to_le_bytes()).unwrap()).await.unwrap();
         }
         assert_eq!(tx.sink_stats().sent, N);
-        // Drain what was queued; the drop counter arrives with the frames read after the drops.
+        // Drain what was queued. Each frame carries the drops counted when it was queued; the
+        // socket's own counter (SO_MEMINFO) also has those after the last one that fitted.
         tokio::time::sleep(Duration::from_millis(200)).await;
         while rx.try_recv().unwrap().is_some() {}
-        // One more frame carries the final drop count.
-        tx.send(&Frame::data(0x124, &[0]).unwrap()).await.unwrap();
-        let last = tokio::time::timeout(Duration::from_secs(5), rx.recv())
-            .await
-            .unwrap()
-            .unwrap()
-            .unwrap();
-        assert_eq!(last.frame.id, 0x124);
         let s = rx.stats();
         assert!(s.dropped > 0, "the small buffer should have overflowed: {s:?}");
         assert_eq!(
             s.received + s.dropped,
-            N + 1,
-            "received {} + dropped {} = sent {}",
+            N,
+            "received {} + dropped {} = sent {N}",
             s.received,
-            s.dropped,
-            N + 1
+            s.dropped
         );
         eprintln!(
             "flood: sent {N}, received {}, dropped {}, ENOBUFS retries {}",
@@ -700,6 +692,52 @@ fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
     assert_eq!(replayed["identical"], true);
 }
 
+/// The kernel's own counts for an interface: what it carried, and what it dropped below any
+/// socket (the per-CPU receive backlog's drops are system-wide, in /proc/net/softnet_stat).
+#[derive(Debug, Default, Clone, Copy)]
+#[allow(dead_code)]
+struct KernelCounters {
+    tx_packets: u64,
+    rx_packets: u64,
+    rx_dropped: u64,
+    tx_dropped: u64,
+    backlog_dropped: u64,
+}
+
+impl KernelCounters {
+    fn read(iface: &str) -> Self {
+        let stat = |name: &str| -> u64 {
+            std::fs::read_to_string(format!("/sys/class/net/{iface}/statistics/{name}"))
+                .ok()
+                .and_then(|t| t.trim().parse().ok())
+                .unwrap_or(0)
+        };
+        let backlog_dropped = std::fs::read_to_string("/proc/net/softnet_stat")
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| l.split_whitespace().nth(1))
+            .filter_map(|h| u64::from_str_radix(h, 16).ok())
+            .sum();
+        KernelCounters {
+            tx_packets: stat("tx_packets"),
+            rx_packets: stat("rx_packets"),
+            rx_dropped: stat("rx_dropped"),
+            tx_dropped: stat("tx_dropped"),
+            backlog_dropped,
+        }
+    }
+
+    fn since(&self, before: &Self) -> Self {
+        KernelCounters {
+            tx_packets: self.tx_packets - before.tx_packets,
+            rx_packets: self.rx_packets - before.rx_packets,
+            rx_dropped: self.rx_dropped - before.rx_dropped,
+            tx_dropped: self.tx_dropped - before.tx_dropped,
+            backlog_dropped: self.backlog_dropped - before.backlog_dropped,
+        }
+    }
+}
+
 #[test]
 fn recorder_keeps_up_with_a_full_bus() {
     // A full 1 Mbit/s bus carries about 8 700 frames/s of 8 bytes. cangen floods as fast as the
@@ -711,6 +749,7 @@ fn recorder_keeps_up_with_a_full_bus() {
     let rec = std::env::temp_dir().join(format!("fullbus-{}.mcap", std::process::id()));
     let run = spawn_run(&iface, &rec, &["--duration", "60"]);
     wait_until_recording(&rec);
+    let kernel_before = KernelCounters::read(&iface);
     let n = 26_000u64;
     let start = std::time::Instant::now();
     let gen = std::process::Command::new("cangen")
@@ -734,6 +773,8 @@ fn recorder_keeps_up_with_a_full_bus() {
     std::thread::sleep(Duration::from_millis(1500));
     unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
     let out = run.wait_with_output().unwrap();
+    let kernel = KernelCounters::read(&iface).since(&kernel_before);
+    eprintln!("full bus: kernel counters over the flood: {kernel:?}");
     let summary: serde_json::Value =
         serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
     let i = inspect_json(&rec);

@@ -8,7 +8,9 @@
 //! - `SO_TIMESTAMPNS`: the kernel's receive time of the frame (when the driver handed it to the
 //!   stack), not the time user space got around to reading it;
 //! - `SO_RXQ_OVFL`: the socket's cumulative count of frames the kernel dropped because our receive
-//!   queue was full. With it, `received + dropped = sent` can be checked exactly.
+//!   queue was full, as it stood when the frame was queued. `stats` also asks the socket itself
+//!   (`SO_MEMINFO`), for the drops after the last frame that fitted. With both,
+//!   `received + dropped = sent` can be checked exactly.
 //!
 //! Error frames are enabled (all classes) and classified in [`crate::can::error`].
 //! A full transmit queue answers `ENOBUFS`; [`SocketCan::send`] retries with a bounded backoff
@@ -265,8 +267,29 @@ impl FrameSource for SocketCan {
     }
 
     fn stats(&self) -> SourceStats {
-        self.stats
+        let mut s = self.stats;
+        // SO_RXQ_OVFL stamps each frame with the drops counted when it was queued, so drops after
+        // the last frame that fitted (a queue that stays full to the end of a flood) show only in
+        // the socket's own counter.
+        if let Some(d) = socket_drops(self.fd.as_raw_fd()) {
+            s.dropped = s.dropped.max((s.dropped & !0xFFFF_FFFF) | d as u64);
+        }
+        s
     }
+}
+
+/// `SO_MEMINFO` (asm-generic/socket.h; libc does not name it): the socket's memory counters,
+/// among them its total drops.
+const SO_MEMINFO: libc::c_int = 55;
+
+/// The socket's drop counter now (`SK_MEMINFO_DROPS`), if the kernel tells (Linux ≥ 4.12).
+fn socket_drops(fd: std::os::fd::RawFd) -> Option<u32> {
+    let mut info = [0u32; 16];
+    let mut len = std::mem::size_of_val(&info) as libc::socklen_t;
+    // SAFETY: a valid descriptor; the kernel writes at most `len` bytes into `info`.
+    let rc = unsafe { libc::getsockopt(fd, libc::SOL_SOCKET, SO_MEMINFO, info.as_mut_ptr().cast(), &mut len) };
+    let at = libc::SK_MEMINFO_DROPS as usize;
+    (rc == 0 && len as usize >= (at + 1) * 4).then(|| info[at])
 }
 
 impl FrameSink for SocketCan {
