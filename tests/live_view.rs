@@ -6,7 +6,7 @@
 use futures_util::{SinkExt, StreamExt};
 use launchbench::can::Codec;
 use launchbench::config;
-use launchbench::live::{self, DemoPlan};
+use launchbench::live::{self, DemoPlan, RunSummary};
 use launchbench::liveview::{Capacity, LiveView, ViewerStats};
 use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::collections::{BTreeMap, HashMap};
@@ -127,6 +127,32 @@ fn is_subsequence(part: &[Vec<u8>], whole: &[Vec<u8>]) -> bool {
     part.iter().all(|p| it.any(|w| w == p))
 }
 
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+/// One nominal demo firing on the in-process bus, recorded by `rec` and served by `view`.
+fn one_firing(rt: &tokio::runtime::Runtime, cfg: &config::BenchConfig, rec: &Recorder, view: &LiveView) -> RunSummary {
+    let plan = DemoPlan {
+        firings: 1,
+        fault: None,
+        ..DemoPlan::default()
+    };
+    rt.block_on(live::demo(cfg, Some(rec), Some(view), plan)).unwrap().0
+}
+
+fn finish_recording(rec: Recorder, summary: &RunSummary) {
+    rec.finish(SessionStats {
+        frames_received: summary.frames_received,
+        ..Default::default()
+    })
+    .unwrap();
+}
+
 /// The demos run in real time against a launcher on a thread of its own: two at once on a
 /// two-core machine would starve each other's launcher.
 static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -151,11 +177,7 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
     };
     let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), capacity).unwrap();
     let port = view.port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = runtime();
     let (resume_tx, resume_rx) = tokio::sync::watch::channel(false);
     // Every channel is advertised from the start, one-off ones (/trials) included.
     const TOPICS: [&str; 6] = [
@@ -175,21 +197,12 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
     }
     // (Their subscriptions follow the greeting within a few milliseconds.)
     std::thread::sleep(Duration::from_millis(300));
-    let plan = DemoPlan {
-        firings: 1,
-        fault: None,
-        ..DemoPlan::default()
-    };
-    let (summary, _) = rt.block_on(live::demo(&cfg, Some(&rec), Some(&view), plan)).unwrap();
+    let summary = one_firing(&rt, &cfg, &rec, &view);
     let _ = resume_tx.send(true);
     let stats = view.finish();
     let got = rt.block_on(reader).unwrap();
     let late = rt.block_on(stuck).unwrap();
-    rec.finish(SessionStats {
-        frames_received: summary.frames_received,
-        ..Default::default()
-    })
-    .unwrap();
+    finish_recording(rec, &summary);
     eprintln!("{stats:#?}");
     let account = |seen: &Seen| -> ViewerStats {
         stats
@@ -265,11 +278,7 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
     .unwrap();
     let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), Capacity::default()).unwrap();
     let port = view.port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = runtime();
     const COMERS: usize = 20;
     let churn = rt.spawn(async move {
         for _ in 0..COMERS {
@@ -322,20 +331,11 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
         statuses
     });
     std::thread::sleep(Duration::from_millis(200));
-    let plan = DemoPlan {
-        firings: 1,
-        fault: None,
-        ..DemoPlan::default()
-    };
-    let (summary, _) = rt.block_on(live::demo(&cfg, Some(&rec), Some(&view), plan)).unwrap();
+    let summary = one_firing(&rt, &cfg, &rec, &view);
     rt.block_on(churn).unwrap();
     let stats = view.finish();
     let statuses = rt.block_on(rude).unwrap();
-    rec.finish(SessionStats {
-        frames_received: summary.frames_received,
-        ..Default::default()
-    })
-    .unwrap();
+    finish_recording(rec, &summary);
     assert_eq!(summary.recorder_dropped, 0);
     assert_eq!(stats.queue_dropped, 0);
     assert_eq!(

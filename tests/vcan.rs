@@ -706,12 +706,7 @@ struct KernelCounters {
 
 impl KernelCounters {
     fn read(iface: &str) -> Self {
-        let stat = |name: &str| -> u64 {
-            std::fs::read_to_string(format!("/sys/class/net/{iface}/statistics/{name}"))
-                .ok()
-                .and_then(|t| t.trim().parse().ok())
-                .unwrap_or(0)
-        };
+        let stat = |name| launchbench::can::socketcan::interface_counter(iface, name).unwrap_or(0);
         let backlog_dropped = std::fs::read_to_string("/proc/net/softnet_stat")
             .unwrap_or_default()
             .lines()

@@ -56,21 +56,21 @@ fn setsockopt_int(fd: i32, level: i32, name: i32, value: i32) -> std::io::Result
     }
 }
 
+/// One of the interface's own counters in sysfs (`/sys/class/net/IFACE/statistics/NAME`, e.g.
+/// `rx_dropped`, `tx_packets`); `None` where it has none.
+pub fn interface_counter(iface: &str, name: &str) -> Option<u64> {
+    std::fs::read_to_string(format!("/sys/class/net/{iface}/statistics/{name}"))
+        .ok()
+        .and_then(|t| t.trim().parse().ok())
+}
+
 /// Frames the interface itself dropped on receive so far, below any socket (a controller
 /// overrun on hardware, a full backlog on vcan): the sum of its `rx_dropped`, `rx_over_errors`
 /// and `rx_fifo_errors` counters in sysfs; `None` where the interface has no statistics.
 pub fn interface_rx_drops(iface: &str) -> Option<u64> {
-    let dir = std::path::Path::new("/sys/class/net").join(iface).join("statistics");
-    if !dir.is_dir() {
-        return None;
-    }
-    let read = |name: &str| -> u64 {
-        std::fs::read_to_string(dir.join(name))
-            .ok()
-            .and_then(|t| t.trim().parse().ok())
-            .unwrap_or(0)
-    };
-    Some(read("rx_dropped") + read("rx_over_errors") + read("rx_fifo_errors"))
+    let dropped = interface_counter(iface, "rx_dropped")?;
+    let other = |name| interface_counter(iface, name).unwrap_or(0);
+    Some(dropped + other("rx_over_errors") + other("rx_fifo_errors"))
 }
 
 impl SocketCan {

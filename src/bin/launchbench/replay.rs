@@ -175,11 +175,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
                 plan.trials.len()
             )
         });
-        let cfg_ref = &used_cfg;
         let rec_bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
-        let mut trace = crate::accept::traceability(cfg_ref, &plan, &a.file, &rec_bytes, "replay", &summary, "replay")?;
+        let mut trace =
+            crate::accept::traceability(&used_cfg, &plan, &a.file, &rec_bytes, "replay", &summary, "replay")?;
         trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
-        let report = crate::accept::build_report(cfg_ref, plan, results, trace, &a.file, &rec_bytes, stopped)?;
+        let report = crate::accept::build_report(&used_cfg, plan, results, trace, &a.file, &rec_bytes, stopped)?;
         let files = report.write(dir)?;
         if !a.json {
             crate::accept::print_report(&report, false, &files)?;
