@@ -14,10 +14,10 @@ fn repo(p: &str) -> PathBuf {
 
 /// The campaigns run in real time against a launcher on a thread of its own: two at once on a
 /// two-core machine would starve each other's launcher (and the sensors would really go silent).
+/// A test that runs one holds this throughout, its rendering and replays included.
 static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn accept(plan: &str, faults: &[&str], dir: &Path) -> (Option<i32>, serde_json::Value) {
-    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let _ = std::fs::remove_dir_all(dir);
     let mut c = bin();
     c.args(["accept", "--iface", "virtual", "--config"])
@@ -110,6 +110,7 @@ fn failures(report: &serde_json::Value) -> (Vec<String>, Vec<String>) {
 
 #[test]
 fn nominal_campaign_passes_with_reports_that_parse_render_and_replay() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tmp("nominal");
     let (code, report) = accept("nominal.toml", &[], &dir);
     let (machine, real) = failures(&report);
@@ -269,6 +270,7 @@ fn screenshot(html: &Path) {
 
 #[test]
 fn a_fault_in_the_second_firing_fails_that_trial_in_every_report() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tmp("fault");
     let (code, report) = accept("fault-friction.toml", &["friction:n=400,firing=2"], &dir);
     assert_eq!(code, Some(1));
