@@ -434,9 +434,14 @@ pub struct Lockstep {
     pub records: Vec<Record>,
     /// Frames the launcher put on the bus.
     pub launcher_frames: u64,
+    /// Stretches `[from, to)` of simulated time in which the launcher's loop does not run (a
+    /// sender descheduled by its machine): it owes those frames at its next tick, stamped then,
+    /// and reads what the bench sent it only then. The bench runs on.
+    pub launcher_stalls: Vec<(u64, u64)>,
     t_ns: u64,
     pending: Vec<Frame>,
     out: Vec<Frame>,
+    launcher_inbox: Vec<Frame>,
 }
 
 impl Lockstep {
@@ -447,9 +452,11 @@ impl Lockstep {
             bench: Bench::new(cfg.clone(), codec, None),
             records: Vec::new(),
             launcher_frames: 0,
+            launcher_stalls: Vec::new(),
             t_ns: 0,
             pending: Vec::new(),
             out: Vec::new(),
+            launcher_inbox: Vec::new(),
         }
     }
 
@@ -476,7 +483,13 @@ impl Lockstep {
         while self.t_ns < until_ns {
             self.t_ns += 1_000_000;
             let t = self.t_ns;
-            self.launcher.tick(t, &mut self.out);
+            let stalled = self.launcher_stalls.iter().any(|&(from, to)| from <= t && t < to);
+            if !stalled {
+                for f in self.launcher_inbox.drain(..) {
+                    self.launcher.handle(t, &f);
+                }
+                self.launcher.tick(t, &mut self.out);
+            }
             self.launcher_frames += self.out.len() as u64;
             for f in self.out.drain(..) {
                 self.bench
@@ -494,7 +507,11 @@ impl Lockstep {
                 None => true,
             };
             for f in self.pending.drain(..) {
-                self.launcher.handle(t, &f);
+                if stalled {
+                    self.launcher_inbox.push(f);
+                } else {
+                    self.launcher.handle(t, &f);
+                }
                 self.records.push(Record::Sent(TimedFrame { t_ns: t, frame: f }));
             }
             if !go_on {

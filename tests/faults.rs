@@ -184,3 +184,45 @@ fn malformed_traffic_at_1000_per_second_loses_no_valid_frame() {
     );
     assert_eq!(t.verdict, Verdict::Ok);
 }
+
+#[test]
+fn a_stalled_launcher_delivering_its_backlog_in_bursts_is_not_a_deviation() {
+    // The vcan VM's pattern: the sender's loop does not run for 10–30 ms, then sends what it
+    // owes within one tick. Its samples carry their counters; their timestamps are the burst's.
+    let cfg = config::reference();
+    let opts = LauncherOptions {
+        auto_fire_s: Some(0.6),
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(&cfg, opts);
+    // Fired at 0.6 s, the UAV leaves at 0.82 s: stalls early, mid-stroke and over the release.
+    s.launcher_stalls = vec![
+        (615 * MS, 630 * MS),
+        (660 * MS, 690 * MS),
+        (720 * MS, 750 * MS),
+        (805 * MS, 835 * MS),
+    ];
+    s.run_until(2_500 * MS);
+    assert_eq!(s.bench.trials().len(), 1, "one trial detected");
+    let t = &s.bench.trials()[0];
+    let truth = s.launcher.releases()[0].launch_velocity_mps;
+    eprintln!(
+        "stalled launcher: measured {:.3} m/s, plant {truth:.3}, twin {:.3}; largest residuals {:?}; flags {:?}",
+        t.launch_velocity_mps,
+        t.twin_launch_velocity_mps,
+        t.largest_residuals,
+        t.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
+    );
+    // The bench hears the silences (the sensors really were silent on the bus), nothing else.
+    assert!(t.flags.iter().any(|f| f.kind == "sensor_stale"), "{:#?}", t.flags);
+    assert!(t.flags.iter().all(|f| f.kind == "sensor_stale"), "{:#?}", t.flags);
+    assert!(
+        (t.launch_velocity_mps - truth).abs() / truth < 0.01,
+        "measured {} vs plant {truth}",
+        t.launch_velocity_mps
+    );
+    // The pressure-fed twin, given the backlog's pressure at its own sample times, follows.
+    // (Dated by arrival, the 30 ms stalls gave it 0.48 m/s; the run without stalls, 0.09 m/s.)
+    assert!(t.largest_residuals.mechanical_mps < 0.25, "{:?}", t.largest_residuals);
+    assert_eq!(s.bench.counts().lost_frames, 0);
+}

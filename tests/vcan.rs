@@ -676,8 +676,16 @@ fn acceptance_campaign_over_vcan_passes_and_a_fault_fails_its_own_trial() {
     assert_eq!(code, Some(1), "the faulty campaign fails");
     let trials = report["trials"].as_array().unwrap();
     assert_eq!(trials.len(), 3);
-    assert_eq!(trials[0]["pass"], true, "trial 1: {}", trials[0]["criteria"]);
-    assert_eq!(trials[2]["pass"], true, "trial 3: {}", trials[2]["criteria"]);
+    for i in [0, 2] {
+        assert_eq!(
+            trials[i]["pass"],
+            true,
+            "trial {}: {}; flags {}",
+            i + 1,
+            trials[i]["criteria"],
+            trials[i]["summary"]["flags"]
+        );
+    }
     let failed: Vec<&str> = trials[1]["criteria"]
         .as_array()
         .unwrap()

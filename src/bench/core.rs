@@ -2,7 +2,8 @@
 //! out. One code path for live runs, replays and tests: everything is driven by the frames'
 //! timestamps and by [`Bench::tick`] with the same clock.
 
-use super::estimator::{Estimate, FrameCheck, SliderEstimator, DEFAULT_JERK_DENSITY};
+use super::clock::{FrameCheck, SampleClock};
+use super::estimator::{Estimate, SliderEstimator, DEFAULT_JERK_DENSITY};
 use super::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
 use crate::can::codec::Codec;
@@ -134,7 +135,11 @@ pub struct BenchCounts {
     pub error_frames: u64,
     pub bus_off: u64,
     pub error_passive: u64,
+    /// Encoder frames missing by their counters (both sliders).
     pub lost_frames: u64,
+    /// Cylinder pressure frames missing by their counters.
+    pub pressure_frames_lost: u64,
+    /// Duplicated and out-of-order sensor frames (dropped).
     pub duplicates: u64,
     pub out_of_order: u64,
 }
@@ -172,7 +177,9 @@ pub struct Bench {
     values: Vec<f64>,
     upper: SliderEstimator,
     lower: SliderEstimator,
+    /// Cylinder pressure samples (sample time, Pa), kept for the release dating.
     pressure: std::collections::VecDeque<(u64, f64)>,
+    pressure_clock: SampleClock,
     ambient_pa: f64,
     air_temp_c: f64,
     launcher_state: Option<LauncherState>,
@@ -200,6 +207,15 @@ pub struct Bench {
 impl Bench {
     pub fn new(cfg: BenchConfig, codec: Codec, uav_mass_kg: Option<f64>) -> Self {
         let noise = cfg.bench.encoder_noise_m;
+        // Sample periods from the DBC's cycle times (1 ms where it names none).
+        let period_ns = |id| {
+            codec
+                .message(id)
+                .and_then(|m| m.cycle_time_ms)
+                .filter(|&ms| ms > 0)
+                .map_or(1_000_000, |ms| ms as u64 * 1_000_000)
+        };
+        let (upper_ns, lower_ns, pressure_ns) = (period_ns(0x110), period_ns(0x111), period_ns(0x101));
         Bench {
             uav_mass_kg: uav_mass_kg.unwrap_or(cfg.launcher.uav_mass_kg),
             monitor: Monitor::new(cfg.bench.monitor.clone()),
@@ -207,9 +223,10 @@ impl Bench {
             cfg,
             codec,
             values: Vec::with_capacity(8),
-            upper: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, 1_000_000),
-            lower: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, 1_000_000),
+            upper: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, upper_ns),
+            lower: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, lower_ns),
             pressure: std::collections::VecDeque::with_capacity(512),
+            pressure_clock: SampleClock::new(pressure_ns),
             air_temp_c: f64::NAN,
             launcher_state: None,
             deviations: Vec::with_capacity(4),
@@ -229,15 +246,32 @@ impl Bench {
         }
     }
 
+    /// Puts a stream problem of a sensor's frame on record; false when the frame is dropped.
+    fn stream_event(&mut self, t: u64, sensor: &str, id: u32, check: FrameCheck, records: &mut Vec<Record>) -> bool {
+        let (kind, detail) = match check {
+            FrameCheck::Ok => return true,
+            FrameCheck::Gap { lost } => {
+                self.session_bits |= flag_bits::COUNTER_GAP;
+                ("counter_gap", format!("{sensor}: {lost} frames lost"))
+            }
+            FrameCheck::Duplicate => ("duplicate", format!("0x{id:X}")),
+            FrameCheck::OutOfOrder => ("out_of_order", format!("0x{id:X}")),
+        };
+        records.push(Record::Event { t_ns: t, kind, detail });
+        check.taken()
+    }
+
     pub fn trials(&self) -> &[TrialSummary] {
         &self.trials
     }
 
     pub fn counts(&self) -> BenchCounts {
         let mut c = self.counts;
-        c.lost_frames = self.upper.lost_frames + self.lower.lost_frames;
-        c.duplicates = self.upper.duplicates + self.lower.duplicates;
-        c.out_of_order = self.upper.out_of_order + self.lower.out_of_order;
+        c.lost_frames = self.upper.clock.lost_frames + self.lower.clock.lost_frames;
+        c.duplicates = self.upper.clock.duplicates + self.lower.clock.duplicates + self.pressure_clock.duplicates;
+        c.out_of_order =
+            self.upper.clock.out_of_order + self.lower.clock.out_of_order + self.pressure_clock.out_of_order;
+        c.pressure_frames_lost = self.pressure_clock.lost_frames;
         c
     }
 
@@ -328,24 +362,32 @@ impl Bench {
             }
             0x101 => {
                 let p = v[0];
-                self.pressure.push_back((t, p));
+                // Dated like the encoders, by its counter: a backlog delivered in a burst must
+                // drive the pressure-fed twin through the stall with its own samples.
+                let at_rest = self.upper.estimate().v_mps.abs() < 0.05;
+                let (check, sample) = self.pressure_clock.take(t, v[2] as u8, at_rest);
+                if !self.stream_event(t, "pressure", id, check, records) {
+                    return;
+                }
+                let ts = sample.unwrap_or(t);
+                self.pressure.push_back((ts, p));
                 let keep_ns = (self.cfg.bench.pre_release_window_s * 1e9) as u64 * 4;
                 while self
                     .pressure
                     .front()
-                    .is_some_and(|&(t0, _)| t.saturating_sub(t0) > keep_ns)
+                    .is_some_and(|&(t0, _)| ts.saturating_sub(t0) > keep_ns)
                 {
                     self.pressure.pop_front();
                 }
                 if let Some(tr) = self.trial.as_mut() {
-                    tr.fed.on_pressure(t, p);
+                    tr.fed.on_pressure(ts, p);
                     let x = self.upper.estimate().x_m - tr.x0_m;
                     if tr.powered {
                         if let Some(pred) = tr.prediction.as_ref().and_then(|pr| pr.at(x)) {
                             tr.last.pressure_pa = p - pred.pressure_pa;
                             self.monitor.check(
                                 Quantity::Pressure,
-                                t,
+                                ts,
                                 tr.release_ns,
                                 p,
                                 pred.pressure_pa,
@@ -364,29 +406,11 @@ impl Bench {
                 let upper = layout == 0x110;
                 let est = if upper { &mut self.upper } else { &mut self.lower };
                 let check = est.update(t, v[0], v[1] as u8);
-                match check {
-                    FrameCheck::Ok => {}
-                    FrameCheck::Gap { lost } => {
-                        self.session_bits |= flag_bits::COUNTER_GAP;
-                        records.push(Record::Event {
-                            t_ns: t,
-                            kind: "counter_gap",
-                            detail: format!("{} encoder: {lost} frames lost", if upper { "upper" } else { "lower" }),
-                        });
-                    }
-                    FrameCheck::Duplicate | FrameCheck::OutOfOrder => {
-                        records.push(Record::Event {
-                            t_ns: t,
-                            kind: if check == FrameCheck::Duplicate {
-                                "duplicate"
-                            } else {
-                                "out_of_order"
-                            },
-                            detail: format!("0x{id:X}"),
-                        });
-                        return;
-                    }
+                let name = if upper { "upper encoder" } else { "lower encoder" };
+                if !self.stream_event(t, name, id, check, records) {
+                    return;
                 }
+                let est = if upper { &self.upper } else { &self.lower };
                 let e = est.estimate();
                 records.push(Record::Estimate {
                     t_ns: t,

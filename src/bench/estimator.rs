@@ -12,38 +12,16 @@
 //! velocity lags the true one by roughly a few milliseconds; the monitor's persistence time
 //! (10 ms) is longer than that.
 //!
-//! **Sample times.** The filter runs at each frame's *sample* time, reconstructed like a sensor
-//! clock: a grid of one nominal period per counter step, plus an offset that follows the *lower
-//! envelope* of the kernel receive timestamps (a sample cannot arrive before it was taken, and
-//! the least-delayed frames show when it was). The envelope takes an earlier arrival at once and
-//! relaxes upwards by 50 ppm of a period per frame; the offset slews towards it by the same
-//! (at once while the slider is at rest, faster for large errors), so consecutive sample times
-//! differ from the nominal period by nanoseconds, not by the delivery jitter. This matters: a
-//! sender or adapter that stalls and then delivers its backlog in a burst stamps those frames
-//! within microseconds of each other, and 0.1 ms of clock error is 2.7 mm of position at 27 m/s,
-//! a hundred times the encoder noise. A crystal off by up to 50 ppm is followed. After a long
-//! silence with a counter gap (more than 20 periods per counter step), or more than a second
-//! even with consecutive counters, the grid restarts at the arrival time.
-//!
-//! The frame stream is checked at the same time: rolling-counter gaps (lost frames, counter
-//! wrap included), repeated counters (duplicates, dropped), timestamps going back
-//! (out-of-order, dropped), and silence for three periods (stale sensor, see [`SliderEstimator::stale`]).
+//! The filter runs at each frame's *sample* time, not its arrival: [`SampleClock`] reconstructs
+//! it from the rolling counter, and checks the frame stream (gaps, duplicates, out-of-order,
+//! silence).
 
+pub use super::clock::FrameCheck;
+use super::clock::SampleClock;
 use nalgebra::{Matrix3, RowVector3, Vector3};
 
 /// Jerk spectral density that fits a wedge launcher's encoders (see the module doc).
 pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
-
-/// A frame later than this many periods (per counter step) restarts the sample clock at its
-/// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
-/// (a backlog sent late), whose samples still belong to their own periods.
-const RESYNC_PERIODS: u64 = 20;
-/// Consecutive counters this late are still taken as a backlog; later, the grid restarts.
-const RESYNC_BACKLOG_NS: u64 = 1_000_000_000;
-
-/// The arrival envelope relaxes, and the applied offset slews, by 1/SLEW_DIVISOR of a period
-/// per frame: 50 ppm, more than a sensor crystal drifts, far less than delivery jitter.
-const SLEW_DIVISOR: i64 = 20_000;
 
 /// One estimate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -54,39 +32,15 @@ pub struct Estimate {
     pub a_mps2: f64,
 }
 
-/// What happened to one encoder frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameCheck {
-    Ok,
-    /// `lost` frames are missing before this one (counter gap).
-    Gap {
-        lost: u8,
-    },
-    Duplicate,
-    OutOfOrder,
-}
-
 #[derive(Debug, Clone)]
 pub struct SliderEstimator {
     x: Vector3<f64>,
     p: Matrix3<f64>,
     q: f64,
     r: f64,
-    /// Sample time of the last frame (see the module doc) and its arrival time.
-    last_t_ns: Option<u64>,
-    last_arrival_ns: Option<u64>,
-    /// The sensor's grid: the last sample's nominal time (counter steps × period).
-    grid_ns: u64,
-    /// Lower envelope of (arrival − grid), and the offset applied to the grid.
-    envelope_ns: i64,
-    offset_ns: i64,
-    last_counter: Option<u8>,
+    pub clock: SampleClock,
     last_position: Option<f64>,
     pub repeated_positions: u32,
-    period_ns: u64,
-    pub lost_frames: u64,
-    pub duplicates: u64,
-    pub out_of_order: u64,
 }
 
 impl SliderEstimator {
@@ -97,18 +51,9 @@ impl SliderEstimator {
             p: Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-2, 1e2)),
             q: jerk_density,
             r: noise_m * noise_m + quant,
-            last_t_ns: None,
-            last_arrival_ns: None,
-            grid_ns: 0,
-            envelope_ns: 0,
-            offset_ns: 0,
-            last_counter: None,
+            clock: SampleClock::new(period_ns),
             last_position: None,
             repeated_positions: 0,
-            period_ns,
-            lost_frames: 0,
-            duplicates: 0,
-            out_of_order: 0,
         }
     }
 
@@ -120,7 +65,7 @@ impl SliderEstimator {
 
     pub fn estimate(&self) -> Estimate {
         Estimate {
-            t_ns: self.last_t_ns.unwrap_or(0),
+            t_ns: self.clock.last_t_ns().unwrap_or(0),
             x_m: self.x[0],
             v_mps: self.x[1],
             a_mps2: self.x[2],
@@ -129,105 +74,35 @@ impl SliderEstimator {
 
     /// True when no frame came for three periods by `now_ns`.
     pub fn stale(&self, now_ns: u64) -> bool {
-        // By arrival: a frame delivered late but on its grid was still heard.
-        self.last_arrival_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
+        self.clock.stale(now_ns)
     }
 
     /// Kernel timestamp of the last frame taken.
     pub fn last_arrival_ns(&self) -> Option<u64> {
-        self.last_arrival_ns
+        self.clock.last_arrival_ns()
     }
 
-    pub fn last_t_ns(&self) -> Option<u64> {
-        self.last_t_ns
-    }
-
-    /// One encoder frame: checks the stream, then updates the filter (unless dropped).
+    /// One encoder frame that arrived at `t_ns`: checks the stream, then updates the filter at
+    /// the frame's sample time (unless the frame is dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
-        let check = match (self.last_arrival_ns, self.last_counter) {
-            (Some(t), _) if t_ns < t => FrameCheck::OutOfOrder,
-            (_, Some(c)) if c == counter => FrameCheck::Duplicate,
-            (_, Some(c)) => match (counter + 16 - c) % 16 {
-                1 => FrameCheck::Ok,
-                d => FrameCheck::Gap { lost: d - 1 },
-            },
-            _ => FrameCheck::Ok,
-        };
-        match check {
-            FrameCheck::OutOfOrder => {
-                self.out_of_order += 1;
-                return check;
-            }
-            FrameCheck::Duplicate => {
-                self.duplicates += 1;
-                return check;
-            }
-            FrameCheck::Gap { lost } => self.lost_frames += lost as u64,
-            FrameCheck::Ok => {}
-        }
+        let previous = self.clock.last_t_ns();
+        let at_rest = self.x[1].abs() < 0.05;
+        let (check, sample) = self.clock.take(t_ns, counter, at_rest);
+        let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
             self.repeated_positions += 1;
         } else {
             self.repeated_positions = 0;
         }
         self.last_position = Some(position_m);
-        let steps = match check {
-            FrameCheck::Gap { lost } => lost as u64 + 1,
-            _ => 1,
-        };
-        let sample_t = match self.last_t_ns {
-            // Consecutive counters that come late are a delivery delay (a backlog), however
-            // late; a counter gap after a long silence is a sensor back from a dropout.
-            Some(t0)
-                if t_ns <= self.grid_ns + (RESYNC_PERIODS + 1) * steps * self.period_ns
-                    || (steps == 1 && t_ns <= self.grid_ns + RESYNC_BACKLOG_NS) =>
-            {
-                self.grid_ns += steps * self.period_ns;
-                let lead = t_ns as i64 - self.grid_ns as i64;
-                // The envelope follows an earlier arrival at once and relaxes slowly; the offset
-                // applied to the grid slews towards it, so a sample step differs from the nominal
-                // period by nanoseconds, not by the delivery jitter.
-                self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
-                let gap = self.envelope_ns - self.offset_ns;
-                // At rest the sample times do not matter for the estimate: take the envelope at
-                // once (a late first frame, a sensor back after a dropout). In motion, slew.
-                let at_rest = self.x[1].abs() < 0.05;
-                let slew = if at_rest {
-                    gap.abs()
-                } else {
-                    self.relax_ns().max(gap.abs() / 256)
-                };
-                self.offset_ns += gap.clamp(-slew, slew);
-                let t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
-                self.predict((t - t0) as f64 * 1e-9);
+        match previous {
+            None => self.reset_at(position_m),
+            Some(t0) => {
+                self.predict(t.saturating_sub(t0) as f64 * 1e-9);
                 self.correct(position_m);
-                t
             }
-            resync => {
-                // The first frame, or a sensor back after a long silence: a new grid at arrival.
-                if resync.is_none() {
-                    self.reset_at(position_m);
-                } else {
-                    let t0 = resync.unwrap_or(t_ns);
-                    self.predict(t_ns.saturating_sub(t0) as f64 * 1e-9);
-                    self.correct(position_m);
-                }
-                self.grid_ns = t_ns;
-                self.envelope_ns = 0;
-                self.offset_ns = 0;
-                t_ns
-            }
-        };
-        self.last_t_ns = Some(sample_t);
-        self.last_arrival_ns = Some(t_ns);
-        self.last_counter = Some(counter);
+        }
         check
-    }
-
-    /// 50 ppm of a period: the envelope's relaxation and the offset's slew per frame.
-    fn relax_ns(&self) -> i64 {
-        self.period_ns as i64 / SLEW_DIVISOR
     }
 
     fn predict(&mut self, dt: f64) {
@@ -356,19 +231,5 @@ mod tests {
         // times by 1/16 (the previous method) gave 1.08 m/s RMS and a peak 7 % high.
         assert!(rv < 0.1, "velocity RMS error {rv} m/s under bursts");
         assert!((peak - v_true).abs() / v_true < 0.005, "peak {peak} vs {v_true} m/s");
-    }
-
-    #[test]
-    fn counter_gaps_duplicates_out_of_order_and_stale() {
-        let mut e = SliderEstimator::new(2e-5, DEFAULT_JERK_DENSITY, 1_000_000);
-        assert_eq!(e.update(1_000_000, 0.0, 14), FrameCheck::Ok);
-        assert_eq!(e.update(2_000_000, 0.0, 15), FrameCheck::Ok);
-        assert_eq!(e.update(3_000_000, 0.0, 0), FrameCheck::Ok, "wrap");
-        assert_eq!(e.update(6_000_000, 0.0, 3), FrameCheck::Gap { lost: 2 });
-        assert_eq!(e.update(6_500_000, 0.0, 3), FrameCheck::Duplicate);
-        assert_eq!(e.update(5_000_000, 0.0, 4), FrameCheck::OutOfOrder);
-        assert_eq!((e.lost_frames, e.duplicates, e.out_of_order), (2, 1, 1));
-        assert!(!e.stale(8_000_000));
-        assert!(e.stale(9_500_000), "silent for more than 3 periods");
     }
 }

@@ -141,25 +141,30 @@ impl PressureFedTwin {
         }
     }
 
-    /// Advances to `t_ns` with the pressure measured so far, then takes the new one.
+    /// Advances to `t_ns`, the pressure going linearly from the last sample to this one (a
+    /// sample-and-hold would lag the falling pressure by half a period, and across a gap in the
+    /// frames would hold the pressure from before it).
     pub fn on_pressure(&mut self, t_ns: u64, pressure_pa: f64) {
-        self.advance(t_ns);
+        let (t0, p0) = (self.t_ns, self.pressure_pa);
+        let span = t_ns.saturating_sub(t0).max(1) as f64;
+        let at = |t: u64| p0 + (pressure_pa - p0) * (t.saturating_sub(t0) as f64 / span);
+        self.advance(t_ns, at);
         self.pressure_pa = pressure_pa;
     }
 
-    fn advance(&mut self, t_ns: u64) {
+    fn advance(&mut self, t_ns: u64, pressure_at: impl Fn(u64) -> f64) {
         const MAX_STEP_NS: u64 = 500_000;
         while !self.done && self.t_ns < t_ns {
             let step_ns = (t_ns - self.t_ns).min(MAX_STEP_NS);
             let h = step_ns as f64 * 1e-9;
-            let p = self.pressure_pa;
-            let f = |y: &TwinState| self.twin.derivative_with_pressure(y, p);
+            let (p_mid, p_end) = (pressure_at(self.t_ns + step_ns / 2), pressure_at(self.t_ns + step_ns));
+            let f = |y: &TwinState, p: f64| self.twin.derivative_with_pressure(y, p);
             let k1 = self.dy;
-            let k2 = f(&(self.y + k1 * (h / 2.0)));
-            let k3 = f(&(self.y + k2 * (h / 2.0)));
-            let k4 = f(&(self.y + k3 * h));
+            let k2 = f(&(self.y + k1 * (h / 2.0)), p_mid);
+            let k3 = f(&(self.y + k2 * (h / 2.0)), p_mid);
+            let k4 = f(&(self.y + k3 * h), p_end);
             let y = self.y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-            let dy = f(&y);
+            let dy = f(&y, p_end);
             // The twin's launch ends at its peak velocity: hold it there.
             if y[1] > 0.0 && dy[1] <= 0.0 {
                 self.done = true;

@@ -301,9 +301,16 @@ pub struct VirtualLauncher {
     next_due_ns: Vec<u64>,
     counters: Vec<u8>,
     frames_sent: Vec<u64>,
+    /// The plant's samples since the previous tick (launcher ns), for the sensors due between.
+    trace: Vec<(u64, Sample)>,
+    /// Frames owed by this tick (due time, sensor), sent in due order.
+    backlog: Vec<(u64, usize, Frame)>,
     extra_due_ns: [u64; 3],
     state: LauncherState,
     state_since_ns: u64,
+    /// State and released flag before the last change: what a LAUNCHER_STATE frame due before
+    /// it says, when a late tick sends it.
+    before: (LauncherState, bool),
     pressure_pa: f64,
     target_pa: f64,
     firing: Option<Firing>,
@@ -344,9 +351,12 @@ impl VirtualLauncher {
             next_due_ns: vec![0; n],
             counters: vec![0; n],
             frames_sent: vec![0; n],
+            trace: Vec::with_capacity(64),
+            backlog: Vec::with_capacity(64),
             extra_due_ns: [0; 3],
             state: LauncherState::Idle,
             state_since_ns: 0,
+            before: (LauncherState::Idle, false),
             pressure_pa: 0.0,
             firing: None,
             sample: Sample::default(),
@@ -374,6 +384,7 @@ impl VirtualLauncher {
 
     fn set_state(&mut self, s: LauncherState, t_ns: u64) {
         if s != self.state {
+            self.before = (self.state, self.released);
             self.state = s;
             self.state_since_ns = t_ns;
             self.next_due_ns[0] = t_ns; // LAUNCHER_STATE goes out on every change
@@ -486,6 +497,7 @@ impl VirtualLauncher {
 
     fn advance(&mut self, t_ns: u64) {
         let t_s = t_ns as f64 * 1e-9;
+        self.trace.clear();
         if !self.started {
             self.started = true;
             if self.opts.auto_fire_s.is_some() {
@@ -514,6 +526,9 @@ impl VirtualLauncher {
                 let d = self.disturbance(t_s);
                 let step = self.step_s;
                 let mut ended = None;
+                if self.prev_sample.0 != 0 {
+                    self.trace.push(self.prev_sample);
+                }
                 if let Some(fr) = self.firing.as_mut() {
                     fr.plant.set_disturbance(d);
                     let target = (t_ns - fr.start_ns) as f64 * 1e-9;
@@ -523,6 +538,8 @@ impl VirtualLauncher {
                         fr.y = y;
                         fr.dy = dy;
                         fr.t_s += step;
+                        self.trace
+                            .push((fr.start_ns + (fr.t_s * 1e9) as u64, fr.plant.observe(&y, &dy)));
                         if !y.iter().all(|v| v.is_finite()) {
                             ended = Some(f64::NAN);
                             break;
@@ -540,6 +557,9 @@ impl VirtualLauncher {
                     } else {
                         fr.plant.observe(&fr.y, &fr.dy)
                     };
+                    if ended.is_none() {
+                        self.trace.push((t_ns, self.sample));
+                    }
                     self.pressure_pa = self.sample.pressure_pa;
                     if let Some(v) = ended {
                         self.releases.push(Release {
@@ -550,15 +570,17 @@ impl VirtualLauncher {
                     }
                 }
                 if let Some(v) = ended {
-                    self.released = true;
+                    // Dated at the release itself, not at this tick (which may be late).
+                    let release_ns = self.releases.last().map_or(t_ns, |r| r.t_ns.min(t_ns));
                     self.set_state(
                         if v.is_nan() {
                             LauncherState::Fault
                         } else {
                             LauncherState::Stopped
                         },
-                        t_ns,
+                        release_ns,
                     );
+                    self.released = true;
                     // The sliders hit the buffers: braked, at rest.
                     self.sample.upper_v_mps = 0.0;
                     self.sample.lower_v_mps = 0.0;
@@ -608,7 +630,7 @@ impl VirtualLauncher {
                     continue;
                 }
                 let sample = self.sample_at(due, t_ns);
-                if let Some(values) = self.sensor_values(i, t_s, &sample) {
+                if let Some(values) = self.sensor_values(i, t_s, due, &sample) {
                     let c = &mut self.counters[i];
                     *c = (*c + 1) % 16;
                     if skip_every.is_some_and(|n| n > 0 && (self.frames_sent[i] + 1) % n as u64 == 0) {
@@ -618,11 +640,17 @@ impl VirtualLauncher {
                     *v.last_mut().expect("counter is the last signal") = self.counters[i] as f64;
                     let m = &self.layouts[i];
                     let data = m.encode(&v);
-                    out.push(Frame::data(m.id, &data[..m.len as usize]).expect("classic frame"));
+                    let frame = Frame::data(m.id, &data[..m.len as usize]).expect("classic frame");
+                    self.backlog.push((due, i, frame));
                     self.frames_sent[i] += 1;
                 }
             }
         }
+        // A late tick owes several frames of each sensor: send them in the order they were due,
+        // as sensors on a real bus would, not sensor by sensor (the state frame saying the
+        // firing is over would otherwise arrive before the encoder samples of its last stretch).
+        self.backlog.sort_unstable_by_key(|&(due, i, _)| (due, i));
+        out.extend(self.backlog.drain(..).map(|(_, _, f)| f));
         if !silent {
             self.extra_frames(t_ns, out);
         }
@@ -634,20 +662,21 @@ impl VirtualLauncher {
         };
     }
 
-    /// Physical values (counter last, filled in by the caller), or None when the sensor is silent.
-    /// The plant's sample at `due_ns`, between the previous tick and this one (`t_ns`).
+    /// The plant's sample at `due_ns`, between the previous tick and this one (`t_ns`), from the
+    /// plant's steps in between: a late tick (a stalled loop, up to 100 ms) still sends each
+    /// sensor what it would have measured when it was due. Past the release, the braked sample.
     fn sample_at(&self, due_ns: u64, t_ns: u64) -> Sample {
-        let (t0, s0) = self.prev_sample;
         let s1 = self.sample;
-        if t0 == 0 || due_ns >= t_ns || t0 >= t_ns || due_ns <= t0 {
+        let i = self.trace.partition_point(|&(t, _)| t < due_ns);
+        if due_ns >= t_ns || i == 0 || i >= self.trace.len() {
             return s1;
         }
-        let h = (t_ns - t0) as f64 * 1e-9;
-        let w = (due_ns - t0) as f64 / (t_ns - t0) as f64;
+        let ((t0, s0), (t1, s1)) = (self.trace[i - 1], self.trace[i]);
+        let h = (t1 - t0) as f64 * 1e-9;
+        let w = (due_ns - t0) as f64 / (t1 - t0).max(1) as f64;
         let lerp = |a: f64, b: f64| a + w * (b - a);
-        // Cubic Hermite with the derivatives the plant gives: after a late tick (ms apart) a
-        // straight line between the samples would be off by a·h²/8 in position, half a
-        // millimetre at 180 m/s² and 5 ms, which an encoder at 0.01 mm resolves.
+        // Cubic Hermite with the derivatives the plant gives: a straight line between the steps
+        // would be off by a·h²/8 in position.
         let hermite = |y0: f64, d0: f64, y1: f64, d1: f64| {
             let (w2, w3) = (w * w, w * w * w);
             (2.0 * w3 - 3.0 * w2 + 1.0) * y0
@@ -667,17 +696,25 @@ impl VirtualLauncher {
         }
     }
 
-    fn sensor_values(&mut self, i: usize, t_s: f64, sample: &Sample) -> Option<Vec<f64>> {
+    /// Physical values (counter last, filled in by the caller), or None when the sensor is silent.
+    fn sensor_values(&mut self, i: usize, t_s: f64, due_ns: u64, sample: &Sample) -> Option<Vec<f64>> {
         let id = SENSORS[i];
         let active: Vec<FaultKind> = self.active(t_s).copied().collect();
         let s = *sample;
         Some(match id {
-            0x100 => vec![
-                self.state as u8 as f64,
-                (!matches!(self.state, LauncherState::Firing | LauncherState::Stopped)) as u8 as f64,
-                self.released as u8 as f64,
-                0.0,
-            ],
+            0x100 => {
+                let (state, released) = if due_ns < self.state_since_ns {
+                    self.before
+                } else {
+                    (self.state, self.released)
+                };
+                vec![
+                    state as u8 as f64,
+                    (!matches!(state, LauncherState::Firing | LauncherState::Stopped)) as u8 as f64,
+                    released as u8 as f64,
+                    0.0,
+                ]
+            }
             0x101 => {
                 let bias: f64 = active
                     .iter()
