@@ -100,8 +100,11 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             _ = tick.tick() => Ev::Tick,
             _ = &mut stop => Ev::Stop,
         };
+        // Why the session ends here, if it does: the source closed, or a stop or a limit.
+        let mut end = None;
         match ev {
-            Ev::Stop | Ev::Frame(None) => break,
+            Ev::Frame(None) => end = Some(false),
+            Ev::Stop => end = Some(true),
             Ev::Frame(Some(f)) => {
                 bench.on_frame(&f, &mut records, &mut send);
                 // Take what else is queued before waiting again.
@@ -123,12 +126,17 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                     }
                 }
                 if bench.trials().len() >= limits.trials.unwrap_or(usize::MAX) && !bench.in_trial() {
-                    break;
+                    end = Some(true);
                 }
                 if limits.duration.is_some_and(|d| started.elapsed() >= d) {
-                    break;
+                    end = Some(true);
                 }
             }
+        }
+        if end == Some(true) {
+            // What the kernel had received before the stop belongs to the session, though the
+            // bench was behind: take it (a stop during a flood otherwise leaves frames unread).
+            take_until(sock, bench, clock(), &mut records, &mut send)?;
         }
         for f in send.drain(..) {
             sock.send(&f).await?;
@@ -148,7 +156,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             last_live = Instant::now();
             on_live(bench);
         }
-        if break_after {
+        if break_after || end.is_some() {
             break;
         }
         if let Some(r) = recorder {
@@ -317,6 +325,27 @@ fn take_queued<S: FrameSource>(
     Ok(())
 }
 
+/// Takes the frames queued with kernel timestamps up to `until_ns` (and the first one after),
+/// for at most 2 s: on a live bus the queue never empties.
+fn take_until<S: FrameSource>(
+    sock: &mut S,
+    bench: &mut Bench,
+    until_ns: u64,
+    records: &mut Vec<Record>,
+    send: &mut Vec<Frame>,
+) -> Result<(), TransportError> {
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let mut n = 0u64;
+    while let Some(f) = sock.try_recv()? {
+        bench.on_frame(&f, records, send);
+        n += 1;
+        if f.t_ns > until_ns || (n % 1024 == 0 && Instant::now() >= deadline) {
+            break;
+        }
+    }
+    Ok(())
+}
+
 /// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
 /// hardware would be): sharing the bench's runtime, it would wait whenever the bench's worker
 /// is busy, and its frames would come late and in bursts.
@@ -332,6 +361,19 @@ pub struct VirtualOnBus {
 pub struct VirtualOutcome {
     pub releases: Vec<crate::launcher::Release>,
     pub stalls: Vec<shell::Stall>,
+}
+
+impl VirtualOutcome {
+    /// Whether `flag` is this machine's doing rather than the launcher's: a sensor silence
+    /// that began inside one of the stretches where the launcher's loop did not run (or within
+    /// the 2 ms before it noticed).
+    pub fn explains(&self, flag: &crate::bench::core::Flag) -> bool {
+        flag.kind == "sensor_stale"
+            && self
+                .stalls
+                .iter()
+                .any(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns + shell::STALL_NS)
+    }
 }
 
 impl VirtualOnBus {

@@ -108,10 +108,21 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     )
     .unwrap();
     let rejudged = replay::replay(&session, strict, Codec::launcher());
-    assert!(summary.trials[0].flags.is_empty(), "{:?}", summary.trials[0].flags);
+    // The nominal trial raises no flag, but for sensor silences where this machine did not run
+    // the launcher (it really was silent then).
+    let flags = &summary.trials[0].flags;
+    assert!(flags.iter().all(|f| releases.explains(f)), "{flags:?}");
+    if !flags.is_empty() {
+        eprintln!(
+            "this machine stalled the virtual launcher {} times: {} sensor_stale flags in the nominal trial",
+            releases.stalls.len(),
+            flags.len()
+        );
+    }
     assert!(
-        !rejudged.trials[0].flags.is_empty(),
-        "the strict tube flags the nominal trial"
+        rejudged.trials[0].flags.iter().any(|f| f.kind == "velocity"),
+        "the strict tube flags the nominal trial's velocity: {:?}",
+        rejudged.trials[0].flags
     );
     // The cut file replays up to the cut.
     let cut_session = replay::read(&cut).unwrap();
