@@ -362,24 +362,12 @@ fn inspect_json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-/// Waits until `run` has opened its recording (starting a process from the 9p root under TCG
-/// can take over a second), then a little more for it to bind its socket.
-fn wait_until_recording(rec: &std::path::Path) {
-    let start = std::time::Instant::now();
-    while !rec.exists() {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "{} never appeared",
-            rec.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-}
-
-/// `launchbench run` on the bus, recording to `rec`, with JSON output and `extra` options.
-fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> std::process::Child {
-    launchbench()
+/// `launchbench run` on the bus, recording to `rec`, with JSON output and `extra` options;
+/// returned once it says it is reading the bus (starting a process from the 9p root under TCG
+/// can take over a second, and frames sent before its socket is bound never reach it).
+fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> RunProcess {
+    use std::io::BufRead;
+    let mut child = launchbench()
         .args([
             "run",
             "--iface",
@@ -394,7 +382,53 @@ fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> std::process
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .unwrap()
+        .unwrap();
+    let started = std::time::Instant::now();
+    let stderr = child.stderr.take().unwrap();
+    let (ready, is_ready) = std::sync::mpsc::channel();
+    let want = format!("reading {iface}");
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.starts_with(&want) {
+                let _ = ready.send(());
+            }
+            text.push_str(&line);
+            text.push('\n');
+        }
+        text
+    });
+    if is_ready.recv_timeout(Duration::from_secs(30)).is_err() {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("run never said it was reading {iface}: {}", stderr.join().unwrap());
+    }
+    eprintln!(
+        "run: reading {iface} {} ms after its start",
+        started.elapsed().as_millis()
+    );
+    RunProcess { child, stderr }
+}
+
+/// A `launchbench run` process, its stderr read as it comes.
+struct RunProcess {
+    child: std::process::Child,
+    stderr: std::thread::JoinHandle<String>,
+}
+
+impl RunProcess {
+    fn id(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Waits for it to end: its status, stdout, and the whole of its stderr.
+    fn wait_with_output(self) -> std::io::Result<std::process::Output> {
+        let out = self.child.wait_with_output()?;
+        Ok(std::process::Output {
+            stderr: self.stderr.join().unwrap_or_default().into_bytes(),
+            ..out
+        })
+    }
 }
 
 /// `launchbench sim-launcher` on the bus, firing by itself at `auto_fire` seconds.
@@ -428,7 +462,6 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("nominal-{}.mcap", std::process::id()));
     let run = spawn_run(&iface, &rec, &["--duration", "5"]);
-    wait_until_recording(&rec);
     let sim = sim_launcher(&iface, "1.0", "3.5").output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     let out = run.wait_with_output().unwrap();
@@ -508,7 +541,6 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
     for signal in [libc::SIGINT, libc::SIGKILL] {
         let rec = std::env::temp_dir().join(format!("signal-{signal}-{}.mcap", std::process::id()));
         let run = spawn_run(&iface, &rec, &["--flush-ms", "100"]);
-        wait_until_recording(&rec);
         // And until the bench has flushed something (it is up and keeping up), so the kill
         // below lands during the firing even on a slow emulated machine.
         let start = std::time::Instant::now();
@@ -751,7 +783,6 @@ fn recorder_keeps_up_with_a_full_bus() {
     let Some(iface) = bus() else { return };
     let rec = std::env::temp_dir().join(format!("fullbus-{}.mcap", std::process::id()));
     let run = spawn_run(&iface, &rec, &["--duration", "60"]);
-    wait_until_recording(&rec);
     let kernel_before = KernelCounters::read(&iface);
     let n = 26_000u64;
     let start = std::time::Instant::now();

@@ -136,6 +136,14 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
         // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
         sock.force_receive_buffer(4 << 20)?;
+        // From here on nothing on the bus is missed: said, so that whoever starts the traffic
+        // (an operator, a script) knows when.
+        eprintln!(
+            "reading {}{}; Ctrl-C to stop",
+            a.iface,
+            path.as_ref()
+                .map_or(String::new(), |p| format!(", recording to {}", p.display()))
+        );
         let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
         let clock = || {
             std::time::SystemTime::now()
