@@ -140,6 +140,8 @@ fn stuck_upper_encoder_is_flagged_as_stuck() {
 fn counter_skips_are_counted() {
     let (_, s) = trial(&["counter-skip:every=100"]);
     assert!(s.bench.counts().lost_frames > 10);
+    // The pressure sensor skips too, and is dated by its counter like the encoders.
+    assert!(s.bench.counts().pressure_frames_lost > 10, "{:?}", s.bench.counts());
     assert!(s.records.iter().any(|r| matches!(
         r,
         Record::Event {

@@ -122,8 +122,8 @@ pub fn print_summary(
     let c = &s.counts;
     writeln!(
         out,
-        "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}",
-        c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames
+        "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}, lost pressure frames {}",
+        c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames, c.pressure_frames_lost
     )?;
     if let Some(p) = path {
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;

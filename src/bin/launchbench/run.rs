@@ -29,8 +29,9 @@ const RECORDER_QUEUE: usize = 1 << 18;
 /// the measured position along the rail. A pressure-fed twin separates air-side faults from
 /// mechanical ones. Flags follow the [monitor] tolerance tubes; an abort withdraws BENCH_PERMIT.
 ///
-/// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials; the recording is then
-/// finished cleanly. Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+/// "reading IFACE" on stderr says the socket is bound: nothing on the bus from then on is missed.
+/// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials, first taking the frames
+/// the kernel had already received; the recording is then finished cleanly. Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
 ///
 /// Examples:
 ///   launchbench run --iface vcan0 --config bench-configs/reference.toml --record recordings/ --trials 1
