@@ -139,11 +139,12 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
         .arg(&rec)
         .output()
         .unwrap();
-    // 0 when the nominal firing is clean and the leak flagged; on a heavily loaded machine the
-    // real-time virtual launcher can stall and draw sensor flags, so 1 is accepted here (the
-    // lock-step tests in tests/faults.rs check the nominal firing exactly).
-    assert!(
-        matches!(out.status.code(), Some(0 | 1)),
+    // 0: the nominal firing is clean and the leak flagged. (On a loaded machine the real-time
+    // virtual launcher stalls and its sensors go silent; the demo does not hold those silences
+    // against the nominal firing, and says so.)
+    assert_eq!(
+        out.status.code(),
+        Some(0),
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)

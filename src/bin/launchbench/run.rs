@@ -256,7 +256,9 @@ fn finish_view(view: Option<LiveView>) -> Option<liveview::LiveViewStats> {
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
 /// the bench (twin), one nominal firing and one with an injected fault, recorded.
 ///
-/// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise.
+/// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise. A
+/// sensor silence where this machine did not run the virtual launcher (it says so) is not held
+/// against the nominal firing.
 ///
 /// Examples:
 ///   launchbench demo
@@ -336,8 +338,20 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if let Some(note) = stalls_note(&launcher.stalls) {
         eprintln!("{note}");
     }
-    let ok = summary.trials.len() == 2 && !flagged(&summary.trials[..1]) && flagged(&summary.trials[1..]);
-    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    // A sensor silence inside one of those stalls is this machine's doing, not the launcher's:
+    // it stays in the summary and the recording, but does not fail the demo.
+    let real = |t: &launchbench::bench::core::TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
+    let [nominal, faulty] = &summary.trials[..] else {
+        return Ok(ExitCode::from(1));
+    };
+    if flagged(std::slice::from_ref(nominal)) && !real(nominal) {
+        eprintln!("demo: the nominal firing's only flags are sensor silences inside those stalls; taken as passed");
+    }
+    Ok(if !real(nominal) && real(faulty) {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 /// Summarise a recording: channels, message counts, time span, trials with their verdicts,
