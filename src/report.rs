@@ -38,6 +38,8 @@ pub struct Traceability {
     pub kernel: String,
     pub frames_received: u64,
     pub frames_dropped: u64,
+    /// Dropped by the CAN interface itself, below any socket, over the campaign (sysfs).
+    pub interface_dropped: u64,
     pub recorder_dropped: u64,
     /// Unix seconds.
     pub generated_at: u64,
@@ -146,7 +148,12 @@ pub struct CampaignReport {
 
 impl CampaignReport {
     pub fn pass(&self) -> bool {
-        self.stopped.is_none() && self.results.len() == self.plan.trials.len() && self.results.iter().all(|r| r.pass)
+        // Frames the interface dropped cannot be put on any one trial, but the evidence is
+        // incomplete: the campaign does not pass.
+        self.stopped.is_none()
+            && self.trace.interface_dropped == 0
+            && self.results.len() == self.plan.trials.len()
+            && self.results.iter().all(|r| r.pass)
     }
 
     pub fn agreement(&self) -> TwinAgreement {
@@ -205,19 +212,22 @@ impl CampaignReport {
 
     /// JUnit XML: one test suite, one test case per trial × criterion.
     pub fn junit(&self) -> String {
+        // One more case for the campaign as a whole: what the interface dropped below the socket.
+        let interface_failed = self.trace.interface_dropped > 0;
         let cases: usize = self.results.iter().map(|r| r.criteria.len()).sum::<usize>()
-            + self.plan.trials.len().saturating_sub(self.results.len());
+            + self.plan.trials.len().saturating_sub(self.results.len())
+            + 1;
+        let failures =
+            self.failures() + self.plan.trials.len().saturating_sub(self.results.len()) + interface_failed as usize;
         let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
         let _ = writeln!(
             x,
-            "<testsuites name=\"launchbench accept\" tests=\"{cases}\" failures=\"{}\" errors=\"0\">",
-            self.failures() + self.plan.trials.len().saturating_sub(self.results.len())
+            "<testsuites name=\"launchbench accept\" tests=\"{cases}\" failures=\"{failures}\" errors=\"0\">"
         );
         let _ = writeln!(
             x,
-            "  <testsuite name=\"{}\" tests=\"{cases}\" failures=\"{}\" errors=\"0\" skipped=\"0\" timestamp=\"{}\">",
+            "  <testsuite name=\"{}\" tests=\"{cases}\" failures=\"{failures}\" errors=\"0\" skipped=\"0\" timestamp=\"{}\">",
             esc(&self.plan.name),
-            self.failures() + self.plan.trials.len().saturating_sub(self.results.len()),
             self.trace.generated_at
         );
         x += "    <properties>\n";
@@ -256,6 +266,23 @@ impl CampaignReport {
                 esc(self.stopped.as_deref().unwrap_or("the campaign ended before this trial"))
             );
         }
+        let what = format!(
+            "{} frames dropped by the interface {} below the socket (limit 0)",
+            self.trace.interface_dropped, self.trace.interface
+        );
+        let _ = if interface_failed {
+            writeln!(
+                x,
+                "    <testcase classname=\"campaign\" name=\"interface_dropped\" time=\"0\">\n      <failure type=\"criterion\" message=\"{0}\">{0}</failure>\n    </testcase>",
+                esc(&what)
+            )
+        } else {
+            writeln!(
+                x,
+                "    <testcase classname=\"campaign\" name=\"interface_dropped\" time=\"0\"><system-out>{}</system-out></testcase>",
+                esc(&what)
+            )
+        };
         x += "  </testsuite>\n</testsuites>\n";
         x
     }

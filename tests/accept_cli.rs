@@ -152,7 +152,14 @@ fn nominal_campaign_passes_with_reports_that_parse_render_and_replay() {
     }
     let cases = junit_cases(&dir.join("junit.xml"));
     let per_trial = report["trials"][0]["criteria"].as_array().unwrap().len();
-    assert_eq!(cases.len(), 3 * per_trial, "one test case per trial × criterion");
+    assert_eq!(
+        cases.len(),
+        3 * per_trial + 1,
+        "one test case per trial × criterion, and the campaign's interface drops"
+    );
+    assert!(cases
+        .iter()
+        .any(|c| c.0 == "campaign" && c.1 == "interface_dropped" && !c.2));
     let failed: Vec<String> = cases
         .iter()
         .filter(|c| c.2)

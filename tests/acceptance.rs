@@ -132,3 +132,31 @@ fn fig8_validation_campaign_gives_the_twin_agreement() {
         .fold((f64::INFINITY, 0.0f64), |(l, h), &x| (l.min(x), h.max(x)));
     assert!(hi - lo > 4.0, "velocities {lo}..{hi}");
 }
+
+#[test]
+fn frames_dropped_by_the_interface_fail_the_campaign_and_its_junit() {
+    let p = plan("nominal.toml");
+    let results = run(p.clone(), "");
+    let mut report = launchbench::report::CampaignReport {
+        plan: p,
+        curves: vec![Default::default(); results.len()],
+        results,
+        trace: launchbench::report::Traceability {
+            interface: "can0".into(),
+            ..Default::default()
+        },
+        monitor: config::reference().bench.monitor,
+        stopped: None,
+        launcher_stalls: Vec::new(),
+    };
+    assert!(report.pass());
+    let case = r#"<testcase classname="campaign" name="interface_dropped""#;
+    let junit = report.junit();
+    assert!(junit.contains(case) && junit.contains(r#"failures="0""#), "{junit}");
+    report.trace.interface_dropped = 7;
+    assert!(!report.pass(), "7 frames lost below the socket");
+    let junit = report.junit();
+    let at = junit.find(case).unwrap();
+    assert!(junit[at..].starts_with(&format!("{case} time=\"0\">\n      <failure")), "{junit}");
+    assert!(junit.contains(r#"failures="1""#), "{junit}");
+}

@@ -1,6 +1,6 @@
 //! `launchbench accept`: an acceptance campaign, recorded, judged and reported.
 
-use crate::common::{stalls_note, ConfigArgs};
+use crate::common::{counting_interface_drops, stalls_note, ConfigArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::acceptance::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
@@ -144,35 +144,37 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         summary
     } else {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-        rt.block_on(async {
-            let mut sock = SocketCan::open(&a.iface)?;
-            sock.force_receive_buffer(4 << 20)?;
-            let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
-            let clock = || {
-                std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_nanos() as u64)
-                    .unwrap_or(0)
-            };
-            let mut ctl = CampaignControl {
-                campaign: &mut campaign,
-                operator: operator.as_mut(),
-            };
-            live::run_bench(
-                &mut sock,
-                &mut bench,
-                Some(&rec),
-                &clock,
-                Limits::default(),
-                async {
-                    let _ = tokio::signal::ctrl_c().await;
-                },
-                |_| {},
-                Some(&mut ctl),
-                None,
-            )
-            .await
-            .context("campaign")
+        counting_interface_drops(&a.iface, || {
+            rt.block_on(async {
+                let mut sock = SocketCan::open(&a.iface)?;
+                sock.force_receive_buffer(4 << 20)?;
+                let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+                let clock = || {
+                    std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_nanos() as u64)
+                        .unwrap_or(0)
+                };
+                let mut ctl = CampaignControl {
+                    campaign: &mut campaign,
+                    operator: operator.as_mut(),
+                };
+                live::run_bench(
+                    &mut sock,
+                    &mut bench,
+                    Some(&rec),
+                    &clock,
+                    Limits::default(),
+                    async {
+                        let _ = tokio::signal::ctrl_c().await;
+                    },
+                    |_| {},
+                    Some(&mut ctl),
+                    None,
+                )
+                .await
+                .context("campaign")
+            })
         })?
     };
     rec.finish(SessionStats {
@@ -240,6 +242,7 @@ pub fn traceability(
         kernel: report::kernel(),
         frames_received: s.frames_received,
         frames_dropped: s.frames_dropped,
+        interface_dropped: s.interface_dropped,
         recorder_dropped: s.recorder_dropped,
         generated_at: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -333,6 +336,13 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
     )?;
     if let Some(s) = &r.stopped {
         writeln!(out, "stopped: {s}")?;
+    }
+    if r.trace.interface_dropped > 0 {
+        writeln!(
+            out,
+            "the interface {} dropped {} frames below the socket during the campaign (its sysfs counters): the evidence is incomplete",
+            r.trace.interface, r.trace.interface_dropped
+        )?;
     }
     writeln!(
         out,

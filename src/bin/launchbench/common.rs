@@ -40,6 +40,20 @@ pub fn stalls_note(stalls: &[launchbench::launcher::shell::Stall]) -> Option<Str
 }
 
 /// Whether any trial was flagged (exit code 1).
+/// Runs `session` on `iface` and adds to its summary what the interface itself dropped below
+/// any socket meanwhile (sysfs; where the interface has no such counters, nothing).
+pub fn counting_interface_drops(
+    iface: &str,
+    session: impl FnOnce() -> anyhow::Result<launchbench::live::RunSummary>,
+) -> anyhow::Result<launchbench::live::RunSummary> {
+    let before = launchbench::can::socketcan::interface_rx_drops(iface);
+    let mut summary = session()?;
+    if let (Some(before), Some(after)) = (before, launchbench::can::socketcan::interface_rx_drops(iface)) {
+        summary.interface_dropped = after.saturating_sub(before);
+    }
+    Ok(summary)
+}
+
 pub fn flagged(trials: &[TrialSummary]) -> bool {
     trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
 }

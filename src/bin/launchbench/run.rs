@@ -1,6 +1,6 @@
 //! `launchbench run`, `launchbench demo` and `launchbench inspect`.
 
-use crate::common::{flagged, print_summary, stalls_note, ConfigArgs};
+use crate::common::{counting_interface_drops, flagged, print_summary, stalls_note, ConfigArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::core::Bench;
@@ -131,65 +131,60 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
-    let interface_drops_before = launchbench::can::socketcan::interface_rx_drops(&a.iface);
-    let mut summary = rt.block_on(async {
-        let mut sock = SocketCan::open(&a.iface)?;
-        // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
-        // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
-        sock.force_receive_buffer(4 << 20)?;
-        // From here on nothing on the bus is missed: said, so that whoever starts the traffic
-        // (an operator, a script) knows when.
-        eprintln!(
-            "reading {}{}; Ctrl-C to stop",
-            a.iface,
-            path.as_ref()
-                .map_or(String::new(), |p| format!(", recording to {}", p.display()))
-        );
-        let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
-        let clock = || {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(0)
-        };
-        let stop = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {},
-                _ = term.recv() => {},
-            }
-        };
-        let limits = Limits {
-            duration: a.duration.map(Duration::from_secs_f64),
-            trials: a.trials,
-        };
-        live::run_bench(
-            &mut sock,
-            &mut bench,
-            rec.as_ref(),
-            &clock,
-            limits,
-            stop,
-            |b| {
-                if tty {
-                    live_line(b)
+    let summary = counting_interface_drops(&a.iface, || {
+        rt.block_on(async {
+            let mut sock = SocketCan::open(&a.iface)?;
+            // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
+            // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
+            sock.force_receive_buffer(4 << 20)?;
+            // From here on nothing on the bus is missed: said, so that whoever starts the traffic
+            // (an operator, a script) knows when.
+            eprintln!(
+                "reading {}{}; Ctrl-C to stop",
+                a.iface,
+                path.as_ref()
+                    .map_or(String::new(), |p| format!(", recording to {}", p.display()))
+            );
+            let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
+            let clock = || {
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos() as u64)
+                    .unwrap_or(0)
+            };
+            let stop = async {
+                let mut term =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {},
+                    _ = term.recv() => {},
                 }
-            },
-            None,
-            view.as_ref(),
-        )
-        .await
-        .context("live bench")
+            };
+            let limits = Limits {
+                duration: a.duration.map(Duration::from_secs_f64),
+                trials: a.trials,
+            };
+            live::run_bench(
+                &mut sock,
+                &mut bench,
+                rec.as_ref(),
+                &clock,
+                limits,
+                stop,
+                |b| {
+                    if tty {
+                        live_line(b)
+                    }
+                },
+                None,
+                view.as_ref(),
+            )
+            .await
+            .context("live bench")
+        })
     })?;
     if tty {
         println!();
-    }
-    if let (Some(before), Some(after)) = (
-        interface_drops_before,
-        launchbench::can::socketcan::interface_rx_drops(&a.iface),
-    ) {
-        summary.interface_dropped = after.saturating_sub(before);
     }
     if let Some(r) = rec {
         r.finish(SessionStats {
