@@ -157,6 +157,9 @@ fn frames_dropped_by_the_interface_fail_the_campaign_and_its_junit() {
     assert!(!report.pass(), "7 frames lost below the socket");
     let junit = report.junit();
     let at = junit.find(case).unwrap();
-    assert!(junit[at..].starts_with(&format!("{case} time=\"0\">\n      <failure")), "{junit}");
+    assert!(
+        junit[at..].starts_with(&format!("{case} time=\"0\">\n      <failure")),
+        "{junit}"
+    );
     assert!(junit.contains(r#"failures="1""#), "{junit}");
 }

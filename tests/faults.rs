@@ -208,10 +208,14 @@ fn a_stalled_launcher_delivering_its_backlog_in_bursts_is_not_a_deviation() {
     assert_eq!(s.bench.trials().len(), 1, "one trial detected");
     let t = &s.bench.trials()[0];
     let truth = s.launcher.releases()[0].launch_velocity_mps;
+    let r = &s.launcher.releases()[0];
+    let plant_time_s = (r.t_ns - r.fire_t_ns) as f64 * 1e-9;
     eprintln!(
-        "stalled launcher: measured {:.3} m/s, plant {truth:.3}, twin {:.3}; largest residuals {:?}; flags {:?}",
+        "stalled launcher: measured {:.3} m/s, plant {truth:.3}, twin {:.3}; launch time {:.4} s, plant {:.4} s; largest residuals {:?}; flags {:?}",
         t.launch_velocity_mps,
         t.twin_launch_velocity_mps,
+        t.launch_time_s,
+        plant_time_s,
         t.largest_residuals,
         t.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
     );
@@ -222,6 +226,13 @@ fn a_stalled_launcher_delivering_its_backlog_in_bursts_is_not_a_deviation() {
         (t.launch_velocity_mps - truth).abs() / truth < 0.01,
         "measured {} vs plant {truth}",
         t.launch_velocity_mps
+    );
+    // Judged on the samples' own times: the peak velocity of the stall over the release is
+    // not dated at the burst (arrival times gave 0.235 s; without stalls it is 0.215 s).
+    assert!(
+        (t.launch_time_s - plant_time_s).abs() < 0.005,
+        "launch time {} s vs plant {plant_time_s} s",
+        t.launch_time_s
     );
     // The pressure-fed twin, given the backlog's pressure at its own sample times, follows.
     // (Dated by arrival, the 30 ms stalls gave it 0.48 m/s; the run without stalls, 0.09 m/s.)

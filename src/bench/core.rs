@@ -424,7 +424,9 @@ impl Bench {
             0x120 => {
                 if let Some(tr) = self.trial.as_mut() {
                     let e = self.upper.estimate();
-                    if tr.powered && (t - tr.release_ns) as f64 * 1e-9 > self.cfg.bench.acceleration_settle_s {
+                    if tr.powered
+                        && t.saturating_sub(tr.release_ns) as f64 * 1e-9 > self.cfg.bench.acceleration_settle_s
+                    {
                         tr.last.uav_accel_mps2 = v[0] - e.a_mps2;
                         self.monitor.check(
                             Quantity::UavAccel,
@@ -443,7 +445,11 @@ impl Bench {
         self.raise_deviations(t, records, send);
     }
 
+    /// One upper-slider estimate: `t` is when its frame arrived (the records' time), `e.t_ns`
+    /// when its sample was taken, on which the trial is judged (a backlog delivered in a burst
+    /// arrives at once, but its samples keep their spacing).
     fn on_upper(&mut self, t: u64, e: Estimate, records: &mut Vec<Record>) {
+        let ts = e.t_ns;
         if self.trial.is_none() {
             // Motion release: the first position past the threshold from where the slider rested.
             if self.cfg.bench.release_detection == ReleaseDetection::Motion
@@ -451,7 +457,7 @@ impl Bench {
                     .rest_x_m
                     .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
             {
-                self.start_trial(t, records);
+                self.start_trial(ts, records);
             } else if e.v_mps.abs() < 0.05 {
                 self.rest_x_m = Some(e.x_m);
                 self.motion_since = None;
@@ -462,7 +468,7 @@ impl Bench {
             {
                 // Moving before the state says so (a late LAUNCHER_STATE frame): remember
                 // when, and how fast it was accelerating, to date the release.
-                self.motion_since = Some((t, e.a_mps2));
+                self.motion_since = Some((ts, e.a_mps2));
             }
         }
         let settle = self.cfg.bench.acceleration_settle_s;
@@ -478,7 +484,7 @@ impl Bench {
                 .and_then(|p| p.at(0.0))
                 .map_or(e.a_mps2, |p| p.a_mps2)
                 .max(1.0);
-            let from_motion = t.saturating_sub(((2.0 * x / a0).sqrt() * 1e9) as u64);
+            let from_motion = ts.saturating_sub(((2.0 * x / a0).sqrt() * 1e9) as u64);
             if from_motion + 1_000_000 < tr.release_ns {
                 let shift_ms = (tr.release_ns - from_motion) as f64 * 1e-6;
                 tr.release_ns = from_motion;
@@ -505,9 +511,9 @@ impl Bench {
         }
         if e.v_mps > tr.peak_v {
             tr.peak_v = e.v_mps;
-            tr.peak_v_t_ns = t;
+            tr.peak_v_t_ns = ts;
         }
-        if (t - tr.release_ns) as f64 * 1e-9 > settle {
+        if ts.saturating_sub(tr.release_ns) as f64 * 1e-9 > settle {
             tr.min_a = tr.min_a.min(e.a_mps2);
             if e.a_mps2 > tr.peak_a {
                 tr.peak_a = e.a_mps2;
@@ -519,14 +525,14 @@ impl Bench {
         };
         let fed = tr.fed.velocity_at_position(x);
         let fed_v = fed.unwrap_or(f64::NAN);
-        let since = (t - tr.release_ns) as f64 * 1e-9;
+        let since = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
         tr.last.velocity_mps = e.v_mps - pred.v_mps;
         if fed.is_some() {
             tr.last.mechanical_mps = e.v_mps - fed_v;
         }
         self.monitor.check(
             Quantity::Velocity,
-            t,
+            ts,
             tr.release_ns,
             e.v_mps,
             pred.v_mps,
@@ -536,7 +542,7 @@ impl Bench {
         if fed.is_some() {
             self.monitor.check(
                 Quantity::Mechanical,
-                t,
+                ts,
                 tr.release_ns,
                 e.v_mps,
                 fed_v,
@@ -548,7 +554,7 @@ impl Bench {
             tr.last.acceleration_mps2 = e.a_mps2 - pred.a_mps2;
             self.monitor.check(
                 Quantity::Acceleration,
-                t,
+                ts,
                 tr.release_ns,
                 e.a_mps2,
                 pred.a_mps2,
@@ -564,7 +570,7 @@ impl Bench {
                 trial: tr.id,
                 kind: "sensor_stuck",
                 severity: Severity::Warn,
-                t_ns: t,
+                t_ns: ts,
                 since_release_s: since,
                 detail: format!(
                     "upper encoder repeated {:.5} m for {} frames at a predicted {:.1} m/s",
@@ -707,7 +713,7 @@ impl Bench {
             twin_launch_velocity_mps: pred.map_or(f64::NAN, |m| m.launch_velocity_mps),
             max_overload_g: tr.peak_a / STANDARD_GRAVITY_MPS2,
             twin_max_overload_g: pred.map_or(f64::NAN, |m| m.max_overload_g),
-            launch_time_s: (tr.peak_v_t_ns - tr.release_ns) as f64 * 1e-9,
+            launch_time_s: tr.peak_v_t_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
             twin_launch_time_s: pred.map_or(f64::NAN, |m| m.launch_time_s),
             acceleration_fluctuation_mps2: if tr.min_a_before_peak.is_finite() {
                 tr.peak_a - tr.min_a_before_peak
