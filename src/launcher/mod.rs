@@ -311,6 +311,8 @@ pub struct VirtualLauncher {
     /// State and released flag before the last change: what a LAUNCHER_STATE frame due before
     /// it says, when a late tick sends it.
     before: (LauncherState, bool),
+    /// When the state last changed, until the tick that sends the frame saying so.
+    state_change_ns: Option<u64>,
     pressure_pa: f64,
     target_pa: f64,
     firing: Option<Firing>,
@@ -357,6 +359,7 @@ impl VirtualLauncher {
             state: LauncherState::Idle,
             state_since_ns: 0,
             before: (LauncherState::Idle, false),
+            state_change_ns: None,
             pressure_pa: 0.0,
             firing: None,
             sample: Sample::default(),
@@ -387,7 +390,8 @@ impl VirtualLauncher {
             self.before = (self.state, self.released);
             self.state = s;
             self.state_since_ns = t_ns;
-            self.next_due_ns[0] = t_ns; // LAUNCHER_STATE goes out on every change
+            // LAUNCHER_STATE goes out on every change too (see `tick`).
+            self.state_change_ns = Some(t_ns);
         }
     }
 
@@ -448,8 +452,8 @@ impl VirtualLauncher {
             t_s: 0.0,
             start_ns: t_ns,
         });
-        self.released = false;
         self.set_state(LauncherState::Firing, t_ns);
+        self.released = false;
     }
 
     fn in_window(&self, f: &Fault, t_s: f64) -> bool {
@@ -593,8 +597,8 @@ impl VirtualLauncher {
                     self.pressure_pa = 0.0;
                     self.firing = None;
                     self.sample = Sample::default();
-                    self.released = false;
                     self.set_state(LauncherState::Idle, t_ns);
+                    self.released = false;
                 }
             }
             LauncherState::Idle => self.pressure_pa = 0.0,
@@ -623,7 +627,18 @@ impl VirtualLauncher {
                 self.counters[i] = ((self.counters[i] as u64 + skipped) % 16) as u8;
                 self.next_due_ns[i] = resumed;
             }
-            while self.next_due_ns[i] <= t_ns {
+            loop {
+                // A state change sends LAUNCHER_STATE at once and restarts its period there,
+                // after the periodic frames owed from before it (a late tick owes both).
+                if i == 0 {
+                    if let Some(tc) = self.state_change_ns.filter(|&tc| self.next_due_ns[0] >= tc) {
+                        self.next_due_ns[0] = tc;
+                        self.state_change_ns = None;
+                    }
+                }
+                if self.next_due_ns[i] > t_ns {
+                    break;
+                }
                 let due = self.next_due_ns[i];
                 self.next_due_ns[i] += self.period_ns[i];
                 if silent {
@@ -696,6 +711,15 @@ impl VirtualLauncher {
         }
     }
 
+    /// State and released flag at `due_ns`: a late tick sends frames due before the last change.
+    fn state_at(&self, due_ns: u64) -> (LauncherState, bool) {
+        if due_ns < self.state_since_ns {
+            self.before
+        } else {
+            (self.state, self.released)
+        }
+    }
+
     /// Physical values (counter last, filled in by the caller), or None when the sensor is silent.
     fn sensor_values(&mut self, i: usize, t_s: f64, due_ns: u64, sample: &Sample) -> Option<Vec<f64>> {
         let id = SENSORS[i];
@@ -703,11 +727,7 @@ impl VirtualLauncher {
         let s = *sample;
         Some(match id {
             0x100 => {
-                let (state, released) = if due_ns < self.state_since_ns {
-                    self.before
-                } else {
-                    (self.state, self.released)
-                };
+                let (state, released) = self.state_at(due_ns);
                 vec![
                     state as u8 as f64,
                     (!matches!(state, LauncherState::Firing | LauncherState::Stopped)) as u8 as f64,
@@ -726,7 +746,7 @@ impl VirtualLauncher {
                         }
                     })
                     .sum();
-                let p = if self.state == LauncherState::Firing {
+                let p = if self.state_at(due_ns).0 == LauncherState::Firing {
                     s.pressure_pa
                 } else {
                     self.pressure_pa
@@ -852,6 +872,52 @@ mod tests {
             assert!(cs.windows(2).all(|w| w[1] == (w[0] + 1) % 16), "counter of 0x{id:X}");
         }
         assert_eq!(vl.state(), LauncherState::Idle, "back to idle after the hold");
+    }
+
+    #[test]
+    fn a_late_tick_sends_what_punctual_ticks_would_have_in_due_order() {
+        // Fired at 0.6 s, released at about 0.82 s: one tick every ms, against a loop that does
+        // not run from 0.79 s to 0.83 s (over the release) and then sends its backlog at once.
+        // Without noise: the late tick draws its noise in another order.
+        let opts = || LauncherOptions {
+            auto_fire_s: Some(0.6),
+            noise: SensorNoise {
+                pressure_pa: 0.0,
+                encoder_m: 0.0,
+                accel_mps2: 0.0,
+            },
+            ..Default::default()
+        };
+        let (_, punctual) = run(opts(), 1.0);
+        let c = config::reference();
+        let codec = Codec::launcher();
+        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, opts());
+        let (mut late, mut out) = (Vec::new(), Vec::new());
+        for ms in (0..=1000u64).filter(|ms| !(790..830).contains(ms)) {
+            vl.tick(ms * 1_000_000, &mut out);
+            late.append(&mut out);
+        }
+        let punctual: Vec<Frame> = punctual.into_iter().map(|(_, f)| f).collect();
+        // The same frames, in the same order: the state frame saying the firing is over comes
+        // between the encoder samples before and after the release, not before the whole burst.
+        let ids = |v: &[Frame]| v.iter().map(|f| f.id).collect::<Vec<_>>();
+        assert_eq!(ids(&late), ids(&punctual), "the same frames in the same order");
+        let first = |f: &Frame| {
+            let mut v = [0.0; 8];
+            codec.message(f.id).unwrap().decode_into(f.payload(), &mut v).unwrap();
+            v[0]
+        };
+        for (k, (a, b)) in late.iter().zip(&punctual).enumerate() {
+            if a.id == 0x110 || a.id == 0x101 {
+                let (va, vb) = (first(a), first(b));
+                // Sampled from the plant's steps: within an encoder count (0.01 mm) or 1 Pa
+                // (the punctual run samples between steps, the late one from them).
+                let tol = if a.id == 0x110 { 1.5e-5 } else { 1.0 };
+                assert!((va - vb).abs() <= tol, "0x{:X} #{k}: {va} vs {vb}", a.id);
+            } else if a.id == 0x100 {
+                assert_eq!(a.data, b.data, "state frames");
+            }
+        }
     }
 
     #[test]
