@@ -346,10 +346,7 @@ impl Writer {
             metadata: meta,
         });
         r.map_err(self.err())?;
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos() as u64)
-            .unwrap_or(0);
+        let now = crate::can::unix_time_ns();
         let base = [
             ("bench-config.toml", "application/toml", &info.config_text),
             ("launcher.dbc", "text/plain", &info.dbc_text),
@@ -421,10 +418,7 @@ impl Writer {
 
     fn stats(&mut self, mut s: SessionStats) -> Result<(), RecorderError> {
         s.messages_written = self.written;
-        let t = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos() as u64)
-            .unwrap_or(0);
+        let t = crate::can::unix_time_ns();
         self.write("/session", t, &serde_json::to_value(s).expect("stats"))?;
         self.flush()
     }

@@ -238,23 +238,8 @@ impl CampaignReport {
         for r in &self.results {
             let class = format!("trial-{:02} ({})", r.planned.index, r.planned.label);
             for c in &r.criteria {
-                let _ = write!(
-                    x,
-                    "    <testcase classname=\"{}\" name=\"{}\" time=\"0\"",
-                    esc(&class),
-                    esc(c.name)
-                );
                 let what = format!("{} {} (limit {}) {}", fmt_num(c.measured), c.unit, c.limit, c.detail);
-                if c.pass {
-                    let _ = writeln!(x, "><system-out>{}</system-out></testcase>", esc(what.trim()));
-                } else {
-                    let _ = writeln!(
-                        x,
-                        ">\n      <failure type=\"criterion\" message=\"{}\">{}</failure>\n    </testcase>",
-                        esc(what.trim()),
-                        esc(what.trim())
-                    );
-                }
+                criterion_case(&mut x, &class, c.name, what.trim(), c.pass);
             }
         }
         for t in self.plan.trials.iter().skip(self.results.len()) {
@@ -270,19 +255,7 @@ impl CampaignReport {
             "{} frames dropped by the interface {} below the socket (limit 0)",
             self.trace.interface_dropped, self.trace.interface
         );
-        let _ = if interface_failed {
-            writeln!(
-                x,
-                "    <testcase classname=\"campaign\" name=\"interface_dropped\" time=\"0\">\n      <failure type=\"criterion\" message=\"{0}\">{0}</failure>\n    </testcase>",
-                esc(&what)
-            )
-        } else {
-            writeln!(
-                x,
-                "    <testcase classname=\"campaign\" name=\"interface_dropped\" time=\"0\"><system-out>{}</system-out></testcase>",
-                esc(&what)
-            )
-        };
+        criterion_case(&mut x, "campaign", "interface_dropped", &what, !interface_failed);
         x += "  </testsuite>\n</testsuites>\n";
         x
     }
@@ -549,6 +522,25 @@ fn fmt_num(v: f64) -> String {
     } else {
         format!("{v:.4}")
     }
+}
+
+/// One JUnit test case for a criterion: what was measured, and a failure when it did not pass.
+fn criterion_case(x: &mut String, class: &str, name: &str, what: &str, pass: bool) {
+    let _ = write!(
+        x,
+        "    <testcase classname=\"{}\" name=\"{}\" time=\"0\"",
+        esc(class),
+        esc(name)
+    );
+    let what = esc(what);
+    let _ = if pass {
+        writeln!(x, "><system-out>{what}</system-out></testcase>")
+    } else {
+        writeln!(
+            x,
+            ">\n      <failure type=\"criterion\" message=\"{what}\">{what}</failure>\n    </testcase>"
+        )
+    };
 }
 
 /// Escapes text for XML and HTML.

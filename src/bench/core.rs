@@ -364,8 +364,7 @@ impl Bench {
                 let p = v[0];
                 // Dated like the encoders, by its counter: a backlog delivered in a burst must
                 // drive the pressure-fed twin through the stall with its own samples.
-                let at_rest = self.upper.estimate().v_mps.abs() < 0.05;
-                let (check, sample) = self.pressure_clock.take(t, v[2] as u8, at_rest);
+                let (check, sample) = self.pressure_clock.take(t, v[2] as u8, self.upper.at_rest());
                 if !self.stream_event(t, "pressure", id, check, records) {
                     return;
                 }
@@ -406,12 +405,11 @@ impl Bench {
                 let upper = layout == 0x110;
                 let est = if upper { &mut self.upper } else { &mut self.lower };
                 let check = est.update(t, v[0], v[1] as u8);
+                let e = est.estimate();
                 let name = if upper { "upper encoder" } else { "lower encoder" };
                 if !self.stream_event(t, name, id, check, records) {
                     return;
                 }
-                let est = if upper { &self.upper } else { &self.lower };
-                let e = est.estimate();
                 records.push(Record::Estimate {
                     t_ns: t,
                     slider: if upper { "upper" } else { "lower" },
@@ -458,7 +456,7 @@ impl Bench {
                     .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
             {
                 self.start_trial(ts, records);
-            } else if e.v_mps.abs() < 0.05 {
+            } else if self.upper.at_rest() {
                 self.rest_x_m = Some(e.x_m);
                 self.motion_since = None;
             } else if self.motion_since.is_none()

@@ -23,6 +23,9 @@ use nalgebra::{Matrix3, RowVector3, Vector3};
 /// Jerk spectral density that fits a wedge launcher's encoders (see the module doc).
 pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 
+/// Below this speed a slider counts as at rest.
+pub const AT_REST_MPS: f64 = 0.05;
+
 /// One estimate.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Estimate {
@@ -72,6 +75,11 @@ impl SliderEstimator {
         }
     }
 
+    /// The slider is (practically) at rest: its sample times do not matter for the estimates.
+    pub fn at_rest(&self) -> bool {
+        self.x[1].abs() < AT_REST_MPS
+    }
+
     /// True when no frame came for three periods by `now_ns`.
     pub fn stale(&self, now_ns: u64) -> bool {
         self.clock.stale(now_ns)
@@ -86,8 +94,7 @@ impl SliderEstimator {
     /// the frame's sample time (unless the frame is dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
         let previous = self.clock.last_t_ns();
-        let at_rest = self.x[1].abs() < 0.05;
-        let (check, sample) = self.clock.take(t_ns, counter, at_rest);
+        let (check, sample) = self.clock.take(t_ns, counter, self.at_rest());
         let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
             self.repeated_positions += 1;

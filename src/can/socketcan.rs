@@ -152,10 +152,7 @@ impl SocketCan {
         }
         let t_ns = t_ns.unwrap_or_else(|| {
             self.stats.missing_timestamps += 1;
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(0)
+            super::unix_time_ns()
         });
         TimedFrame { t_ns, frame }
     }

@@ -149,12 +149,6 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                 let mut sock = SocketCan::open(&a.iface)?;
                 sock.force_receive_buffer(4 << 20)?;
                 let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
-                let clock = || {
-                    std::time::SystemTime::now()
-                        .duration_since(std::time::UNIX_EPOCH)
-                        .map(|d| d.as_nanos() as u64)
-                        .unwrap_or(0)
-                };
                 let mut ctl = CampaignControl {
                     campaign: &mut campaign,
                     operator: operator.as_mut(),
@@ -163,7 +157,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                     &mut sock,
                     &mut bench,
                     Some(&rec),
-                    &clock,
+                    &launchbench::can::unix_time_ns,
                     Limits::default(),
                     async {
                         let _ = tokio::signal::ctrl_c().await;

@@ -39,7 +39,6 @@ pub fn stalls_note(stalls: &[launchbench::launcher::shell::Stall]) -> Option<Str
     ))
 }
 
-/// Whether any trial was flagged (exit code 1).
 /// Runs `session` on `iface` and adds to its summary what the interface itself dropped below
 /// any socket meanwhile (sysfs; where the interface has no such counters, nothing).
 pub fn counting_interface_drops(
@@ -54,6 +53,7 @@ pub fn counting_interface_drops(
     Ok(summary)
 }
 
+/// Whether any trial was flagged (exit code 1).
 pub fn flagged(trials: &[TrialSummary]) -> bool {
     trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
 }

@@ -31,7 +31,8 @@ const RECORDER_QUEUE: usize = 1 << 18;
 ///
 /// "reading IFACE" on stderr says the socket is bound: nothing on the bus from then on is missed.
 /// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials, first taking the frames
-/// the kernel had already received; the recording is then finished cleanly. Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+/// the kernel had already received; the recording is then finished cleanly.
+/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
 ///
 /// Examples:
 ///   launchbench run --iface vcan0 --config bench-configs/reference.toml --record recordings/ --trials 1
@@ -146,12 +147,6 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                     .map_or(String::new(), |p| format!(", recording to {}", p.display()))
             );
             let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
-            let clock = || {
-                std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_nanos() as u64)
-                    .unwrap_or(0)
-            };
             let stop = async {
                 let mut term =
                     tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
@@ -168,7 +163,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 &mut sock,
                 &mut bench,
                 rec.as_ref(),
-                &clock,
+                &launchbench::can::unix_time_ns,
                 limits,
                 stop,
                 |b| {
