@@ -5,13 +5,13 @@
 //! Prints the median and p99.9 of the per-frame time, and the replay rate. Timing each frame with
 //! `Instant` adds about 20–40 ns, so the figures are upper bounds.
 
-use launchbench::bench::core::{Bench, Record};
+use launchbench::bench::{Bench, Record};
 use launchbench::can::{Codec, TimedFrame};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::live::Lockstep;
-use launchbench::liveview::{Capacity, LiveView};
-use launchbench::recorder::{Recorder, RecordingInfo};
+use launchbench::shell::live::Lockstep;
+use launchbench::shell::liveview::{Capacity, LiveView};
+use launchbench::shell::recorder::{Recorder, RecordingInfo};
 use std::time::{Duration, Instant};
 
 fn main() {

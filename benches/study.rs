@@ -3,8 +3,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use launchbench::config;
+use launchbench::design::study::{self, Axis};
 use launchbench::model::ModelKind;
-use launchbench::study::{self, Axis};
 
 fn sweeps(c: &mut Criterion) {
     let cfg = config::reference();

@@ -1,20 +1,14 @@
 //! launchbench: a hardware-in-the-loop test bench for pneumatic wedge-shaped UAV launchers.
 //!
-//! A pure core ([`model`]) driven by timestamps and parameters, with thin shells around it
-//! (config files, CLI). See `README.md` for the tour.
+//! A pure core driven by timestamps and parameters, with thin shells around it.
+//! `docs/ARCHITECTURE.md` walks through the layers, a frame's path and the CAN contract.
 
-pub mod acceptance;
 pub mod bench;
-pub mod calibrate;
+pub mod campaign;
 pub mod can;
 pub mod config;
+pub mod design;
 pub mod launcher;
-pub mod live;
-pub mod liveview;
 pub mod model;
-pub mod paper;
-pub mod plot;
-pub mod recorder;
-pub mod replay;
-pub mod report;
-pub mod study;
+pub mod protocol;
+pub mod shell;

@@ -140,7 +140,7 @@ fn nominal_campaign_passes_with_reports_that_parse_render_and_replay() {
         );
     }
     let rec = std::fs::read(dir.join("campaign.mcap")).unwrap();
-    assert_eq!(t["recording_sha256"], launchbench::recorder::sha256_hex(&rec));
+    assert_eq!(t["recording_sha256"], launchbench::shell::recorder::sha256_hex(&rec));
     // Every criterion of every trial: measured, limit, pass.
     for trial in report["trials"].as_array().unwrap() {
         for c in trial["criteria"].as_array().unwrap() {

@@ -2,20 +2,20 @@
 //! nominal plan passes, a faulty launcher fails on the right criterion and trial, and the
 //! paper's Fig. 8 validation campaign gives its twin-vs-measured error.
 
-use launchbench::acceptance::{self, Campaign, Unattended};
+use launchbench::campaign::{self, Campaign, Unattended};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::live::{CampaignControl, Lockstep};
+use launchbench::shell::live::{CampaignControl, Lockstep};
 use std::path::PathBuf;
 
-fn plan(name: &str) -> acceptance::Plan {
+fn plan(name: &str) -> campaign::Plan {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("bench-configs/acceptance")
         .join(name);
-    acceptance::load_plan(&p).unwrap()
+    campaign::load_plan(&p).unwrap()
 }
 
-fn run(plan: acceptance::Plan, faults: &str) -> Vec<acceptance::TrialResult> {
+fn run(plan: campaign::Plan, faults: &str) -> Vec<campaign::TrialResult> {
     let cfg = config::reference();
     let opts = LauncherOptions {
         charge_time_s: plan.charge_time_s,
@@ -41,7 +41,7 @@ fn run(plan: acceptance::Plan, faults: &str) -> Vec<acceptance::TrialResult> {
     campaign.results
 }
 
-fn print(results: &[acceptance::TrialResult]) {
+fn print(results: &[campaign::TrialResult]) {
     for r in results {
         let failed: Vec<String> = r
             .criteria
@@ -104,7 +104,7 @@ fn fig8_validation_campaign_gives_the_twin_agreement() {
     assert_eq!(p.trials.len(), 40);
     let results = run(p, "");
     assert_eq!(results.len(), 40);
-    let a = acceptance::twin_agreement(&results);
+    let a = campaign::twin_agreement(&results);
     eprintln!(
         "Fig. 8 campaign (lock step): {} trials, twin vs measured: mean {:.3} %, max {:.3} % (paper: 0.578 %, 1.981 %)",
         a.trials,
@@ -137,11 +137,11 @@ fn fig8_validation_campaign_gives_the_twin_agreement() {
 fn frames_dropped_by_the_interface_fail_the_campaign_and_its_junit() {
     let p = plan("nominal.toml");
     let results = run(p.clone(), "");
-    let mut report = launchbench::report::CampaignReport {
+    let mut report = launchbench::shell::report::CampaignReport {
         plan: p,
         curves: vec![Default::default(); results.len()],
         results,
-        trace: launchbench::report::Traceability {
+        trace: launchbench::shell::report::Traceability {
             interface: "can0".into(),
             ..Default::default()
         },

@@ -1,10 +1,10 @@
 //! The reference launcher reproduces the paper's Sect. 3 figures, and the calibration that
 //! produced it re-derives the committed config.
 
-use launchbench::calibrate;
 use launchbench::config;
+use launchbench::design::calibrate;
+use launchbench::design::paper::{self, PaperFigures};
 use launchbench::model::{self, LaunchMetrics, ModelKind};
-use launchbench::paper::{self, PaperFigures};
 
 fn within(m: &LaunchMetrics, p: &PaperFigures) {
     let t = &paper::TOLERANCE;

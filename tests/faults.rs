@@ -2,11 +2,11 @@
 //! stated latency. The launcher and the bench run in lock step on simulated time (the same pure
 //! cores as the live run), so these tests are exact and independent of machine load.
 
-use launchbench::bench::core::{Flag, Record, TrialSummary, Verdict};
 use launchbench::bench::monitor::Severity;
+use launchbench::bench::{Flag, Record, TrialSummary, Verdict};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::live::Lockstep;
+use launchbench::shell::live::Lockstep;
 
 const MS: u64 = 1_000_000;
 

@@ -6,9 +6,9 @@
 use futures_util::{SinkExt, StreamExt};
 use launchbench::can::Codec;
 use launchbench::config;
-use launchbench::live::{self, DemoPlan, RunSummary};
-use launchbench::liveview::{Capacity, LiveView, ViewerStats};
-use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::live::{self, DemoPlan, RunSummary};
+use launchbench::shell::liveview::{Capacity, LiveView, ViewerStats};
+use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::time::Duration;

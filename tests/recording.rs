@@ -3,9 +3,9 @@
 
 use launchbench::can::{candump, Codec};
 use launchbench::config;
-use launchbench::live::{self, DemoPlan};
-use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
-use launchbench::replay;
+use launchbench::shell::live::{self, DemoPlan};
+use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::replay;
 use std::time::Duration;
 
 #[test]
@@ -143,7 +143,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     let dump = replay::read(&log).unwrap();
     assert_eq!(dump.format, "candump");
     let from_log = replay::replay(&dump, cfg.clone(), Codec::launcher());
-    let verdicts = |t: &[launchbench::bench::core::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();
+    let verdicts = |t: &[launchbench::bench::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();
     assert_eq!(verdicts(&from_log.trials), verdicts(&summary.trials));
     for (a, b) in from_log.trials.iter().zip(&summary.trials) {
         // candump keeps microseconds: the figures agree closely, not bit for bit.

@@ -2,8 +2,8 @@
 //! constraints when re-simulated from the written config; the wedge beats the variables alone).
 
 use launchbench::config;
+use launchbench::design::study::{self, Axis, OptimizeSpec, Variable};
 use launchbench::model::{LaunchMetrics, ModelKind};
-use launchbench::study::{self, Axis, OptimizeSpec, Variable};
 use std::path::PathBuf;
 use std::process::Command;
 

@@ -4,9 +4,9 @@
 //! test skips with a message — except under `CI=true`, where a missing bus is a failure.
 
 use launchbench::can::codec::Codec;
-use launchbench::can::socketcan::SocketCan;
-use launchbench::can::transport::{FrameSink, FrameSource};
 use launchbench::can::{Frame, FrameKind};
+use launchbench::shell::socketcan::SocketCan;
+use launchbench::shell::transport::{FrameSink, FrameSource};
 use std::time::Duration;
 
 fn bus() -> Option<String> {
@@ -245,7 +245,8 @@ fn cangen_flood_is_accounted_for_beside_candump() {
 #[test]
 fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
     let Some(iface) = bus() else { return };
-    use launchbench::launcher::{shell, LauncherOptions, VirtualLauncher};
+    use launchbench::launcher::{LauncherOptions, VirtualLauncher};
+    use launchbench::shell::sim;
     let cfg = launchbench::config::reference();
     let codec = Codec::launcher();
     let launcher_iface = iface.clone();
@@ -258,7 +259,7 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
                 ..Default::default()
             };
             let mut vl = VirtualLauncher::new(&launcher, solver.plant_step_s, &Codec::launcher(), opts);
-            let run = shell::drive(
+            let run = sim::drive(
                 &mut vl,
                 &mut sock,
                 Some(Duration::from_secs_f64(2.6)),
@@ -746,7 +747,7 @@ struct KernelCounters {
 
 impl KernelCounters {
     fn read(iface: &str) -> Self {
-        let stat = |name| launchbench::can::socketcan::interface_counter(iface, name).unwrap_or(0);
+        let stat = |name| launchbench::shell::socketcan::interface_counter(iface, name).unwrap_or(0);
         let backlog_dropped = std::fs::read_to_string("/proc/net/softnet_stat")
             .unwrap_or_default()
             .lines()

@@ -5,10 +5,6 @@ pub mod candump;
 pub mod codec;
 pub mod error;
 pub mod frame;
-pub mod memory;
-pub mod permit;
-pub mod socketcan;
-pub mod transport;
 
 pub use codec::{Codec, DecodeError};
 

@@ -16,15 +16,13 @@
 
 use crate::can::codec::{Codec, MessageLayout};
 use crate::can::error::{class, controller};
-use crate::can::permit::{PermitWatch, PERMIT_ID};
 use crate::can::{Frame, FrameKind};
 use crate::model::integrate::{rk4_step, Dynamics};
 use crate::model::plant::{Disturbance, PlantState};
 use crate::model::{Launcher, Plant, Sample};
+use crate::protocol::permit::{PermitWatch, PERMIT_ID};
 use std::fmt;
 use std::str::FromStr;
-
-pub mod shell;
 
 pub const FIRE_COMMAND_ID: u32 = 0x0F0;
 
@@ -938,7 +936,7 @@ mod tests {
         let fire = Frame::data(FIRE_COMMAND_ID, &[2, 0, 0, 0, 0, 0, 0, 0]).unwrap();
         vl.handle(700_000_000, &fire);
         assert_eq!(vl.state(), LauncherState::Armed, "no permit, no fire");
-        vl.handle(700_000_000, &crate::can::permit::permit_frame(true, 1));
+        vl.handle(700_000_000, &crate::protocol::permit::permit_frame(true, 1));
         vl.handle(705_000_000, &fire);
         assert_eq!(vl.state(), LauncherState::Firing);
     }

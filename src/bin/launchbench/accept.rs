@@ -3,16 +3,16 @@
 use crate::common::{counting_interface_drops, stalls_note, ConfigArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use launchbench::acceptance::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
-use launchbench::bench::core::Bench;
+use launchbench::bench::Bench;
+use launchbench::campaign::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
 use launchbench::can::codec::LAUNCHER_DBC;
-use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
 use launchbench::config::BenchConfig;
 use launchbench::launcher::Fault;
-use launchbench::live::{self, CampaignControl, Limits, RunSummary};
-use launchbench::recorder::{sha256_hex, Recorder, RecordingInfo, SessionStats};
-use launchbench::report::{self, CampaignReport, Traceability};
+use launchbench::shell::live::{self, CampaignControl, Limits, RunSummary};
+use launchbench::shell::recorder::{sha256_hex, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::report::{self, CampaignReport, Traceability};
+use launchbench::shell::socketcan::SocketCan;
 use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -104,7 +104,7 @@ impl Operator for Prompt {
 
 pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
-    let plan = acceptance::load_plan(&a.plan)?;
+    let plan = campaign::load_plan(&a.plan)?;
     let virtual_launcher = a.iface == "virtual";
     if !a.fault.is_empty() && !virtual_launcher {
         bail!("--fault is for the virtual launcher (--iface virtual); a real launcher has its own faults");
@@ -215,7 +215,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
 /// The traceability block of a report.
 pub fn traceability(
     cfg: &BenchConfig,
-    plan: &acceptance::Plan,
+    plan: &campaign::Plan,
     recording: &Path,
     rec_bytes: &[u8],
     iface: &str,
@@ -249,7 +249,7 @@ pub fn traceability(
 /// Judged trials + their curves from the recording → the report.
 pub fn build_report(
     cfg: &BenchConfig,
-    plan: acceptance::Plan,
+    plan: campaign::Plan,
     results: Vec<TrialResult>,
     trace: Traceability,
     recording: &Path,

@@ -2,9 +2,9 @@
 
 use anyhow::Result;
 use clap::Args;
-use launchbench::bench::core::{TrialSummary, Verdict};
+use launchbench::bench::{TrialSummary, Verdict};
 use launchbench::config::{self, BenchConfig, ConfigError, Override};
-use launchbench::live::RunSummary;
+use launchbench::shell::live::RunSummary;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -27,13 +27,13 @@ impl ConfigArgs {
 
 /// A note on the virtual launcher's stalls, if it had any: its sensors were really silent then,
 /// and a `sensor_stale` flag at those times is this machine's scheduling.
-pub fn stalls_note(stalls: &[launchbench::launcher::shell::Stall]) -> Option<String> {
+pub fn stalls_note(stalls: &[launchbench::shell::sim::Stall]) -> Option<String> {
     let longest = stalls.iter().max_by_key(|s| s.to_ns - s.from_ns)?;
     Some(format!(
         "virtual launcher: this machine did not run it {} time(s) for {:.0} ms or more (longest {:.1} ms, from {:.3} s); \
          its sensors were silent then, so a sensor_stale flag there is this machine's scheduling, not the bench's",
         stalls.len(),
-        launchbench::launcher::shell::STALL_NS as f64 * 1e-6,
+        launchbench::shell::sim::STALL_NS as f64 * 1e-6,
         (longest.to_ns - longest.from_ns) as f64 * 1e-6,
         longest.from_ns as f64 * 1e-9
     ))
@@ -43,11 +43,11 @@ pub fn stalls_note(stalls: &[launchbench::launcher::shell::Stall]) -> Option<Str
 /// any socket meanwhile (sysfs; where the interface has no such counters, nothing).
 pub fn counting_interface_drops(
     iface: &str,
-    session: impl FnOnce() -> anyhow::Result<launchbench::live::RunSummary>,
-) -> anyhow::Result<launchbench::live::RunSummary> {
-    let before = launchbench::can::socketcan::interface_rx_drops(iface);
+    session: impl FnOnce() -> anyhow::Result<launchbench::shell::live::RunSummary>,
+) -> anyhow::Result<launchbench::shell::live::RunSummary> {
+    let before = launchbench::shell::socketcan::interface_rx_drops(iface);
     let mut summary = session()?;
-    if let (Some(before), Some(after)) = (before, launchbench::can::socketcan::interface_rx_drops(iface)) {
+    if let (Some(before), Some(after)) = (before, launchbench::shell::socketcan::interface_rx_drops(iface)) {
         summary.interface_dropped = after.saturating_sub(before);
     }
     Ok(summary)
@@ -64,7 +64,7 @@ pub fn print_summary(
     s: &RunSummary,
     json: bool,
     path: Option<&PathBuf>,
-    live_view: Option<&launchbench::liveview::LiveViewStats>,
+    live_view: Option<&launchbench::shell::liveview::LiveViewStats>,
 ) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if json {

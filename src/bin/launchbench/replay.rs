@@ -3,11 +3,11 @@
 use crate::common::print_summary;
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::acceptance;
+use launchbench::campaign;
 use launchbench::can::Codec;
 use launchbench::config::{self, Override};
-use launchbench::live::RunSummary;
-use launchbench::replay;
+use launchbench::shell::live::RunSummary;
+use launchbench::shell::replay;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -150,8 +150,8 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &a.report {
         let plan = match (&a.plan, &session.plan_text) {
-            (Some(p), _) => acceptance::load_plan(p)?,
-            (None, Some(text)) => acceptance::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
+            (Some(p), _) => campaign::load_plan(p)?,
+            (None, Some(text)) => campaign::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
             (None, None) => anyhow::bail!("--report needs criteria: give --plan (the recording has no plan attached)"),
         };
         let results: Vec<_> = plan
@@ -160,12 +160,12 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             .enumerate()
             .filter_map(|(i, planned)| {
                 let t = outcome.trials.get(i)?;
-                let counters = acceptance::TrialCounters {
+                let counters = campaign::TrialCounters {
                     kernel_dropped: 0,
                     recorder_dropped: 0,
                     encoder_frames_lost: outcome.lost_frames_per_trial.get(i).copied().unwrap_or(0),
                 };
-                Some(acceptance::judge(planned, Some(t), counters, &plan.criteria, ""))
+                Some(campaign::judge(planned, Some(t), counters, &plan.criteria, ""))
             })
             .collect();
         let stopped = (results.len() < plan.trials.len()).then(|| {

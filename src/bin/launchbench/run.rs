@@ -3,14 +3,14 @@
 use crate::common::{counting_interface_drops, flagged, print_summary, stalls_note, ConfigArgs};
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::bench::core::Bench;
+use launchbench::bench::Bench;
 use launchbench::can::codec::LAUNCHER_DBC;
-use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
 use launchbench::config::{self, BenchConfig};
-use launchbench::live::{self, DemoPlan, Limits};
-use launchbench::liveview::{self, LiveView};
-use launchbench::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::live::{self, DemoPlan, Limits};
+use launchbench::shell::liveview::{self, LiveView};
+use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::socketcan::SocketCan;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -330,7 +330,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     }
     // A sensor silence inside one of those stalls is this machine's doing, not the launcher's:
     // it stays in the summary and the recording, but does not fail the demo.
-    let real = |t: &launchbench::bench::core::TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
+    let real = |t: &launchbench::bench::TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
     let [nominal, faulty] = &summary.trials[..] else {
         return Ok(ExitCode::from(1));
     };

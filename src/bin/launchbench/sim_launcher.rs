@@ -3,9 +3,10 @@
 use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::can::socketcan::SocketCan;
 use launchbench::can::Codec;
-use launchbench::launcher::{shell, Fault, LauncherOptions, SensorNoise, VirtualLauncher};
+use launchbench::launcher::{Fault, LauncherOptions, SensorNoise, VirtualLauncher};
+use launchbench::shell::sim;
+use launchbench::shell::socketcan::SocketCan;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -74,7 +75,7 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        let run = shell::drive(&mut vl, &mut sock, a.duration.map(Duration::from_secs_f64), stop)
+        let run = sim::drive(&mut vl, &mut sock, a.duration.map(Duration::from_secs_f64), stop)
             .await
             .context("virtual launcher")?;
         for r in vl.releases() {

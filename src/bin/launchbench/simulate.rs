@@ -4,8 +4,8 @@ use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use launchbench::config;
+use launchbench::design::paper;
 use launchbench::model::{self, Curves, LaunchMetrics, ModelKind};
-use launchbench::paper;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -108,7 +108,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     }
     if let Some(path) = &a.plot {
         let series: Vec<(ModelKind, &Curves)> = runs.iter().map(|(k, _, c)| (*k, c)).collect();
-        launchbench::plot::launch_svg(path, &series).with_context(|| format!("drawing {}", path.display()))?;
+        launchbench::shell::plot::launch_svg(path, &series).with_context(|| format!("drawing {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -186,7 +186,7 @@ fn table(runs: &[(ModelKind, LaunchMetrics, Curves)]) -> String {
 /// Keeps the config's masses, cylinder, angle and friction; fits the wedge profile so the twin
 /// reproduces the paper's twin figures (Sect. 3), then the plant's link stiffness, damping and
 /// moving mass so the plant reproduces the paper's ADAMS figures. The method is described in
-/// the `launchbench::calibrate` module. With --write, the result is written as a bench config.
+/// the `launchbench::design::calibrate` module. With --write, the result is written as a bench config.
 ///
 /// Example:
 ///   launchbench calibrate --config bench-configs/reference.toml --write bench-configs/reference.toml
@@ -204,7 +204,7 @@ pub struct CalibrateArgs {
 pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
     let cfg = config::load(&a.config, &[])?;
     let started = std::time::Instant::now();
-    let cal = launchbench::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
+    let cal = launchbench::design::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
@@ -219,7 +219,7 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
     ];
     writeln!(out, "{}", table(&runs))?;
     if let Some(path) = &a.write {
-        let text = launchbench::calibrate::write_config(&cfg.text, &cal.launcher)?;
+        let text = launchbench::design::calibrate::write_config(&cfg.text, &cal.launcher)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         writeln!(out, "wrote {}", path.display())?;
     }

@@ -3,8 +3,8 @@
 use crate::common::ConfigArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use launchbench::design::study::{self, Axis, Design, OptimizeSpec, Sweep, Variable};
 use launchbench::model::{LaunchMetrics, ModelKind};
-use launchbench::study::{self, Axis, Design, OptimizeSpec, Sweep, Variable};
 use serde_json::json;
 use std::io::Write;
 use std::path::PathBuf;
@@ -107,7 +107,7 @@ pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
         w.flush()?;
     }
     if let Some(path) = &a.plot {
-        launchbench::plot::sweep_svg(path, &sw).with_context(|| format!("drawing {}", path.display()))?;
+        launchbench::shell::plot::sweep_svg(path, &sw).with_context(|| format!("drawing {}", path.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,7 @@
 //! One `FrameSource` / `FrameSink` pair for every transport: SocketCAN, the in-process bus,
 //! candump logs. Frames come with their receive timestamp; sources count what they lost.
 
-use super::frame::{Frame, TimedFrame};
+use crate::can::frame::{Frame, TimedFrame};
 
 /// What a source has seen and lost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]

@@ -11,10 +11,10 @@
 //! A candump log (`candump -l`) has frames only: the clock is then synthesised, one tick per
 //! millisecond of frame time, as the live loop would have ticked.
 
-use crate::bench::core::{Bench, BenchCounts, Record, TrialSummary};
+use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::can::{candump, Codec, Frame, FrameKind, TimedFrame};
 use crate::config::{self, BenchConfig, ConfigError};
-use crate::recorder;
+use crate::shell::recorder;
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -25,8 +25,8 @@
 //! cannot be flat from the start; it rises from about two thirds of the peak to the peak, then
 //! falls.
 
+use crate::design::paper::{self, PaperFigures};
 use crate::model::{self, CableSystem, LaunchMetrics, Launcher, ModelError, ModelKind, Solver, WedgeProfile};
-use crate::paper::{self, PaperFigures};
 use argmin::core::{CostFunction, Executor};
 use argmin::solver::neldermead::NelderMead;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -17,7 +17,7 @@
 //! Attachments: the bench config and the DBC as loaded. Metadata `launchbench`: version, config
 //! and DBC SHA-256, origin, interface.
 
-use crate::bench::core::Record;
+use crate::bench::Record;
 use crate::can::codec::Codec;
 use crate::can::{FrameKind, TimedFrame};
 use serde_json::json;
@@ -517,7 +517,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                     .and_then(|v| v["id"].as_u64());
                 match (m.channel.topic.as_str(), id) {
                     ("/can/raw", Some(id)) if SENSOR_IDS.contains(&id) => pending.push(m.log_time),
-                    ("/can/sent", Some(id)) if id == crate::bench::core::STATUS_ID as u64 => {
+                    ("/can/sent", Some(id)) if id == crate::bench::STATUS_ID as u64 => {
                         latencies.extend(pending.drain(..).map(|t| m.log_time.saturating_sub(t)));
                     }
                     _ => {}

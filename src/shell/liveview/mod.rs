@@ -16,12 +16,12 @@
 //! messages the same way, but counts nothing and tells no one (0.30.3, `send_lossy` logs a
 //! throttled line), so "a slow viewer loses messages, counted" cannot be met with it. The part of
 //! the protocol a viewer needs (serverInfo, advertise, subscribe, unsubscribe, message data,
-//! status) is small. The recording stays with [`crate::recorder`] in any case: `replay` needs the
+//! status) is small. The recording stays with [`crate::shell::recorder`] in any case: `replay` needs the
 //! core's inputs in push order, crash-safe 100 ms chunks, attachments and drop counters.
 
-use crate::bench::core::Record;
+use crate::bench::Record;
 use crate::can::Codec;
-use crate::recorder;
+use crate::shell::recorder;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::json;
 use std::collections::{HashMap, VecDeque};

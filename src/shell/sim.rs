@@ -2,8 +2,8 @@
 //! the bus, ticks it with the elapsed time, and sends what it emits. The only place that reads
 //! a clock for the virtual launcher.
 
-use super::VirtualLauncher;
-use crate::can::transport::{FrameSink, FrameSource, TransportError};
+use crate::launcher::VirtualLauncher;
+use crate::shell::transport::{FrameSink, FrameSource, TransportError};
 use std::time::{Duration, Instant};
 
 /// What a run of the virtual launcher did.

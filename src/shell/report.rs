@@ -5,8 +5,8 @@
 //! The HTML page has no external fetches: inline CSS and inline SVG plots of measured vs twin
 //! v(t), a(t) and p(t) per trial, with the monitor's tolerance tubes and the flags marked.
 
-use crate::acceptance::{twin_agreement, Plan, TrialResult, TwinAgreement};
 use crate::bench::monitor::{MonitorSettings, Quantity};
+use crate::campaign::{twin_agreement, Plan, TrialResult, TwinAgreement};
 use plotters::prelude::*;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -143,7 +143,7 @@ pub struct CampaignReport {
     pub stopped: Option<String>,
     /// Against the virtual launcher: where this machine did not run it (its sensors were silent
     /// then; bus clock, like the flags). Empty for real hardware and replays.
-    pub launcher_stalls: Vec<crate::launcher::shell::Stall>,
+    pub launcher_stalls: Vec<crate::shell::sim::Stall>,
 }
 
 impl CampaignReport {

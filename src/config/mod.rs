@@ -453,7 +453,7 @@ pub fn load(path: &Path, overrides: &[Override]) -> Result<BenchConfig, ConfigEr
 }
 
 /// The built-in reference launcher (the paper's), as shipped in `bench-configs/reference.toml`.
-pub const REFERENCE_TOML: &str = include_str!("../bench-configs/reference.toml");
+pub const REFERENCE_TOML: &str = include_str!("../../bench-configs/reference.toml");
 
 pub fn reference() -> BenchConfig {
     parse("bench-configs/reference.toml", REFERENCE_TOML, &[]).expect("the built-in reference config is valid")

@@ -23,8 +23,8 @@
 //! piston stroke (the wedge's height at release, which the cylinder's rod length fixes); the
 //! pressure and volume stay within Table 3.
 
-use crate::calibrate::{self, AccelShape};
 use crate::config::{self, BenchConfig, ConfigError, Override};
+use crate::design::calibrate::{self, AccelShape};
 use crate::model::{self, Curves, LaunchMetrics, ModelError, ModelKind};
 use argmin::core::{CostFunction, Executor};
 use argmin::solver::neldermead::NelderMead;

@@ -5,7 +5,7 @@
 //! valid permits keep coming: a missing (timed out), repeated (counter did not advance) or
 //! corrupt (bad CRC) permit means inhibit.
 
-use super::frame::Frame;
+use crate::can::frame::Frame;
 
 pub const PERMIT_ID: u32 = 0x201;
 

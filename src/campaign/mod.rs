@@ -6,11 +6,11 @@
 //! repeats — and the criteria every trial must meet. It is validated like the bench config:
 //! every error names the file, the line and the field.
 
-use crate::bench::core::{Bench, Record, TrialSummary};
+use crate::bench::{Bench, Record, TrialSummary};
 use crate::can::Frame;
 use crate::config::{closed, field_at, open_lo, ConfigError, Ctx, Num};
 use crate::launcher::LauncherState;
-use crate::live::{charge_command, fire_command};
+use crate::shell::live::{charge_command, fire_command};
 use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;

@@ -16,8 +16,8 @@
 //! A full transmit queue answers `ENOBUFS`; [`SocketCan::send`] retries with a bounded backoff
 //! and counts every retry, so a stuck bus ends in an error, never a hang.
 
-use super::frame::{Frame, FrameKind, TimedFrame};
 use super::transport::{FrameSink, FrameSource, SinkStats, SourceStats, TransportError};
+use crate::can::frame::{Frame, FrameKind, TimedFrame};
 use socketcan::{Socket, SocketOptions};
 use std::os::fd::AsRawFd;
 use tokio::io::unix::AsyncFd;
@@ -152,7 +152,7 @@ impl SocketCan {
         }
         let t_ns = t_ns.unwrap_or_else(|| {
             self.stats.missing_timestamps += 1;
-            super::unix_time_ns()
+            crate::can::unix_time_ns()
         });
         TimedFrame { t_ns, frame }
     }

@@ -3,8 +3,8 @@
 //! bounded receive queue, and what does not fit is dropped and counted, as the kernel does.
 //! For the demo and fast unit tests.
 
-use super::frame::{Frame, TimedFrame};
 use super::transport::{FrameSink, FrameSource, SinkStats, SourceStats, TransportError};
+use crate::can::frame::{Frame, TimedFrame};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::mpsc;
@@ -101,7 +101,7 @@ impl MemorySocket {
 
     fn count(&mut self, f: &TimedFrame) {
         self.stats.received += 1;
-        if f.frame.kind == super::frame::FrameKind::Error {
+        if f.frame.kind == crate::can::frame::FrameKind::Error {
             self.stats.error_frames += 1;
         }
     }

@@ -2,15 +2,16 @@
 //! frames back onto the bus, its records into the recorder. Also the demo: the virtual launcher,
 //! an operator and the bench on one in-process bus.
 
-use crate::acceptance::{Campaign, Operator, SessionCounters};
-use crate::bench::core::{Bench, BenchCounts, Record, TrialSummary};
-use crate::can::memory::MemoryBus;
-use crate::can::transport::{FrameSink, FrameSource, TransportError};
+use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
+use crate::campaign::{Campaign, Operator, SessionCounters};
 use crate::can::{Codec, Frame, TimedFrame};
 use crate::config::BenchConfig;
-use crate::launcher::{shell, Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
-use crate::liveview::LiveView;
-use crate::recorder::{Recorder, SessionStats};
+use crate::launcher::{Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
+use crate::shell::liveview::LiveView;
+use crate::shell::memory::MemoryBus;
+use crate::shell::recorder::{Recorder, SessionStats};
+use crate::shell::sim;
+use crate::shell::transport::{FrameSink, FrameSource, TransportError};
 use std::future::Future;
 use std::time::{Duration, Instant};
 
@@ -360,19 +361,19 @@ pub struct VirtualOnBus {
 #[derive(Debug, Clone, Default)]
 pub struct VirtualOutcome {
     pub releases: Vec<crate::launcher::Release>,
-    pub stalls: Vec<shell::Stall>,
+    pub stalls: Vec<sim::Stall>,
 }
 
 impl VirtualOutcome {
     /// Whether `flag` is this machine's doing rather than the launcher's: a sensor silence
     /// that began inside one of the stretches where the launcher's loop did not run (or within
     /// the 2 ms before it noticed).
-    pub fn explains(&self, flag: &crate::bench::core::Flag) -> bool {
+    pub fn explains(&self, flag: &crate::bench::Flag) -> bool {
         flag.kind == "sensor_stale"
             && self
                 .stalls
                 .iter()
-                .any(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns + shell::STALL_NS)
+                .any(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns + sim::STALL_NS)
     }
 }
 
@@ -396,14 +397,14 @@ impl VirtualOnBus {
                     let stop = async move {
                         let _ = rx.wait_for(|d| *d).await;
                     };
-                    shell::drive(&mut vl, &mut sock, None, stop).await.unwrap_or_default()
+                    sim::drive(&mut vl, &mut sock, None, stop).await.unwrap_or_default()
                 });
                 VirtualOutcome {
                     releases: vl.releases().to_vec(),
                     stalls: run
                         .stalls
                         .iter()
-                        .map(|s| shell::Stall {
+                        .map(|s| sim::Stall {
                             from_ns: s.from_ns + started_ns,
                             to_ns: s.to_ns + started_ns,
                         })
@@ -450,7 +451,7 @@ pub async fn campaign_on_virtual_launcher(
     let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
     let mut ctl = CampaignControl {
         campaign,
-        operator: &mut crate::acceptance::Unattended,
+        operator: &mut crate::campaign::Unattended,
     };
     let summary = run_bench(
         &mut sock,

@@ -111,7 +111,7 @@ pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), Plot
 /// Draws a sweep: one axis as maximum overload and launch velocity over the variable, one axis
 /// with curves as a(t) per value (the paper's Fig. 10), two axes as a heat map of the maximum
 /// overload (Fig. 9) with a colour scale.
-pub fn sweep_svg(path: &Path, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+pub fn sweep_svg(path: &Path, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
     let root = SVGBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     match sw.axes.len() {
@@ -172,7 +172,7 @@ fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-fn sweep_line(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+fn sweep_line(root: &Area<'_>, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
     let axis = &sw.axes[0];
     let panels = root.split_evenly((2, 1));
     type Pick = fn(&crate::model::LaunchMetrics) -> f64;
@@ -212,7 +212,7 @@ fn sweep_line(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError
     Ok(())
 }
 
-fn sweep_curves(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+fn sweep_curves(root: &Area<'_>, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
     let axis = &sw.axes[0];
     let runs: Vec<(f64, &Curves)> = sw
         .points
@@ -265,7 +265,7 @@ fn sweep_curves(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotErr
     Ok(())
 }
 
-fn sweep_heat_map(root: &Area<'_>, sw: &crate::study::Sweep) -> Result<(), PlotError> {
+fn sweep_heat_map(root: &Area<'_>, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
     let (ax, ay) = (&sw.axes[0], &sw.axes[1]);
     let (xs, ys) = (ax.values(), ay.values());
     // Cell edges halfway between the grid values.

@@ -1,0 +1,3 @@
+//! The CAN contract between launcher and bench (pure).
+
+pub mod permit;
