@@ -6,7 +6,7 @@
 //! `Instant` adds about 20–40 ns, so the figures are upper bounds.
 
 use launchbench::bench::{Bench, Record};
-use launchbench::can::{Codec, TimedFrame};
+use launchbench::can::TimedFrame;
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
 use launchbench::shell::live::Lockstep;
@@ -39,14 +39,14 @@ fn main() {
         let rec = Recorder::create(
             &path,
             RecordingInfo::default(),
-            Codec::launcher(),
+            launchbench::protocol::codec().clone(),
             1 << 20,
             Duration::from_millis(100),
         )
         .unwrap();
         let mut times = Vec::with_capacity(frames.len() * 3);
         for round in 0..3 {
-            let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+            let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
             for f in &frames {
                 let t0 = Instant::now();
                 bench.on_frame(f, &mut records, &mut send);
@@ -79,7 +79,12 @@ fn main() {
         queue: 1 << 20,
         ..Default::default()
     };
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), capacity).unwrap();
+    let view = LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        launchbench::protocol::codec().clone(),
+        capacity,
+    )
+    .unwrap();
     stuck_client(view.port());
     // A first pass creates (and advertises) the channels; the client subscribes and goes quiet.
     per_frame(Some(&view));
@@ -97,7 +102,7 @@ fn main() {
     let n_rounds = 10;
     let t0 = Instant::now();
     for _ in 0..n_rounds {
-        let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+        let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
         for f in &frames {
             bench.on_frame(f, &mut records, &mut send);
             records.clear();

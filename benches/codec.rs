@@ -1,11 +1,10 @@
 //! Decoding one frame into signals (issue: < 100 ns median).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use launchbench::can::codec::Codec;
 use std::hint::black_box;
 
 fn decode(c: &mut Criterion) {
-    let codec = Codec::launcher();
+    let codec = launchbench::protocol::codec().clone();
     let mut out = Vec::with_capacity(8);
     let enc = codec.message(0x110).unwrap().encode(&[1.2345, 7.0]);
     c.bench_function("decode_upper_encoder", |b| {

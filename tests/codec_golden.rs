@@ -1,7 +1,7 @@
 //! The codec against golden vectors made by cantools (scripts/make-golden.py), and property
 //! tests: encode → decode round trips over random layouts and values.
 
-use launchbench::can::codec::{Codec, MessageLayout, RawKind, SignalLayout};
+use launchbench::can::codec::{MessageLayout, RawKind, SignalLayout};
 use proptest::prelude::*;
 
 #[test]
@@ -12,7 +12,7 @@ fn launcher_frames_match_cantools() {
     ))
     .unwrap();
     let golden: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let codec = Codec::launcher();
+    let codec = launchbench::protocol::codec().clone();
     let vectors = golden["vectors"].as_array().unwrap();
     assert!(vectors.len() >= 50);
     let mut out = Vec::new();
@@ -109,7 +109,7 @@ proptest! {
 
     #[test]
     fn random_bytes_never_panic(id in prop_oneof![Just(0x100u32), Just(0x101), Just(0x102), Just(0x110), Just(0x200), Just(0x201), Just(0x555)], data in proptest::collection::vec(any::<u8>(), 0..=8)) {
-        let codec = Codec::launcher();
+        let codec = launchbench::protocol::codec().clone();
         let mut out = Vec::new();
         let _ = codec.decode_into(id, &data, &mut out);
     }

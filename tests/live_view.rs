@@ -4,7 +4,6 @@
 //! shipped Foxglove layout plots channels and fields that exist.
 
 use futures_util::{SinkExt, StreamExt};
-use launchbench::can::Codec;
 use launchbench::config;
 use launchbench::shell::live::{self, DemoPlan, RunSummary};
 use launchbench::shell::liveview::{Capacity, LiveView, ViewerStats};
@@ -168,14 +167,26 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
         config_text: cfg.text.clone(),
         ..Default::default()
     };
-    let rec = Recorder::create(&path, info, Codec::launcher(), 1 << 18, Duration::from_millis(100)).unwrap();
+    let rec = Recorder::create(
+        &path,
+        info,
+        launchbench::protocol::codec().clone(),
+        1 << 18,
+        Duration::from_millis(100),
+    )
+    .unwrap();
     // A small backlog per viewer, so that the stuck one overflows within one firing.
     let capacity = Capacity {
         viewer_backlog: 256,
         drain: Duration::from_secs(5),
         ..Default::default()
     };
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), capacity).unwrap();
+    let view = LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        launchbench::protocol::codec().clone(),
+        capacity,
+    )
+    .unwrap();
     let port = view.port();
     let rt = runtime();
     let (resume_tx, resume_rx) = tokio::sync::watch::channel(false);
@@ -271,12 +282,17 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
     let rec = Recorder::create(
         &path,
         RecordingInfo::default(),
-        Codec::launcher(),
+        launchbench::protocol::codec().clone(),
         1 << 18,
         Duration::from_millis(100),
     )
     .unwrap();
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), Capacity::default()).unwrap();
+    let view = LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        launchbench::protocol::codec().clone(),
+        Capacity::default(),
+    )
+    .unwrap();
     let port = view.port();
     let rt = runtime();
     const COMERS: usize = 20;
@@ -356,7 +372,12 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
 
 #[test]
 fn a_client_that_does_not_speak_the_foxglove_protocol_is_turned_away() {
-    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), Codec::launcher(), Capacity::default()).unwrap();
+    let view = LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        launchbench::protocol::codec().clone(),
+        Capacity::default(),
+    )
+    .unwrap();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -401,7 +422,7 @@ fn the_foxglove_layout_plots_channels_and_fields_that_exist() {
     let mut ids: Vec<String> = panels.keys().cloned().collect();
     ids.sort();
     assert_eq!(tree, ids);
-    let codec = Codec::launcher();
+    let codec = launchbench::protocol::codec().clone();
     let field_exists = |path: &str| {
         let (topic, field) = path.rsplit_once('.').unwrap();
         if let Some(msg) = topic.strip_prefix("/can/").filter(|m| *m != "raw" && *m != "sent") {

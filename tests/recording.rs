@@ -1,7 +1,7 @@
 //! The recording: everything the bench received is in it, nothing dropped, and `inspect` reads
 //! it back whole, or up to where a crash cut it.
 
-use launchbench::can::{candump, Codec};
+use launchbench::can::candump;
 use launchbench::config;
 use launchbench::shell::live::{self, DemoPlan};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
@@ -21,7 +21,14 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         notes: String::new(),
         attachments: Vec::new(),
     };
-    let rec = Recorder::create(&path, info, Codec::launcher(), 1 << 16, Duration::from_millis(100)).unwrap();
+    let rec = Recorder::create(
+        &path,
+        info,
+        launchbench::protocol::codec().clone(),
+        1 << 16,
+        Duration::from_millis(100),
+    )
+    .unwrap();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -90,7 +97,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     let again = replay::replay(
         &session,
         replay::session_config(&session, None).unwrap(),
-        Codec::launcher(),
+        launchbench::protocol::codec().clone(),
     );
     for c in replay::compare(&session, &again) {
         assert!(c.recorded > 0 || c.topic == "/flags", "{} recorded nothing", c.topic);
@@ -107,7 +114,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         ],
     )
     .unwrap();
-    let rejudged = replay::replay(&session, strict, Codec::launcher());
+    let rejudged = replay::replay(&session, strict, launchbench::protocol::codec().clone());
     // The nominal trial raises no flag, but for sensor silences where this machine did not run
     // the launcher (it really was silent then).
     let flags = &summary.trials[0].flags;
@@ -127,7 +134,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     // The cut file replays up to the cut.
     let cut_session = replay::read(&cut).unwrap();
     assert!(cut_session.truncated.is_some());
-    let partial = replay::replay(&cut_session, cfg.clone(), Codec::launcher());
+    let partial = replay::replay(&cut_session, cfg.clone(), launchbench::protocol::codec().clone());
     assert!(partial.frames > 0 && partial.frames < again.frames);
     // The same frames as a candump log (the clock synthesised): the same trials and verdicts.
     let log = dir.join("demo.log");
@@ -142,7 +149,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     }
     let dump = replay::read(&log).unwrap();
     assert_eq!(dump.format, "candump");
-    let from_log = replay::replay(&dump, cfg.clone(), Codec::launcher());
+    let from_log = replay::replay(&dump, cfg.clone(), launchbench::protocol::codec().clone());
     let verdicts = |t: &[launchbench::bench::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();
     assert_eq!(verdicts(&from_log.trials), verdicts(&summary.trials));
     for (a, b) in from_log.trials.iter().zip(&summary.trials) {

@@ -3,7 +3,6 @@
 //! The bus comes from `LAUNCHBENCH_VCAN` (a second one from `LAUNCHBENCH_VCAN2`). Unset, each
 //! test skips with a message — except under `CI=true`, where a missing bus is a failure.
 
-use launchbench::can::codec::Codec;
 use launchbench::can::{Frame, FrameKind};
 use launchbench::shell::socketcan::SocketCan;
 use launchbench::shell::transport::{FrameSink, FrameSource};
@@ -33,7 +32,7 @@ fn rt() -> tokio::runtime::Runtime {
 fn codec_frames_cross_a_real_socket_with_kernel_timestamps() {
     let Some(iface) = bus() else { return };
     rt().block_on(async {
-        let codec = Codec::launcher();
+        let codec = launchbench::protocol::codec().clone();
         let mut tx = SocketCan::open(&iface).unwrap();
         let mut rx = SocketCan::open(&iface).unwrap();
         let m = codec.message(0x110).unwrap();
@@ -248,7 +247,7 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
     use launchbench::launcher::{LauncherOptions, VirtualLauncher};
     use launchbench::shell::sim;
     let cfg = launchbench::config::reference();
-    let codec = Codec::launcher();
+    let codec = launchbench::protocol::codec().clone();
     let launcher_iface = iface.clone();
     let (launcher, solver) = (cfg.launcher.clone(), cfg.solver);
     let sim = std::thread::spawn(move || {
@@ -258,7 +257,12 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
                 auto_fire_s: Some(0.8),
                 ..Default::default()
             };
-            let mut vl = VirtualLauncher::new(&launcher, solver.plant_step_s, &Codec::launcher(), opts);
+            let mut vl = VirtualLauncher::new(
+                &launcher,
+                solver.plant_step_s,
+                &launchbench::protocol::codec().clone(),
+                opts,
+            );
             let run = sim::drive(
                 &mut vl,
                 &mut sock,

@@ -15,22 +15,12 @@ use crate::can::codec::Codec;
 use crate::can::error::classify;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::config::{BenchConfig, ReleaseDetection};
-use crate::launcher::LauncherState;
 use crate::model::STANDARD_GRAVITY_MPS2;
 use crate::protocol::permit::permit_frame;
+use crate::protocol::{ids, BenchStatus, LauncherState};
 
-pub const STATUS_ID: u32 = 0x200;
-const STATUS_PERIOD_NS: u64 = 10_000_000;
-
-/// BENCH_STATUS.Verdict values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Verdict {
-    Idle = 0,
-    Ok = 1,
-    Warn = 2,
-    Abort = 3,
-}
+use crate::protocol::status::STATUS_PERIOD_NS;
+pub use crate::protocol::Verdict;
 
 /// A flag as reported: what deviated, by how much, when, and the likely cause.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -220,7 +210,11 @@ impl Bench {
                 .filter(|&ms| ms > 0)
                 .map_or(1_000_000, |ms| ms as u64 * 1_000_000)
         };
-        let (upper_ns, lower_ns, pressure_ns) = (period_ns(0x110), period_ns(0x111), period_ns(0x101));
+        let (upper_ns, lower_ns, pressure_ns) = (
+            period_ns(ids::UPPER_ENCODER),
+            period_ns(ids::LOWER_ENCODER),
+            period_ns(ids::CYL_PRESSURE),
+        );
         Bench {
             uav_mass_kg: uav_mass_kg.unwrap_or(cfg.launcher.uav_mass_kg),
             monitor: Monitor::new(cfg.bench.monitor.clone()),
@@ -344,7 +338,7 @@ impl Bench {
         };
         let v = &self.values;
         match layout {
-            0x100 => {
+            ids::LAUNCHER_STATE => {
                 let state = LauncherState::from_raw(v[0] as i64);
                 let previous = self.launcher_state;
                 self.launcher_state = state;
@@ -365,7 +359,7 @@ impl Bench {
                     }
                 }
             }
-            0x101 => {
+            ids::CYL_PRESSURE => {
                 let p = v[0];
                 // Dated like the encoders, by its counter: a backlog delivered in a burst must
                 // drive the pressure-fed twin through the stall with its own samples.
@@ -402,12 +396,12 @@ impl Bench {
                     }
                 }
             }
-            0x102 => {
+            ids::AMBIENT => {
                 self.ambient_pa = v[0];
                 self.air_temp_c = v[1];
             }
-            0x110 | 0x111 => {
-                let upper = layout == 0x110;
+            ids::UPPER_ENCODER | ids::LOWER_ENCODER => {
+                let upper = layout == ids::UPPER_ENCODER;
                 let est = if upper { &mut self.upper } else { &mut self.lower };
                 let check = est.update(t, v[0], v[1] as u8);
                 let e = est.estimate();
@@ -424,7 +418,7 @@ impl Bench {
                     self.on_upper(t, e, records);
                 }
             }
-            0x120 => {
+            ids::UAV_ACCEL => {
                 if let Some(tr) = self.trial.as_mut() {
                     let e = self.upper.estimate();
                     if tr.powered
@@ -909,15 +903,14 @@ impl Bench {
         let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits);
         let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
         self.status_counter = (self.status_counter + 1) % 16;
-        let m = self.codec.message(STATUS_ID).expect("BENCH_STATUS in the launcher DBC");
-        let data = m.encode(&[
-            self.verdict as u8 as f64,
-            bits as f64,
-            r.velocity_mps,
-            r.acceleration_mps2,
-            self.status_counter as f64,
-        ]);
-        send.push(Frame::data(STATUS_ID, &data).expect("8 bytes"));
+        let status = BenchStatus {
+            verdict: self.verdict,
+            flags: bits,
+            velocity_residual_mps: r.velocity_mps,
+            acceleration_residual_mps2: r.acceleration_mps2,
+            counter: self.status_counter,
+        };
+        send.push(status.to_frame());
         self.permit_counter = (self.permit_counter + 1) % 16;
         send.push(permit_frame(self.permit, self.permit_counter));
         records.push(Record::Status {

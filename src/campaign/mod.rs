@@ -9,8 +9,7 @@
 use crate::bench::{Bench, Record, TrialSummary};
 use crate::can::Frame;
 use crate::config::{closed, field_at, open_lo, ConfigError, Ctx, Num};
-use crate::launcher::LauncherState;
-use crate::shell::live::{charge_command, fire_command};
+use crate::protocol::{FireCommand, LauncherState};
 use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;
@@ -605,7 +604,7 @@ impl Campaign {
                     Some(true) => {
                         self.at_start = (session, bench.counts().lost_frames);
                         bench.set_uav_mass(now_ns, t.uav_mass_kg, records);
-                        send.push(charge_command(1, t.inflation_pressure_pa, t.uav_mass_kg));
+                        send.push(FireCommand::charge(t.inflation_pressure_pa, t.uav_mass_kg).to_frame());
                         self.enter(Phase::Charging, now_ns);
                     }
                 }
@@ -614,7 +613,7 @@ impl Campaign {
                 if state == Some(LauncherState::Armed) {
                     self.enter(Phase::Armed, now_ns);
                 } else if self.waited(now_ns) > ARM_TIMEOUT_S + self.plan.charge_time_s {
-                    send.push(fire_command(3, 0.0));
+                    send.push(FireCommand::vent_abort().to_frame());
                     self.finish_trial(bench, session, None, "the launcher did not arm (charge timed out)");
                     self.enter(Phase::Settling, now_ns);
                 }
@@ -623,7 +622,7 @@ impl Campaign {
                 // A few permit periods of margin after arming.
                 if self.waited(now_ns) >= 0.04 {
                     let trials_before = bench.trials().len();
-                    send.push(fire_command(2, 0.0));
+                    send.push(FireCommand::fire().to_frame());
                     self.enter(Phase::Firing { trials_before }, now_ns);
                 }
             }
@@ -633,7 +632,7 @@ impl Campaign {
                     self.finish_trial(bench, session, summary.as_ref(), "");
                     self.enter(Phase::Settling, now_ns);
                 } else if self.waited(now_ns) > FIRE_TIMEOUT_S {
-                    send.push(fire_command(3, 0.0));
+                    send.push(FireCommand::vent_abort().to_frame());
                     let why = if state == Some(LauncherState::Armed) {
                         "the launcher did not fire (no permit?)"
                     } else {

@@ -445,11 +445,6 @@ impl Codec {
         Ok(Codec { messages, by_id })
     }
 
-    /// The launcher contract shipped in `dbc/launcher.dbc`.
-    pub fn launcher() -> Self {
-        Self::from_dbc("dbc/launcher.dbc", LAUNCHER_DBC).expect("the built-in launcher DBC is valid")
-    }
-
     pub fn messages(&self) -> &[MessageLayout] {
         &self.messages
     }
@@ -478,16 +473,13 @@ impl Codec {
     }
 }
 
-/// The launcher DBC, compiled in (the same file other tools load).
-pub const LAUNCHER_DBC: &str = include_str!("../../dbc/launcher.dbc");
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn launcher_dbc_loads_with_the_contract() {
-        let c = Codec::launcher();
+        let c = crate::protocol::codec().clone();
         let p = c.message(0x101).unwrap();
         assert_eq!(p.name, "CYL_PRESSURE");
         assert_eq!(p.signal("PressureGauge").unwrap().1.kind, RawKind::Float32);
@@ -503,7 +495,7 @@ mod tests {
 
     #[test]
     fn motorola_signal_reads_big_endian_bytes() {
-        let c = Codec::launcher();
+        let c = crate::protocol::codec().clone();
         let m = c.message(0x102).unwrap();
         // 101325 Pa / 2 = 50662 = 0xC5E6 in bytes 0..2 big-endian; 20 °C = raw 60.
         let data = [0xC5, 0xE6, 60, 0, 0, 0, 0, 0x30];
@@ -515,7 +507,7 @@ mod tests {
 
     #[test]
     fn wrong_length_is_an_error_not_a_panic() {
-        let c = Codec::launcher();
+        let c = crate::protocol::codec().clone();
         let mut out = Vec::new();
         let e = c.decode_into(0x110, &[1, 2, 3], &mut out).unwrap_err();
         assert_eq!(

@@ -20,37 +20,10 @@ use crate::can::{Frame, FrameKind};
 use crate::model::integrate::{rk4_step, Dynamics};
 use crate::model::plant::{Disturbance, PlantState};
 use crate::model::{Launcher, Plant, Sample};
-use crate::protocol::permit::{PermitWatch, PERMIT_ID};
+use crate::protocol::permit::PermitWatch;
+use crate::protocol::{ids, Command, FireCommand, LauncherState};
 use std::fmt;
 use std::str::FromStr;
-
-pub const FIRE_COMMAND_ID: u32 = 0x0F0;
-
-/// `LAUNCHER_STATE.State` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LauncherState {
-    Idle = 0,
-    Charging = 1,
-    Armed = 2,
-    Firing = 3,
-    Stopped = 4,
-    Fault = 5,
-}
-
-impl LauncherState {
-    pub fn from_raw(v: i64) -> Option<Self> {
-        Some(match v {
-            0 => Self::Idle,
-            1 => Self::Charging,
-            2 => Self::Armed,
-            3 => Self::Firing,
-            4 => Self::Stopped,
-            5 => Self::Fault,
-            _ => return None,
-        })
-    }
-}
 
 /// Standard deviations of the sensor noise.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -279,7 +252,7 @@ pub struct Release {
 }
 
 /// Sensor messages in a fixed order.
-const SENSORS: [u32; 6] = [0x100, 0x101, 0x102, 0x110, 0x111, 0x120];
+const SENSORS: [u32; 6] = ids::LAUNCHER_PERIODIC;
 
 struct Firing {
     plant: Plant,
@@ -399,14 +372,16 @@ impl VirtualLauncher {
             return;
         }
         match f.id {
-            PERMIT_ID => {
+            ids::BENCH_PERMIT => {
                 self.permit.on_frame(t_ns, f);
             }
-            FIRE_COMMAND_ID if f.len == 8 => {
-                let command = f.data[0] & 0x0F;
-                let target = f32::from_le_bytes([f.data[1], f.data[2], f.data[3], f.data[4]]) as f64;
-                match (command, self.state) {
-                    (1, LauncherState::Idle) if target.is_finite() && target > 0.0 => {
+            ids::FIRE_COMMAND => {
+                let Some(cmd) = FireCommand::from_frame(f) else {
+                    return;
+                };
+                let target = cmd.target_pressure_pa;
+                match (cmd.command, self.state) {
+                    (Command::Charge, LauncherState::Idle) if target.is_finite() && target > 0.0 => {
                         self.target_pa = target.min(2.0e6);
                         self.charges += 1;
                         let (n, now_s) = (self.charges, t_ns as f64 * 1e-9);
@@ -417,14 +392,14 @@ impl VirtualLauncher {
                                 _ => {}
                             }
                         }
-                        let payload_kg = u16::from_le_bytes([f.data[5], f.data[6]]) as f64 * 0.01;
+                        let payload_kg = cmd.payload_mass_kg;
                         if payload_kg > 0.0 {
                             self.launcher.uav_mass_kg = payload_kg;
                         }
                         self.set_state(LauncherState::Charging, t_ns);
                     }
-                    (2, LauncherState::Armed) if self.permit.permitted(t_ns) => self.fire(t_ns),
-                    (3, LauncherState::Charging | LauncherState::Armed) => {
+                    (Command::Fire, LauncherState::Armed) if self.permit.permitted(t_ns) => self.fire(t_ns),
+                    (Command::VentAbort, LauncherState::Charging | LauncherState::Armed) => {
                         self.pressure_pa = 0.0;
                         self.set_state(LauncherState::Idle, t_ns);
                     }
@@ -724,7 +699,7 @@ impl VirtualLauncher {
         let active: Vec<FaultKind> = self.active(t_s).copied().collect();
         let s = *sample;
         Some(match id {
-            0x100 => {
+            ids::LAUNCHER_STATE => {
                 let (state, released) = self.state_at(due_ns);
                 vec![
                     state as u8 as f64,
@@ -733,7 +708,7 @@ impl VirtualLauncher {
                     0.0,
                 ]
             }
-            0x101 => {
+            ids::CYL_PRESSURE => {
                 let bias: f64 = active
                     .iter()
                     .map(|k| {
@@ -752,13 +727,13 @@ impl VirtualLauncher {
                 let p = p + bias + self.opts.noise.pressure_pa * self.gauss();
                 vec![p, self.opts.air_temp_c + 5.0, 0.0]
             }
-            0x102 => vec![
+            ids::AMBIENT => vec![
                 self.launcher.cylinder.atmospheric_pressure_pa,
                 self.opts.air_temp_c,
                 0.0,
             ],
-            0x110 | 0x111 => {
-                let upper = id == 0x110;
+            ids::UPPER_ENCODER | ids::LOWER_ENCODER => {
+                let upper = id == ids::UPPER_ENCODER;
                 if active
                     .iter()
                     .any(|k| matches!(k, FaultKind::EncoderDropout { upper: u } if *u == upper))
@@ -775,7 +750,7 @@ impl VirtualLauncher {
                 }
                 vec![self.last_positions[slot], 0.0]
             }
-            0x120 => {
+            ids::UAV_ACCEL => {
                 // The IMU rides the UAV: after release it reads nothing along the rail.
                 let a = if self.state == LauncherState::Firing {
                     s.upper_a_mps2
@@ -807,7 +782,7 @@ impl VirtualLauncher {
             while self.extra_due_ns[slot] <= t_ns {
                 self.extra_due_ns[slot] += period.max(1);
                 out.push(match slot {
-                    0 => Frame::data(0x110, &[0xDE, 0xAD, 0x00]).expect("3 bytes"),
+                    0 => Frame::data(ids::UPPER_ENCODER, &[0xDE, 0xAD, 0x00]).expect("3 bytes"),
                     1 => Frame::data(0x3AB, &[0x55; 8]).expect("8 bytes"),
                     _ => Frame {
                         id: class::CONTROLLER,
@@ -829,7 +804,7 @@ mod tests {
 
     fn run(opts: LauncherOptions, until_s: f64) -> (VirtualLauncher, Vec<(u64, Frame)>) {
         let c = config::reference();
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, opts);
         let mut frames = Vec::new();
         let mut out = Vec::new();
@@ -888,7 +863,7 @@ mod tests {
         };
         let (_, punctual) = run(opts(), 1.0);
         let c = config::reference();
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, opts());
         let (mut late, mut out) = (Vec::new(), Vec::new());
         for ms in (0..=1000u64).filter(|ms| !(790..830).contains(ms)) {
@@ -921,19 +896,19 @@ mod tests {
     #[test]
     fn fires_on_command_only_with_a_valid_permit() {
         let c = config::reference();
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, LauncherOptions::default());
         let mut out = Vec::new();
         let mut cmd = [0u8; 8];
         cmd[0] = 1;
         cmd[1..5].copy_from_slice(&(400_000f32).to_le_bytes());
         vl.tick(0, &mut out);
-        vl.handle(0, &Frame::data(FIRE_COMMAND_ID, &cmd).unwrap());
+        vl.handle(0, &Frame::data(ids::FIRE_COMMAND, &cmd).unwrap());
         for ms in 1..700u64 {
             vl.tick(ms * 1_000_000, &mut out);
         }
         assert_eq!(vl.state(), LauncherState::Armed);
-        let fire = Frame::data(FIRE_COMMAND_ID, &[2, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        let fire = Frame::data(ids::FIRE_COMMAND, &[2, 0, 0, 0, 0, 0, 0, 0]).unwrap();
         vl.handle(700_000_000, &fire);
         assert_eq!(vl.state(), LauncherState::Armed, "no permit, no fire");
         vl.handle(700_000_000, &crate::protocol::permit::permit_frame(true, 1));

@@ -1,4 +1,4 @@
-//! BENCH_PERMIT: the firing-permit heartbeat (DESIGN.md §3).
+//! BENCH_PERMIT: the firing-permit heartbeat.
 //!
 //! Byte 0 bit 0 is the permit, byte 1 low nibble a rolling counter, byte 7 a CRC-8/SAE-J1850
 //! (polynomial 0x1D, init 0xFF, final xor 0xFF) over bytes 0–6. The launcher may fire only while
@@ -7,7 +7,7 @@
 
 use crate::can::frame::Frame;
 
-pub const PERMIT_ID: u32 = 0x201;
+use super::ids::BENCH_PERMIT as PERMIT_ID;
 
 /// CRC-8/SAE-J1850 (check value over "123456789": 0x4B).
 pub fn crc8_sae_j1850(bytes: &[u8]) -> u8 {
@@ -92,7 +92,6 @@ impl PermitWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::Codec;
 
     #[test]
     fn crc_check_value() {
@@ -102,7 +101,7 @@ mod tests {
     #[test]
     fn permit_frame_matches_the_dbc_layout() {
         let f = permit_frame(true, 7);
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         let mut out = Vec::new();
         codec.decode_into(PERMIT_ID, f.payload(), &mut out).unwrap();
         assert_eq!(&out[..2], &[1.0, 7.0]);

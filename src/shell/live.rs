@@ -4,9 +4,10 @@
 
 use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::campaign::{Campaign, Operator, SessionCounters};
-use crate::can::{Codec, Frame, TimedFrame};
+use crate::can::{Frame, TimedFrame};
 use crate::config::BenchConfig;
-use crate::launcher::{Fault, LauncherOptions, LauncherState, VirtualLauncher, FIRE_COMMAND_ID};
+use crate::launcher::{Fault, LauncherOptions, VirtualLauncher};
+use crate::protocol::{FireCommand, LauncherState};
 use crate::shell::liveview::LiveView;
 use crate::shell::memory::MemoryBus;
 use crate::shell::recorder::{Recorder, SessionStats};
@@ -183,21 +184,6 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     })
 }
 
-/// FIRE_COMMAND: charge to `target_pa`, fire, or vent.
-pub fn fire_command(command: u8, target_pa: f64) -> Frame {
-    charge_command(command, target_pa, 0.0)
-}
-
-/// FIRE_COMMAND with the payload mass mounted for this firing (0: unchanged).
-pub fn charge_command(command: u8, target_pa: f64, payload_kg: f64) -> Frame {
-    let mut d = [0u8; 8];
-    d[0] = command & 0x0F;
-    d[1..5].copy_from_slice(&(target_pa as f32).to_le_bytes());
-    let mass = (payload_kg / 0.01).round().clamp(0.0, u16::MAX as f64) as u16;
-    d[5..7].copy_from_slice(&mass.to_le_bytes());
-    Frame::data(FIRE_COMMAND_ID, &d).expect("8 bytes")
-}
-
 /// The demo's plan: firings, and the fault of the second one.
 #[derive(Debug, Clone)]
 pub struct DemoPlan {
@@ -228,7 +214,7 @@ pub async fn demo(
     let bus = MemoryBus::new();
     let clock_bus = bus.clone();
     let clock = move || clock_bus.now_ns();
-    let codec = Codec::launcher();
+    let codec = crate::protocol::codec().clone();
     let mut faults: Vec<Fault> = Vec::new();
     if let Some(f) = &plan.fault {
         faults.push(f.parse().map_err(|e: String| TransportError::Io {
@@ -251,14 +237,13 @@ pub async fn demo(
         let start = Instant::now();
         let mut fired = 0usize;
         let mut last_state = None;
-        op.send(&fire_command(1, target)).await?;
+        op.send(&FireCommand::charge(target, 0.0).to_frame()).await?;
         let mut charged = true;
         while fired < firings {
             let Some(f) = op.recv().await? else { break };
-            if f.frame.id != 0x100 {
+            let Some(state) = LauncherState::from_frame(&f.frame).map(Some) else {
                 continue;
-            }
-            let state = LauncherState::from_raw((f.frame.data[0] & 0x0F) as i64);
+            };
             if state == last_state {
                 continue;
             }
@@ -267,7 +252,7 @@ pub async fn demo(
                 Some(LauncherState::Armed) => {
                     // Permits arrive every 10 ms; give the launcher a few.
                     tokio::time::sleep(Duration::from_millis(40)).await;
-                    op.send(&fire_command(2, 0.0)).await?;
+                    op.send(&FireCommand::fire().to_frame()).await?;
                     fired += 1;
                     charged = false;
                 }
@@ -276,7 +261,7 @@ pub async fn demo(
                     if wait > 0.0 {
                         tokio::time::sleep(Duration::from_secs_f64(wait)).await;
                     }
-                    op.send(&fire_command(1, target)).await?;
+                    op.send(&FireCommand::charge(target, 0.0).to_frame()).await?;
                     charged = true;
                 }
                 _ => {}
@@ -379,7 +364,7 @@ impl VirtualOutcome {
 
 impl VirtualOnBus {
     pub fn spawn(bus: &MemoryBus, cfg: &BenchConfig, opts: LauncherOptions) -> Self {
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         let mut sock = bus.socket(4096);
         let clock = bus.clone();
         let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
@@ -448,7 +433,7 @@ pub async fn campaign_on_virtual_launcher(
     };
     let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
     let mut sock = bus.socket(1 << 16);
-    let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+    let mut bench = Bench::new(cfg.clone(), crate::protocol::codec().clone(), None);
     let mut ctl = CampaignControl {
         campaign,
         operator: &mut crate::campaign::Unattended,
@@ -489,7 +474,7 @@ pub struct Lockstep {
 
 impl Lockstep {
     pub fn new(cfg: &BenchConfig, opts: LauncherOptions) -> Self {
-        let codec = Codec::launcher();
+        let codec = crate::protocol::codec().clone();
         Lockstep {
             launcher: VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts),
             bench: Bench::new(cfg.clone(), codec, None),

@@ -20,6 +20,7 @@
 use crate::bench::Record;
 use crate::can::codec::Codec;
 use crate::can::{FrameKind, TimedFrame};
+use crate::protocol::ids;
 use serde_json::json;
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
@@ -477,9 +478,6 @@ impl LatencySummary {
     }
 }
 
-/// Sensor frames (pressure and encoders) whose effect BENCH_STATUS carries.
-const SENSOR_IDS: [u64; 3] = [0x101, 0x110, 0x111];
-
 /// Reads a recording, finished or cut short.
 pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     let p = path.display().to_string();
@@ -516,8 +514,10 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                     .ok()
                     .and_then(|v| v["id"].as_u64());
                 match (m.channel.topic.as_str(), id) {
-                    ("/can/raw", Some(id)) if SENSOR_IDS.contains(&id) => pending.push(m.log_time),
-                    ("/can/sent", Some(id)) if id == crate::bench::STATUS_ID as u64 => {
+                    ("/can/raw", Some(id)) if ids::CLOCKED_SENSORS.iter().any(|&s| s as u64 == id) => {
+                        pending.push(m.log_time)
+                    }
+                    ("/can/sent", Some(id)) if id == ids::BENCH_STATUS as u64 => {
                         latencies.extend(pending.drain(..).map(|t| m.log_time.saturating_sub(t)));
                     }
                     _ => {}

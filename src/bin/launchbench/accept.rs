@@ -5,10 +5,9 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::bench::Bench;
 use launchbench::campaign::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
-use launchbench::can::codec::LAUNCHER_DBC;
-use launchbench::can::Codec;
 use launchbench::config::BenchConfig;
 use launchbench::launcher::Fault;
+use launchbench::protocol::DBC as LAUNCHER_DBC;
 use launchbench::shell::live::{self, CampaignControl, Limits, RunSummary};
 use launchbench::shell::recorder::{sha256_hex, Recorder, RecordingInfo, SessionStats};
 use launchbench::shell::report::{self, CampaignReport, Traceability};
@@ -125,7 +124,13 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         notes: format!("acceptance campaign: {}", plan.name),
         attachments: vec![("plan.toml".into(), plan.text.clone())],
     };
-    let rec = Recorder::create(&recording, info, Codec::launcher(), 1 << 18, Duration::from_millis(100))?;
+    let rec = Recorder::create(
+        &recording,
+        info,
+        launchbench::protocol::codec().clone(),
+        1 << 18,
+        Duration::from_millis(100),
+    )?;
     let mut campaign = Campaign::new(plan);
     let mut stalls = Vec::new();
     let summary = if virtual_launcher {
@@ -148,7 +153,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             rt.block_on(async {
                 let mut sock = SocketCan::open(&a.iface)?;
                 sock.force_receive_buffer(4 << 20)?;
-                let mut bench = Bench::new(cfg.clone(), Codec::launcher(), None);
+                let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
                 let mut ctl = CampaignControl {
                     campaign: &mut campaign,
                     operator: operator.as_mut(),

@@ -4,7 +4,6 @@ use crate::common::print_summary;
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::campaign;
-use launchbench::can::Codec;
 use launchbench::config::{self, Override};
 use launchbench::shell::live::RunSummary;
 use launchbench::shell::replay;
@@ -67,7 +66,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let cfg = replay::session_config(&session, other)?;
     let used_cfg = cfg.clone();
     let started = std::time::Instant::now();
-    let outcome = replay::replay(&session, cfg, Codec::launcher());
+    let outcome = replay::replay(&session, cfg, launchbench::protocol::codec().clone());
     let elapsed_s = started.elapsed().as_secs_f64().max(1e-9);
     let comparisons = replay::compare(&session, &outcome);
     let exact_expected = !rejudge

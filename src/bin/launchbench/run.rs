@@ -4,9 +4,8 @@ use crate::common::{counting_interface_drops, flagged, print_summary, stalls_not
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::Bench;
-use launchbench::can::codec::LAUNCHER_DBC;
-use launchbench::can::Codec;
 use launchbench::config::{self, BenchConfig};
+use launchbench::protocol::DBC as LAUNCHER_DBC;
 use launchbench::shell::live::{self, DemoPlan, Limits};
 use launchbench::shell::liveview::{self, LiveView};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
@@ -123,7 +122,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         Some(p) => Some(Recorder::create(
             p,
             info(&cfg, &a.iface),
-            Codec::launcher(),
+            launchbench::protocol::codec().clone(),
             RECORDER_QUEUE,
             Duration::from_millis(a.flush_ms.max(1)),
         )?),
@@ -146,7 +145,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 path.as_ref()
                     .map_or(String::new(), |p| format!(", recording to {}", p.display()))
             );
-            let mut bench = Bench::new(cfg.clone(), Codec::launcher(), a.uav_mass);
+            let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), a.uav_mass);
             let stop = async {
                 let mut term =
                     tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
@@ -202,7 +201,7 @@ fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
     let Some(addr) = addr else { return Ok(None) };
     let v = LiveView::start(
         addr,
-        Codec::launcher(),
+        launchbench::protocol::codec().clone(),
         liveview::Capacity {
             queue: RECORDER_QUEUE,
             ..Default::default()
@@ -286,7 +285,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     let rec = Recorder::create(
         &a.record_file,
         info(&cfg, "memory (demo)"),
-        Codec::launcher(),
+        launchbench::protocol::codec().clone(),
         RECORDER_QUEUE,
         Duration::from_millis(100),
     )?;

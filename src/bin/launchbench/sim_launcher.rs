@@ -3,7 +3,6 @@
 use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::can::Codec;
 use launchbench::launcher::{Fault, LauncherOptions, SensorNoise, VirtualLauncher};
 use launchbench::shell::sim;
 use launchbench::shell::socketcan::SocketCan;
@@ -71,7 +70,12 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
         let mut sock = SocketCan::open(&a.iface)?;
-        let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &Codec::launcher(), opts);
+        let mut vl = VirtualLauncher::new(
+            &cfg.launcher,
+            cfg.solver.plant_step_s,
+            &launchbench::protocol::codec().clone(),
+            opts,
+        );
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
