@@ -9,7 +9,7 @@ use launchbench::bench::{Bench, Record};
 use launchbench::can::TimedFrame;
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::shell::live::Lockstep;
+use launchbench::lockstep::Lockstep;
 use launchbench::shell::liveview::{Capacity, LiveView};
 use launchbench::shell::recorder::{Recorder, RecordingInfo};
 use std::time::{Duration, Instant};
@@ -46,7 +46,13 @@ fn main() {
         .unwrap();
         let mut times = Vec::with_capacity(frames.len() * 3);
         for round in 0..3 {
-            let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
+            let mut bench = Bench::new(
+                &cfg.launcher,
+                &cfg.solver,
+                &cfg.bench,
+                launchbench::protocol::codec().clone(),
+                None,
+            );
             for f in &frames {
                 let t0 = Instant::now();
                 bench.on_frame(f, &mut records, &mut send);
@@ -102,7 +108,13 @@ fn main() {
     let n_rounds = 10;
     let t0 = Instant::now();
     for _ in 0..n_rounds {
-        let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
+        let mut bench = Bench::new(
+            &cfg.launcher,
+            &cfg.solver,
+            &cfg.bench,
+            launchbench::protocol::codec().clone(),
+            None,
+        );
         for f in &frames {
             bench.on_frame(f, &mut records, &mut send);
             records.clear();

@@ -9,6 +9,7 @@ pub mod can;
 pub mod config;
 pub mod design;
 pub mod launcher;
+pub mod lockstep;
 pub mod model;
 pub mod protocol;
 pub mod shell;

@@ -5,14 +5,14 @@
 use launchbench::campaign::{self, Campaign, Unattended};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::shell::live::{CampaignControl, Lockstep};
+use launchbench::lockstep::Lockstep;
 use std::path::PathBuf;
 
 fn plan(name: &str) -> campaign::Plan {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("bench-configs/acceptance")
         .join(name);
-    campaign::load_plan(&p).unwrap()
+    launchbench::shell::files::load_plan(&p).unwrap()
 }
 
 fn run(plan: campaign::Plan, faults: &str) -> Vec<campaign::TrialResult> {
@@ -29,14 +29,8 @@ fn run(plan: campaign::Plan, faults: &str) -> Vec<campaign::TrialResult> {
     let mut ls = Lockstep::new(&cfg, opts);
     ls.run_until(200_000_000); // sensors flowing before the first trial
     let n = plan.trials.len();
-    let mut campaign = Campaign::new(plan);
-    let finished = ls.run_controlled(
-        &mut CampaignControl {
-            campaign: &mut campaign,
-            operator: &mut Unattended,
-        },
-        (n as u64 + 1) * 20_000_000_000,
-    );
+    let mut campaign = Campaign::new(plan, Box::new(Unattended));
+    let finished = ls.run_controlled(&mut campaign, (n as u64 + 1) * 20_000_000_000);
     assert!(finished, "the campaign did not finish");
     campaign.results
 }

@@ -6,7 +6,7 @@ use launchbench::bench::monitor::Severity;
 use launchbench::bench::{Flag, Record, TrialSummary, Verdict};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
-use launchbench::shell::live::Lockstep;
+use launchbench::lockstep::Lockstep;
 
 const MS: u64 = 1_000_000;
 

@@ -5,7 +5,8 @@
 
 use futures_util::{SinkExt, StreamExt};
 use launchbench::config;
-use launchbench::shell::live::{self, DemoPlan, RunSummary};
+use launchbench::shell::demo::{self, DemoPlan};
+use launchbench::shell::live::RunSummary;
 use launchbench::shell::liveview::{Capacity, LiveView, ViewerStats};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use std::collections::{BTreeMap, HashMap};
@@ -141,7 +142,7 @@ fn one_firing(rt: &tokio::runtime::Runtime, cfg: &config::BenchConfig, rec: &Rec
         fault: None,
         ..DemoPlan::default()
     };
-    rt.block_on(live::demo(cfg, Some(rec), Some(view), plan)).unwrap().0
+    rt.block_on(demo::demo(cfg, Some(rec), Some(view), plan)).unwrap().0
 }
 
 fn finish_recording(rec: Recorder, summary: &RunSummary) {

@@ -3,7 +3,7 @@
 
 use launchbench::can::candump;
 use launchbench::config;
-use launchbench::shell::live::{self, DemoPlan};
+use launchbench::shell::demo::{self, DemoPlan};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use launchbench::shell::replay;
 use std::time::Duration;
@@ -35,7 +35,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         .build()
         .unwrap();
     let (summary, releases) = rt
-        .block_on(live::demo(&cfg, Some(&rec), None, DemoPlan::default()))
+        .block_on(demo::demo(&cfg, Some(&rec), None, DemoPlan::default()))
         .unwrap();
     rec.finish(SessionStats {
         frames_received: summary.frames_received,

@@ -5,17 +5,19 @@
 pub mod clock;
 pub mod estimator;
 pub mod monitor;
+pub mod settings;
 pub mod twin;
 
 use self::clock::{FrameCheck, SampleClock};
 use self::estimator::{Estimate, SliderEstimator, DEFAULT_JERK_DENSITY};
 use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
+use self::settings::{BenchSettings, ReleaseDetection};
 use self::twin::{launcher_at_release, Prediction, PressureFedTwin};
 use crate::can::codec::Codec;
 use crate::can::error::classify;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
-use crate::config::{BenchConfig, ReleaseDetection};
 use crate::model::STANDARD_GRAVITY_MPS2;
+use crate::model::{Launcher, Solver};
 use crate::protocol::permit::permit_frame;
 use crate::protocol::{ids, BenchStatus, LauncherState};
 
@@ -167,7 +169,9 @@ struct Trial {
 
 /// The live bench core.
 pub struct Bench {
-    cfg: BenchConfig,
+    launcher: Launcher,
+    solver: Solver,
+    settings: BenchSettings,
     codec: Codec,
     values: Vec<f64>,
     upper: SliderEstimator,
@@ -200,8 +204,16 @@ pub struct Bench {
 }
 
 impl Bench {
-    pub fn new(cfg: BenchConfig, codec: Codec, uav_mass_kg: Option<f64>) -> Self {
-        let noise = cfg.bench.encoder_noise_m;
+    /// A bench for `launcher` (the twin's parameters; the UAV mass unless `uav_mass_kg` is
+    /// given), integrated with `solver`, judged with `settings`, decoding with `codec`.
+    pub fn new(
+        launcher: &Launcher,
+        solver: &Solver,
+        settings: &BenchSettings,
+        codec: Codec,
+        uav_mass_kg: Option<f64>,
+    ) -> Self {
+        let noise = settings.encoder_noise_m;
         // Sample periods from the DBC's cycle times (1 ms where it names none).
         let period_ns = |id| {
             codec
@@ -216,10 +228,12 @@ impl Bench {
             period_ns(ids::CYL_PRESSURE),
         );
         Bench {
-            uav_mass_kg: uav_mass_kg.unwrap_or(cfg.launcher.uav_mass_kg),
-            monitor: Monitor::new(cfg.bench.monitor.clone()),
-            ambient_pa: cfg.launcher.cylinder.atmospheric_pressure_pa,
-            cfg,
+            uav_mass_kg: uav_mass_kg.unwrap_or(launcher.uav_mass_kg),
+            monitor: Monitor::new(settings.monitor.clone()),
+            ambient_pa: launcher.cylinder.atmospheric_pressure_pa,
+            launcher: launcher.clone(),
+            solver: *solver,
+            settings: settings.clone(),
             codec,
             values: Vec::with_capacity(8),
             upper: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, upper_ns),
@@ -349,7 +363,7 @@ impl Bench {
                         detail: format!("{previous:?} → {state:?}"),
                     });
                     match state {
-                        Some(LauncherState::Firing) if self.cfg.bench.release_detection == ReleaseDetection::State => {
+                        Some(LauncherState::Firing) if self.settings.release_detection == ReleaseDetection::State => {
                             self.start_trial(t, records)
                         }
                         Some(LauncherState::Stopped | LauncherState::Idle | LauncherState::Fault) => {
@@ -369,7 +383,7 @@ impl Bench {
                 }
                 let ts = sample.unwrap_or(t);
                 self.pressure.push_back((ts, p));
-                let keep_ns = (self.cfg.bench.pre_release_window_s * 1e9) as u64 * 4;
+                let keep_ns = (self.settings.pre_release_window_s * 1e9) as u64 * 4;
                 while self
                     .pressure
                     .front()
@@ -421,8 +435,7 @@ impl Bench {
             ids::UAV_ACCEL => {
                 if let Some(tr) = self.trial.as_mut() {
                     let e = self.upper.estimate();
-                    if tr.powered
-                        && t.saturating_sub(tr.release_ns) as f64 * 1e-9 > self.cfg.bench.acceleration_settle_s
+                    if tr.powered && t.saturating_sub(tr.release_ns) as f64 * 1e-9 > self.settings.acceleration_settle_s
                     {
                         tr.last.uav_accel_mps2 = v[0] - e.a_mps2;
                         self.monitor.check(
@@ -449,10 +462,10 @@ impl Bench {
         let ts = e.t_ns;
         if self.trial.is_none() {
             // Motion release: the first position past the threshold from where the slider rested.
-            if self.cfg.bench.release_detection == ReleaseDetection::Motion
+            if self.settings.release_detection == ReleaseDetection::Motion
                 && self
                     .rest_x_m
-                    .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
+                    .is_some_and(|x0| e.x_m - x0 > self.settings.release_motion_threshold_m)
             {
                 self.start_trial(ts, records);
             } else if self.upper.at_rest() {
@@ -461,17 +474,17 @@ impl Bench {
             } else if self.motion_since.is_none()
                 && self
                     .rest_x_m
-                    .is_some_and(|x0| e.x_m - x0 > self.cfg.bench.release_motion_threshold_m)
+                    .is_some_and(|x0| e.x_m - x0 > self.settings.release_motion_threshold_m)
             {
                 // Moving before the state says so (a late LAUNCHER_STATE frame): remember
                 // when, and how fast it was accelerating, to date the release.
                 self.motion_since = Some((ts, e.a_mps2));
             }
         }
-        let settle = self.cfg.bench.acceleration_settle_s;
+        let settle = self.settings.acceleration_settle_s;
         let Some(tr) = self.trial.as_mut() else { return };
         let x = e.x_m - tr.x0_m;
-        if !tr.release_dated && x > self.cfg.bench.release_motion_threshold_m {
+        if !tr.release_dated && x > self.settings.release_motion_threshold_m {
             // The first motion dates the release on the sensor's own clock: the state frame
             // may have come late (the launcher stalled after firing and then sent its backlog).
             tr.release_dated = true;
@@ -588,7 +601,7 @@ impl Bench {
             pressure_pa: pred.pressure_pa,
             pressure_fed_v_mps: fed_v,
         });
-        let m = &self.cfg.bench.monitor;
+        let m = &self.settings.monitor;
         let edges = |reference: f64, tube: self::monitor::Tube| {
             let w = tube.width(reference);
             [reference - w, reference + w]
@@ -615,7 +628,7 @@ impl Bench {
         let t = match moving {
             Some((tm, a)) if tm <= t_seen => {
                 let travel_s = if a > 1.0 {
-                    (2.0 * self.cfg.bench.release_motion_threshold_m / a).sqrt()
+                    (2.0 * self.settings.release_motion_threshold_m / a).sqrt()
                 } else {
                     0.0
                 };
@@ -623,7 +636,7 @@ impl Bench {
             }
             _ => t_seen,
         };
-        let window = (self.cfg.bench.pre_release_window_s * 1e9) as u64;
+        let window = (self.settings.pre_release_window_s * 1e9) as u64;
         let before: Vec<f64> = self
             .pressure
             .iter()
@@ -635,8 +648,8 @@ impl Bench {
         } else {
             before.iter().sum::<f64>() / before.len() as f64
         };
-        let launcher = launcher_at_release(&self.cfg.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
-        let prediction = match Prediction::new(&launcher, &self.cfg.solver) {
+        let launcher = launcher_at_release(&self.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
+        let prediction = match Prediction::new(&launcher, &self.solver) {
             Ok(p) => Some(p),
             Err(e) => {
                 records.push(Record::Event {
@@ -761,7 +774,7 @@ impl Bench {
             t.flags
                 .iter()
                 .any(|f| f.deviation.as_ref().is_some_and(|d| d.quantity == q))
-        }) || value.abs() > self.cfg.bench.monitor.tube(q).abs
+        }) || value.abs() > self.settings.monitor.tube(q).abs
     }
 
     fn raise_deviations(&mut self, t: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {

@@ -11,7 +11,6 @@ use crate::can::Frame;
 use crate::config::{closed, field_at, open_lo, ConfigError, Ctx, Num};
 use crate::protocol::{FireCommand, LauncherState};
 use serde::Deserialize;
-use std::path::Path;
 use toml::Spanned;
 
 /// A validated campaign plan.
@@ -101,16 +100,6 @@ struct RawCriteria {
 
 /// Most firings one plan may hold.
 pub const MAX_TRIALS: usize = 10_000;
-
-/// Reads and validates a plan file.
-pub fn load_plan(path: &Path) -> Result<Plan, ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: origin.clone(),
-        source,
-    })?;
-    parse_plan(&origin, &text)
-}
 
 /// Validates plan text; `origin` names it in errors.
 pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
@@ -472,6 +461,20 @@ pub struct SessionCounters {
     pub recorder_dropped: u64,
 }
 
+/// Drives a session beside the bus (a campaign), live or in lock step: called after every
+/// bench tick.
+pub trait Controller {
+    /// Frames pushed to `send` go on the bus (and into the recording); false stops the loop.
+    fn on_tick(
+        &mut self,
+        now_ns: u64,
+        bench: &mut Bench,
+        session: SessionCounters,
+        records: &mut Vec<Record>,
+        send: &mut Vec<Frame>,
+    ) -> bool;
+}
+
 /// The operator's say before each firing (real hardware); the virtual launcher needs none.
 pub trait Operator {
     /// Asks once for `trial`; `poll` is then called until it answers.
@@ -512,6 +515,7 @@ const SETTLE_BEFORE_FIRST_S: f64 = 1.0;
 /// payload), fire when armed, wait for the bench's trial summary, judge it, wait for idle.
 pub struct Campaign {
     pub plan: Plan,
+    operator: Box<dyn Operator>,
     pub results: Vec<TrialResult>,
     next: usize,
     phase: Phase,
@@ -521,9 +525,11 @@ pub struct Campaign {
 }
 
 impl Campaign {
-    pub fn new(plan: Plan) -> Self {
+    /// A campaign of `plan`, each firing confirmed by `operator`.
+    pub fn new(plan: Plan, operator: Box<dyn Operator>) -> Self {
         Campaign {
             plan,
+            operator,
             results: Vec::new(),
             next: 0,
             phase: Phase::Confirm { asked: false },
@@ -562,15 +568,16 @@ impl Campaign {
         let r = judge(planned, summary, counters, &self.plan.criteria, why);
         self.results.push(r);
     }
+}
 
-    /// Called after every bench tick. FIRE_COMMAND frames go into `send`, the UAV mass change
-    /// into `records` (through the bench). Returns false when the campaign is over.
-    pub fn step(
+/// FIRE_COMMAND frames go into `send`, the UAV mass change into `records` (through the bench);
+/// false when the campaign is over.
+impl Controller for Campaign {
+    fn on_tick(
         &mut self,
         now_ns: u64,
         bench: &mut Bench,
         session: SessionCounters,
-        operator: &mut dyn Operator,
         records: &mut Vec<Record>,
         send: &mut Vec<Frame>,
     ) -> bool {
@@ -591,10 +598,10 @@ impl Campaign {
                 }
                 let t = self.plan.trials[self.next].clone();
                 if !asked {
-                    operator.ask(&t);
+                    self.operator.ask(&t);
                     self.phase = Phase::Confirm { asked: true };
                 }
-                match operator.poll() {
+                match self.operator.poll() {
                     None => {}
                     Some(false) => {
                         self.stopped = Some(format!("the operator stopped the campaign before trial {}", t.index));

@@ -6,11 +6,11 @@
 //! in an overridden value names the `--set` argument instead of a line.
 
 use crate::bench::monitor::{MonitorSettings, Tube};
+use crate::bench::settings::{BenchSettings, ReleaseDetection};
 use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgeProfile};
 use serde::Deserialize;
 use std::fmt;
 use std::ops::Range;
-use std::path::Path;
 use toml::Spanned;
 
 /// A validated bench config.
@@ -23,30 +23,6 @@ pub struct BenchConfig {
     pub text: String,
     /// Where it came from (a path, or a name for built-in configs).
     pub origin: String,
-}
-
-/// How a trial starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ReleaseDetection {
-    /// LAUNCHER_STATE goes to firing.
-    State,
-    /// The upper encoder moves past `release_motion_threshold_m`.
-    Motion,
-}
-
-/// What the live bench needs beyond the physics.
-#[derive(Debug, Clone, PartialEq)]
-pub struct BenchSettings {
-    pub release_detection: ReleaseDetection,
-    pub release_motion_threshold_m: f64,
-    /// Encoder noise (standard deviation) the estimator assumes.
-    pub encoder_noise_m: f64,
-    /// Inflation pressure: mean of the pressure frames this long before release.
-    pub pre_release_window_s: f64,
-    /// Acceleration is compared only this long after release (the estimator settles).
-    pub acceleration_settle_s: f64,
-    pub monitor: MonitorSettings,
 }
 
 /// One `--set KEY=VALUE` override.
@@ -440,16 +416,6 @@ fn apply_overrides(origin: &str, text: &str, overrides: &[Override]) -> Result<S
         }
     }
     Ok(doc.to_string())
-}
-
-/// Reads and validates a bench config file.
-pub fn load(path: &Path, overrides: &[Override]) -> Result<BenchConfig, ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: origin.clone(),
-        source,
-    })?;
-    parse(&origin, &text, overrides)
 }
 
 /// The built-in reference launcher (the paper's), as shipped in `bench-configs/reference.toml`.

@@ -1,5 +1,7 @@
 //! The shells: everything that touches a socket, a file, a thread or a clock.
 
+pub mod demo;
+pub mod files;
 pub mod live;
 pub mod liveview;
 pub mod memory;
@@ -10,3 +12,11 @@ pub mod report;
 pub mod sim;
 pub mod socketcan;
 pub mod transport;
+
+/// Now on the clock the kernel stamps received frames with (`SO_TIMESTAMPNS`: Unix time, ns).
+pub fn unix_time_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}

@@ -347,7 +347,7 @@ impl Writer {
             metadata: meta,
         });
         r.map_err(self.err())?;
-        let now = crate::can::unix_time_ns();
+        let now = crate::shell::unix_time_ns();
         let base = [
             ("bench-config.toml", "application/toml", &info.config_text),
             ("launcher.dbc", "text/plain", &info.dbc_text),
@@ -419,7 +419,7 @@ impl Writer {
 
     fn stats(&mut self, mut s: SessionStats) -> Result<(), RecorderError> {
         s.messages_written = self.written;
-        let t = crate::can::unix_time_ns();
+        let t = crate::shell::unix_time_ns();
         self.write("/session", t, &serde_json::to_value(s).expect("stats"))?;
         self.flush()
     }

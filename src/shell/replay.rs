@@ -270,7 +270,7 @@ pub fn session_config(s: &Session, other: Option<BenchConfig>) -> Result<BenchCo
 
 /// Runs the core on the session's inputs. Pure: no clock, no I/O.
 pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
-    let mut bench = Bench::new(cfg, codec, None);
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec, None);
     let mut records: Vec<Record> = Vec::with_capacity(64);
     let mut send: Vec<Frame> = Vec::with_capacity(8);
     let mut out = Outcome::default();

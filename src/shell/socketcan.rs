@@ -152,7 +152,7 @@ impl SocketCan {
         }
         let t_ns = t_ns.unwrap_or_else(|| {
             self.stats.missing_timestamps += 1;
-            crate::can::unix_time_ns()
+            crate::shell::unix_time_ns()
         });
         TimedFrame { t_ns, frame }
     }

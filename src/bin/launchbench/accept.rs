@@ -8,7 +8,8 @@ use launchbench::campaign::{self, Campaign, Operator, PlannedTrial, TrialResult,
 use launchbench::config::BenchConfig;
 use launchbench::launcher::Fault;
 use launchbench::protocol::DBC as LAUNCHER_DBC;
-use launchbench::shell::live::{self, CampaignControl, Limits, RunSummary};
+use launchbench::shell::demo;
+use launchbench::shell::live::{self, Limits, RunSummary};
 use launchbench::shell::recorder::{sha256_hex, Recorder, RecordingInfo, SessionStats};
 use launchbench::shell::report::{self, CampaignReport, Traceability};
 use launchbench::shell::socketcan::SocketCan;
@@ -103,12 +104,12 @@ impl Operator for Prompt {
 
 pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
-    let plan = campaign::load_plan(&a.plan)?;
+    let plan = launchbench::shell::files::load_plan(&a.plan)?;
     let virtual_launcher = a.iface == "virtual";
     if !a.fault.is_empty() && !virtual_launcher {
         bail!("--fault is for the virtual launcher (--iface virtual); a real launcher has its own faults");
     }
-    let mut operator: Box<dyn Operator> = if virtual_launcher || a.yes {
+    let operator: Box<dyn Operator> = if virtual_launcher || a.yes {
         Box::new(Unattended)
     } else if std::io::stdin().is_terminal() {
         Box::new(Prompt::new())
@@ -131,7 +132,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         1 << 18,
         Duration::from_millis(100),
     )?;
-    let mut campaign = Campaign::new(plan);
+    let mut campaign = Campaign::new(plan, operator);
     let mut stalls = Vec::new();
     let summary = if virtual_launcher {
         let rt = tokio::runtime::Builder::new_multi_thread()
@@ -139,7 +140,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             .enable_all()
             .build()?;
         let faults = a.fault.clone();
-        let (summary, launcher) = rt.block_on(live::campaign_on_virtual_launcher(
+        let (summary, launcher) = rt.block_on(demo::campaign_on_virtual_launcher(
             &cfg,
             &mut campaign,
             faults,
@@ -153,22 +154,24 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             rt.block_on(async {
                 let mut sock = SocketCan::open(&a.iface)?;
                 sock.force_receive_buffer(4 << 20)?;
-                let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), None);
-                let mut ctl = CampaignControl {
-                    campaign: &mut campaign,
-                    operator: operator.as_mut(),
-                };
+                let mut bench = Bench::new(
+                    &cfg.launcher,
+                    &cfg.solver,
+                    &cfg.bench,
+                    launchbench::protocol::codec().clone(),
+                    None,
+                );
                 live::run_bench(
                     &mut sock,
                     &mut bench,
                     Some(&rec),
-                    &launchbench::can::unix_time_ns,
+                    &launchbench::shell::unix_time_ns,
                     Limits::default(),
                     async {
                         let _ = tokio::signal::ctrl_c().await;
                     },
                     |_| {},
-                    Some(&mut ctl),
+                    Some(&mut campaign),
                     None,
                 )
                 .await

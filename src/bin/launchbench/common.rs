@@ -3,7 +3,7 @@
 use anyhow::Result;
 use clap::Args;
 use launchbench::bench::{TrialSummary, Verdict};
-use launchbench::config::{self, BenchConfig, ConfigError, Override};
+use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
 use std::io::Write;
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ pub struct ConfigArgs {
 
 impl ConfigArgs {
     pub fn load(&self) -> Result<BenchConfig, ConfigError> {
-        config::load(&self.config, &self.set)
+        launchbench::shell::files::load_config(&self.config, &self.set)
     }
 }
 

@@ -52,7 +52,7 @@ pub struct ReplayArgs {
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let session = replay::read(&a.file)?;
     let other = match (&a.config, a.set.is_empty()) {
-        (Some(p), _) => Some(config::load(p, &a.set)?),
+        (Some(p), _) => Some(launchbench::shell::files::load_config(p, &a.set)?),
         (None, false) => {
             let text = session
                 .config_text
@@ -149,7 +149,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &a.report {
         let plan = match (&a.plan, &session.plan_text) {
-            (Some(p), _) => campaign::load_plan(p)?,
+            (Some(p), _) => launchbench::shell::files::load_plan(p)?,
             (None, Some(text)) => campaign::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
             (None, None) => anyhow::bail!("--report needs criteria: give --plan (the recording has no plan attached)"),
         };

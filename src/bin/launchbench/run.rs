@@ -6,7 +6,8 @@ use clap::Args;
 use launchbench::bench::Bench;
 use launchbench::config::{self, BenchConfig};
 use launchbench::protocol::DBC as LAUNCHER_DBC;
-use launchbench::shell::live::{self, DemoPlan, Limits};
+use launchbench::shell::demo::{self, DemoPlan};
+use launchbench::shell::live::{self, Limits};
 use launchbench::shell::liveview::{self, LiveView};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
 use launchbench::shell::socketcan::SocketCan;
@@ -145,7 +146,13 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 path.as_ref()
                     .map_or(String::new(), |p| format!(", recording to {}", p.display()))
             );
-            let mut bench = Bench::new(cfg.clone(), launchbench::protocol::codec().clone(), a.uav_mass);
+            let mut bench = Bench::new(
+                &cfg.launcher,
+                &cfg.solver,
+                &cfg.bench,
+                launchbench::protocol::codec().clone(),
+                a.uav_mass,
+            );
             let stop = async {
                 let mut term =
                     tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
@@ -162,7 +169,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 &mut sock,
                 &mut bench,
                 rec.as_ref(),
-                &launchbench::can::unix_time_ns,
+                &launchbench::shell::unix_time_ns,
                 limits,
                 stop,
                 |b| {
@@ -279,7 +286,7 @@ pub struct DemoArgs {
 
 pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     let cfg = match &a.config {
-        Some(p) => config::load(p, &[])?,
+        Some(p) => launchbench::shell::files::load_config(p, &[])?,
         None => config::reference(),
     };
     let rec = Recorder::create(
@@ -307,7 +314,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if view.is_some() {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
-    let (summary, launcher) = rt.block_on(live::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
+    let (summary, launcher) = rt.block_on(demo::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
     let live_view = finish_view(view);
     rec.finish(SessionStats {
         frames_received: summary.frames_received,

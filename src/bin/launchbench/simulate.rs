@@ -3,7 +3,6 @@
 use crate::common::ConfigArgs;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use launchbench::config;
 use launchbench::design::paper;
 use launchbench::model::{self, Curves, LaunchMetrics, ModelKind};
 use std::io::Write;
@@ -202,7 +201,7 @@ pub struct CalibrateArgs {
 }
 
 pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
-    let cfg = config::load(&a.config, &[])?;
+    let cfg = launchbench::shell::files::load_config(&a.config, &[])?;
     let started = std::time::Instant::now();
     let cal = launchbench::design::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
     let mut out = std::io::stdout().lock();

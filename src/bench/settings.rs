@@ -1,0 +1,29 @@
+//! What the live bench needs beyond the physics: how a trial starts, the estimator's noise, the
+//! windows it averages and settles over, the monitor's tubes. Built by `config` from the
+//! `[bench]` and `[monitor]` tables.
+
+use super::monitor::MonitorSettings;
+
+/// How a trial starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReleaseDetection {
+    /// LAUNCHER_STATE goes to firing.
+    State,
+    /// The upper encoder moves past `release_motion_threshold_m`.
+    Motion,
+}
+
+/// What the live bench needs beyond the physics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchSettings {
+    pub release_detection: ReleaseDetection,
+    pub release_motion_threshold_m: f64,
+    /// Encoder noise (standard deviation) the estimator assumes.
+    pub encoder_noise_m: f64,
+    /// Inflation pressure: mean of the pressure frames this long before release.
+    pub pre_release_window_s: f64,
+    /// Acceleration is compared only this long after release (the estimator settles).
+    pub acceleration_settle_s: f64,
+    pub monitor: MonitorSettings,
+}

@@ -1,0 +1,249 @@
+//! The virtual launcher on an in-process bus, in real time: the demo (launcher, operator and
+//! bench in one process) and campaigns against the virtual launcher (`accept --iface virtual`).
+
+use crate::bench::Bench;
+use crate::campaign::Campaign;
+use crate::config::BenchConfig;
+use crate::launcher::{Fault, LauncherOptions, VirtualLauncher};
+use crate::protocol::{FireCommand, LauncherState};
+use crate::shell::live::{run_bench, Limits, RunSummary};
+use crate::shell::liveview::LiveView;
+use crate::shell::memory::MemoryBus;
+use crate::shell::recorder::Recorder;
+use crate::shell::sim;
+use crate::shell::transport::{FrameSink, FrameSource, TransportError};
+use std::time::{Duration, Instant};
+
+/// The demo's plan: firings, and the fault of the second one.
+#[derive(Debug, Clone)]
+pub struct DemoPlan {
+    pub firings: usize,
+    /// Fault active from the second firing on (launcher time), e.g. a leak.
+    pub fault: Option<String>,
+    /// Earliest launcher time of the second firing.
+    pub second_fire_s: f64,
+}
+
+impl Default for DemoPlan {
+    fn default() -> Self {
+        DemoPlan {
+            firings: 2,
+            fault: Some("leak:rate=1.5,start=3.0".into()),
+            second_fire_s: 3.0,
+        }
+    }
+}
+
+/// The whole pipeline in one process: virtual launcher (plant), operator, bench (twin).
+pub async fn demo(
+    cfg: &BenchConfig,
+    recorder: Option<&Recorder>,
+    view: Option<&LiveView>,
+    plan: DemoPlan,
+) -> Result<(RunSummary, VirtualOutcome), TransportError> {
+    let bus = MemoryBus::new();
+    let clock_bus = bus.clone();
+    let clock = move || clock_bus.now_ns();
+    let codec = crate::protocol::codec().clone();
+    let mut faults: Vec<Fault> = Vec::new();
+    if let Some(f) = &plan.fault {
+        faults.push(f.parse().map_err(|e: String| TransportError::Io {
+            iface: "demo".into(),
+            context: "fault",
+            source: std::io::Error::other(e),
+        })?);
+    }
+    let opts = LauncherOptions {
+        faults,
+        ..LauncherOptions::default()
+    };
+    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    // The operator: charge, fire when armed, again after the launcher is back to idle.
+    let mut op = bus.socket(4096);
+    let target = cfg.launcher.cylinder.inflation_pressure_pa;
+    let firings = plan.firings;
+    let second_fire_s = plan.second_fire_s;
+    let operator = tokio::spawn(async move {
+        let start = Instant::now();
+        let mut fired = 0usize;
+        let mut last_state = None;
+        op.send(&FireCommand::charge(target, 0.0).to_frame()).await?;
+        let mut charged = true;
+        while fired < firings {
+            let Some(f) = op.recv().await? else { break };
+            let Some(state) = LauncherState::from_frame(&f.frame).map(Some) else {
+                continue;
+            };
+            if state == last_state {
+                continue;
+            }
+            last_state = state;
+            match state {
+                Some(LauncherState::Armed) => {
+                    // Permits arrive every 10 ms; give the launcher a few.
+                    tokio::time::sleep(Duration::from_millis(40)).await;
+                    op.send(&FireCommand::fire().to_frame()).await?;
+                    fired += 1;
+                    charged = false;
+                }
+                Some(LauncherState::Idle) if fired > 0 && !charged && fired < firings => {
+                    let wait = second_fire_s - start.elapsed().as_secs_f64() - 0.6;
+                    if wait > 0.0 {
+                        tokio::time::sleep(Duration::from_secs_f64(wait)).await;
+                    }
+                    op.send(&FireCommand::charge(target, 0.0).to_frame()).await?;
+                    charged = true;
+                }
+                _ => {}
+            }
+        }
+        Ok::<usize, TransportError>(fired)
+    });
+    let mut bench_sock = bus.socket(1 << 16);
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec, None);
+    let limits = Limits {
+        trials: Some(plan.firings),
+        duration: Some(Duration::from_secs(30)),
+    };
+    let summary = run_bench(
+        &mut bench_sock,
+        &mut bench,
+        recorder,
+        &clock,
+        limits,
+        std::future::pending(),
+        |_| {},
+        None,
+        view,
+    )
+    .await?;
+    // The operator may still wait for a state frame that will not come.
+    operator.abort();
+    let _ = operator.await;
+    let launcher = launcher.stop().await?;
+    Ok((summary, launcher))
+}
+
+/// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
+/// hardware would be): sharing the bench's runtime, it would wait whenever the bench's worker
+/// is busy, and its frames would come late and in bursts.
+pub struct VirtualOnBus {
+    done: tokio::sync::watch::Sender<bool>,
+    thread: std::thread::JoinHandle<VirtualOutcome>,
+}
+
+/// What the virtual launcher did: its releases (ground truth), and where this machine did not
+/// run it for a while (its sensors were silent then: a `sensor_stale` flag there is the
+/// machine's, not the bench's), on the bus's clock like the bench's records.
+#[derive(Debug, Clone, Default)]
+pub struct VirtualOutcome {
+    pub releases: Vec<crate::launcher::Release>,
+    pub stalls: Vec<sim::Stall>,
+}
+
+impl VirtualOutcome {
+    /// Whether `flag` is this machine's doing rather than the launcher's: a sensor silence
+    /// that began inside one of the stretches where the launcher's loop did not run (or within
+    /// the 2 ms before it noticed).
+    pub fn explains(&self, flag: &crate::bench::Flag) -> bool {
+        flag.kind == "sensor_stale"
+            && self
+                .stalls
+                .iter()
+                .any(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns + sim::STALL_NS)
+    }
+}
+
+impl VirtualOnBus {
+    pub fn spawn(bus: &MemoryBus, cfg: &BenchConfig, opts: LauncherOptions) -> Self {
+        let codec = crate::protocol::codec().clone();
+        let mut sock = bus.socket(4096);
+        let clock = bus.clone();
+        let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
+        let (done, mut rx) = tokio::sync::watch::channel(false);
+        let thread = std::thread::Builder::new()
+            .name("virtual-launcher".into())
+            .spawn(move || {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .expect("a runtime for the virtual launcher");
+                // The launcher's own clock starts here; the bus's started earlier.
+                let started_ns = clock.now_ns();
+                let run = rt.block_on(async {
+                    let stop = async move {
+                        let _ = rx.wait_for(|d| *d).await;
+                    };
+                    sim::drive(&mut vl, &mut sock, None, stop).await.unwrap_or_default()
+                });
+                VirtualOutcome {
+                    releases: vl.releases().to_vec(),
+                    stalls: run
+                        .stalls
+                        .iter()
+                        .map(|s| sim::Stall {
+                            from_ns: s.from_ns + started_ns,
+                            to_ns: s.to_ns + started_ns,
+                        })
+                        .collect(),
+                }
+            })
+            .expect("spawning the virtual launcher thread");
+        VirtualOnBus { done, thread }
+    }
+
+    /// Stops it; returns what it did.
+    pub async fn stop(self) -> Result<VirtualOutcome, TransportError> {
+        let _ = self.done.send(true);
+        let thread = self.thread;
+        tokio::task::spawn_blocking(move || thread.join())
+            .await
+            .ok()
+            .and_then(Result::ok)
+            .ok_or_else(|| TransportError::Io {
+                iface: "memory".into(),
+                context: "virtual launcher thread",
+                source: std::io::Error::other("the virtual launcher thread panicked"),
+            })
+    }
+}
+
+/// A campaign on the in-process bus against the virtual launcher, in real time.
+pub async fn campaign_on_virtual_launcher(
+    cfg: &BenchConfig,
+    campaign: &mut Campaign,
+    faults: Vec<Fault>,
+    recorder: Option<&Recorder>,
+) -> Result<(RunSummary, VirtualOutcome), TransportError> {
+    let bus = MemoryBus::new();
+    let clock_bus = bus.clone();
+    let clock = move || clock_bus.now_ns();
+    let opts = LauncherOptions {
+        faults,
+        charge_time_s: campaign.plan.charge_time_s,
+        ..LauncherOptions::default()
+    };
+    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let mut sock = bus.socket(1 << 16);
+    let mut bench = Bench::new(
+        &cfg.launcher,
+        &cfg.solver,
+        &cfg.bench,
+        crate::protocol::codec().clone(),
+        None,
+    );
+    let summary = run_bench(
+        &mut sock,
+        &mut bench,
+        recorder,
+        &clock,
+        Limits::default(),
+        std::future::pending(),
+        |_| {},
+        Some(campaign),
+        None,
+    )
+    .await?;
+    let launcher = launcher.stop().await?;
+    Ok((summary, launcher))
+}

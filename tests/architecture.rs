@@ -1,0 +1,80 @@
+//! The tree's promise, checked: everything outside `src/shell/` and `src/bin/` is pure — it
+//! imports no shell and touches no socket, file, thread or clock — so live runs, replays and
+//! tests share one path. The bench core does not reach into the emulator either.
+
+use std::path::{Path, PathBuf};
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// The code of a file without its `#[cfg(test)]` module (tests may use anything).
+fn code(p: &Path) -> String {
+    let s = std::fs::read_to_string(p).unwrap();
+    match s.find("#[cfg(test)]") {
+        Some(i) => s[..i].to_string(),
+        None => s,
+    }
+}
+
+const IO: [&str; 9] = [
+    "crate::shell",
+    "std::fs",
+    "std::net",
+    "std::thread",
+    "tokio",
+    "Instant::now",
+    "SystemTime",
+    "std::io::stdin",
+    "libc::",
+];
+
+#[test]
+fn pure_modules_import_no_shell_and_do_no_io() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut pure = 0;
+    let mut found = Vec::new();
+    for p in &files {
+        let rel = p.strip_prefix(&src).unwrap().to_string_lossy().replace('\\', "/");
+        if rel.starts_with("shell/") || rel.starts_with("bin/") {
+            continue;
+        }
+        pure += 1;
+        let text = code(p);
+        for (n, line) in text.lines().enumerate() {
+            let line = line.trim_start();
+            if line.starts_with("//") {
+                continue;
+            }
+            for bad in IO {
+                if line.contains(bad) {
+                    found.push(format!("src/{rel}:{}: {bad}", n + 1));
+                }
+            }
+        }
+    }
+    assert!(pure > 20, "only {pure} pure files found: has the tree moved?");
+    assert!(found.is_empty(), "pure modules doing I/O or importing a shell:\n{}", found.join("\n"));
+}
+
+#[test]
+fn the_bench_knows_nothing_of_the_emulator_or_the_config_file() {
+    let bench = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/bench");
+    let mut files = Vec::new();
+    rust_files(&bench, &mut files);
+    for p in files {
+        let text = code(&p);
+        for bad in ["crate::launcher", "crate::config", "crate::campaign", "crate::lockstep"] {
+            assert!(!text.contains(bad), "{} uses {bad}", p.display());
+        }
+    }
+}
