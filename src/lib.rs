@@ -13,3 +13,4 @@ pub mod lockstep;
 pub mod model;
 pub mod protocol;
 pub mod shell;
+pub mod topics;

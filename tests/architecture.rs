@@ -63,7 +63,11 @@ fn pure_modules_import_no_shell_and_do_no_io() {
         }
     }
     assert!(pure > 20, "only {pure} pure files found: has the tree moved?");
-    assert!(found.is_empty(), "pure modules doing I/O or importing a shell:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "pure modules doing I/O or importing a shell:\n{}",
+        found.join("\n")
+    );
 }
 
 #[test]

@@ -9,6 +9,7 @@ use launchbench::shell::demo::{self, DemoPlan};
 use launchbench::shell::live::RunSummary;
 use launchbench::shell::liveview::{Capacity, LiveView, ViewerStats};
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::topics;
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -432,7 +433,7 @@ fn the_foxglove_layout_plots_channels_and_fields_that_exist() {
                 .iter()
                 .any(|m| m.name == msg && m.signal(field).is_some());
         }
-        recorder::schema(topic)["properties"].get(field).is_some()
+        topics::schema(topic)["properties"].get(field).is_some()
     };
     let mut checked = 0;
     for (id, cfg) in panels {
@@ -442,7 +443,7 @@ fn the_foxglove_layout_plots_channels_and_fields_that_exist() {
             checked += 1;
         }
         if let Some(topic) = cfg["topicPath"].as_str() {
-            assert!(recorder::schema(topic).is_object(), "{id}: {topic}");
+            assert!(topics::schema(topic).is_object(), "{id}: {topic}");
             assert!(["/flags", "/events", "/trials"].contains(&topic), "{id}: {topic}");
         }
     }

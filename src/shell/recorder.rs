@@ -19,9 +19,8 @@
 
 use crate::bench::Record;
 use crate::can::codec::Codec;
-use crate::can::{FrameKind, TimedFrame};
 use crate::protocol::ids;
-use serde_json::json;
+use crate::topics::{decoded, message, schema};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -177,131 +176,6 @@ struct Writer {
     sequence: HashMap<u16, u32>,
     values: Vec<f64>,
     written: u64,
-}
-
-/// Every topic a [`Record`] becomes ([`message`]); the DBC's messages add `/can/<MESSAGE>`.
-pub const TOPICS: [&str; 13] = [
-    "/can/raw",
-    "/can/sent",
-    "/estimate/upper",
-    "/estimate/lower",
-    "/twin",
-    "/tube",
-    "/residuals",
-    "/flags",
-    "/events",
-    "/status",
-    "/trials",
-    "/bench/clock",
-    "/bench/uav_mass",
-];
-
-/// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
-pub fn schema(topic: &str) -> serde_json::Value {
-    let num = json!({"type": "number"});
-    let props = match topic {
-        "/can/raw" | "/can/sent" => {
-            json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}})
-        }
-        "/estimate/upper" | "/estimate/lower" => json!({"x_m": num, "v_mps": num, "a_mps2": num}),
-        "/twin" => json!({"x_m": num, "v_mps": num, "a_mps2": num, "pressure_pa": num, "pressure_fed_v_mps": num}),
-        "/residuals" => {
-            json!({"velocity_mps": num, "acceleration_mps2": num, "pressure_pa": num, "mechanical_mps": num, "uav_accel_mps2": num})
-        }
-        "/status" => {
-            json!({"verdict": {"type": "string"}, "verdict_code": num, "flags": num, "permit": {"type": "boolean"}})
-        }
-        "/bench/clock" => json!({"t_ns": num}),
-        "/tube" => {
-            json!({"v_lo_mps": num, "v_hi_mps": num, "a_lo_mps2": num, "a_hi_mps2": num, "p_lo_pa": num, "p_hi_pa": num})
-        }
-        "/bench/uav_mass" => json!({"uav_mass_kg": num}),
-        "/session" => {
-            json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
-        }
-        _ => json!({}),
-    };
-    json!({"type": "object", "properties": props})
-}
-
-fn frame_json(f: &TimedFrame) -> serde_json::Value {
-    let hex: String = f.frame.payload().iter().map(|b| format!("{b:02X}")).collect();
-    json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended})
-}
-
-/// The message a record becomes: topic, log time, JSON payload. One place, shared by the
-/// writer and by `replay`, which compares what it produces with what was recorded.
-pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
-    match r {
-        Record::Raw(f) => ("/can/raw", f.t_ns, frame_json(f)),
-        Record::Sent(f) => ("/can/sent", f.t_ns, frame_json(f)),
-        Record::Estimate { t_ns, slider, estimate } => (
-            if *slider == "upper" {
-                "/estimate/upper"
-            } else {
-                "/estimate/lower"
-            },
-            *t_ns,
-            json!({"x_m": estimate.x_m, "v_mps": estimate.v_mps, "a_mps2": estimate.a_mps2}),
-        ),
-        Record::Twin {
-            t_ns,
-            x_m,
-            v_mps,
-            a_mps2,
-            pressure_pa,
-            pressure_fed_v_mps,
-        } => (
-            "/twin",
-            *t_ns,
-            json!({"x_m": x_m, "v_mps": v_mps, "a_mps2": a_mps2, "pressure_pa": pressure_pa, "pressure_fed_v_mps": pressure_fed_v_mps}),
-        ),
-        Record::Tube {
-            t_ns,
-            v_mps,
-            a_mps2,
-            pressure_pa,
-        } => (
-            "/tube",
-            *t_ns,
-            json!({"v_lo_mps": v_mps[0], "v_hi_mps": v_mps[1], "a_lo_mps2": a_mps2[0], "a_hi_mps2": a_mps2[1], "p_lo_pa": pressure_pa[0], "p_hi_pa": pressure_pa[1]}),
-        ),
-        Record::Residuals { t_ns, residuals } => {
-            ("/residuals", *t_ns, serde_json::to_value(residuals).expect("residuals"))
-        }
-        Record::Flag(f) => ("/flags", f.t_ns, serde_json::to_value(f).expect("flag")),
-        Record::Event { t_ns, kind, detail } => ("/events", *t_ns, json!({"kind": kind, "detail": detail})),
-        Record::Status {
-            t_ns,
-            verdict,
-            flags,
-            permit,
-        } => (
-            "/status",
-            *t_ns,
-            json!({"verdict": verdict, "verdict_code": *verdict as u8, "flags": flags, "permit": permit}),
-        ),
-        Record::Trial(t) => ("/trials", t.release_t_ns, serde_json::to_value(t).expect("trial")),
-        Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),
-        Record::UavMass { t_ns, kg } => ("/bench/uav_mass", *t_ns, json!({"uav_mass_kg": kg})),
-    }
-}
-
-/// The decoded signals of a raw data frame the DBC knows: `/can/<MESSAGE>`.
-pub fn decoded(r: &Record, codec: &Codec, values: &mut Vec<f64>) -> Option<(String, u64, serde_json::Value)> {
-    let Record::Raw(f) = r else { return None };
-    if f.frame.kind != FrameKind::Data {
-        return None;
-    }
-    let m = codec.decode_into(f.frame.id, f.frame.payload(), values).ok()?;
-    let signals: serde_json::Map<String, serde_json::Value> = m
-        .signals
-        .iter()
-        .zip(values.iter())
-        .filter(|(_, v)| !v.is_nan())
-        .map(|(s, v)| (s.name.clone(), json!(v)))
-        .collect();
-    Some((format!("/can/{}", m.name), f.t_ns, serde_json::Value::Object(signals)))
 }
 
 impl Writer {

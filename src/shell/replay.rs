@@ -15,6 +15,7 @@ use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::can::{candump, Codec, Frame, FrameKind, TimedFrame};
 use crate::config::{self, BenchConfig, ConfigError};
 use crate::shell::recorder;
+use crate::topics;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -303,7 +304,7 @@ pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
         }
         send.clear();
         for r in records.drain(..) {
-            let (topic, _, value) = recorder::message(&r);
+            let (topic, _, value) = topics::message(&r);
             if COMPARED_TOPICS.contains(&topic) {
                 let bytes = serde_json::to_vec(&value).expect("JSON serialises");
                 out.produced.entry(topic.to_string()).or_default().push(bytes);

@@ -4,7 +4,7 @@
 //!
 //! Three stages, none of which can hold up the one before it:
 //! 1. the real-time path `push`es records into a bounded queue and never waits (overflow counted);
-//! 2. a feeder thread turns them into messages ([`recorder::message`], [`recorder::decoded`]: one
+//! 2. a feeder thread turns them into messages ([`topics::message`], [`topics::decoded`]: one
 //!    conversion for file and view) and puts each into the outbox of every viewer subscribed to
 //!    its channel: a bounded queue per viewer that drops its oldest message when full, and counts;
 //! 3. a server thread (its own tokio runtime) writes each outbox to its socket.
@@ -21,7 +21,7 @@
 
 use crate::bench::Record;
 use crate::can::Codec;
-use crate::shell::recorder;
+use crate::topics;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::json;
 use std::collections::{HashMap, VecDeque};
@@ -128,7 +128,7 @@ impl LiveView {
         // Every topic the bench can produce is advertised from the start, so a viewer connected
         // before a firing can follow one-off channels such as /trials; anything else is added
         // (and advertised) with its first message.
-        for topic in recorder::TOPICS {
+        for topic in topics::TOPICS {
             hub.channel(topic);
         }
         for m in codec.messages() {
@@ -151,9 +151,9 @@ impl LiveView {
             .spawn(move || {
                 let mut values = Vec::new();
                 for r in rx {
-                    let (topic, t_ns, value) = recorder::message(&r);
+                    let (topic, t_ns, value) = topics::message(&r);
                     feeder_hub.publish(topic, t_ns, &value);
-                    if let Some((topic, t_ns, signals)) = recorder::decoded(&r, &codec, &mut values) {
+                    if let Some((topic, t_ns, signals)) = topics::decoded(&r, &codec, &mut values) {
                         feeder_hub.publish(&topic, t_ns, &signals);
                     }
                 }
@@ -259,7 +259,7 @@ impl Hub {
             return i as u32 + 1;
         }
         let id = channels.len() as u32 + 1;
-        let schema = recorder::schema(topic).to_string();
+        let schema = topics::schema(topic).to_string();
         let advertisement = json!({
             "id": id,
             "topic": topic,
