@@ -3,7 +3,7 @@
 //! the recorder, the live view and `replay` (which compares what it produces with what was
 //! recorded).
 
-use crate::bench::Record;
+use crate::bench::{Record, Slider};
 use crate::can::{Codec, FrameKind, TimedFrame};
 use serde_json::json;
 
@@ -64,7 +64,7 @@ pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
         Record::Raw(f) => ("/can/raw", f.t_ns, frame_json(f)),
         Record::Sent(f) => ("/can/sent", f.t_ns, frame_json(f)),
         Record::Estimate { t_ns, slider, estimate } => (
-            if *slider == "upper" {
+            if *slider == Slider::Upper {
                 "/estimate/upper"
             } else {
                 "/estimate/lower"

@@ -2,6 +2,7 @@
 //! nominal plan passes, a faulty launcher fails on the right criterion and trial, and the
 //! paper's Fig. 8 validation campaign gives its twin-vs-measured error.
 
+use launchbench::bench::FlagKind;
 use launchbench::campaign::{self, Campaign, Unattended};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
@@ -87,7 +88,7 @@ fn a_fault_in_the_second_firing_fails_that_trial_on_the_right_criteria() {
     assert!(
         flags
             .iter()
-            .any(|f| f.kind == "mechanical" && f.cause.contains("friction")),
+            .any(|f| f.kind == FlagKind::Mechanical && f.cause.contains("friction")),
         "the flag names the mechanical side: {flags:?}"
     );
 }

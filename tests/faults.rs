@@ -3,7 +3,7 @@
 //! cores as the live run), so these tests are exact and independent of machine load.
 
 use launchbench::bench::monitor::Severity;
-use launchbench::bench::{Flag, Record, TrialSummary, Verdict};
+use launchbench::bench::{EventKind, Flag, FlagKind, Record, TrialSummary, Verdict};
 use launchbench::config;
 use launchbench::launcher::LauncherOptions;
 use launchbench::lockstep::Lockstep;
@@ -24,7 +24,7 @@ fn trial(faults: &[&str]) -> (TrialSummary, Lockstep) {
     (s.bench.trials()[0].clone(), s)
 }
 
-fn first<'a>(t: &'a TrialSummary, kind: &str) -> &'a Flag {
+fn first(t: &TrialSummary, kind: FlagKind) -> &Flag {
     t.flags
         .iter()
         .find(|f| f.kind == kind)
@@ -56,7 +56,7 @@ fn nominal_firing_raises_no_flag_and_matches_the_twin() {
 #[test]
 fn leak_is_an_air_side_pressure_flag_within_20_ms() {
     let (t, _) = trial(&["leak:rate=1.5,start=0.6"]);
-    let f = first(&t, "pressure");
+    let f = first(&t, FlagKind::Pressure);
     let d = f.deviation.as_ref().unwrap();
     assert!(d.residual < 0.0 && f.cause.starts_with("air side"), "{f:#?}");
     assert!(
@@ -65,7 +65,7 @@ fn leak_is_an_air_side_pressure_flag_within_20_ms() {
         (d.raised_t_ns - d.t_ns) / MS
     );
     assert!(
-        t.flags.iter().all(|f| f.kind != "mechanical"),
+        t.flags.iter().all(|f| f.kind != FlagKind::Mechanical),
         "the pressure-fed twin explains the motion: {:#?}",
         t.flags
     );
@@ -74,18 +74,18 @@ fn leak_is_an_air_side_pressure_flag_within_20_ms() {
 #[test]
 fn friction_is_a_mechanical_flag() {
     let (t, _) = trial(&["friction:n=600,start=0.6"]);
-    let f = first(&t, "mechanical");
+    let f = first(&t, FlagKind::Mechanical);
     assert!(
         f.cause.starts_with("mechanical") && f.deviation.as_ref().unwrap().residual < 0.0,
         "{f:#?}"
     );
-    assert!(t.flags.iter().all(|f| f.kind != "pressure"), "{:#?}", t.flags);
+    assert!(t.flags.iter().all(|f| f.kind != FlagKind::Pressure), "{:#?}", t.flags);
 }
 
 #[test]
 fn lower_piston_efficiency_is_mechanical() {
     let (t, _) = trial(&["efficiency:factor=0.8,start=0.6"]);
-    let f = first(&t, "mechanical");
+    let f = first(&t, FlagKind::Mechanical);
     assert!(f.cause.starts_with("mechanical"), "{f:#?}");
 }
 
@@ -94,7 +94,7 @@ fn drive_cable_slip_shows_as_pressure_below_the_twin_for_the_position() {
     // A slipping drive cable lets the piston travel further than the wedge says: the pressure at
     // a given slider position is lower, and the motion follows that pressure.
     let (t, _) = trial(&["cable-slip:rate=0.6,start=0.6"]);
-    let f = first(&t, "pressure");
+    let f = first(&t, FlagKind::Pressure);
     assert!(
         f.deviation.as_ref().unwrap().residual < 0.0 && f.cause.contains("cable slipping"),
         "{f:#?}"
@@ -105,7 +105,7 @@ fn drive_cable_slip_shows_as_pressure_below_the_twin_for_the_position() {
 fn pressure_sensor_bias_reads_above_the_twin() {
     // From just after release: a bias present before it would be taken into the inflation pressure.
     let (t, _) = trial(&["pressure-bias:pa=60000,start=0.65"]);
-    let f = first(&t, "pressure");
+    let f = first(&t, FlagKind::Pressure);
     assert!(
         f.deviation.as_ref().unwrap().residual > 0.0 && f.cause.contains("above"),
         "{f:#?}"
@@ -116,7 +116,7 @@ fn pressure_sensor_bias_reads_above_the_twin() {
 fn encoder_dropout_is_a_sensor_timeout_within_3_periods() {
     for (which, name) in [("upper", "upper"), ("lower", "lower")] {
         let (t, _) = trial(&[&format!("encoder-dropout:which={which},start=0.7,end=0.75")]);
-        let f = first(&t, "sensor_stale");
+        let f = first(&t, FlagKind::SensorStale);
         assert!(f.cause.contains(name), "{f:#?}");
         // Last frame at 0.699 s (the one due at 0.700 s is the first missing); silent for more
         // than 3 periods: flagged at the first 1 ms tick past 3 ms.
@@ -132,7 +132,7 @@ fn encoder_dropout_is_a_sensor_timeout_within_3_periods() {
 #[test]
 fn stuck_upper_encoder_is_flagged_as_stuck() {
     let (t, _) = trial(&["encoder-stuck:which=upper,start=0.7,end=0.75"]);
-    let f = first(&t, "sensor_stuck");
+    let f = first(&t, FlagKind::SensorStuck);
     assert!(f.cause.contains("stuck"));
 }
 
@@ -145,7 +145,7 @@ fn counter_skips_are_counted() {
     assert!(s.records.iter().any(|r| matches!(
         r,
         Record::Event {
-            kind: "counter_gap",
+            kind: EventKind::CounterGap,
             ..
         }
     )));
@@ -179,11 +179,7 @@ fn malformed_traffic_at_1000_per_second_loses_no_valid_frame() {
     );
     assert_eq!(c.lost_frames, 0, "no valid frame lost");
     assert_eq!(c.frames, s.launcher_frames, "every frame counted");
-    assert!(
-        t.flags.iter().all(|f| f.deviation.is_none() || f.kind == "none"),
-        "{:#?}",
-        t.flags
-    );
+    assert!(t.flags.iter().all(|f| f.deviation.is_none()), "{:#?}", t.flags);
     assert_eq!(t.verdict, Verdict::Ok);
 }
 
@@ -220,8 +216,16 @@ fn a_stalled_launcher_delivering_its_backlog_in_bursts_is_not_a_deviation() {
         t.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
     );
     // The bench hears the silences (the sensors really were silent on the bus), nothing else.
-    assert!(t.flags.iter().any(|f| f.kind == "sensor_stale"), "{:#?}", t.flags);
-    assert!(t.flags.iter().all(|f| f.kind == "sensor_stale"), "{:#?}", t.flags);
+    assert!(
+        t.flags.iter().any(|f| f.kind == FlagKind::SensorStale),
+        "{:#?}",
+        t.flags
+    );
+    assert!(
+        t.flags.iter().all(|f| f.kind == FlagKind::SensorStale),
+        "{:#?}",
+        t.flags
+    );
     assert!(
         (t.launch_velocity_mps - truth).abs() / truth < 0.01,
         "measured {} vs plant {truth}",

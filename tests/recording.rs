@@ -1,6 +1,7 @@
 //! The recording: everything the bench received is in it, nothing dropped, and `inspect` reads
 //! it back whole, or up to where a crash cut it.
 
+use launchbench::bench::FlagKind;
 use launchbench::can::candump;
 use launchbench::config;
 use launchbench::shell::demo::{self, DemoPlan};
@@ -127,7 +128,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         );
     }
     assert!(
-        rejudged.trials[0].flags.iter().any(|f| f.kind == "velocity"),
+        rejudged.trials[0].flags.iter().any(|f| f.kind == FlagKind::Velocity),
         "the strict tube flags the nominal trial's velocity: {:?}",
         rejudged.trials[0].flags
     );

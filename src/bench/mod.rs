@@ -5,12 +5,14 @@
 pub mod clock;
 pub mod estimator;
 pub mod monitor;
+pub mod record;
 pub mod settings;
 pub mod twin;
 
 use self::clock::{FrameCheck, SampleClock};
 use self::estimator::{Estimate, SliderEstimator, DEFAULT_JERK_DENSITY};
 use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
+pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
 use self::settings::{BenchSettings, ReleaseDetection};
 use self::twin::{launcher_at_release, Prediction, PressureFedTwin};
 use crate::can::codec::Codec;
@@ -23,123 +25,6 @@ use crate::protocol::{ids, BenchStatus, LauncherState};
 
 use crate::protocol::status::STATUS_PERIOD_NS;
 pub use crate::protocol::Verdict;
-
-/// A flag as reported: what deviated, by how much, when, and the likely cause.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Flag {
-    pub trial: u32,
-    pub kind: &'static str,
-    pub severity: Severity,
-    pub t_ns: u64,
-    pub since_release_s: f64,
-    pub detail: String,
-    pub cause: String,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub deviation: Option<Deviation>,
-}
-
-/// One trial's summary.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct TrialSummary {
-    pub trial: u32,
-    pub release_t_ns: u64,
-    pub verdict: Verdict,
-    pub flags: Vec<Flag>,
-    pub inflation_pressure_pa: f64,
-    pub ambient_pressure_pa: f64,
-    pub uav_mass_kg: f64,
-    pub launch_velocity_mps: f64,
-    pub twin_launch_velocity_mps: f64,
-    pub max_overload_g: f64,
-    pub twin_max_overload_g: f64,
-    pub launch_time_s: f64,
-    pub twin_launch_time_s: f64,
-    /// Measured peak acceleration minus the lowest before it (after the settle time).
-    pub acceleration_fluctuation_mps2: f64,
-    pub largest_residuals: Residuals,
-}
-
-/// Residuals at one instant (NaN when not compared).
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
-pub struct Residuals {
-    pub velocity_mps: f64,
-    pub acceleration_mps2: f64,
-    pub pressure_pa: f64,
-    pub mechanical_mps: f64,
-    pub uav_accel_mps2: f64,
-}
-
-/// Everything the bench hands to the recorder (and the live view).
-#[derive(Debug, Clone, PartialEq)]
-pub enum Record {
-    /// Every frame, as received (error frames and bad frames included).
-    Raw(TimedFrame),
-    Estimate {
-        t_ns: u64,
-        slider: &'static str,
-        estimate: Estimate,
-    },
-    Twin {
-        t_ns: u64,
-        x_m: f64,
-        v_mps: f64,
-        a_mps2: f64,
-        pressure_pa: f64,
-        pressure_fed_v_mps: f64,
-    },
-    /// The warn tube around the twin at the same instant: [low, high] edges, for plots.
-    Tube {
-        t_ns: u64,
-        v_mps: [f64; 2],
-        a_mps2: [f64; 2],
-        pressure_pa: [f64; 2],
-    },
-    Residuals {
-        t_ns: u64,
-        residuals: Residuals,
-    },
-    Flag(Box<Flag>),
-    Event {
-        t_ns: u64,
-        kind: &'static str,
-        detail: String,
-    },
-    Status {
-        t_ns: u64,
-        verdict: Verdict,
-        flags: u16,
-        permit: bool,
-    },
-    Trial(Box<TrialSummary>),
-    /// A frame the bench sent.
-    Sent(TimedFrame),
-    /// The core's clock: every [`Bench::tick`]. With the raw frames, these are all of the core's
-    /// inputs, in the order it saw them, so a replay reproduces the session exactly.
-    Tick(u64),
-    /// The UAV mass the trials are compared for from now on (an input, like the ticks).
-    UavMass {
-        t_ns: u64,
-        kg: f64,
-    },
-}
-
-/// Counters over the whole session.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct BenchCounts {
-    pub frames: u64,
-    pub unknown_id: u64,
-    pub wrong_length: u64,
-    pub error_frames: u64,
-    pub bus_off: u64,
-    pub error_passive: u64,
-    /// Encoder frames missing by their counters (both sliders).
-    pub lost_frames: u64,
-    /// Cylinder pressure frames missing by their counters.
-    pub pressure_frames_lost: u64,
-    /// Duplicated and out-of-order sensor frames (dropped).
-    pub duplicates: u64,
-    pub out_of_order: u64,
-}
 
 struct Trial {
     id: u32,
@@ -265,10 +150,10 @@ impl Bench {
             FrameCheck::Ok => return true,
             FrameCheck::Gap { lost } => {
                 self.session_bits |= flag_bits::COUNTER_GAP;
-                ("counter_gap", format!("{sensor}: {lost} frames lost"))
+                (EventKind::CounterGap, format!("{sensor}: {lost} frames lost"))
             }
-            FrameCheck::Duplicate => ("duplicate", format!("0x{id:X}")),
-            FrameCheck::OutOfOrder => ("out_of_order", format!("0x{id:X}")),
+            FrameCheck::Duplicate => (EventKind::Duplicate, format!("0x{id:X}")),
+            FrameCheck::OutOfOrder => (EventKind::OutOfOrder, format!("0x{id:X}")),
         };
         records.push(Record::Event { t_ns: t, kind, detail });
         check.taken()
@@ -301,14 +186,13 @@ impl Bench {
     }
 
     /// Live view: state, pressure, upper slider estimate, last residuals.
-    pub fn live(&self) -> (Option<LauncherState>, f64, Estimate, Residuals) {
-        let p = self.pressure.back().map_or(f64::NAN, |x| x.1);
-        (
-            self.launcher_state,
-            p,
-            self.upper.estimate(),
-            self.trial.as_ref().map_or(Residuals::default(), |t| t.last),
-        )
+    pub fn live(&self) -> LiveStatus {
+        LiveStatus {
+            launcher_state: self.launcher_state,
+            pressure_pa: self.pressure.back().map_or(f64::NAN, |x| x.1),
+            upper: self.upper.estimate(),
+            residuals: self.trial.as_ref().map_or(Residuals::default(), |t| t.last),
+        }
     }
 
     /// One received frame. `records` and `send` are appended to (the caller drains them).
@@ -327,7 +211,11 @@ impl Bench {
                 if e.bus_off || e.error_passive {
                     records.push(Record::Event {
                         t_ns: t,
-                        kind: if e.bus_off { "bus_off" } else { "error_passive" },
+                        kind: if e.bus_off {
+                            EventKind::BusOff
+                        } else {
+                            EventKind::ErrorPassive
+                        },
                         detail: format!("{:?}", e.classes),
                     });
                 }
@@ -359,7 +247,7 @@ impl Bench {
                 if state != previous {
                     records.push(Record::Event {
                         t_ns: t,
-                        kind: "state",
+                        kind: EventKind::State,
                         detail: format!("{previous:?} → {state:?}"),
                     });
                     match state {
@@ -425,7 +313,7 @@ impl Bench {
                 }
                 records.push(Record::Estimate {
                     t_ns: t,
-                    slider: if upper { "upper" } else { "lower" },
+                    slider: if upper { Slider::Upper } else { Slider::Lower },
                     estimate: e,
                 });
                 if upper {
@@ -505,7 +393,7 @@ impl Bench {
                 tr.peak_v_t_ns = tr.peak_v_t_ns.max(from_motion);
                 records.push(Record::Event {
                     t_ns: t,
-                    kind: "release_dated",
+                    kind: EventKind::ReleaseDated,
                     detail: format!("release dated {shift_ms:.1} ms earlier, from the first motion"),
                 });
             }
@@ -578,7 +466,7 @@ impl Bench {
             tr.flag_bits |= flag_bits::SENSOR_STUCK;
             let f = Flag {
                 trial: tr.id,
-                kind: "sensor_stuck",
+                kind: FlagKind::SensorStuck,
                 severity: Severity::Warn,
                 t_ns: ts,
                 since_release_s: since,
@@ -654,7 +542,7 @@ impl Bench {
             Err(e) => {
                 records.push(Record::Event {
                     t_ns: t,
-                    kind: "twin_failed",
+                    kind: EventKind::TwinFailed,
                     detail: e.to_string(),
                 });
                 None
@@ -672,7 +560,7 @@ impl Bench {
         self.next_trial += 1;
         records.push(Record::Event {
             t_ns: t,
-            kind: "release",
+            kind: EventKind::Release,
             detail: format!(
                 "trial {id}: inflation {:.0} Pa, ambient {:.0} Pa, UAV {:.2} kg, twin predicts {:.3} m/s",
                 inflation,
@@ -740,7 +628,7 @@ impl Bench {
         };
         records.push(Record::Event {
             t_ns: t,
-            kind: "trial_end",
+            kind: EventKind::TrialEnd,
             detail: format!("trial {}: {:?}", summary.trial, summary.verdict),
         });
         records.push(Record::Trial(Box::new(summary.clone())));
@@ -787,13 +675,7 @@ impl Bench {
             let Some(tr) = self.trial.as_mut() else { continue };
             let f = Flag {
                 trial: tr.id,
-                kind: match d.quantity {
-                    Quantity::Velocity => "velocity",
-                    Quantity::Acceleration => "acceleration",
-                    Quantity::Pressure => "pressure",
-                    Quantity::Mechanical => "mechanical",
-                    Quantity::UavAccel => "uav_accel",
-                },
+                kind: d.quantity.into(),
                 severity: d.severity,
                 t_ns: d.t_ns,
                 since_release_s: d.since_release_s,
@@ -833,7 +715,7 @@ impl Bench {
                 send.push(pf);
                 records.push(Record::Event {
                     t_ns: t,
-                    kind: "permit_withdrawn",
+                    kind: EventKind::PermitWithdrawn,
                     detail: format!("abort: {:?}", d.quantity),
                 });
             }
@@ -883,7 +765,7 @@ impl Bench {
                     let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
                     let f = Flag {
                         trial: tr.id,
-                        kind: "sensor_stale",
+                        kind: FlagKind::SensorStale,
                         severity: Severity::Warn,
                         t_ns: now_ns,
                         since_release_s: now_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,

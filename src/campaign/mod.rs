@@ -260,8 +260,6 @@ pub struct TrialResult {
     pub pass: bool,
 }
 
-const SENSOR_FLAGS: [&str; 2] = ["sensor_stale", "sensor_stuck"];
-
 /// Judges one trial against the criteria. `not_fired` says why there is no summary.
 pub fn judge(
     planned: &PlannedTrial,
@@ -368,7 +366,7 @@ pub fn judge(
                     .flags
                     .iter()
                     .filter(|f| f.deviation.is_some())
-                    .map(|f| f.kind)
+                    .map(|f| f.kind.as_str())
                     .collect();
                 push(
                     "no_deviation_flags",
@@ -383,8 +381,8 @@ pub fn judge(
                 let bad: Vec<&str> = t
                     .flags
                     .iter()
-                    .filter(|f| SENSOR_FLAGS.contains(&f.kind))
-                    .map(|f| f.kind)
+                    .filter(|f| f.kind.is_sensor_fault())
+                    .map(|f| f.kind.as_str())
                     .collect();
                 let n = bad.len() as u64 + counters.encoder_frames_lost;
                 push(
@@ -584,7 +582,7 @@ impl Controller for Campaign {
         if self.phase_since_ns == 0 {
             self.phase_since_ns = now_ns;
         }
-        let state = bench.live().0;
+        let state = bench.live().launcher_state;
         match self.phase {
             Phase::Done => return false,
             Phase::Confirm { asked } => {

@@ -1,7 +1,7 @@
 //! The virtual launcher on an in-process bus, in real time: the demo (launcher, operator and
 //! bench in one process) and campaigns against the virtual launcher (`accept --iface virtual`).
 
-use crate::bench::Bench;
+use crate::bench::{Bench, FlagKind};
 use crate::campaign::Campaign;
 use crate::config::BenchConfig;
 use crate::launcher::{Fault, LauncherOptions, VirtualLauncher};
@@ -146,7 +146,7 @@ impl VirtualOutcome {
     /// that began inside one of the stretches where the launcher's loop did not run (or within
     /// the 2 ms before it noticed).
     pub fn explains(&self, flag: &crate::bench::Flag) -> bool {
-        flag.kind == "sensor_stale"
+        flag.kind == FlagKind::SensorStale
             && self
                 .stalls
                 .iter()

@@ -340,7 +340,7 @@ impl CampaignReport {
                         h,
                         "<p class=\"flag\">{:?} <b>{}</b> at {:.1} ms: {} — likely cause: {}</p>",
                         f.severity,
-                        esc(f.kind),
+                        esc(f.kind.as_str()),
                         f.since_release_s * 1e3,
                         esc(&f.detail),
                         esc(&f.cause)

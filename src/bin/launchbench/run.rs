@@ -87,7 +87,12 @@ fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
 }
 
 fn live_line(b: &Bench) {
-    let (state, p, e, r) = b.live();
+    let launchbench::bench::LiveStatus {
+        launcher_state: state,
+        pressure_pa: p,
+        upper: e,
+        residuals: r,
+    } = b.live();
     let mut out = std::io::stdout();
     let _ = write!(
         out,

@@ -1,0 +1,221 @@
+//! What the bench reports: flags, trial summaries, residuals, counters, and the records it hands
+//! to the recorder and the live view. Kinds are enums, serialised as the strings the recordings
+//! and reports have always carried.
+
+use super::estimator::Estimate;
+use super::monitor::{Deviation, Quantity, Severity};
+use crate::can::TimedFrame;
+use crate::protocol::{LauncherState, Verdict};
+
+/// What a flag is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlagKind {
+    /// A deviation of a [`Quantity`] from the twin.
+    Velocity,
+    Acceleration,
+    Pressure,
+    Mechanical,
+    UavAccel,
+    /// An encoder went silent during a trial.
+    SensorStale,
+    /// The upper encoder kept its value while the twin moved.
+    SensorStuck,
+}
+
+impl FlagKind {
+    /// The name recordings and reports use.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FlagKind::Velocity => "velocity",
+            FlagKind::Acceleration => "acceleration",
+            FlagKind::Pressure => "pressure",
+            FlagKind::Mechanical => "mechanical",
+            FlagKind::UavAccel => "uav_accel",
+            FlagKind::SensorStale => "sensor_stale",
+            FlagKind::SensorStuck => "sensor_stuck",
+        }
+    }
+
+    /// A sensor fault rather than a deviation of the launcher.
+    pub fn is_sensor_fault(self) -> bool {
+        matches!(self, FlagKind::SensorStale | FlagKind::SensorStuck)
+    }
+}
+
+impl From<Quantity> for FlagKind {
+    fn from(q: Quantity) -> Self {
+        match q {
+            Quantity::Velocity => FlagKind::Velocity,
+            Quantity::Acceleration => FlagKind::Acceleration,
+            Quantity::Pressure => FlagKind::Pressure,
+            Quantity::Mechanical => FlagKind::Mechanical,
+            Quantity::UavAccel => FlagKind::UavAccel,
+        }
+    }
+}
+
+impl std::fmt::Display for FlagKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Which slider an estimate is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Slider {
+    /// The UAV carriage along the rail.
+    Upper,
+    /// The lower slider on the wedge.
+    Lower,
+}
+
+/// What an event records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    BusOff,
+    ErrorPassive,
+    /// LAUNCHER_STATE changed.
+    State,
+    /// A trial started.
+    Release,
+    /// A release seen late was dated back to the start of motion.
+    ReleaseDated,
+    TrialEnd,
+    /// The twin could not be run for a trial.
+    TwinFailed,
+    PermitWithdrawn,
+    /// A sensor's rolling counter skipped: frames lost.
+    CounterGap,
+    Duplicate,
+    OutOfOrder,
+}
+
+/// The bench at this instant, for a status line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveStatus {
+    pub launcher_state: Option<LauncherState>,
+    /// The last cylinder pressure (Pa gauge; NaN before the first).
+    pub pressure_pa: f64,
+    pub upper: Estimate,
+    pub residuals: Residuals,
+}
+
+/// A flag as reported: what deviated, by how much, when, and the likely cause.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Flag {
+    pub trial: u32,
+    pub kind: FlagKind,
+    pub severity: Severity,
+    pub t_ns: u64,
+    pub since_release_s: f64,
+    pub detail: String,
+    pub cause: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deviation: Option<Deviation>,
+}
+
+/// One trial's summary.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrialSummary {
+    pub trial: u32,
+    pub release_t_ns: u64,
+    pub verdict: Verdict,
+    pub flags: Vec<Flag>,
+    pub inflation_pressure_pa: f64,
+    pub ambient_pressure_pa: f64,
+    pub uav_mass_kg: f64,
+    pub launch_velocity_mps: f64,
+    pub twin_launch_velocity_mps: f64,
+    pub max_overload_g: f64,
+    pub twin_max_overload_g: f64,
+    pub launch_time_s: f64,
+    pub twin_launch_time_s: f64,
+    /// Measured peak acceleration minus the lowest before it (after the settle time).
+    pub acceleration_fluctuation_mps2: f64,
+    pub largest_residuals: Residuals,
+}
+
+/// Residuals at one instant (NaN when not compared).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Residuals {
+    pub velocity_mps: f64,
+    pub acceleration_mps2: f64,
+    pub pressure_pa: f64,
+    pub mechanical_mps: f64,
+    pub uav_accel_mps2: f64,
+}
+
+/// Everything the bench hands to the recorder (and the live view).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    /// Every frame, as received (error frames and bad frames included).
+    Raw(TimedFrame),
+    Estimate {
+        t_ns: u64,
+        slider: Slider,
+        estimate: Estimate,
+    },
+    Twin {
+        t_ns: u64,
+        x_m: f64,
+        v_mps: f64,
+        a_mps2: f64,
+        pressure_pa: f64,
+        pressure_fed_v_mps: f64,
+    },
+    /// The warn tube around the twin at the same instant: [low, high] edges, for plots.
+    Tube {
+        t_ns: u64,
+        v_mps: [f64; 2],
+        a_mps2: [f64; 2],
+        pressure_pa: [f64; 2],
+    },
+    Residuals {
+        t_ns: u64,
+        residuals: Residuals,
+    },
+    Flag(Box<Flag>),
+    Event {
+        t_ns: u64,
+        kind: EventKind,
+        detail: String,
+    },
+    Status {
+        t_ns: u64,
+        verdict: Verdict,
+        flags: u16,
+        permit: bool,
+    },
+    Trial(Box<TrialSummary>),
+    /// A frame the bench sent.
+    Sent(TimedFrame),
+    /// The core's clock: every [`Bench::tick`]. With the raw frames, these are all of the core's
+    /// inputs, in the order it saw them, so a replay reproduces the session exactly.
+    Tick(u64),
+    /// The UAV mass the trials are compared for from now on (an input, like the ticks).
+    UavMass {
+        t_ns: u64,
+        kg: f64,
+    },
+}
+
+/// Counters over the whole session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct BenchCounts {
+    pub frames: u64,
+    pub unknown_id: u64,
+    pub wrong_length: u64,
+    pub error_frames: u64,
+    pub bus_off: u64,
+    pub error_passive: u64,
+    /// Encoder frames missing by their counters (both sliders).
+    pub lost_frames: u64,
+    /// Cylinder pressure frames missing by their counters.
+    pub pressure_frames_lost: u64,
+    /// Duplicated and out-of-order sensor frames (dropped).
+    pub duplicates: u64,
+    pub out_of_order: u64,
+}
