@@ -1,0 +1,98 @@
+//! From the monitor's deviations to flags: the likely cause, the verdict, and the permit an
+//! abort withdraws at once.
+
+use super::monitor::{Deviation, Quantity, Severity};
+use super::record::{EventKind, Flag, Record, Residuals};
+use super::Bench;
+use crate::can::Frame;
+use crate::protocol::permit::permit_frame;
+use crate::protocol::Verdict;
+
+impl Bench {
+    pub(super) fn cause(&self, d: &Deviation) -> String {
+        let outside = |q: Quantity| self.deviations_active(q);
+        match d.quantity {
+            Quantity::Pressure if d.residual < 0.0 => {
+                "air side: cylinder pressure below the twin's at this position (leak, valve or low charge; or the drive cable slipping, so the piston travels further than the wedge says)".into()
+            }
+            Quantity::Pressure => "air side: cylinder pressure above the twin's (sensor bias or restricted expansion)".into(),
+            Quantity::Mechanical if d.residual < 0.0 => "mechanical: slower than the pressure-fed twin (friction, cable slip or binding)".into(),
+            Quantity::Mechanical => "mechanical: faster than the pressure-fed twin (lighter payload or less friction than modelled)".into(),
+            Quantity::UavAccel => "UAV accelerometer disagrees with the encoders (IMU fault, loose mounting or encoder fault)".into(),
+            _ if outside(Quantity::Pressure) => "follows the pressure deviation (air side)".into(),
+            _ if outside(Quantity::Mechanical) => "mechanical: the motion differs given the measured pressure".into(),
+            _ => "motion differs from the twin while the pressure and the pressure-fed twin agree (sensor or model)".into(),
+        }
+    }
+
+    pub(super) fn deviations_active(&self, q: Quantity) -> bool {
+        let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
+        let value = match q {
+            Quantity::Pressure => r.pressure_pa,
+            Quantity::Mechanical => r.mechanical_mps,
+            _ => 0.0,
+        };
+        self.trial.as_ref().is_some_and(|t| {
+            t.flags
+                .iter()
+                .any(|f| f.deviation.as_ref().is_some_and(|d| d.quantity == q))
+        }) || value.abs() > self.settings.monitor.tube(q).abs
+    }
+
+    pub(super) fn raise_deviations(&mut self, t: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
+        if self.deviations.is_empty() {
+            return;
+        }
+        let devs = std::mem::take(&mut self.deviations);
+        for d in devs {
+            let cause = self.cause(&d);
+            let Some(tr) = self.trial.as_mut() else { continue };
+            let f = Flag {
+                trial: tr.id,
+                kind: d.quantity.into(),
+                severity: d.severity,
+                t_ns: d.t_ns,
+                since_release_s: d.since_release_s,
+                detail: format!(
+                    "{} {:.3} {u} vs twin {:.3} {u}: residual {:+.3} {u} outside ±{:.3} {u} at x = {:.3} m, {:.1} ms after release",
+                    match d.quantity {
+                        Quantity::Mechanical => "velocity (vs pressure-fed twin)",
+                        Quantity::UavAccel => "UAV acceleration (vs encoders)",
+                        _ => "measured",
+                    },
+                    d.measured,
+                    d.reference,
+                    d.residual,
+                    d.tube,
+                    d.position_m,
+                    d.since_release_s * 1e3,
+                    u = d.unit
+                ),
+                cause,
+                deviation: Some(d.clone()),
+            };
+            tr.flag_bits |= d.quantity.bit();
+            let v = if d.severity == Severity::Abort {
+                Verdict::Abort
+            } else {
+                Verdict::Warn
+            };
+            tr.verdict = tr.verdict.max(v);
+            self.verdict = self.verdict.max(v);
+            tr.flags.push(f.clone());
+            records.push(Record::Flag(Box::new(f)));
+            if d.severity == Severity::Abort && self.permit {
+                // Withdraw the permit at once, not at the next period.
+                self.permit = false;
+                self.permit_counter = (self.permit_counter + 1) % 16;
+                let pf = permit_frame(false, self.permit_counter);
+                send.push(pf);
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: EventKind::PermitWithdrawn,
+                    detail: format!("abort: {:?}", d.quantity),
+                });
+            }
+        }
+    }
+}

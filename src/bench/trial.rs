@@ -1,0 +1,353 @@
+//! A trial, from release to the UAV's departure: its release (by state or by motion, dated
+//! from the first motion), the twin it is compared with, the upper slider against that twin,
+//! and its summary at the end.
+
+use super::estimator::Estimate;
+use super::monitor::{self, flag_bits, Quantity, Severity};
+use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
+use super::settings::ReleaseDetection;
+use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
+use super::Bench;
+use crate::model::STANDARD_GRAVITY_MPS2;
+use crate::protocol::Verdict;
+
+pub(super) struct Trial {
+    pub(super) id: u32,
+    pub(super) release_ns: u64,
+    pub(super) x0_m: f64,
+    pub(super) prediction: Option<Prediction>,
+    pub(super) fed: PressureFedTwin,
+    pub(super) inflation_pa: f64,
+    pub(super) ambient_pa: f64,
+    pub(super) mass_kg: f64,
+    pub(super) peak_v: f64,
+    pub(super) peak_v_t_ns: u64,
+    pub(super) peak_a: f64,
+    pub(super) min_a_before_peak: f64,
+    pub(super) min_a: f64,
+    pub(super) flags: Vec<Flag>,
+    pub(super) verdict: Verdict,
+    pub(super) flag_bits: u16,
+    pub(super) stale_reported: [bool; 2],
+    pub(super) stuck_reported: bool,
+    pub(super) last: Residuals,
+    pub(super) powered: bool,
+    /// Whether the release time has been checked against the first motion.
+    pub(super) release_dated: bool,
+    pub(super) inflation_launcher: crate::model::Launcher,
+}
+
+impl Bench {
+    /// One upper-slider estimate: `t` is when its frame arrived (the records' time), `e.t_ns`
+    /// when its sample was taken, on which the trial is judged (a backlog delivered in a burst
+    /// arrives at once, but its samples keep their spacing).
+    pub(super) fn on_upper(&mut self, t: u64, e: Estimate, records: &mut Vec<Record>) {
+        if self.trial.is_none() {
+            self.watch_for_release(e, records);
+        }
+        self.date_release(t, e, records);
+        self.compare_upper(t, e, records);
+    }
+
+    /// Before a trial: where the slider rests, and the motion that starts a trial (release by
+    /// motion) or that a late LAUNCHER_STATE frame will have to be dated back to.
+    fn watch_for_release(&mut self, e: Estimate, records: &mut Vec<Record>) {
+        let ts = e.t_ns;
+        // Motion release: the first position past the threshold from where the slider rested.
+        if self.settings.release_detection == ReleaseDetection::Motion
+            && self
+                .rest_x_m
+                .is_some_and(|x0| e.x_m - x0 > self.settings.release_motion_threshold_m)
+        {
+            self.start_trial(ts, records);
+        } else if self.upper.at_rest() {
+            self.rest_x_m = Some(e.x_m);
+            self.motion_since = None;
+        } else if self.motion_since.is_none()
+            && self
+                .rest_x_m
+                .is_some_and(|x0| e.x_m - x0 > self.settings.release_motion_threshold_m)
+        {
+            // Moving before the state says so (a late LAUNCHER_STATE frame): remember
+            // when, and how fast it was accelerating, to date the release.
+            self.motion_since = Some((ts, e.a_mps2));
+        }
+    }
+
+    /// The first motion of a trial dates its release on the sensor's own clock.
+    fn date_release(&mut self, t: u64, e: Estimate, records: &mut Vec<Record>) {
+        let ts = e.t_ns;
+        let Some(tr) = self.trial.as_mut() else { return };
+        let x = e.x_m - tr.x0_m;
+        if !tr.release_dated && x > self.settings.release_motion_threshold_m {
+            // The first motion dates the release on the sensor's own clock: the state frame
+            // may have come late (the launcher stalled after firing and then sent its backlog).
+            tr.release_dated = true;
+            let a0 = tr
+                .prediction
+                .as_ref()
+                .and_then(|p| p.at(0.0))
+                .map_or(e.a_mps2, |p| p.a_mps2)
+                .max(1.0);
+            let from_motion = ts.saturating_sub(((2.0 * x / a0).sqrt() * 1e9) as u64);
+            if from_motion + 1_000_000 < tr.release_ns {
+                let shift_ms = (tr.release_ns - from_motion) as f64 * 1e-6;
+                tr.release_ns = from_motion;
+                tr.fed = PressureFedTwin::new(&tr.inflation_launcher, from_motion, tr.inflation_pa);
+                for &(tp, p) in self.pressure.iter().filter(|&&(tp, _)| tp > from_motion) {
+                    tr.fed.on_pressure(tp, p);
+                }
+                tr.peak_v_t_ns = tr.peak_v_t_ns.max(from_motion);
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: EventKind::ReleaseDated,
+                    detail: format!("release dated {shift_ms:.1} ms earlier, from the first motion"),
+                });
+            }
+        }
+    }
+
+    /// The upper slider against the twin at its measured position: launch figures, residuals,
+    /// the monitor's checks, a stuck encoder, and the twin, tube and residual records.
+    fn compare_upper(&mut self, t: u64, e: Estimate, records: &mut Vec<Record>) {
+        let ts = e.t_ns;
+        let settle = self.settings.acceleration_settle_s;
+        let Some(tr) = self.trial.as_mut() else { return };
+        let x = e.x_m - tr.x0_m;
+        // The powered phase ends where the twin releases the UAV, or when the slider clearly
+        // slows (it has hit the buffers); the launch figures are taken inside it.
+        let end = tr.prediction.as_ref().map_or(0.0, |p| p.end_m());
+        if tr.powered && (x > end + 0.05 || (x > 0.9 * end && tr.peak_v > 2.0 && e.v_mps < 0.8 * tr.peak_v)) {
+            tr.powered = false;
+        }
+        if !tr.powered {
+            return;
+        }
+        if e.v_mps > tr.peak_v {
+            tr.peak_v = e.v_mps;
+            tr.peak_v_t_ns = ts;
+        }
+        if ts.saturating_sub(tr.release_ns) as f64 * 1e-9 > settle {
+            tr.min_a = tr.min_a.min(e.a_mps2);
+            if e.a_mps2 > tr.peak_a {
+                tr.peak_a = e.a_mps2;
+                tr.min_a_before_peak = tr.min_a;
+            }
+        }
+        let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
+            return;
+        };
+        let fed = tr.fed.velocity_at_position(x);
+        let fed_v = fed.unwrap_or(f64::NAN);
+        let since = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
+        tr.last.velocity_mps = e.v_mps - pred.v_mps;
+        if fed.is_some() {
+            tr.last.mechanical_mps = e.v_mps - fed_v;
+        }
+        self.monitor.check(
+            Quantity::Velocity,
+            ts,
+            tr.release_ns,
+            e.v_mps,
+            pred.v_mps,
+            x,
+            &mut self.deviations,
+        );
+        if fed.is_some() {
+            self.monitor.check(
+                Quantity::Mechanical,
+                ts,
+                tr.release_ns,
+                e.v_mps,
+                fed_v,
+                x,
+                &mut self.deviations,
+            );
+        }
+        if since > settle {
+            tr.last.acceleration_mps2 = e.a_mps2 - pred.a_mps2;
+            self.monitor.check(
+                Quantity::Acceleration,
+                ts,
+                tr.release_ns,
+                e.a_mps2,
+                pred.a_mps2,
+                x,
+                &mut self.deviations,
+            );
+        }
+        // A stuck encoder: the same count again and again while the twin says it moves fast.
+        if self.upper.repeated_positions >= 5 && pred.v_mps > 1.0 && !tr.stuck_reported {
+            tr.stuck_reported = true;
+            tr.flag_bits |= flag_bits::SENSOR_STUCK;
+            let f = Flag {
+                trial: tr.id,
+                kind: FlagKind::SensorStuck,
+                severity: Severity::Warn,
+                t_ns: ts,
+                since_release_s: since,
+                detail: format!(
+                    "upper encoder repeated {:.5} m for {} frames at a predicted {:.1} m/s",
+                    e.x_m, self.upper.repeated_positions, pred.v_mps
+                ),
+                cause: "upper encoder stuck (repeats its value)".into(),
+                deviation: None,
+            };
+            tr.flags.push(f.clone());
+            tr.verdict = tr.verdict.max(Verdict::Warn);
+            records.push(Record::Flag(Box::new(f)));
+        }
+        records.push(Record::Twin {
+            t_ns: t,
+            x_m: x,
+            v_mps: pred.v_mps,
+            a_mps2: pred.a_mps2,
+            pressure_pa: pred.pressure_pa,
+            pressure_fed_v_mps: fed_v,
+        });
+        let m = &self.settings.monitor;
+        let edges = |reference: f64, tube: monitor::Tube| {
+            let w = tube.width(reference);
+            [reference - w, reference + w]
+        };
+        records.push(Record::Tube {
+            t_ns: t,
+            v_mps: edges(pred.v_mps, m.velocity),
+            a_mps2: edges(pred.a_mps2, m.acceleration),
+            pressure_pa: edges(pred.pressure_pa, m.pressure),
+        });
+        records.push(Record::Residuals {
+            t_ns: t,
+            residuals: tr.last,
+        });
+    }
+
+    pub(super) fn start_trial(&mut self, t_seen: u64, records: &mut Vec<Record>) {
+        if self.trial.is_some() {
+            return;
+        }
+        // If the slider already moved when the release was seen, the release was earlier:
+        // when it crossed the motion threshold, less the time that travel took from rest.
+        let moving = self.motion_since.take();
+        let t = match moving {
+            Some((tm, a)) if tm <= t_seen => {
+                let travel_s = if a > 1.0 {
+                    (2.0 * self.settings.release_motion_threshold_m / a).sqrt()
+                } else {
+                    0.0
+                };
+                tm.saturating_sub((travel_s * 1e9) as u64)
+            }
+            _ => t_seen,
+        };
+        let window = (self.settings.pre_release_window_s * 1e9) as u64;
+        let before: Vec<f64> = self
+            .pressure
+            .iter()
+            .filter(|&&(tp, _)| tp <= t && t - tp <= window)
+            .map(|&(_, p)| p)
+            .collect();
+        let inflation = if before.is_empty() {
+            self.pressure.back().map_or(0.0, |x| x.1)
+        } else {
+            before.iter().sum::<f64>() / before.len() as f64
+        };
+        let launcher = launcher_at_release(&self.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
+        let prediction = match Prediction::new(&launcher, &self.solver) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                records.push(Record::Event {
+                    t_ns: t,
+                    kind: EventKind::TwinFailed,
+                    detail: e.to_string(),
+                });
+                None
+            }
+        };
+        let x0 = self.rest_x_m.unwrap_or(self.upper.estimate().x_m);
+        if moving.is_none() {
+            // At rest: start the filters afresh there. (Moving, they are tracking: leave them.)
+            self.upper.reset_at(self.upper.estimate().x_m);
+            let x0_lower = self.lower.estimate().x_m;
+            self.lower.reset_at(x0_lower);
+        }
+        self.monitor.reset();
+        let id = self.next_trial;
+        self.next_trial += 1;
+        records.push(Record::Event {
+            t_ns: t,
+            kind: EventKind::Release,
+            detail: format!(
+                "trial {id}: inflation {:.0} Pa, ambient {:.0} Pa, UAV {:.2} kg, twin predicts {:.3} m/s",
+                inflation,
+                self.ambient_pa,
+                self.uav_mass_kg,
+                prediction.as_ref().map_or(f64::NAN, |p| p.metrics.launch_velocity_mps)
+            ),
+        });
+        self.verdict = Verdict::Ok;
+        self.trial = Some(Trial {
+            id,
+            release_ns: t,
+            x0_m: x0,
+            fed: PressureFedTwin::new(&launcher, t, inflation),
+            prediction,
+            inflation_pa: inflation,
+            ambient_pa: self.ambient_pa,
+            mass_kg: self.uav_mass_kg,
+            peak_v: 0.0,
+            peak_v_t_ns: t,
+            peak_a: 0.0,
+            min_a_before_peak: f64::INFINITY,
+            min_a: f64::INFINITY,
+            flags: Vec::new(),
+            verdict: Verdict::Ok,
+            flag_bits: 0,
+            stale_reported: [false; 2],
+            stuck_reported: false,
+            last: Residuals::default(),
+            powered: true,
+            release_dated: false,
+            inflation_launcher: launcher.clone(),
+        });
+    }
+
+    pub(super) fn end_trial(&mut self, t: u64, records: &mut Vec<Record>) {
+        let Some(tr) = self.trial.take() else { return };
+        let pred = tr.prediction.as_ref().map(|p| p.metrics);
+        let summary = TrialSummary {
+            trial: tr.id,
+            release_t_ns: tr.release_ns,
+            verdict: tr.verdict,
+            flags: tr.flags,
+            inflation_pressure_pa: tr.inflation_pa,
+            ambient_pressure_pa: tr.ambient_pa,
+            uav_mass_kg: tr.mass_kg,
+            launch_velocity_mps: tr.peak_v,
+            twin_launch_velocity_mps: pred.map_or(f64::NAN, |m| m.launch_velocity_mps),
+            max_overload_g: tr.peak_a / STANDARD_GRAVITY_MPS2,
+            twin_max_overload_g: pred.map_or(f64::NAN, |m| m.max_overload_g),
+            launch_time_s: tr.peak_v_t_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
+            twin_launch_time_s: pred.map_or(f64::NAN, |m| m.launch_time_s),
+            acceleration_fluctuation_mps2: if tr.min_a_before_peak.is_finite() {
+                tr.peak_a - tr.min_a_before_peak
+            } else {
+                f64::NAN
+            },
+            largest_residuals: Residuals {
+                velocity_mps: self.monitor.peak(Quantity::Velocity),
+                acceleration_mps2: self.monitor.peak(Quantity::Acceleration),
+                pressure_pa: self.monitor.peak(Quantity::Pressure),
+                mechanical_mps: self.monitor.peak(Quantity::Mechanical),
+                uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
+            },
+        };
+        records.push(Record::Event {
+            t_ns: t,
+            kind: EventKind::TrialEnd,
+            detail: format!("trial {}: {:?}", summary.trial, summary.verdict),
+        });
+        records.push(Record::Trial(Box::new(summary.clone())));
+        self.trials.push(summary);
+    }
+}
