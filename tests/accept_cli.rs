@@ -4,13 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_launchbench"))
-}
-
-fn repo(p: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
-}
+mod common;
+use common::{bin, repo};
 
 /// The campaigns run in real time against a launcher on a thread of its own: two at once on a
 /// two-core machine would starve each other's launcher (and the sensors would really go silent).
@@ -37,7 +32,7 @@ fn accept(plan: &str, faults: &[&str], dir: &Path) -> (Option<i32>, serde_json::
 }
 
 fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("launchbench-accept-{}-{name}", std::process::id()))
+    common::scratch("accept").join(name)
 }
 
 /// Every test case of a JUnit file: (classname, name, failed).

@@ -1,20 +1,12 @@
 //! The `launchbench` binary end to end: outputs, files and exit codes.
 
 use std::path::PathBuf;
-use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_launchbench"))
-}
-
-fn reference() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench-configs/reference.toml")
-}
+mod common;
+use common::{bin, reference};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("launchbench-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("cli").join(name)
 }
 
 #[test]

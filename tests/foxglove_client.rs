@@ -7,6 +7,8 @@
 //! Needs `node` and `npm ci --prefix scripts/foxglove-client` (scripts/test runs it). Without
 //! them the test skips, saying so, except under CI=true, where it fails.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -33,9 +35,9 @@ fn foxglove_reference_client_receives_every_recorded_message() {
         eprintln!("skipping: no node or no `npm ci --prefix scripts/foxglove-client` here; scripts/test and CI run it");
         return;
     }
-    let dir = std::env::temp_dir().join(format!("launchbench-foxglove-{}", std::process::id()));
+    let dir = common::scratch("foxglove");
     let record = dir.join("demo.mcap");
-    let mut demo = Command::new(env!("CARGO_BIN_EXE_launchbench"))
+    let mut demo = common::bin()
         .args([
             "demo",
             "--json",

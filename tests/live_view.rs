@@ -3,6 +3,8 @@
 //! and the view counts them exactly, while the bench and the recording lose nothing. The
 //! shipped Foxglove layout plots channels and fields that exist.
 
+mod common;
+
 use futures_util::{SinkExt, StreamExt};
 use launchbench::config;
 use launchbench::shell::demo::{self, DemoPlan};
@@ -162,7 +164,7 @@ static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_messages() {
     let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config::reference();
-    let dir = std::env::temp_dir().join(format!("launchbench-live-{}", std::process::id()));
+    let dir = common::scratch("live");
     let path = dir.join("demo.mcap");
     let info = RecordingInfo {
         config_name: "reference".into(),
@@ -279,7 +281,7 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
 fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
     let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config::reference();
-    let dir = std::env::temp_dir().join(format!("launchbench-live-churn-{}", std::process::id()));
+    let dir = common::scratch("live-churn");
     let path = dir.join("demo.mcap");
     let rec = Recorder::create(
         &path,

@@ -1,6 +1,8 @@
 //! The recording: everything the bench received is in it, nothing dropped, and `inspect` reads
 //! it back whole, or up to where a crash cut it.
 
+mod common;
+
 use launchbench::bench::FlagKind;
 use launchbench::can::candump;
 use launchbench::config;
@@ -12,7 +14,7 @@ use std::time::Duration;
 #[test]
 fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     let cfg = config::reference();
-    let dir = std::env::temp_dir().join(format!("launchbench-rec-{}", std::process::id()));
+    let dir = common::scratch("rec");
     let path = dir.join("demo.mcap");
     let info = RecordingInfo {
         config_name: "reference".into(),

@@ -1,11 +1,12 @@
 //! Design studies (issue: sweeps reproduce the paper's qualitative findings; the optimum meets its
 //! constraints when re-simulated from the written config; the wedge beats the variables alone).
 
+mod common;
+use common::bin;
 use launchbench::config;
 use launchbench::design::study::{self, Axis, OptimizeSpec, Variable};
 use launchbench::model::{LaunchMetrics, ModelKind};
 use std::path::PathBuf;
-use std::process::Command;
 
 fn metrics(sw: &study::Sweep) -> Vec<LaunchMetrics> {
     sw.points
@@ -95,14 +96,8 @@ fn a_refused_value_names_the_field_and_a_dud_point_is_kept() {
     assert!(sw.points[1].outcome.is_ok());
 }
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_launchbench"))
-}
-
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("launchbench-study-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    common::scratch("study").join(name)
 }
 
 /// Runs `optimize` with `args`, writes the config, and re-simulates it with `simulate --json`.

@@ -1,4 +1,6 @@
 //! SocketCAN on tokio, with the kernel's receive timestamp and drop counter of every frame.
+//! The crate's one module with `unsafe` code (`recvmsg`, `write`, `getsockopt`, each with its
+//! `SAFETY:` comment): the `socketcan` crate has no reader that returns both control messages.
 //!
 //! The socket is opened with the `socketcan` crate (interface lookup, bind, error filter) and
 //! driven by tokio's `AsyncFd`. Frames are read with `recvmsg(2)` ourselves because two things
@@ -38,24 +40,6 @@ pub struct SocketCan {
     sink: SinkStats,
 }
 
-fn setsockopt_int(fd: i32, level: i32, name: i32, value: i32) -> std::io::Result<()> {
-    // SAFETY: plain setsockopt with a pointer to a live i32 and its size.
-    let r = unsafe {
-        libc::setsockopt(
-            fd,
-            level,
-            name,
-            &value as *const i32 as *const libc::c_void,
-            std::mem::size_of::<i32>() as libc::socklen_t,
-        )
-    };
-    if r == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
-}
-
 /// One of the interface's own counters in sysfs (`/sys/class/net/IFACE/statistics/NAME`, e.g.
 /// `rx_dropped`, `tx_packets`); `None` where it has none.
 pub fn interface_counter(iface: &str, name: &str) -> Option<u64> {
@@ -86,9 +70,9 @@ impl SocketCan {
         let sock = socketcan::CanSocket::open(iface).map_err(io("open"))?;
         sock.set_nonblocking(true).map_err(io("set non-blocking"))?;
         sock.set_error_filter_accept_all().map_err(io("enable error frames"))?;
-        let fd = sock.as_raw_fd();
-        setsockopt_int(fd, libc::SOL_SOCKET, libc::SO_TIMESTAMPNS, 1).map_err(io("enable SO_TIMESTAMPNS"))?;
-        setsockopt_int(fd, libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1).map_err(io("enable SO_RXQ_OVFL"))?;
+        sock.set_recv_timestamp(true).map_err(io("enable SO_TIMESTAMPNS"))?;
+        sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
+            .map_err(io("enable SO_RXQ_OVFL"))?;
         // `AsyncFd::new` is deprecated in this tokio for a replacement it does not ship yet.
         #[allow(deprecated)]
         let fd = AsyncFd::new(sock).map_err(io("register with tokio"))?;
@@ -102,19 +86,24 @@ impl SocketCan {
 
     /// Sets the receive buffer size (SO_RCVBUF), e.g. to provoke or avoid drops.
     pub fn set_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
-        setsockopt_int(self.fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUF, bytes).map_err(|source| {
-            TransportError::Io {
+        self.fd
+            .get_ref()
+            .set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, bytes)
+            .map_err(|source| TransportError::Io {
                 iface: self.iface.clone(),
                 context: "set SO_RCVBUF",
                 source,
-            }
-        })
+            })
     }
 
     /// Sets the receive buffer beyond `rmem_max` (SO_RCVBUFFORCE; needs CAP_NET_ADMIN), falling
     /// back to SO_RCVBUF.
     pub fn force_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
-        match setsockopt_int(self.fd.as_raw_fd(), libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, bytes) {
+        match self
+            .fd
+            .get_ref()
+            .set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, bytes)
+        {
             Ok(()) => Ok(()),
             Err(_) => self.set_receive_buffer(bytes),
         }
@@ -160,18 +149,22 @@ impl SocketCan {
 
 /// `recvmsg` of one `struct can_frame` with its control messages.
 fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
+    // SAFETY: can_frame is plain old data (integers and a byte array): all zeros is valid.
     let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
     let mut iov = libc::iovec {
         iov_base: &mut raw as *mut libc::can_frame as *mut libc::c_void,
         iov_len: std::mem::size_of::<libc::can_frame>(),
     };
     let mut control = [0u64; 16];
-    // SAFETY: msghdr zeroed, then pointed at live buffers of the stated sizes.
+    // SAFETY: msghdr is plain old data (null pointers and zero lengths are valid); it is
+    // pointed at live buffers of the stated sizes below.
     let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
     msg.msg_iov = &mut iov;
     msg.msg_iovlen = 1;
     msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
     msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: `msg` points at `iov` (one live can_frame) and `control`, both alive for the call
+    // and of the sizes stated; MSG_DONTWAIT keeps the call from blocking.
     let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
     if n < 0 {
         return Err(std::io::Error::last_os_error());
@@ -222,6 +215,7 @@ fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
 }
 
 fn send_raw(fd: i32, f: &Frame) -> std::io::Result<()> {
+    // SAFETY: can_frame is plain old data (integers and a byte array): all zeros is valid.
     let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
     raw.can_id = match f.kind {
         FrameKind::Error => f.id | CAN_ERR_FLAG,

@@ -1,0 +1,27 @@
+//! Helpers shared by the integration tests (each test file is its own crate and uses a part).
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// The `launchbench` binary cargo built for these tests.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_launchbench"))
+}
+
+/// A file of the repository.
+pub fn repo(p: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// The reference launcher's config.
+pub fn reference() -> PathBuf {
+    repo("bench-configs/reference.toml")
+}
+
+/// A scratch directory of this test process for `suite`, created.
+pub fn scratch(suite: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("launchbench-{suite}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
