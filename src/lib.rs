@@ -1,7 +1,29 @@
 //! launchbench: a hardware-in-the-loop test bench for pneumatic wedge-shaped UAV launchers.
 //!
-//! A pure core driven by timestamps and parameters, with thin shells around it.
-//! `docs/ARCHITECTURE.md` walks through the layers, a frame's path and the CAN contract.
+//! It reads cylinder-pressure and slider-encoder frames over CAN, runs the launcher's dynamic
+//! model beside them as a digital twin, flags where the measured acceleration and velocity
+//! leave the twin's tolerance tubes, and records everything (MCAP).
+//!
+//! # Layout
+//!
+//! A pure core, driven by timestamps, that touches no socket, file, thread or clock:
+//!
+//! - [`model`]: the physics (gas force, wedge, twin, plant, RK4 with event location).
+//! - [`protocol`]: the CAN contract: message IDs, launcher states, FIRE_COMMAND, BENCH_STATUS,
+//!   the permit, the compiled-in DBC.
+//! - [`can`]: frames, the DBC codec, candump text, error-frame classification.
+//! - [`bench`]: the live comparison: sample clocks, estimator, twin, monitor, trials, flags.
+//! - [`launcher`]: the virtual launcher (state machine, plant, sensors, faults).
+//! - [`campaign`]: acceptance plans, criteria and the campaign controller.
+//! - [`config`]: TOML text to validated settings, errors naming file, line and field.
+//! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
+//! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
+//!   messages.
+//!
+//! and [`shell`], everything that does I/O: the live loop, SocketCAN, the recorder, replay,
+//! reports, the live view, files. `docs/ARCHITECTURE.md` walks through the layers, a frame's path
+//! from socket to recorder and permit, and the CAN contract; `tests/architecture.rs` checks that
+//! no pure module imports a shell.
 
 pub mod bench;
 pub mod campaign;

@@ -70,15 +70,55 @@ fn pure_modules_import_no_shell_and_do_no_io() {
     );
 }
 
+/// What each pure layer may import of the crate (beyond itself). The bench knows nothing of
+/// the emulator, the config file or the campaign; the codec knows nothing of our contract.
+const LAYERS: [(&str, &[&str]); 10] = [
+    ("model", &[]),
+    ("can", &[]),
+    ("protocol", &["can"]),
+    ("bench", &["model", "can", "protocol"]),
+    ("launcher", &["model", "can", "protocol"]),
+    ("config", &["model", "bench"]),
+    ("campaign", &["bench", "can", "protocol", "config"]),
+    ("design", &["model", "config"]),
+    (
+        "lockstep",
+        &["bench", "launcher", "campaign", "can", "config", "protocol"],
+    ),
+    ("topics", &["bench", "can"]),
+];
+
 #[test]
-fn the_bench_knows_nothing_of_the_emulator_or_the_config_file() {
-    let bench = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/bench");
-    let mut files = Vec::new();
-    rust_files(&bench, &mut files);
-    for p in files {
-        let text = code(&p);
-        for bad in ["crate::launcher", "crate::config", "crate::campaign", "crate::lockstep"] {
-            assert!(!text.contains(bad), "{} uses {bad}", p.display());
+fn each_pure_layer_imports_only_the_layers_below_it() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut bad = Vec::new();
+    for (layer, allowed) in LAYERS {
+        let dir = src.join(layer);
+        let mut files = Vec::new();
+        if dir.is_dir() {
+            rust_files(&dir, &mut files);
+        } else {
+            files.push(src.join(format!("{layer}.rs")));
+        }
+        assert!(!files.is_empty() && files[0].exists(), "no {layer} in src/");
+        for p in files {
+            let text = code(&p);
+            for (i, _) in text.match_indices("crate::") {
+                let name: String = text[i + 7..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                if name != layer && !allowed.contains(&name.as_str()) {
+                    bad.push(format!("{}: crate::{name}", p.strip_prefix(&src).unwrap().display()));
+                }
+            }
         }
     }
+    bad.sort();
+    bad.dedup();
+    assert!(
+        bad.is_empty(),
+        "imports against the layering (docs/ARCHITECTURE.md):\n{}",
+        bad.join("\n")
+    );
 }
