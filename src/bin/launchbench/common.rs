@@ -25,6 +25,42 @@ impl ConfigArgs {
     }
 }
 
+/// A number of seconds from the command line: finite, not negative, at most a day (a NaN, a
+/// negative or a huge value is refused here with the option's name, not by a panic later).
+pub fn seconds(s: &str) -> Result<f64, String> {
+    bounded(s, 0.0, 86_400.0, "s")
+}
+
+/// A physical quantity from the command line that must be finite and positive.
+pub fn positive(s: &str) -> Result<f64, String> {
+    let v = bounded(s, 0.0, f64::MAX, "")?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` must be above 0"))
+    }
+}
+
+/// A finite value that is not negative.
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    bounded(s, 0.0, f64::MAX, "")
+}
+
+fn bounded(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if !v.is_finite() {
+        return Err(format!("`{s}` is not a finite number"));
+    }
+    if v < lo || v > hi {
+        return Err(if hi == f64::MAX {
+            format!("`{s}` must be at least {lo}{unit}")
+        } else {
+            format!("`{s}` must be in [{lo}, {hi}] {unit}")
+        });
+    }
+    Ok(v)
+}
+
 /// A note on the virtual launcher's stalls, if it had any: its sensors were really silent then,
 /// and a `sensor_stale` flag at those times is this machine's scheduling.
 pub fn stalls_note(stalls: &[launchbench::shell::sim::Stall]) -> Option<String> {
@@ -143,4 +179,22 @@ pub fn print_summary(
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_from_the_command_line_are_refused_not_panicked_on() {
+        for bad in ["nan", "NaN", "-1", "inf", "1e300", "", "abc", "-0.5"] {
+            assert!(seconds(bad).is_err(), "{bad}");
+        }
+        assert_eq!(seconds("0"), Ok(0.0));
+        assert_eq!(seconds(" 2.5"), Ok(2.5));
+        assert!(positive("0").is_err());
+        assert!(positive("nan").is_err());
+        assert_eq!(positive("18"), Ok(18.0));
+        assert!(non_negative("-1e-9").is_err());
+    }
 }

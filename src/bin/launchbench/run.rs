@@ -55,10 +55,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "N")]
     trials: Option<usize>,
     /// Stop after this many seconds.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = crate::common::seconds)]
     duration: Option<f64>,
     /// UAV mass for the twin (default: the config's uav.mass_kg).
-    #[arg(long, value_name = "KG")]
+    #[arg(long, value_name = "KG", value_parser = crate::common::positive)]
     uav_mass: Option<f64>,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -285,7 +285,7 @@ pub struct DemoArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
     /// With --live: seconds to wait for a viewer before the first firing.
-    #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = crate::common::seconds)]
     live_wait: f64,
 }
 

@@ -34,19 +34,19 @@ pub struct SimLauncherArgs {
     #[arg(long = "fault", value_name = "SPEC")]
     faults: Vec<Fault>,
     /// Charge at start and fire at this time (seconds) without commands or permits.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = crate::common::seconds)]
     auto_fire: Option<f64>,
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = crate::common::seconds)]
     duration: Option<f64>,
     /// Time to charge from 0 to the target pressure.
-    #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.5, value_parser = crate::common::seconds)]
     charge_time: f64,
     /// Pressure sensor noise (standard deviation).
-    #[arg(long, value_name = "PA", default_value_t = SensorNoise::default().pressure_pa)]
+    #[arg(long, value_name = "PA", default_value_t = SensorNoise::default().pressure_pa, value_parser = crate::common::non_negative)]
     pressure_noise: f64,
     /// Encoder noise (standard deviation).
-    #[arg(long, value_name = "M", default_value_t = SensorNoise::default().encoder_m)]
+    #[arg(long, value_name = "M", default_value_t = SensorNoise::default().encoder_m, value_parser = crate::common::non_negative)]
     encoder_noise: f64,
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1)]

@@ -235,10 +235,10 @@ pub struct OptimizeArgs {
     #[arg(long)]
     wedge: bool,
     /// Lowest acceptable launch velocity [m/s].
-    #[arg(long, value_name = "MPS", default_value_t = 27.0)]
+    #[arg(long, value_name = "MPS", default_value_t = 27.0, value_parser = crate::common::positive)]
     min_velocity: f64,
     /// Highest acceptable launch velocity [m/s].
-    #[arg(long, value_name = "MPS", default_value_t = 27.2)]
+    #[arg(long, value_name = "MPS", default_value_t = 27.2, value_parser = crate::common::positive)]
     max_velocity: f64,
     /// Write the optimised launcher as a bench config here.
     #[arg(long, value_name = "FILE")]
