@@ -1,0 +1,172 @@
+//! The checking vocabulary shared by the config and the campaign plan: allowed ranges, the
+//! context that turns a span or a `--set` into a [`Location`], and the field path of a serde
+//! error, so every error names the file, the line and the field.
+
+use super::overrides::Override;
+use super::raw::Num;
+use super::ConfigError;
+use std::fmt;
+use std::ops::Range;
+use toml::Spanned;
+
+/// Where a config error is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Location {
+    Line { file: String, line: usize },
+    Override(String),
+    File(String),
+}
+
+impl fmt::Display for Location {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Location::Line { file, line } => write!(f, "{file}:{line}"),
+            Location::Override(s) => write!(f, "--set {s}"),
+            Location::File(file) => write!(f, "{file}"),
+        }
+    }
+}
+
+/// Allowed range of a number, for checks and messages.
+#[derive(Clone, Copy)]
+pub(crate) struct Allowed {
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+    hi_open: bool,
+    unit: &'static str,
+}
+
+pub(crate) const fn closed(lo: f64, hi: f64, unit: &'static str) -> Allowed {
+    Allowed {
+        lo,
+        lo_open: false,
+        hi,
+        hi_open: false,
+        unit,
+    }
+}
+pub(crate) const fn open_lo(lo: f64, hi: f64, unit: &'static str) -> Allowed {
+    Allowed {
+        lo,
+        lo_open: true,
+        hi,
+        hi_open: false,
+        unit,
+    }
+}
+pub(super) const fn open_both(lo: f64, hi: f64, unit: &'static str) -> Allowed {
+    Allowed {
+        lo,
+        lo_open: true,
+        hi,
+        hi_open: true,
+        unit,
+    }
+}
+
+impl Allowed {
+    fn contains(&self, v: f64) -> bool {
+        v.is_finite()
+            && (if self.lo_open { v > self.lo } else { v >= self.lo })
+            && (if self.hi_open { v < self.hi } else { v <= self.hi })
+    }
+}
+
+impl fmt::Display for Allowed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let l = if self.lo_open { '(' } else { '[' };
+        let r = if self.hi_open { ')' } else { ']' };
+        write!(f, "{l}{}, {}{r}", self.lo, self.hi)?;
+        if !self.unit.is_empty() {
+            write!(f, " {}", self.unit)?;
+        }
+        Ok(())
+    }
+}
+
+pub(crate) struct Ctx<'a> {
+    pub(crate) origin: &'a str,
+    pub(crate) text: &'a str,
+    pub(crate) overrides: &'a [Override],
+}
+
+impl Ctx<'_> {
+    fn line_of(&self, span: &Range<usize>) -> usize {
+        let end = span.start.min(self.text.len());
+        self.text[..end].bytes().filter(|&b| b == b'\n').count() + 1
+    }
+
+    fn location(&self, field: &str, span: Option<&Range<usize>>) -> Location {
+        let base = field.split('[').next().unwrap_or(field);
+        if let Some(o) = self.overrides.iter().find(|o| o.key == base) {
+            return Location::Override(o.to_string());
+        }
+        match span {
+            Some(s) => Location::Line {
+                file: self.origin.to_string(),
+                line: self.line_of(s),
+            },
+            None => Location::File(self.origin.to_string()),
+        }
+    }
+
+    pub(crate) fn err(&self, field: &str, span: Option<&Range<usize>>, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            location: self.location(field, span),
+            field: field.to_string(),
+            message: message.into(),
+        }
+    }
+
+    pub(crate) fn num(&self, v: &Num, field: &str, allowed: Allowed) -> Result<f64, ConfigError> {
+        let x = *v.get_ref();
+        if allowed.contains(x) {
+            Ok(x)
+        } else {
+            Err(self.err(
+                field,
+                Some(&v.span()),
+                format!("{x} is out of range: allowed is {allowed}"),
+            ))
+        }
+    }
+
+    pub(crate) fn count(&self, v: &Spanned<i64>, field: &str, max: i64) -> Result<u32, ConfigError> {
+        let x = *v.get_ref();
+        if (0..=max).contains(&x) {
+            Ok(x as u32)
+        } else {
+            Err(self.err(
+                field,
+                Some(&v.span()),
+                format!("{x} is out of range: allowed is 0..={max}"),
+            ))
+        }
+    }
+}
+
+/// Field path (`section.key`) of the key on the error's line, for serde errors.
+pub(crate) fn field_at(text: &str, span: &Range<usize>) -> String {
+    let start = span.start.min(text.len());
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    let section = text[..line_start]
+        .lines()
+        .rev()
+        .find_map(|l| {
+            let t = l.trim();
+            t.strip_prefix('[').and_then(|r| r.strip_suffix(']')).map(str::trim)
+        })
+        .unwrap_or("");
+    let t = line.trim();
+    if let Some(h) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+        return h.trim().to_string();
+    }
+    let key = t.split('=').next().unwrap_or("").trim();
+    match (section.is_empty(), key.is_empty()) {
+        (_, true) => section.to_string(),
+        (true, false) => key.to_string(),
+        (false, false) => format!("{section}.{key}"),
+    }
+}

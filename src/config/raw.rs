@@ -1,0 +1,130 @@
+//! The raw layer: serde structs of exactly the file's shape, every number kept with its source
+//! span so that validation (in the parent module) can name the line of a bad value.
+
+use serde::Deserialize;
+use toml::Spanned;
+
+pub(crate) type Num = Spanned<f64>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawConfig {
+    pub(super) uav: RawUav,
+    pub(super) sliders: RawSliders,
+    pub(super) cylinder: RawCylinder,
+    pub(super) environment: RawEnvironment,
+    pub(super) rail: RawRail,
+    pub(super) wedge: RawWedge,
+    pub(super) friction: RawFriction,
+    pub(super) plant: RawPlant,
+    pub(super) twin: RawTwin,
+    pub(super) solver: RawSolver,
+    pub(super) bench: RawBench,
+    pub(super) monitor: RawMonitor,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBench {
+    pub(super) release_detection: Spanned<String>,
+    pub(super) release_motion_threshold_m: Num,
+    pub(super) encoder_noise_m: Num,
+    pub(super) pre_release_window_s: Num,
+    pub(super) acceleration_settle_s: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawMonitor {
+    pub(super) velocity_abs_mps: Num,
+    pub(super) velocity_rel: Num,
+    pub(super) acceleration_abs_mps2: Num,
+    pub(super) acceleration_rel: Num,
+    pub(super) pressure_abs_pa: Num,
+    pub(super) pressure_rel: Num,
+    pub(super) mechanical_abs_mps: Num,
+    pub(super) mechanical_rel: Num,
+    pub(super) uav_accel_abs_mps2: Num,
+    pub(super) uav_accel_rel: Num,
+    pub(super) persistence_s: Num,
+    pub(super) abort_factor: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawUav {
+    pub(super) mass_kg: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSliders {
+    pub(super) upper_mass_kg: Num,
+    pub(super) lower_mass_kg: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawCylinder {
+    pub(super) inflation_pressure_pa: Num,
+    pub(super) volume_m3: Num,
+    pub(super) piston_area_m2: Num,
+    pub(super) efficiency: Num,
+    pub(super) adiabatic_exponent: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEnvironment {
+    pub(super) atmospheric_pressure_pa: Num,
+    pub(super) launch_angle_deg: Num,
+    pub(super) gravity_mps2: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRail {
+    pub(super) stop_position_m: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawWedge {
+    pub(super) x_m: Spanned<Vec<f64>>,
+    pub(super) slope: Spanned<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawFriction {
+    pub(super) slider_rail: Num,
+    pub(super) pulley_block: Num,
+    pub(super) pulley_bearing: Num,
+    pub(super) bearing_radius_ratio: Num,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPlant {
+    pub(super) moving_mass_kg: Num,
+    pub(super) drive_stiffness_n_per_m: Num,
+    pub(super) drive_damping_n_s_per_m: Num,
+    pub(super) link_stiffness_n_per_m: Num,
+    pub(super) link_damping_n_s_per_m: Num,
+    pub(super) drive_pulleys: Spanned<i64>,
+    pub(super) link_pulleys: Spanned<i64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawTwin {
+    pub(super) friction: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSolver {
+    pub(super) twin_step_s: Num,
+    pub(super) plant_step_s: Num,
+    pub(super) max_time_s: Num,
+}
