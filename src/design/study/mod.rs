@@ -1,0 +1,243 @@
+//! Design studies (the paper's Sect. 4): sweeps of the design variables and the optimisation of
+//! the launcher, on either model. Pure: configs in, metrics out; the CLI draws and writes.
+//!
+//! **Variables.** The paper's design variables (Table 3) have short names — `V` (cylinder volume,
+//! m³), `S` (piston area, m²), `P0` (inflation pressure, Pa gauge), `alpha` (launch angle, degrees,
+//! as the config has it) and `u` (the mass ratio of lower to upper slider at a fixed total slider
+//! mass) — and any numeric config key (`friction.slider_rail`, `uav.mass_kg`, …) can be varied
+//! too. A value is applied as a config override and the config is validated again, so a value a
+//! config would refuse is refused here with the same message.
+//!
+//! **Optimisation** (paper Eqs. 7–9): minimise the maximum acceleration of the UAV subject to the
+//! launch velocity staying in [27, 27.2] m/s, the variables within Table 3's ranges. argmin's
+//! Nelder–Mead on the variables scaled to [0, 1] by those ranges, with exact (L1) penalties for
+//! the velocity window and the box, so the optimum of the penalised cost is feasible once the
+//! weight exceeds the constraint's multiplier (about 2 a / v ≈ 13 m/s² per m/s here; we use
+//! 1000). Several starts run in parallel; the best feasible one wins.
+//!
+//! **The wedge** (`wedge = true`): the profile is the real freedom of a wedge launcher. It is
+//! designed backwards from a target acceleration along the rail (the calibration's
+//! [`calibrate::profile_for`](super::calibrate::profile_for)) and the target's five shape
+//! parameters join the search. The physical bound: reaching v over a launch distance d needs a
+//! peak of at least v²/(2d). Held fixed while the wedge is free: the launch distance may not
+//! exceed the reference's, nor may the piston stroke (the wedge's height at release, which the
+//! cylinder's rod length fixes); the pressure and volume stay within Table 3.
+//!
+//! This module holds the variables and [`configure`]; `sweep` the grid, `optimize` the
+//! optimiser. Their items are re-exported here.
+
+mod optimize;
+mod sweep;
+
+pub use optimize::{config_text, optimize, Design, OptimizeSpec, Optimum, WedgeBound, WEDGE_KNOT_SPACING_M};
+pub use sweep::{sweep, Axis, Sweep, SweepPoint, MAX_SWEEP_POINTS};
+
+use crate::config::{self, BenchConfig, ConfigError, Override};
+use crate::model::ModelError;
+use std::fmt;
+
+/// A design variable: one of Table 3's, or any numeric config key.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Variable {
+    /// `V`: initial cylinder volume, m³ (`cylinder.volume_m3`).
+    Volume,
+    /// `S`: piston area, m² (`cylinder.piston_area_m2`).
+    PistonArea,
+    /// `P0`: inflation pressure, Pa gauge (`cylinder.inflation_pressure_pa`).
+    InflationPressure,
+    /// `alpha`: launch angle, degrees (`environment.launch_angle_deg`).
+    LaunchAngle,
+    /// `u`: lower over upper slider mass, their sum held at the config's.
+    MassRatio,
+    /// Any numeric config key, dotted.
+    Key(String),
+}
+
+/// What the short names mean (for `--help` and errors).
+pub const VARIABLE_HELP: &str = "V (cylinder volume, m³), S (piston area, m²), P0 (inflation pressure, Pa gauge), \
+alpha (launch angle, °), u (lower/upper slider mass ratio, total slider mass fixed), or any numeric config key \
+such as friction.slider_rail";
+
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("{0}")]
+    Spec(String),
+    #[error("{assignment}: {source}")]
+    Config {
+        assignment: String,
+        #[source]
+        source: ConfigError,
+    },
+    #[error("the {model} model does not launch with the base config: {source}")]
+    Base {
+        model: &'static str,
+        #[source]
+        source: ModelError,
+    },
+    #[error("optimiser failed: {0}")]
+    Optimiser(String),
+}
+
+impl Variable {
+    pub fn parse(name: &str) -> Result<Variable, StudyError> {
+        Ok(match name.trim() {
+            "V" => Variable::Volume,
+            "S" => Variable::PistonArea,
+            "P0" => Variable::InflationPressure,
+            "alpha" => Variable::LaunchAngle,
+            "u" => Variable::MassRatio,
+            k if k.contains('.') && !k.split('.').any(str::is_empty) => Variable::Key(k.to_string()),
+            other => {
+                return Err(StudyError::Spec(format!(
+                    "unknown design variable `{other}`: use {VARIABLE_HELP}"
+                )))
+            }
+        })
+    }
+
+    /// The short name (or the key).
+    pub fn name(&self) -> &str {
+        match self {
+            Variable::Volume => "V",
+            Variable::PistonArea => "S",
+            Variable::InflationPressure => "P0",
+            Variable::LaunchAngle => "alpha",
+            Variable::MassRatio => "u",
+            Variable::Key(k) => k,
+        }
+    }
+
+    /// A label with the unit, for tables and plot axes.
+    pub fn label(&self) -> String {
+        match self {
+            Variable::Volume => "V [m³]".into(),
+            Variable::PistonArea => "S [m²]".into(),
+            Variable::InflationPressure => "P0 [Pa]".into(),
+            Variable::LaunchAngle => "alpha [°]".into(),
+            Variable::MassRatio => "u [-]".into(),
+            Variable::Key(k) => k.clone(),
+        }
+    }
+
+    /// Table 3's range, in the variable's units (None for other keys).
+    pub fn table3_range(&self) -> Option<(f64, f64)> {
+        match self {
+            Variable::Volume => Some((33.5e-3, 100.6e-3)),
+            Variable::PistonArea => Some((3.2e-2, 7.2e-2)),
+            Variable::InflationPressure => Some((0.22e6, 0.581e6)),
+            Variable::LaunchAngle => Some((20.0, 30.0)),
+            Variable::MassRatio => Some((0.3, 0.6)),
+            Variable::Key(_) => None,
+        }
+    }
+
+    fn key(&self) -> Option<&str> {
+        match self {
+            Variable::Volume => Some("cylinder.volume_m3"),
+            Variable::PistonArea => Some("cylinder.piston_area_m2"),
+            Variable::InflationPressure => Some("cylinder.inflation_pressure_pa"),
+            Variable::LaunchAngle => Some("environment.launch_angle_deg"),
+            Variable::MassRatio => None,
+            Variable::Key(k) => Some(k),
+        }
+    }
+
+    /// The variable's value in `cfg`.
+    pub fn value(&self, cfg: &BenchConfig) -> Result<f64, StudyError> {
+        let l = &cfg.launcher;
+        Ok(match self {
+            Variable::Volume => l.cylinder.volume_m3,
+            Variable::PistonArea => l.cylinder.piston_area_m2,
+            Variable::InflationPressure => l.cylinder.inflation_pressure_pa,
+            Variable::LaunchAngle => l.launch_angle_rad.to_degrees(),
+            Variable::MassRatio => l.lower_slider_mass_kg / l.upper_slider_mass_kg,
+            Variable::Key(k) => key_value(&cfg.text, k)
+                .ok_or_else(|| StudyError::Spec(format!("{}: {k}: no numeric value there", cfg.origin)))?,
+        })
+    }
+
+    fn overrides(&self, value: f64, base: &BenchConfig, out: &mut Vec<Override>) {
+        let set = |key: &str, v: f64| Override {
+            key: key.to_string(),
+            // Debug formatting keeps a decimal point, so TOML reads a float.
+            value: format!("{v:?}"),
+        };
+        match self.key() {
+            Some(k) => out.push(set(k, value)),
+            None => {
+                let l = &base.launcher;
+                let total = l.upper_slider_mass_kg + l.lower_slider_mass_kg;
+                out.push(set("sliders.upper_mass_kg", total / (1.0 + value)));
+                out.push(set("sliders.lower_mass_kg", total * value / (1.0 + value)));
+            }
+        }
+    }
+}
+
+impl fmt::Display for Variable {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+fn key_value(text: &str, key: &str) -> Option<f64> {
+    let doc: toml_edit::DocumentMut = text.parse().ok()?;
+    let mut item = doc.as_item();
+    for part in key.split('.') {
+        item = item.get(part)?;
+    }
+    item.as_float().or_else(|| item.as_integer().map(|i| i as f64))
+}
+
+/// `base` with the variables set to the given values, validated like any config.
+pub fn configure(base: &BenchConfig, assignments: &[(&Variable, f64)]) -> Result<BenchConfig, StudyError> {
+    let mut overrides = Vec::with_capacity(assignments.len() + 1);
+    for (var, value) in assignments {
+        if !value.is_finite() {
+            return Err(StudyError::Spec(format!("{var}={value}: not a finite number")));
+        }
+        var.overrides(*value, base, &mut overrides);
+    }
+    config::parse(&base.origin, &base.text, &overrides).map_err(|source| StudyError::Config {
+        assignment: assignments
+            .iter()
+            .map(|(v, x)| format!("{v}={x}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mass_ratio_keeps_total_slider_mass() {
+        let base = config::reference();
+        let cfg = configure(&base, &[(&Variable::MassRatio, 0.4)]).unwrap();
+        let l = &cfg.launcher;
+        let total = base.launcher.upper_slider_mass_kg + base.launcher.lower_slider_mass_kg;
+        assert!((l.upper_slider_mass_kg + l.lower_slider_mass_kg - total).abs() < 1e-12);
+        assert!((Variable::MassRatio.value(&cfg).unwrap() - 0.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn refused_values_name_the_field() {
+        let base = config::reference();
+        let e = configure(&base, &[(&Variable::Volume, -1.0)]).unwrap_err().to_string();
+        assert!(e.contains("V=-1") && e.contains("cylinder.volume_m3"), "{e}");
+        let e = configure(&base, &[(&Variable::Key("cylinder.nope".into()), 1.0)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cylinder.nope"), "{e}");
+    }
+
+    #[test]
+    fn key_values_read_from_the_text() {
+        let base = config::reference();
+        let v = Variable::Key("friction.pulley_block".into()).value(&base).unwrap();
+        assert_eq!(v, 0.05);
+        assert!(Variable::Key("wedge.x_m".into()).value(&base).is_err());
+    }
+}
