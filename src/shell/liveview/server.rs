@@ -54,21 +54,11 @@ pub(super) async fn serve(
 /// autotuned (up to megabytes): a stalled viewer's backlog then waits in its outbox, where it is
 /// bounded and counted, instead of unseen in the kernel. 256 KiB is still far more than the
 /// bench's traffic (about 1.5 MB/s) needs on a local network.
-const SEND_BUFFER_BYTES: libc::c_int = 128 << 10;
+const SEND_BUFFER_BYTES: usize = 128 << 10;
 
 fn limit_send_buffer(stream: &tokio::net::TcpStream) {
-    use std::os::fd::AsRawFd;
-    let size = SEND_BUFFER_BYTES;
-    // SAFETY: a valid socket descriptor and a c_int option value of the size given.
-    let _ = unsafe {
-        libc::setsockopt(
-            stream.as_raw_fd(),
-            libc::SOL_SOCKET,
-            libc::SO_SNDBUF,
-            (&size as *const libc::c_int).cast(),
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
+    // setsockopt(SO_SNDBUF) through socket2's safe wrapper; a refusal leaves the default.
+    let _ = socket2::SockRef::from(stream).set_send_buffer_size(SEND_BUFFER_BYTES);
 }
 
 /// One viewer's connection: the handshake, then its reader and writer until either ends.
