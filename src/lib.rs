@@ -25,6 +25,9 @@
 //! from socket to recorder and permit, and the CAN contract; `tests/architecture.rs` checks that
 //! no pure module imports a shell.
 
+#![deny(unsafe_code)]
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 pub mod bench;
 pub mod campaign;
 pub mod can;

@@ -10,6 +10,8 @@ pub mod recorder;
 pub mod replay;
 pub mod report;
 pub mod sim;
+// The one module with unsafe code: recvmsg with control messages, write, getsockopt.
+#[allow(unsafe_code)]
 pub mod socketcan;
 pub mod transport;
 
