@@ -59,7 +59,29 @@ fn frame_json(f: &TimedFrame) -> serde_json::Value {
 
 /// The message a record becomes: topic, log time, JSON payload. One place, shared by the
 /// writer and by `replay`, which compares what it produces with what was recorded.
+///
+/// A value that is not available (NaN: not compared, not measured) is left out of the message
+/// rather than written as `null`: the channel's schema says `number`, and Foxglove's schema
+/// reader takes no union types; an absent field is a gap in its plots.
 pub fn message(r: &Record) -> (&'static str, u64, serde_json::Value) {
+    let (topic, t_ns, mut value) = message_with_nulls(r);
+    strip_nulls(&mut value);
+    (topic, t_ns, value)
+}
+
+/// Removes every `null` member of the objects in `v`, at any depth.
+pub fn strip_nulls(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.retain(|_, x| !x.is_null());
+            m.values_mut().for_each(strip_nulls);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(strip_nulls),
+        _ => {}
+    }
+}
+
+fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
     match r {
         Record::Raw(f) => ("/can/raw", f.t_ns, frame_json(f)),
         Record::Sent(f) => ("/can/sent", f.t_ns, frame_json(f)),

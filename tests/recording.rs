@@ -58,6 +58,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         "every received frame recorded"
     );
     assert_eq!(i.trials.len(), 2);
+    every_message_validates_against_its_channel_schema(&path);
     assert_eq!(i.session.unwrap().frames_received, summary.frames_received);
     assert_eq!(i.session.unwrap().recorder_dropped, 0);
     for topic in [
@@ -163,4 +164,50 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every message of a recording against its channel's JSON Schema: an object whose declared
+/// fields, where present, have the declared type (a schema-validating reader such as Foxglove's
+/// rejects a `null` where it says `number`).
+fn every_message_validates_against_its_channel_schema(path: &std::path::Path) {
+    let buf = std::fs::read(path).unwrap();
+    let mut checked = std::collections::BTreeMap::<String, u64>::new();
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        let Some(schema) = m.channel.schema.as_ref() else {
+            continue;
+        };
+        assert_eq!(schema.encoding, "jsonschema", "{}", m.channel.topic);
+        let schema: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let topic = &m.channel.topic;
+        assert_eq!(schema["type"], "object", "{topic}");
+        let obj = msg
+            .as_object()
+            .unwrap_or_else(|| panic!("{topic}: not an object: {msg}"));
+        for (field, decl) in schema["properties"].as_object().unwrap() {
+            let Some(v) = obj.get(field) else { continue };
+            let ok = match decl["type"].as_str().unwrap() {
+                "number" => v.is_number(),
+                "string" => v.is_string(),
+                "boolean" => v.is_boolean(),
+                "object" => v.is_object(),
+                "array" => v.is_array(),
+                other => panic!("{topic}.{field}: schema type {other}"),
+            };
+            assert!(ok, "{topic}.{field} = {v}, the schema says {}", decl["type"]);
+        }
+        assert!(
+            !m.data.windows(4).any(|w| w == b"null"),
+            "{topic}: a null in {}",
+            String::from_utf8_lossy(&m.data)
+        );
+        *checked.entry(topic.clone()).or_default() += 1;
+    }
+    for topic in ["/twin", "/residuals", "/status", "/estimate/upper", "/trials", "/flags"] {
+        assert!(
+            checked.get(topic).copied().unwrap_or(0) > 0,
+            "{topic} not checked: {checked:?}"
+        );
+    }
 }

@@ -349,12 +349,30 @@ pub struct Codec {
     by_id: HashMap<u32, usize>,
 }
 
+/// A DBC syntax error as a person reads it: line, column, what was expected, the line's text.
+fn parse_message(e: &can_dbc::DbcError) -> String {
+    match e {
+        can_dbc::DbcError::Pest(p) => {
+            let (line, col) = match p.line_col {
+                pest::error::LineColLocation::Pos(lc) => lc,
+                pest::error::LineColLocation::Span(lc, _) => lc,
+            };
+            format!(
+                "line {line}, column {col}: {} (`{}`)",
+                p.variant.message(),
+                p.line().trim_end()
+            )
+        }
+        other => other.to_string(),
+    }
+}
+
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
         let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
             path: path.to_string(),
-            message: format!("{e:?}"),
+            message: parse_message(&e),
         })?;
         let cycle = |id: can_dbc::MessageId| {
             dbc.attribute_values_message

@@ -353,6 +353,19 @@ mod tests {
     }
 
     #[test]
+    fn a_string_override_needs_no_toml_quotes() {
+        let bare: Override = "bench.release_detection=motion".parse().unwrap();
+        let c = parse("bench.toml", REFERENCE_TOML, &[bare]).unwrap();
+        assert_eq!(c.bench.release_detection, ReleaseDetection::Motion);
+        let quoted: Override = "bench.release_detection=\"motion\"".parse().unwrap();
+        assert_eq!(parse("bench.toml", REFERENCE_TOML, &[quoted]).unwrap(), c);
+        // A number's slot still wants a number.
+        let word: Override = "uav.mass_kg=heavy".parse().unwrap();
+        let e = parse("bench.toml", REFERENCE_TOML, &[word]).unwrap_err().to_string();
+        assert!(e.contains("is not a TOML value"), "{e}");
+    }
+
+    #[test]
     fn overrides_keep_line_numbers() {
         let o: Override = "cylinder.volume_m3=0.07".parse().unwrap();
         let text = replace("mass_kg = 20.0", "mass_kg = -1.0");

@@ -49,10 +49,7 @@ pub(super) fn apply_overrides(origin: &str, text: &str, overrides: &[Override]) 
             field: o.key.clone(),
             message,
         };
-        let value: toml_edit::Value = o
-            .value
-            .parse()
-            .map_err(|e| bad(format!("`{}` is not a TOML value ({e})", o.value).replace('\n', " ")))?;
+        let parsed: Result<toml_edit::Value, _> = o.value.parse();
         let parts: Vec<&str> = o.key.split('.').collect();
         let (last, tables) = parts.split_last().expect("non-empty key");
         let mut item = doc.as_item_mut();
@@ -64,8 +61,18 @@ pub(super) fn apply_overrides(origin: &str, text: &str, overrides: &[Override]) 
         }
         match item.get_mut(last) {
             Some(slot) if slot.is_value() => {
+                // Where the config holds a string, a bare word is that string: a shell user
+                // should not need TOML's quotes (--set bench.release_detection=motion).
+                let mut value = match parsed {
+                    Ok(v) => v,
+                    Err(_) if slot.as_value().is_some_and(|v| v.is_str()) => toml_edit::Value::from(o.value.as_str()),
+                    Err(e) => {
+                        return Err(bad(
+                            format!("`{}` is not a TOML value ({e})", o.value).replace('\n', " ")
+                        ))
+                    }
+                };
                 let decor = slot.as_value().map(|v| v.decor().clone());
-                let mut value = value;
                 if let Some(d) = decor {
                     *value.decor_mut() = d;
                 }

@@ -39,6 +39,8 @@ pub enum RecorderError {
     Mcap { path: String, source: mcap::McapError },
     #[error("recorder thread panicked")]
     Panicked,
+    #[error("{path}: not an MCAP recording ({why})")]
+    NotARecording { path: String, why: String },
 }
 
 /// Session counters written to `/session` at every flush and at the end.
@@ -359,6 +361,19 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
         path: p.clone(),
         source,
     })?;
+    // A file that does not start with MCAP's magic (or has no message at all) is not a
+    // recording, however it is named: say so, rather than list an empty one.
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    if !buf.starts_with(MAGIC) {
+        let why = if buf.is_empty() {
+            "the file is empty".to_string()
+        } else if buf.len() < MAGIC.len() && MAGIC.starts_with(&buf) {
+            format!("only {} bytes of its header", buf.len())
+        } else {
+            "its first bytes are not MCAP's magic".to_string()
+        };
+        return Err(RecorderError::NotARecording { path: p, why });
+    }
     let mut out = Inspection::default();
     let (mut pending, mut latencies): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
     let stream =
@@ -371,6 +386,12 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     for m in stream {
         let m = match m {
             Ok(m) => m,
+            Err(e) if out.messages == 0 => {
+                return Err(RecorderError::NotARecording {
+                    path: p,
+                    why: format!("no message could be read: {e}"),
+                })
+            }
             Err(e) => {
                 out.truncated = Some(format!("reading stopped: {e}"));
                 break;

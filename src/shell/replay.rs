@@ -76,7 +76,32 @@ pub struct Session {
     pub unreadable_lines: usize,
     /// Whether the clock was synthesised (no `/bench/clock` in the source).
     pub synthetic_clock: bool,
+    /// Frames whose time went backwards (left out of the replay: the core's clock only runs
+    /// forward), and jumps forward longer than the synthetic clock fills (see
+    /// [`MAX_TICKED_GAP_NS`]).
+    pub clock: ClockAnomalies,
 }
+
+/// What a source's timestamps did that a bench's clock cannot.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ClockAnomalies {
+    /// Frames older than the newest before them by more than [`MAX_REORDER_NS`], left out.
+    pub backward_frames: usize,
+    /// Gaps without frames longer than [`MAX_TICKED_GAP_NS`], jumped over.
+    pub forward_jumps: usize,
+}
+
+/// The longest stretch without frames that the synthetic clock fills with 1 ms ticks: long
+/// enough for the bench to see a sensor go silent and a trial end (3 s after release), no
+/// longer. A jump in a log's time (logs appended, a clock set) would otherwise become millions
+/// of ticks: memory follows the input's size, not its time span.
+pub const MAX_TICKED_GAP_NS: u64 = 5_000_000_000;
+
+/// How far a frame may be older than the newest one before it and still be replayed: senders
+/// stamp before they queue, so frames from two of them can arrive a little out of order (the
+/// core's sample clocks sort that out). Further back is another time base (logs appended, a
+/// clock set back): left out and counted.
+pub const MAX_REORDER_NS: u64 = 1_000_000_000;
 
 fn read_err(path: &Path, message: impl Into<String>) -> ReplayError {
     ReplayError::Read {
@@ -195,7 +220,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
     }
     if !has_clock {
         s.synthetic_clock = true;
-        s.inputs = with_synthetic_clock(std::mem::take(&mut s.inputs));
+        (s.inputs, s.clock) = with_synthetic_clock(std::mem::take(&mut s.inputs));
     }
     Ok(s)
 }
@@ -209,34 +234,135 @@ fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             format!("neither an MCAP recording nor a candump log with frames ({why})"),
         ));
     }
-    let inputs = frames.into_iter().map(|(f, _)| Input::Frame(f)).collect();
+    let (inputs, clock) = with_synthetic_clock(frames.into_iter().map(|(f, _)| Input::Frame(f)).collect());
     Ok(Session {
         source: path.display().to_string(),
         format: "candump",
-        inputs: with_synthetic_clock(inputs),
+        inputs,
+        clock,
         unreadable_lines: errors.len(),
         synthetic_clock: true,
         ..Default::default()
     })
 }
 
-/// Inserts a tick at every millisecond of frame time, before the first frame at or after it.
-fn with_synthetic_clock(inputs: Vec<Input>) -> Vec<Input> {
+/// Inserts a tick at every millisecond of frame time, before the first frame at or after it,
+/// for at most [`MAX_TICKED_GAP_NS`] after a frame; frames from far back in time
+/// ([`MAX_REORDER_NS`]) are left out. Both are counted.
+fn with_synthetic_clock(inputs: Vec<Input>) -> (Vec<Input>, ClockAnomalies) {
     let mut out = Vec::with_capacity(inputs.len() * 2);
+    let mut anomalies = ClockAnomalies::default();
     let mut next_tick: Option<u64> = None;
+    let mut last_frame: Option<u64> = None;
     for i in inputs {
         if let Input::Frame(f) = &i {
             let t = f.t_ns;
+            if last_frame.is_some_and(|l| t + MAX_REORDER_NS < l) {
+                anomalies.backward_frames += 1;
+                continue;
+            }
+            if last_frame.is_some_and(|l| t < l) {
+                // A reordering: replayed as it came, on the clock already running.
+                out.push(i);
+                continue;
+            }
             let mut k = *next_tick.get_or_insert(t);
+            if let Some(l) = last_frame {
+                if t - l > MAX_TICKED_GAP_NS {
+                    // Tick through the first stretch of the gap, then resume on the new grid.
+                    while k <= l + MAX_TICKED_GAP_NS {
+                        out.push(Input::Tick(k));
+                        k += 1_000_000;
+                    }
+                    anomalies.forward_jumps += 1;
+                    k = t;
+                }
+            }
             while k <= t {
                 out.push(Input::Tick(k));
                 k += 1_000_000;
             }
             next_tick = Some(k);
+            last_frame = Some(t);
         }
         out.push(i);
     }
-    out
+    (out, anomalies)
+}
+
+#[cfg(test)]
+mod clock_tests {
+    use super::*;
+    use crate::can::Frame;
+    use proptest::prelude::*;
+
+    fn frame(t_ns: u64) -> Input {
+        Input::Frame(TimedFrame {
+            t_ns,
+            frame: Frame::data(0x110, &[0; 8]).unwrap(),
+        })
+    }
+
+    #[test]
+    fn a_jump_in_time_is_jumped_not_ticked_through() {
+        let (out, a) = with_synthetic_clock(vec![frame(1_000_000), frame(9_999_999_000_000_000)]);
+        assert_eq!(a.forward_jumps, 1);
+        assert!(out.len() < 5_100, "{} inputs", out.len());
+    }
+
+    #[test]
+    fn frames_going_back_in_time_are_left_out_and_counted() {
+        let s = 1_000_000_000;
+        let (out, a) = with_synthetic_clock(vec![frame(5 * s), frame(3 * s), frame(6 * s)]);
+        assert_eq!(a.backward_frames, 1);
+        let frames = out.iter().filter(|i| matches!(i, Input::Frame(_))).count();
+        assert_eq!(frames, 2);
+        // A small reordering (two senders) is replayed, not dropped.
+        let (out, a) = with_synthetic_clock(vec![frame(5 * s + 1_000), frame(5 * s), frame(6 * s)]);
+        assert_eq!(a.backward_frames, 0);
+        assert_eq!(out.iter().filter(|i| matches!(i, Input::Frame(_))).count(), 3);
+    }
+
+    proptest! {
+        /// Whatever the timestamps, the clock only runs forward, every kept frame comes after
+        /// the ticks up to its time, and the output is bounded by the input's size.
+        #[test]
+        fn the_synthetic_clock_runs_forward_and_stays_bounded(ts in proptest::collection::vec(0u64..u64::MAX / 4, 1..40)) {
+            let n = ts.len();
+            let (out, a) = with_synthetic_clock(ts.into_iter().map(frame).collect());
+            let (mut last_tick, mut newest) = (0u64, 0u64);
+            let mut frames = 0;
+            for i in &out {
+                match i {
+                    Input::Tick(t) => {
+                        prop_assert!(*t >= last_tick, "the clock went back: {} after {}", t, last_tick);
+                        last_tick = *t;
+                    }
+                    Input::Frame(f) => {
+                        frames += 1;
+                        prop_assert!(f.t_ns + MAX_REORDER_NS >= newest, "a frame from far back was kept");
+                        newest = newest.max(f.t_ns);
+                    }
+                    Input::UavMass { .. } => {}
+                }
+            }
+            prop_assert_eq!(frames + a.backward_frames, n);
+            prop_assert!(out.len() <= n * (1 + 5_001 + 1), "{} inputs for {} frames", out.len(), n);
+        }
+    }
+}
+
+/// Replaces the session's recorded UAV mass inputs by `kg` (a re-judgement for another
+/// payload); with none recorded, the config's mass is used anyway. Returns how many it replaced.
+pub fn set_uav_mass(s: &mut Session, kg: f64) -> usize {
+    let mut n = 0;
+    for i in &mut s.inputs {
+        if let Input::UavMass { kg: m, .. } = i {
+            *m = kg;
+            n += 1;
+        }
+    }
+    n
 }
 
 /// What a replay produced.
@@ -329,6 +455,19 @@ pub struct Comparison {
 }
 
 /// Compares the replayed channels with the recorded ones.
+/// Whether a recorded message equals a produced one once `null` members are dropped: recordings
+/// made before unavailable values were left out carry them as `null`.
+fn same_but_for_nulls(recorded: &[u8], produced: &[u8]) -> bool {
+    if !recorded.windows(4).any(|w| w == b"null") {
+        return false;
+    }
+    let Ok(mut v) = serde_json::from_slice::<serde_json::Value>(recorded) else {
+        return false;
+    };
+    topics::strip_nulls(&mut v);
+    serde_json::to_vec(&v).is_ok_and(|r| r == produced)
+}
+
 pub fn compare(s: &Session, o: &Outcome) -> Vec<Comparison> {
     let empty = Vec::new();
     COMPARED_TOPICS
@@ -339,7 +478,7 @@ pub fn compare(s: &Session, o: &Outcome) -> Vec<Comparison> {
             let first_difference = a
                 .iter()
                 .zip(b)
-                .position(|(x, y)| x != y)
+                .position(|(x, y)| x != y && !same_but_for_nulls(x, y))
                 .or((a.len() != b.len()).then_some(a.len().min(b.len())));
             Comparison {
                 topic: topic.to_string(),

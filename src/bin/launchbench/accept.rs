@@ -63,6 +63,8 @@ pub struct AcceptArgs {
     /// Print the report as JSON instead of the table.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    out: crate::common::Force,
 }
 
 /// Asks at the terminal, on a thread of its own, so the bench keeps running meanwhile.
@@ -116,6 +118,11 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     } else {
         bail!("stdin is not a terminal: give --yes to fire unattended");
     };
+    if !virtual_launcher {
+        crate::common::check_interface(&a.iface)?;
+    }
+    // An earlier campaign's recording and reports are evidence: checked before anything opens.
+    a.out.check_report_dir(&a.report, &[&a.cfg.config, &a.plan])?;
     let recording = a.report.join("campaign.mcap");
     let info = RecordingInfo {
         config_name: cfg.origin.clone(),

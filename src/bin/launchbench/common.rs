@@ -1,12 +1,12 @@
 //! Options several commands share.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::{TrialSummary, Verdict};
 use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The bench config and its command-line overrides.
 #[derive(Args)]
@@ -23,6 +23,108 @@ impl ConfigArgs {
     pub fn load(&self) -> Result<BenchConfig, ConfigError> {
         launchbench::shell::files::load_config(&self.config, &self.set)
     }
+}
+
+/// Whether an existing output may be replaced (`--force`). Without it, launchbench never
+/// writes over a file that exists: a recording, report or config is evidence.
+#[derive(Args, Clone, Copy, Debug, Default)]
+pub struct Force {
+    /// Replace output files that exist already (recording, report, config, CSV, plot); without
+    /// it an existing one is an error and nothing is written. An input is never overwritten.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl Force {
+    /// Checks an output path before anything is opened or run: never one of `inputs`, and not
+    /// an existing file unless --force.
+    pub fn check(&self, output: &Path, inputs: &[&Path]) -> Result<()> {
+        for input in inputs {
+            if same_file(output, input) {
+                anyhow::bail!(
+                    "{}: that is an input of this command; give the output another name",
+                    output.display()
+                );
+            }
+        }
+        if output.exists() && !self.force {
+            anyhow::bail!(
+                "{} exists (an earlier output?); give another name, or --force to replace it",
+                output.display()
+            );
+        }
+        Ok(())
+    }
+
+    /// The same for the files a report directory gets.
+    pub fn check_report_dir(&self, dir: &Path, inputs: &[&Path]) -> Result<()> {
+        for name in REPORT_FILES {
+            self.check(&dir.join(name), inputs)?;
+        }
+        Ok(())
+    }
+}
+
+/// What `accept` and `replay --report` write into a report directory.
+pub const REPORT_FILES: [&str; 4] = ["campaign.mcap", "report.json", "report.html", "junit.xml"];
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
+}
+
+/// `path`, or where it exists already, the first free `stem-N.ext` beside it (said on stderr).
+pub fn free_name(path: &Path) -> PathBuf {
+    if !path.exists() {
+        return path.to_path_buf();
+    }
+    let stem = path
+        .file_stem()
+        .map_or("out".into(), |s| s.to_string_lossy().into_owned());
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let free = (2..)
+        .map(|n| path.with_file_name(format!("{stem}-{n}{ext}")))
+        .find(|p| !p.exists())
+        .expect("a free name");
+    eprintln!("{} exists; writing {} instead", path.display(), free.display());
+    free
+}
+
+/// A file name for a recording started now (UTC), e.g. `launchbench-20261216T154210Z.mcap`.
+pub fn start_time_name(unix_s: u64) -> String {
+    let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!(
+        "launchbench-{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z.mcap",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
+}
+
+/// Refuses an interface the kernel does not have, before any output is opened.
+pub fn check_interface(iface: &str) -> Result<()> {
+    let net = Path::new("/sys/class/net");
+    if net.is_dir() && !net.join(iface).exists() {
+        anyhow::bail!("{iface}: no such network interface (`ip link show` lists them)");
+    }
+    Ok(())
+}
+
+/// Writes `text` to `path`, naming the file in any error (a full disk included).
+pub fn write_file(path: &Path, text: &[u8]) -> Result<()> {
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// A number of seconds from the command line: finite, not negative, at most a day (a NaN, a
@@ -196,5 +298,12 @@ mod tests {
         assert!(positive("nan").is_err());
         assert_eq!(positive("18"), Ok(18.0));
         assert!(non_negative("-1e-9").is_err());
+    }
+
+    #[test]
+    fn start_time_names_are_utc_dates() {
+        assert_eq!(start_time_name(0), "launchbench-19700101T000000Z.mcap");
+        assert_eq!(start_time_name(1_797_435_730), "launchbench-20261216T154210Z.mcap");
+        assert_eq!(start_time_name(951_782_400), "launchbench-20000229T000000Z.mcap");
     }
 }

@@ -60,17 +60,27 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let mut n = Counts::default();
     let mut values = Vec::new();
-    for (i, line) in input.lines().enumerate() {
-        let line = line?;
+    let source = a
+        .log
+        .as_ref()
+        .map_or("standard input".to_string(), |p| p.display().to_string());
+    // Lines as bytes: one line that is not text is a bad line, counted, not the end of the run.
+    for (i, line) in input.split(b'\n').enumerate() {
+        let line = line.with_context(|| format!("reading {source}"))?;
+        let problem = |n: &mut Counts, what: String| {
+            if n.first_problem.is_none() {
+                n.first_problem = Some(format!("{source}: line {}: {what}", i + 1));
+            }
+        };
+        let Ok(line) = std::str::from_utf8(&line) else {
+            n.bad_lines += 1;
+            problem(&mut n, "not UTF-8 text".to_string());
+            continue;
+        };
         if line.trim().is_empty() {
             continue;
         }
-        let problem = |n: &mut Counts, what: String| {
-            if n.first_problem.is_none() {
-                n.first_problem = Some(format!("line {}: {what}", i + 1));
-            }
-        };
-        let (tf, _iface) = match candump::parse_line(&line) {
+        let (tf, _iface) = match candump::parse_line(line) {
             Ok(x) => x,
             Err(e) => {
                 n.bad_lines += 1;

@@ -47,10 +47,29 @@ pub struct ReplayArgs {
     /// campaign recording); trials are matched to the plan in order.
     #[arg(long, value_name = "PLAN")]
     plan: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
-    let session = replay::read(&a.file)?;
+    let mut session = replay::read(&a.file)?;
+    // A plan given is checked before the replay runs, not after.
+    let plan_given = a
+        .plan
+        .as_deref()
+        .map(launchbench::shell::files::load_plan)
+        .transpose()?;
+    if let Some(dir) = &a.report {
+        let inputs: Vec<&std::path::Path> = [Some(a.file.as_path()), a.config.as_deref(), a.plan.as_deref()]
+            .into_iter()
+            .flatten()
+            .collect();
+        a.out.check_report_dir(dir, &inputs)?;
+    }
+    anyhow::ensure!(
+        a.report.is_none() || plan_given.is_some() || session.plan_text.is_some(),
+        "--report needs criteria: give --plan (the recording has no plan attached)"
+    );
     let other = match (&a.config, a.set.is_empty()) {
         (Some(p), _) => Some(launchbench::shell::files::load_config(p, &a.set)?),
         (None, false) => {
@@ -64,6 +83,14 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     };
     let rejudge = other.is_some();
     let cfg = replay::session_config(&session, other)?;
+    // The recorded UAV mass is an input of the session (a campaign sets it per trial); an
+    // explicit --set uav.mass_kg replaces it, and says so.
+    let mass_set = a.set.iter().any(|o| o.key == "uav.mass_kg");
+    let masses_replaced = if mass_set {
+        replay::set_uav_mass(&mut session, cfg.launcher.uav_mass_kg)
+    } else {
+        0
+    };
     let used_cfg = cfg.clone();
     let started = std::time::Instant::now();
     let outcome = replay::replay(&session, cfg, launchbench::protocol::codec().clone());
@@ -99,6 +126,8 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             "truncated": session.truncated,
             "synthetic_clock": session.synthetic_clock,
             "unreadable_lines": session.unreadable_lines,
+            "clock_anomalies": session.clock,
+            "uav_mass_inputs_replaced": masses_replaced,
             "span_s": span_s,
             "elapsed_s": elapsed_s,
             "frames_per_s": outcome.frames as f64 / elapsed_s,
@@ -129,6 +158,28 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         if session.unreadable_lines > 0 {
             writeln!(out, "{} lines of the log were not frames", session.unreadable_lines)?;
         }
+        if session.clock.backward_frames > 0 {
+            writeln!(
+                out,
+                "{} frames were more than 1 s older than the newest frame before them and were left out (another time base: the bench's clock only runs forward)",
+                session.clock.backward_frames
+            )?;
+        }
+        if session.clock.forward_jumps > 0 {
+            writeln!(
+                out,
+                "the log's time jumps forward {} time(s) by more than {} s; the clock was not ticked through those gaps",
+                session.clock.forward_jumps,
+                replay::MAX_TICKED_GAP_NS / 1_000_000_000
+            )?;
+        }
+        if masses_replaced > 0 {
+            writeln!(
+                out,
+                "--set uav.mass_kg: the recording's {masses_replaced} UAV mass input(s) replaced by {} kg",
+                used_cfg.launcher.uav_mass_kg
+            )?;
+        }
         if session.format == "mcap" {
             for c in &comparisons {
                 writeln!(
@@ -148,8 +199,8 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         print_summary(&summary, false, None, None)?;
     }
     if let Some(dir) = &a.report {
-        let plan = match (&a.plan, &session.plan_text) {
-            (Some(p), _) => launchbench::shell::files::load_plan(p)?,
+        let plan = match (plan_given, &session.plan_text) {
+            (Some(p), _) => p,
             (None, Some(text)) => campaign::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
             (None, None) => anyhow::bail!("--report needs criteria: give --plan (the recording has no plan attached)"),
         };

@@ -29,13 +29,19 @@ const RECORDER_QUEUE: usize = 1 << 18;
 /// the measured position along the rail. A pressure-fed twin separates air-side faults from
 /// mechanical ones. Flags follow the [monitor] tolerance tubes; an abort withdraws BENCH_PERMIT.
 ///
+/// Everything is recorded by default, into recordings/ under the start time (UTC); --record DIR
+/// or --record-file FILE choose where, --no-record records nothing (said at start). An existing
+/// file is never overwritten (--force replaces a --record-file). On a terminal a status line
+/// shows state, pressure, velocity, residuals and verdict; otherwise state changes and trials
+/// are printed as lines on stderr.
+///
 /// "reading IFACE" on stderr says the socket is bound: nothing on the bus from then on is missed.
 /// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials, first taking the frames
 /// the kernel had already received; the recording is then finished cleanly.
 /// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
 ///
 /// Examples:
-///   launchbench run --iface vcan0 --config bench-configs/reference.toml --record recordings/ --trials 1
+///   launchbench run --iface vcan0 --config bench-configs/reference.toml --trials 1
 ///   launchbench run --iface can0 --config bench-configs/reference.toml --record-file trial.mcap --uav-mass 18 --json
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
@@ -45,12 +51,17 @@ pub struct RunArgs {
     iface: String,
     #[command(flatten)]
     cfg: ConfigArgs,
-    /// Record into a new file named by the start time in this directory.
-    #[arg(long, value_name = "DIR", conflicts_with = "record_file")]
+    /// Record into a new file named by the start time in this directory (default: recordings/).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["record_file", "no_record"])]
     record: Option<PathBuf>,
-    /// Record into this file.
-    #[arg(long, value_name = "FILE")]
+    /// Record into this file (an existing one only with --force).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
     record_file: Option<PathBuf>,
+    /// Record nothing (said at start: the firing will leave no evidence).
+    #[arg(long)]
+    no_record: bool,
+    #[command(flatten)]
+    out: crate::common::Force,
     /// Stop after this many trials.
     #[arg(long, value_name = "N")]
     trials: Option<usize>,
@@ -86,6 +97,40 @@ fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
     }
 }
 
+/// The status as plain lines on stderr (not a terminal): a line per state change and trial.
+#[derive(Default)]
+struct PlainStatus {
+    state: Option<launchbench::protocol::LauncherState>,
+    trials: usize,
+}
+
+impl PlainStatus {
+    fn update(&mut self, b: &Bench) {
+        let live = b.live();
+        if live.launcher_state != self.state {
+            self.state = live.launcher_state;
+            eprintln!(
+                "status: launcher {}, pressure {:.0} Pa, verdict {:?}, {} frames",
+                live.launcher_state.map_or("unknown".to_string(), |s| format!("{s:?}")),
+                live.pressure_pa,
+                b.verdict(),
+                b.counts().frames
+            );
+        }
+        for t in &b.trials()[self.trials..] {
+            eprintln!(
+                "trial {}: {:?}, launch velocity {:.3} m/s (twin {:.3}), {} flag(s)",
+                t.trial,
+                t.verdict,
+                t.launch_velocity_mps,
+                t.twin_launch_velocity_mps,
+                t.flags.len()
+            );
+        }
+        self.trials = b.trials().len();
+    }
+}
+
 fn live_line(b: &Bench) {
     let launchbench::bench::LiveStatus {
         launcher_state: state,
@@ -114,15 +159,24 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(m) = a.uav_mass {
         anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
     }
-    let path = match (&a.record, &a.record_file) {
-        (Some(dir), _) => Some(dir.join(format!(
-                "launchbench-{}.mcap",
-                std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)?
-                    .as_secs()
-            ))),
-        (None, Some(f)) => Some(f.clone()),
-        _ => None,
+    // Outputs open only once the inputs and the interface have been checked.
+    crate::common::check_interface(&a.iface)?;
+    let path = match (&a.record, &a.record_file, a.no_record) {
+        (_, _, true) => {
+            eprintln!("not recording (--no-record): this session leaves no recording");
+            None
+        }
+        (_, Some(f), false) => {
+            a.out.check(f, &[&a.cfg.config])?;
+            Some(f.clone())
+        }
+        (dir, None, false) => {
+            let now = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)?
+                .as_secs();
+            let dir = dir.clone().unwrap_or_else(|| PathBuf::from("recordings"));
+            Some(crate::common::free_name(&dir.join(crate::common::start_time_name(now))))
+        }
     };
     let rec = match &path {
         Some(p) => Some(Recorder::create(
@@ -137,6 +191,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
+    let mut plain = PlainStatus::default();
     let summary = counting_interface_drops(&a.iface, || {
         rt.block_on(async {
             let mut sock = SocketCan::open(&a.iface)?;
@@ -180,6 +235,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 |b| {
                     if tty {
                         live_line(b)
+                    } else {
+                        plain.update(b)
                     }
                 },
                 None,
@@ -270,9 +327,12 @@ pub struct DemoArgs {
     /// Bench config (default: the built-in reference launcher).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Where to record.
-    #[arg(long, value_name = "FILE", default_value = "recordings/demo.mcap")]
-    record_file: PathBuf,
+    /// Where to record (default recordings/demo.mcap, or where that exists the next free
+    /// recordings/demo-N.mcap; a file given here must be new, or --force).
+    #[arg(long, value_name = "FILE")]
+    record_file: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
     /// The fault of the second firing (virtual launcher syntax, see sim-launcher --help); times
     /// in launcher seconds, the second firing comes at about 3 s.
     #[arg(long, value_name = "SPEC", default_value = "leak:rate=1.5,start=3.0")]
@@ -294,8 +354,21 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         Some(p) => launchbench::shell::files::load_config(p, &[])?,
         None => config::reference(),
     };
+    // Everything that can be refused is refused before the recording is opened.
+    a.fault
+        .parse::<launchbench::launcher::Fault>()
+        .map_err(|e| anyhow::anyhow!("--fault {}: {e}", a.fault))?;
+    let record_file = match &a.record_file {
+        Some(f) => {
+            a.out
+                .check(f, &a.config.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
+            f.clone()
+        }
+        None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
+    };
+    let view = start_view(a.live)?;
     let rec = Recorder::create(
-        &a.record_file,
+        &record_file,
         info(&cfg, "memory (demo)"),
         launchbench::protocol::codec().clone(),
         RECORDER_QUEUE,
@@ -315,7 +388,6 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         fault: Some(a.fault.clone()),
         ..DemoPlan::default()
     };
-    let view = start_view(a.live)?;
     if view.is_some() {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
@@ -326,7 +398,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         frames_dropped: summary.frames_dropped,
         ..Default::default()
     })?;
-    print_summary(&summary, a.json, Some(&a.record_file), live_view.as_ref())?;
+    print_summary(&summary, a.json, Some(&record_file), live_view.as_ref())?;
     if !a.json {
         for r in &launcher.releases {
             println!(

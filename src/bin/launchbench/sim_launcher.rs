@@ -55,6 +55,7 @@ pub struct SimLauncherArgs {
 
 pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
+    crate::common::check_interface(&a.iface)?;
     let opts = LauncherOptions {
         charge_time_s: a.charge_time,
         auto_fire_s: a.auto_fire,

@@ -47,6 +47,8 @@ pub struct SimulateArgs {
     /// Draw v(t) and a(t) as an SVG (both sliders for the plant).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
 }
 
 fn kinds(choice: ModelChoice) -> Vec<ModelKind> {
@@ -58,6 +60,9 @@ fn kinds(choice: ModelChoice) -> Vec<ModelKind> {
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
+    for p in a.csv.iter().chain(&a.plot) {
+        a.out.check(p, &[&a.cfg.config])?;
+    }
     let cfg = a.cfg.load()?;
     let mut runs: Vec<(ModelKind, LaunchMetrics, Curves)> = Vec::new();
     for kind in kinds(a.model) {
@@ -79,9 +84,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
         writeln!(out, "{}", table(&runs))?;
     }
     if let Some(path) = &a.csv {
-        let mut w = std::io::BufWriter::new(
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-        );
+        let mut w = Vec::new();
         writeln!(
             w,
             "model,t_s,upper_x_m,upper_v_mps,upper_a_mps2,lower_x_m,lower_v_mps,lower_a_mps2,pressure_pa"
@@ -103,7 +106,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
                 )?;
             }
         }
-        w.flush()?;
+        crate::common::write_file(path, &w)?;
     }
     if let Some(path) = &a.plot {
         let series: Vec<(ModelKind, &Curves)> = runs.iter().map(|(k, _, c)| (*k, c)).collect();
@@ -195,12 +198,19 @@ pub struct CalibrateArgs {
     /// Bench config to start from.
     #[arg(long, value_name = "FILE")]
     config: PathBuf,
-    /// Write the calibrated config here (may be the input file).
+    /// Write the calibrated config here (may be the input file, with --force: the comments are
+    /// kept, the calibrated values replaced).
     #[arg(long, value_name = "FILE")]
     write: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
 }
 
 pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
+    if let Some(p) = &a.write {
+        // Writing the calibration back into its own config is what --write is for.
+        a.out.check(p, &[])?;
+    }
     let cfg = launchbench::shell::files::load_config(&a.config, &[])?;
     let started = std::time::Instant::now();
     let cal = launchbench::design::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
@@ -219,7 +229,7 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
     writeln!(out, "{}", table(&runs))?;
     if let Some(path) = &a.write {
         let text = launchbench::design::calibrate::write_config(&cfg.text, &cal.launcher)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        crate::common::write_file(path, text.as_bytes())?;
         writeln!(out, "wrote {}", path.display())?;
     }
     Ok(ExitCode::SUCCESS)

@@ -48,6 +48,8 @@ pub struct SweepArgs {
     /// Draw the sweep as an SVG (see above for what is drawn).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
@@ -57,6 +59,9 @@ const METRIC_COLUMNS: &str =
     "launch_velocity_mps,max_acceleration_mps2,max_overload_g,launch_distance_m,launch_time_s,acceleration_fluctuation_mps2";
 
 pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
+    for p in a.csv.iter().chain(&a.plot) {
+        a.out.check(p, &[&a.cfg.config])?;
+    }
     if a.curves && a.vary.len() != 1 {
         bail!("--curves draws a(t) per value of one variable: give exactly one --vary");
     }
@@ -82,9 +87,7 @@ pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
         )?;
     }
     if let Some(path) = &a.csv {
-        let mut w = std::io::BufWriter::new(
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-        );
+        let mut w = Vec::new();
         let names: Vec<&str> = sw.axes.iter().map(|x| x.variable.name()).collect();
         writeln!(w, "{},{METRIC_COLUMNS},error", names.join(","))?;
         for p in &sw.points {
@@ -104,7 +107,7 @@ pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
                 Err(e) => writeln!(w, "{},,,,,,,\"{e}\"", vals.join(","))?,
             }
         }
-        w.flush()?;
+        crate::common::write_file(path, &w)?;
     }
     if let Some(path) = &a.plot {
         launchbench::shell::plot::sweep_svg(path, &sw).with_context(|| format!("drawing {}", path.display()))?;
@@ -243,12 +246,17 @@ pub struct OptimizeArgs {
     /// Write the optimised launcher as a bench config here.
     #[arg(long, value_name = "FILE")]
     write: Option<PathBuf>,
+    #[command(flatten)]
+    out: crate::common::Force,
     /// Print JSON (`before`, `after`, `change_percent`, …) instead of the tables.
     #[arg(long)]
     json: bool,
 }
 
 pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
+    if let Some(p) = &a.write {
+        a.out.check(p, &[&a.cfg.config])?;
+    }
     let variables = if a.vary.len() == 1 && a.vary[0] == "none" {
         Vec::new()
     } else {
@@ -380,7 +388,7 @@ pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
     }
     if let Some(path) = &a.write {
         let text = study::config_text(&opt.after, a.wedge)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        crate::common::write_file(path, text.as_bytes())?;
         if !a.json {
             writeln!(out, "wrote {}", path.display())?;
         }

@@ -1,0 +1,202 @@
+//! Bad input from a user: a clear one-line error (exit 2) or a counted, reported anomaly, never
+//! a panic, and never an earlier output destroyed.
+
+mod common;
+
+use common::{bin, reference, repo};
+use std::process::Output;
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Exit 2 with one error line that contains `needle`, and no panic.
+fn refused(o: &Output, needle: &str) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(e.contains(needle), "wanted `{needle}` in: {e}");
+}
+
+#[test]
+fn numbers_that_are_not_numbers_are_refused_by_name() {
+    let cfg = reference();
+    let cfg = cfg.to_str().unwrap();
+    for (args, needle) in [
+        (
+            vec!["run", "--iface", "lo", "--config", cfg, "--duration", "nan"],
+            "--duration",
+        ),
+        (
+            vec!["run", "--iface", "lo", "--config", cfg, "--duration=-1"],
+            "--duration",
+        ),
+        (
+            vec!["run", "--iface", "lo", "--config", cfg, "--uav-mass", "inf"],
+            "--uav-mass",
+        ),
+        (
+            vec!["demo", "--live", "127.0.0.1:0", "--live-wait", "nan"],
+            "--live-wait",
+        ),
+        (
+            vec!["sim-launcher", "--iface", "lo", "--config", cfg, "--duration", "nan"],
+            "--duration",
+        ),
+        (
+            vec!["sim-launcher", "--iface", "lo", "--config", cfg, "--auto-fire", "1e300"],
+            "--auto-fire",
+        ),
+    ] {
+        refused(&run(&args), needle);
+    }
+}
+
+#[test]
+fn outputs_never_destroy_inputs_or_earlier_evidence() {
+    let dir = common::scratch("bad-input");
+    let cfg = dir.join("c.toml");
+    std::fs::copy(reference(), &cfg).unwrap();
+    let original = std::fs::read(&cfg).unwrap();
+    let c = cfg.to_str().unwrap();
+    // The config as the CSV output: refused even with --force.
+    refused(
+        &run(&["simulate", "--config", c, "--csv", c, "--force"]),
+        "input of this command",
+    );
+    assert_eq!(std::fs::read(&cfg).unwrap(), original);
+    // An earlier recording, on an interface that does not exist: untouched.
+    let keep = dir.join("keep.mcap");
+    std::fs::write(&keep, b"earlier evidence").unwrap();
+    let k = keep.to_str().unwrap();
+    refused(
+        &run(&["run", "--iface", "nosuchif0", "--config", c, "--record-file", k]),
+        "no such network interface",
+    );
+    // An existing file, on a good path, needs --force.
+    let csv = dir.join("out.csv");
+    std::fs::write(&csv, b"earlier").unwrap();
+    refused(
+        &run(&[
+            "simulate",
+            "--config",
+            c,
+            "--model",
+            "twin",
+            "--csv",
+            csv.to_str().unwrap(),
+        ]),
+        "exists",
+    );
+    assert_eq!(std::fs::read(&csv).unwrap(), b"earlier");
+    let o = run(&[
+        "simulate",
+        "--config",
+        c,
+        "--model",
+        "twin",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read_to_string(&csv).unwrap().starts_with("model,t_s"));
+    // A report directory with an earlier campaign's files.
+    let report = dir.join("report");
+    std::fs::create_dir_all(&report).unwrap();
+    std::fs::write(report.join("report.json"), b"{}").unwrap();
+    let plan = repo("bench-configs/acceptance/nominal.toml");
+    refused(
+        &run(&[
+            "accept",
+            "--iface",
+            "virtual",
+            "--config",
+            c,
+            "--plan",
+            plan.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]),
+        "exists",
+    );
+    assert!(!report.join("campaign.mcap").exists(), "nothing written");
+    assert_eq!(std::fs::read(&keep).unwrap(), b"earlier evidence");
+    // A full disk is named.
+    refused(
+        &run(&[
+            "simulate",
+            "--config",
+            c,
+            "--model",
+            "twin",
+            "--csv",
+            "/dev/full",
+            "--force",
+        ]),
+        "/dev/full",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn files_that_are_not_what_they_claim_are_refused_or_counted() {
+    let dir = common::scratch("bad-files");
+    // inspect: an empty file, a DBC, an MCAP with its magic flipped are not recordings.
+    let empty = dir.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    refused(&run(&["inspect", empty.to_str().unwrap()]), "not an MCAP recording");
+    let dbc = repo("dbc/launcher.dbc");
+    refused(&run(&["inspect", dbc.to_str().unwrap()]), "not an MCAP recording");
+    let flipped = dir.join("flipped.mcap");
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    bytes[1] ^= 0x20;
+    bytes.extend_from_slice(&[0u8; 64]);
+    std::fs::write(&flipped, &bytes).unwrap();
+    refused(&run(&["inspect", flipped.to_str().unwrap()]), "not an MCAP recording");
+    // A DBC syntax error names file, line and column, not the parser's debug dump.
+    let bad_dbc = dir.join("bad.dbc");
+    std::fs::write(&bad_dbc, "VERSION \"\"\nBO_ x\n").unwrap();
+    let o = run(&["decode", "--dbc", bad_dbc.to_str().unwrap(), "/dev/null"]);
+    refused(&o, "line 2, column 5");
+    assert!(!stderr(&o).contains("Pest("), "{}", stderr(&o));
+    // A line that is not text is counted with its line number; the rest is decoded.
+    let log = dir.join("mixed.log");
+    std::fs::write(&log, b"abc\xff\n(1.000000) vcan0 110#0000000000000000\n").unwrap();
+    let o = run(&["decode", "--dbc", dbc.to_str().unwrap(), log.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("1 frames decoded"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("line 1: not UTF-8 text"), "{}", stderr(&o));
+    // A forward jump of 300 years in a log: replayed in bounded time and memory, and said.
+    let jump = dir.join("jump.log");
+    std::fs::write(
+        &jump,
+        "(1.000000) vcan0 110#0000000000000000\n(1.001000) vcan0 110#0000000000000001\n(9999999999.000000) vcan0 300#00\n",
+    )
+    .unwrap();
+    let started = std::time::Instant::now();
+    let cfg = reference();
+    let o = run(&["replay", jump.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    assert!(started.elapsed().as_secs() < 30, "replay took {:?}", started.elapsed());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("jumps forward 1 time"), "{out}{}", stderr(&o));
+    // A plan that does not parse is refused before the replay runs.
+    let bad_plan = dir.join("bad-plan.toml");
+    std::fs::write(&bad_plan, "[campaign]\nname = 3\n").unwrap();
+    refused(
+        &run(&[
+            "replay",
+            jump.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--plan",
+            bad_plan.to_str().unwrap(),
+        ]),
+        "bad-plan.toml",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
