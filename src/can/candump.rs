@@ -69,21 +69,30 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
             data: [0; 8],
         });
     }
-    let hex: String = data.chars().filter(|&c| c != '.').collect();
-    if hex.len() % 2 != 0 || hex.len() > 16 {
-        return Err(format!("bad data `{data}` (up to 8 bytes of hex)"));
-    }
+    // Hex digits, optionally separated by dots (`candump -a`), without allocating: decode runs
+    // this for every line of logs of millions.
+    let bad = || format!("bad data `{data}` (up to 8 bytes of hex)");
     let mut bytes = [0u8; 8];
-    for (i, b) in bytes.iter_mut().take(hex.len() / 2).enumerate() {
-        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| format!("bad data `{data}`"))?;
+    let mut nibbles = 0usize;
+    for c in data.bytes().filter(|&c| c != b'.') {
+        let v = (c as char).to_digit(16).ok_or_else(bad)? as u8;
+        if nibbles == 16 {
+            return Err(bad());
+        }
+        bytes[nibbles / 2] |= if nibbles % 2 == 0 { v << 4 } else { v };
+        nibbles += 1;
     }
+    if nibbles % 2 != 0 {
+        return Err(bad());
+    }
+    let hex_len = nibbles;
     let kind = if error { FrameKind::Error } else { FrameKind::Data };
     let id = if error { id & !0x2000_0000 } else { id };
     Ok(Frame {
         id,
         extended: extended && !error,
         kind,
-        len: (hex.len() / 2) as u8,
+        len: (hex_len / 2) as u8,
         data: bytes,
     })
 }
@@ -193,5 +202,27 @@ mod tests {
         let (back, errors) = read_log(&buf[..]).unwrap();
         assert!(errors.is_empty());
         assert_eq!(back.iter().map(|(f, _)| *f).collect::<Vec<_>>(), frames);
+    }
+
+    proptest::proptest! {
+        /// Any classic data frame, written as a log line and read back, is the same frame at
+        /// the same microsecond; a line of random bytes is an error or a frame, never a panic.
+        #[test]
+        fn any_frame_round_trips(id in 0u32..0x2000_0000, ext in proptest::bool::ANY, len in 0usize..=8,
+                                 data in proptest::array::uniform8(0u8..), us in 0u64..4_000_000_000_000_000) {
+            let id = if ext { id } else { id & 0x7FF };
+            let mut f = Frame::data(id, &data[..len]).unwrap();
+            f.extended = ext || id > 0x7FF;
+            let tf = TimedFrame { t_ns: us * 1000, frame: f };
+            let mut buf = Vec::new();
+            LogWriter::new(&mut buf, "can0").write(&tf).unwrap();
+            let (back, _) = parse_line(std::str::from_utf8(&buf).unwrap().trim_end()).unwrap();
+            proptest::prop_assert_eq!(back, tf);
+        }
+
+        #[test]
+        fn random_lines_never_panic(line in "\\PC{0,60}") {
+            let _ = parse_line(&line);
+        }
     }
 }

@@ -1,10 +1,12 @@
-//! Everything between the wire and the pure core: frames, the DBC codec, error-frame
-//! classification, and the transports (SocketCAN, candump logs).
+//! CAN below our contract (pure): frames, the DBC codec, candump's text form, decoded frames as
+//! text and JSON lines, error-frame classification. The transports are shells
+//! (`shell::socketcan`, `shell::memory`).
 
 pub mod candump;
 pub mod codec;
 pub mod error;
 pub mod frame;
+pub mod text;
 
 pub use codec::{Codec, DecodeError};
 

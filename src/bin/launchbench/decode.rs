@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::can::candump;
+use launchbench::can::text::FrameText;
 use launchbench::can::{Codec, DecodeError, FrameKind};
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
@@ -14,6 +15,9 @@ use std::process::ExitCode;
 /// frame's message name and physical signal values. Frames that do not decode (unknown ID, a
 /// length the DBC does not allow, error frames, unreadable lines) are counted and reported on
 /// stderr at the end, never dropped silently.
+///
+/// Values are printed to their signal's resolution (a 0.01 kg field gives 20.00), and in text
+/// by their value-table name (State=armed).
 ///
 /// With --json: one object per frame and line, {"t": seconds, "id": number, "name": message,
 /// "signals": {name: physical value}}; enum signals give their numeric value.
@@ -57,7 +61,10 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
             std::fs::File::open(p).with_context(|| format!("opening {}", p.display()))?,
         )),
     };
-    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut out = std::io::stdout().lock();
+    let text = FrameText::new(&codec);
+    // Lines are formatted into this buffer and written 64 kB at a time.
+    let mut buf: Vec<u8> = Vec::with_capacity(1 << 17);
     let mut n = Counts::default();
     let mut values = Vec::new();
     let source = a
@@ -65,14 +72,25 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
         .as_ref()
         .map_or("standard input".to_string(), |p| p.display().to_string());
     // Lines as bytes: one line that is not text is a bad line, counted, not the end of the run.
-    for (i, line) in input.split(b'\n').enumerate() {
-        let line = line.with_context(|| format!("reading {source}"))?;
+    let mut input = input;
+    let mut raw_line: Vec<u8> = Vec::with_capacity(256);
+    let mut line_no = 0usize;
+    loop {
+        raw_line.clear();
+        if input
+            .read_until(b'\n', &mut raw_line)
+            .with_context(|| format!("reading {source}"))?
+            == 0
+        {
+            break;
+        }
+        line_no += 1;
         let problem = |n: &mut Counts, what: String| {
             if n.first_problem.is_none() {
-                n.first_problem = Some(format!("{source}: line {}: {what}", i + 1));
+                n.first_problem = Some(format!("{source}: line {line_no}: {what}"));
             }
         };
-        let Ok(line) = std::str::from_utf8(&line) else {
+        let Ok(line) = std::str::from_utf8(&raw_line) else {
             n.bad_lines += 1;
             problem(&mut n, "not UTF-8 text".to_string());
             continue;
@@ -112,28 +130,16 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
         };
         n.decoded += 1;
         if a.json {
-            let signals: serde_json::Map<String, serde_json::Value> = m
-                .signals
-                .iter()
-                .zip(&values)
-                .filter(|(_, v)| !v.is_nan())
-                .map(|(s, v)| (s.name.clone(), serde_json::json!(v)))
-                .collect();
-            let obj = serde_json::json!({"t": tf.t_s(), "id": tf.frame.id, "name": m.name, "signals": signals});
-            writeln!(out, "{obj}")?;
+            text.json(&mut buf, tf.t_ns, m, &values);
         } else {
-            write!(out, "{:.6} {:<14}", tf.t_s(), m.name)?;
-            for (s, v) in m.signals.iter().zip(&values).filter(|(_, v)| !v.is_nan()) {
-                write!(out, " {}={}", s.name, v)?;
-                if let Some(name) = s.value_name(*v as i64) {
-                    write!(out, "({name})")?;
-                } else if !s.unit.is_empty() {
-                    write!(out, "{}", s.unit)?;
-                }
-            }
-            writeln!(out)?;
+            text.text(&mut buf, tf.t_ns, m, &values);
+        }
+        if buf.len() >= 1 << 16 {
+            out.write_all(&buf)?;
+            buf.clear();
         }
     }
+    out.write_all(&buf)?;
     out.flush()?;
     eprintln!(
         "decode: {} frames decoded; {} unknown id, {} wrong length, {} error frames, {} remote frames, {} unreadable lines",
