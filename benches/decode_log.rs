@@ -44,7 +44,7 @@ fn decode_log(c: &mut Criterion) {
             out.clear();
             for line in &lines {
                 let (tf, _) = candump::parse_line(black_box(line)).unwrap();
-                if let Ok(m) = codec.decode_into(tf.frame.id, tf.frame.payload(), &mut values) {
+                if let Ok(m) = codec.decode_frame(&tf.frame, &mut values) {
                     text.json(&mut out, tf.t_ns, m, &values);
                 }
             }
@@ -56,7 +56,7 @@ fn decode_log(c: &mut Criterion) {
             out.clear();
             for line in &lines {
                 let (tf, _) = candump::parse_line(black_box(line)).unwrap();
-                if let Ok(m) = codec.decode_into(tf.frame.id, tf.frame.payload(), &mut values) {
+                if let Ok(m) = codec.decode_frame(&tf.frame, &mut values) {
                     text.text(&mut out, tf.t_ns, m, &values);
                 }
             }

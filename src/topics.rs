@@ -143,7 +143,7 @@ pub fn decoded(r: &Record, codec: &Codec, values: &mut Vec<f64>) -> Option<(Stri
     if f.frame.kind != FrameKind::Data {
         return None;
     }
-    let m = codec.decode_into(f.frame.id, f.frame.payload(), values).ok()?;
+    let m = codec.decode_frame(&f.frame, values).ok()?;
     let signals: serde_json::Map<String, serde_json::Value> = m
         .signals
         .iter()

@@ -184,7 +184,7 @@ impl Bench {
             FrameKind::Data => {}
         }
         let id = tf.frame.id;
-        match self.codec.decode_into(id, tf.frame.payload(), &mut self.values) {
+        match self.codec.decode_frame(&tf.frame, &mut self.values) {
             Ok(_) => {}
             Err(DecodeError::UnknownId(_)) => {
                 self.counts.unknown_id += 1;

@@ -15,6 +15,7 @@
 //! Physical values are `f64`: an integer field wider than 53 bits (or, with a factor or offset,
 //! beyond about 2^40) cannot round-trip every raw value exactly.
 
+use super::frame::Frame;
 use can_dbc::{ByteOrder, Dbc, MultiplexIndicator, SignalExtendedValueType, ValueType};
 use std::collections::HashMap;
 
@@ -227,6 +228,9 @@ fn words(data: &[u8]) -> (u64, u64) {
 #[derive(Debug, Clone, PartialEq)]
 pub struct MessageLayout {
     pub id: u32,
+    /// A 29-bit identifier: a standard and an extended frame with the same number are
+    /// different messages (the DBC marks extended IDs with bit 31).
+    pub extended: bool,
     pub name: String,
     pub len: u8,
     pub sender: String,
@@ -253,6 +257,7 @@ impl MessageLayout {
         }
         Ok(MessageLayout {
             id,
+            extended: id > 0x7FF,
             name: name.to_string(),
             len,
             sender: String::new(),
@@ -437,11 +442,12 @@ impl Codec {
                     signal: s.name.clone(),
                 });
             }
-            let id = match m.id {
-                can_dbc::MessageId::Standard(id) => id as u32,
-                can_dbc::MessageId::Extended(id) => id,
+            let (id, extended) = match m.id {
+                can_dbc::MessageId::Standard(id) => (id as u32, false),
+                can_dbc::MessageId::Extended(id) => (id, true),
             };
             let mut layout = MessageLayout::new(id, &m.name, m.size as u8, signals)?;
+            layout.extended = extended;
             layout.sender = m.transmitter.clone().unwrap_or_default();
             layout.cycle_time_ms = cycle(m.id);
             messages.push(layout);
@@ -452,7 +458,7 @@ impl Codec {
     pub fn from_messages(messages: Vec<MessageLayout>) -> Result<Self, DbcError> {
         let mut by_id = HashMap::new();
         for (i, m) in messages.iter().enumerate() {
-            if let Some(j) = by_id.insert(m.id, i) {
+            if let Some(j) = by_id.insert(key(m.id, m.extended), i) {
                 return Err(DbcError::DuplicateId {
                     id: m.id,
                     a: messages[j].name.clone(),
@@ -467,9 +473,16 @@ impl Codec {
         &self.messages
     }
 
+    /// The message of an identifier as commonly written: up to 0x7FF standard, above extended.
     #[inline]
     pub fn message(&self, id: u32) -> Option<&MessageLayout> {
-        self.by_id.get(&id).map(|&i| &self.messages[i])
+        self.message_of(id, id > 0x7FF)
+    }
+
+    /// The message of a standard (`extended` false) or extended identifier.
+    #[inline]
+    pub fn message_of(&self, id: u32, extended: bool) -> Option<&MessageLayout> {
+        self.by_id.get(&key(id, extended)).map(|&i| &self.messages[i])
     }
 
     pub fn message_by_name(&self, name: &str) -> Option<&MessageLayout> {
@@ -489,11 +502,41 @@ impl Codec {
         m.decode_into(data, out)?;
         Ok(m)
     }
+
+    /// Decodes a received frame by its identifier and format: an extended frame whose number
+    /// is a standard message's is not that message.
+    #[inline]
+    pub fn decode_frame<'a>(&'a self, f: &Frame, out: &mut Vec<f64>) -> Result<&'a MessageLayout, DecodeError> {
+        let m = self.message_of(f.id, f.extended).ok_or(DecodeError::UnknownId(f.id))?;
+        out.resize(m.signals.len(), 0.0);
+        m.decode_into(f.payload(), out)?;
+        Ok(m)
+    }
+}
+
+/// The lookup key of an identifier: the DBC's own numbering (bit 31 for extended).
+fn key(id: u32, extended: bool) -> u32 {
+    id | (extended as u32) << 31
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_extended_frame_is_not_the_standard_message_of_its_number() {
+        let c = crate::protocol::codec();
+        let mut out = Vec::new();
+        let mut f = Frame::data(0x100, &[3, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+        assert_eq!(c.decode_frame(&f, &mut out).unwrap().name, "LAUNCHER_STATE");
+        f.extended = true;
+        assert_eq!(c.decode_frame(&f, &mut out).unwrap_err(), DecodeError::UnknownId(0x100));
+        let ext = "VERSION \"\"\nBO_ 2147483904 EXT: 8 X\n SG_ A : 0|8@1+ (1,0) [0|255] \"\" Y\nBO_ 256 STD: 8 X\n SG_ B : 0|8@1+ (1,0) [0|255] \"\" Y\n";
+        let c = Codec::from_dbc("ext.dbc", ext).unwrap();
+        assert_eq!(c.message_of(0x100, true).unwrap().name, "EXT");
+        assert_eq!(c.message_of(0x100, false).unwrap().name, "STD");
+        assert!(c.message_of(0x100, true).unwrap().extended);
+    }
 
     #[test]
     fn launcher_dbc_loads_with_the_contract() {

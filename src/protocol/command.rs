@@ -80,7 +80,7 @@ impl FireCommand {
             return None;
         }
         let mut v = Vec::with_capacity(3);
-        codec().decode_into(f.id, f.payload(), &mut v).ok()?;
+        codec().decode_frame(f, &mut v).ok()?;
         Some(FireCommand {
             command: Command::from_raw(v[0])?,
             target_pressure_pa: v[1],

@@ -32,7 +32,7 @@ impl LauncherState {
         if f.kind != crate::can::FrameKind::Data || f.id != super::ids::LAUNCHER_STATE {
             return None;
         }
-        let m = super::codec().message(f.id)?;
+        let m = super::codec().message_of(f.id, f.extended)?;
         let (_, state) = m.signal("State")?;
         Self::from_raw(state.decode_raw(f.payload()))
     }

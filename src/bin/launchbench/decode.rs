@@ -117,7 +117,7 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
             }
             FrameKind::Data => {}
         }
-        let m = match codec.decode_into(tf.frame.id, tf.frame.payload(), &mut values) {
+        let m = match codec.decode_frame(&tf.frame, &mut values) {
             Ok(m) => m,
             Err(e) => {
                 match e {
