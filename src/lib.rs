@@ -6,6 +6,7 @@
 pub mod acceptance;
 pub mod bench;
 pub mod calibrate;
+pub mod identify;
 pub mod can;
 pub mod config;
 pub mod launcher;
