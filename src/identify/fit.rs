@@ -363,18 +363,19 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
-/// Pooled lag-1 autocorrelation of each trial's velocity and pressure residual series.
-fn lag1_autocorrelation(trials: &[TrialData], res: &[DVector<f64>]) -> f64 {
+/// Pooled lag-1 autocorrelation of each trial's velocity and pressure residual series, each
+/// trial counted with its robust weight (an outlier's residuals would otherwise set it).
+fn lag1_autocorrelation(trials: &[TrialData], res: &[DVector<f64>], weights: &[f64]) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
-    for (t, r) in trials.iter().zip(res) {
+    for ((t, r), w) in trials.iter().zip(res).zip(weights) {
         let nv = t.velocity.len();
         for part in [&r.as_slice()[..nv], &r.as_slice()[nv..]] {
             if part.len() < 3 {
                 continue;
             }
             let mean = part.iter().sum::<f64>() / part.len() as f64;
-            num += part.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>();
-            den += part.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
+            num += w * part.windows(2).map(|p| (p[0] - mean) * (p[1] - mean)).sum::<f64>();
+            den += w * part.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
         }
     }
     if den > 0.0 {
@@ -577,7 +578,7 @@ pub fn identify(
     let p = params.len();
     let r = stack(&out.residuals, &weights);
     let s2 = r.norm_squared() / (n.saturating_sub(p).max(1)) as f64;
-    let rho = lag1_autocorrelation(trials, &out.residuals);
+    let rho = lag1_autocorrelation(trials, &out.residuals, &weights);
     let inflation = (1.0 + rho) / (1.0 - rho);
     let info = jac.transpose() * jac;
     let inv = info

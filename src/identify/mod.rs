@@ -193,6 +193,8 @@ impl Collector {
     }
 }
 
+/// Standard deviation of a series (the velocity estimate at rest: its filter makes consecutive
+/// values alike, so the spread about the mean is what counts).
 fn spread(values: impl Iterator<Item = f64>) -> Option<f64> {
     let v: Vec<f64> = values.collect();
     if v.len() < 5 {
@@ -200,6 +202,22 @@ fn spread(values: impl Iterator<Item = f64>) -> Option<f64> {
     }
     let mean = v.iter().sum::<f64>() / v.len() as f64;
     Some((v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt())
+}
+
+/// Noise of raw sensor samples from their second differences (median absolute deviation, / √6
+/// for white noise): a ramp (the end of the charge) or a slow drain (a leak in the armed
+/// cylinder) inside the pre-release window does not count as noise, only its kinks.
+fn difference_noise(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let v: Vec<f64> = values.collect();
+    if v.len() < 7 {
+        return None;
+    }
+    let mut d: Vec<f64> = v.windows(3).map(|w| w[2] - 2.0 * w[1] + w[0]).collect();
+    d.sort_by(f64::total_cmp);
+    let med = d[d.len() / 2];
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+    dev.sort_by(f64::total_cmp);
+    Some(1.4826 * dev[dev.len() / 2] / 6f64.sqrt())
 }
 
 fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source: &str, number: usize) -> TrialData {
@@ -227,7 +245,7 @@ fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source
         Sample::Velocity { t_ns, v_mps, .. } if before(t_ns) => Some(v_mps),
         _ => None,
     }));
-    let pressure_noise = spread(samples.iter().filter_map(|s| match *s {
+    let pressure_noise = difference_noise(samples.iter().filter_map(|s| match *s {
         Sample::Pressure { t_ns, p_pa, .. } if before(t_ns) => Some(p_pa),
         _ => None,
     }));
@@ -598,6 +616,26 @@ mod tests {
         assert_eq!(c.launcher.cylinder.efficiency, 0.823457);
         let (a, b) = (cfg.launcher.wedge.slopes(), c.launcher.wedge.slopes());
         assert!(a.iter().zip(b).all(|(x, y)| (y - 1.5 * x).abs() < 1e-8 * x.max(1e-3)));
+    }
+
+    #[test]
+    fn pressure_noise_ignores_a_ramp() {
+        // 500 Pa of Gaussian noise (Box–Muller on a fixed LCG) after a ramp of 2 kPa per sample.
+        let mut seed = 12345u64;
+        let mut uniform = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let series: Vec<f64> = (0..400)
+            .map(|i| {
+                let base = 500_000.0 - 2000.0 * (60 - i.min(60)) as f64;
+                let g = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+                base + 500.0 * g
+            })
+            .collect();
+        let n = difference_noise(series.iter().copied()).unwrap();
+        assert!((n - 500.0).abs() < 75.0, "{n}");
+        assert!(spread(series.into_iter()).unwrap() > 5000.0, "the plain spread sees the ramp");
     }
 
     #[test]

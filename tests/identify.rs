@@ -1,0 +1,292 @@
+//! `identify` on a campaign of the virtual launcher whose plant is not the config's: its piston
+//! efficiency is 0.82 (the config says 0.9) and its rail friction 4× the config's. The launcher
+//! and the bench run in lock step on simulated time (exact, independent of machine load); the
+//! campaign is recorded to MCAP (as `accept` records) and to a candump log.
+//!
+//! Firings: 400, 460 and 531 kPa (fitted), 490 kPa (held out), and a fifth at 450 kPa with a
+//! cylinder leak (the outlier), all with the config's 20 kg UAV (so that the candump log, which
+//! carries no mass, is the same campaign).
+
+use launchbench::acceptance::{self, Campaign, Unattended};
+use launchbench::bench::core::{Record, TrialSummary};
+use launchbench::can::{candump, Codec};
+use launchbench::config::{self, BenchConfig, Override};
+use launchbench::identify::{self, FitOptions, TrialData, DEFAULT_FREE};
+use launchbench::launcher::{LauncherOptions, VirtualLauncher};
+use launchbench::live::{CampaignControl, Lockstep};
+use launchbench::recorder::{Recorder, RecordingInfo, SessionStats};
+use launchbench::replay;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+const PLAN: &str = r#"
+[campaign]
+name = "identify"
+charge_time_s = 0.2
+pause_s = 0.2
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 400000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 460000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 531000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 490000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 450000.0
+label = "leak"
+
+[criteria]
+"#;
+
+/// The plant's truth: what the test changed in the launcher.
+const TRUE_EFFICIENCY: f64 = 0.82;
+const TRUE_RAIL_FRICTION: f64 = 0.02;
+
+struct Files {
+    mcap: PathBuf,
+    candump: PathBuf,
+    /// The plant's own launch velocities, per firing.
+    plant_velocities: Vec<f64>,
+}
+
+fn plant_config() -> BenchConfig {
+    let set = |s: &str| s.parse::<Override>().unwrap();
+    config::parse(
+        "plant",
+        config::REFERENCE_TOML,
+        &[
+            set(&format!("cylinder.efficiency={TRUE_EFFICIENCY}")),
+            set(&format!("friction.slider_rail={TRUE_RAIL_FRICTION}")),
+        ],
+    )
+    .unwrap()
+}
+
+/// Runs the campaign once (in lock step) and records it; shared by the tests.
+fn campaign() -> &'static Files {
+    static FILES: OnceLock<Files> = OnceLock::new();
+    FILES.get_or_init(|| {
+        let cfg = config::reference();
+        let plant = plant_config();
+        let plan = acceptance::parse_plan("identify-plan.toml", PLAN).unwrap();
+        let opts = LauncherOptions {
+            charge_time_s: plan.charge_time_s,
+            faults: vec!["leak:rate=0.3,firing=5".parse().unwrap()],
+            ..LauncherOptions::default()
+        };
+        let mut ls = Lockstep::new(&cfg, opts.clone());
+        ls.launcher = VirtualLauncher::new(&plant.launcher, plant.solver.plant_step_s, &Codec::launcher(), opts);
+        let dir = std::env::temp_dir().join(format!("launchbench-identify-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mcap = dir.join("campaign.mcap");
+        let info = RecordingInfo {
+            config_name: "reference".into(),
+            config_text: cfg.text.clone(),
+            dbc_text: String::new(),
+            interface: "lockstep".into(),
+            notes: String::new(),
+            attachments: Vec::new(),
+        };
+        let rec = Recorder::create(&mcap, info, Codec::launcher(), 1 << 18, Duration::from_millis(100)).unwrap();
+        let candump_path = dir.join("campaign.log");
+        let mut log = candump::LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&candump_path).unwrap()), "can0");
+        let n = plan.trials.len();
+        let mut campaign = Campaign::new(plan);
+        let mut frames = 0u64;
+        let mut until = 0;
+        loop {
+            // In slices, so the recorder's queue keeps up.
+            until += 20_000_000;
+            let done = ls.run_controlled(
+                &mut CampaignControl {
+                    campaign: &mut campaign,
+                    operator: &mut Unattended,
+                },
+                until,
+            );
+            for r in ls.records.drain(..) {
+                if let Record::Raw(f) = &r {
+                    log.write(f).unwrap();
+                    frames += 1;
+                }
+                rec.push(r);
+            }
+            std::thread::yield_now();
+            if done || until > (n as u64 + 1) * 20_000_000_000 {
+                break;
+            }
+        }
+        assert!(campaign.done(), "the campaign finished");
+        assert_eq!(rec.dropped(), 0, "the recorder kept up");
+        rec.finish(SessionStats {
+            frames_received: frames,
+            ..Default::default()
+        })
+        .unwrap();
+        log.flush().unwrap();
+        assert_eq!(ls.launcher.releases().len(), n);
+        Files {
+            mcap,
+            candump: candump_path,
+            plant_velocities: ls.launcher.releases().iter().map(|r| r.launch_velocity_mps).collect(),
+        }
+    })
+}
+
+fn trials_of(path: &PathBuf, cfg: &BenchConfig) -> (replay::Session, Vec<TrialData>) {
+    let s = replay::read(path).unwrap();
+    let t = identify::trials_from_session(&s, cfg, 1);
+    (s, t)
+}
+
+fn pick(trials: &[TrialData], numbers: &[usize]) -> Vec<TrialData> {
+    numbers.iter().map(|&n| trials[n - 1].clone()).collect()
+}
+
+fn fit(cfg: &BenchConfig, trials: &[TrialData], fitted: &[usize], held: &[usize]) -> identify::Fit {
+    let params = identify::free_params(cfg, &DEFAULT_FREE.map(String::from)).unwrap();
+    identify::identify(cfg, &params, &pick(trials, fitted), &pick(trials, held), &FitOptions::default()).unwrap()
+}
+
+fn describe(f: &identify::Fit) {
+    for p in &f.params {
+        eprintln!(
+            "  {} = {:.5} ± {:.5} (from {}){}",
+            p.name,
+            p.value,
+            p.standard_error,
+            p.initial,
+            if p.on_bound { " ON BOUND" } else { "" }
+        );
+    }
+    eprintln!("  correlation {:?}", f.correlation);
+    for t in f.trials.iter().chain(&f.held_out) {
+        eprintln!(
+            "  trial {} {:.0} kPa: measured {:.3}, twin {:.3} → {:.3} ({:+.3} % → {:+.3} %), v rms {:.3} → {:.3}, p rms {:.0} → {:.0}, weight {:.3}, ratio {:.2}{}{}",
+            t.trial,
+            t.inflation_pressure_pa / 1e3,
+            t.measured_launch_velocity_mps,
+            t.twin_launch_velocity_before_mps,
+            t.twin_launch_velocity_after_mps,
+            t.launch_velocity_error_before_rel * 100.0,
+            t.launch_velocity_error_after_rel * 100.0,
+            t.velocity_rms_before_mps,
+            t.velocity_rms_after_mps,
+            t.pressure_rms_before_pa,
+            t.pressure_rms_after_pa,
+            t.weight,
+            t.rms_ratio,
+            if t.outlier { " OUTLIER" } else { "" },
+            if t.held_out { " (held out)" } else { "" }
+        );
+    }
+    for i in &f.inseparable {
+        eprintln!("  inseparable {i:?}");
+    }
+    eprintln!(
+        "  {} twin launches, {} iterations, {} reweightings, residual autocorrelation {:.4}",
+        f.evaluations, f.iterations, f.reweightings, f.residual_autocorrelation
+    );
+}
+
+fn replayed_trial(session: &replay::Session, cfg: BenchConfig, n: usize) -> TrialSummary {
+    replay::replay(session, cfg, Codec::launcher()).trials[n - 1].clone()
+}
+
+#[test]
+fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
+    let files = campaign();
+    let cfg = config::reference();
+    let (session, trials) = trials_of(&files.mcap, &cfg);
+    assert_eq!(trials.len(), 5, "five trials in the recording");
+    eprintln!("plant launch velocities {:?}", files.plant_velocities);
+    for t in &trials {
+        eprintln!(
+            "trial {}: {:.0} Pa, {} kg, v {:.3}, {} v samples, {} p samples, noise {:.4} m/s {:.0} Pa, flags {:?}",
+            t.number,
+            t.inflation_pressure_pa,
+            t.uav_mass_kg,
+            t.measured_launch_velocity_mps,
+            t.velocity.len(),
+            t.pressure.len(),
+            t.velocity_noise_mps,
+            t.pressure_noise_pa,
+            t.flags
+        );
+    }
+    let f = fit(&cfg, &trials, &[1, 2, 3], &[4]);
+    eprintln!("fit on 1, 2, 3, held out 4:");
+    describe(&f);
+    let held = &f.held_out[0];
+    assert!(
+        held.launch_velocity_error_after_rel.abs() < 0.003,
+        "held-out twin launch velocity {:.3} vs measured {:.3}",
+        held.twin_launch_velocity_after_mps,
+        held.measured_launch_velocity_mps
+    );
+    // The unfitted config was far off (else the test proves nothing).
+    assert!(held.launch_velocity_error_before_rel.abs() > 0.02, "{held:?}");
+
+    // Replayed with the written config, the held-out firing raises no flag; with the config as
+    // it was, it does.
+    let fitted: Vec<(String, f64)> = f.params.iter().map(|p| (p.name.clone(), p.value)).collect();
+    let text = identify::write_config(&cfg.text, &fitted, &["identified by a test".into()]).unwrap();
+    let written = config::parse("written.toml", &text, &[]).unwrap();
+    let before = replayed_trial(&session, cfg.clone(), 4);
+    let after = replayed_trial(&session, written, 4);
+    eprintln!("held-out flags before: {:?}", before.flags.iter().map(|f| f.kind).collect::<Vec<_>>());
+    eprintln!("held-out flags after: {:?}", after.flags.iter().map(|f| f.kind).collect::<Vec<_>>());
+    assert!(!before.flags.is_empty(), "the unfitted config flags the held-out firing");
+    assert!(after.flags.is_empty(), "{:#?}", after.flags);
+}
+
+#[test]
+fn a_leak_firing_is_named_and_does_not_move_the_fit() {
+    let files = campaign();
+    let cfg = config::reference();
+    let (_, trials) = trials_of(&files.mcap, &cfg);
+    let clean = fit(&cfg, &trials, &[1, 2, 3], &[]);
+    let with_leak = fit(&cfg, &trials, &[1, 2, 3, 5], &[]);
+    eprintln!("fit on 1, 2, 3:");
+    describe(&clean);
+    eprintln!("fit on 1, 2, 3, 5 (leak):");
+    describe(&with_leak);
+    let leak = with_leak.trials.iter().find(|t| t.trial == 5).unwrap();
+    assert!(leak.outlier, "{leak:?}");
+    assert!(with_leak.trials.iter().filter(|t| t.outlier).count() == 1);
+    for (a, b) in clean.params.iter().zip(&with_leak.params) {
+        let se = a.standard_error.min(b.standard_error);
+        assert!(
+            (a.value - b.value).abs() < se,
+            "{}: {} without the leak, {} with it, standard error {se}",
+            a.name,
+            a.value,
+            b.value
+        );
+    }
+}
+
+#[test]
+fn the_same_from_a_candump_log_of_the_campaign() {
+    let files = campaign();
+    let cfg = config::reference();
+    let (_, from_log) = trials_of(&files.candump, &cfg);
+    assert_eq!(from_log.len(), 5);
+    let f = fit(&cfg, &from_log, &[1, 2, 3, 5], &[4]);
+    eprintln!("candump: fit on 1, 2, 3, 5, held out 4:");
+    describe(&f);
+    assert!(f.held_out[0].launch_velocity_error_after_rel.abs() < 0.003, "{:?}", f.held_out[0]);
+    assert!(f.trials[3].outlier, "{:?}", f.trials[3]);
+}
