@@ -6,9 +6,9 @@
 pub mod acceptance;
 pub mod bench;
 pub mod calibrate;
-pub mod identify;
 pub mod can;
 pub mod config;
+pub mod identify;
 pub mod launcher;
 pub mod live;
 pub mod liveview;

@@ -16,7 +16,8 @@ use launchbench::launcher::{LauncherOptions, VirtualLauncher};
 use launchbench::live::{CampaignControl, Lockstep};
 use launchbench::recorder::{Recorder, RecordingInfo, SessionStats};
 use launchbench::replay;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
@@ -101,7 +102,10 @@ fn campaign() -> &'static Files {
         };
         let rec = Recorder::create(&mcap, info, Codec::launcher(), 1 << 18, Duration::from_millis(100)).unwrap();
         let candump_path = dir.join("campaign.log");
-        let mut log = candump::LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&candump_path).unwrap()), "can0");
+        let mut log = candump::LogWriter::new(
+            std::io::BufWriter::new(std::fs::File::create(&candump_path).unwrap()),
+            "can0",
+        );
         let n = plan.trials.len();
         let mut campaign = Campaign::new(plan);
         let mut frames = 0u64;
@@ -145,7 +149,7 @@ fn campaign() -> &'static Files {
     })
 }
 
-fn trials_of(path: &PathBuf, cfg: &BenchConfig) -> (replay::Session, Vec<TrialData>) {
+fn trials_of(path: &Path, cfg: &BenchConfig) -> (replay::Session, Vec<TrialData>) {
     let s = replay::read(path).unwrap();
     let t = identify::trials_from_session(&s, cfg, 1);
     (s, t)
@@ -157,7 +161,14 @@ fn pick(trials: &[TrialData], numbers: &[usize]) -> Vec<TrialData> {
 
 fn fit(cfg: &BenchConfig, trials: &[TrialData], fitted: &[usize], held: &[usize]) -> identify::Fit {
     let params = identify::free_params(cfg, &DEFAULT_FREE.map(String::from)).unwrap();
-    identify::identify(cfg, &params, &pick(trials, fitted), &pick(trials, held), &FitOptions::default()).unwrap()
+    identify::identify(
+        cfg,
+        &params,
+        &pick(trials, fitted),
+        &pick(trials, held),
+        &FitOptions::default(),
+    )
+    .unwrap()
 }
 
 fn describe(f: &identify::Fit) {
@@ -246,9 +257,18 @@ fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
     let written = config::parse("written.toml", &text, &[]).unwrap();
     let before = replayed_trial(&session, cfg.clone(), 4);
     let after = replayed_trial(&session, written, 4);
-    eprintln!("held-out flags before: {:?}", before.flags.iter().map(|f| f.kind).collect::<Vec<_>>());
-    eprintln!("held-out flags after: {:?}", after.flags.iter().map(|f| f.kind).collect::<Vec<_>>());
-    assert!(!before.flags.is_empty(), "the unfitted config flags the held-out firing");
+    eprintln!(
+        "held-out flags before: {:?}",
+        before.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
+    );
+    eprintln!(
+        "held-out flags after: {:?}",
+        after.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
+    );
+    assert!(
+        !before.flags.is_empty(),
+        "the unfitted config flags the held-out firing"
+    );
     assert!(after.flags.is_empty(), "{:#?}", after.flags);
 }
 
@@ -287,6 +307,137 @@ fn the_same_from_a_candump_log_of_the_campaign() {
     let f = fit(&cfg, &from_log, &[1, 2, 3, 5], &[4]);
     eprintln!("candump: fit on 1, 2, 3, 5, held out 4:");
     describe(&f);
-    assert!(f.held_out[0].launch_velocity_error_after_rel.abs() < 0.003, "{:?}", f.held_out[0]);
+    assert!(
+        f.held_out[0].launch_velocity_error_after_rel.abs() < 0.003,
+        "{:?}",
+        f.held_out[0]
+    );
     assert!(f.trials[3].outlier, "{:?}", f.trials[3]);
+}
+
+fn launchbench(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_launchbench"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn reference_path() -> String {
+    format!("{}/bench-configs/reference.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn the_command_fits_names_the_outlier_writes_the_config_and_never_overwrites() {
+    let files = campaign();
+    let dir = files.mcap.parent().unwrap();
+    let written = dir.join("fitted.toml");
+    let _ = std::fs::remove_file(&written);
+    let (mcap, out_path) = (files.mcap.to_str().unwrap(), written.to_str().unwrap());
+    let reference = reference_path();
+    let args = [
+        "identify",
+        "--config",
+        &reference,
+        "--trials",
+        "1-3,5",
+        "--validate",
+        "4",
+        "--write",
+        out_path,
+        "--json",
+        mcap,
+    ];
+    let (code, stdout, stderr) = launchbench(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["outliers"], serde_json::json!([5]));
+    assert_eq!(v["held_out"][0]["trial"], 4);
+    assert!(
+        v["held_out"][0]["launch_velocity_error_after_rel"]
+            .as_f64()
+            .unwrap()
+            .abs()
+            < 0.003
+    );
+    assert!(v["elapsed_s"].as_f64().unwrap() > 0.0);
+    let text = std::fs::read_to_string(&written).unwrap();
+    let sha = launchbench::recorder::sha256_hex(&std::fs::read(&files.mcap).unwrap());
+    assert!(text.contains(&format!("campaign.mcap (sha256 {sha})")), "{text}");
+    assert!(text.starts_with("# launchbench identify, 20"), "dated: {text}");
+    let cfg = config::parse("fitted.toml", &text, &[]).unwrap();
+    assert_eq!(
+        cfg.launcher.cylinder.efficiency,
+        v["params"][0]["value"]
+            .as_f64()
+            .map(|x| (x * 1e6).round() / 1e6)
+            .unwrap()
+    );
+    // Again: the file exists now, and it is not overwritten.
+    let (code, _, stderr) = launchbench(&args);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("exists") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&written).unwrap(), text);
+    // Nor the input config.
+    let input = dir.join("input.toml");
+    std::fs::write(&input, config::REFERENCE_TOML).unwrap();
+    let input = input.to_str().unwrap();
+    let (code, _, stderr) = launchbench(&["identify", "--config", input, "--write", input, mcap]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("is the input config"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(input).unwrap(), config::REFERENCE_TOML);
+    // The text output says the same in words, and its own run time.
+    let (code, stdout, _) = launchbench(&["identify", "--config", &reference, "--trials", "1-3,5", mcap]);
+    assert_eq!(code, 0);
+    assert!(
+        stdout.contains("OUTLIER") && stdout.contains("outlier: trial 5"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("identified in "), "{stdout}");
+}
+
+#[test]
+fn refusals_name_the_problem() {
+    let files = campaign();
+    let dir = files.mcap.parent().unwrap();
+    let log = std::fs::read_to_string(&files.candump).unwrap();
+    let reference = reference_path();
+    // Without the pressure sensor's frames.
+    let no_pressure = dir.join("no-pressure.log");
+    let kept: String = log
+        .lines()
+        .filter(|l| !l.contains(" 101#"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&no_pressure, kept).unwrap();
+    let (code, _, stderr) = launchbench(&["identify", "--config", &reference, no_pressure.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("trial 1") && stderr.contains("no cylinder pressure data"),
+        "{stderr}"
+    );
+    // Only the time before the first firing: no trial moved.
+    let before = dir.join("before-firing.log");
+    let kept: String = log.lines().take(3000).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&before, kept).unwrap();
+    let (code, _, stderr) = launchbench(&["identify", "--config", &reference, before.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("no trial with motion"), "{stderr}");
+    // Three free parameters, two trials.
+    let (code, _, stderr) = launchbench(&[
+        "identify",
+        "--config",
+        &reference,
+        "--free",
+        "cylinder.efficiency,friction.slider_rail,wedge.slope_scale",
+        "--trials",
+        "1,2",
+        files.mcap.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("2 trial(s) to fit but 3 free parameter(s)"), "{stderr}");
 }

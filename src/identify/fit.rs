@@ -62,6 +62,7 @@ pub struct FittedParam {
     pub standard_error: f64,
     pub lower: f64,
     pub upper: f64,
+    pub allowed: String,
     /// The value sits on a bound: the optimum may lie beyond it, and the standard error does
     /// not hold there.
     pub on_bound: bool,
@@ -108,8 +109,12 @@ pub struct Inseparable {
     pub a: String,
     pub b: String,
     pub correlation: f64,
-    /// The candidate firing that would lower the correlation most, if one would.
-    pub separator: Option<Separator>,
+    /// Of the candidate further firings (0.5–1.5× the fitted trials' mean inflation pressure,
+    /// 0.5–2× their mean UAV mass), the one that would leave the lowest correlation.
+    pub best_firing: Option<Separator>,
+    /// Whether that firing would bring the correlation below the threshold.
+    pub separates: bool,
+    pub candidates_tried: usize,
 }
 
 /// What the fit found.
@@ -138,8 +143,14 @@ pub struct Fit {
 fn residuals(pred: &Prediction, t: &TrialData) -> Option<DVector<f64>> {
     let last = pred.at(pred.end_m())?;
     let at = |x: f64| pred.at(x).unwrap_or(last);
-    let v = t.velocity.iter().map(|&(x, v)| (v - at(x).v_mps) / t.velocity_noise_mps);
-    let p = t.pressure.iter().map(|&(x, p)| (p - at(x).pressure_pa) / t.pressure_noise_pa);
+    let v = t
+        .velocity
+        .iter()
+        .map(|&(x, v)| (v - at(x).v_mps) / t.velocity_noise_mps);
+    let p = t
+        .pressure
+        .iter()
+        .map(|&(x, p)| (p - at(x).pressure_pa) / t.pressure_noise_pa);
     let r = DVector::from_iterator(t.velocity.len() + t.pressure.len(), v.chain(p));
     r.iter().all(|x| x.is_finite()).then_some(r)
 }
@@ -263,10 +274,15 @@ fn lm(problem: &Problem, theta0: &[f64], weights: &[f64], max_iterations: usize)
             let cfg = config_with(problem.cfg, params, theta0)?;
             for t in problem.trials {
                 if let Err(source) = t.predict(&cfg) {
-                    return Err(IdentifyError::Twin { trial: t.number, source });
+                    return Err(IdentifyError::Twin {
+                        trial: t.number,
+                        source,
+                    });
                 }
             }
-            return Err(IdentifyError::Write("the twin's residuals are not finite".into()));
+            return Err(IdentifyError::Model {
+                message: "the twin's residuals are not finite with the config as given".into(),
+            });
         }
     };
     let mut theta = theta0.to_vec();
@@ -274,8 +290,16 @@ fn lm(problem: &Problem, theta0: &[f64], weights: &[f64], max_iterations: usize)
     let mut cost = r.norm_squared();
     let mut lambda = 1e-3;
     let mut iterations = 0;
-    let mut jac = jacobian(problem, &theta, &r, weights)
-        .ok_or_else(|| IdentifyError::Write("the twin fails next to the starting values".into()))?;
+    let mut jac = jacobian(problem, &theta, &r, weights).ok_or_else(|| IdentifyError::Model {
+        message: "the twin does not launch next to the starting values".into(),
+    })?;
+    if let Some(j) = (0..params.len()).find(|&j| jac.column(j).iter().all(|&x| x == 0.0)) {
+        return Err(IdentifyError::BadKey {
+            key: params[j].name.clone(),
+            message: "the twin does not depend on it (a parameter of the plant only?): it cannot be fitted to the twin"
+                .into(),
+        });
+    }
     for _ in 0..max_iterations {
         iterations += 1;
         let a = jac.transpose() * &jac;
@@ -326,8 +350,9 @@ fn lm(problem: &Problem, theta0: &[f64], weights: &[f64], max_iterations: usize)
             lambda *= 4.0;
         }
         if improved {
-            jac = jacobian(problem, &theta, &r, weights)
-                .ok_or_else(|| IdentifyError::Write("the twin fails next to the fitted values".into()))?;
+            jac = jacobian(problem, &theta, &r, weights).ok_or_else(|| IdentifyError::Model {
+                message: "the twin does not launch next to the fitted values".into(),
+            })?;
         }
         if !improved || small_step {
             break;
@@ -564,7 +589,10 @@ pub fn identify(
         if reweightings >= opts.max_reweightings.max(1) {
             break;
         }
-        let new: Vec<f64> = ratios.iter().map(|z| 1.0 / (1.0 + (z / opts.cauchy_c).powi(2))).collect();
+        let new: Vec<f64> = ratios
+            .iter()
+            .map(|z| 1.0 / (1.0 + (z / opts.cauchy_c).powi(2)))
+            .collect();
         let change = new.iter().zip(&weights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         weights = new;
         if change < 0.01 && reweightings > 1 {
@@ -601,6 +629,7 @@ pub fn identify(
                 standard_error: (s2 * inflation * inv[(j, j)]).max(0.0).sqrt(),
                 lower: fp.lower,
                 upper: fp.upper,
+                allowed: fp.allowed.clone(),
                 on_bound: near(fp.lower) || near(fp.upper),
             }
         })
@@ -609,7 +638,9 @@ pub fn identify(
     // Pairs these firings cannot tell apart, and the firing that would.
     let mut inseparable = Vec::new();
     let median_weight = median(&weights);
-    let mut infos: Option<Vec<((f64, f64), DMatrix<f64>)>> = None;
+    // (pressure, mass) of each candidate firing and the information it would add.
+    type Candidates = Vec<((f64, f64), DMatrix<f64>)>;
+    let mut infos: Option<Candidates> = None;
     for a in 0..p {
         for b in a + 1..p {
             let c = correlation[a][b];
@@ -632,25 +663,25 @@ pub fn identify(
                     c.is_finite().then_some((*cand, c))
                 })
                 .min_by(|x, y| x.1.abs().total_cmp(&y.1.abs()));
+            let best = best.map(|((pr, m), c2)| Separator {
+                inflation_pressure_pa: pr,
+                uav_mass_kg: m,
+                correlation_after: c2,
+            });
             inseparable.push(Inseparable {
                 a: params[a].name.clone(),
                 b: params[b].name.clone(),
                 correlation: c,
-                separator: best
-                    .filter(|(_, c2)| c2.abs() < c.abs() || c.is_nan())
-                    .map(|((pr, m), c2)| Separator {
-                        inflation_pressure_pa: pr,
-                        uav_mass_kg: m,
-                        correlation_after: c2,
-                    }),
+                separates: best
+                    .as_ref()
+                    .is_some_and(|s| s.correlation_after.abs() <= opts.inseparable_correlation),
+                best_firing: best,
+                candidates_tried: infos.len(),
             });
         }
     }
 
-    let mut trial_fits: Vec<TrialFit> = trials
-        .par_iter()
-        .map(|t| trial_fit(t, cfg, &fitted, false))
-        .collect();
+    let mut trial_fits: Vec<TrialFit> = trials.par_iter().map(|t| trial_fit(t, cfg, &fitted, false)).collect();
     for ((tf, w), z) in trial_fits.iter_mut().zip(&weights).zip(&ratios) {
         tf.weight = *w;
         tf.rms_ratio = *z;
@@ -733,7 +764,10 @@ mod tests {
         assert!((fr - 0.02).abs() < 1e-4, "rail friction {fr}");
         for t in &fit.trials {
             assert!(t.launch_velocity_error_after_rel.abs() < 1e-4, "{t:?}");
-            assert!(t.launch_velocity_error_before_rel.abs() > 0.01, "the config was off: {t:?}");
+            assert!(
+                t.launch_velocity_error_before_rel.abs() > 0.01,
+                "the config was off: {t:?}"
+            );
             assert!(!t.outlier);
         }
     }
@@ -801,9 +835,38 @@ mod tests {
         assert!(fit.params[0].on_bound, "{:?}", fit.params);
         // Within its bounds it is not on one.
         let within = config_with(&cfg, &p, &[0.01]).unwrap();
-        let inside = identify(&cfg, &p, &[synthetic(&within, 1, 450e3, 20.0, 0.0)], &[], &FitOptions::default()).unwrap();
+        let inside = identify(
+            &cfg,
+            &p,
+            &[synthetic(&within, 1, 450e3, 20.0, 0.0)],
+            &[],
+            &FitOptions::default(),
+        )
+        .unwrap();
         let v = inside.params[0].value;
-        assert!(!inside.params[0].on_bound && (v - 0.01).abs() < 1e-5, "{:?}", inside.params);
+        assert!(
+            !inside.params[0].on_bound && (v - 0.01).abs() < 1e-5,
+            "{:?}",
+            inside.params
+        );
+    }
+
+    #[test]
+    fn a_key_the_twin_does_not_use_is_refused() {
+        // The pulley block's friction is the plant's only.
+        let cfg = config::reference();
+        let p = free_params(&cfg, &["cylinder.efficiency".into(), "friction.pulley_block".into()]).unwrap();
+        let trials = vec![
+            synthetic(&truth(), 1, 400e3, 20.0, 0.0),
+            synthetic(&truth(), 2, 500e3, 20.0, 0.0),
+        ];
+        let e = identify(&cfg, &p, &trials, &[], &FitOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("friction.pulley_block") && e.contains("does not depend on it"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -834,7 +897,11 @@ mod tests {
         // μ and the wedge's slope scale enter the twin nearly as a product (μ F f'); only the
         // pressure along the rail tells them apart. Without pressure weight they are one.
         let cfg = config::reference();
-        let p = free_params(&cfg, &["cylinder.efficiency".into(), crate::identify::WEDGE_SCALE.into()]).unwrap();
+        let p = free_params(
+            &cfg,
+            &["cylinder.efficiency".into(), crate::identify::WEDGE_SCALE.into()],
+        )
+        .unwrap();
         let truth = config_with(&cfg, &p, &[0.85, 1.0]).unwrap();
         let mut trials: Vec<TrialData> = [(400e3, 20.0), (531e3, 20.0)]
             .iter()

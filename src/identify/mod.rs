@@ -49,9 +49,13 @@ pub const MIN_MOTION_MPS: f64 = 1.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
-    #[error("no trial with motion in the recordings (a trial needs a launch velocity of at least {MIN_MOTION_MPS} m/s)")]
+    #[error(
+        "no trial with motion in the recordings (a trial needs a launch velocity of at least {MIN_MOTION_MPS} m/s)"
+    )]
     NoMotion,
-    #[error("trial {trial} ({source_name} trial {source_trial}) has no motion (launch velocity {velocity_mps:.3} m/s)")]
+    #[error(
+        "trial {trial} ({source_name} trial {source_trial}) has no motion (launch velocity {velocity_mps:.3} m/s)"
+    )]
     TrialWithoutMotion {
         trial: usize,
         source_name: String,
@@ -78,6 +82,8 @@ pub enum IdentifyError {
         #[source]
         source: ModelError,
     },
+    #[error("{message}")]
+    Model { message: String },
     #[error("{0}")]
     Config(#[from] ConfigError),
     #[error("writing the config: {0}")]
@@ -155,7 +161,11 @@ struct Collector {
 impl Collector {
     fn on_record(&mut self, r: &Record) {
         match r {
-            Record::Estimate { slider: "upper", estimate: e, .. } => {
+            Record::Estimate {
+                slider: "upper",
+                estimate: e,
+                ..
+            } => {
                 self.x_m = e.x_m;
                 self.samples.push_back(Sample::Velocity {
                     t_ns: e.t_ns,
@@ -165,7 +175,9 @@ impl Collector {
             }
             Record::Raw(tf) if tf.frame.id == 0x101 && !tf.frame.extended => {
                 if let Ok(m) = self.codec.decode_into(0x101, tf.frame.payload(), &mut self.values) {
-                    let p = m.signal("PressureGauge").map_or(self.values[0], |(i, _)| self.values[i]);
+                    let p = m
+                        .signal("PressureGauge")
+                        .map_or(self.values[0], |(i, _)| self.values[i]);
                     self.samples.push_back(Sample::Pressure {
                         t_ns: tf.t_ns,
                         x_m: self.x_m,
@@ -186,7 +198,11 @@ impl Collector {
             // a margin for a release dated earlier from the first motion).
             let now = self.samples.back().map_or(0, Sample::t_ns);
             let keep = self.window_ns + 200_000_000;
-            while self.samples.front().is_some_and(|s| now.saturating_sub(s.t_ns()) > keep) {
+            while self
+                .samples
+                .front()
+                .is_some_and(|s| now.saturating_sub(s.t_ns()) > keep)
+            {
                 self.samples.pop_front();
             }
         }
@@ -227,11 +243,11 @@ fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source
     // reference is the position it rested at).
     let x0 = samples
         .iter()
-        .filter_map(|s| match *s {
+        .rev()
+        .find_map(|s| match *s {
             Sample::Velocity { t_ns, x_m, .. } if t_ns <= release => Some(x_m),
             _ => None,
         })
-        .last()
         .or_else(|| {
             samples.iter().find_map(|s| match *s {
                 Sample::Velocity { x_m, .. } => Some(x_m),
@@ -319,6 +335,8 @@ pub struct FreeParam {
     pub initial: f64,
     pub lower: f64,
     pub upper: f64,
+    /// The range as the validation says it, e.g. `(0, 1]`.
+    pub allowed: String,
 }
 
 /// Keys that are the trial's own inputs, or the bench's settings, not the launcher's unknowns.
@@ -384,6 +402,7 @@ pub fn free_params(cfg: &BenchConfig, keys: &[String]) -> Result<Vec<FreeParam>,
                 initial: 1.0,
                 lower: WEDGE_SCALE_BOUNDS.0,
                 upper: WEDGE_SCALE_BOUNDS.1,
+                allowed: format!("[{}, {}]", WEDGE_SCALE_BOUNDS.0, WEDGE_SCALE_BOUNDS.1),
             });
             continue;
         }
@@ -418,28 +437,24 @@ pub fn free_params(cfg: &BenchConfig, keys: &[String]) -> Result<Vec<FreeParam>,
         let below = probe(-1e300)?;
         let above = probe(1e300)?;
         let range = below.or(above);
-        let (lower, upper) = match range {
-            Some((lo, lo_open, hi, hi_open)) => {
-                // Inside an open end by a hair, so the value the solver tries is allowed.
-                let width = (hi - lo).abs().max(1e-12);
-                (
-                    if lo_open { lo + 1e-9 * width } else { lo },
-                    if hi_open { hi - 1e-9 * width } else { hi },
-                )
-            }
-            None => (f64::NEG_INFINITY, f64::INFINITY),
-        };
-        if range.is_none() {
+        let Some((lo, lo_open, hi, hi_open)) = range else {
             return Err(bad_key(
                 key,
                 "the config's validation sets no bounds on it: not a launcher parameter to fit",
             ));
-        }
+        };
+        // Inside an open end by a hair, so the value the solver tries is allowed.
+        let width = (hi - lo).abs().max(1e-12);
         out.push(FreeParam {
             name: key.to_string(),
             initial,
-            lower,
-            upper,
+            lower: if lo_open { lo + 1e-9 * width } else { lo },
+            upper: if hi_open { hi - 1e-9 * width } else { hi },
+            allowed: format!(
+                "{}{lo}, {hi}{}",
+                if lo_open { '(' } else { '[' },
+                if hi_open { ')' } else { ']' }
+            ),
         });
     }
     if out.is_empty() {
@@ -486,7 +501,9 @@ fn round(v: f64, digits: i32) -> f64 {
 /// The config text with the fitted values, its layout and comments kept, and `note` (lines,
 /// without `#`) put on top as a comment.
 pub fn write_config(text: &str, fitted: &[(String, f64)], note: &[String]) -> Result<String, IdentifyError> {
-    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| IdentifyError::Write(e.to_string()))?;
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .map_err(|e: toml_edit::TomlError| IdentifyError::Write(e.to_string()))?;
     for (name, value) in fitted {
         let (path, v): (&str, toml_edit::Value) = if name == WEDGE_SCALE {
             let slopes = doc
@@ -564,13 +581,18 @@ mod tests {
         let cfg = config::reference();
         let p = free_params(
             &cfg,
-            &["cylinder.efficiency".into(), "friction.slider_rail".into(), WEDGE_SCALE.into()],
+            &[
+                "cylinder.efficiency".into(),
+                "friction.slider_rail".into(),
+                WEDGE_SCALE.into(),
+            ],
         )
         .unwrap();
         assert_eq!(p[0].initial, cfg.launcher.cylinder.efficiency);
         // (0, 1]: open below, closed above.
         assert!(p[0].lower > 0.0 && p[0].lower < 1e-6, "{:?}", p[0]);
         assert_eq!(p[0].upper, 1.0);
+        assert_eq!(p[0].allowed, "(0, 1]");
         assert_eq!((p[1].lower, p[1].upper), (0.0, 0.5));
         assert_eq!(p[1].initial, cfg.launcher.friction.slider_rail);
         assert_eq!((p[2].lower, p[2].upper, p[2].initial), (0.5, 2.0, 1.0));
@@ -584,6 +606,7 @@ mod tests {
             ("monitor.velocity_rel", "setting of the bench"),
             ("plant.drive_pulleys", "integer"),
             ("cylinder.colour", "no such key"),
+            ("solver.twin_step_s", "setting of the bench"),
         ] {
             let e = free_params(&cfg, &[key.into()]).unwrap_err().to_string();
             assert!(e.contains(key) && e.contains(why), "{key}: {e}");
@@ -598,7 +621,10 @@ mod tests {
         assert_eq!(c.launcher.cylinder.efficiency, 0.8);
         let (a, b) = (cfg.launcher.wedge.slopes(), c.launcher.wedge.slopes());
         assert!(a.iter().zip(b).all(|(x, y)| (y - 1.1 * x).abs() < 1e-12));
-        assert!(config_with(&cfg, &p, &[1.5, 1.0]).is_err(), "efficiency above 1 is refused");
+        assert!(
+            config_with(&cfg, &p, &[1.5, 1.0]).is_err(),
+            "efficiency above 1 is refused"
+        );
     }
 
     #[test]
@@ -635,7 +661,10 @@ mod tests {
             .collect();
         let n = difference_noise(series.iter().copied()).unwrap();
         assert!((n - 500.0).abs() < 75.0, "{n}");
-        assert!(spread(series.into_iter()).unwrap() > 5000.0, "the plain spread sees the ramp");
+        assert!(
+            spread(series.into_iter()).unwrap() > 5000.0,
+            "the plain spread sees the ramp"
+        );
     }
 
     #[test]

@@ -4,6 +4,7 @@
 mod accept;
 mod common;
 mod decode;
+mod identify;
 mod replay;
 mod run;
 mod sim_launcher;
@@ -34,6 +35,7 @@ enum Command {
     Replay(replay::ReplayArgs),
     Simulate(simulate::SimulateArgs),
     Calibrate(simulate::CalibrateArgs),
+    Identify(identify::IdentifyArgs),
     Sweep(study::SweepArgs),
     Optimize(study::OptimizeArgs),
     Decode(decode::DecodeArgs),
@@ -50,6 +52,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay::replay(a),
         Command::Simulate(a) => simulate::simulate(a),
         Command::Calibrate(a) => simulate::calibrate(a),
+        Command::Identify(a) => identify::identify(a),
         Command::Sweep(a) => study::sweep(a),
         Command::Optimize(a) => study::optimize(a),
         Command::Decode(a) => decode::decode(a),

@@ -1,0 +1,645 @@
+//! `launchbench identify`: fit the twin's unknowns to recorded firings (the shell: files, clock,
+//! output; the fit is `launchbench::identify`).
+
+use crate::common::ConfigArgs;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use launchbench::config::BenchConfig;
+use launchbench::identify::{self, Fit, FitOptions, TrialData, TrialFit};
+use launchbench::recorder::sha256_hex;
+use launchbench::replay;
+use launchbench::report::esc;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Fit the twin's unknowns (piston efficiency, friction, a wedge correction) to recorded firings.
+///
+/// Reads every trial of the recordings (MCAP: with the inflation pressure, ambient pressure and
+/// UAV mass recorded; candump logs: decoded through the config, the UAV mass from the config or
+/// --set), numbers them across the inputs in order, and fits the --free config keys so the twin
+/// matches the measured v(x) and p(x) at the measured positions, weighted by the sensors' noise
+/// (measured at rest before each release). Levenberg–Marquardt within the bounds the config's
+/// validation allows, the trials in parallel, and a robust weight per firing: a firing that does
+/// not agree with the others (a leak) is weighed down and named an outlier.
+///
+/// Says: the fitted values with standard errors and their correlation (and which parameters these
+/// firings cannot tell apart), each trial's launch-velocity error and residual RMS before and
+/// after, the held-out trials' prediction errors (--validate), and a warning for a value on its
+/// bound. --write writes the config with the fitted values (comments kept, a comment naming the
+/// recordings with their SHA-256 and the date); it never overwrites a file without --force.
+///
+/// Keys: any numeric launcher key (e.g. cylinder.efficiency, friction.slider_rail,
+/// friction.pulley_block, plant.moving_mass_kg) and wedge.slope_scale (a factor on every wedge
+/// slope, within [0.5, 2]).
+///
+/// Examples:
+///   launchbench identify --config bench-configs/reference.toml reports/nominal/campaign.mcap
+///   launchbench identify --config bench-configs/reference.toml --trials 1-3 --validate 4 --write fitted.toml campaign.mcap
+///   launchbench identify --config unit7.toml --set uav.mass_kg=18 --free cylinder.efficiency,wedge.slope_scale candump.log
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct IdentifyArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Config keys to fit, comma-separated.
+    #[arg(long, value_name = "KEY,...", value_delimiter = ',', default_values_t = identify::DEFAULT_FREE.map(String::from))]
+    free: Vec<String>,
+    /// Trials to fit, by number across the recordings (e.g. 1,2,5 or 1-3); default: every trial
+    /// with motion that is not held out.
+    #[arg(long, value_name = "LIST")]
+    trials: Option<String>,
+    /// Trials to hold out: not fitted, their prediction error reported.
+    #[arg(long, value_name = "LIST")]
+    validate: Option<String>,
+    /// Write the config with the fitted values here.
+    #[arg(long, value_name = "FILE")]
+    write: Option<PathBuf>,
+    /// Let --write overwrite an existing file (also the input config).
+    #[arg(long)]
+    force: bool,
+    /// Write identify.html (measured vs twin before and after, per trial) into this directory.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+    /// MCAP recordings of launchbench or candump logs.
+    #[arg(value_name = "RECORDING", required = true)]
+    recordings: Vec<PathBuf>,
+}
+
+/// A recording as read: its path, hash and trials.
+struct Input {
+    path: PathBuf,
+    sha256: String,
+    trials: usize,
+}
+
+fn list(s: &Option<String>, what: &str) -> Result<Option<Vec<usize>>> {
+    s.as_deref()
+        .map(|s| identify::parse_list(s).map_err(|e| anyhow::anyhow!("--{what}: {e}")))
+        .transpose()
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// The UTC date of Unix time `secs` (days to civil date, H. Hinnant's algorithm).
+fn utc_date(secs: u64) -> String {
+    let z = (secs / 86_400) as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// What to say about two parameters these firings cannot tell apart.
+fn inseparable_text(s: &identify::Inseparable) -> String {
+    let head = format!(
+        "{} and {} cannot be told apart with these firings (correlation {:.3})",
+        s.a, s.b, s.correlation
+    );
+    let firing = |f: &identify::Separator| {
+        format!(
+            "{:.0} kPa with a {:.1} kg UAV",
+            f.inflation_pressure_pa / 1e3,
+            f.uav_mass_kg
+        )
+    };
+    match &s.best_firing {
+        Some(f) if s.separates => format!(
+            "{head}: a further firing at {} would bring it to {:.3}.",
+            firing(f),
+            f.correlation_after
+        ),
+        Some(f) => format!(
+            "{head}: no further firing at 0.5–1.5× these inflation pressures and 0.5–2× this UAV mass \
+             would separate them (the best of {} tried, {}, leaves {:.3}): they act alike on every firing; \
+             fit one of them and keep the other at a value measured another way.",
+            s.candidates_tried,
+            firing(f),
+            f.correlation_after
+        ),
+        None => format!("{head}: the twin did not launch at any of the further firings tried."),
+    }
+}
+
+fn pct(x: f64) -> String {
+    format!("{:+.3} %", x * 100.0)
+}
+
+pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let cfg = a.config.load()?;
+    let mut inputs = Vec::new();
+    let mut all: Vec<TrialData> = Vec::new();
+    for path in &a.recordings {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let session = replay::read(path)?;
+        let trials = identify::trials_from_session(&session, &cfg, all.len() + 1);
+        inputs.push(Input {
+            path: path.clone(),
+            sha256: sha256_hex(&bytes),
+            trials: trials.len(),
+        });
+        all.extend(trials);
+    }
+    if !all.iter().any(TrialData::has_motion) {
+        return Err(identify::IdentifyError::NoMotion.into());
+    }
+    let held_numbers = list(&a.validate, "validate")?.unwrap_or_default();
+    let fit_numbers = match list(&a.trials, "trials")? {
+        Some(l) => l,
+        None => all
+            .iter()
+            .filter(|t| t.has_motion() && !held_numbers.contains(&t.number))
+            .map(|t| t.number)
+            .collect(),
+    };
+    for &n in fit_numbers.iter().chain(&held_numbers) {
+        if n > all.len() {
+            return Err(identify::IdentifyError::NoSuchTrial(n).into());
+        }
+    }
+    if let Some(&n) = fit_numbers.iter().find(|n| held_numbers.contains(n)) {
+        return Err(identify::IdentifyError::BothFittedAndHeldOut(n).into());
+    }
+    let pick = |ns: &[usize]| -> Vec<TrialData> { ns.iter().map(|&n| all[n - 1].clone()).collect() };
+    let (fit_trials, held_trials) = (pick(&fit_numbers), pick(&held_numbers));
+    let skipped: Vec<usize> = all
+        .iter()
+        .filter(|t| !t.has_motion() && a.trials.is_none() && !held_numbers.contains(&t.number))
+        .map(|t| t.number)
+        .collect();
+    let params = identify::free_params(&cfg, &a.free)?;
+    let fit = identify::identify(&cfg, &params, &fit_trials, &held_trials, &FitOptions::default())?;
+
+    let written = match &a.write {
+        Some(path) => Some(write_config(&a, &cfg, &fit, &inputs, &fit_numbers, path)?),
+        None => None,
+    };
+    let report = match &a.report {
+        Some(dir) => Some(write_report(dir, &cfg, &fit, &fit_trials, &held_trials, &inputs)?),
+        None => None,
+    };
+    let elapsed_s = started.elapsed().as_secs_f64();
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        let v = serde_json::json!({
+            "config": cfg.origin,
+            "recordings": inputs.iter().map(|i| serde_json::json!({
+                "path": i.path.display().to_string(), "sha256": i.sha256, "trials": i.trials,
+            })).collect::<Vec<_>>(),
+            "fitted_trials": fit_numbers,
+            "held_out_trials": held_numbers,
+            "skipped_without_motion": skipped,
+            "params": fit.params,
+            "correlation": fit.correlation,
+            "inseparable": fit.inseparable,
+            "trials": fit.trials,
+            "held_out": fit.held_out,
+            "outliers": fit.trials.iter().filter(|t| t.outlier).map(|t| t.trial).collect::<Vec<_>>(),
+            "on_bound": fit.params.iter().filter(|p| p.on_bound).map(|p| p.name.clone()).collect::<Vec<_>>(),
+            "residual_autocorrelation": fit.residual_autocorrelation,
+            "twin_launches": fit.evaluations,
+            "iterations": fit.iterations,
+            "reweightings": fit.reweightings,
+            "written": written.as_ref().map(|p| p.display().to_string()),
+            "report": report.as_ref().map(|p| p.display().to_string()),
+            "elapsed_s": elapsed_s,
+        });
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+    } else {
+        print_text(&mut out, &fit, &inputs, &fit_numbers, &held_numbers, &skipped)?;
+        if let Some(p) = &written {
+            writeln!(out, "wrote {}", p.display())?;
+        }
+        if let Some(p) = &report {
+            writeln!(out, "report: {}", p.display())?;
+        }
+        writeln!(
+            out,
+            "identified in {elapsed_s:.2} s: {} twin launches, {} iterations, {} reweightings",
+            fit.evaluations, fit.iterations, fit.reweightings
+        )?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_text(
+    out: &mut impl Write,
+    fit: &Fit,
+    inputs: &[Input],
+    fit_numbers: &[usize],
+    held_numbers: &[usize],
+    skipped: &[usize],
+) -> Result<()> {
+    let nums = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(", ");
+    for i in inputs {
+        writeln!(out, "{}: {} trial(s), sha256 {}", i.path.display(), i.trials, i.sha256)?;
+    }
+    write!(out, "fitted trials {}", nums(fit_numbers))?;
+    if !held_numbers.is_empty() {
+        write!(out, "; held out {}", nums(held_numbers))?;
+    }
+    if !skipped.is_empty() {
+        write!(out, "; skipped (no motion) {}", nums(skipped))?;
+    }
+    writeln!(out)?;
+    writeln!(
+        out,
+        "\n  {:<24} {:>12} {:>12} {:>12}   bounds",
+        "parameter", "config", "fitted", "std. error"
+    )?;
+    for p in &fit.params {
+        writeln!(
+            out,
+            "  {:<24} {:>12} {:>12.6} {:>12.6}   {}{}",
+            p.name,
+            p.initial,
+            p.value,
+            p.standard_error,
+            p.allowed,
+            if p.on_bound { "  ON ITS BOUND" } else { "" }
+        )?;
+    }
+    let n = fit.params.len();
+    for i in 0..n {
+        for j in i + 1..n {
+            writeln!(
+                out,
+                "  correlation {} ~ {}: {:.3}",
+                fit.params[i].name, fit.params[j].name, fit.correlation[i][j]
+            )?;
+        }
+    }
+    for s in &fit.inseparable {
+        writeln!(out, "\n{}", inseparable_text(s))?;
+    }
+    writeln!(
+        out,
+        "\n  {:>5}  {:<22} {:>7} {:>6} {:>8}  {:>26}  {:>22}  {:>20}  {:>6}",
+        "trial",
+        "source",
+        "p [kPa]",
+        "m [kg]",
+        "v [m/s]",
+        "twin v before → after",
+        "v RMS [m/s] bef → aft",
+        "p RMS [kPa] bef → aft",
+        "weight"
+    )?;
+    let row = |out: &mut dyn Write, t: &TrialFit| -> std::io::Result<()> {
+        writeln!(
+            out,
+            "  {:>5}  {:<22} {:>7.1} {:>6.2} {:>8.3}  {:>26}  {:>22}  {:>20}  {:>6}{}",
+            t.trial,
+            format!("{} #{}", file_name(Path::new(&t.source)), t.source_trial),
+            t.inflation_pressure_pa / 1e3,
+            t.uav_mass_kg,
+            t.measured_launch_velocity_mps,
+            format!(
+                "{} → {}",
+                pct(t.launch_velocity_error_before_rel),
+                pct(t.launch_velocity_error_after_rel)
+            ),
+            format!("{:.3} → {:.3}", t.velocity_rms_before_mps, t.velocity_rms_after_mps),
+            format!(
+                "{:.2} → {:.2}",
+                t.pressure_rms_before_pa / 1e3,
+                t.pressure_rms_after_pa / 1e3
+            ),
+            if t.held_out {
+                "—".to_string()
+            } else {
+                format!("{:.3}", t.weight)
+            },
+            if t.held_out {
+                "  held out"
+            } else if t.outlier {
+                "  OUTLIER"
+            } else {
+                ""
+            }
+        )
+    };
+    for t in fit.trials.iter().chain(&fit.held_out) {
+        row(out, t)?;
+    }
+    if !fit.held_out.is_empty() {
+        let worst = fit
+            .held_out
+            .iter()
+            .map(|t| t.launch_velocity_error_after_rel.abs())
+            .fold(0.0, f64::max);
+        writeln!(
+            out,
+            "\nheld out: the fitted twin predicts their launch velocity within {:.3} % (the config as given: {:.3} %)",
+            worst * 100.0,
+            fit.held_out
+                .iter()
+                .map(|t| t.launch_velocity_error_before_rel.abs())
+                .fold(0.0, f64::max)
+                * 100.0
+        )?;
+    }
+    for t in fit.trials.iter().filter(|t| t.outlier) {
+        writeln!(
+            out,
+            "\noutlier: trial {} ({} trial {}): its residuals are {:.1}× the median trial's, weighed down to {:.4}; \
+             it did not behave like the other firings (a fault on that firing?{})",
+            t.trial,
+            t.source,
+            t.source_trial,
+            t.rms_ratio,
+            t.weight,
+            if t.flags.is_empty() {
+                String::new()
+            } else {
+                format!(" the bench flagged: {}", t.flags.join(", "))
+            }
+        )?;
+    }
+    for p in fit.params.iter().filter(|p| p.on_bound) {
+        writeln!(
+            out,
+            "\nwarning: {} = {} sits on its bound {}: the firings ask for a value beyond what the config allows, \
+             and its standard error does not hold there; another parameter may be missing from --free",
+            p.name, p.value, p.allowed
+        )?;
+    }
+    writeln!(
+        out,
+        "\n(standard errors allow for the residuals' autocorrelation, {:.3})",
+        fit.residual_autocorrelation
+    )?;
+    Ok(())
+}
+
+fn write_config(
+    a: &IdentifyArgs,
+    cfg: &BenchConfig,
+    fit: &Fit,
+    inputs: &[Input],
+    fit_numbers: &[usize],
+    path: &Path,
+) -> Result<PathBuf> {
+    let same_as_input = match (path.canonicalize(), a.config.config.canonicalize()) {
+        (Ok(p), Ok(c)) => p == c,
+        _ => false,
+    };
+    if !a.force {
+        if same_as_input {
+            bail!(
+                "--write {} is the input config: give --force to overwrite it",
+                path.display()
+            );
+        }
+        if path.exists() {
+            bail!(
+                "--write {}: the file exists; give --force to overwrite it",
+                path.display()
+            );
+        }
+    }
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let mut note = vec![format!(
+        "launchbench identify, {}: {} fitted to trial(s) {} of",
+        utc_date(now),
+        fit.params
+            .iter()
+            .map(|p| p.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        fit_numbers.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+    )];
+    for i in inputs {
+        note.push(format!("  {} (sha256 {})", file_name(&i.path), i.sha256));
+    }
+    for p in &fit.params {
+        note.push(format!(
+            "  {} = {:.6} ± {:.6} (was {})",
+            p.name, p.value, p.standard_error, p.initial
+        ));
+    }
+    note.push(format!("starting from {}", cfg.origin));
+    let fitted: Vec<(String, f64)> = fit.params.iter().map(|p| (p.name.clone(), p.value)).collect();
+    let text = identify::write_config(&cfg.text, &fitted, &note)?;
+    // The written file must load as it stands.
+    launchbench::config::parse(&path.display().to_string(), &text, &[])
+        .context("the written config does not validate")?;
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true);
+    if a.force {
+        opts.create(true).truncate(true);
+    } else {
+        // Not even a file created meanwhile is overwritten.
+        opts.create_new(true);
+    }
+    let mut f = opts.open(path).with_context(|| format!("writing {}", path.display()))?;
+    f.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path.to_path_buf())
+}
+
+/// (x, v) and (x, p) of a trial's twin at the measured positions.
+type Curve = (Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+fn twin_curve(t: &TrialData, cfg: &BenchConfig) -> Curve {
+    let Ok(pred) = t.predict(cfg) else {
+        return (Vec::new(), Vec::new());
+    };
+    let at = |x: f64| pred.at(x).or_else(|| pred.at(pred.end_m()));
+    (
+        t.velocity
+            .iter()
+            .filter_map(|&(x, _)| at(x).map(|p| (x, p.v_mps)))
+            .collect(),
+        t.pressure
+            .iter()
+            .filter_map(|&(x, _)| at(x).map(|p| (x, p.pressure_pa * 1e-3)))
+            .collect(),
+    )
+}
+
+fn plot_trial(t: &TrialData, before: &Curve, after: &Curve) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+        let areas = root.split_evenly((2, 1));
+        let measured_p: Vec<(f64, f64)> = t.pressure.iter().map(|&(x, p)| (x, p * 1e-3)).collect();
+        let panels = [
+            ("Velocity v(x)", "v [m/s]", &t.velocity, &before.0, &after.0),
+            ("Cylinder pressure p(x)", "p [kPa]", &measured_p, &before.1, &after.1),
+        ];
+        for (area, (title, unit, measured, b, af)) in areas.iter().zip(panels) {
+            let all = measured.iter().chain(b.iter()).chain(af.iter());
+            let (x1, lo, hi) = all.fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
+                (x.max(px), l.min(py), h.max(py))
+            });
+            let (lo, hi) = if lo.is_finite() {
+                (lo, hi.max(lo + 1e-6))
+            } else {
+                (0.0, 1.0)
+            };
+            let pad = 0.05 * (hi - lo);
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 18))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..x1, (lo - pad)..(hi + pad))
+                .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+            chart
+                .configure_mesh()
+                .x_desc("x since release [m]")
+                .y_desc(unit)
+                .draw()
+                .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+            let series = [
+                (b, RGBColor(150, 150, 150), "twin, config as given"),
+                (af, BLUE, "twin, fitted"),
+                (measured, RED, "measured"),
+            ];
+            for (pts, colour, label) in series {
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+                    .map_err(|e| anyhow::anyhow!("plot: {e}"))?
+                    .label(label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+        }
+        root.present().map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    }
+    Ok(svg)
+}
+
+fn write_report(
+    dir: &Path,
+    cfg: &BenchConfig,
+    fit: &Fit,
+    fit_trials: &[TrialData],
+    held_trials: &[TrialData],
+    inputs: &[Input],
+) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut h = String::new();
+    h += "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>identify</title>\n<style>\
+          body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
+          table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:left}\
+          tr.outlier td{background:#fde2e2}.warn{color:#b00020}</style></head><body>\n";
+    let _ = writeln!(
+        h,
+        "<h1>Twin identification</h1><p>Config: <code>{}</code></p>",
+        esc(&cfg.origin)
+    );
+    h += "<table><tr><th>recording</th><th>trials</th><th>SHA-256</th></tr>\n";
+    for i in inputs {
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td><code>{}</code></td></tr>",
+            esc(&i.path.display().to_string()),
+            i.trials,
+            i.sha256
+        );
+    }
+    h += "</table>\n<h2>Parameters</h2><table><tr><th>parameter</th><th>config</th><th>fitted</th><th>std. error</th><th>bounds</th></tr>\n";
+    for p in &fit.params {
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{:.6}</td><td>{:.6}</td><td>{}{}</td></tr>",
+            esc(&p.name),
+            p.initial,
+            p.value,
+            p.standard_error,
+            esc(&p.allowed),
+            if p.on_bound {
+                " <b class=\"warn\">on its bound</b>"
+            } else {
+                ""
+            }
+        );
+    }
+    h += "</table>\n";
+    for s in &fit.inseparable {
+        let _ = writeln!(h, "<p class=\"warn\">{}</p>", esc(&inseparable_text(s)));
+    }
+    h += "<h2>Trials</h2><table><tr><th>trial</th><th>source</th><th>p [kPa]</th><th>v [m/s]</th><th>twin error before</th><th>after</th><th>v RMS before → after [m/s]</th><th>weight</th></tr>\n";
+    for t in fit.trials.iter().chain(&fit.held_out) {
+        let _ = writeln!(
+            h,
+            "<tr class=\"{}\"><td><a href=\"#trial-{}\">{}</a></td><td>{} #{}</td><td>{:.1}</td><td>{:.3}</td><td>{}</td><td>{}</td><td>{:.3} → {:.3}</td><td>{}</td></tr>",
+            if t.outlier { "outlier" } else { "" },
+            t.trial,
+            t.trial,
+            esc(&file_name(Path::new(&t.source))),
+            t.source_trial,
+            t.inflation_pressure_pa / 1e3,
+            t.measured_launch_velocity_mps,
+            pct(t.launch_velocity_error_before_rel),
+            pct(t.launch_velocity_error_after_rel),
+            t.velocity_rms_before_mps,
+            t.velocity_rms_after_mps,
+            if t.held_out {
+                "held out".to_string()
+            } else if t.outlier {
+                format!("{:.4} (outlier)", t.weight)
+            } else {
+                format!("{:.3}", t.weight)
+            }
+        );
+    }
+    h += "</table>\n";
+    for (t, held) in fit_trials
+        .iter()
+        .map(|t| (t, false))
+        .chain(held_trials.iter().map(|t| (t, true)))
+    {
+        let before = twin_curve(t, cfg);
+        let after = twin_curve(t, &fit.fitted);
+        let _ = writeln!(
+            h,
+            "<section id=\"trial-{}\"><h2>Trial {}{}: {:.0} kPa, {:.2} kg</h2><div>{}</div></section>",
+            t.number,
+            t.number,
+            if held { " (held out)" } else { "" },
+            t.inflation_pressure_pa / 1e3,
+            t.uav_mass_kg,
+            plot_trial(t, &before, &after)?
+        );
+    }
+    h += "</body></html>\n";
+    let path = dir.join("identify.html");
+    std::fs::write(&path, h).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn utc_dates() {
+        assert_eq!(super::utc_date(0), "1970-01-01");
+        assert_eq!(super::utc_date(951_782_400), "2000-02-29");
+        assert_eq!(super::utc_date(1_797_379_200), "2026-12-16");
+    }
+}
