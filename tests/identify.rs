@@ -302,8 +302,12 @@ fn a_leak_firing_is_named_and_does_not_move_the_fit() {
 fn the_same_from_a_candump_log_of_the_campaign() {
     let files = campaign();
     let cfg = config::reference();
-    let (_, from_log) = trials_of(&files.candump, &cfg);
+    let (session, from_log) = trials_of(&files.candump, &cfg);
     assert_eq!(from_log.len(), 5);
+    assert!(
+        from_log.iter().all(|t| t.uav_mass_kg == cfg.launcher.uav_mass_kg),
+        "the config's mass"
+    );
     let f = fit(&cfg, &from_log, &[1, 2, 3, 5], &[4]);
     eprintln!("candump: fit on 1, 2, 3, 5, held out 4:");
     describe(&f);
@@ -313,6 +317,13 @@ fn the_same_from_a_candump_log_of_the_campaign() {
         f.held_out[0]
     );
     assert!(f.trials[3].outlier, "{:?}", f.trials[3]);
+    assert_eq!(f.trials.iter().filter(|t| t.outlier).count(), 1);
+    let fitted: Vec<(String, f64)> = f.params.iter().map(|p| (p.name.clone(), p.value)).collect();
+    let text = identify::write_config(&cfg.text, &fitted, &[]).unwrap();
+    let written = config::parse("written.toml", &text, &[]).unwrap();
+    assert!(!replayed_trial(&session, cfg.clone(), 4).flags.is_empty());
+    let after = replayed_trial(&session, written, 4);
+    assert!(after.flags.is_empty(), "{:#?}", after.flags);
 }
 
 fn launchbench(args: &[&str]) -> (i32, String, String) {

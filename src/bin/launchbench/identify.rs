@@ -31,14 +31,18 @@ use std::process::ExitCode;
 /// bound. --write writes the config with the fitted values (comments kept, a comment naming the
 /// recordings with their SHA-256 and the date); it never overwrites a file without --force.
 ///
-/// Keys: any numeric launcher key (e.g. cylinder.efficiency, friction.slider_rail,
-/// friction.pulley_block, plant.moving_mass_kg) and wedge.slope_scale (a factor on every wedge
-/// slope, within [0.5, 2]).
+/// Keys: any numeric key of the launcher the twin uses (e.g. cylinder.efficiency,
+/// friction.slider_rail, friction.pulley_bearing, cylinder.volume_m3; the plant's own keys are
+/// refused) and wedge.slope_scale (a factor on every wedge slope, within [0.5, 2]).
+///
+/// Exit code: 0 done, 2 error.
 ///
 /// Examples:
 ///   launchbench identify --config bench-configs/reference.toml reports/nominal/campaign.mcap
-///   launchbench identify --config bench-configs/reference.toml --trials 1-3 --validate 4 --write fitted.toml campaign.mcap
-///   launchbench identify --config unit7.toml --set uav.mass_kg=18 --free cylinder.efficiency,wedge.slope_scale candump.log
+///   launchbench identify --config bench-configs/reference.toml \
+///       --trials 1-3 --validate 4 --write fitted.toml campaign.mcap
+///   launchbench identify --config unit7.toml --set uav.mass_kg=18 \
+///       --free cylinder.efficiency,wedge.slope_scale candump.log
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct IdentifyArgs {
