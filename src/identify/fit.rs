@@ -199,14 +199,19 @@ fn stack(res: &[DVector<f64>], weights: &[f64]) -> DVector<f64> {
     out
 }
 
-/// A finite-difference step for parameter `j` at `theta` (inwards at a bound).
-fn step(p: &FreeParam, theta: f64) -> f64 {
+/// The scale of a parameter's changes: its value, or a hundredth of its range near zero.
+fn scale(p: &FreeParam, theta: f64) -> f64 {
     let width = if (p.upper - p.lower).is_finite() {
         p.upper - p.lower
     } else {
         1.0
     };
-    let h = 1e-4 * theta.abs().max(1e-2 * width).max(1e-12);
+    theta.abs().max(1e-2 * width).max(1e-12)
+}
+
+/// A finite-difference step for a parameter at `theta` (inwards at its upper bound).
+fn step(p: &FreeParam, theta: f64) -> f64 {
+    let h = 1e-4 * scale(p, theta);
     if theta + h > p.upper {
         -h
     } else {
@@ -328,7 +333,7 @@ fn lm(problem: &Problem, theta0: &[f64], weights: &[f64], max_iterations: usize)
                 .iter()
                 .zip(&theta)
                 .zip(&cand)
-                .all(|((p, &t), &c)| (c - t).abs() <= 1e-9 * t.abs().max(1e-3 * step(p, t).abs() * 1e4));
+                .all(|((p, &t), &c)| (c - t).abs() <= 1e-9 * scale(p, t));
             if small_step {
                 break;
             }
@@ -594,10 +599,11 @@ pub fn identify(
             .map(|z| 1.0 / (1.0 + (z / opts.cauchy_c).powi(2)))
             .collect();
         let change = new.iter().zip(&weights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        weights = new;
         if change < 0.01 && reweightings > 1 {
+            // Settled: keep the weights this fit (and its Jacobian) was made with.
             break;
         }
+        weights = new;
     }
 
     // Covariance at the optimum.
