@@ -485,11 +485,26 @@ fn plot_trial(t: &TrialData, before: &Curve, after: &Curve) -> Result<String> {
         root.fill(&WHITE).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
         let areas = root.split_evenly((2, 1));
         let measured_p: Vec<(f64, f64)> = t.pressure.iter().map(|&(x, p)| (x, p * 1e-3)).collect();
+        // The legend where the curve is not: v rises, p falls.
         let panels = [
-            ("Velocity v(x)", "v [m/s]", &t.velocity, &before.0, &after.0),
-            ("Cylinder pressure p(x)", "p [kPa]", &measured_p, &before.1, &after.1),
+            (
+                "Velocity v(x)",
+                "v [m/s]",
+                &t.velocity,
+                &before.0,
+                &after.0,
+                SeriesLabelPosition::LowerRight,
+            ),
+            (
+                "Cylinder pressure p(x)",
+                "p [kPa]",
+                &measured_p,
+                &before.1,
+                &after.1,
+                SeriesLabelPosition::UpperRight,
+            ),
         ];
-        for (area, (title, unit, measured, b, af)) in areas.iter().zip(panels) {
+        for (area, (title, unit, measured, b, af, legend)) in areas.iter().zip(panels) {
             let all = measured.iter().chain(b.iter()).chain(af.iter());
             let (x1, lo, hi) = all.fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
                 (x.max(px), l.min(py), h.max(py))
@@ -527,7 +542,7 @@ fn plot_trial(t: &TrialData, before: &Curve, after: &Curve) -> Result<String> {
             }
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
+                .position(legend)
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .draw()
