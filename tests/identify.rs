@@ -401,14 +401,31 @@ fn the_command_fits_names_the_outlier_writes_the_config_and_never_overwrites() {
     assert_eq!(code, 2);
     assert!(stderr.contains("is the input config"), "{stderr}");
     assert_eq!(std::fs::read_to_string(input).unwrap(), config::REFERENCE_TOML);
-    // The text output says the same in words, and its own run time.
-    let (code, stdout, _) = launchbench(&["identify", "--config", &reference, "--trials", "1-3,5", mcap]);
-    assert_eq!(code, 0);
+    // The text output says the same in words, and its own run time; the report has a plot of
+    // every trial.
+    let report = dir.join("identify-report");
+    let (code, stdout, stderr) = launchbench(&[
+        "identify",
+        "--config",
+        &reference,
+        "--trials",
+        "1-3,5",
+        "--validate",
+        "4",
+        "--report",
+        report.to_str().unwrap(),
+        mcap,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
     assert!(
         stdout.contains("OUTLIER") && stdout.contains("outlier: trial 5"),
         "{stdout}"
     );
+    assert!(stdout.contains("cannot be told apart"), "{stdout}");
     assert!(stdout.contains("identified in "), "{stdout}");
+    let html = std::fs::read_to_string(report.join("identify.html")).unwrap();
+    assert_eq!(html.matches("<svg").count(), 5, "a plot per trial");
+    assert!(html.contains("Trial 4 (held out)") && html.contains("(outlier)"));
 }
 
 #[test]
