@@ -222,6 +222,14 @@ fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
     let cfg = config::reference();
     let (session, trials) = trials_of(&files.mcap, &cfg);
     assert_eq!(trials.len(), 5, "five trials in the recording");
+    for t in &trials {
+        // Its own launch window finds the launch the bench found.
+        assert_eq!(
+            t.measured_launch_velocity_mps, t.bench_launch_velocity_mps,
+            "trial {}",
+            t.number
+        );
+    }
     eprintln!("plant launch velocities {:?}", files.plant_velocities);
     for t in &trials {
         eprintln!(

@@ -101,6 +101,7 @@ pub struct TrialData {
     pub inflation_pressure_pa: f64,
     pub ambient_pressure_pa: f64,
     pub uav_mass_kg: f64,
+    /// The peak of the velocity estimate after release.
     pub measured_launch_velocity_mps: f64,
     /// (position since release, velocity estimate), in time order.
     pub velocity: Vec<(f64, f64)>,
@@ -110,6 +111,8 @@ pub struct TrialData {
     pub velocity_noise_mps: f64,
     /// Spread of the pressure samples before release (at least the minimum).
     pub pressure_noise_pa: f64,
+    /// The bench's own launch velocity for the trial (within the config's twin's launch).
+    pub bench_launch_velocity_mps: f64,
     /// The kinds of the flags the bench raised on the trial with the config it was read with.
     pub flags: Vec<String>,
 }
@@ -238,7 +241,19 @@ fn difference_noise(values: impl Iterator<Item = f64>) -> Option<f64> {
 
 fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source: &str, number: usize) -> TrialData {
     let release = summary.release_t_ns;
-    let end = release + (summary.launch_time_s.max(0.0) * 1e9) as u64;
+    // The launch ends at the peak of the velocity estimate after release (the samples end when
+    // the trial does). Not the bench's own launch window: that ends where the config's twin
+    // releases the UAV, and a twin that is off (what is being fitted) would cut it short.
+    let (end, peak_mps) = samples
+        .iter()
+        .filter_map(|s| match *s {
+            Sample::Velocity { t_ns, v_mps, .. } if t_ns >= release => Some((t_ns, v_mps)),
+            _ => None,
+        })
+        .fold(
+            (release, f64::NEG_INFINITY),
+            |best, (t, v)| if v > best.1 { (t, v) } else { best },
+        );
     // The rest position: the last estimate taken at or before release (the bench's own
     // reference is the position it rested at).
     let x0 = samples
@@ -272,7 +287,7 @@ fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source
         inflation_pressure_pa: summary.inflation_pressure_pa,
         ambient_pressure_pa: summary.ambient_pressure_pa,
         uav_mass_kg: summary.uav_mass_kg,
-        measured_launch_velocity_mps: summary.launch_velocity_mps,
+        measured_launch_velocity_mps: if peak_mps.is_finite() { peak_mps } else { 0.0 },
         velocity: samples
             .iter()
             .filter_map(|s| match *s {
@@ -289,6 +304,7 @@ fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source
             .collect(),
         velocity_noise_mps: velocity_noise.unwrap_or(0.0).max(MIN_VELOCITY_NOISE_MPS),
         pressure_noise_pa: pressure_noise.unwrap_or(0.0).max(MIN_PRESSURE_NOISE_PA),
+        bench_launch_velocity_mps: summary.launch_velocity_mps,
         flags: summary.flags.iter().map(|f| f.kind.to_string()).collect(),
     }
 }
