@@ -14,7 +14,8 @@
 //! trials that agree keep equal weights. One weight per firing rather than per sample because a
 //! fault spoils a whole firing, and per-sample weights would still let its many samples pull.
 //!
-//! **Standard errors.** `s² (JᵀWJ)⁻¹` with `s²` the weighted residual variance, inflated by
+//! **Standard errors.** `s² (JᵀWJ)⁻¹` with `s²` the weighted residual variance of the trials
+//! that are not outliers, inflated by
 //! `(1 + ρ)/(1 − ρ)` for the residuals' lag-1 autocorrelation ρ: the samples of one firing
 //! (a filtered velocity at 1 kHz, a twin that differs from the hardware smoothly) are far from
 //! independent, and counting them as independent would give errors too small by that factor.
@@ -607,13 +608,29 @@ pub fn identify(
         weights = new;
     }
 
-    // Covariance at the optimum.
+    // Outliers: far above the median trial (a median needs three trials to mean anything).
+    let outlier: Vec<bool> = ratios
+        .iter()
+        .map(|z| trials.len() >= 3 && *z > opts.outlier_ratio)
+        .collect();
+    // Covariance at the optimum. The residual scale and autocorrelation are the agreeing
+    // trials' (an outlier's residuals, even weighed down, would set them).
     let jac = &out.jacobian;
-    let n = jac.nrows();
     let p = params.len();
-    let r = stack(&out.residuals, &weights);
-    let s2 = r.norm_squared() / (n.saturating_sub(p).max(1)) as f64;
-    let rho = lag1_autocorrelation(trials, &out.residuals, &weights);
+    let (mut ss, mut count) = (0.0, 0usize);
+    for ((r, w), &out_k) in out.residuals.iter().zip(&weights).zip(&outlier) {
+        if !out_k {
+            ss += w * r.norm_squared();
+            count += r.len();
+        }
+    }
+    let s2 = ss / (count.saturating_sub(p).max(1)) as f64;
+    let agreeing: Vec<f64> = weights
+        .iter()
+        .zip(&outlier)
+        .map(|(w, &o)| if o { 0.0 } else { *w })
+        .collect();
+    let rho = lag1_autocorrelation(trials, &out.residuals, &agreeing);
     let inflation = (1.0 + rho) / (1.0 - rho);
     let info = jac.transpose() * jac;
     let inv = info
@@ -689,10 +706,10 @@ pub fn identify(
     }
 
     let mut trial_fits: Vec<TrialFit> = trials.par_iter().map(|t| trial_fit(t, cfg, &fitted, false)).collect();
-    for ((tf, w), z) in trial_fits.iter_mut().zip(&weights).zip(&ratios) {
+    for (((tf, w), z), &o) in trial_fits.iter_mut().zip(&weights).zip(&ratios).zip(&outlier) {
         tf.weight = *w;
         tf.rms_ratio = *z;
-        tf.outlier = trials.len() >= 3 && *z > opts.outlier_ratio;
+        tf.outlier = o;
     }
     let held: Vec<TrialFit> = held_out.par_iter().map(|t| trial_fit(t, cfg, &fitted, true)).collect();
     Ok(Fit {
