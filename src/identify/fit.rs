@@ -547,6 +547,12 @@ pub fn identify(
     held_out: &[TrialData],
     opts: &FitOptions,
 ) -> Result<Fit, IdentifyError> {
+    if trials.is_empty() {
+        return Err(IdentifyError::TooFewTrials {
+            trials: 0,
+            params: params.len(),
+        });
+    }
     if trials.iter().all(|t| !t.has_motion()) {
         return Err(IdentifyError::NoMotion);
     }
@@ -903,6 +909,10 @@ mod tests {
         assert!(matches!(
             identify(&cfg, &p, &one, &[], &FitOptions::default()),
             Err(IdentifyError::TooFewTrials { trials: 1, params: 2 })
+        ));
+        assert!(matches!(
+            identify(&cfg, &p, &[], &one, &FitOptions::default()),
+            Err(IdentifyError::TooFewTrials { trials: 0, params: 2 })
         ));
         let mut still = one[0].clone();
         still.measured_launch_velocity_mps = 0.0;
