@@ -17,6 +17,7 @@
 //! - [`campaign`]: acceptance plans, criteria and the campaign controller.
 //! - [`config`]: TOML text to validated settings, errors naming file, line and field.
 //! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
+//! - [`identify`]: the twin fitted to a launcher's own recorded firings.
 //! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
 //!   messages.
 //!
@@ -33,9 +34,11 @@ pub mod campaign;
 pub mod can;
 pub mod config;
 pub mod design;
+pub mod identify;
 pub mod launcher;
 pub mod lockstep;
 pub mod model;
 pub mod protocol;
+pub mod replay;
 pub mod shell;
 pub mod topics;

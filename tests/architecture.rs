@@ -72,7 +72,7 @@ fn pure_modules_import_no_shell_and_do_no_io() {
 
 /// What each pure layer may import of the crate (beyond itself). The bench knows nothing of
 /// the emulator, the config file or the campaign; the codec knows nothing of our contract.
-const LAYERS: [(&str, &[&str]); 10] = [
+const LAYERS: [(&str, &[&str]); 12] = [
     ("model", &[]),
     ("can", &[]),
     ("protocol", &["can"]),
@@ -86,6 +86,8 @@ const LAYERS: [(&str, &[&str]); 10] = [
         &["bench", "launcher", "campaign", "can", "config", "protocol"],
     ),
     ("topics", &["bench", "can"]),
+    ("replay", &["bench", "can", "config", "topics"]),
+    ("identify", &["bench", "can", "config", "model", "protocol", "replay"]),
 ];
 
 #[test]

@@ -6,9 +6,10 @@ mod common;
 use launchbench::bench::FlagKind;
 use launchbench::can::candump;
 use launchbench::config;
+use launchbench::replay;
 use launchbench::shell::demo::{self, DemoPlan};
+use launchbench::shell::reader;
 use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
-use launchbench::shell::replay;
 use std::time::Duration;
 
 #[test]
@@ -96,7 +97,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     );
 
     // Replay with the recorded config: every compared channel byte for byte, same verdicts.
-    let session = replay::read(&path).unwrap();
+    let session = reader::read(&path).unwrap();
     assert!(!session.synthetic_clock, "the clock is recorded");
     let again = replay::replay(
         &session,
@@ -136,7 +137,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         rejudged.trials[0].flags
     );
     // The cut file replays up to the cut.
-    let cut_session = replay::read(&cut).unwrap();
+    let cut_session = reader::read(&cut).unwrap();
     assert!(cut_session.truncated.is_some());
     let partial = replay::replay(&cut_session, cfg.clone(), launchbench::protocol::codec().clone());
     assert!(partial.frames > 0 && partial.frames < again.frames);
@@ -151,7 +152,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         }
         w.flush().unwrap();
     }
-    let dump = replay::read(&log).unwrap();
+    let dump = reader::read(&log).unwrap();
     assert_eq!(dump.format, "candump");
     let from_log = replay::replay(&dump, cfg.clone(), launchbench::protocol::codec().clone());
     let verdicts = |t: &[launchbench::bench::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();

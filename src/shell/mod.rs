@@ -6,8 +6,8 @@ pub mod live;
 pub mod liveview;
 pub mod memory;
 pub mod plot;
+pub mod reader;
 pub mod recorder;
-pub mod replay;
 pub mod report;
 pub mod sim;
 // The one module with unsafe code: recvmsg with control messages, write, getsockopt.

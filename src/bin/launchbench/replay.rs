@@ -5,8 +5,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::campaign;
 use launchbench::config::{self, Override};
+use launchbench::replay;
 use launchbench::shell::live::RunSummary;
-use launchbench::shell::replay;
+use launchbench::shell::reader;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -52,7 +53,7 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
-    let mut session = replay::read(&a.file)?;
+    let mut session = reader::read(&a.file)?;
     // A plan given is checked before the replay runs, not after.
     let plan_given = a
         .plan

@@ -12,12 +12,10 @@
 //! millisecond of frame time, as the live loop would have ticked.
 
 use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
-use crate::can::{candump, Codec, Frame, FrameKind, TimedFrame};
+use crate::can::{Codec, Frame, TimedFrame};
 use crate::config::{self, BenchConfig, ConfigError};
-use crate::shell::recorder;
 use crate::topics;
 use std::collections::BTreeMap;
-use std::path::Path;
 
 /// One input of the core.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,153 +101,10 @@ pub const MAX_TICKED_GAP_NS: u64 = 5_000_000_000;
 /// clock set back): left out and counted.
 pub const MAX_REORDER_NS: u64 = 1_000_000_000;
 
-fn read_err(path: &Path, message: impl Into<String>) -> ReplayError {
-    ReplayError::Read {
-        path: path.display().to_string(),
-        message: message.into(),
-    }
-}
-
-fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
-    let t_ns = v["t_ns"].as_u64()?;
-    let id = u32::try_from(v["id"].as_u64()?).ok()?;
-    let kind = match v["kind"].as_str()? {
-        "data" => FrameKind::Data,
-        "remote" => FrameKind::Remote,
-        "error" => FrameKind::Error,
-        _ => return None,
-    };
-    let len = u8::try_from(v["len"].as_u64()?).ok().filter(|&l| l <= 8)?;
-    let hex = v["data"].as_str()?;
-    let mut data = [0u8; 8];
-    if hex.len() % 2 != 0 || hex.len() / 2 > 8 {
-        return None;
-    }
-    for (i, b) in data.iter_mut().enumerate().take(hex.len() / 2) {
-        *b = u8::from_str_radix(hex.get(2 * i..2 * i + 2)?, 16).ok()?;
-    }
-    Some(TimedFrame {
-        t_ns,
-        frame: Frame {
-            id,
-            extended: v["extended"].as_bool()?,
-            kind,
-            len,
-            data,
-        },
-    })
-}
-
-/// Reads a recording (MCAP, by its magic) or a candump log.
-pub fn read(path: &Path) -> Result<Session, ReplayError> {
-    let buf = std::fs::read(path).map_err(|e| read_err(path, e.to_string()))?;
-    if buf.starts_with(mcap::MAGIC) {
-        read_mcap(path, &buf)
-    } else {
-        read_candump(path, &buf)
-    }
-}
-
-fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
-    let mut s = Session {
-        source: path.display().to_string(),
-        format: "mcap",
-        ..Default::default()
-    };
-    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| read_err(path, format!("MCAP: {e}")))?;
-    let mut has_clock = false;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                s.truncated = Some(format!("reading stopped: {e}"));
-                break;
-            }
-        };
-        let topic = m.channel.topic.as_str();
-        match topic {
-            "/can/raw" | "/bench/clock" | "/bench/uav_mass" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data)
-                    .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
-                let bad = || {
-                    read_err(
-                        path,
-                        format!("{topic} message {} is not a launchbench record", m.sequence),
-                    )
-                };
-                s.inputs.push(match topic {
-                    "/can/raw" => Input::Frame(frame_from_json(&v).ok_or_else(bad)?),
-                    "/bench/clock" => {
-                        has_clock = true;
-                        Input::Tick(v["t_ns"].as_u64().ok_or_else(bad)?)
-                    }
-                    _ => Input::UavMass {
-                        t_ns: m.log_time,
-                        kg: v["uav_mass_kg"].as_f64().ok_or_else(bad)?,
-                    },
-                });
-            }
-            "/session" => {
-                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(&m.data) {
-                    s.recorder_dropped = s.recorder_dropped.max(st.recorder_dropped);
-                }
-            }
-            t if COMPARED_TOPICS.contains(&t) => {
-                s.recorded.entry(t.to_string()).or_default().push(m.data.to_vec());
-            }
-            _ => {}
-        }
-    }
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        for rec in reader.map_while(Result::ok) {
-            match rec {
-                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata.clone()),
-                mcap::records::Record::Attachment { header, data, .. } => {
-                    let text = String::from_utf8_lossy(&data).into_owned();
-                    match header.name.as_str() {
-                        "bench-config.toml" => s.config_text = Some(text),
-                        "launcher.dbc" => s.dbc_text = Some(text),
-                        "plan.toml" => s.plan_text = Some(text),
-                        _ => {}
-                    }
-                }
-                _ => {}
-            }
-        }
-    }
-    if !has_clock {
-        s.synthetic_clock = true;
-        (s.inputs, s.clock) = with_synthetic_clock(std::mem::take(&mut s.inputs));
-    }
-    Ok(s)
-}
-
-fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
-    let (frames, errors) = candump::read_log(buf).map_err(|e| read_err(path, e.to_string()))?;
-    if frames.is_empty() {
-        let why = errors.first().map_or("no frames".to_string(), |e| e.to_string());
-        return Err(read_err(
-            path,
-            format!("neither an MCAP recording nor a candump log with frames ({why})"),
-        ));
-    }
-    let (inputs, clock) = with_synthetic_clock(frames.into_iter().map(|(f, _)| Input::Frame(f)).collect());
-    Ok(Session {
-        source: path.display().to_string(),
-        format: "candump",
-        inputs,
-        clock,
-        unreadable_lines: errors.len(),
-        synthetic_clock: true,
-        ..Default::default()
-    })
-}
-
 /// Inserts a tick at every millisecond of frame time, before the first frame at or after it,
 /// for at most [`MAX_TICKED_GAP_NS`] after a frame; frames from far back in time
 /// ([`MAX_REORDER_NS`]) are left out. Both are counted.
-fn with_synthetic_clock(inputs: Vec<Input>) -> (Vec<Input>, ClockAnomalies) {
+pub fn with_synthetic_clock(inputs: Vec<Input>) -> (Vec<Input>, ClockAnomalies) {
     let mut out = Vec::with_capacity(inputs.len() * 2);
     let mut anomalies = ClockAnomalies::default();
     let mut next_tick: Option<u64> = None;
