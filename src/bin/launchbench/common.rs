@@ -92,8 +92,8 @@ pub fn free_name(path: &Path) -> PathBuf {
     free
 }
 
-/// A file name for a recording started now (UTC), e.g. `launchbench-20261216T154210Z.mcap`.
-pub fn start_time_name(unix_s: u64) -> String {
+/// The UTC calendar date and time of a Unix time: (year, month, day, hour, minute, second).
+pub fn utc(unix_s: u64) -> (i64, i64, i64, u64, u64, u64) {
     let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
     // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
     let z = days as i64 + 719_468;
@@ -105,12 +105,19 @@ pub fn start_time_name(unix_s: u64) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + (m <= 2) as i64;
-    format!(
-        "launchbench-{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z.mcap",
-        secs / 3600,
-        secs / 60 % 60,
-        secs % 60
-    )
+    (y, m, d, secs / 3600, secs / 60 % 60, secs % 60)
+}
+
+/// The UTC date of a Unix time, e.g. `2026-12-16`.
+pub fn utc_date(unix_s: u64) -> String {
+    let (y, m, d, ..) = utc(unix_s);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// A file name for a recording started now (UTC), e.g. `launchbench-20261216T154210Z.mcap`.
+pub fn start_time_name(unix_s: u64) -> String {
+    let (y, m, d, h, mi, s) = utc(unix_s);
+    format!("launchbench-{y:04}{m:02}{d:02}T{h:02}{mi:02}{s:02}Z.mcap")
 }
 
 /// Refuses an interface the kernel does not have, before any output is opened.
@@ -305,5 +312,6 @@ mod tests {
         assert_eq!(start_time_name(0), "launchbench-19700101T000000Z.mcap");
         assert_eq!(start_time_name(1_797_435_730), "launchbench-20261216T154210Z.mcap");
         assert_eq!(start_time_name(951_782_400), "launchbench-20000229T000000Z.mcap");
+        assert_eq!(utc_date(1_797_379_200), "2026-12-16");
     }
 }

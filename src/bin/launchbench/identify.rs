@@ -92,20 +92,6 @@ fn file_name(p: &Path) -> String {
         .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
 }
 
-/// The UTC date of Unix time `secs` (days to civil date, H. Hinnant's algorithm).
-fn utc_date(secs: u64) -> String {
-    let z = (secs / 86_400) as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02}")
-}
-
 /// What to say about two parameters these firings cannot tell apart.
 fn inseparable_text(s: &identify::Inseparable) -> String {
     let head = format!(
@@ -397,30 +383,23 @@ fn write_config(
     fit_numbers: &[usize],
     path: &Path,
 ) -> Result<PathBuf> {
-    let same_as_input = match (path.canonicalize(), a.config.config.canonicalize()) {
-        (Ok(p), Ok(c)) => p == c,
-        _ => false,
-    };
-    if !a.force {
-        if same_as_input {
-            bail!(
-                "--write {} is the input config: give --force to overwrite it",
-                path.display()
-            );
-        }
-        if path.exists() {
-            bail!(
-                "--write {}: the file exists; give --force to overwrite it",
-                path.display()
-            );
-        }
+    // Writing the fitted values back into the config itself is allowed, with --force (like
+    // calibrate --write); the recordings are never an output.
+    let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+    let same_as_input = matches!((path.canonicalize(), a.config.config.canonicalize()), (Ok(p), Ok(c)) if p == c);
+    if same_as_input && !a.force {
+        bail!(
+            "--write {} is the input config: give --force to overwrite it",
+            path.display()
+        );
     }
+    crate::common::Force { force: a.force }.check(path, &recordings)?;
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let mut note = vec![format!(
         "launchbench identify, {}: {} fitted to trial(s) {} of",
-        utc_date(now),
+        crate::common::utc_date(now),
         fit.params
             .iter()
             .map(|p| p.name.as_str())
@@ -653,11 +632,4 @@ fn write_report(
 }
 
 #[cfg(test)]
-mod tests {
-    #[test]
-    fn utc_dates() {
-        assert_eq!(super::utc_date(0), "1970-01-01");
-        assert_eq!(super::utc_date(951_782_400), "2000-02-29");
-        assert_eq!(super::utc_date(1_797_379_200), "2026-12-16");
-    }
-}
+mod tests {}
