@@ -18,6 +18,7 @@
 //! - [`config`]: TOML text to validated settings, errors naming file, line and field.
 //! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
 //! - [`identify`]: the twin fitted to a launcher's own recorded firings.
+//! - [`survey`]: a launcher's bus surveyed for onboarding: rates, counters, candidate signals.
 //! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
 //!   messages.
 //!
@@ -41,4 +42,5 @@ pub mod model;
 pub mod protocol;
 pub mod replay;
 pub mod shell;
+pub mod survey;
 pub mod topics;

@@ -72,7 +72,7 @@ fn pure_modules_import_no_shell_and_do_no_io() {
 
 /// What each pure layer may import of the crate (beyond itself). The bench knows nothing of
 /// the emulator, the config file or the campaign; the codec knows nothing of our contract.
-const LAYERS: [(&str, &[&str]); 12] = [
+const LAYERS: [(&str, &[&str]); 13] = [
     ("model", &[]),
     ("can", &[]),
     ("protocol", &["can"]),
@@ -88,6 +88,7 @@ const LAYERS: [(&str, &[&str]); 12] = [
     ("topics", &["bench", "can"]),
     ("replay", &["bench", "can", "config", "topics"]),
     ("identify", &["bench", "can", "config", "model", "protocol", "replay"]),
+    ("survey", &["can", "protocol"]),
 ];
 
 #[test]

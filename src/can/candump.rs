@@ -104,12 +104,20 @@ pub type LoggedFrames = Vec<(TimedFrame, String)>;
 pub fn read_log(r: impl BufRead) -> io::Result<(LoggedFrames, Vec<LogError>)> {
     let mut frames = Vec::new();
     let mut errors = Vec::new();
-    for (i, line) in r.lines().enumerate() {
+    for (i, line) in r.split(b'\n').enumerate() {
         let line = line?;
+        // A line that is not text is a bad line like any other, not the end of the log.
+        let Ok(line) = std::str::from_utf8(&line) else {
+            errors.push(LogError {
+                line: i + 1,
+                message: "not UTF-8 text".into(),
+            });
+            continue;
+        };
         if line.trim().is_empty() {
             continue;
         }
-        match parse_line(&line) {
+        match parse_line(line) {
             Ok((f, iface)) => frames.push((f, iface.to_string())),
             Err(message) => errors.push(LogError { line: i + 1, message }),
         }

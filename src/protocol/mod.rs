@@ -11,6 +11,7 @@ pub mod ids;
 pub mod permit;
 pub mod state;
 pub mod status;
+pub mod units;
 
 pub use command::{Command, FireCommand};
 pub use state::LauncherState;

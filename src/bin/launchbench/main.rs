@@ -10,6 +10,7 @@ mod run;
 mod sim_launcher;
 mod simulate;
 mod study;
+mod survey;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -40,6 +41,7 @@ enum Command {
     Optimize(study::OptimizeArgs),
     Decode(decode::DecodeArgs),
     SimLauncher(sim_launcher::SimLauncherArgs),
+    Survey(survey::SurveyArgs),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Optimize(a) => study::optimize(a),
         Command::Decode(a) => decode::decode(a),
         Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
+        Command::Survey(a) => survey::survey(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,161 @@
+//! `launchbench survey`: a launcher's bus surveyed, for onboarding it.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use launchbench::can::{candump, Codec, TimedFrame};
+use launchbench::shell::transport::FrameSource;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Survey a launcher's bus before writing its bench config.
+///
+/// Per identifier: frames, rate, median period and timing jitter (p99 − p50), data lengths,
+/// which DBC message it is, and whether its rolling counter (a signal named like a counter)
+/// steps by one. Then, for each signal the bench needs, the candidate that fits — a pressure
+/// that moved (charge the cylinder while surveying), positions that moved (fire), a state with
+/// named values — and a `[signals]` skeleton of the bench config to start from (--skeleton).
+///
+/// Examples:
+///   launchbench survey recordings/first-firing.log --dbc my-launcher.dbc
+///   launchbench survey --iface can0 --dbc my-launcher.dbc --duration 30 --skeleton
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct SurveyArgs {
+    /// A candump log (`candump -L`) to survey.
+    #[arg(value_name = "LOG", required_unless_present = "iface", conflicts_with = "iface")]
+    log: Option<PathBuf>,
+    /// Or a CAN interface to listen on.
+    #[arg(long)]
+    iface: Option<String>,
+    /// Listen this long on --iface (Ctrl-C stops early).
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0, value_parser = crate::common::seconds)]
+    duration: f64,
+    /// The launcher's DBC (default: the built-in contract, dbc/launcher.dbc).
+    #[arg(long, value_name = "FILE")]
+    dbc: Option<PathBuf>,
+    /// Print the `[signals]` skeleton after the survey.
+    #[arg(long)]
+    skeleton: bool,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
+    let codec = match &a.dbc {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Codec::from_dbc(&p.display().to_string(), &text)?
+        }
+        None => launchbench::protocol::codec().clone(),
+    };
+    let (frames, bad_lines) = match (&a.log, &a.iface) {
+        (Some(p), _) => {
+            let f = std::fs::File::open(p).with_context(|| format!("opening {}", p.display()))?;
+            let (frames, errors) =
+                candump::read_log(std::io::BufReader::new(f)).with_context(|| format!("reading {}", p.display()))?;
+            if let Some(e) = errors.first() {
+                eprintln!(
+                    "survey: {} unreadable lines, the first: {}: {e}",
+                    errors.len(),
+                    p.display()
+                );
+            }
+            (frames.into_iter().map(|(f, _)| f).collect(), errors.len())
+        }
+        (None, Some(iface)) => (listen(iface, Duration::from_secs_f64(a.duration))?, 0),
+        (None, None) => unreachable!("clap requires LOG or --iface"),
+    };
+    let s = launchbench::survey::survey(&frames, &codec);
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        let mut v = serde_json::to_value(&s)?;
+        v["unreadable_lines"] = bad_lines.into();
+        if a.skeleton {
+            v["skeleton"] = s.skeleton().into();
+        }
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    writeln!(
+        out,
+        "{} frames over {:.2} s; {} error frames, {} remote frames",
+        s.frames, s.span_s, s.error_frames, s.remote_frames
+    )?;
+    writeln!(
+        out,
+        "{:<10} {:>8} {:>9} {:>9} {:>9} {:>6}  {:<18} counter",
+        "id", "frames", "rate Hz", "period ms", "jitter ms", "dlc", "message"
+    )?;
+    for i in &s.ids {
+        let id = if i.extended {
+            format!("{:08X}x", i.id)
+        } else {
+            format!("{:03X}", i.id)
+        };
+        let dlc: Vec<String> = i.lengths.iter().map(u8::to_string).collect();
+        writeln!(
+            out,
+            "{id:<10} {:>8} {:>9.1} {:>9.3} {:>9.3} {:>6}  {:<18} {}",
+            i.frames,
+            i.rate_hz,
+            i.period_ms,
+            i.jitter_ms,
+            dlc.join(","),
+            i.message.as_deref().unwrap_or("(not in the DBC)"),
+            i.counter_steps_ok
+                .map_or("-".to_string(), |r| format!("{:.1} % steps of +1", r * 100.0))
+        )?;
+        if i.wrong_length > 0 {
+            writeln!(
+                out,
+                "           {} frames of a length the DBC does not allow",
+                i.wrong_length
+            )?;
+        }
+    }
+    writeln!(out, "\nsignals for the bench:")?;
+    for r in &s.roles {
+        match &r.candidate {
+            Some((m, sig)) => writeln!(out, "  {:<17} {m}.{sig}: {}", r.role, r.why)?,
+            None => writeln!(out, "  {:<17} none: {}", r.role, r.why)?,
+        }
+    }
+    if a.skeleton {
+        writeln!(out, "\n{}", s.skeleton())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Frames from `iface` for `duration` or until Ctrl-C.
+fn listen(iface: &str, duration: Duration) -> Result<Vec<TimedFrame>> {
+    crate::common::check_interface(iface)?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let mut sock = launchbench::shell::socketcan::SocketCan::open(iface)?;
+        eprintln!(
+            "survey: listening on {iface} for {:.0} s; Ctrl-C stops early",
+            duration.as_secs_f64()
+        );
+        let mut frames = Vec::new();
+        let deadline = tokio::time::sleep(duration);
+        tokio::pin!(deadline);
+        loop {
+            tokio::select! {
+                _ = &mut deadline => break,
+                _ = tokio::signal::ctrl_c() => break,
+                f = sock.recv() => match f? {
+                    Some(f) => frames.push(f),
+                    None => break,
+                },
+            }
+        }
+        let dropped = sock.stats().dropped;
+        if dropped > 0 {
+            eprintln!("survey: the kernel dropped {dropped} frames (the rates above are short by that)");
+        }
+        Ok(frames)
+    })
+}
