@@ -21,6 +21,8 @@
 //! (a leak, a slipping cable) is weighed down and named instead of pulling the fit.
 
 pub mod fit;
+mod lm;
+mod stats;
 
 use crate::bench::twin::{launcher_at_release, Prediction};
 use crate::bench::{Bench, EventKind, Record, Slider, TrialSummary};
