@@ -5,6 +5,7 @@ mod accept;
 mod common;
 mod decode;
 mod identify;
+mod identify_report;
 mod replay;
 mod run;
 mod sim_launcher;
