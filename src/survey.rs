@@ -195,7 +195,7 @@ pub fn survey(frames: &[TimedFrame], codec: &Codec) -> Survey {
 }
 
 /// The signal of a dimension that moved the most (in SI), with its message.
-fn most_moving<'a>(ids: &'a [IdSurvey], dim: Dimension) -> Vec<(&'a IdSurvey, &'a SignalSurvey, f64)> {
+fn most_moving(ids: &[IdSurvey], dim: Dimension) -> Vec<(&IdSurvey, &SignalSurvey, f64)> {
     let mut c: Vec<_> = ids
         .iter()
         .flat_map(|i| i.signals.iter().map(move |s| (i, s)))

@@ -1,5 +1,5 @@
-//! The DBC signal codec: a DBC parsed by `can-dbc`, compiled into bit layouts, then decode and
-//! encode of signals at run time. Pure: bytes in, numbers out.
+//! The DBC signal codec: bit layouts compiled from a DBC (`can/dbc.rs` loads it), then decode
+//! and encode of signals at run time. Pure: bytes in, numbers out.
 //!
 //! Bit numbering follows the DBC convention. The frame is read as one 64-bit word: Intel
 //! (little-endian) signals count bits from the least significant bit of byte 0; Motorola
@@ -15,8 +15,8 @@
 //! Physical values are `f64`: an integer field wider than 53 bits (or, with a factor or offset,
 //! beyond about 2^40) cannot round-trip every raw value exactly.
 
+pub use super::dbc::DbcError;
 use super::frame::Frame;
-use can_dbc::{ByteOrder, Dbc, MultiplexIndicator, SignalExtendedValueType, ValueType};
 use std::collections::HashMap;
 
 /// How a signal's raw bits are read.
@@ -313,26 +313,6 @@ impl MessageLayout {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DbcError {
-    #[error("{path}: cannot parse the DBC: {message}")]
-    Parse { path: String, message: String },
-    #[error("message {message}: signals {a} and {b} overlap")]
-    Overlap { message: String, a: String, b: String },
-    #[error("message {message}: signal {signal}: {source}")]
-    Layout {
-        message: String,
-        signal: String,
-        source: LayoutError,
-    },
-    #[error("message {message}: signal {signal}: multiplexed on a switch the message does not have")]
-    NoSwitch { message: String, signal: String },
-    #[error("message {message}: length {len} bytes: classic CAN allows 0..=8")]
-    Length { message: String, len: u64 },
-    #[error("message id 0x{id:X} is defined twice ({a}, {b})")]
-    DuplicateId { id: u32, a: String, b: String },
-}
-
 /// A frame the codec could not decode.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DecodeError {
@@ -354,107 +334,7 @@ pub struct Codec {
     by_id: HashMap<u32, usize>,
 }
 
-/// A DBC syntax error as a person reads it: line, column, what was expected, the line's text.
-fn parse_message(e: &can_dbc::DbcError) -> String {
-    match e {
-        can_dbc::DbcError::Pest(p) => {
-            let (line, col) = match p.line_col {
-                pest::error::LineColLocation::Pos(lc) => lc,
-                pest::error::LineColLocation::Span(lc, _) => lc,
-            };
-            format!(
-                "line {line}, column {col}: {} (`{}`)",
-                p.variant.message(),
-                p.line().trim_end()
-            )
-        }
-        other => other.to_string(),
-    }
-}
-
 impl Codec {
-    /// Parses and compiles DBC text; `path` names it in errors.
-    pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
-        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
-            path: path.to_string(),
-            message: parse_message(&e),
-        })?;
-        let cycle = |id: can_dbc::MessageId| {
-            dbc.attribute_values_message
-                .iter()
-                .find(|a| a.name == "GenMsgCycleTime" && a.message_id == id)
-                .and_then(|a| match &a.value {
-                    can_dbc::AttributeValue::Uint(v) => Some(*v as u32),
-                    can_dbc::AttributeValue::Int(v) => u32::try_from(*v).ok(),
-                    can_dbc::AttributeValue::Double(v) => Some(*v as u32),
-                    _ => None,
-                })
-        };
-        let mut messages = Vec::new();
-        for m in &dbc.messages {
-            if m.size > 8 {
-                return Err(DbcError::Length {
-                    message: m.name.clone(),
-                    len: m.size,
-                });
-            }
-            let mut signals = Vec::new();
-            for s in &m.signals {
-                let ext = dbc.extended_value_type_for_signal(m.id, &s.name);
-                let kind = match (ext, s.value_type) {
-                    (Some(SignalExtendedValueType::IEEEfloat32Bit), _) => RawKind::Float32,
-                    (Some(SignalExtendedValueType::IEEEdouble64bit), _) => RawKind::Float64,
-                    (_, ValueType::Signed) => RawKind::Signed,
-                    (_, ValueType::Unsigned) => RawKind::Unsigned,
-                };
-                let big = s.byte_order == ByteOrder::BigEndian;
-                let mut layout = SignalLayout::new(
-                    &s.name,
-                    s.start_bit as u32,
-                    s.size as u32,
-                    big,
-                    kind,
-                    s.factor,
-                    s.offset,
-                    m.size as u32,
-                )
-                .map_err(|source| DbcError::Layout {
-                    message: m.name.clone(),
-                    signal: s.name.clone(),
-                    source,
-                })?;
-                layout.unit = s.unit.clone();
-                layout.mux = match s.multiplexer_indicator {
-                    MultiplexIndicator::Plain => Mux::Plain,
-                    MultiplexIndicator::Multiplexor => Mux::Switch,
-                    MultiplexIndicator::MultiplexedSignal(v)
-                    | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => Mux::When(v),
-                };
-                if let Some(vals) = dbc.value_descriptions_for_signal(m.id, &s.name) {
-                    layout.values = vals.iter().map(|v| (v.id, v.description.clone())).collect();
-                }
-                signals.push(layout);
-            }
-            let has_switch = signals.iter().any(|s| s.mux == Mux::Switch);
-            if let Some(s) = signals.iter().find(|s| matches!(s.mux, Mux::When(_)) && !has_switch) {
-                return Err(DbcError::NoSwitch {
-                    message: m.name.clone(),
-                    signal: s.name.clone(),
-                });
-            }
-            let (id, extended) = match m.id {
-                can_dbc::MessageId::Standard(id) => (id as u32, false),
-                can_dbc::MessageId::Extended(id) => (id, true),
-            };
-            let mut layout = MessageLayout::new(id, &m.name, m.size as u8, signals)?;
-            layout.extended = extended;
-            layout.sender = m.transmitter.clone().unwrap_or_default();
-            layout.cycle_time_ms = cycle(m.id);
-            messages.push(layout);
-        }
-        Self::from_messages(messages)
-    }
-
     pub fn from_messages(messages: Vec<MessageLayout>) -> Result<Self, DbcError> {
         let mut by_id = HashMap::new();
         for (i, m) in messages.iter().enumerate() {

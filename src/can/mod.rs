@@ -4,6 +4,7 @@
 
 pub mod candump;
 pub mod codec;
+pub mod dbc;
 pub mod error;
 pub mod frame;
 pub mod text;
