@@ -17,18 +17,19 @@ pub struct LogError {
 
 /// Parses one log line into (frame with time, interface).
 pub fn parse_line(line: &str) -> Result<(TimedFrame, &str), String> {
-    let mut parts = line.split_whitespace();
+    let mut parts = line.split_ascii_whitespace();
     let ts = parts.next().ok_or("empty line")?;
     let ts = ts
         .strip_prefix('(')
         .and_then(|t| t.strip_suffix(')'))
         .ok_or_else(|| format!("`{ts}` is not a (seconds.micros) timestamp"))?;
     let (sec, frac) = ts.split_once('.').unwrap_or((ts, "0"));
-    let sec: u64 = sec.parse().map_err(|_| format!("bad timestamp seconds `{sec}`"))?;
-    if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
+    let sec = digits(sec).ok_or_else(|| format!("bad timestamp seconds `{sec}`"))?;
+    if frac.is_empty() || frac.len() > 9 {
         return Err(format!("bad timestamp fraction `{frac}`"));
     }
-    let frac_ns: u64 = frac.parse::<u64>().map_err(|e| e.to_string())? * 10u64.pow(9 - frac.len() as u32);
+    let frac_ns =
+        digits(frac).ok_or_else(|| format!("bad timestamp fraction `{frac}`"))? * 10u64.pow(9 - frac.len() as u32);
     let iface = parts.next().ok_or("missing interface")?;
     let body = parts.next().ok_or("missing frame")?;
     let frame = parse_frame(body)?;
@@ -37,6 +38,15 @@ pub fn parse_line(line: &str) -> Result<(TimedFrame, &str), String> {
         .and_then(|s| s.checked_add(frac_ns))
         .ok_or("timestamp out of range")?;
     Ok((TimedFrame { t_ns, frame }, iface))
+}
+
+/// A decimal number of ASCII digits only (no sign, no space), without overflow.
+fn digits(s: &str) -> Option<u64> {
+    if s.is_empty() || s.len() > 19 {
+        return None;
+    }
+    s.bytes()
+        .try_fold(0u64, |n, c| c.is_ascii_digit().then(|| n * 10 + (c - b'0') as u64))
 }
 
 /// Parses candump's compact frame form.

@@ -62,10 +62,8 @@ impl SignalText {
         // `write!` into a Vec cannot fail.
         let _ = match self.digits {
             Digits::Fixed(d) => {
-                let scale = 10f64.powi(d as i32);
-                let r = (v * scale).round() / scale;
-                // No "-0.00" for a value that rounds to zero.
-                write!(out, "{:.*}", d, if r == 0.0 { 0.0 } else { r })
+                fixed(out, v, d);
+                Ok(())
             }
             Digits::F32 => write!(out, "{}", v as f32),
             Digits::F64 => write!(out, "{v}"),
@@ -152,13 +150,68 @@ impl FrameText {
 
 /// Seconds with microseconds, as candump writes them.
 fn seconds(out: &mut Vec<u8>, t_ns: u64) {
-    let _ = write!(out, "{}.{:06}", t_ns / 1_000_000_000, t_ns % 1_000_000_000 / 1_000);
+    let mut b = itoa::Buffer::new();
+    out.extend_from_slice(b.format(t_ns / 1_000_000_000).as_bytes());
+    out.push(b'.');
+    pad(out, b.format(t_ns % 1_000_000_000 / 1_000), 6);
+}
+
+/// `v` with `d` decimals. Through an integer where it fits (the common case, several times
+/// faster than `{:.*}`); no "-0.00" for a value that rounds to zero.
+fn fixed(out: &mut Vec<u8>, v: f64, d: usize) {
+    let scale = 10f64.powi(d as i32);
+    let scaled = (v * scale).round();
+    if scaled.abs() >= 1e15 || d > 15 {
+        let r = scaled / scale;
+        let _ = write!(out, "{:.*}", d, if r == 0.0 { 0.0 } else { r });
+        return;
+    }
+    let n = scaled as i64;
+    if n < 0 {
+        out.push(b'-');
+    }
+    let (n, unit) = (n.unsigned_abs(), 10u64.pow(d as u32));
+    let mut b = itoa::Buffer::new();
+    out.extend_from_slice(b.format(n / unit).as_bytes());
+    if d > 0 {
+        out.push(b'.');
+        pad(out, b.format(n % unit), d);
+    }
+}
+
+/// `digits` left-padded with zeros to `width`.
+fn pad(out: &mut Vec<u8>, digits: &str, width: usize) {
+    out.extend(std::iter::repeat_n(b'0', width.saturating_sub(digits.len())));
+    out.extend_from_slice(digits.as_bytes());
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn fixed_decimals_match_the_standard_formatting() {
+        for (v, d) in [
+            (0.0, 2),
+            (-0.004, 2),
+            (-0.006, 2),
+            (1.5, 0),
+            (-12.345, 3),
+            (3.0292, 4),
+            (1e-5, 5),
+            (123456.0, 0),
+        ] {
+            let mut out = Vec::new();
+            fixed(&mut out, v, d);
+            let r = (v * 10f64.powi(d as i32)).round() / 10f64.powi(d as i32);
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                format!("{:.*}", d, if r == 0.0 { 0.0 } else { r }),
+                "{v} {d}"
+            );
+        }
+    }
 
     #[test]
     fn decimals_follow_the_resolution() {
@@ -201,6 +254,16 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn fixed_decimals_are_the_rounded_value(v in -1e12f64..1e12, d in 0usize..7) {
+            let mut out = Vec::new();
+            fixed(&mut out, v, d);
+            let text = String::from_utf8(out).unwrap();
+            let back: f64 = text.parse().unwrap();
+            prop_assert!((back - v).abs() <= 0.5 * 10f64.powi(-(d as i32)) + 1e-9 * v.abs(), "{} -> {}", v, text);
+            prop_assert_eq!(text.split('.').nth(1).map_or(0, str::len), d);
+        }
+
         /// Whatever the frame, the JSON line parses and gives back each decoded value to the
         /// signal's resolution.
         #[test]
