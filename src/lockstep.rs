@@ -7,6 +7,9 @@ use crate::can::{Frame, TimedFrame};
 use crate::config::BenchConfig;
 use crate::launcher::{LauncherOptions, VirtualLauncher};
 
+/// See [`Lockstep::bus`].
+pub type BusFilter = Box<dyn FnMut(u64, &mut Vec<Frame>)>;
+
 /// A session in lock step, without a clock: the virtual launcher and the bench exchange frames
 /// every millisecond of simulated time. Deterministic; the fault tests and benchmarks use it.
 pub struct Lockstep {
@@ -19,6 +22,9 @@ pub struct Lockstep {
     /// sender descheduled by its machine): it owes those frames at its next tick, stamped then,
     /// and reads what the bench sent it only then. The bench runs on.
     pub launcher_stalls: Vec<(u64, u64)>,
+    /// What the bus does to the launcher's frames on their way to the bench, every millisecond
+    /// (the time, that tick's frames): a test may drop, duplicate, hold back or reorder them.
+    pub bus: Option<BusFilter>,
     t_ns: u64,
     pending: Vec<Frame>,
     out: Vec<Frame>,
@@ -34,6 +40,7 @@ impl Lockstep {
             records: Vec::new(),
             launcher_frames: 0,
             launcher_stalls: Vec::new(),
+            bus: None,
             t_ns: 0,
             pending: Vec::new(),
             out: Vec::new(),
@@ -72,6 +79,9 @@ impl Lockstep {
                 self.launcher.tick(t, &mut self.out);
             }
             self.launcher_frames += self.out.len() as u64;
+            if let Some(bus) = self.bus.as_mut() {
+                bus(t, &mut self.out);
+            }
             for f in self.out.drain(..) {
                 self.bench
                     .on_frame(&TimedFrame { t_ns: t, frame: f }, &mut self.records, &mut self.pending);

@@ -129,7 +129,7 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
         } => (
             "/status",
             *t_ns,
-            json!({"verdict": verdict, "verdict_code": *verdict as u8, "flags": flags, "permit": permit}),
+            json!({"verdict": verdict, "verdict_code": verdict.wire_value(), "flags": flags, "permit": permit}),
         ),
         Record::Trial(t) => ("/trials", t.release_t_ns, serde_json::to_value(t).expect("trial")),
         Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),

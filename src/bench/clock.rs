@@ -31,6 +31,17 @@ const RESYNC_BACKLOG_NS: u64 = 1_000_000_000;
 /// per frame: 50 ppm, more than a sensor crystal drifts, far less than delivery jitter.
 const SLEW_DIVISOR: i64 = 20_000;
 
+/// A counter this close behind the last one (1..=3 steps) whose forward reading would date the
+/// frame after its own arrival is a frame from the past, delivered out of order.
+const REORDER_DEPTH: u64 = 3;
+
+/// Samples dated this many periods before their arrival while frames come at their own pace
+/// (not in a burst), for [`LAGGING_FRAMES`] frames running, mean the grid lost periods it
+/// cannot count (a counter that wrapped, a sensor that stopped counting in a dropout): the clock
+/// restarts at the arrivals. Far above any delivery jitter, half the 16 periods of a wrap.
+const LAG_RESYNC_PERIODS: u64 = 8;
+const LAGGING_FRAMES: u32 = 3;
+
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FrameCheck {
@@ -41,6 +52,36 @@ pub enum FrameCheck {
     },
     Duplicate,
     OutOfOrder,
+}
+
+/// Why a frame's sample time is not resolved by its counter ([`SampleClock::unresolved`]): the
+/// frame is taken, but the samples around it may be dated whole counter cycles off, and a
+/// measurement that depends on this stretch is invalid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unresolved {
+    /// A counter gap with time enough before the arrival for 16 more steps: the counter may
+    /// have wrapped (a backlog longer than 16 periods with frames lost in it).
+    Wrap,
+    /// A gap of nearly 16 steps inside a burst: frames lost, or one frame from the past.
+    Reorder,
+    /// A counter gap after a silence so long that the grid restarted at the arrival.
+    Silence,
+    /// The clock's dates had drifted whole periods from the arrivals (lagging behind them at
+    /// the frames' own pace, or ahead of them) and it restarted at the arrival.
+    Resync,
+}
+
+impl Unresolved {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Unresolved::Wrap => "a gap longer than the 4-bit counter can count (it may have wrapped)",
+            Unresolved::Reorder => "a gap of nearly 16 counter steps inside a burst (lost frames or a reordered one)",
+            Unresolved::Silence => "a silence with frames lost, longer than the counter can date",
+            Unresolved::Resync => {
+                "the samples' dates had drifted whole periods from their arrivals (uncounted lost periods)"
+            }
+        }
+    }
 }
 
 impl FrameCheck {
@@ -63,9 +104,15 @@ pub struct SampleClock {
     /// Lower envelope of (arrival − grid), and the offset applied to the grid.
     envelope_ns: i64,
     offset_ns: i64,
+    /// Frames running dated far before their arrival at the frames' own pace.
+    lagging: u32,
+    /// Why the last frame taken is not dated by its counter (None: it is).
+    unresolved_why: Option<Unresolved>,
     pub lost_frames: u64,
     pub duplicates: u64,
     pub out_of_order: u64,
+    /// Frames whose sample time the counter could not resolve.
+    pub unresolved: u64,
 }
 
 impl SampleClock {
@@ -78,9 +125,12 @@ impl SampleClock {
             grid_ns: 0,
             envelope_ns: 0,
             offset_ns: 0,
+            lagging: 0,
+            unresolved_why: None,
             lost_frames: 0,
             duplicates: 0,
             out_of_order: 0,
+            unresolved: 0,
         }
     }
 
@@ -98,6 +148,11 @@ impl SampleClock {
         self.last_arrival_ns
     }
 
+    /// Why the last frame taken is not resolved by its counter, if it is not.
+    pub fn unresolved(&self) -> Option<Unresolved> {
+        self.unresolved_why
+    }
+
     /// True when no frame came for three periods by `now_ns`.
     pub fn stale(&self, now_ns: u64) -> bool {
         // By arrival: a frame delivered late but on its grid was still heard.
@@ -108,62 +163,122 @@ impl SampleClock {
     /// One frame that arrived at `arrival_ns` with `counter`: its check, and the time its sample
     /// was taken (None when the frame is dropped). `at_rest`: nothing moves, so the sample times
     /// do not matter for the estimates and the clock may jump to the arrivals at once.
+    ///
+    /// The counter gives the steps modulo 16; the arrival bounds them, since a sample cannot
+    /// arrive before it was taken. A gap whose 16-more reading also fits before the arrival, or
+    /// a near-16 gap inside a burst, is unresolved ([`SampleClock::unresolved`]); a step that would date the
+    /// frame after its arrival is a frame from the past (reordered: dropped) or a counter that
+    /// jumped (dated by its arrival on the grid). Consecutive counters after a silence are a
+    /// backlog (a stalled sender's), as before; if they were a wrap, the samples after the burst
+    /// stay dated whole periods before their arrivals, and the clock restarts there, unresolved.
     pub fn take(&mut self, arrival_ns: u64, counter: u8, at_rest: bool) -> (FrameCheck, Option<u64>) {
-        let check = match (self.last_arrival_ns, self.last_counter) {
-            (Some(t), _) if arrival_ns < t => FrameCheck::OutOfOrder,
-            (_, Some(c)) if c == counter => FrameCheck::Duplicate,
-            (_, Some(c)) => match (counter + 16 - c) % 16 {
-                1 => FrameCheck::Ok,
-                d => FrameCheck::Gap { lost: d - 1 },
-            },
-            _ => FrameCheck::Ok,
-        };
-        let steps = match check {
-            FrameCheck::OutOfOrder => {
+        let p = self.period_ns;
+        let d = match (self.last_arrival_ns, self.last_counter) {
+            (Some(t), _) if arrival_ns < t => {
                 self.out_of_order += 1;
-                return (check, None);
+                return (FrameCheck::OutOfOrder, None);
             }
-            FrameCheck::Duplicate => {
+            (_, Some(c)) if c == counter => {
                 self.duplicates += 1;
-                return (check, None);
+                return (FrameCheck::Duplicate, None);
             }
-            FrameCheck::Gap { lost } => {
+            (_, Some(c)) => (counter as u64 + 16 - c as u64) % 16,
+            _ => 0,
+        };
+        self.unresolved_why = None;
+        let (Some(t0), Some(last_arrival)) = (self.last_t_ns, self.last_arrival_ns) else {
+            self.restart(arrival_ns, arrival_ns, counter);
+            return (FrameCheck::Ok, Some(arrival_ns));
+        };
+        let lost = (d - 1) as u8;
+        let check = if d == 1 {
+            FrameCheck::Ok
+        } else {
+            FrameCheck::Gap { lost }
+        };
+        // Consecutive counters that come late are a delivery delay (a backlog), however
+        // late; a counter gap after a long silence is a sensor back from a dropout.
+        let backlog = arrival_ns <= self.grid_ns + (RESYNC_PERIODS + 1) * d * p
+            || (d == 1 && arrival_ns <= self.grid_ns + RESYNC_BACKLOG_NS);
+        if !backlog {
+            self.lost_frames += lost as u64;
+            if d >= 2 {
+                self.mark(Unresolved::Silence);
+            }
+            self.restart(arrival_ns, arrival_ns, counter);
+            return (check, Some(arrival_ns));
+        }
+        let arrival = arrival_ns as i64;
+        let dated = |s: u64| self.grid_ns as i64 + (s * p) as i64 + self.offset_ns;
+        let mut steps = d;
+        if dated(d) > arrival + p as i64 / 2 {
+            // The counter is ahead of the time: a frame from the past, or a counter that jumped.
+            if d >= 16 - REORDER_DEPTH {
+                self.out_of_order += 1;
+                return (FrameCheck::OutOfOrder, None);
+            }
+            let fit = (arrival + p as i64 / 2 - self.grid_ns as i64 - self.offset_ns) / p as i64;
+            if fit < 1 {
+                // Not even one period after the last sample: the grid is wrong (a backlog taken
+                // for a sensor back from a dropout, timestamps that stand still). Dated at the
+                // arrival rather than ever further ahead of it.
+                self.mark(Unresolved::Resync);
                 self.lost_frames += lost as u64;
-                lost as u64 + 1
+                let sample_t = arrival_ns.max(t0 + 1);
+                self.restart(arrival_ns, sample_t, counter);
+                return (check, Some(sample_t));
             }
-            FrameCheck::Ok => 1,
+            steps = (fit as u64).min(d);
+        }
+        if d >= 2 && dated(d + 16) <= arrival + p as i64 {
+            self.mark(Unresolved::Wrap);
+        } else if d >= 16 - REORDER_DEPTH && arrival - dated(d) >= 2 * p as i64 {
+            self.mark(Unresolved::Reorder);
+        }
+        self.lost_frames += lost as u64;
+        self.grid_ns += steps * p;
+        let lead = arrival - self.grid_ns as i64;
+        self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
+        let gap = self.envelope_ns - self.offset_ns;
+        let slew = if at_rest {
+            gap.abs()
+        } else {
+            self.relax_ns().max(gap.abs() / 256)
         };
-        let sample_t = match self.last_t_ns {
-            // Consecutive counters that come late are a delivery delay (a backlog), however
-            // late; a counter gap after a long silence is a sensor back from a dropout.
-            Some(t0)
-                if arrival_ns <= self.grid_ns + (RESYNC_PERIODS + 1) * steps * self.period_ns
-                    || (steps == 1 && arrival_ns <= self.grid_ns + RESYNC_BACKLOG_NS) =>
-            {
-                self.grid_ns += steps * self.period_ns;
-                let lead = arrival_ns as i64 - self.grid_ns as i64;
-                self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
-                let gap = self.envelope_ns - self.offset_ns;
-                let slew = if at_rest {
-                    gap.abs()
-                } else {
-                    self.relax_ns().max(gap.abs() / 256)
-                };
-                self.offset_ns += gap.clamp(-slew, slew);
-                ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1)
-            }
-            // The first frame, or a sensor back after a long silence: a new grid at arrival.
-            _ => {
-                self.grid_ns = arrival_ns;
-                self.envelope_ns = 0;
-                self.offset_ns = 0;
-                arrival_ns
-            }
-        };
+        self.offset_ns += gap.clamp(-slew, slew);
+        let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
+        // Dated whole periods before the arrival at the frames' own pace (not in a burst), or
+        // after the arrival: the grid has lost count.
+        let own_pace = arrival_ns - last_arrival >= p / 2;
+        let lagging = own_pace && arrival_ns.saturating_sub(sample_t) > LAG_RESYNC_PERIODS * p;
+        self.lagging = if lagging { self.lagging + 1 } else { 0 };
+        if self.lagging >= LAGGING_FRAMES || sample_t > arrival_ns + 2 * p {
+            self.mark(Unresolved::Resync);
+            let sample_t = arrival_ns.max(t0 + 1);
+            self.restart(arrival_ns, sample_t, counter);
+            return (check, Some(sample_t));
+        }
         self.last_t_ns = Some(sample_t);
         self.last_arrival_ns = Some(arrival_ns);
         self.last_counter = Some(counter);
         (check, Some(sample_t))
+    }
+
+    fn mark(&mut self, why: Unresolved) {
+        self.unresolved += 1;
+        self.unresolved_why = Some(why);
+    }
+
+    /// A new grid at `arrival_ns` (the last sample dated `sample_ns`): the first frame, a sensor
+    /// back after a long silence, or a clock that lost count.
+    fn restart(&mut self, arrival_ns: u64, sample_ns: u64, counter: u8) {
+        self.grid_ns = arrival_ns;
+        self.envelope_ns = 0;
+        self.offset_ns = 0;
+        self.lagging = 0;
+        self.last_t_ns = Some(sample_ns);
+        self.last_arrival_ns = Some(arrival_ns);
+        self.last_counter = Some(counter);
     }
 
     /// 50 ppm of a period: the envelope's relaxation and the offset's slew per frame.
@@ -223,5 +338,138 @@ mod tests {
             c.take(101_000_000, 4, false),
             (FrameCheck::Gap { lost: 2 }, Some(101_000_000))
         );
+    }
+
+    /// Frames of one sensor, sampled every period, delivered as `deliver` says: its true sample
+    /// time and the clock's, and whether the clock said it could not resolve it.
+    fn feed(deliver: &[(u64, u64)]) -> Vec<(u64, Option<u64>, bool)> {
+        // (true sample index, arrival)
+        let mut c = SampleClock::new(1_000_000);
+        // Dropped frames (duplicates, out of order) are left out.
+        deliver
+            .iter()
+            .filter_map(|&(k, arrival)| {
+                let (_, t) = c.take(arrival, (k % 16) as u8, false);
+                t.map(|t| (k * 1_000_000, Some(t), c.unresolved().is_some()))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_backlog_of_17_to_40_periods_with_frames_lost_is_unresolved_not_aliased() {
+        for backlog in 17..=40u64 {
+            for lost in 1..backlog - 1 {
+                // On time until sample 100, then a stall: the backlog arrives at once, but frames
+                // 101..101+lost never do (the sender dropped them), then it is on time again.
+                let mut d: Vec<(u64, u64)> = (1..=100).map(|k| (k, k * 1_000_000 + 100_000)).collect();
+                let burst_at = (100 + backlog) * 1_000_000 + 200_000;
+                d.extend((101 + lost..=100 + backlog).map(|k| (k, burst_at + (k - 100) * 1_000)));
+                d.extend((101 + backlog..=160).map(|k| (k, k * 1_000_000 + 100_000)));
+                let out = feed(&d);
+                let unresolved_at = out.iter().position(|o| o.2);
+                for (i, &(truth, t, _)) in out.iter().enumerate() {
+                    let err = t.unwrap().abs_diff(truth);
+                    // Every sample dated more than half a period off comes with the clock saying
+                    // so, at most a burst and three steady frames after it.
+                    if err > 500_000 {
+                        assert!(
+                            unresolved_at.is_some_and(|u| u <= i + 3 + backlog as usize),
+                            "backlog {backlog}, lost {lost}: sample {i} {err} ns off, unresolved at {unresolved_at:?}"
+                        );
+                    }
+                }
+                let d = (lost + 1) % 16;
+                if d >= 2 && backlog + 1 >= d + 16 {
+                    // Time enough for 16 more steps: said at the gap itself.
+                    assert_eq!(unresolved_at, Some(100), "backlog {backlog}, lost {lost}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_frame_from_the_past_is_dropped_not_taken_as_fifteen_lost() {
+        let mut c = SampleClock::new(1_000_000);
+        for k in 1..=10u64 {
+            c.take(k * 1_000_000 + 50_000, k as u8, false);
+        }
+        // Frame 11 is held back behind 12 (at their own pace).
+        assert_eq!(c.take(12_050_000, 12, false).0, FrameCheck::Gap { lost: 1 });
+        assert_eq!(c.take(12_060_000, 11, false), (FrameCheck::OutOfOrder, None));
+        assert_eq!(c.take(13_050_000, 13, false).1, Some(13_050_000));
+        assert!(c.unresolved().is_none());
+    }
+
+    #[test]
+    fn consecutive_counters_after_a_wrap_are_resynced_after_the_burst() {
+        // Exactly 16 frames lost in a stall: the counter cannot see it; the lag afterwards does.
+        let mut d: Vec<(u64, u64)> = (1..=50).map(|k| (k, k * 1_000_000 + 100_000)).collect();
+        d.extend((67..=80).map(|k| (k, 80_200_000 + k * 1_000)));
+        d.extend((81..=100).map(|k| (k, k * 1_000_000 + 100_000)));
+        let out = feed(&d);
+        let u = out.iter().position(|o| o.2).expect("resynced");
+        assert!(u <= 50 + 14 + 3, "resynced at frame {u}");
+        let (truth, t, _) = *out.last().unwrap();
+        assert!(t.unwrap().abs_diff(truth) < 200_000, "dated right again");
+    }
+
+    proptest::proptest! {
+        /// In-order, lossless delivery with any latency up to 0.4 ms and stalls up to 100 ms whose
+        /// backlog arrives at once: every sample dated within 0.1 ms, nothing unresolved.
+        #[test]
+        fn lossless_bursts_keep_their_sample_times(
+            seed in 1u64..u64::MAX,
+            stalls in proptest::collection::vec((20u64..400, 1u64..100), 0..4),
+        ) {
+            let mut rng = seed;
+            let mut jitter = || { rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17; rng % 400_000 };
+            let mut last = 0;
+            let d: Vec<(u64, u64)> = (1..=500u64).map(|k| {
+                let due = k * 1_000_000;
+                let stalled_until = stalls.iter().find(|&&(s, len)| (s..s + len).contains(&k)).map(|&(s, len)| (s + len) * 1_000_000);
+                let a = stalled_until.unwrap_or(due + jitter()).max(last + 1_000);
+                last = a;
+                (k, a)
+            }).collect();
+            for (truth, t, unresolved) in feed(&d) {
+                proptest::prop_assert!(!unresolved);
+                proptest::prop_assert!(t.unwrap().abs_diff(truth) < 500_000, "{} vs {truth}", t.unwrap());
+            }
+        }
+
+        /// Any losses inside and outside stalls: a sample dated whole periods off is never far
+        /// from the clock saying it could not resolve it.
+        #[test]
+        fn misdated_samples_are_always_said(
+            seed in 1u64..u64::MAX,
+            stalls in proptest::collection::vec((20u64..400, 1u64..100), 0..4),
+            loss in 0.0f64..0.3,
+        ) {
+            let mut rng = seed;
+            let mut u = move || { rng ^= rng << 13; rng ^= rng >> 7; rng ^= rng << 17; (rng >> 11) as f64 / (1u64 << 53) as f64 };
+            let mut last = 0;
+            let mut d = Vec::new();
+            for k in 1..=500u64 {
+                let due = k * 1_000_000;
+                let stalled_until = stalls.iter().find(|&&(s, len)| (s..s + len).contains(&k)).map(|&(s, len)| (s + len) * 1_000_000);
+                let a = stalled_until.unwrap_or(due + (u() * 400_000.0) as u64).max(last + 1_000);
+                last = a;
+                if u() < loss {
+                    continue;
+                }
+                d.push((k, a));
+            }
+            let out = feed(&d);
+            let flags: Vec<usize> = out.iter().enumerate().filter(|o| o.1 .2).map(|o| o.0).collect();
+            for (i, &(truth, t, _)) in out.iter().enumerate() {
+                // Whole periods off (the delivery jitter alone moves a date by up to 0.4 ms).
+                if t.unwrap().abs_diff(truth) > 650_000 {
+                    proptest::prop_assert!(
+                        flags.iter().any(|&f| f <= i + 110 && i <= f + 110),
+                        "sample {i} misdated by {} ns, unresolved at {flags:?}", t.unwrap().abs_diff(truth)
+                    );
+                }
+            }
+        }
     }
 }

@@ -23,6 +23,14 @@ use nalgebra::{Matrix3, RowVector3, Vector3};
 /// Jerk spectral density that fits a wedge launcher's encoders (see the module doc).
 pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 
+/// An encoder position this far from the filter's prediction is a jump the sensors cannot
+/// support (a sample dated whole periods off, a glitch), not motion: more than
+/// [`JUMP_SIGMAS`] of the innovation's own standard deviation and more than [`JUMP_MIN_M`].
+/// On good data the largest innovations are where the acceleration steps (release: 160 m/s²
+/// in one period is 0.08 mm); one period of dating error at 27 m/s is 27 mm.
+pub const JUMP_SIGMAS: f64 = 40.0;
+pub const JUMP_MIN_M: f64 = 0.003;
+
 /// Below this speed a slider counts as at rest.
 pub const AT_REST_MPS: f64 = 0.05;
 
@@ -44,6 +52,10 @@ pub struct SliderEstimator {
     pub clock: SampleClock,
     last_position: Option<f64>,
     pub repeated_positions: u32,
+    /// The last correction's innovation (measured − predicted position) and its standard
+    /// deviation as the filter expected it.
+    pub innovation_m: f64,
+    pub innovation_sigma_m: f64,
 }
 
 impl SliderEstimator {
@@ -57,6 +69,8 @@ impl SliderEstimator {
             clock: SampleClock::new(period_ns),
             last_position: None,
             repeated_positions: 0,
+            innovation_m: 0.0,
+            innovation_sigma_m: 0.0,
         }
     }
 
@@ -85,6 +99,12 @@ impl SliderEstimator {
         self.clock.stale(now_ns)
     }
 
+    /// The last position jumped from the prediction far beyond the noise
+    /// ([`JUMP_SIGMAS`], [`JUMP_MIN_M`]).
+    pub fn jumped(&self) -> bool {
+        self.innovation_m.abs() > JUMP_MIN_M.max(JUMP_SIGMAS * self.innovation_sigma_m)
+    }
+
     /// Kernel timestamp of the last frame taken.
     pub fn last_arrival_ns(&self) -> Option<u64> {
         self.clock.last_arrival_ns()
@@ -94,6 +114,7 @@ impl SliderEstimator {
     /// the frame's sample time (unless the frame is dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
         let previous = self.clock.last_t_ns();
+        self.innovation_m = 0.0;
         let (check, sample) = self.clock.take(t_ns, counter, self.at_rest());
         let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
@@ -138,6 +159,8 @@ impl SliderEstimator {
         let s = self.p[(0, 0)] + self.r;
         let k = self.p.column(0) / s;
         let innovation = z - self.x[0];
+        self.innovation_m = innovation;
+        self.innovation_sigma_m = s.sqrt();
         self.x += k * innovation;
         self.p -= k * (h * self.p);
         // Keep P symmetric against round-off.

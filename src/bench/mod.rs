@@ -14,7 +14,7 @@ mod trial;
 
 use self::trial::Trial;
 
-use self::clock::{FrameCheck, SampleClock};
+use self::clock::{FrameCheck, SampleClock, Unresolved};
 use self::estimator::{SliderEstimator, DEFAULT_JERK_DENSITY};
 use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
 pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
@@ -29,6 +29,10 @@ use crate::protocol::{ids, BenchStatus, LauncherState};
 use crate::protocol::status::STATUS_PERIOD_NS;
 pub use crate::protocol::Verdict;
 
+/// An invalid measurement this long before a release invalidates the trial (its rest position
+/// and inflation pressure come from the stretch before it).
+const PENDING_INVALID_NS: u64 = 200_000_000;
+
 /// The live bench core.
 pub struct Bench {
     launcher: Launcher,
@@ -41,6 +45,12 @@ pub struct Bench {
     /// Cylinder pressure samples (sample time, Pa), kept for the release dating.
     pressure: std::collections::VecDeque<(u64, f64)>,
     pressure_clock: SampleClock,
+    /// The UAV's IMU and the AMBIENT frame, dated like the other periodic sensors.
+    imu_clock: SampleClock,
+    ambient_clock: SampleClock,
+    /// A measurement found invalid outside a trial (arrival time, why): it invalidates a trial
+    /// released soon after, whose rest position and inflation pressure came from that stretch.
+    pending_invalid: Option<(u64, String, String)>,
     ambient_pa: f64,
     air_temp_c: f64,
     launcher_state: Option<LauncherState>,
@@ -89,6 +99,7 @@ impl Bench {
             period_ns(ids::LOWER_ENCODER),
             period_ns(ids::CYL_PRESSURE),
         );
+        let (imu_ns, ambient_ns) = (period_ns(ids::UAV_ACCEL), period_ns(ids::AMBIENT));
         Bench {
             uav_mass_kg: uav_mass_kg.unwrap_or(launcher.uav_mass_kg),
             monitor: Monitor::new(settings.monitor.clone()),
@@ -102,6 +113,9 @@ impl Bench {
             lower: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, lower_ns),
             pressure: std::collections::VecDeque::with_capacity(512),
             pressure_clock: SampleClock::new(pressure_ns),
+            imu_clock: SampleClock::new(imu_ns),
+            ambient_clock: SampleClock::new(ambient_ns),
+            pending_invalid: None,
             air_temp_c: f64::NAN,
             launcher_state: None,
             deviations: Vec::with_capacity(4),
@@ -121,8 +135,36 @@ impl Bench {
         }
     }
 
-    /// Puts a stream problem of a sensor's frame on record; false when the frame is dropped.
-    fn stream_event(&mut self, t: u64, sensor: &str, id: u32, check: FrameCheck, records: &mut Vec<Record>) -> bool {
+    /// Puts a stream problem of a sensor's frame on record; false when the frame is dropped. A
+    /// sample time the counter could not resolve (`unresolved`) makes the measurement invalid.
+    #[allow(clippy::too_many_arguments)]
+    fn stream_event(
+        &mut self,
+        t: u64,
+        sensor: &str,
+        id: u32,
+        check: FrameCheck,
+        unresolved: Option<Unresolved>,
+        records: &mut Vec<Record>,
+    ) -> bool {
+        if let Some(why) = unresolved {
+            let lost = match check {
+                FrameCheck::Gap { lost } => format!("{lost} frames lost by the counter (or 16, 32… more)"),
+                _ => "no frame lost by the counter".into(),
+            };
+            let detail = format!("{sensor}: sample time not resolved: {}; {lost}", why.describe());
+            records.push(Record::Event {
+                t_ns: t,
+                kind: EventKind::SampleTimeUnresolved,
+                detail: detail.clone(),
+            });
+            self.measurement_invalid(
+                t,
+                detail,
+                format!("{sensor} frames lost or delayed beyond what the 4-bit rolling counter can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
+                records,
+            );
+        }
         let (kind, detail) = match check {
             FrameCheck::Ok => return true,
             FrameCheck::Gap { lost } => {
@@ -136,6 +178,37 @@ impl Bench {
         check.taken()
     }
 
+    /// The sensors cannot support the trial's measurement (`detail`: what was seen): a
+    /// `measurement_invalid` flag, once per trial, and the trial's figures absent at its end.
+    /// Only while the figures are being taken (the powered phase); outside a trial, it is kept
+    /// for a release that follows within [`PENDING_INVALID_NS`].
+    fn measurement_invalid(&mut self, t: u64, detail: String, cause: String, records: &mut Vec<Record>) {
+        let Some(tr) = self.trial.as_mut() else {
+            self.pending_invalid = Some((t, detail, cause));
+            return;
+        };
+        if !tr.powered || tr.invalid.is_some() {
+            return;
+        }
+        tr.invalid = Some(detail.clone());
+        tr.flag_bits |= flag_bits::MEASUREMENT_INVALID;
+        let f = Flag {
+            trial: tr.id,
+            kind: FlagKind::MeasurementInvalid,
+            severity: Severity::Warn,
+            t_ns: t,
+            since_release_s: t.saturating_sub(tr.release_ns) as f64 * 1e-9,
+            detail,
+            cause,
+            deviation: None,
+        };
+        tr.verdict = tr.verdict.max(Verdict::Warn);
+        // The bus carries warn; the trial's own verdict becomes `Invalid` at its end.
+        self.verdict = self.verdict.max(Verdict::Warn);
+        tr.flags.push(f.clone());
+        records.push(Record::Flag(Box::new(f)));
+    }
+
     pub fn trials(&self) -> &[TrialSummary] {
         &self.trials
     }
@@ -143,9 +216,16 @@ impl Bench {
     pub fn counts(&self) -> BenchCounts {
         let mut c = self.counts;
         c.lost_frames = self.upper.clock.lost_frames + self.lower.clock.lost_frames;
-        c.duplicates = self.upper.clock.duplicates + self.lower.clock.duplicates + self.pressure_clock.duplicates;
-        c.out_of_order =
-            self.upper.clock.out_of_order + self.lower.clock.out_of_order + self.pressure_clock.out_of_order;
+        let clocks = [
+            &self.upper.clock,
+            &self.lower.clock,
+            &self.pressure_clock,
+            &self.imu_clock,
+            &self.ambient_clock,
+        ];
+        c.duplicates = clocks.iter().map(|k| k.duplicates).sum();
+        c.out_of_order = clocks.iter().map(|k| k.out_of_order).sum();
+        c.unresolved = clocks.iter().map(|k| k.unresolved).sum();
         c.pressure_frames_lost = self.pressure_clock.lost_frames;
         c
     }
@@ -201,12 +281,9 @@ impl Bench {
         match id {
             ids::LAUNCHER_STATE => self.on_state(t, records),
             ids::CYL_PRESSURE => self.on_pressure(t, id, records),
-            ids::AMBIENT => {
-                self.ambient_pa = self.values[0];
-                self.air_temp_c = self.values[1];
-            }
+            ids::AMBIENT => self.on_ambient(t, id, records),
             ids::UPPER_ENCODER | ids::LOWER_ENCODER => self.on_encoder(t, id, records),
-            ids::UAV_ACCEL => self.on_uav_accel(t),
+            ids::UAV_ACCEL => self.on_uav_accel(t, id, records),
             _ => {}
         }
         // Only the handlers above raise deviations, and this drains them: a frame that
@@ -264,7 +341,8 @@ impl Bench {
         // Dated like the encoders, by its counter: a backlog delivered in a burst must
         // drive the pressure-fed twin through the stall with its own samples.
         let (check, sample) = self.pressure_clock.take(t, v[2] as u8, self.upper.at_rest());
-        if !self.stream_event(t, "pressure", id, check, records) {
+        let unresolved = self.pressure_clock.unresolved();
+        if !self.stream_event(t, "pressure", id, check, unresolved, records) {
             return;
         }
         let ts = sample.unwrap_or(t);
@@ -304,9 +382,25 @@ impl Bench {
         let est = if upper { &mut self.upper } else { &mut self.lower };
         let check = est.update(t, v[0], v[1] as u8);
         let e = est.estimate();
+        let unresolved = est.clock.unresolved();
+        let jump = (est.jumped() && unresolved.is_none()).then_some((est.innovation_m, est.innovation_sigma_m));
         let name = if upper { "upper encoder" } else { "lower encoder" };
-        if !self.stream_event(t, name, id, check, records) {
+        if !self.stream_event(t, name, id, check, unresolved, records) {
             return;
+        }
+        if let Some((nu, sigma)) = jump.filter(|_| upper && self.trial.is_some()) {
+            // An estimate that jumps: the position is not where any motion could have taken it.
+            self.measurement_invalid(
+                e.t_ns,
+                format!(
+                    "upper encoder jumped {:+.1} mm from the estimate's prediction ({:.0} σ of {:.3} mm)",
+                    nu * 1e3,
+                    nu.abs() / sigma.max(1e-12),
+                    sigma * 1e3
+                ),
+                "upper encoder sample dated wrongly (frames lost or delayed beyond what the counter can date) or an encoder glitch".into(),
+                records,
+            );
         }
         records.push(Record::Estimate {
             t_ns: t,
@@ -318,20 +412,54 @@ impl Bench {
         }
     }
 
-    /// UAV_ACCEL: the IMU against the upper slider's estimated acceleration.
-    fn on_uav_accel(&mut self, t: u64) {
-        let v = &self.values;
+    /// AMBIENT: its pressure and temperature for the next release, dated and checked like the
+    /// other periodic sensors.
+    fn on_ambient(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
+        let (pa, temp_c, counter) = (self.values[0], self.values[1], self.values[2] as u8);
+        let (check, _) = self.ambient_clock.take(t, counter, self.upper.at_rest());
+        // Its stretch feeds only the next release's twin: an unresolved time there is an event.
+        if let Some(why) = self.ambient_clock.unresolved() {
+            records.push(Record::Event {
+                t_ns: t,
+                kind: EventKind::SampleTimeUnresolved,
+                detail: format!("ambient: {}", why.describe()),
+            });
+        }
+        if self.stream_event(t, "ambient", id, check, None, records) {
+            self.ambient_pa = pa;
+            self.air_temp_c = temp_c;
+        }
+    }
+
+    /// UAV_ACCEL: the IMU against the upper slider's estimated acceleration, at the IMU's sample
+    /// time (its own counter and clock, like the encoders), and only while the UAV is on the
+    /// rail: in the powered phase, short of the twin's release position, and against an
+    /// encoder estimate of about the same instant. (Dated by arrival, a burst compared the IMU of
+    /// a UAV already gone with the encoders' acceleration from before.)
+    fn on_uav_accel(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
+        let (a_imu, counter) = (self.values[0], self.values[1] as u8);
+        let (check, sample) = self.imu_clock.take(t, counter, self.upper.at_rest());
+        let unresolved = self.imu_clock.unresolved();
+        if !self.stream_event(t, "UAV IMU", id, check, unresolved, records) {
+            return;
+        }
+        let ts = sample.unwrap_or(t);
+        let same_instant_ns = 2 * self.imu_clock.period_ns().max(self.upper.clock.period_ns());
+        let settle = self.settings.acceleration_settle_s;
         if let Some(tr) = self.trial.as_mut() {
             let e = self.upper.estimate();
-            if tr.powered && t.saturating_sub(tr.release_ns) as f64 * 1e-9 > self.settings.acceleration_settle_s {
-                tr.last.uav_accel_mps2 = v[0] - e.a_mps2;
+            let x = e.x_m - tr.x0_m;
+            let on_rail = tr.powered && tr.prediction.as_ref().is_none_or(|p| x <= p.end_m());
+            let since = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
+            if on_rail && ts.abs_diff(e.t_ns) <= same_instant_ns && since > settle {
+                tr.last.uav_accel_mps2 = a_imu - e.a_mps2;
                 self.monitor.check(
                     Quantity::UavAccel,
-                    t,
+                    ts,
                     tr.release_ns,
-                    v[0],
+                    a_imu,
                     e.a_mps2,
-                    e.x_m - tr.x0_m,
+                    x,
                     &mut self.deviations,
                 );
             }

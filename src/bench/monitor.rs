@@ -63,6 +63,8 @@ pub mod flag_bits {
     pub const BAD_FRAMES: u16 = 1 << 8;
     pub const BUS_ERROR: u16 = 1 << 9;
     pub const DROPPED: u16 = 1 << 10;
+    /// A trial's measurement is invalid (not judged).
+    pub const MEASUREMENT_INVALID: u16 = 1 << 11;
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]

@@ -21,6 +21,10 @@ pub enum FlagKind {
     SensorStale,
     /// The upper encoder kept its value while the twin moved.
     SensorStuck,
+    /// The sensors cannot support the trial's figures: a gap the rolling counter cannot resolve,
+    /// an estimate beyond what the launcher's physics allows, or one that jumps. The trial is
+    /// not judged ([`TrialSummary::invalid`]).
+    MeasurementInvalid,
 }
 
 impl FlagKind {
@@ -34,12 +38,16 @@ impl FlagKind {
             FlagKind::UavAccel => "uav_accel",
             FlagKind::SensorStale => "sensor_stale",
             FlagKind::SensorStuck => "sensor_stuck",
+            FlagKind::MeasurementInvalid => "measurement_invalid",
         }
     }
 
     /// A sensor fault rather than a deviation of the launcher.
     pub fn is_sensor_fault(self) -> bool {
-        matches!(self, FlagKind::SensorStale | FlagKind::SensorStuck)
+        matches!(
+            self,
+            FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid
+        )
     }
 }
 
@@ -91,6 +99,8 @@ pub enum EventKind {
     CounterGap,
     Duplicate,
     OutOfOrder,
+    /// A sensor's sample time could not be resolved by its counter (bench/clock.rs).
+    SampleTimeUnresolved,
 }
 
 /// The bench at this instant, for a status line.
@@ -118,12 +128,20 @@ pub struct Flag {
 }
 
 /// One trial's summary.
+///
+/// When the sensors could not support the measurement (`invalid`: why), the measured figures
+/// (launch velocity, overload, launch time, fluctuation, largest residuals) are NaN, which every
+/// JSON output leaves out or writes as null, and every table prints as "not judged: <why>"
+/// ([`TrialSummary::not_judged`]); the twin's figures and the inflation pressure stay.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrialSummary {
     pub trial: u32,
     pub release_t_ns: u64,
     pub verdict: Verdict,
     pub flags: Vec<Flag>,
+    /// Why the measured figures are absent (None: they are valid).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub invalid: Option<String>,
     pub inflation_pressure_pa: f64,
     pub ambient_pressure_pa: f64,
     pub uav_mass_kg: f64,
@@ -136,6 +154,21 @@ pub struct TrialSummary {
     /// Measured peak acceleration minus the lowest before it (after the settle time).
     pub acceleration_fluctuation_mps2: f64,
     pub largest_residuals: Residuals,
+}
+
+impl TrialSummary {
+    /// Why the trial is not judged, if it is not (its measured figures are then NaN).
+    pub fn not_judged(&self) -> Option<&str> {
+        self.invalid.as_deref()
+    }
+
+    /// A measured figure as text: the number with `decimals`, or "not judged: <why>".
+    pub fn show(&self, value: f64, decimals: usize) -> String {
+        match self.not_judged() {
+            Some(why) => format!("not judged: {why}"),
+            None => format!("{value:.decimals$}"),
+        }
+    }
 }
 
 /// Residuals at one instant (NaN when not compared).
@@ -218,4 +251,6 @@ pub struct BenchCounts {
     /// Duplicated and out-of-order sensor frames (dropped).
     pub duplicates: u64,
     pub out_of_order: u64,
+    /// Sensor frames whose sample time the rolling counter could not resolve.
+    pub unresolved: u64,
 }

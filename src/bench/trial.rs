@@ -7,7 +7,7 @@ use super::monitor::{self, flag_bits, Quantity, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
 use super::settings::ReleaseDetection;
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
-use super::Bench;
+use super::{Bench, PENDING_INVALID_NS};
 use crate::model::STANDARD_GRAVITY_MPS2;
 use crate::protocol::Verdict;
 
@@ -35,6 +35,70 @@ pub(super) struct Trial {
     /// Whether the release time has been checked against the first motion.
     pub(super) release_dated: bool,
     pub(super) inflation_launcher: crate::model::Launcher,
+    /// Why the measurement is invalid (the first reason), if it is.
+    pub(super) invalid: Option<String>,
+    /// What the launcher's physics allows the upper slider ([`physics_bounds`]).
+    pub(super) bounds: PhysicsBounds,
+}
+
+/// The most the upper slider can do on a launcher with these parameters; an estimate beyond
+/// them is not a measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct PhysicsBounds {
+    pub(super) v_mps: f64,
+    /// Infinite where the twin could not be run.
+    pub(super) a_mps2: f64,
+}
+
+/// Margin on the energy bound for the estimator's overshoot and noise (0.01 m/s RMS).
+const VELOCITY_BOUND_MARGIN: f64 = 1.1;
+/// The plant's cable oscillation around the twin's acceleration (the paper's fluctuation,
+/// within ±50 % of the peak), with room: twice the twin's peak.
+const ACCELERATION_BOUND_FACTOR: f64 = 2.0;
+
+/// Bounds from the launcher's physics, at the larger of the measured and the configured
+/// inflation pressure.
+///
+/// **Velocity: an energy bound.** The gas can give no more than its adiabatic work with a
+/// perfect piston (μ = 1) expanded until its gauge pressure is zero, where its force ends:
+/// `(V1/(V1+SΔ*))^γ = Pa/p0`, `W* = p0 V1/(γ−1) (1 − (Pa/p0)^((γ−1)/γ)) − Pa S Δ*`. All of it
+/// into the upper slider alone — no UAV (the lightest payload there is), no lower slider, piston
+/// or cable, no friction, gravity only where the rail points down — gives `v ≤ √(2 W*/m_upper)`:
+/// 46 m/s on the reference launcher (which reaches 27 m/s with its 20 kg UAV). The 438 m/s
+/// of an aliased clock are far beyond.
+///
+/// **Acceleration: from the twin.** The same gas force through the wedge and pulleys gives the
+/// twin's peak acceleration for the declared mass `m_uav + m_upper`; a lighter payload than
+/// declared scales it by the mass ratio, and the plant's cable oscillation stays within
+/// [`ACCELERATION_BOUND_FACTOR`] of it: `a ≤ 2 a_twin (m_uav + m_upper)/m_upper`.
+pub(super) fn physics_bounds(
+    base: &crate::model::Launcher,
+    inflation_pa: f64,
+    uav_mass_kg: f64,
+    twin_peak_a_mps2: Option<f64>,
+) -> PhysicsBounds {
+    let c = &base.cylinder;
+    let ideal = crate::model::GasCylinder {
+        inflation_pressure_pa: inflation_pa.max(c.inflation_pressure_pa).max(0.0),
+        efficiency: 1.0,
+        ..*c
+    };
+    let p0 = ideal.inflation_pressure_pa + ideal.atmospheric_pressure_pa;
+    let pa = ideal.atmospheric_pressure_pa.max(1.0);
+    let full_expansion_m = c.volume_m3 * ((p0 / pa).powf(1.0 / c.adiabatic_exponent) - 1.0) / c.piston_area_m2;
+    let downhill_j =
+        base.upper_slider_mass_kg * base.gravity_mps2 * (-base.launch_angle_rad.sin()).max(0.0) * base.rail_stop_m;
+    let work_j = ideal.work_j(full_expansion_m.max(0.0)).max(0.0) + downhill_j;
+    let m = base.upper_slider_mass_kg.max(1e-3);
+    let a = twin_peak_a_mps2
+        .filter(|a| a.is_finite() && *a > 0.0)
+        .map_or(f64::INFINITY, |a| {
+            ACCELERATION_BOUND_FACTOR * a * (uav_mass_kg.max(0.0) + m) / m
+        });
+    PhysicsBounds {
+        v_mps: VELOCITY_BOUND_MARGIN * (2.0 * work_j / m).sqrt(),
+        a_mps2: a,
+    }
 }
 
 impl Bench {
@@ -123,6 +187,30 @@ impl Bench {
         if !tr.powered {
             return;
         }
+        let since_s = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
+        let b = tr.bounds;
+        let beyond = if e.v_mps.abs() > b.v_mps {
+            Some(format!(
+                "upper slider at {:.1} m/s, beyond the {:.1} m/s the gas can give it (energy bound)",
+                e.v_mps, b.v_mps
+            ))
+        } else if since_s > settle && e.a_mps2.abs() > b.a_mps2 {
+            Some(format!(
+                "upper slider at {:.0} m/s², beyond the {:.0} m/s² the launcher can give it (twin's peak × mass ratio × 2)",
+                e.a_mps2, b.a_mps2
+            ))
+        } else {
+            None
+        };
+        if let Some(detail) = beyond {
+            self.measurement_invalid(
+                ts,
+                format!("{detail} at x = {x:.3} m"),
+                "an estimate the launcher's physics does not allow: samples dated wrongly (frames lost or delayed beyond what the counter can date) or an encoder fault".into(),
+                records,
+            );
+        }
+        let Some(tr) = self.trial.as_mut() else { return };
         if e.v_mps > tr.peak_v {
             tr.peak_v = e.v_mps;
             tr.peak_v_t_ns = ts;
@@ -253,17 +341,32 @@ impl Bench {
             before.iter().sum::<f64>() / before.len() as f64
         };
         let launcher = launcher_at_release(&self.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
+        let mut twin_failed = None;
         let prediction = match Prediction::new(&launcher, &self.solver) {
-            Ok(p) => Some(p),
+            Ok(p) if p.metrics.launch_velocity_mps.is_finite() => Some(p),
+            Ok(p) => {
+                twin_failed = Some(format!(
+                    "the twin gave a launch velocity of {} m/s (inflation {inflation:.0} Pa, ambient {:.0} Pa)",
+                    p.metrics.launch_velocity_mps, self.ambient_pa
+                ));
+                None
+            }
             Err(e) => {
                 records.push(Record::Event {
                     t_ns: t,
                     kind: EventKind::TwinFailed,
                     detail: e.to_string(),
                 });
+                twin_failed = Some(format!("the twin could not be run: {e}"));
                 None
             }
         };
+        let bounds = physics_bounds(
+            &self.launcher,
+            inflation,
+            self.uav_mass_kg,
+            prediction.as_ref().map(|p| p.metrics.max_acceleration_mps2),
+        );
         let x0 = self.rest_x_m.unwrap_or(self.upper.estimate().x_m);
         if moving.is_none() {
             // At rest: start the filters afresh there. (Moving, they are tracking: leave them.)
@@ -309,17 +412,34 @@ impl Bench {
             powered: true,
             release_dated: false,
             inflation_launcher: launcher.clone(),
+            invalid: None,
+            bounds,
         });
+        // What made the stretch before the release invalid, or a twin with nothing to compare.
+        if let Some((tp, detail, cause)) = self.pending_invalid.take() {
+            if tp + PENDING_INVALID_NS >= t_seen.max(t) {
+                self.measurement_invalid(t, format!("before the release: {detail}"), cause, records);
+            }
+        }
+        if let Some(detail) = twin_failed {
+            self.measurement_invalid(
+                t,
+                detail,
+                "no twin to judge the trial against (the inflation or ambient pressure measured at release)".into(),
+                records,
+            );
+        }
     }
 
     pub(super) fn end_trial(&mut self, t: u64, records: &mut Vec<Record>) {
         let Some(tr) = self.trial.take() else { return };
         let pred = tr.prediction.as_ref().map(|p| p.metrics);
-        let summary = TrialSummary {
+        let mut summary = TrialSummary {
             trial: tr.id,
             release_t_ns: tr.release_ns,
             verdict: tr.verdict,
             flags: tr.flags,
+            invalid: None,
             inflation_pressure_pa: tr.inflation_pa,
             ambient_pressure_pa: tr.ambient_pa,
             uav_mass_kg: tr.mass_kg,
@@ -342,6 +462,22 @@ impl Bench {
                 uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
             },
         };
+        if let Some(why) = tr.invalid {
+            // Absent, not numbers: what the sensors could not support is not reported.
+            summary.verdict = Verdict::Invalid;
+            summary.invalid = Some(why);
+            summary.launch_velocity_mps = f64::NAN;
+            summary.max_overload_g = f64::NAN;
+            summary.launch_time_s = f64::NAN;
+            summary.acceleration_fluctuation_mps2 = f64::NAN;
+            summary.largest_residuals = Residuals {
+                velocity_mps: f64::NAN,
+                acceleration_mps2: f64::NAN,
+                pressure_pa: f64::NAN,
+                mechanical_mps: f64::NAN,
+                uav_accel_mps2: f64::NAN,
+            };
+        }
         records.push(Record::Event {
             t_ns: t,
             kind: EventKind::TrialEnd,
@@ -349,5 +485,35 @@ impl Bench {
         });
         records.push(Record::Trial(Box::new(summary.clone())));
         self.trials.push(summary);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    #[test]
+    fn the_physics_bounds_leave_the_launch_room_and_not_an_aliased_clock() {
+        let c = config::reference();
+        let l = &c.launcher;
+        let twin = crate::bench::twin::Prediction::new(l, &c.solver).unwrap().metrics;
+        let b = physics_bounds(
+            l,
+            l.cylinder.inflation_pressure_pa,
+            l.uav_mass_kg,
+            Some(twin.max_acceleration_mps2),
+        );
+        eprintln!(
+            "bounds {b:?}, twin {} m/s, {} m/s²",
+            twin.launch_velocity_mps, twin.max_acceleration_mps2
+        );
+        assert!(b.v_mps > 2.0 * twin.launch_velocity_mps && b.v_mps < 200.0, "{b:?}");
+        assert!(
+            b.a_mps2 > 2.0 * twin.max_acceleration_mps2 && b.a_mps2 < 5_000.0,
+            "{b:?}"
+        );
+        // A lower measured inflation pressure does not lower the bound below the configured one.
+        assert_eq!(physics_bounds(l, 0.0, l.uav_mass_kg, None).v_mps, b.v_mps);
     }
 }

@@ -64,6 +64,19 @@ pub fn judge(
                 true,
                 format!("trial {} of the bench", t.trial),
             );
+            // A trial whose measurement the sensors could not support is not judgeable: it
+            // fails as such, and none of its (absent) figures is compared with a limit.
+            if let Some(why) = t.not_judged() {
+                push(
+                    "judgeable",
+                    0.0,
+                    "a valid measurement".into(),
+                    "",
+                    false,
+                    format!("not judged: {why}"),
+                );
+                return finish(planned, summary, counters, criteria, out);
+            }
             let v = t.launch_velocity_mps;
             if let Some(lo) = criteria.launch_velocity_min_mps {
                 push(
@@ -174,19 +187,30 @@ pub fn judge(
             }
         }
     }
+    finish(planned, summary, counters, criteria, out)
+}
+
+/// The criteria that do not need the trial's figures, and the result.
+fn finish(
+    planned: &PlannedTrial,
+    summary: Option<&TrialSummary>,
+    counters: TrialCounters,
+    criteria: &Criteria,
+    mut out: Vec<CriterionResult>,
+) -> TrialResult {
     if criteria.zero_dropped_frames {
         let n = counters.kernel_dropped + counters.recorder_dropped;
-        push(
-            "zero_dropped_frames",
-            n as f64,
-            "0".into(),
-            "frames",
-            n == 0,
-            format!(
+        out.push(CriterionResult {
+            name: "zero_dropped_frames",
+            measured: n as f64,
+            limit: "0".into(),
+            unit: "frames",
+            pass: n == 0,
+            detail: format!(
                 "kernel {}, recorder {}",
                 counters.kernel_dropped, counters.recorder_dropped
             ),
-        );
+        });
     }
     let pass = out.iter().all(|c| c.pass);
     TrialResult {
@@ -210,6 +234,7 @@ pub fn twin_agreement(results: &[TrialResult]) -> TwinAgreement {
     let errs: Vec<f64> = results
         .iter()
         .filter_map(|r| r.summary.as_ref())
+        .filter(|t| t.not_judged().is_none())
         .map(|t| ((t.launch_velocity_mps - t.twin_launch_velocity_mps) / t.twin_launch_velocity_mps).abs())
         .filter(|e| e.is_finite())
         .collect();

@@ -183,8 +183,9 @@ impl VirtualLauncher {
                 vec![self.last_positions[slot], 0.0]
             }
             ids::UAV_ACCEL => {
-                // The IMU rides the UAV: after release it reads nothing along the rail.
-                let a = if self.state == LauncherState::Firing {
+                // The IMU rides the UAV: after release it reads nothing along the rail. (At its
+                // due time: a late tick owes samples from before the release too.)
+                let a = if self.state_at(due_ns).0 == LauncherState::Firing {
                     s.upper_a_mps2
                 } else {
                     0.0

@@ -3,7 +3,7 @@
 use super::{codec, ids};
 use crate::can::Frame;
 
-/// BENCH_STATUS.Verdict values.
+/// A verdict: BENCH_STATUS.Verdict values 0–3, and `Invalid`, a trial's own.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
@@ -11,6 +11,21 @@ pub enum Verdict {
     Ok = 1,
     Warn = 2,
     Abort = 3,
+    /// Not judged: the sensors could not support the trial's figures (a `measurement_invalid`
+    /// flag). Above every other: an abort raised on such a stretch is no judgement either.
+    /// A trial's verdict only; the bus has no value for it and carries warn
+    /// ([`Verdict::wire_value`]), so the DBC, its golden fixture and every receiver stay as they are.
+    Invalid = 4,
+}
+
+impl Verdict {
+    /// The BENCH_STATUS.Verdict value (the DBC's 0–3): `Invalid` goes out as warn.
+    pub fn wire_value(self) -> u8 {
+        match self {
+            Verdict::Invalid => Verdict::Warn as u8,
+            v => v as u8,
+        }
+    }
 }
 
 /// The bench's period for BENCH_STATUS and BENCH_PERMIT (the DBC's `GenMsgCycleTime`, 10 ms).
@@ -35,7 +50,7 @@ impl BenchStatus {
             .message(ids::BENCH_STATUS)
             .expect("BENCH_STATUS in the contract");
         let data = m.encode(&[
-            self.verdict as u8 as f64,
+            self.verdict.wire_value() as f64,
             self.flags as f64,
             self.velocity_residual_mps,
             self.acceleration_residual_mps2,
@@ -62,5 +77,20 @@ mod tests {
         let mut v = Vec::new();
         codec().decode_into(f.id, f.payload(), &mut v).unwrap();
         assert_eq!(v, vec![2.0, 260.0, -1.25, 12.3, 7.0]);
+    }
+
+    #[test]
+    fn invalid_goes_out_as_warn_inside_the_dbc_range() {
+        let f = BenchStatus {
+            verdict: Verdict::Invalid,
+            flags: 0,
+            velocity_residual_mps: 0.0,
+            acceleration_residual_mps2: 0.0,
+            counter: 0,
+        }
+        .to_frame();
+        let mut v = Vec::new();
+        codec().decode_into(f.id, f.payload(), &mut v).unwrap();
+        assert_eq!(v[0], Verdict::Warn as u8 as f64);
     }
 }

@@ -293,6 +293,14 @@ impl CampaignReport {
         for r in &self.results {
             let s = r.summary.as_ref();
             let f = |x: Option<f64>| x.map(fmt_num).unwrap_or_else(|| "—".into());
+            // A measured figure, or why it is absent.
+            let m = |x: fn(&crate::bench::TrialSummary) -> f64| match s {
+                Some(t) => match t.not_judged() {
+                    Some(why) => format!("not judged: {why}"),
+                    None => fmt_num(x(t)),
+                },
+                None => "—".into(),
+            };
             let failed: Vec<&str> = r.criteria.iter().filter(|c| !c.pass).map(|c| c.name).collect();
             let _ = writeln!(
                 h,
@@ -302,10 +310,10 @@ impl CampaignReport {
                 r.planned.index,
                 esc(&r.planned.label),
                 if r.pass { "pass" } else { "FAIL" },
-                f(s.map(|t| t.launch_velocity_mps)),
+                esc(&m(|t| t.launch_velocity_mps)),
                 f(s.map(|t| t.twin_launch_velocity_mps)),
-                f(s.map(|t| t.max_overload_g)),
-                f(s.map(|t| t.launch_time_s)),
+                esc(&m(|t| t.max_overload_g)),
+                esc(&m(|t| t.launch_time_s)),
                 esc(&failed.join(", "))
             );
         }
@@ -335,6 +343,9 @@ impl CampaignReport {
             }
             h += "</table>\n";
             if let Some(t) = &r.summary {
+                if let Some(why) = t.not_judged() {
+                    let _ = writeln!(h, "<p class=\"flag\"><b>Not judged</b>: {}</p>", esc(why));
+                }
                 for f in &t.flags {
                     let _ = writeln!(
                         h,

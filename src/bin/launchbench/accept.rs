@@ -317,17 +317,22 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
             .criteria
             .iter()
             .filter(|c| !c.pass)
-            .map(|c| format!("{} ({} {}, limit {})", c.name, c.measured, c.unit, c.limit))
+            .map(|c| match c.name {
+                "judgeable" => c.detail.clone(),
+                _ => format!("{} ({} {}, limit {})", c.name, c.measured, c.unit, c.limit),
+            })
             .collect();
+        // Absent figures of a trial not judged: a dash here, the reason in the result column.
+        let judged = s.filter(|x| x.not_judged().is_none());
         writeln!(
             out,
             "{:<6} {:<24} {:>9} {:>9} {:>8} {:>8}  {}",
             t.planned.index,
             t.planned.label,
-            f(s.map(|x| x.launch_velocity_mps), 3),
+            f(judged.map(|x| x.launch_velocity_mps), 3),
             f(s.map(|x| x.twin_launch_velocity_mps), 3),
-            f(s.map(|x| x.max_overload_g), 2),
-            f(s.map(|x| x.launch_time_s), 3),
+            f(judged.map(|x| x.max_overload_g), 2),
+            f(judged.map(|x| x.launch_time_s), 3),
             if t.pass {
                 "pass".to_string()
             } else {

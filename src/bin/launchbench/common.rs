@@ -213,6 +213,7 @@ pub fn print_summary(
                 serde_json::json!({
                     "trial": t.trial,
                     "verdict": t.verdict,
+                    "invalid": t.invalid,
                     "flags": t.flags,
                     "launch_velocity_mps": t.launch_velocity_mps,
                     "twin_launch_velocity_mps": t.twin_launch_velocity_mps,
@@ -244,6 +245,22 @@ pub fn print_summary(
     )?;
     for t in &s.trials {
         let r = &t.largest_residuals;
+        if let Some(why) = t.not_judged() {
+            // No numbers where the sensors could not support them: the twin's, and why not.
+            writeln!(
+                out,
+                "{:<6} {:>9} {:>9.3} {:>9} {:>9.2} {:>8} {:>8} {:>8} {:>9}  {:?}: not judged: {why}",
+                t.trial, "-", t.twin_launch_velocity_mps, "-", t.twin_max_overload_g, "-", "-", "-", "-", t.verdict
+            )?;
+            for f in &t.flags {
+                writeln!(
+                    out,
+                    "       {:?} {}: {} — likely cause: {}",
+                    f.severity, f.kind, f.detail, f.cause
+                )?;
+            }
+            continue;
+        }
         writeln!(
             out,
             "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",

@@ -118,11 +118,14 @@ impl PlainStatus {
             );
         }
         for t in &b.trials()[self.trials..] {
+            let v = match t.not_judged() {
+                Some(why) => format!("launch velocity not judged: {why}"),
+                None => format!("launch velocity {:.3} m/s", t.launch_velocity_mps),
+            };
             eprintln!(
-                "trial {}: {:?}, launch velocity {:.3} m/s (twin {:.3}), {} flag(s)",
+                "trial {}: {:?}, {v} (twin {:.3}), {} flag(s)",
                 t.trial,
                 t.verdict,
-                t.launch_velocity_mps,
                 t.twin_launch_velocity_mps,
                 t.flags.len()
             );
@@ -460,12 +463,15 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
         writeln!(out, "  {topic:<24} {n}")?;
     }
     for t in &i.trials {
+        let v = match t["invalid"].as_str() {
+            Some(why) => format!("v not judged: {why}"),
+            None => format!("v {:.3} m/s", t["launch_velocity_mps"].as_f64().unwrap_or(f64::NAN)),
+        };
         writeln!(
             out,
-            "  trial {}: {} — v {:.3} m/s (twin {:.3}), {} flags",
+            "  trial {}: {} — {v} (twin {:.3}), {} flags",
             t["trial"],
             t["verdict"],
-            t["launch_velocity_mps"].as_f64().unwrap_or(f64::NAN),
             t["twin_launch_velocity_mps"].as_f64().unwrap_or(f64::NAN),
             t["flags"].as_array().map_or(0, |f| f.len())
         )?;

@@ -1,0 +1,252 @@
+//! A soak in lock step (simulated time, deterministic): hundreds of firings of the virtual
+//! launcher with random stalls of its loop (up to 100 ms, over the release too), the bursts they
+//! make, and a bus that drops, duplicates, reorders and holds back frames and has outages. The
+//! invariant that matters: every trial either reports a launch velocity within 1 % of the
+//! launcher's own or is marked invalid with a reason; never a wrong figure with confidence. No
+//! panic; the verdict is Ok only when nothing was flagged.
+
+use launchbench::bench::{FlagKind, TrialSummary, Verdict};
+use launchbench::can::Frame;
+use launchbench::config;
+use launchbench::launcher::LauncherOptions;
+use launchbench::lockstep::Lockstep;
+use launchbench::protocol::{FireCommand, LauncherState};
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::rc::Rc;
+
+const MS: u64 = 1_000_000;
+
+/// xorshift64: deterministic, no dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        self.uniform() < p
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n.max(1)
+    }
+}
+
+/// What the bus does during one firing.
+#[derive(Default, Clone, Copy, Debug)]
+struct BusFaults {
+    drop: f64,
+    duplicate: f64,
+    /// Swap a frame with the next in the same delivery.
+    swap: f64,
+    /// Hold a frame back to the next millisecond (behind the next frames of its sensor).
+    hold: f64,
+    /// All frames lost in [from, to).
+    outage: Option<(u64, u64)>,
+}
+
+struct Bus {
+    rng: Rng,
+    faults: BusFaults,
+    held: Vec<Frame>,
+}
+
+impl Bus {
+    fn deliver(&mut self, t: u64, frames: &mut Vec<Frame>) {
+        let mut out: Vec<Frame> = Vec::with_capacity(frames.len() + self.held.len());
+        let held = std::mem::take(&mut self.held);
+        let f = self.faults;
+        for fr in frames.drain(..) {
+            if f.outage.is_some_and(|(a, b)| a <= t && t < b) || self.rng.chance(f.drop) {
+                continue;
+            }
+            if self.rng.chance(f.hold) {
+                self.held.push(fr);
+                continue;
+            }
+            out.push(fr);
+            if self.rng.chance(f.duplicate) {
+                out.push(fr);
+            }
+        }
+        // Held frames come after this millisecond's own.
+        out.extend(held);
+        for i in 1..out.len() {
+            if self.rng.chance(f.swap) {
+                out.swap(i - 1, i);
+            }
+        }
+        *frames = out;
+    }
+}
+
+#[derive(Default, Debug)]
+struct Tally {
+    firings: usize,
+    trials: usize,
+    valid: usize,
+    invalid: BTreeMap<String, usize>,
+    missed: usize,
+    max_error_rel: f64,
+    nominal_firings: usize,
+    nominal_invalid: usize,
+}
+
+/// The reason's kind, for the tally: its text up to the first number or colon-separated detail.
+fn reason_kind(why: &str) -> String {
+    let why = why.strip_prefix("before the release: ").unwrap_or(why);
+    if let Some(rest) = why.split(": sample time not resolved: ").nth(1) {
+        return format!("unresolved: {}", rest.split(';').next().unwrap_or(rest));
+    }
+    why.split(|c: char| c.is_ascii_digit() || c == '+' || c == '-')
+        .next()
+        .unwrap_or(why)
+        .trim()
+        .to_string()
+}
+
+fn check_trial(t: &TrialSummary, truth: Option<f64>, tally: &mut Tally, firing: usize) {
+    tally.trials += 1;
+    if t.verdict == Verdict::Ok {
+        assert!(
+            t.flags.is_empty(),
+            "firing {firing}: verdict Ok with flags {:#?}",
+            t.flags
+        );
+    }
+    match t.not_judged() {
+        Some(why) => {
+            assert_eq!(t.verdict, Verdict::Invalid, "firing {firing}: {t:#?}");
+            assert!(!why.is_empty());
+            assert!(
+                t.launch_velocity_mps.is_nan(),
+                "firing {firing}: an invalid trial shows a figure"
+            );
+            assert!(
+                t.flags.iter().any(|f| f.kind == FlagKind::MeasurementInvalid),
+                "firing {firing}: invalid without its flag"
+            );
+            *tally.invalid.entry(reason_kind(why)).or_default() += 1;
+        }
+        None => {
+            assert_ne!(t.verdict, Verdict::Invalid);
+            let truth = truth.unwrap_or_else(|| panic!("firing {firing}: a valid trial with no firing: {t:#?}"));
+            let err = (t.launch_velocity_mps - truth).abs() / truth;
+            assert!(
+                err < 0.01,
+                "firing {firing}: measured {} m/s vs the launcher's {truth} m/s ({:.2} %), not marked invalid: {:#?}",
+                t.launch_velocity_mps,
+                err * 100.0,
+                t.flags
+            );
+            tally.valid += 1;
+            tally.max_error_rel = tally.max_error_rel.max(err);
+        }
+    }
+}
+
+#[test]
+fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_figure() {
+    let firings: usize = std::env::var("SOAK_FIRINGS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
+    let cfg = config::reference();
+    let opts = LauncherOptions {
+        charge_time_s: 0.15,
+        stopped_hold_s: 0.25,
+        seed: 7,
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(&cfg, opts);
+    let bus = Rc::new(RefCell::new(Bus {
+        rng: Rng(0x5eed_0f_50a4),
+        faults: BusFaults::default(),
+        held: Vec::new(),
+    }));
+    let b = bus.clone();
+    s.bus = Some(Box::new(move |t, frames| b.borrow_mut().deliver(t, frames)));
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut tally = Tally::default();
+    let target_pa = cfg.launcher.cylinder.inflation_pressure_pa;
+    s.run_until(300 * MS);
+    for k in 0..firings {
+        // A clean bus while charging: the faults are for the firing.
+        bus.borrow_mut().faults = BusFaults::default();
+        s.command(FireCommand::charge(target_pa, 0.0).to_frame());
+        let charge_from = s.t_ns();
+        while s.launcher.state() != LauncherState::Armed && s.t_ns() < charge_from + 2_000 * MS {
+            s.run_until(s.t_ns() + 10 * MS);
+        }
+        assert_eq!(s.launcher.state(), LauncherState::Armed, "firing {k}: not armed");
+        s.run_until(s.t_ns() + 100 * MS);
+        let fire = s.t_ns();
+        // One firing in four is nominal: good data must stay valid and within 1 %.
+        let nominal = k % 4 == 0;
+        if !nominal {
+            for _ in 0..rng.below(4) {
+                let from = fire - 50 * MS + rng.below(350) * MS;
+                s.launcher_stalls.push((from, from + (1 + rng.below(100)) * MS));
+            }
+            let mut f = BusFaults::default();
+            if rng.chance(0.5) {
+                f.drop = rng.uniform() * 0.05;
+            }
+            if rng.chance(0.3) {
+                f.duplicate = rng.uniform() * 0.05;
+            }
+            if rng.chance(0.3) {
+                f.swap = rng.uniform() * 0.02;
+            }
+            if rng.chance(0.3) {
+                f.hold = rng.uniform() * 0.02;
+            }
+            if rng.chance(0.25) {
+                let from = fire - 50 * MS + rng.below(350) * MS;
+                f.outage = Some((from, from + (1 + rng.below(80)) * MS));
+            }
+            bus.borrow_mut().faults = f;
+        }
+        let releases_before = s.launcher.releases().len();
+        let trials_before = s.bench.trials().len();
+        s.command(FireCommand::fire().to_frame());
+        s.run_until(fire + 700 * MS);
+        bus.borrow_mut().faults = BusFaults::default();
+        while s.launcher.state() != LauncherState::Idle && s.t_ns() < fire + 3_000 * MS {
+            s.run_until(s.t_ns() + 10 * MS);
+        }
+        s.run_until(s.t_ns() + 50 * MS);
+        tally.firings += 1;
+        let release = s.launcher.releases().get(releases_before).copied();
+        assert!(release.is_some(), "firing {k}: the launcher did not fire");
+        let new: Vec<TrialSummary> = s.bench.trials()[trials_before..].to_vec();
+        if new.is_empty() {
+            tally.missed += 1;
+        }
+        if nominal {
+            tally.nominal_firings += 1;
+        }
+        for t in &new {
+            let truth = release
+                .filter(|r| t.release_t_ns + 100 * MS >= r.fire_t_ns && t.release_t_ns <= r.t_ns)
+                .map(|r| r.launch_velocity_mps);
+            if nominal && t.not_judged().is_some() {
+                tally.nominal_invalid += 1;
+            }
+            check_trial(t, truth, &mut tally, k);
+        }
+        s.launcher_stalls.clear();
+        // Keep the session's memory bounded: the records are not what this test is about.
+        s.records.clear();
+    }
+    eprintln!("soak: {tally:#?}");
+    assert_eq!(tally.firings, firings);
+    assert_eq!(tally.nominal_invalid, 0, "good data marked invalid: {tally:#?}");
+    assert!(tally.valid >= firings / 4, "{tally:#?}");
+}
