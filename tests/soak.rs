@@ -94,6 +94,8 @@ struct Tally {
     invalid: BTreeMap<String, usize>,
     missed: usize,
     max_error_rel: f64,
+    /// Firings with good data, or with only a stall whose whole backlog is delivered, and how
+    /// many of them were marked invalid (none may be).
     nominal_firings: usize,
     nominal_invalid: usize,
 }
@@ -157,22 +159,27 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(300);
+    // Another seed for a longer hunt: SOAK_SEED=n SOAK_FIRINGS=n cargo test --test soak.
+    let seed: u64 = std::env::var("SOAK_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     let cfg = config::reference();
     let opts = LauncherOptions {
         charge_time_s: 0.15,
         stopped_hold_s: 0.25,
-        seed: 7,
+        seed: 7 + seed,
         ..Default::default()
     };
     let mut s = Lockstep::new(&cfg, opts);
     let bus = Rc::new(RefCell::new(Bus {
-        rng: Rng(0x5eed_0f_50a4),
+        rng: Rng(0x005e_ed0f_50a4 ^ seed.wrapping_mul(0x9e37_79b9)),
         faults: BusFaults::default(),
         held: Vec::new(),
     }));
     let b = bus.clone();
     s.bus = Some(Box::new(move |t, frames| b.borrow_mut().deliver(t, frames)));
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ seed.wrapping_mul(0x2545_f491));
     let mut tally = Tally::default();
     let target_pa = cfg.launcher.cylinder.inflation_pressure_pa;
     s.run_until(300 * MS);
@@ -187,9 +194,15 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
         assert_eq!(s.launcher.state(), LauncherState::Armed, "firing {k}: not armed");
         s.run_until(s.t_ns() + 100 * MS);
         let fire = s.t_ns();
-        // One firing in four is nominal: good data must stay valid and within 1 %.
+        // One firing in four is nominal, one in four has only one stall of its launcher (up to
+        // 100 ms, anywhere from before the firing to after the release) whose whole backlog
+        // arrives in a burst: both must stay valid and within 1 %.
         let nominal = k % 4 == 0;
-        if !nominal {
+        let stall_only = k % 4 == 1;
+        if stall_only {
+            let from = fire - 50 * MS + rng.below(350) * MS;
+            s.launcher_stalls.push((from, from + (1 + rng.below(100)) * MS));
+        } else if !nominal {
             for _ in 0..rng.below(4) {
                 let from = fire - 50 * MS + rng.below(350) * MS;
                 s.launcher_stalls.push((from, from + (1 + rng.below(100)) * MS));
@@ -217,6 +230,7 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
         let trials_before = s.bench.trials().len();
         s.command(FireCommand::fire().to_frame());
         s.run_until(fire + 700 * MS);
+        let faults = bus.borrow().faults;
         bus.borrow_mut().faults = BusFaults::default();
         while s.launcher.state() != LauncherState::Idle && s.t_ns() < fire + 3_000 * MS {
             s.run_until(s.t_ns() + 10 * MS);
@@ -229,14 +243,40 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
         if new.is_empty() {
             tally.missed += 1;
         }
-        if nominal {
+        if nominal || stall_only {
             tally.nominal_firings += 1;
+        }
+        if std::env::var("SOAK_DEBUG").ok().and_then(|v| v.parse::<usize>().ok()) == Some(k) {
+            eprintln!("firing {k} at {fire}: stalls {:?}, bus {:?}", s.launcher_stalls, faults);
+            for r in &s.records {
+                match r {
+                    launchbench::bench::Record::Event { t_ns, kind, detail } => {
+                        eprintln!("{:.4} {kind:?} {detail}", (*t_ns as f64 - fire as f64) * 1e-9)
+                    }
+                    launchbench::bench::Record::Estimate {
+                        t_ns,
+                        slider: launchbench::bench::Slider::Upper,
+                        estimate,
+                    } => {
+                        eprintln!(
+                            "{:.4} upper {:.4} {:.3} {:.1} (sample {:.4})",
+                            (*t_ns as f64 - fire as f64) * 1e-9,
+                            estimate.x_m,
+                            estimate.v_mps,
+                            estimate.a_mps2,
+                            (estimate.t_ns as f64 - fire as f64) * 1e-9
+                        )
+                    }
+                    _ => {}
+                }
+            }
         }
         for t in &new {
             let truth = release
                 .filter(|r| t.release_t_ns + 100 * MS >= r.fire_t_ns && t.release_t_ns <= r.t_ns)
                 .map(|r| r.launch_velocity_mps);
-            if nominal && t.not_judged().is_some() {
+            if (nominal || stall_only) && t.not_judged().is_some() {
+                eprintln!("firing {k} ({:?}): {:?}", s.launcher_stalls, t.not_judged());
                 tally.nominal_invalid += 1;
             }
             check_trial(t, truth, &mut tally, k);

@@ -432,6 +432,35 @@ impl Bench {
     }
 
     pub(super) fn end_trial(&mut self, t: u64, records: &mut Vec<Record>) {
+        // A trial that ends while the upper encoder is silent, its powered phase not seen to
+        // end, has figures from before the silence only (a stalled sender that gave up its
+        // backlog sends the state frame of the end before the encoders' next samples). Unless
+        // what is missing is the very end: the twin gains less than 0.5 % of its launch
+        // velocity over the stretch not measured.
+        let missed = self
+            .trial
+            .as_ref()
+            .filter(|tr| tr.powered && self.upper.stale(t))
+            .map(|tr| {
+                let x = self.upper.estimate().x_m - tr.x0_m;
+                let gain_mps = tr.prediction.as_ref().map_or(f64::INFINITY, |p| {
+                    p.at(x).map_or(0.0, |at| p.metrics.launch_velocity_mps - at.v_mps)
+                });
+                let v = tr
+                    .prediction
+                    .as_ref()
+                    .map_or(f64::NAN, |p| p.metrics.launch_velocity_mps);
+                (x, gain_mps, v)
+            });
+        if let Some((x, gain_mps, v)) = missed.filter(|&(_, gain, v)| gain > 0.005 * v || gain.is_nan() || v.is_nan()) {
+            let silent_ms = t.saturating_sub(self.upper.last_arrival_ns().unwrap_or(t)) as f64 * 1e-6;
+            self.measurement_invalid(
+                t,
+                format!("the trial ended with the upper encoder silent for {silent_ms:.1} ms, its last sample at x = {x:.3} m, where the twin has {gain_mps:.2} m/s of its {v:.2} m/s still to gain: the end of the launch was not measured"),
+                "upper encoder frames lost or not sent (a stalled sender, a bus outage)".into(),
+                records,
+            );
+        }
         let Some(tr) = self.trial.take() else { return };
         let pred = tr.prediction.as_ref().map(|p| p.metrics);
         let mut summary = TrialSummary {
