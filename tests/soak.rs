@@ -158,7 +158,7 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
     let firings: usize = std::env::var("SOAK_FIRINGS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(300);
+        .unwrap_or(500);
     // Another seed for a longer hunt: SOAK_SEED=n SOAK_FIRINGS=n cargo test --test soak.
     let seed: u64 = std::env::var("SOAK_SEED")
         .ok()
@@ -289,4 +289,108 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
     assert_eq!(tally.firings, firings);
     assert_eq!(tally.nominal_invalid, 0, "good data marked invalid: {tally:#?}");
     assert!(tally.valid >= firings / 4, "{tally:#?}");
+}
+
+/// The aliasing case in lock step: the launcher stalls for 17 to 40 ms mid-stroke or
+/// over the release and its backlog arrives in one burst, but without its first frames (the
+/// sender dropped them), so the 4-bit counter may have wrapped. Never an impossible velocity:
+/// the trial is within 1 % or not judged.
+#[test]
+fn a_backlog_of_17_to_40_periods_with_frames_lost_is_measured_right_or_not_judged() {
+    let cfg = config::reference();
+    let (mut valid, mut invalid) = (0, 0);
+    for backlog_ms in 17..=40u64 {
+        for start_ms in [660u64, 720, 805] {
+            for lost in [5u64, 10, 15, 16, 20, 32].into_iter().filter(|&l| l < backlog_ms) {
+                let opts = LauncherOptions {
+                    auto_fire_s: Some(0.6),
+                    ..Default::default()
+                };
+                let mut s = Lockstep::new(&cfg, opts);
+                let end = (start_ms + backlog_ms) * MS;
+                s.launcher_stalls = vec![(start_ms * MS, end)];
+                s.bus = Some(Box::new(move |t, frames| {
+                    if t == end {
+                        // The head of each periodic sensor's backlog is lost (not the state).
+                        let mut n: BTreeMap<u32, u64> = BTreeMap::new();
+                        frames.retain(|f| {
+                            let c = n.entry(f.id).or_default();
+                            *c += 1;
+                            f.id == 0x100 || *c > lost
+                        });
+                    }
+                }));
+                s.run_until(2_500 * MS);
+                let truth = s.launcher.releases()[0].launch_velocity_mps;
+                let trials = s.bench.trials();
+                assert_eq!(trials.len(), 1, "backlog {backlog_ms} ms at {start_ms} ms, {lost} lost");
+                let t = &trials[0];
+                match t.not_judged() {
+                    Some(why) => {
+                        invalid += 1;
+                        if std::env::var("SOAK_DEBUG").is_ok() {
+                            eprintln!("backlog {backlog_ms} at {start_ms}, {lost} lost: {why}");
+                        }
+                    }
+                    None => {
+                        assert!(
+                            (t.launch_velocity_mps - truth).abs() / truth < 0.01,
+                            "backlog {backlog_ms} ms at {start_ms} ms, {lost} lost: {} m/s vs {truth} m/s, {:#?}",
+                            t.launch_velocity_mps,
+                            t.flags
+                        );
+                        valid += 1;
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("aliasing sweep: {valid} measured within 1 %, {invalid} not judged");
+    assert!(invalid > 0 && valid > 0);
+}
+
+/// A nominal session's frames, re-timed by `time(i)` for the i-th frame, through a new bench.
+fn retimed(time: impl Fn(u64) -> u64) -> Vec<TrialSummary> {
+    let cfg = config::reference();
+    let opts = LauncherOptions {
+        auto_fire_s: Some(0.6),
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(&cfg, opts);
+    s.run_until(2_500 * MS);
+    let mut bench = launchbench::bench::Bench::new(
+        &cfg.launcher,
+        &cfg.solver,
+        &cfg.bench,
+        launchbench::protocol::codec().clone(),
+        None,
+    );
+    let (mut records, mut send) = (Vec::new(), Vec::new());
+    let frames = s.records.iter().filter_map(|r| match r {
+        launchbench::bench::Record::Raw(f) => Some(f.frame),
+        _ => None,
+    });
+    for (i, frame) in frames.enumerate() {
+        let t_ns = time(i as u64);
+        bench.on_frame(&launchbench::can::TimedFrame { t_ns, frame }, &mut records, &mut send);
+        if i % 6 == 0 {
+            bench.tick(t_ns, &mut records, &mut send);
+        }
+    }
+    bench.trials().to_vec()
+}
+
+#[test]
+fn timestamps_that_stand_still_or_go_back_are_not_judged() {
+    for (name, trials) in [
+        ("all equal", retimed(|_| 5_000_000_000)),
+        ("going back", retimed(|i| 10_000_000_000 - i * 200_000)),
+    ] {
+        assert!(!trials.is_empty(), "{name}: the state frames still start a trial");
+        for t in &trials {
+            assert_eq!(t.verdict, Verdict::Invalid, "{name}: {t:#?}");
+            assert!(t.launch_velocity_mps.is_nan(), "{name}");
+            eprintln!("{name}: not judged: {}", t.not_judged().unwrap());
+        }
+    }
 }

@@ -37,6 +37,8 @@ pub(super) struct Trial {
     pub(super) inflation_launcher: crate::model::Launcher,
     /// Why the measurement is invalid (the first reason), if it is.
     pub(super) invalid: Option<String>,
+    /// Upper encoder samples taken since the release.
+    pub(super) upper_samples: u32,
     /// What the launcher's physics allows the upper slider ([`physics_bounds`]).
     pub(super) bounds: PhysicsBounds,
 }
@@ -177,6 +179,7 @@ impl Bench {
         let ts = e.t_ns;
         let settle = self.settings.acceleration_settle_s;
         let Some(tr) = self.trial.as_mut() else { return };
+        tr.upper_samples += 1;
         let x = e.x_m - tr.x0_m;
         // The powered phase ends where the twin releases the UAV, or when the slider clearly
         // slows (it has hit the buffers); the launch figures are taken inside it.
@@ -413,6 +416,7 @@ impl Bench {
             release_dated: false,
             inflation_launcher: launcher.clone(),
             invalid: None,
+            upper_samples: 0,
             bounds,
         });
         // What made the stretch before the release invalid, or a twin with nothing to compare.
@@ -458,6 +462,17 @@ impl Bench {
                 t,
                 format!("the trial ended with the upper encoder silent for {silent_ms:.1} ms, its last sample at x = {x:.3} m, where the twin has {gain_mps:.2} m/s of its {v:.2} m/s still to gain: the end of the launch was not measured"),
                 "upper encoder frames lost or not sent (a stalled sender, a bus outage)".into(),
+                records,
+            );
+        }
+        if self.trial.as_ref().is_some_and(|tr| tr.upper_samples == 0) {
+            // Nothing measured is not a launch at 0 m/s (timestamps going back drop every
+            // sensor frame; the state frames still start and end the trial).
+            self.measurement_invalid(
+                t,
+                "no upper encoder sample was taken during the trial".into(),
+                "upper encoder frames missing, or all dropped as out of order or duplicated (timestamps going back)"
+                    .into(),
                 records,
             );
         }
