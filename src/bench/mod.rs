@@ -136,7 +136,9 @@ impl Bench {
     }
 
     /// Puts a stream problem of a sensor's frame on record; false when the frame is dropped. A
-    /// sample time the counter could not resolve (`unresolved`) makes the measurement invalid.
+    /// sample time the counter could not resolve (`unresolved`) is an event, and makes the
+    /// measurement invalid where the trial's figures rest on the sensor (`judged_on`: the upper
+    /// encoder, the pressure, the IMU; not the lower encoder or the ambient frame).
     #[allow(clippy::too_many_arguments)]
     fn stream_event(
         &mut self,
@@ -145,9 +147,17 @@ impl Bench {
         id: u32,
         check: FrameCheck,
         unresolved: Option<Unresolved>,
+        judged_on: bool,
         records: &mut Vec<Record>,
     ) -> bool {
-        if let Some(why) = unresolved {
+        if let Some(why) = unresolved.filter(|_| !judged_on) {
+            records.push(Record::Event {
+                t_ns: t,
+                kind: EventKind::SampleTimeUnresolved,
+                detail: format!("{sensor}: sample time not resolved: {}", why.describe()),
+            });
+        }
+        if let Some(why) = unresolved.filter(|_| judged_on) {
             let lost = match check {
                 FrameCheck::Gap { lost } => format!("{lost} frames lost by the counter (or 16, 32… more)"),
                 _ => "no frame lost by the counter".into(),
@@ -342,7 +352,7 @@ impl Bench {
         // drive the pressure-fed twin through the stall with its own samples.
         let (check, sample) = self.pressure_clock.take(t, v[2] as u8, self.upper.at_rest());
         let unresolved = self.pressure_clock.unresolved();
-        if !self.stream_event(t, "pressure", id, check, unresolved, records) {
+        if !self.stream_event(t, "pressure", id, check, unresolved, true, records) {
             return;
         }
         let ts = sample.unwrap_or(t);
@@ -385,7 +395,7 @@ impl Bench {
         let unresolved = est.clock.unresolved();
         let jump = (est.jumped() && unresolved.is_none()).then_some((est.innovation_m, est.innovation_sigma_m));
         let name = if upper { "upper encoder" } else { "lower encoder" };
-        if !self.stream_event(t, name, id, check, unresolved, records) {
+        if !self.stream_event(t, name, id, check, unresolved, upper, records) {
             return;
         }
         if let Some((nu, sigma)) = jump.filter(|_| upper && self.trial.is_some()) {
@@ -417,15 +427,10 @@ impl Bench {
     fn on_ambient(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
         let (pa, temp_c, counter) = (self.values[0], self.values[1], self.values[2] as u8);
         let (check, _) = self.ambient_clock.take(t, counter, self.upper.at_rest());
-        // Its stretch feeds only the next release's twin: an unresolved time there is an event.
-        if let Some(why) = self.ambient_clock.unresolved() {
-            records.push(Record::Event {
-                t_ns: t,
-                kind: EventKind::SampleTimeUnresolved,
-                detail: format!("ambient: {}", why.describe()),
-            });
-        }
-        if self.stream_event(t, "ambient", id, check, None, records) {
+        // Its value only feeds the next release's twin, and changes slowly: an unresolved time
+        // there is an event.
+        let unresolved = self.ambient_clock.unresolved();
+        if self.stream_event(t, "ambient", id, check, unresolved, false, records) {
             self.ambient_pa = pa;
             self.air_temp_c = temp_c;
         }
@@ -440,7 +445,7 @@ impl Bench {
         let (a_imu, counter) = (self.values[0], self.values[1] as u8);
         let (check, sample) = self.imu_clock.take(t, counter, self.upper.at_rest());
         let unresolved = self.imu_clock.unresolved();
-        if !self.stream_event(t, "UAV IMU", id, check, unresolved, records) {
+        if !self.stream_event(t, "UAV IMU", id, check, unresolved, true, records) {
             return;
         }
         let ts = sample.unwrap_or(t);

@@ -66,7 +66,7 @@ const ACCELERATION_BOUND_FACTOR: f64 = 2.0;
 /// `(V1/(V1+SΔ*))^γ = Pa/p0`, `W* = p0 V1/(γ−1) (1 − (Pa/p0)^((γ−1)/γ)) − Pa S Δ*`. All of it
 /// into the upper slider alone — no UAV (the lightest payload there is), no lower slider, piston
 /// or cable, no friction, gravity only where the rail points down — gives `v ≤ √(2 W*/m_upper)`:
-/// 46 m/s on the reference launcher (which reaches 27 m/s with its 20 kg UAV). The 438 m/s
+/// 106 m/s on the reference launcher (which reaches 27 m/s with its 20 kg UAV). The 438 m/s
 /// of an aliased clock are far beyond.
 ///
 /// **Acceleration: from the twin.** The same gas force through the wedge and pulleys gives the

@@ -247,3 +247,66 @@ pub fn twin_agreement(results: &[TrialResult]) -> TwinAgreement {
         max_abs_error_rel: errs.iter().copied().fold(0.0, f64::max),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{Residuals, Verdict};
+
+    fn summary(invalid: Option<&str>) -> TrialSummary {
+        let nan_if = |x: f64| if invalid.is_some() { f64::NAN } else { x };
+        TrialSummary {
+            trial: 1,
+            release_t_ns: 0,
+            verdict: if invalid.is_some() {
+                Verdict::Invalid
+            } else {
+                Verdict::Ok
+            },
+            flags: Vec::new(),
+            invalid: invalid.map(str::to_string),
+            inflation_pressure_pa: 531_000.0,
+            ambient_pressure_pa: 101_325.0,
+            uav_mass_kg: 20.0,
+            launch_velocity_mps: nan_if(27.0),
+            twin_launch_velocity_mps: 27.0,
+            max_overload_g: nan_if(16.0),
+            twin_max_overload_g: 16.0,
+            launch_time_s: nan_if(0.22),
+            twin_launch_time_s: 0.22,
+            acceleration_fluctuation_mps2: nan_if(5.0),
+            largest_residuals: Residuals::default(),
+        }
+    }
+
+    #[test]
+    fn a_trial_not_judged_fails_as_not_judgeable_and_compares_no_absent_figure() {
+        let planned = PlannedTrial {
+            index: 1,
+            uav_mass_kg: 20.0,
+            inflation_pressure_pa: 531_000.0,
+            label: "nominal".into(),
+        };
+        let criteria = Criteria {
+            launch_velocity_min_mps: Some(26.0),
+            launch_velocity_max_mps: Some(28.0),
+            max_overload_g: Some(20.0),
+            zero_dropped_frames: true,
+            ..Default::default()
+        };
+        let ok = judge(&planned, Some(&summary(None)), TrialCounters::default(), &criteria, "");
+        assert!(ok.pass, "{:#?}", ok.criteria);
+        let r = judge(
+            &planned,
+            Some(&summary(Some("upper encoder: sample time not resolved"))),
+            TrialCounters::default(),
+            &criteria,
+            "",
+        );
+        assert!(!r.pass);
+        let names: Vec<&str> = r.criteria.iter().map(|c| c.name).collect();
+        assert_eq!(names, ["fired", "judgeable", "zero_dropped_frames"]);
+        assert!(r.criteria[1].detail.starts_with("not judged: upper encoder"));
+        assert_eq!(twin_agreement(&[ok, r]).trials, 1, "the absent figure is left out");
+    }
+}
