@@ -262,4 +262,46 @@ mod tests {
         assert!(rv < 0.1, "velocity RMS error {rv} m/s under bursts");
         assert!((peak - v_true).abs() / v_true < 0.005, "peak {peak} vs {v_true} m/s");
     }
+
+    #[test]
+    fn a_backlog_of_17_to_40_periods_with_its_head_lost_is_said_never_an_impossible_velocity() {
+        // The aliasing: the sender stalls mid-stroke, then delivers its backlog in one
+        // burst without its first `lost` frames. Dated by the counter alone, 16 frames more
+        // lost than counted put 27 m/s × 16 ms of travel into one period (hundreds of m/s).
+        let c = config::reference();
+        let mut solver = c.solver;
+        solver.plant_step_s = 1e-4;
+        let (_, curves) = model::simulate_with_curves(ModelKind::Plant, &c.launcher, &solver).unwrap();
+        let samples: Vec<_> = curves.samples.iter().step_by(10).collect();
+        let v_true = samples.iter().map(|s| s.upper_v_mps).fold(0.0, f64::max);
+        for backlog in 17..=40usize {
+            for lost in [1, 5, 10, 15, 16, 17, 20, 32].into_iter().filter(|&l| l < backlog) {
+                let mut est = SliderEstimator::new(2e-5, DEFAULT_JERK_DENSITY, 1_000_000);
+                let (stall_from, stall_to) = (80, 80 + backlog);
+                let (mut peak, mut said) = (0.0f64, false);
+                for (i, s) in samples.iter().enumerate() {
+                    if (stall_from..stall_from + lost).contains(&i) {
+                        continue;
+                    }
+                    let arrival = if (stall_from..stall_to).contains(&i) {
+                        stall_to as u64 * 1_000_000 + i as u64 * 1_000
+                    } else {
+                        i as u64 * 1_000_000 + 100_000
+                    };
+                    est.update(arrival, (s.upper_x_m / 1e-5).round() * 1e-5, (i % 16) as u8);
+                    said |= est.clock.unresolved().is_some() || est.jumped();
+                    peak = peak.max(est.estimate().v_mps);
+                }
+                // Exactly 16 lost: the counter sees consecutive frames; only the jump tells.
+                assert!(
+                    said || lost != 16,
+                    "backlog {backlog}: 16 lost, peak {peak} m/s, not said"
+                );
+                assert!(
+                    said || (peak - v_true).abs() / v_true < 0.01,
+                    "backlog {backlog}, {lost} lost: peak {peak} m/s vs {v_true} m/s, nothing said"
+                );
+            }
+        }
+    }
 }
