@@ -5,6 +5,7 @@
 //! launcher's own or is marked invalid with a reason; never a wrong figure with confidence. No
 //! panic; the verdict is Ok only when nothing was flagged.
 
+use launchbench::bench::settings::ReleaseDetection;
 use launchbench::bench::{FlagKind, TrialSummary, Verdict};
 use launchbench::can::Frame;
 use launchbench::config;
@@ -155,16 +156,27 @@ fn check_trial(t: &TrialSummary, truth: Option<f64>, tally: &mut Tally, firing: 
 
 #[test]
 fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_figure() {
+    soak(ReleaseDetection::State, 500);
+}
+
+/// The same with the release detected by motion (the state frame may come late or not at all).
+#[test]
+fn released_by_motion_the_same_holds() {
+    soak(ReleaseDetection::Motion, 200);
+}
+
+fn soak(release: ReleaseDetection, default_firings: usize) {
     let firings: usize = std::env::var("SOAK_FIRINGS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(500);
+        .unwrap_or(default_firings);
     // Another seed for a longer hunt: SOAK_SEED=n SOAK_FIRINGS=n cargo test --test soak.
     let seed: u64 = std::env::var("SOAK_SEED")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
-    let cfg = config::reference();
+    let mut cfg = config::reference();
+    cfg.bench.release_detection = release;
     let opts = LauncherOptions {
         charge_time_s: 0.15,
         stopped_hold_s: 0.25,
@@ -285,7 +297,7 @@ fn hundreds_of_firings_through_stalls_bursts_and_a_bad_bus_never_report_a_wrong_
         // Keep the session's memory bounded: the records are not what this test is about.
         s.records.clear();
     }
-    eprintln!("soak: {tally:#?}");
+    eprintln!("soak ({release:?}): {tally:#?}");
     assert_eq!(tally.firings, firings);
     assert_eq!(tally.nominal_invalid, 0, "good data marked invalid: {tally:#?}");
     assert!(tally.valid >= firings / 4, "{tally:#?}");

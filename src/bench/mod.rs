@@ -73,6 +73,8 @@ pub struct Bench {
     /// When the upper slider left its rest position, and its acceleration then, while no trial
     /// had started yet.
     motion_since: Option<(u64, f64)>,
+    /// The upper slider has been at rest since the last trial ended (a motion release needs it).
+    rested_since_trial: bool,
 }
 
 impl Bench {
@@ -132,6 +134,7 @@ impl Bench {
             rest_x_m: None,
             mass_recorded: false,
             motion_since: None,
+            rested_since_trial: true,
         }
     }
 
@@ -390,6 +393,7 @@ impl Bench {
         let v = &self.values;
         let upper = id == ids::UPPER_ENCODER;
         let est = if upper { &mut self.upper } else { &mut self.lower };
+        let was_moving = !est.at_rest();
         let check = est.update(t, v[0], v[1] as u8);
         let e = est.estimate();
         let unresolved = est.clock.unresolved();
@@ -398,7 +402,9 @@ impl Bench {
         if !self.stream_event(t, name, id, check, unresolved, upper, records) {
             return;
         }
-        if let Some((nu, sigma)) = jump.filter(|_| upper && self.trial.is_some()) {
+        // A jump in motion before the trial has started (its state frame late) counts too: the
+        // filter carries it into the trial. One at rest does not (a slider put back by hand).
+        if let Some((nu, sigma)) = jump.filter(|_| upper && (self.trial.is_some() || was_moving)) {
             // An estimate that jumps: the position is not where any motion could have taken it.
             self.measurement_invalid(
                 e.t_ns,

@@ -119,8 +119,10 @@ impl Bench {
     /// motion) or that a late LAUNCHER_STATE frame will have to be dated back to.
     fn watch_for_release(&mut self, e: Estimate, records: &mut Vec<Record>) {
         let ts = e.t_ns;
-        // Motion release: the first position past the threshold from where the slider rested.
+        // Motion release: the first position past the threshold from where the slider rested,
+        // once it has rested again since the last trial (not the braking after it).
         if self.settings.release_detection == ReleaseDetection::Motion
+            && self.rested_since_trial
             && self
                 .rest_x_m
                 .is_some_and(|x0| e.x_m - x0 > self.settings.release_motion_threshold_m)
@@ -129,6 +131,7 @@ impl Bench {
         } else if self.upper.at_rest() {
             self.rest_x_m = Some(e.x_m);
             self.motion_since = None;
+            self.rested_since_trial = true;
         } else if self.motion_since.is_none()
             && self
                 .rest_x_m
@@ -477,6 +480,7 @@ impl Bench {
             );
         }
         let Some(tr) = self.trial.take() else { return };
+        self.rested_since_trial = false;
         let pred = tr.prediction.as_ref().map(|p| p.metrics);
         let mut summary = TrialSummary {
             trial: tr.id,
