@@ -1,6 +1,6 @@
 //! When a periodic sensor's sample was taken, from its frames' receive timestamps and rolling
-//! counters; and the checks on its frame stream. Used for the encoders and the cylinder
-//! pressure, so both sides of the twin run on the same kind of sample times.
+//! counters; and the checks on its frame stream. Used for the encoders, the cylinder pressure,
+//! the UAV's IMU and the AMBIENT frame, so every comparison runs on the same kind of sample times.
 //!
 //! **Sample times.** A grid of one nominal period per counter step, plus an offset that follows
 //! the *lower envelope* of the kernel receive timestamps (a sample cannot arrive before it was
@@ -19,6 +19,13 @@
 //! **Checks.** Rolling-counter gaps (lost frames, counter wrap included), repeated counters
 //! (duplicates, dropped), timestamps going back (out-of-order, dropped), and silence for three
 //! periods (stale sensor, [`SampleClock::stale`]).
+//!
+//! **What the counter cannot resolve.** Its 4 bits give the steps modulo 16, and the arrival
+//! bounds them (a sample cannot arrive before it was taken). Where both readings fit — a gap
+//! with time for 16 more steps before the arrival, a near-16 gap inside a burst — or where the
+//! dates are seen to have lost count (samples staying whole periods before their arrivals once
+//! the frames come at their own pace, or running ahead of them), the frame's sample time is
+//! [`Unresolved`]: the bench then does not judge what rests on that stretch.
 
 /// A frame later than this many periods (per counter step) restarts the sample clock at its
 /// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
@@ -173,6 +180,8 @@ impl SampleClock {
     /// stay dated whole periods before their arrivals, and the clock restarts there, unresolved.
     pub fn take(&mut self, arrival_ns: u64, counter: u8, at_rest: bool) -> (FrameCheck, Option<u64>) {
         let p = self.period_ns;
+        // 4 bits on the bus; kept in range so the step arithmetic cannot underflow.
+        let counter = counter % 16;
         let d = match (self.last_arrival_ns, self.last_counter) {
             (Some(t), _) if arrival_ns < t => {
                 self.out_of_order += 1;
