@@ -23,6 +23,14 @@ use nalgebra::{Matrix3, RowVector3, Vector3};
 /// Jerk spectral density that fits a wedge launcher's encoders (see the module doc).
 pub const DEFAULT_JERK_DENSITY: f64 = 2e4;
 
+/// An encoder position this far from the filter's prediction is a jump the sensors cannot
+/// support (a sample dated whole periods off, a glitch), not motion: more than
+/// [`JUMP_SIGMAS`] of the innovation's own standard deviation and more than [`JUMP_MIN_M`].
+/// On good data the largest innovations are where the acceleration steps (release: 160 m/s²
+/// in one period is 0.08 mm); one period of dating error at 27 m/s is 27 mm.
+pub const JUMP_SIGMAS: f64 = 40.0;
+pub const JUMP_MIN_M: f64 = 0.003;
+
 /// Below this speed a slider counts as at rest.
 pub const AT_REST_MPS: f64 = 0.05;
 
@@ -44,6 +52,10 @@ pub struct SliderEstimator {
     pub clock: SampleClock,
     last_position: Option<f64>,
     pub repeated_positions: u32,
+    /// The last correction's innovation (measured − predicted position) and its standard
+    /// deviation as the filter expected it.
+    pub innovation_m: f64,
+    pub innovation_sigma_m: f64,
 }
 
 impl SliderEstimator {
@@ -57,6 +69,8 @@ impl SliderEstimator {
             clock: SampleClock::new(period_ns),
             last_position: None,
             repeated_positions: 0,
+            innovation_m: 0.0,
+            innovation_sigma_m: 0.0,
         }
     }
 
@@ -85,6 +99,12 @@ impl SliderEstimator {
         self.clock.stale(now_ns)
     }
 
+    /// The last position jumped from the prediction far beyond the noise
+    /// ([`JUMP_SIGMAS`], [`JUMP_MIN_M`]).
+    pub fn jumped(&self) -> bool {
+        self.innovation_m.abs() > JUMP_MIN_M.max(JUMP_SIGMAS * self.innovation_sigma_m)
+    }
+
     /// Kernel timestamp of the last frame taken.
     pub fn last_arrival_ns(&self) -> Option<u64> {
         self.clock.last_arrival_ns()
@@ -94,6 +114,7 @@ impl SliderEstimator {
     /// the frame's sample time (unless the frame is dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
         let previous = self.clock.last_t_ns();
+        self.innovation_m = 0.0;
         let (check, sample) = self.clock.take(t_ns, counter, self.at_rest());
         let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
@@ -138,6 +159,8 @@ impl SliderEstimator {
         let s = self.p[(0, 0)] + self.r;
         let k = self.p.column(0) / s;
         let innovation = z - self.x[0];
+        self.innovation_m = innovation;
+        self.innovation_sigma_m = s.sqrt();
         self.x += k * innovation;
         self.p -= k * (h * self.p);
         // Keep P symmetric against round-off.
@@ -238,5 +261,47 @@ mod tests {
         // times by 1/16 (the previous method) gave 1.08 m/s RMS and a peak 7 % high.
         assert!(rv < 0.1, "velocity RMS error {rv} m/s under bursts");
         assert!((peak - v_true).abs() / v_true < 0.005, "peak {peak} vs {v_true} m/s");
+    }
+
+    #[test]
+    fn a_backlog_of_17_to_40_periods_with_its_head_lost_is_said_never_an_impossible_velocity() {
+        // The aliasing: the sender stalls mid-stroke, then delivers its backlog in one
+        // burst without its first `lost` frames. Dated by the counter alone, 16 frames more
+        // lost than counted put 27 m/s × 16 ms of travel into one period (hundreds of m/s).
+        let c = config::reference();
+        let mut solver = c.solver;
+        solver.plant_step_s = 1e-4;
+        let (_, curves) = model::simulate_with_curves(ModelKind::Plant, &c.launcher, &solver).unwrap();
+        let samples: Vec<_> = curves.samples.iter().step_by(10).collect();
+        let v_true = samples.iter().map(|s| s.upper_v_mps).fold(0.0, f64::max);
+        for backlog in 17..=40usize {
+            for lost in [1, 5, 10, 15, 16, 17, 20, 32].into_iter().filter(|&l| l < backlog) {
+                let mut est = SliderEstimator::new(2e-5, DEFAULT_JERK_DENSITY, 1_000_000);
+                let (stall_from, stall_to) = (80, 80 + backlog);
+                let (mut peak, mut said) = (0.0f64, false);
+                for (i, s) in samples.iter().enumerate() {
+                    if (stall_from..stall_from + lost).contains(&i) {
+                        continue;
+                    }
+                    let arrival = if (stall_from..stall_to).contains(&i) {
+                        stall_to as u64 * 1_000_000 + i as u64 * 1_000
+                    } else {
+                        i as u64 * 1_000_000 + 100_000
+                    };
+                    est.update(arrival, (s.upper_x_m / 1e-5).round() * 1e-5, (i % 16) as u8);
+                    said |= est.clock.unresolved().is_some() || est.jumped();
+                    peak = peak.max(est.estimate().v_mps);
+                }
+                // Exactly 16 lost: the counter sees consecutive frames; only the jump tells.
+                assert!(
+                    said || lost != 16,
+                    "backlog {backlog}: 16 lost, peak {peak} m/s, not said"
+                );
+                assert!(
+                    said || (peak - v_true).abs() / v_true < 0.01,
+                    "backlog {backlog}, {lost} lost: peak {peak} m/s vs {v_true} m/s, nothing said"
+                );
+            }
+        }
     }
 }

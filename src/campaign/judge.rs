@@ -64,6 +64,19 @@ pub fn judge(
                 true,
                 format!("trial {} of the bench", t.trial),
             );
+            // A trial whose measurement the sensors could not support is not judgeable: it
+            // fails as such, and none of its (absent) figures is compared with a limit.
+            if let Some(why) = t.not_judged() {
+                push(
+                    "judgeable",
+                    0.0,
+                    "a valid measurement".into(),
+                    "",
+                    false,
+                    format!("not judged: {why}"),
+                );
+                return finish(planned, summary, counters, criteria, out);
+            }
             let v = t.launch_velocity_mps;
             if let Some(lo) = criteria.launch_velocity_min_mps {
                 push(
@@ -174,19 +187,30 @@ pub fn judge(
             }
         }
     }
+    finish(planned, summary, counters, criteria, out)
+}
+
+/// The criteria that do not need the trial's figures, and the result.
+fn finish(
+    planned: &PlannedTrial,
+    summary: Option<&TrialSummary>,
+    counters: TrialCounters,
+    criteria: &Criteria,
+    mut out: Vec<CriterionResult>,
+) -> TrialResult {
     if criteria.zero_dropped_frames {
         let n = counters.kernel_dropped + counters.recorder_dropped;
-        push(
-            "zero_dropped_frames",
-            n as f64,
-            "0".into(),
-            "frames",
-            n == 0,
-            format!(
+        out.push(CriterionResult {
+            name: "zero_dropped_frames",
+            measured: n as f64,
+            limit: "0".into(),
+            unit: "frames",
+            pass: n == 0,
+            detail: format!(
                 "kernel {}, recorder {}",
                 counters.kernel_dropped, counters.recorder_dropped
             ),
-        );
+        });
     }
     let pass = out.iter().all(|c| c.pass);
     TrialResult {
@@ -210,6 +234,7 @@ pub fn twin_agreement(results: &[TrialResult]) -> TwinAgreement {
     let errs: Vec<f64> = results
         .iter()
         .filter_map(|r| r.summary.as_ref())
+        .filter(|t| t.not_judged().is_none())
         .map(|t| ((t.launch_velocity_mps - t.twin_launch_velocity_mps) / t.twin_launch_velocity_mps).abs())
         .filter(|e| e.is_finite())
         .collect();
@@ -220,5 +245,68 @@ pub fn twin_agreement(results: &[TrialResult]) -> TwinAgreement {
         trials: errs.len(),
         mean_abs_error_rel: errs.iter().sum::<f64>() / errs.len() as f64,
         max_abs_error_rel: errs.iter().copied().fold(0.0, f64::max),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{Residuals, Verdict};
+
+    fn summary(invalid: Option<&str>) -> TrialSummary {
+        let nan_if = |x: f64| if invalid.is_some() { f64::NAN } else { x };
+        TrialSummary {
+            trial: 1,
+            release_t_ns: 0,
+            verdict: if invalid.is_some() {
+                Verdict::Invalid
+            } else {
+                Verdict::Ok
+            },
+            flags: Vec::new(),
+            invalid: invalid.map(str::to_string),
+            inflation_pressure_pa: 531_000.0,
+            ambient_pressure_pa: 101_325.0,
+            uav_mass_kg: 20.0,
+            launch_velocity_mps: nan_if(27.0),
+            twin_launch_velocity_mps: 27.0,
+            max_overload_g: nan_if(16.0),
+            twin_max_overload_g: 16.0,
+            launch_time_s: nan_if(0.22),
+            twin_launch_time_s: 0.22,
+            acceleration_fluctuation_mps2: nan_if(5.0),
+            largest_residuals: Residuals::default(),
+        }
+    }
+
+    #[test]
+    fn a_trial_not_judged_fails_as_not_judgeable_and_compares_no_absent_figure() {
+        let planned = PlannedTrial {
+            index: 1,
+            uav_mass_kg: 20.0,
+            inflation_pressure_pa: 531_000.0,
+            label: "nominal".into(),
+        };
+        let criteria = Criteria {
+            launch_velocity_min_mps: Some(26.0),
+            launch_velocity_max_mps: Some(28.0),
+            max_overload_g: Some(20.0),
+            zero_dropped_frames: true,
+            ..Default::default()
+        };
+        let ok = judge(&planned, Some(&summary(None)), TrialCounters::default(), &criteria, "");
+        assert!(ok.pass, "{:#?}", ok.criteria);
+        let r = judge(
+            &planned,
+            Some(&summary(Some("upper encoder: sample time not resolved"))),
+            TrialCounters::default(),
+            &criteria,
+            "",
+        );
+        assert!(!r.pass);
+        let names: Vec<&str> = r.criteria.iter().map(|c| c.name).collect();
+        assert_eq!(names, ["fired", "judgeable", "zero_dropped_frames"]);
+        assert!(r.criteria[1].detail.starts_with("not judged: upper encoder"));
+        assert_eq!(twin_agreement(&[ok, r]).trials, 1, "the absent figure is left out");
     }
 }
