@@ -549,7 +549,13 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
         // And until the bench has flushed something (it is up and keeping up), so the kill
         // below lands during the firing even on a slow emulated machine.
         let start = std::time::Instant::now();
-        while inspect_json(&rec)["messages"].as_u64().unwrap_or(0) == 0 {
+        // Until the first chunk is written the file is not yet a readable recording (inspect
+        // says so, exit 2): that is "no messages yet" here.
+        let messages_so_far = |p: &std::path::Path| {
+            let out = launchbench().arg("inspect").arg(p).arg("--json").output().unwrap();
+            serde_json::from_slice::<serde_json::Value>(&out.stdout).map_or(0, |v| v["messages"].as_u64().unwrap_or(0))
+        };
+        while messages_so_far(&rec) == 0 {
             assert!(
                 start.elapsed() < Duration::from_secs(20),
                 "nothing flushed to {}",
