@@ -8,7 +8,7 @@ use crate::can::{Codec, FrameKind, TimedFrame};
 use serde_json::json;
 
 /// Every topic a [`Record`] becomes ([`message`]); the DBC's messages add `/can/<MESSAGE>`.
-pub const TOPICS: [&str; 13] = [
+pub const TOPICS: [&str; 14] = [
     "/can/raw",
     "/can/sent",
     "/estimate/upper",
@@ -22,6 +22,7 @@ pub const TOPICS: [&str; 13] = [
     "/trials",
     "/bench/clock",
     "/bench/uav_mass",
+    "/bench/bus",
 ];
 
 /// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
@@ -44,6 +45,7 @@ pub fn schema(topic: &str) -> serde_json::Value {
             json!({"v_lo_mps": num, "v_hi_mps": num, "a_lo_mps2": num, "a_hi_mps2": num, "p_lo_pa": num, "p_hi_pa": num})
         }
         "/bench/uav_mass" => json!({"uav_mass_kg": num}),
+        "/bench/bus" => json!({"t_ns": num, "up": {"type": "boolean"}, "detail": {"type": "string"}}),
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
         }
@@ -134,6 +136,7 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
         Record::Trial(t) => ("/trials", t.release_t_ns, serde_json::to_value(t).expect("trial")),
         Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),
         Record::UavMass { t_ns, kg } => ("/bench/uav_mass", *t_ns, json!({"uav_mass_kg": kg})),
+        Record::Bus { t_ns, up, detail } => ("/bench/bus", *t_ns, json!({"t_ns": t_ns, "up": up, "detail": detail})),
     }
 }
 

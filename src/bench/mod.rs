@@ -10,6 +10,7 @@ pub mod settings;
 pub mod twin;
 
 mod flags;
+mod outage;
 mod trial;
 
 use self::trial::Trial;
@@ -26,6 +27,7 @@ use crate::model::{Launcher, Solver};
 use crate::protocol::permit::permit_frame;
 use crate::protocol::{ids, BenchStatus, LauncherState};
 
+use self::outage::OutageInhibit;
 use crate::protocol::status::STATUS_PERIOD_NS;
 pub use crate::protocol::Verdict;
 
@@ -63,6 +65,13 @@ pub struct Bench {
     /// When the upper slider left its rest position, and its acceleration then, while no trial
     /// had started yet.
     motion_since: Option<(u64, f64)>,
+    /// The bus outage under way, if any: since when, and why (the shell's word).
+    bus_down_since: Option<u64>,
+    /// The permit stays withdrawn after an outage until the launcher is seen charging and
+    /// arming again with the bus up: what it did meanwhile was not seen.
+    outage_inhibit: OutageInhibit,
+    /// The newest time of any input (ticks and frames), for an outage still on.
+    newest_ns: u64,
 }
 
 impl Bench {
@@ -118,6 +127,9 @@ impl Bench {
             rest_x_m: None,
             mass_recorded: false,
             motion_since: None,
+            bus_down_since: None,
+            outage_inhibit: OutageInhibit::None,
+            newest_ns: 0,
         }
     }
 
@@ -147,6 +159,9 @@ impl Bench {
         c.out_of_order =
             self.upper.clock.out_of_order + self.lower.clock.out_of_order + self.pressure_clock.out_of_order;
         c.pressure_frames_lost = self.pressure_clock.lost_frames;
+        if let Some(since) = self.bus_down_since {
+            c.bus_down_ns += self.newest_ns.saturating_sub(since);
+        }
         c
     }
 
@@ -175,6 +190,7 @@ impl Bench {
     /// One received frame. `records` and `send` are appended to (the caller drains them).
     pub fn on_frame(&mut self, tf: &TimedFrame, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
         self.record_mass_once(tf.t_ns, records);
+        self.newest_ns = self.newest_ns.max(tf.t_ns);
         self.counts.frames += 1;
         records.push(Record::Raw(*tf));
         let t = tf.t_ns;
@@ -242,6 +258,7 @@ impl Bench {
         let previous = self.launcher_state;
         self.launcher_state = state;
         if state != previous {
+            self.outage_inhibit_on_state(state);
             records.push(Record::Event {
                 t_ns: t,
                 kind: EventKind::State,
@@ -342,6 +359,7 @@ impl Bench {
     /// stale sensors.
     pub fn tick(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
         self.record_mass_once(now_ns, records);
+        self.newest_ns = self.newest_ns.max(now_ns);
         records.push(Record::Tick(now_ns));
         self.periodic(now_ns, records, send);
         if !self.in_trial() && !self.permit && !self.trials.is_empty() {
@@ -403,7 +421,8 @@ impl Bench {
                 self.end_trial(now_ns, records);
             }
         }
-        if now_ns < self.next_status_ns {
+        // Nothing can be sent while the bus is away (the shell would drop it): no status then.
+        if now_ns < self.next_status_ns || self.bus_down_since.is_some() {
             return;
         }
         self.next_status_ns = if self.next_status_ns == 0 || now_ns - self.next_status_ns > STATUS_PERIOD_NS {
@@ -433,8 +452,9 @@ impl Bench {
     }
 
     /// A new session state for the next firing: the permit comes back once the trial is over.
+    /// Not while an outage inhibits it (see [`Bench::bus_down`]).
     pub fn rearm(&mut self) {
-        if self.trial.is_none() {
+        if self.trial.is_none() && self.outage_inhibit == OutageInhibit::None {
             self.permit = true;
             self.verdict = Verdict::Idle;
         }

@@ -21,6 +21,9 @@ pub enum FlagKind {
     SensorStale,
     /// The upper encoder kept its value while the twin moved.
     SensorStuck,
+    /// The bus went away during the trial (interface down or gone, bus-off): the sensors were
+    /// not heard, so the trial is not judgeable.
+    BusDown,
 }
 
 impl FlagKind {
@@ -34,12 +37,18 @@ impl FlagKind {
             FlagKind::UavAccel => "uav_accel",
             FlagKind::SensorStale => "sensor_stale",
             FlagKind::SensorStuck => "sensor_stuck",
+            FlagKind::BusDown => "bus_down",
         }
     }
 
     /// A sensor fault rather than a deviation of the launcher.
     pub fn is_sensor_fault(self) -> bool {
-        matches!(self, FlagKind::SensorStale | FlagKind::SensorStuck)
+        matches!(self, FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::BusDown)
+    }
+
+    /// Whether a trial with this flag cannot be judged at all (its figures are not measured).
+    pub fn makes_trial_unjudgeable(self) -> bool {
+        self == FlagKind::BusDown
     }
 }
 
@@ -91,6 +100,10 @@ pub enum EventKind {
     CounterGap,
     Duplicate,
     OutOfOrder,
+    /// The bus went away (the shell's word: ENETDOWN, ENODEV, ENXIO, bus-off).
+    BusDown,
+    /// The bus is back (the socket reopened, or frames again after bus-off).
+    BusUp,
 }
 
 /// The bench at this instant, for a status line.
@@ -200,6 +213,16 @@ pub enum Record {
         t_ns: u64,
         kg: f64,
     },
+    /// The bus went away (`up: false`) or came back (an input from the shell, like the ticks:
+    /// replay calls [`Bench::bus_down`] / [`Bench::bus_up`] at the same point).
+    ///
+    /// [`Bench::bus_down`]: super::Bench::bus_down
+    /// [`Bench::bus_up`]: super::Bench::bus_up
+    Bus {
+        t_ns: u64,
+        up: bool,
+        detail: String,
+    },
 }
 
 /// Counters over the whole session.
@@ -218,4 +241,8 @@ pub struct BenchCounts {
     /// Duplicated and out-of-order sensor frames (dropped).
     pub duplicates: u64,
     pub out_of_order: u64,
+    /// Times the bus went away, and for how long in all (ns; an outage still on at the end
+    /// counts up to the last input).
+    pub bus_outages: u64,
+    pub bus_down_ns: u64,
 }

@@ -4,10 +4,11 @@
 
 use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::campaign::{Controller, SessionCounters};
-use crate::can::{Frame, TimedFrame};
+use crate::can::error::class as error_class;
+use crate::can::{Frame, FrameKind, TimedFrame};
 use crate::shell::liveview::LiveView;
 use crate::shell::recorder::{Recorder, SessionStats};
-use crate::shell::transport::{FrameSink, FrameSource, TransportError};
+use crate::shell::transport::{Backoff, FrameSink, FrameSource, Outage, TransportError};
 use std::future::Future;
 use std::time::{Duration, Instant};
 
@@ -29,15 +30,155 @@ pub struct RunSummary {
     /// it has none, as on the in-process bus). Set by the shell that knows the interface.
     pub interface_dropped: u64,
     pub counts: BenchCounts,
+    /// Where the bus went away, and how it came back.
+    pub outages: Vec<Outage>,
+    /// Frames the bench meant to send but could not: the bus was away, or its send queue
+    /// stayed full (SinkStats::failed).
+    pub frames_not_sent: u64,
 }
 
 enum Ev {
-    Frame(Option<TimedFrame>),
+    Frame(Result<Option<TimedFrame>, TransportError>),
     Tick,
     Stop,
+    /// Time to try reopening the bus.
+    Reopen,
+}
+
+/// Whether the bus is there, and if not, since when and what was tried.
+enum Bus {
+    Up,
+    /// The socket failed (ENETDOWN, ENODEV, ENXIO): reopened with backoff.
+    Gone {
+        next_try: tokio::time::Instant,
+        backoff: Backoff,
+    },
+    /// The controller went bus-off (an error frame says so): the socket still works; the bus is
+    /// back with the next frame that is not an error, or a `restarted` error frame.
+    BusOff,
+}
+
+/// The outage bookkeeping of a loop: what the core is told, and the summary's account.
+struct Watch {
+    bus: Bus,
+    outages: Vec<Outage>,
+    not_sent: u64,
+}
+
+impl Watch {
+    fn new() -> Self {
+        Watch {
+            bus: Bus::Up,
+            outages: Vec::new(),
+            not_sent: 0,
+        }
+    }
+
+    /// One frame into the core, and bus-off / back from it watched for.
+    fn frame(&mut self, bench: &mut Bench, f: &TimedFrame, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
+        bench.on_frame(f, records, send);
+        let error = f.frame.kind == FrameKind::Error;
+        match self.bus {
+            Bus::Up if error && f.frame.id & error_class::BUS_OFF != 0 => {
+                self.bus = Bus::BusOff;
+                self.down(bench, f.t_ns, "bus-off (error frame)".into(), records);
+            }
+            Bus::BusOff if !error || f.frame.id & error_class::RESTARTED != 0 => {
+                self.bus = Bus::Up;
+                let how = if error {
+                    "the controller restarted (error frame)"
+                } else {
+                    "frames again after bus-off"
+                };
+                self.up(bench, f.t_ns, how.into(), records);
+            }
+            _ => {}
+        }
+    }
+
+    fn down(&mut self, bench: &mut Bench, t_ns: u64, why: String, records: &mut Vec<Record>) {
+        bench.bus_down(t_ns, &why, records);
+        self.outages.push(Outage {
+            from_ns: t_ns,
+            to_ns: None,
+            why,
+            failed_reopens: 0,
+            last_reopen_error: None,
+        });
+    }
+
+    fn up(&mut self, bench: &mut Bench, t_ns: u64, how: String, records: &mut Vec<Record>) {
+        bench.bus_up(t_ns, &how, records);
+        if let Some(o) = self.outages.last_mut() {
+            o.to_ns = Some(t_ns);
+        }
+    }
+
+    /// The socket said the bus went away: what it still holds is taken, the core told, and
+    /// the first reopen due in 10 ms.
+    fn gone<S: FrameSource>(
+        &mut self,
+        sock: &mut S,
+        bench: &mut Bench,
+        t_ns: u64,
+        e: TransportError,
+        records: &mut Vec<Record>,
+        send: &mut Vec<Frame>,
+    ) {
+        // Frames queued before the error are still in the old socket (the kernel reports the
+        // error first): they belong to the session.
+        for _ in 0..65_536 {
+            match sock.try_recv() {
+                Ok(Some(f)) => bench.on_frame(&f, records, send),
+                _ => break,
+            }
+        }
+        if matches!(self.bus, Bus::BusOff) {
+            // Already down for the core; now the socket is gone too.
+            if let Some(o) = self.outages.last_mut() {
+                o.why.push_str(&format!("; then {e}"));
+            }
+        } else {
+            self.down(bench, t_ns, e.to_string(), records);
+        }
+        let mut backoff = Backoff::new();
+        self.bus = Bus::Gone {
+            next_try: tokio::time::Instant::now() + backoff.next_delay(),
+            backoff,
+        };
+    }
+
+    /// A reopen attempt (when one is due).
+    fn reopen<S: FrameSource>(&mut self, sock: &mut S, bench: &mut Bench, t_ns: u64, records: &mut Vec<Record>) {
+        let Bus::Gone { backoff, .. } = &mut self.bus else {
+            return;
+        };
+        match sock.reopen() {
+            Ok(()) => {
+                let n = self.outages.last().map_or(0, |o| o.failed_reopens);
+                self.bus = Bus::Up;
+                self.up(bench, t_ns, format!("reopened after {} attempt(s)", n + 1), records);
+            }
+            Err(e) => {
+                let next_try = tokio::time::Instant::now() + backoff.next_delay();
+                let backoff = *backoff;
+                self.bus = Bus::Gone { next_try, backoff };
+                if let Some(o) = self.outages.last_mut() {
+                    o.failed_reopens += 1;
+                    o.last_reopen_error = Some(e.to_string());
+                }
+            }
+        }
+    }
 }
 
 /// Runs the bench on `sock` until `stop`, the limits, or the source ends.
+///
+/// When the bus goes away (the socket fails with ENETDOWN, ENODEV or ENXIO, or an error frame
+/// says bus-off) the session goes on: the core is told ([`Bench::bus_down`]: the outage is
+/// recorded, the permit withdrawn, a trial under way flagged not judgeable), ticks and the
+/// controller carry on, what it would send is dropped and counted, and the socket is reopened
+/// with [`Backoff`] until the bus is back ([`Bench::bus_up`]). Other errors end the run.
 #[allow(clippy::too_many_arguments)]
 pub async fn run_bench<S: FrameSource + FrameSink>(
     sock: &mut S,
@@ -58,27 +199,44 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     let mut last_stats = Instant::now();
     let mut last_live = Instant::now();
     let mut break_after = false;
+    let mut watch = Watch::new();
     tokio::pin!(stop);
     loop {
-        let ev = tokio::select! {
-            r = sock.recv() => Ev::Frame(r?),
-            _ = tick.tick() => Ev::Tick,
-            _ = &mut stop => Ev::Stop,
+        let ev = match &watch.bus {
+            Bus::Gone { next_try, .. } => {
+                let next_try = *next_try;
+                tokio::select! {
+                    _ = tokio::time::sleep_until(next_try) => Ev::Reopen,
+                    _ = tick.tick() => Ev::Tick,
+                    _ = &mut stop => Ev::Stop,
+                }
+            }
+            _ => tokio::select! {
+                r = sock.recv() => Ev::Frame(r),
+                _ = tick.tick() => Ev::Tick,
+                _ = &mut stop => Ev::Stop,
+            },
         };
         // Why the session ends here, if it does: the source closed, or a stop or a limit.
         let mut end = None;
+        // A socket error that says the bus went away (any other ends the run).
+        let mut failed: Option<TransportError> = None;
         match ev {
-            Ev::Frame(None) => end = Some(false),
+            Ev::Frame(Err(e)) => failed = Some(e),
+            Ev::Frame(Ok(None)) => end = Some(false),
             Ev::Stop => end = Some(true),
-            Ev::Frame(Some(f)) => {
-                bench.on_frame(&f, &mut records, &mut send);
+            Ev::Reopen => watch.reopen(sock, bench, clock(), &mut records),
+            Ev::Frame(Ok(Some(f))) => {
+                watch.frame(bench, &f, &mut records, &mut send);
                 // Take what else is queued before waiting again.
-                take_queued(sock, bench, 256, &mut records, &mut send)?;
+                failed = take_queued(sock, bench, &mut watch, 256, &mut records, &mut send).err();
             }
             Ev::Tick => {
                 // Frames already queued came before this tick: take them first, or a bench that
                 // was itself descheduled would judge the sensors silent on stale knowledge.
-                take_queued(sock, bench, 4096, &mut records, &mut send)?;
+                if !matches!(watch.bus, Bus::Gone { .. }) {
+                    failed = take_queued(sock, bench, &mut watch, 4096, &mut records, &mut send).err();
+                }
                 let now = clock();
                 bench.tick(now, &mut records, &mut send);
                 if let Some(c) = controller.as_deref_mut() {
@@ -98,17 +256,36 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 }
             }
         }
-        if end == Some(true) {
+        if end == Some(true) && failed.is_none() && !matches!(watch.bus, Bus::Gone { .. }) {
             // What the kernel had received before the stop belongs to the session, though the
             // bench was behind: take it (a stop during a flood otherwise leaves frames unread).
-            take_until(sock, bench, clock(), &mut records, &mut send)?;
+            failed = take_until(sock, bench, &mut watch, clock(), &mut records, &mut send).err();
         }
         for f in send.drain(..) {
-            sock.send(&f).await?;
-            records.push(Record::Sent(TimedFrame {
-                t_ns: clock(),
-                frame: f,
-            }));
+            if failed.is_some() || matches!(watch.bus, Bus::Gone { .. }) {
+                watch.not_sent += 1;
+                continue;
+            }
+            match sock.send(&f).await {
+                Ok(()) => records.push(Record::Sent(TimedFrame {
+                    t_ns: clock(),
+                    frame: f,
+                })),
+                // Bus-off on hardware fills the transmit queue: counted, not the end.
+                Err(TransportError::SendBufferFull { .. }) => watch.not_sent += 1,
+                Err(e) => {
+                    watch.not_sent += 1;
+                    failed = Some(e);
+                }
+            }
+        }
+        if let Some(e) = failed {
+            if !e.is_bus_gone() {
+                return Err(e);
+            }
+            watch.gone(sock, bench, clock(), e, &mut records, &mut send);
+            // Whatever the core answered to the last frames cannot go out now.
+            watch.not_sent += send.drain(..).count() as u64;
         }
         if let Some(v) = view {
             records.iter().for_each(|rec| v.push(rec));
@@ -144,6 +321,8 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         recorder_dropped: recorder.map_or(0, |r| r.dropped()),
         interface_dropped: 0,
         counts: bench.counts(),
+        outages: watch.outages,
+        frames_not_sent: watch.not_sent,
     })
 }
 
@@ -151,13 +330,14 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
 fn take_queued<S: FrameSource>(
     sock: &mut S,
     bench: &mut Bench,
+    watch: &mut Watch,
     max: usize,
     records: &mut Vec<Record>,
     send: &mut Vec<Frame>,
 ) -> Result<(), TransportError> {
     for _ in 0..max {
         match sock.try_recv()? {
-            Some(f) => bench.on_frame(&f, records, send),
+            Some(f) => watch.frame(bench, &f, records, send),
             None => break,
         }
     }
@@ -169,6 +349,7 @@ fn take_queued<S: FrameSource>(
 fn take_until<S: FrameSource>(
     sock: &mut S,
     bench: &mut Bench,
+    watch: &mut Watch,
     until_ns: u64,
     records: &mut Vec<Record>,
     send: &mut Vec<Frame>,
@@ -176,11 +357,167 @@ fn take_until<S: FrameSource>(
     let deadline = Instant::now() + Duration::from_secs(2);
     let mut n = 0u64;
     while let Some(f) = sock.try_recv()? {
-        bench.on_frame(&f, records, send);
+        watch.frame(bench, &f, records, send);
         n += 1;
         if f.t_ns > until_ns || (n % 1024 == 0 && Instant::now() >= deadline) {
             break;
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::{ids, LauncherState};
+    use crate::shell::memory::{MemoryBus, MemorySocket};
+    use crate::shell::recorder::RecordingInfo;
+    use crate::shell::replay::{self, Input, Session};
+
+    fn bench() -> Bench {
+        let cfg = crate::config::reference();
+        Bench::new(
+            &cfg.launcher,
+            &cfg.solver,
+            &cfg.bench,
+            crate::protocol::codec().clone(),
+            None,
+        )
+    }
+
+    fn state_frame() -> Frame {
+        let m = crate::protocol::codec().message(ids::LAUNCHER_STATE).unwrap();
+        Frame::data(
+            ids::LAUNCHER_STATE,
+            &m.encode(&[LauncherState::Idle as u8 as f64, 0.0, 0.0, 0.0]),
+        )
+        .unwrap()
+    }
+
+    /// `run_bench` on `sock` for `ms`, recorded; the summary and the recording read back.
+    async fn recorded_run(bus: &MemoryBus, sock: &mut MemorySocket, ms: u64, tag: &str) -> (RunSummary, Session) {
+        let path = std::env::temp_dir().join(format!("live-{tag}-{}.mcap", std::process::id()));
+        let cfg = crate::config::reference();
+        let info = RecordingInfo {
+            config_text: cfg.text.clone(),
+            ..Default::default()
+        };
+        let rec = Recorder::create(
+            &path,
+            info,
+            crate::protocol::codec().clone(),
+            1 << 16,
+            Duration::from_millis(100),
+        )
+        .unwrap();
+        let clock_bus = bus.clone();
+        let clock = move || clock_bus.now_ns();
+        let limits = Limits {
+            duration: Some(Duration::from_millis(ms)),
+            trials: None,
+        };
+        let mut b = bench();
+        let s = run_bench(
+            sock,
+            &mut b,
+            Some(&rec),
+            &clock,
+            limits,
+            std::future::pending(),
+            |_| {},
+            None,
+            None,
+        )
+        .await
+        .expect("an outage does not end the run");
+        rec.finish(Default::default()).unwrap();
+        let session = replay::read(&path).unwrap();
+        // The recorded outage replays exactly, like every other input.
+        let again = replay::replay(&session, cfg, crate::protocol::codec().clone());
+        for c in replay::compare(&session, &again) {
+            assert!(c.identical, "{c:?}");
+        }
+        assert_eq!(again.counts.bus_outages, s.counts.bus_outages);
+        let _ = std::fs::remove_file(&path);
+        (s, session)
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_bus_going_away_is_an_outage_reopened_with_backoff_not_the_end() {
+        let bus = MemoryBus::new();
+        let mut launcher = bus.socket(1024);
+        let mut sock = bus.socket(4096);
+        let link = bus.clone();
+        // A sender every ms; the link down from 150 to 350 ms.
+        let sender = tokio::spawn(async move {
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_millis(700) {
+                let at = start.elapsed().as_millis() as u64;
+                link.set_link(!(150..350).contains(&at));
+                // Its own errors while down are the link's, not the test's.
+                if launcher.send(&state_frame()).await.is_err() || launcher.try_recv().is_err() {
+                    let _ = launcher.reopen();
+                }
+                while let Ok(Some(_)) = launcher.try_recv() {}
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        });
+        let (s, session) = recorded_run(&bus, &mut sock, 600, "outage").await;
+        sender.abort();
+        assert_eq!(s.outages.len(), 1, "{:?}", s.outages);
+        let o = &s.outages[0];
+        let to = o.to_ns.expect("the bus came back");
+        let ms = (to - o.from_ns) as f64 * 1e-6;
+        // Down for 200 ms; retries after 10, 20, 40, 80, 160 ms: back within 160 ms of its return.
+        assert!((150.0..420.0).contains(&ms), "outage {ms} ms: {o:?}");
+        assert!(o.failed_reopens >= 3, "{o:?}");
+        assert!(o.why.contains("Network is down"), "{o:?}");
+        assert_eq!((s.counts.bus_outages, s.counts.bus_down_ns), (1, to - o.from_ns));
+        let bus_inputs: Vec<bool> = session
+            .inputs
+            .iter()
+            .filter_map(|i| match i {
+                Input::Bus { up, .. } => Some(*up),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(bus_inputs, [false, true], "the core was told down, then up; recorded");
+        let events: Vec<String> = session.recorded["/events"]
+            .iter()
+            .map(|e| String::from_utf8_lossy(e).into_owned())
+            .collect();
+        assert!(events.iter().any(|e| e.contains("bus_down")), "{events:?}");
+        assert!(events.iter().any(|e| e.contains("bus_up")), "{events:?}");
+        let after = session
+            .inputs
+            .iter()
+            .filter(|i| matches!(i, Input::Frame(f) if f.t_ns > to))
+            .count();
+        assert!(after > 50, "{after} frames after the return");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_bus_off_error_frame_is_an_outage_until_frames_come_again() {
+        let bus = MemoryBus::new();
+        let mut other = bus.socket(1024);
+        let mut sock = bus.socket(4096);
+        let task = tokio::spawn(async move {
+            let bus_off = Frame {
+                id: error_class::BUS_OFF,
+                extended: false,
+                kind: FrameKind::Error,
+                len: 8,
+                data: [0; 8],
+            };
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            other.send(&bus_off).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            other.send(&state_frame()).await.unwrap();
+        });
+        let (s, _) = recorded_run(&bus, &mut sock, 300, "busoff").await;
+        task.await.unwrap();
+        assert_eq!(s.outages.len(), 1, "{:?}", s.outages);
+        assert!(s.outages[0].why.contains("bus-off") && s.outages[0].to_ns.is_some());
+        assert_eq!(s.outages[0].failed_reopens, 0, "bus-off needs no reopen");
+    }
 }

@@ -1,11 +1,13 @@
 //! An in-process bus with the semantics of vcan: every socket sees every frame the *other*
 //! sockets send (not its own), stamped with the bus's clock at delivery; each socket has a
 //! bounded receive queue, and what does not fit is dropped and counted, as the kernel does.
-//! For the demo and fast unit tests.
+//! For the demo and fast unit tests. Its link can be taken down and up ([`MemoryBus::set_link`]),
+//! as `ip link set vcan0 down` does: each socket's next call fails with ENETDOWN, nothing is
+//! carried meanwhile, and a socket reopens once the link is up again.
 
 use super::transport::{FrameSink, FrameSource, SinkStats, SourceStats, TransportError};
 use crate::can::frame::{Frame, TimedFrame};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::sync::mpsc;
 
@@ -13,6 +15,11 @@ struct Member {
     id: u64,
     tx: mpsc::Sender<TimedFrame>,
     dropped: Arc<AtomicU64>,
+    /// Set when the link went down: the socket's next call says so once (as the kernel's
+    /// pending socket error does).
+    went_down: Arc<AtomicBool>,
+    /// Wakes a socket waiting in `recv` when the link goes down.
+    wake: Arc<tokio::sync::Notify>,
 }
 
 /// The bus; clone it to hand it around, [`MemoryBus::socket`] to attach.
@@ -21,6 +28,7 @@ pub struct MemoryBus {
     members: Arc<Mutex<Vec<Member>>>,
     next_id: Arc<AtomicU64>,
     clock: Arc<dyn Fn() -> u64 + Send + Sync>,
+    up: Arc<AtomicBool>,
 }
 
 impl MemoryBus {
@@ -36,7 +44,24 @@ impl MemoryBus {
             members: Arc::new(Mutex::new(Vec::new())),
             next_id: Arc::new(AtomicU64::new(0)),
             clock,
+            up: Arc::new(AtomicBool::new(true)),
         }
+    }
+
+    /// Takes the link down (`false`) or up: down, frames go nowhere and every socket's next
+    /// call fails with ENETDOWN.
+    pub fn set_link(&self, up: bool) {
+        let was = self.up.swap(up, Ordering::SeqCst);
+        if was && !up {
+            for m in self.members.lock().expect("bus lock").iter() {
+                m.went_down.store(true, Ordering::SeqCst);
+                m.wake.notify_one();
+            }
+        }
+    }
+
+    pub fn link_up(&self) -> bool {
+        self.up.load(Ordering::SeqCst)
     }
 
     /// The bus's clock (the timestamps it stamps frames with).
@@ -49,22 +74,31 @@ impl MemoryBus {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let (tx, rx) = mpsc::channel(queue.max(1));
         let dropped = Arc::new(AtomicU64::new(0));
+        let went_down = Arc::new(AtomicBool::new(false));
+        let wake = Arc::new(tokio::sync::Notify::new());
         self.members.lock().expect("bus lock").push(Member {
             id,
             tx,
             dropped: dropped.clone(),
+            went_down: went_down.clone(),
+            wake: wake.clone(),
         });
         MemorySocket {
             bus: self.clone(),
             id,
             rx,
             dropped,
+            went_down,
+            wake,
             stats: SourceStats::default(),
             sink: SinkStats::default(),
         }
     }
 
     fn deliver(&self, from: u64, frame: &Frame) {
+        if !self.link_up() {
+            return;
+        }
         let t_ns = (self.clock)();
         let mut members = self.members.lock().expect("bus lock");
         members.retain(|m| !m.tx.is_closed());
@@ -88,11 +122,29 @@ pub struct MemorySocket {
     id: u64,
     rx: mpsc::Receiver<TimedFrame>,
     dropped: Arc<AtomicU64>,
+    went_down: Arc<AtomicBool>,
+    wake: Arc<tokio::sync::Notify>,
     stats: SourceStats,
     sink: SinkStats,
 }
 
+fn down(context: &'static str) -> TransportError {
+    TransportError::Io {
+        iface: "memory".into(),
+        context,
+        source: std::io::Error::from_raw_os_error(libc::ENETDOWN),
+    }
+}
+
 impl MemorySocket {
+    /// The link went down since the last call: said once, like a socket's pending error.
+    fn check_link(&self, context: &'static str) -> Result<(), TransportError> {
+        if self.went_down.swap(false, Ordering::SeqCst) {
+            return Err(down(context));
+        }
+        Ok(())
+    }
+
     fn take(&mut self) -> Option<TimedFrame> {
         let f = self.rx.try_recv().ok()?;
         self.count(&f);
@@ -109,7 +161,15 @@ impl MemorySocket {
 
 impl FrameSource for MemorySocket {
     async fn recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
-        let f = self.rx.recv().await;
+        let wake = self.wake.clone();
+        // A wake-up is only a reason to look at the link again (it may have been said already).
+        let f = loop {
+            self.check_link("recv")?;
+            tokio::select! {
+                f = self.rx.recv() => break f,
+                _ = wake.notified() => {}
+            }
+        };
         if let Some(f) = &f {
             self.count(f);
         }
@@ -117,7 +177,16 @@ impl FrameSource for MemorySocket {
     }
 
     fn try_recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        self.check_link("recv")?;
         Ok(self.take())
+    }
+
+    fn reopen(&mut self) -> Result<(), TransportError> {
+        if !self.bus.link_up() {
+            return Err(down("reopen"));
+        }
+        self.went_down.store(false, Ordering::SeqCst);
+        Ok(())
     }
 
     fn stats(&self) -> SourceStats {
@@ -130,6 +199,10 @@ impl FrameSource for MemorySocket {
 
 impl FrameSink for MemorySocket {
     async fn send(&mut self, frame: &Frame) -> Result<(), TransportError> {
+        self.check_link("send")?;
+        if !self.bus.link_up() {
+            return Err(down("send"));
+        }
         self.bus.deliver(self.id, frame);
         self.sink.sent += 1;
         Ok(())

@@ -24,7 +24,16 @@ use std::path::Path;
 pub enum Input {
     Frame(TimedFrame),
     Tick(u64),
-    UavMass { t_ns: u64, kg: f64 },
+    UavMass {
+        t_ns: u64,
+        kg: f64,
+    },
+    /// The bus went away (`up: false`) or came back, as the live shell told the core.
+    Bus {
+        t_ns: u64,
+        up: bool,
+        detail: String,
+    },
 }
 
 /// The channels replay compares with the recording.
@@ -169,7 +178,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
         };
         let topic = m.channel.topic.as_str();
         match topic {
-            "/can/raw" | "/bench/clock" | "/bench/uav_mass" => {
+            "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
                 let v: serde_json::Value = serde_json::from_slice(&m.data)
                     .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
                 let bad = || {
@@ -184,6 +193,11 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                         has_clock = true;
                         Input::Tick(v["t_ns"].as_u64().ok_or_else(bad)?)
                     }
+                    "/bench/bus" => Input::Bus {
+                        t_ns: v["t_ns"].as_u64().ok_or_else(bad)?,
+                        up: v["up"].as_bool().ok_or_else(bad)?,
+                        detail: v["detail"].as_str().unwrap_or_default().to_string(),
+                    },
                     _ => Input::UavMass {
                         t_ns: m.log_time,
                         kg: v["uav_mass_kg"].as_f64().ok_or_else(bad)?,
@@ -343,7 +357,7 @@ mod clock_tests {
                         prop_assert!(f.t_ns + MAX_REORDER_NS >= newest, "a frame from far back was kept");
                         newest = newest.max(f.t_ns);
                     }
-                    Input::UavMass { .. } => {}
+                    Input::UavMass { .. } | Input::Bus { .. } => {}
                 }
             }
             prop_assert_eq!(frames + a.backward_frames, n);
@@ -418,6 +432,14 @@ pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
             Input::UavMass { t_ns, kg } => {
                 // The first one is the mass the bench started with; record it like the bench did.
                 bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
+                *t_ns
+            }
+            Input::Bus { t_ns, up, detail } => {
+                if *up {
+                    bench.bus_up(*t_ns, detail, &mut records);
+                } else {
+                    bench.bus_down(*t_ns, detail, &mut records);
+                }
                 *t_ns
             }
         };

@@ -36,8 +36,13 @@ const SEND_ATTEMPTS: u32 = 200;
 pub struct SocketCan {
     fd: AsyncFd<socketcan::CanSocket>,
     iface: String,
+    /// This socket's own counts (its drop counter starts at 0 with each socket).
     stats: SourceStats,
+    /// What the sockets before a reopen received and dropped.
+    earlier: SourceStats,
     sink: SinkStats,
+    /// The receive buffer asked for (given again to a reopened socket), forced or not.
+    receive_buffer: Option<(i32, bool)>,
 }
 
 /// One of the interface's own counters in sysfs (`/sys/class/net/IFACE/statistics/NAME`, e.g.
@@ -60,6 +65,18 @@ pub fn interface_rx_drops(iface: &str) -> Option<u64> {
 impl SocketCan {
     /// Opens `iface` (e.g. `vcan0`); must be called inside a tokio runtime.
     pub fn open(iface: &str) -> Result<Self, TransportError> {
+        Ok(SocketCan {
+            fd: Self::bind(iface)?,
+            iface: iface.to_string(),
+            stats: SourceStats::default(),
+            earlier: SourceStats::default(),
+            sink: SinkStats::default(),
+            receive_buffer: None,
+        })
+    }
+
+    /// A socket bound to `iface`, set up for the bench; an error if the interface is not up.
+    fn bind(iface: &str) -> Result<AsyncFd<socketcan::CanSocket>, TransportError> {
         let io = |context: &'static str| {
             move |source| TransportError::Io {
                 iface: iface.to_string(),
@@ -73,19 +90,22 @@ impl SocketCan {
         sock.set_recv_timestamp(true).map_err(io("enable SO_TIMESTAMPNS"))?;
         sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
             .map_err(io("enable SO_RXQ_OVFL"))?;
+        // Binding to an interface that is down succeeds, with ENETDOWN pending on the socket:
+        // take it here, so that a reopen says "still down" instead of a bus that fails at once.
+        match socket2::SockRef::from(&sock).take_error() {
+            Ok(None) => {}
+            Ok(Some(e)) => return Err(io("bind")(e)),
+            Err(e) => return Err(io("SO_ERROR")(e)),
+        }
         // `AsyncFd::new` is deprecated in this tokio for a replacement it does not ship yet.
         #[allow(deprecated)]
         let fd = AsyncFd::new(sock).map_err(io("register with tokio"))?;
-        Ok(SocketCan {
-            fd,
-            iface: iface.to_string(),
-            stats: SourceStats::default(),
-            sink: SinkStats::default(),
-        })
+        Ok(fd)
     }
 
     /// Sets the receive buffer size (SO_RCVBUF), e.g. to provoke or avoid drops.
-    pub fn set_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
+    pub fn set_receive_buffer(&mut self, bytes: i32) -> Result<(), TransportError> {
+        self.receive_buffer = Some((bytes, false));
         self.fd
             .get_ref()
             .set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, bytes)
@@ -98,7 +118,13 @@ impl SocketCan {
 
     /// Sets the receive buffer beyond `rmem_max` (SO_RCVBUFFORCE; needs CAP_NET_ADMIN), falling
     /// back to SO_RCVBUF.
-    pub fn force_receive_buffer(&self, bytes: i32) -> Result<(), TransportError> {
+    pub fn force_receive_buffer(&mut self, bytes: i32) -> Result<(), TransportError> {
+        let r = self.force_receive_buffer_once(bytes);
+        self.receive_buffer = Some((bytes, true));
+        r
+    }
+
+    fn force_receive_buffer_once(&mut self, bytes: i32) -> Result<(), TransportError> {
         match self
             .fd
             .get_ref()
@@ -265,8 +291,45 @@ impl FrameSource for SocketCan {
         if let Some(d) = socket_drops(self.fd.as_raw_fd()) {
             s.dropped = s.dropped.max((s.dropped & !0xFFFF_FFFF) | d as u64);
         }
-        s
+        let e = self.earlier;
+        SourceStats {
+            received: s.received + e.received,
+            dropped: s.dropped + e.dropped,
+            error_frames: s.error_frames + e.error_frames,
+            missing_timestamps: s.missing_timestamps + e.missing_timestamps,
+        }
     }
+
+    /// A new socket on the same interface name (it may have been deleted and created again,
+    /// with another index), with the receive buffer asked for before; an error while it is
+    /// missing or down. The old socket is closed once the new one is bound.
+    fn reopen(&mut self) -> Result<(), TransportError> {
+        let fd = Self::bind(&self.iface)?;
+        self.earlier = self.stats();
+        self.stats = SourceStats::default();
+        self.fd = fd;
+        if let Some((bytes, force)) = self.receive_buffer {
+            if force {
+                self.force_receive_buffer_once(bytes)?;
+            } else {
+                self.set_receive_buffer(bytes)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Bytes free for an unprivileged writer on the file system holding `dir` (`statvfs(3)`), or
+/// None where it cannot be told. It lives here because this is the crate's one module allowed
+/// unsafe code.
+pub fn free_space(dir: &std::path::Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs is plain old data (integers): all zeros is valid.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path alive for the call; `st` is a live, writable statvfs.
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
 }
 
 /// `SO_MEMINFO` (asm-generic/socket.h; libc does not name it): the socket's memory counters,
