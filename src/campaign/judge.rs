@@ -64,6 +64,18 @@ pub fn judge(
                 true,
                 format!("trial {} of the bench", t.trial),
             );
+            // The bus went away during the trial: its figures are not measurements, so the
+            // trial fails as not judgeable, whatever the other criteria say.
+            if let Some(f) = t.flags.iter().find(|f| f.kind.makes_trial_unjudgeable()) {
+                push(
+                    "judgeable",
+                    0.0,
+                    "the bus up throughout".into(),
+                    "",
+                    false,
+                    f.detail.clone(),
+                );
+            }
             let v = t.launch_velocity_mps;
             if let Some(lo) = criteria.launch_velocity_min_mps {
                 push(
@@ -220,5 +232,55 @@ pub fn twin_agreement(results: &[TrialResult]) -> TwinAgreement {
         trials: errs.len(),
         mean_abs_error_rel: errs.iter().sum::<f64>() / errs.len() as f64,
         max_abs_error_rel: errs.iter().copied().fold(0.0, f64::max),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{Bench, Record};
+    use crate::can::{Frame, TimedFrame};
+    use crate::protocol::{ids, LauncherState};
+
+    #[test]
+    fn a_trial_the_bus_went_away_in_fails_as_not_judgeable() {
+        let cfg = crate::config::reference();
+        let mut b = Bench::new(
+            &cfg.launcher,
+            &cfg.solver,
+            &cfg.bench,
+            crate::protocol::codec().clone(),
+            None,
+        );
+        let mut r: Vec<Record> = Vec::new();
+        let m = crate::protocol::codec().message(ids::LAUNCHER_STATE).unwrap();
+        let data = m.encode(&[LauncherState::Firing as u8 as f64, 0.0, 0.0, 0.0]);
+        let f = TimedFrame {
+            t_ns: 1_000_000,
+            frame: Frame::data(ids::LAUNCHER_STATE, &data).unwrap(),
+        };
+        b.on_frame(&f, &mut r, &mut Vec::new());
+        b.bus_down(20_000_000, "recvmsg: Network is down", &mut r);
+        b.tick(3_100_000_000, &mut r, &mut Vec::new());
+        let planned = PlannedTrial {
+            index: 1,
+            uav_mass_kg: 10.0,
+            inflation_pressure_pa: 5e5,
+            label: "t".into(),
+        };
+        let res = judge(
+            &planned,
+            b.trials().first(),
+            TrialCounters::default(),
+            &Criteria::default(),
+            "",
+        );
+        assert!(!res.pass);
+        let c = res
+            .criteria
+            .iter()
+            .find(|c| c.name == "judgeable")
+            .expect("judgeable criterion");
+        assert!(!c.pass && c.detail.contains("not judgeable"), "{c:?}");
     }
 }

@@ -3,7 +3,7 @@
 //! a clock for the virtual launcher.
 
 use crate::launcher::VirtualLauncher;
-use crate::shell::transport::{FrameSink, FrameSource, TransportError};
+use crate::shell::transport::{Backoff, FrameSink, FrameSource, Outage, TransportError};
 use std::time::{Duration, Instant};
 
 /// What a run of the virtual launcher did.
@@ -16,6 +16,11 @@ pub struct LauncherRun {
     /// Where its 1 ms loop did not run for [`STALL_NS`] or more (this machine's scheduling):
     /// the sensors really were silent then. The first [`MAX_STALLS`] are kept.
     pub stalls: Vec<Stall>,
+    /// Where the bus went away (launcher time, ns since its start) and how it came back; it
+    /// kept running meanwhile (its plant does not wait for a cable).
+    pub outages: Vec<Outage>,
+    /// Frames it emitted while the bus was away (lost: nobody could hear them).
+    pub frames_lost_in_outages: u64,
 }
 
 /// A stretch of launcher time (ns since its start) in which the launcher sent nothing.
@@ -29,7 +34,9 @@ pub struct Stall {
 pub const STALL_NS: u64 = 2_000_000;
 pub const MAX_STALLS: usize = 10_000;
 
-/// Runs `vl` on `sock` until `duration` has passed or `stop` resolves.
+/// Runs `vl` on `sock` until `duration` has passed or `stop` resolves. When the bus goes away
+/// (ENETDOWN, ENODEV, ENXIO) it keeps running, its frames counted as lost, and reopens the
+/// socket with [`Backoff`] until the bus is back; other errors end the run.
 pub async fn drive<S: FrameSource + FrameSink>(
     vl: &mut VirtualLauncher,
     sock: &mut S,
@@ -42,6 +49,8 @@ pub async fn drive<S: FrameSource + FrameSink>(
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut out = Vec::with_capacity(64);
     let mut last_ns = 0u64;
+    // While the bus is away: when to try again, and the backoff.
+    let mut away: Option<(Instant, Backoff)> = None;
     tokio::pin!(stop);
     loop {
         tokio::select! {
@@ -60,21 +69,125 @@ pub async fn drive<S: FrameSource + FrameSink>(
             });
         }
         last_ns = t_ns;
-        while let Some(f) = sock.try_recv()? {
-            run.frames_received += 1;
-            vl.handle(t_ns, &f.frame);
+        if let Some((at, backoff)) = away.as_mut() {
+            if Instant::now() >= *at {
+                match sock.reopen() {
+                    Ok(()) => {
+                        away = None;
+                        if let Some(o) = run.outages.last_mut() {
+                            o.to_ns = Some(t_ns);
+                        }
+                    }
+                    Err(e) => {
+                        *at = Instant::now() + backoff.next_delay();
+                        if let Some(o) = run.outages.last_mut() {
+                            o.failed_reopens += 1;
+                            o.last_reopen_error = Some(e.to_string());
+                        }
+                    }
+                }
+            }
+        }
+        let mut failed = None;
+        if away.is_none() {
+            loop {
+                match sock.try_recv() {
+                    Ok(Some(f)) => {
+                        run.frames_received += 1;
+                        vl.handle(t_ns, &f.frame);
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        failed = Some(e);
+                        break;
+                    }
+                }
+            }
         }
         vl.tick(t_ns, &mut out);
         if out.len() > 20 {
             run.late_ticks += 1;
         }
         for f in out.drain(..) {
+            if away.is_some() || failed.is_some() {
+                run.frames_lost_in_outages += 1;
+                continue;
+            }
             match sock.send(&f).await {
                 Ok(()) => run.frames_sent += 1,
                 Err(TransportError::SendBufferFull { .. }) => run.send_errors += 1,
-                Err(e) => return Err(e),
+                Err(e) => {
+                    run.frames_lost_in_outages += 1;
+                    failed = Some(e);
+                }
             }
+        }
+        if let Some(e) = failed {
+            if !e.is_bus_gone() {
+                return Err(e);
+            }
+            run.outages.push(Outage {
+                from_ns: t_ns,
+                to_ns: None,
+                why: e.to_string(),
+                failed_reopens: 0,
+                last_reopen_error: None,
+            });
+            let mut backoff = Backoff::new();
+            away = Some((Instant::now() + backoff.next_delay(), backoff));
         }
     }
     Ok(run)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::launcher::LauncherOptions;
+    use crate::shell::memory::MemoryBus;
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_virtual_launcher_rides_out_an_outage_and_reopens() {
+        let cfg = crate::config::reference();
+        let bus = MemoryBus::new();
+        let mut sock = bus.socket(4096);
+        let mut listener = bus.socket(1 << 16);
+        let mut vl = VirtualLauncher::new(
+            &cfg.launcher,
+            cfg.solver.plant_step_s,
+            crate::protocol::codec(),
+            LauncherOptions::default(),
+        );
+        let link = bus.clone();
+        let flip = tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            link.set_link(false);
+            tokio::time::sleep(Duration::from_millis(150)).await;
+            link.set_link(true);
+        });
+        let run = drive(
+            &mut vl,
+            &mut sock,
+            Some(Duration::from_millis(500)),
+            std::future::pending(),
+        )
+        .await
+        .expect("an outage does not end the launcher");
+        flip.await.unwrap();
+        assert_eq!(run.outages.len(), 1, "{:?}", run.outages);
+        let o = &run.outages[0];
+        let ms = o.duration_ns(0) as f64 * 1e-6;
+        assert!(o.to_ns.is_some() && (100.0..400.0).contains(&ms), "{o:?}");
+        assert!(o.failed_reopens >= 2 && run.frames_lost_in_outages > 0, "{run:?}");
+        let mut heard = 0;
+        // (Its first call says the link went down, once.)
+        loop {
+            match listener.try_recv() {
+                Ok(Some(_)) => heard += 1,
+                Ok(None) => break,
+                Err(e) => assert!(e.is_bus_gone(), "{e}"),
+            }
+        }
+        assert_eq!(heard, run.frames_sent, "what it sent got through");
+    }
 }

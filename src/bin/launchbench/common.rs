@@ -191,6 +191,36 @@ pub fn counting_interface_drops(
     Ok(summary)
 }
 
+/// Why a trial cannot be judged (the bus went away during it), if so: its figures are then not
+/// measurements.
+pub fn not_judgeable(t: &TrialSummary) -> Option<String> {
+    let f = t.flags.iter().find(|f| f.kind.makes_trial_unjudgeable())?;
+    Some(format!("not judgeable: {}", f.detail))
+}
+
+/// The outages of a session, one line each (empty when there were none).
+pub fn outage_lines(outages: &[launchbench::shell::transport::Outage], end_ns: u64) -> Vec<String> {
+    outages
+        .iter()
+        .map(|o| {
+            format!(
+                "bus away for {:.0} ms{}: {}; {} failed reopen(s){}",
+                o.duration_ns(end_ns) as f64 * 1e-6,
+                if o.to_ns.is_none() {
+                    " (still away at the end)"
+                } else {
+                    ""
+                },
+                o.why,
+                o.failed_reopens,
+                o.last_reopen_error
+                    .as_ref()
+                    .map_or(String::new(), |e| format!(", the last: {e}"))
+            )
+        })
+        .collect()
+}
+
 /// Whether any trial was flagged (exit code 1).
 pub fn flagged(trials: &[TrialSummary]) -> bool {
     trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
@@ -213,6 +243,8 @@ pub fn print_summary(
                 serde_json::json!({
                     "trial": t.trial,
                     "verdict": t.verdict,
+                    "judgeable": not_judgeable(t).is_none(),
+                    "not_judgeable": not_judgeable(t),
                     "flags": t.flags,
                     "launch_velocity_mps": t.launch_velocity_mps,
                     "twin_launch_velocity_mps": t.twin_launch_velocity_mps,
@@ -232,6 +264,9 @@ pub fn print_summary(
             "recorder_dropped": s.recorder_dropped,
             "counts": s.counts,
             "recording": path.map(|p| p.display().to_string()),
+            "outages": s.outages,
+            "bus_down_ms": s.counts.bus_down_ns as f64 * 1e-6,
+            "frames_not_sent": s.frames_not_sent,
             "live_view": live_view,
         });
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
@@ -244,6 +279,10 @@ pub fn print_summary(
     )?;
     for t in &s.trials {
         let r = &t.largest_residuals;
+        if let Some(why) = not_judgeable(t) {
+            writeln!(out, "{:<6} {why}", t.trial)?;
+            continue;
+        }
         writeln!(
             out,
             "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",
@@ -277,6 +316,19 @@ pub fn print_summary(
         "unknown ids {}, wrong lengths {}, error frames {}, lost encoder frames {}, lost pressure frames {}",
         c.unknown_id, c.wrong_length, c.error_frames, c.lost_frames, c.pressure_frames_lost
     )?;
+    let end_ns = launchbench::shell::unix_time_ns();
+    if !s.outages.is_empty() {
+        writeln!(
+            out,
+            "bus outages {}, {:.0} ms in all; {} frames could not be sent",
+            s.outages.len(),
+            s.counts.bus_down_ns as f64 * 1e-6,
+            s.frames_not_sent
+        )?;
+        for l in outage_lines(&s.outages, end_ns) {
+            writeln!(out, "  {l}")?;
+        }
+    }
     if let Some(p) = path {
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
     }

@@ -110,6 +110,8 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         recorder_dropped: session.recorder_dropped,
         interface_dropped: 0,
         counts: outcome.counts,
+        outages: recorded_outages(&session),
+        frames_not_sent: 0,
     };
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -243,4 +245,25 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The bus outages the live shell told the core of, as recorded (`/bench/bus`).
+fn recorded_outages(s: &launchbench::shell::replay::Session) -> Vec<launchbench::shell::transport::Outage> {
+    let mut out: Vec<launchbench::shell::transport::Outage> = Vec::new();
+    for i in &s.inputs {
+        if let launchbench::shell::replay::Input::Bus { t_ns, up, detail } = i {
+            match (up, out.last_mut()) {
+                (true, Some(o)) if o.to_ns.is_none() => o.to_ns = Some(*t_ns),
+                (false, _) => out.push(launchbench::shell::transport::Outage {
+                    from_ns: *t_ns,
+                    to_ns: None,
+                    why: detail.clone(),
+                    failed_reopens: 0,
+                    last_reopen_error: None,
+                }),
+                _ => {}
+            }
+        }
+    }
+    out
 }

@@ -102,11 +102,23 @@ fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
 struct PlainStatus {
     state: Option<launchbench::protocol::LauncherState>,
     trials: usize,
+    bus_down: bool,
 }
 
 impl PlainStatus {
     fn update(&mut self, b: &Bench) {
         let live = b.live();
+        if b.bus_is_down() != self.bus_down {
+            self.bus_down = b.bus_is_down();
+            eprintln!(
+                "status: {}",
+                if self.bus_down {
+                    "the bus went away; reopening (permit withdrawn until the launcher arms again)"
+                } else {
+                    "the bus is back"
+                }
+            );
+        }
         if live.launcher_state != self.state {
             self.state = live.launcher_state;
             eprintln!(
@@ -118,6 +130,10 @@ impl PlainStatus {
             );
         }
         for t in &b.trials()[self.trials..] {
+            if let Some(why) = crate::common::not_judgeable(t) {
+                eprintln!("trial {}: {why}", t.trial);
+                continue;
+            }
             eprintln!(
                 "trial {}: {:?}, launch velocity {:.3} m/s (twin {:.3}), {} flag(s)",
                 t.trial,
@@ -151,6 +167,9 @@ fn live_line(b: &Bench) {
         r.pressure_pa,
         b.verdict()
     );
+    if b.bus_is_down() {
+        let _ = write!(out, " BUS DOWN ");
+    }
     let _ = out.flush();
 }
 

@@ -95,6 +95,17 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
             "sim-launcher: {} frames sent, {} received, {} send failures, {} late ticks",
             run.frames_sent, run.frames_received, run.send_errors, run.late_ticks
         );
+        if !run.outages.is_empty() {
+            eprintln!(
+                "sim-launcher: the bus went away {} time(s); {} frames emitted meanwhile were lost",
+                run.outages.len(),
+                run.frames_lost_in_outages
+            );
+            // (Launcher time: since its start.)
+            for l in crate::common::outage_lines(&run.outages, 0) {
+                eprintln!("sim-launcher:   {l}");
+            }
+        }
         // (Its stalls in launcher seconds, since its start.)
         if let Some(note) = crate::common::stalls_note(&run.stalls) {
             eprintln!("sim-launcher: {note}");
