@@ -55,7 +55,7 @@ enum Bus {
     },
     /// The controller went bus-off (an error frame says so): the socket still works; the bus is
     /// back with the next frame that is not an error, or a `restarted` error frame.
-    BusOff,
+    Off,
 }
 
 /// The outage bookkeeping of a loop: what the core is told, and the summary's account.
@@ -80,10 +80,10 @@ impl Watch {
         let error = f.frame.kind == FrameKind::Error;
         match self.bus {
             Bus::Up if error && f.frame.id & error_class::BUS_OFF != 0 => {
-                self.bus = Bus::BusOff;
+                self.bus = Bus::Off;
                 self.down(bench, f.t_ns, "bus-off (error frame)".into(), records);
             }
-            Bus::BusOff if !error || f.frame.id & error_class::RESTARTED != 0 => {
+            Bus::Off if !error || f.frame.id & error_class::RESTARTED != 0 => {
                 self.bus = Bus::Up;
                 let how = if error {
                     "the controller restarted (error frame)"
@@ -133,7 +133,7 @@ impl Watch {
                 _ => break,
             }
         }
-        if matches!(self.bus, Bus::BusOff) {
+        if matches!(self.bus, Bus::Off) {
             // Already down for the core; now the socket is gone too.
             if let Some(o) = self.outages.last_mut() {
                 o.why.push_str(&format!("; then {e}"));
