@@ -35,6 +35,9 @@ pub struct RunSummary {
     /// Frames the bench meant to send but could not: the bus was away, or its send queue
     /// stayed full (SinkStats::failed).
     pub frames_not_sent: u64,
+    /// Set by the shell that finished the recording when it stopped early (a full disk): why,
+    /// and how much was kept.
+    pub recording_incomplete: Option<String>,
 }
 
 enum Ev {
@@ -323,6 +326,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         counts: bench.counts(),
         outages: watch.outages,
         frames_not_sent: watch.not_sent,
+        recording_incomplete: None,
     })
 }
 

@@ -7,6 +7,11 @@
 //! zstd-compressed chunk at least every flush interval, so a crash (SIGKILL, power) loses at most
 //! that interval and the file reads back up to there. `finish` writes the summary section.
 //!
+//! A write that fails (a full disk: ENOSPC; any I/O error) stops the recording cleanly: the file
+//! is cut back to the end of the last chunk written whole, so it reads back to there; it is said
+//! at once on stderr; what comes after is counted, not written; and `finish` returns
+//! [`RecorderError::Incomplete`] with the account, so the caller can still print its verdicts.
+//!
 //! Log time of every message = the kernel receive timestamp of the frame it came from.
 //!
 //! Topics: `/can/raw` (every received frame, error frames too), `/can/sent` (frames the bench
@@ -24,7 +29,7 @@ use crate::topics::{decoded, message, schema};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, RecvTimeoutError, SyncSender, TrySendError};
@@ -41,6 +46,57 @@ pub enum RecorderError {
     Panicked,
     #[error("{path}: not an MCAP recording ({why})")]
     NotARecording { path: String, why: String },
+    #[error("{path}: the recording is incomplete: {cause}; it reads back up to its last whole chunk ({good_bytes} bytes); {cut_messages} messages of the chunk being written were lost and {unwritten} records after it were not written")]
+    Incomplete {
+        path: String,
+        cause: String,
+        good_bytes: u64,
+        /// Messages written into the chunk that could not be finished.
+        cut_messages: u64,
+        /// Records (and session counters) that came after the stop.
+        unwritten: u64,
+    },
+}
+
+/// Where a recording goes: a file, or (tests) anything that writes and seeks.
+pub trait Sink: Write + Seek + Send {
+    /// Cuts the output back to its first `len` bytes, dropping what is still buffered: after a
+    /// failed write, so that it ends where the last whole chunk did.
+    fn cut(self: Box<Self>, len: u64) -> std::io::Result<()>;
+}
+
+impl Sink for BufWriter<File> {
+    fn cut(self: Box<Self>, len: u64) -> std::io::Result<()> {
+        // Not `into_inner`: that would try to write the buffer once more.
+        let (file, _unwritten) = self.into_parts();
+        // Shrinking needs no space, so this works on a full disk too.
+        file.set_len(len)
+    }
+}
+
+/// The sink with its position kept (shared with the writer, which cannot ask the MCAP writer).
+struct Counted {
+    inner: Box<dyn Sink>,
+    pos: Arc<AtomicU64>,
+}
+
+impl Write for Counted {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.pos.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl Seek for Counted {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        let p = self.inner.seek(to)?;
+        self.pos.store(p, Ordering::Relaxed);
+        Ok(p)
+    }
 }
 
 /// Session counters written to `/session` at every flush and at the end.
@@ -77,6 +133,8 @@ pub fn sha256_hex(data: &[u8]) -> String {
 pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
     dropped: Arc<AtomicU64>,
+    /// Records not written because the recording had stopped (a failed write).
+    unwritten: Arc<AtomicU64>,
     handle: Option<std::thread::JoinHandle<Result<u64, RecorderError>>>,
     path: PathBuf,
 }
@@ -101,35 +159,82 @@ impl Recorder {
             path: p.clone(),
             source,
         })?;
-        let mut w = Writer::new(BufWriter::new(file), &p, codec)?;
+        Self::with_sink(Box::new(BufWriter::new(file)), path, info, codec, queue, flush)
+    }
+
+    /// The same onto any sink (`path` names it in messages): tests give one that fails.
+    pub fn with_sink(
+        sink: Box<dyn Sink>,
+        path: &Path,
+        info: RecordingInfo,
+        codec: Codec,
+        queue: usize,
+        flush: Duration,
+    ) -> Result<Self, RecorderError> {
+        let p = path.display().to_string();
+        let mut w = Writer::new(sink, &p, codec)?;
         w.header(&info)?;
+        w.flush()?;
         let (tx, rx) = sync_channel::<Msg>(queue);
         let dropped = Arc::new(AtomicU64::new(0));
+        let unwritten = Arc::new(AtomicU64::new(0));
+        let not_written = unwritten.clone();
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 let mut last_flush = Instant::now();
                 loop {
-                    match rx.recv_timeout(flush) {
-                        Ok(Msg::Record(r)) => w.record(&r)?,
-                        Ok(Msg::Stats(s)) => w.stats(s)?,
-                        Err(RecvTimeoutError::Timeout) => {}
+                    let r = match rx.recv_timeout(flush) {
+                        Ok(_) if w.stopped.is_some() => {
+                            not_written.fetch_add(1, Ordering::Relaxed);
+                            continue;
+                        }
+                        Ok(Msg::Record(r)) => w.record(&r),
+                        Ok(Msg::Stats(s)) => w.stats(s),
+                        Err(RecvTimeoutError::Timeout) => Ok(()),
                         Err(RecvTimeoutError::Disconnected) => break,
-                    }
-                    if last_flush.elapsed() >= flush {
-                        w.flush()?;
-                        last_flush = Instant::now();
+                    };
+                    let r = r.and_then(|()| {
+                        if last_flush.elapsed() >= flush && w.stopped.is_none() {
+                            last_flush = Instant::now();
+                            w.flush()
+                        } else {
+                            Ok(())
+                        }
+                    });
+                    if let Err(e) = r {
+                        w.stop(e);
                     }
                 }
-                w.finish()
+                if w.stopped.is_none() {
+                    if let Err(e) = w.finish() {
+                        w.stop(e);
+                    }
+                }
+                match w.stopped.take() {
+                    None => Ok(w.written),
+                    Some((cause, good_bytes, cut_messages)) => Err(RecorderError::Incomplete {
+                        path: w.path.clone(),
+                        cause,
+                        good_bytes,
+                        cut_messages,
+                        unwritten: not_written.load(Ordering::Relaxed),
+                    }),
+                }
             })
             .map_err(|source| RecorderError::Io { path: p, source })?;
         Ok(Recorder {
             tx: Some(tx),
             dropped,
+            unwritten,
             handle: Some(handle),
             path: path.to_path_buf(),
         })
+    }
+
+    /// Records not written since the recording stopped on a failed write (0 while it is fine).
+    pub fn unwritten(&self) -> u64 {
+        self.unwritten.load(Ordering::Relaxed)
     }
 
     pub fn path(&self) -> &Path {
@@ -171,17 +276,31 @@ impl Recorder {
 }
 
 struct Writer {
-    mcap: mcap::Writer<BufWriter<File>>,
+    /// None once stopped.
+    mcap: Option<mcap::Writer<Counted>>,
     path: String,
     codec: Codec,
     channels: HashMap<String, u16>,
     sequence: HashMap<u16, u32>,
     values: Vec<f64>,
     written: u64,
+    /// The sink's position now, and where the last whole flush ended (the file is good to
+    /// there), with the messages written by then.
+    pos: Arc<AtomicU64>,
+    good: (u64, u64),
+    /// Why writing stopped, the length the file was cut back to, and the messages lost with it.
+    stopped: Option<(String, u64, u64)>,
+    /// The sink after a finish whose last flush failed (to be cut back).
+    spent: Option<Counted>,
 }
 
 impl Writer {
-    fn new(out: BufWriter<File>, path: &str, codec: Codec) -> Result<Self, RecorderError> {
+    fn new(out: Box<dyn Sink>, path: &str, codec: Codec) -> Result<Self, RecorderError> {
+        let pos = Arc::new(AtomicU64::new(0));
+        let out = Counted {
+            inner: out,
+            pos: pos.clone(),
+        };
         let mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
@@ -193,14 +312,53 @@ impl Writer {
                 source,
             })?;
         Ok(Writer {
-            mcap,
+            mcap: Some(mcap),
             path: path.into(),
             codec,
             channels: HashMap::new(),
             sequence: HashMap::new(),
             values: Vec::new(),
             written: 0,
+            pos,
+            good: (0, 0),
+            stopped: None,
+            spent: None,
         })
+    }
+
+    fn mcap(&mut self) -> &mut mcap::Writer<Counted> {
+        self.mcap.as_mut().expect("not written to once stopped")
+    }
+
+    /// A write failed: the file is cut back to the last whole flush, which is said at once.
+    fn stop(&mut self, e: RecorderError) {
+        let (good_bytes, good_messages) = self.good;
+        // What the writer held since the last whole flush is lost with the cut.
+        let cut_messages = self.written - good_messages;
+        let sink = self.mcap.take().map(mcap::Writer::into_inner).or(self.spent.take());
+        let cut = match sink {
+            Some(c) => c.inner.cut(good_bytes),
+            None => Ok(()),
+        };
+        let cause = match e {
+            RecorderError::Io { source, .. } => source.to_string(),
+            // The MCAP writer's own words hide the OS's ("I/O error from writing").
+            RecorderError::Mcap {
+                source: mcap::McapError::Io(io),
+                ..
+            } => io.to_string(),
+            RecorderError::Mcap { source, .. } => source.to_string(),
+            other => other.to_string(),
+        };
+        eprintln!(
+            "launchbench: recording {} stopped: {cause}; {}, {cut_messages} messages after it lost; what follows is counted, not written",
+            self.path,
+            match cut {
+                Ok(()) => format!("it reads back up to its last whole chunk ({good_bytes} bytes, {good_messages} messages)"),
+                Err(c) => format!("cutting it back to its last whole chunk ({good_bytes} bytes) failed too ({c})"),
+            }
+        );
+        self.stopped = Some((cause, good_bytes, cut_messages));
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> RecorderError + '_ {
@@ -218,7 +376,7 @@ impl Writer {
         meta.insert("dbc_sha256".into(), sha256_hex(info.dbc_text.as_bytes()));
         meta.insert("interface".into(), info.interface.clone());
         meta.insert("notes".into(), info.notes.clone());
-        let r = self.mcap.write_metadata(&mcap::records::Metadata {
+        let r = self.mcap().write_metadata(&mcap::records::Metadata {
             name: "launchbench".into(),
             metadata: meta,
         });
@@ -237,7 +395,7 @@ impl Writer {
                 media_type: media.into(),
                 data: std::borrow::Cow::Borrowed(data.as_bytes()),
             };
-            let r = self.mcap.attach(&a);
+            let r = self.mcap().attach(&a);
             r.map_err(self.err())?;
         }
         Ok(())
@@ -250,14 +408,14 @@ impl Writer {
         let schema_text = serde_json::to_vec(&schema(topic)).expect("schema serialises");
         let name = format!("launchbench{}", topic.replace('/', "."));
         let sid = self
-            .mcap
+            .mcap()
             .add_schema(&name, "jsonschema", &schema_text)
             .map_err(|source| RecorderError::Mcap {
                 path: self.path.clone(),
                 source,
             })?;
         let id = self
-            .mcap
+            .mcap()
             .add_channel(sid, topic, "json", &BTreeMap::new())
             .map_err(|source| RecorderError::Mcap {
                 path: self.path.clone(),
@@ -278,7 +436,7 @@ impl Writer {
             publish_time: t_ns,
         };
         let data = serde_json::to_vec(value).expect("JSON serialises");
-        let r = self.mcap.write_to_known_channel(&header, &data);
+        let r = self.mcap().write_to_known_channel(&header, &data);
         r.map_err(self.err())?;
         self.written += 1;
         Ok(())
@@ -301,14 +459,28 @@ impl Writer {
     }
 
     fn flush(&mut self) -> Result<(), RecorderError> {
-        let r = self.mcap.flush();
-        r.map_err(self.err())
+        let r = self.mcap().flush();
+        r.map_err(self.err())?;
+        self.good = (self.pos.load(Ordering::Relaxed), self.written);
+        Ok(())
     }
 
-    fn finish(mut self) -> Result<u64, RecorderError> {
-        let r = self.mcap.finish();
+    fn finish(&mut self) -> Result<(), RecorderError> {
+        let r = self.mcap().finish().map(|_| ());
         r.map_err(self.err())?;
-        Ok(self.written)
+        // The footer is in the buffer still: flushed here, so that a full disk is told (a
+        // buffer dropped unflushed says nothing).
+        let mut out = self.mcap.take().expect("finished once").into_inner();
+        match out.flush() {
+            Ok(()) => Ok(()),
+            Err(source) => {
+                self.spent = Some(out);
+                Err(RecorderError::Io {
+                    path: self.path.clone(),
+                    source,
+                })
+            }
+        }
     }
 }
 
@@ -439,4 +611,115 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
         out.truncated = Some("no footer: the file was not finished (crash or still being written)".into());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::{Frame, TimedFrame};
+
+    /// A file on a disk with `limit` bytes free: writes past it fail with ENOSPC (the part that
+    /// fits is written, as a real disk does).
+    struct Full {
+        file: File,
+        limit: u64,
+        pos: u64,
+    }
+
+    impl Write for Full {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.pos >= self.limit && !buf.is_empty() {
+                return Err(std::io::Error::from_raw_os_error(libc::ENOSPC));
+            }
+            let n = buf.len().min((self.limit - self.pos) as usize);
+            let n = self.file.write(&buf[..n])?;
+            self.pos += n as u64;
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            self.file.flush()
+        }
+    }
+
+    impl Seek for Full {
+        fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.pos = self.file.seek(to)?;
+            Ok(self.pos)
+        }
+    }
+
+    impl Sink for Full {
+        fn cut(self: Box<Self>, len: u64) -> std::io::Result<()> {
+            self.file.set_len(len)
+        }
+    }
+
+    #[test]
+    fn a_full_disk_stops_the_recording_at_its_last_whole_chunk_and_counts_the_rest() {
+        let path = std::env::temp_dir().join(format!("full-{}.mcap", std::process::id()));
+        let sink = Full {
+            file: File::create(&path).unwrap(),
+            limit: 120_000,
+            pos: 0,
+        };
+        let cfg = crate::config::reference();
+        let info = RecordingInfo {
+            config_text: cfg.text.clone(),
+            ..Default::default()
+        };
+        let rec = Recorder::with_sink(
+            Box::new(sink),
+            &path,
+            info,
+            crate::protocol::codec().clone(),
+            1 << 16,
+            Duration::from_millis(10),
+        )
+        .unwrap();
+        // Frames that do not compress away (a xorshift's bytes), over a second.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for i in 0..40_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let f = Frame::data(0x123, &x.to_le_bytes()).unwrap();
+            rec.push(Record::Raw(TimedFrame {
+                t_ns: i * 25_000,
+                frame: f,
+            }));
+            if i % 1000 == 0 {
+                std::thread::sleep(Duration::from_millis(25));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(rec.unwritten() > 0, "the recorder says so while it runs");
+        let Err(RecorderError::Incomplete {
+            good_bytes,
+            unwritten,
+            cut_messages,
+            cause,
+            ..
+        }) = rec.finish(SessionStats::default())
+        else {
+            panic!("a full disk is an incomplete recording");
+        };
+        assert!(cause.contains("No space left"), "{cause}");
+        let len = std::fs::metadata(&path).unwrap().len();
+        assert_eq!(len, good_bytes, "the file was cut back to its last whole chunk");
+        assert!(good_bytes <= 120_000 && good_bytes > 20_000, "{good_bytes}");
+        let i = inspect(&path).unwrap();
+        let raw = i.channels.get("/can/raw").copied().unwrap_or(0);
+        assert!(raw > 1000, "{i:?}");
+        assert!(
+            i.truncated.as_deref().is_some_and(|t| t.contains("no footer")),
+            "{:?}",
+            i.truncated
+        );
+        // Every record is accounted for: in the file, in the cut chunk, or counted after it.
+        assert!(
+            raw + cut_messages + unwritten >= 40_000,
+            "{raw} + {cut_messages} + {unwritten}"
+        );
+        let _ = std::fs::remove_file(&path);
+    }
 }

@@ -34,7 +34,12 @@ use std::time::Duration;
 /// (one test case per trial × criterion). Every report names the software version and git
 /// commit, the SHA-256 of config, plan, DBC and recording, the interface, kernel and drop counters.
 ///
-/// Exit code: 0 when every criterion of every trial holds, 1 when one fails, 2 on error.
+/// A trial during which the bus went away (interface down or gone, bus-off) fails as not
+/// judgeable; the campaign goes on once the bus is back (see run --help).
+///
+/// Exit code: 0 when every criterion of every trial holds, 1 when one fails, 2 on error, 3 when
+/// the campaign ran but its recording is incomplete (a full disk: said; the report is written
+/// from what it holds, if there is room for it).
 ///
 /// Examples:
 ///   launchbench accept --iface virtual --config bench-configs/reference.toml --plan bench-configs/acceptance/nominal.toml --report reports/nominal
@@ -139,6 +144,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         1 << 18,
         Duration::from_millis(100),
     )?;
+    crate::common::warn_if_disk_nearly_full(&recording);
     let mut campaign = Campaign::new(plan, operator);
     let mut stalls = Vec::new();
     let summary = if virtual_launcher {
@@ -186,11 +192,14 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             })
         })?
     };
-    rec.finish(SessionStats {
-        frames_received: summary.frames_received,
-        frames_dropped: summary.frames_dropped,
-        ..Default::default()
-    })?;
+    let incomplete = crate::common::finish_recording(
+        rec,
+        SessionStats {
+            frames_received: summary.frames_received,
+            frames_dropped: summary.frames_dropped,
+            ..Default::default()
+        },
+    )?;
     let stopped = campaign
         .stopped()
         .map(str::to_string)
@@ -220,7 +229,12 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     if let Some(note) = stalls_note(&report.launcher_stalls) {
         eprintln!("{note}");
     }
-    Ok(if report.pass() {
+    if let Some(why) = &incomplete {
+        eprintln!("the campaign's recording is incomplete: {why}");
+    }
+    Ok(if incomplete.is_some() {
+        ExitCode::from(crate::common::EXIT_RECORDING_INCOMPLETE)
+    } else if report.pass() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)

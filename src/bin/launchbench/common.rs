@@ -221,6 +221,47 @@ pub fn outage_lines(outages: &[launchbench::shell::transport::Outage], end_ns: u
         .collect()
 }
 
+/// Below this much free space where a recording goes, it is warned about at start: a busy bus
+/// records a few MB a minute, and a recording that fills the disk stops early (said, exit 3).
+pub const LOW_DISK_BYTES: u64 = 256 << 20;
+
+/// Warns on stderr when the file system of `recording` has less than [`LOW_DISK_BYTES`] free.
+pub fn warn_if_disk_nearly_full(recording: &Path) {
+    let dir = match recording.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if let Some(free) = launchbench::shell::socketcan::free_space(dir) {
+        if free < LOW_DISK_BYTES {
+            eprintln!(
+                "warning: only {:.1} MB free at {}: the recording may fill it and stop early (it would say so; exit 3)",
+                free as f64 / 1e6,
+                dir.display()
+            );
+        }
+    }
+}
+
+/// The end of a recording: Ok(None) when it was finished whole, Ok(Some(why)) when it stopped
+/// early on a failed write (a full disk; already said on stderr, the verdicts still count:
+/// exit 3), an error otherwise.
+pub fn finish_recording(
+    rec: launchbench::shell::recorder::Recorder,
+    stats: launchbench::shell::recorder::SessionStats,
+) -> Result<Option<String>> {
+    match rec.finish(stats) {
+        Ok(_) => Ok(None),
+        Err(e @ launchbench::shell::recorder::RecorderError::Incomplete { .. }) => {
+            eprintln!("launchbench: {e}");
+            Ok(Some(e.to_string()))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Exit code 3: the session ran and was judged, but its recording is incomplete.
+pub const EXIT_RECORDING_INCOMPLETE: u8 = 3;
+
 /// Whether any trial was flagged (exit code 1).
 pub fn flagged(trials: &[TrialSummary]) -> bool {
     trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
@@ -265,6 +306,7 @@ pub fn print_summary(
             "counts": s.counts,
             "recording": path.map(|p| p.display().to_string()),
             "outages": s.outages,
+            "recording_incomplete": s.recording_incomplete,
             "bus_down_ms": s.counts.bus_down_ns as f64 * 1e-6,
             "frames_not_sent": s.frames_not_sent,
             "live_view": live_view,
@@ -331,6 +373,9 @@ pub fn print_summary(
     }
     if let Some(p) = path {
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
+    }
+    if let Some(why) = &s.recording_incomplete {
+        writeln!(out, "RECORDING INCOMPLETE: {why}")?;
     }
     Ok(())
 }

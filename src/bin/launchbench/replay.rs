@@ -112,6 +112,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         counts: outcome.counts,
         outages: recorded_outages(&session),
         frames_not_sent: 0,
+        recording_incomplete: None,
     };
     let mut out = std::io::stdout().lock();
     if a.json {

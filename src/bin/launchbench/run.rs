@@ -38,7 +38,18 @@ const RECORDER_QUEUE: usize = 1 << 18;
 /// "reading IFACE" on stderr says the socket is bound: nothing on the bus from then on is missed.
 /// Stops on Ctrl-C/SIGTERM, after --duration, or after --trials trials, first taking the frames
 /// the kernel had already received; the recording is then finished cleanly.
-/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+/// When the bus goes away (interface down, deleted, adapter unplugged; bus-off) the bench keeps
+/// running: the outage is recorded and counted in the summary, the permit is withdrawn until the
+/// launcher is seen charging and arming again, a trial it interrupts is not judgeable, and the
+/// socket is reopened (every 10 ms at first, then up to every second) until the bus is back.
+///
+/// When the disk fills, the recording stops at once, said on stderr; the file reads back up to
+/// its last whole chunk (at most --flush-ms before), what could not be written is counted, and
+/// the bench goes on judging. Less than 256 MB free where the recording goes is warned about at
+/// start.
+///
+/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error, 3 when the session ran
+/// and was judged but its recording is incomplete (a full disk; the verdicts are printed).
 ///
 /// Examples:
 ///   launchbench run --iface vcan0 --config bench-configs/reference.toml --trials 1
@@ -207,6 +218,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         )?),
         None => None,
     };
+    if let Some(p) = &path {
+        crate::common::warn_if_disk_nearly_full(p);
+    }
     let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
@@ -265,19 +279,25 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             .context("live bench")
         })
     })?;
+    let mut summary = summary;
     if tty {
         println!();
     }
     if let Some(r) = rec {
-        r.finish(SessionStats {
-            frames_received: summary.frames_received,
-            frames_dropped: summary.frames_dropped,
-            ..Default::default()
-        })?;
+        summary.recording_incomplete = crate::common::finish_recording(
+            r,
+            SessionStats {
+                frames_received: summary.frames_received,
+                frames_dropped: summary.frames_dropped,
+                ..Default::default()
+            },
+        )?;
     }
     let live_view = finish_view(view);
     print_summary(&summary, a.json, path.as_ref(), live_view.as_ref())?;
-    Ok(if flagged(&summary.trials) {
+    Ok(if summary.recording_incomplete.is_some() {
+        ExitCode::from(crate::common::EXIT_RECORDING_INCOMPLETE)
+    } else if flagged(&summary.trials) {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
@@ -333,7 +353,8 @@ fn finish_view(view: Option<LiveView>) -> Option<liveview::LiveViewStats> {
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
 /// the bench (twin), one nominal firing and one with an injected fault, recorded.
 ///
-/// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise. A
+/// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise, 3 when
+/// the recording is incomplete (a full disk: said, the summary printed). A
 /// sensor silence where this machine did not run the virtual launcher (it says so) is not held
 /// against the nominal firing.
 ///
@@ -393,6 +414,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         RECORDER_QUEUE,
         Duration::from_millis(100),
     )?;
+    crate::common::warn_if_disk_nearly_full(&record_file);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -410,13 +432,16 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if view.is_some() {
         std::thread::sleep(Duration::from_secs_f64(a.live_wait.clamp(0.0, 600.0)));
     }
-    let (summary, launcher) = rt.block_on(demo::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
+    let (mut summary, launcher) = rt.block_on(demo::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
     let live_view = finish_view(view);
-    rec.finish(SessionStats {
-        frames_received: summary.frames_received,
-        frames_dropped: summary.frames_dropped,
-        ..Default::default()
-    })?;
+    summary.recording_incomplete = crate::common::finish_recording(
+        rec,
+        SessionStats {
+            frames_received: summary.frames_received,
+            frames_dropped: summary.frames_dropped,
+            ..Default::default()
+        },
+    )?;
     print_summary(&summary, a.json, Some(&record_file), live_view.as_ref())?;
     if !a.json {
         for r in &launcher.releases {
@@ -433,6 +458,9 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     // A sensor silence inside one of those stalls is this machine's doing, not the launcher's:
     // it stays in the summary and the recording, but does not fail the demo.
     let real = |t: &launchbench::bench::TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
+    if summary.recording_incomplete.is_some() {
+        return Ok(ExitCode::from(crate::common::EXIT_RECORDING_INCOMPLETE));
+    }
     let [nominal, faulty] = &summary.trials[..] else {
         return Ok(ExitCode::from(1));
     };
