@@ -831,3 +831,98 @@ fn recorder_keeps_up_with_a_full_bus() {
     assert_eq!(received + socket + interface, n, "nothing lost silently");
     let _ = std::fs::remove_file(&rec);
 }
+
+fn ip(args: &[&str]) {
+    let s = std::process::Command::new("ip").args(args).status().unwrap();
+    assert!(s.success(), "ip {args:?}: {s}");
+}
+
+#[test]
+fn outage_the_interface_down_up_and_recreated_mid_session_is_ridden_out() {
+    let Some(iface) = bus() else { return };
+    let rec = std::env::temp_dir().join(format!("outage-{}.mcap", std::process::id()));
+    let run = spawn_run(&iface, &rec, &["--duration", "14"]);
+    let sim = sim_launcher(&iface, "1.0", "11")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The firing (at about 1 s of the launcher's time, 0.25 s long) is over by then, even with
+    // the emulated machine's slow process start.
+    std::thread::sleep(Duration::from_secs(4));
+    ip(&["link", "set", &iface, "down"]);
+    std::thread::sleep(Duration::from_millis(500));
+    ip(&["link", "set", &iface, "up"]);
+    std::thread::sleep(Duration::from_secs(2));
+    // Deleted and created again (another index): the sockets must be opened anew.
+    ip(&["link", "del", &iface]);
+    std::thread::sleep(Duration::from_millis(300));
+    ip(&["link", "add", "dev", &iface, "type", "vcan"]);
+    ip(&["link", "set", &iface, "up"]);
+    let sim = sim.wait_with_output().unwrap();
+    let sim_err = String::from_utf8_lossy(&sim.stderr).to_string();
+    eprintln!("outage: sim-launcher said:\n{sim_err}");
+    assert!(sim.status.success(), "sim-launcher rides out the outages: {sim_err}");
+    assert!(sim_err.contains("the bus went away 2 time(s)"), "{sim_err}");
+    let out = run.wait_with_output().unwrap();
+    let run_err = String::from_utf8_lossy(&out.stderr).to_string();
+    eprintln!("outage: run exited {:?}; said:\n{run_err}", out.status.code());
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "run: {}{run_err}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let outages = summary["outages"].as_array().unwrap();
+    eprintln!(
+        "outage: run saw {} outage(s): {}; {} frames not sent; trials {}",
+        outages.len(),
+        serde_json::to_string(outages).unwrap(),
+        summary["frames_not_sent"],
+        summary["trials"].as_array().unwrap().len()
+    );
+    assert_eq!(outages.len(), 2, "{outages:?}");
+    assert!(
+        outages[0]["why"].as_str().unwrap().contains("Network is down"),
+        "{outages:?}"
+    );
+    // Deleting an up interface takes it down first: the socket may say either.
+    let why = outages[1]["why"].as_str().unwrap();
+    assert!(
+        why.contains("No such device") || why.contains("Network is down"),
+        "{outages:?}"
+    );
+    assert!(
+        outages[1]["failed_reopens"].as_u64().unwrap() >= 1,
+        "reopened only once it was back: {outages:?}"
+    );
+    for o in outages {
+        let (from, to) = (
+            o["from_ns"].as_u64().unwrap(),
+            o["to_ns"].as_u64().expect("the bus came back"),
+        );
+        let ms = (to - from) as f64 * 1e-6;
+        assert!((100.0..5000.0).contains(&ms), "outage of {ms} ms: {o}");
+    }
+    assert_eq!(
+        summary["trials"].as_array().unwrap().len(),
+        1,
+        "the firing before the outages"
+    );
+    assert_eq!(summary["counts"]["bus_outages"], 2);
+    // The file is whole, holds the outages, and the session after them.
+    let i = inspect_json(&rec);
+    assert!(i["truncated"].is_null(), "{}", i["truncated"]);
+    assert_eq!(i["channels"]["/bench/bus"], 4, "{}", i["channels"]);
+    let back = outages[1]["to_ns"].as_u64().unwrap();
+    let end = i["end_ns"].as_u64().unwrap();
+    assert!(
+        end > back + 500_000_000,
+        "frames recorded after the return: end {end}, back {back}"
+    );
+    // And replays exactly, outages included.
+    let rep = launchbench().arg("replay").arg(&rec).arg("--json").output().unwrap();
+    let replayed: serde_json::Value =
+        serde_json::from_slice(&rep.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&rep.stderr)));
+    assert_eq!(replayed["identical"], true, "{}", replayed["comparisons"]);
+    let _ = std::fs::remove_file(&rec);
+}
