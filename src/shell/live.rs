@@ -79,23 +79,21 @@ impl Watch {
 
     /// One frame into the core, and bus-off / back from it watched for.
     fn frame(&mut self, bench: &mut Bench, f: &TimedFrame, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
-        bench.on_frame(f, records, send);
         let error = f.frame.kind == FrameKind::Error;
-        match self.bus {
-            Bus::Up if error && f.frame.id & error_class::BUS_OFF != 0 => {
-                self.bus = Bus::Off;
-                self.down(bench, f.t_ns, "bus-off (error frame)".into(), records);
-            }
-            Bus::Off if !error || f.frame.id & error_class::RESTARTED != 0 => {
-                self.bus = Bus::Up;
-                let how = if error {
-                    "the controller restarted (error frame)"
-                } else {
-                    "frames again after bus-off"
-                };
-                self.up(bench, f.t_ns, how.into(), records);
-            }
-            _ => {}
+        // Back before the frame that says so is taken: it belongs to the bus that is up.
+        if matches!(self.bus, Bus::Off) && (!error || f.frame.id & error_class::RESTARTED != 0) {
+            self.bus = Bus::Up;
+            let how = if error {
+                "the controller restarted (error frame)"
+            } else {
+                "frames again after bus-off"
+            };
+            self.up(bench, f.t_ns, how.into(), records);
+        }
+        bench.on_frame(f, records, send);
+        if matches!(self.bus, Bus::Up) && error && f.frame.id & error_class::BUS_OFF != 0 {
+            self.bus = Bus::Off;
+            self.down(bench, f.t_ns, "bus-off (error frame)".into(), records);
         }
     }
 

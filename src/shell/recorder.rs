@@ -499,6 +499,8 @@ pub struct Inspection {
     /// From a sensor frame's kernel timestamp to the first BENCH_STATUS sent after the core took
     /// it (records are in the order the core saw them), over the session.
     pub status_latency: Option<LatencySummary>,
+    /// Where the bus went away and came back (`/bench/bus`), on the recording's clock.
+    pub bus_outages: Vec<crate::shell::transport::Outage>,
 }
 
 /// Percentiles of a latency, in milliseconds.
@@ -594,6 +596,21 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                 .trials
                 .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
             "/session" => out.session = serde_json::from_slice(&m.data).ok(),
+            "/bench/bus" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let t = v["t_ns"].as_u64().unwrap_or(m.log_time);
+                match (v["up"].as_bool(), out.bus_outages.last_mut()) {
+                    (Some(true), Some(o)) if o.to_ns.is_none() => o.to_ns = Some(t),
+                    (Some(false), _) => out.bus_outages.push(crate::shell::transport::Outage {
+                        from_ns: t,
+                        to_ns: None,
+                        why: v["detail"].as_str().unwrap_or_default().to_string(),
+                        failed_reopens: 0,
+                        last_reopen_error: None,
+                    }),
+                    _ => {}
+                }
+            }
             _ => {}
         }
     }

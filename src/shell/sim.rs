@@ -21,6 +21,8 @@ pub struct LauncherRun {
     pub outages: Vec<Outage>,
     /// Frames it emitted while the bus was away (lost: nobody could hear them).
     pub frames_lost_in_outages: u64,
+    /// How long it ran (ns), the end of an outage still on then.
+    pub ran_ns: u64,
 }
 
 /// A stretch of launcher time (ns since its start) in which the launcher sent nothing.
@@ -137,6 +139,7 @@ pub async fn drive<S: FrameSource + FrameSink>(
             away = Some((Instant::now() + backoff.next_delay(), backoff));
         }
     }
+    run.ran_ns = start.elapsed().as_nanos() as u64;
     Ok(run)
 }
 

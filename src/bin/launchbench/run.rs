@@ -532,6 +532,18 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             l.p50_ms, l.p99_ms, l.max_ms, l.count
         )?;
     }
+    for o in &i.bus_outages {
+        match o.to_ns {
+            Some(to) => writeln!(
+                out,
+                "  bus away for {:.1} ms from {:.3} s: {}",
+                (to - o.from_ns) as f64 * 1e-6,
+                o.from_ns.saturating_sub(i.start_ns.unwrap_or(o.from_ns)) as f64 * 1e-9,
+                o.why
+            )?,
+            None => writeln!(out, "  bus away to the end of the recording: {}", o.why)?,
+        }
+    }
     if let Some(t) = &i.truncated {
         writeln!(out, "  truncated: {t}")?;
     }

@@ -102,7 +102,7 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
                 run.frames_lost_in_outages
             );
             // (Launcher time: since its start.)
-            for l in crate::common::outage_lines(&run.outages, 0) {
+            for l in crate::common::outage_lines(&run.outages, run.ran_ns) {
                 eprintln!("sim-launcher:   {l}");
             }
         }
