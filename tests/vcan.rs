@@ -926,3 +926,54 @@ fn outage_the_interface_down_up_and_recreated_mid_session_is_ridden_out() {
     assert_eq!(replayed["identical"], true, "{}", replayed["comparisons"]);
     let _ = std::fs::remove_file(&rec);
 }
+
+#[test]
+fn disk_full_stops_the_recording_cleanly_and_run_still_judges() {
+    let Some(iface) = bus() else { return };
+    // A 400 kB file system of its own (root, as in the VM): filled within seconds.
+    let dir = std::env::temp_dir().join(format!("full-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"])
+        .arg(&dir)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipping: cannot mount a small tmpfs here (needs root)");
+        return;
+    }
+    let rec = dir.join("full.mcap");
+    let run = spawn_run(&iface, &rec, &["--duration", "7"]);
+    let sim = sim_launcher(&iface, "1.0", "4").output().unwrap();
+    let out = run.wait_with_output().unwrap();
+    let i = inspect_json(&rec);
+    let size = std::fs::metadata(&rec).map(|m| m.len()).unwrap_or(0);
+    let _ = std::process::Command::new("umount").arg(&dir).status();
+    let _ = std::fs::remove_dir(&dir);
+    assert!(sim.status.success());
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    eprintln!(
+        "disk full: run exited {:?}, file {size} bytes; said:\n{err}",
+        out.status.code()
+    );
+    assert_eq!(out.status.code(), Some(3), "exit 3: the recording is incomplete");
+    assert!(
+        err.contains("warning: only"),
+        "a nearly full disk is warned about: {err}"
+    );
+    assert!(err.contains("stopped: No space left on device"), "said at once: {err}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    assert_eq!(
+        summary["trials"].as_array().unwrap().len(),
+        1,
+        "still judged: {summary}"
+    );
+    assert!(summary["recording_incomplete"].is_string(), "{summary}");
+    eprintln!(
+        "disk full: trial 1 {} at {} m/s; inspect: {} messages, truncated: {}",
+        summary["trials"][0]["verdict"], summary["trials"][0]["launch_velocity_mps"], i["messages"], i["truncated"]
+    );
+    assert!(i["messages"].as_u64().unwrap() > 100, "the file reads back: {i}");
+    assert!(!i["truncated"].is_null());
+}
