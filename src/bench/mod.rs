@@ -65,7 +65,7 @@ pub struct Bench {
     /// When the upper slider left its rest position, and its acceleration then, while no trial
     /// had started yet.
     motion_since: Option<(u64, f64)>,
-    /// The bus outage under way, if any: since when, and why (the shell's word).
+    /// Since when the bus has been away (an outage under way), if it is.
     bus_down_since: Option<u64>,
     /// The permit stays withdrawn after an outage until the launcher is seen charging and
     /// arming again with the bus up: what it did meanwhile was not seen.
