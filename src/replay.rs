@@ -22,7 +22,16 @@ use std::collections::BTreeMap;
 pub enum Input {
     Frame(TimedFrame),
     Tick(u64),
-    UavMass { t_ns: u64, kg: f64 },
+    UavMass {
+        t_ns: u64,
+        kg: f64,
+    },
+    /// The bus went away (`up: false`) or came back, as the live shell told the core.
+    Bus {
+        t_ns: u64,
+        up: bool,
+        detail: String,
+    },
 }
 
 /// The channels replay compares with the recording.
@@ -198,7 +207,7 @@ mod clock_tests {
                         prop_assert!(f.t_ns + MAX_REORDER_NS >= newest, "a frame from far back was kept");
                         newest = newest.max(f.t_ns);
                     }
-                    Input::UavMass { .. } => {}
+                    Input::UavMass { .. } | Input::Bus { .. } => {}
                 }
             }
             prop_assert_eq!(frames + a.backward_frames, n);
@@ -273,6 +282,14 @@ pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
             Input::UavMass { t_ns, kg } => {
                 // The first one is the mass the bench started with; record it like the bench did.
                 bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
+                *t_ns
+            }
+            Input::Bus { t_ns, up, detail } => {
+                if *up {
+                    bench.bus_up(*t_ns, detail, &mut records);
+                } else {
+                    bench.bus_down(*t_ns, detail, &mut records);
+                }
                 *t_ns
             }
         };

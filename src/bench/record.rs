@@ -25,6 +25,9 @@ pub enum FlagKind {
     /// an estimate beyond what the launcher's physics allows, or one that jumps. The trial is
     /// not judged ([`TrialSummary::invalid`]).
     MeasurementInvalid,
+    /// The bus went away during the trial (interface down or gone, bus-off): the sensors were
+    /// not heard, so the trial is not judgeable.
+    BusDown,
 }
 
 impl FlagKind {
@@ -39,6 +42,7 @@ impl FlagKind {
             FlagKind::SensorStale => "sensor_stale",
             FlagKind::SensorStuck => "sensor_stuck",
             FlagKind::MeasurementInvalid => "measurement_invalid",
+            FlagKind::BusDown => "bus_down",
         }
     }
 
@@ -46,8 +50,13 @@ impl FlagKind {
     pub fn is_sensor_fault(self) -> bool {
         matches!(
             self,
-            FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid
+            FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid | FlagKind::BusDown
         )
+    }
+
+    /// Whether a trial with this flag cannot be judged at all (its figures are not measured).
+    pub fn makes_trial_unjudgeable(self) -> bool {
+        matches!(self, FlagKind::BusDown | FlagKind::MeasurementInvalid)
     }
 }
 
@@ -101,6 +110,10 @@ pub enum EventKind {
     OutOfOrder,
     /// A sensor's sample time could not be resolved by its counter (bench/clock.rs).
     SampleTimeUnresolved,
+    /// The bus went away (the shell's word: ENETDOWN, ENODEV, ENXIO, bus-off).
+    BusDown,
+    /// The bus is back (the socket reopened, or frames again after bus-off).
+    BusUp,
 }
 
 /// The bench at this instant, for a status line.
@@ -233,6 +246,16 @@ pub enum Record {
         t_ns: u64,
         kg: f64,
     },
+    /// The bus went away (`up: false`) or came back (an input from the shell, like the ticks:
+    /// replay calls [`Bench::bus_down`] / [`Bench::bus_up`] at the same point).
+    ///
+    /// [`Bench::bus_down`]: super::Bench::bus_down
+    /// [`Bench::bus_up`]: super::Bench::bus_up
+    Bus {
+        t_ns: u64,
+        up: bool,
+        detail: String,
+    },
 }
 
 /// Counters over the whole session.
@@ -253,4 +276,8 @@ pub struct BenchCounts {
     pub out_of_order: u64,
     /// Sensor frames whose sample time the rolling counter could not resolve.
     pub unresolved: u64,
+    /// Times the bus went away, and for how long in all (ns; an outage still on at the end
+    /// counts up to the last input).
+    pub bus_outages: u64,
+    pub bus_down_ns: u64,
 }

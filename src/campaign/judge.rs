@@ -309,4 +309,54 @@ mod tests {
         assert!(r.criteria[1].detail.starts_with("not judged: upper encoder"));
         assert_eq!(twin_agreement(&[ok, r]).trials, 1, "the absent figure is left out");
     }
+
+    use crate::bench::{Bench, Record};
+    use crate::can::{Frame, TimedFrame};
+    use crate::protocol::{ids, LauncherState};
+
+    #[test]
+    fn a_trial_the_bus_went_away_in_fails_as_not_judgeable() {
+        let cfg = crate::config::reference();
+        let mut b = Bench::new(
+            &cfg.launcher,
+            &cfg.solver,
+            &cfg.bench,
+            crate::protocol::codec().clone(),
+            None,
+        );
+        let mut r: Vec<Record> = Vec::new();
+        let m = crate::protocol::codec().message(ids::LAUNCHER_STATE).unwrap();
+        let data = m.encode(&[LauncherState::Firing as u8 as f64, 0.0, 0.0, 0.0]);
+        let f = TimedFrame {
+            t_ns: 1_000_000,
+            frame: Frame::data(ids::LAUNCHER_STATE, &data).unwrap(),
+        };
+        b.on_frame(&f, &mut r, &mut Vec::new());
+        b.bus_down(20_000_000, "recvmsg: Network is down", &mut r);
+        b.tick(3_100_000_000, &mut r, &mut Vec::new());
+        let planned = PlannedTrial {
+            index: 1,
+            uav_mass_kg: 10.0,
+            inflation_pressure_pa: 5e5,
+            label: "t".into(),
+        };
+        let res = judge(
+            &planned,
+            b.trials().first(),
+            TrialCounters::default(),
+            &Criteria::default(),
+            "",
+        );
+        assert!(!res.pass);
+        let c = res
+            .criteria
+            .iter()
+            .find(|c| c.name == "judgeable")
+            .expect("judgeable criterion");
+        // Not judged, and the bus going away is on record as the trial's flag (here the twin had
+        // no inflation pressure either, and the first reason is what the criterion quotes).
+        assert!(!c.pass && c.detail.starts_with("not judged: "), "{c:?}");
+        let flags = &b.trials()[0].flags;
+        assert!(flags.iter().any(|f| f.kind == crate::bench::FlagKind::BusDown), "{flags:?}");
+    }
 }

@@ -280,7 +280,9 @@ mod tests {
                 for (s, &x) in m.signals.iter().zip(&values).filter(|(_, x)| x.is_finite()) {
                     let got = v["signals"][&s.name].as_f64().unwrap();
                     let tol = if s.kind == RawKind::Float32 || s.kind == RawKind::Float64 {
-                        x.abs() * 1e-6
+                        // The shortest text reads back as the same float: half an ulp, which
+                        // for a subnormal f32 is absolute, not relative.
+                        x.abs() * 1e-6 + 1e-44
                     } else {
                         s.factor.abs() * 0.5 + 1e-9 * x.abs()
                     };

@@ -269,6 +269,13 @@ pub fn trials_from_session(session: &Session, cfg: &BenchConfig, first_number: u
             Input::Frame(f) => bench.on_frame(f, &mut records, &mut send),
             Input::Tick(t) => bench.tick(*t, &mut records, &mut send),
             Input::UavMass { t_ns, kg } => bench.set_uav_mass(*t_ns, *kg, &mut Vec::new()),
+            // An outage as the live core saw it.
+            Input::Bus { t_ns, up: true, detail } => bench.bus_up(*t_ns, detail, &mut records),
+            Input::Bus {
+                t_ns,
+                up: false,
+                detail,
+            } => bench.bus_down(*t_ns, detail, &mut records),
         }
         send.clear();
         for r in records.drain(..) {

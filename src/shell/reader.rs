@@ -73,7 +73,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
         };
         let topic = m.channel.topic.as_str();
         match topic {
-            "/can/raw" | "/bench/clock" | "/bench/uav_mass" => {
+            "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
                 let v: serde_json::Value = serde_json::from_slice(&m.data)
                     .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
                 let bad = || {
@@ -88,6 +88,11 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                         has_clock = true;
                         Input::Tick(v["t_ns"].as_u64().ok_or_else(bad)?)
                     }
+                    "/bench/bus" => Input::Bus {
+                        t_ns: v["t_ns"].as_u64().ok_or_else(bad)?,
+                        up: v["up"].as_bool().ok_or_else(bad)?,
+                        detail: v["detail"].as_str().unwrap_or_default().to_string(),
+                    },
                     _ => Input::UavMass {
                         t_ns: m.log_time,
                         kg: v["uav_mass_kg"].as_f64().ok_or_else(bad)?,
