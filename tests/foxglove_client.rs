@@ -114,7 +114,7 @@ fn foxglove_reference_client_receives_every_recorded_message() {
     );
 
     // Every recorded channel, message for message (/session is written when the file closes).
-    let info = launchbench::shell::recorder::inspect(&record).unwrap();
+    let info = launchbench::shell::inspect::inspect(&record).unwrap();
     let mut compared = 0;
     for (topic, n) in &info.channels {
         if topic == "/session" {

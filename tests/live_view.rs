@@ -10,7 +10,7 @@ use launchbench::config;
 use launchbench::shell::demo::{self, DemoPlan};
 use launchbench::shell::live::RunSummary;
 use launchbench::shell::liveview::{Capacity, LiveView, ViewerStats};
-use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::recorder::{Recorder, RecordingInfo, SessionStats};
 use launchbench::topics;
 use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
@@ -232,7 +232,7 @@ fn a_viewer_sees_what_is_recorded_and_a_stuck_one_loses_only_its_own_counted_mes
     // The bench lost nothing and recorded everything, the stuck viewer notwithstanding.
     assert_eq!(summary.recorder_dropped, 0);
     assert_eq!(stats.queue_dropped, 0, "the view's own queue kept up");
-    let i = recorder::inspect(&path).unwrap();
+    let i = launchbench::shell::inspect::inspect(&path).unwrap();
     assert_eq!(i.channels["/can/raw"], summary.frames_received);
 
     // The reader, subscribed before the firing, received every recorded message of its
@@ -359,7 +359,7 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
     assert_eq!(summary.recorder_dropped, 0);
     assert_eq!(stats.queue_dropped, 0);
     assert_eq!(
-        recorder::inspect(&path).unwrap().channels["/can/raw"],
+        launchbench::shell::inspect::inspect(&path).unwrap().channels["/can/raw"],
         summary.frames_received
     );
     assert_eq!(

@@ -52,7 +52,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     assert_eq!(summary.recorder_dropped, 0);
     assert_eq!(summary.frames_dropped, 0);
 
-    let i = recorder::inspect(&path).unwrap();
+    let i = launchbench::shell::inspect::inspect(&path).unwrap();
     assert!(i.truncated.is_none(), "{:?}", i.truncated);
     assert_eq!(
         i.channels["/can/raw"], summary.frames_received,
@@ -87,7 +87,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     let bytes = std::fs::read(&path).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
-    let c = recorder::inspect(&cut).unwrap();
+    let c = launchbench::shell::inspect::inspect(&cut).unwrap();
     assert!(c.truncated.is_some());
     assert!(
         c.messages > i.messages / 3 && c.messages < i.messages,

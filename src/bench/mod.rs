@@ -21,7 +21,6 @@ use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
 pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
 use self::settings::{BenchSettings, ReleaseDetection};
 use crate::can::codec::Codec;
-use crate::can::error::classify;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::model::{Launcher, Solver};
 use crate::protocol::permit::permit_frame;
@@ -318,27 +317,6 @@ impl Bench {
         // Only the handlers above raise deviations, and this drains them: a frame that
         // returned early has raised none.
         self.raise_deviations(t, records, send);
-    }
-
-    /// An error frame: counted, and bus-off or error-passive put on record.
-    fn on_error_frame(&mut self, tf: &TimedFrame, records: &mut Vec<Record>) {
-        let t = tf.t_ns;
-        self.counts.error_frames += 1;
-        let e = classify(&tf.frame);
-        self.counts.bus_off += e.bus_off as u64;
-        self.counts.error_passive += e.error_passive as u64;
-        self.session_bits |= flag_bits::BUS_ERROR;
-        if e.bus_off || e.error_passive {
-            records.push(Record::Event {
-                t_ns: t,
-                kind: if e.bus_off {
-                    EventKind::BusOff
-                } else {
-                    EventKind::ErrorPassive
-                },
-                detail: format!("{:?}", e.classes),
-            });
-        }
     }
 
     /// LAUNCHER_STATE: a change starts or ends a trial.

@@ -1,4 +1,5 @@
-//! Bus outages: the shell says when the bus went away and when it came back (it sees the socket
+//! Bus outages and errors: error frames are counted (bus-off and error-passive on record); the
+//! shell says when the bus went away and when it came back (it sees the socket
 //! errors and reopens); the core puts that on record, flags a trial it interrupted as not
 //! judgeable and keeps the permit withdrawn until the launcher has been seen arming again.
 //! Both calls are inputs like the ticks (recorded as [`Record::Bus`]), so a replay repeats them.
@@ -6,6 +7,8 @@
 use super::monitor::{flag_bits, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record};
 use super::Bench;
+use crate::can::error::classify;
+use crate::can::TimedFrame;
 use crate::protocol::{LauncherState, Verdict};
 
 /// Where the permit stands after an outage.
@@ -20,6 +23,27 @@ pub(super) enum OutageInhibit {
 }
 
 impl Bench {
+    /// An error frame: counted, and bus-off or error-passive put on record.
+    pub(super) fn on_error_frame(&mut self, tf: &TimedFrame, records: &mut Vec<Record>) {
+        let t = tf.t_ns;
+        self.counts.error_frames += 1;
+        let e = classify(&tf.frame);
+        self.counts.bus_off += e.bus_off as u64;
+        self.counts.error_passive += e.error_passive as u64;
+        self.session_bits |= flag_bits::BUS_ERROR;
+        if e.bus_off || e.error_passive {
+            records.push(Record::Event {
+                t_ns: t,
+                kind: if e.bus_off {
+                    EventKind::BusOff
+                } else {
+                    EventKind::ErrorPassive
+                },
+                detail: format!("{:?}", e.classes),
+            });
+        }
+    }
+
     /// The bus went away at `t_ns` (`why`: what the shell saw, e.g. `recvmsg: Network is down`
     /// or `bus-off`). The permit is withdrawn until the next arming seen whole with the bus up;
     /// a trial under way is flagged `bus_down` (not judgeable). A second call during the same

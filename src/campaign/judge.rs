@@ -357,6 +357,9 @@ mod tests {
         // no inflation pressure either, and the first reason is what the criterion quotes).
         assert!(!c.pass && c.detail.starts_with("not judged: "), "{c:?}");
         let flags = &b.trials()[0].flags;
-        assert!(flags.iter().any(|f| f.kind == crate::bench::FlagKind::BusDown), "{flags:?}");
+        assert!(
+            flags.iter().any(|f| f.kind == crate::bench::FlagKind::BusDown),
+            "{flags:?}"
+        );
     }
 }

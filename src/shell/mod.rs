@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod files;
+pub mod inspect;
 pub mod live;
 pub mod liveview;
 pub mod memory;

@@ -24,7 +24,6 @@
 
 use crate::bench::Record;
 use crate::can::codec::Codec;
-use crate::protocol::ids;
 use crate::topics::{decoded, message, schema};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
@@ -484,152 +483,6 @@ impl Writer {
     }
 }
 
-/// What `inspect` reports of a recording.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct Inspection {
-    pub channels: BTreeMap<String, u64>,
-    pub messages: u64,
-    pub start_ns: Option<u64>,
-    pub end_ns: Option<u64>,
-    pub trials: Vec<serde_json::Value>,
-    pub session: Option<SessionStats>,
-    pub metadata: BTreeMap<String, String>,
-    /// Set when the file ends early (a crash): where reading stopped and why.
-    pub truncated: Option<String>,
-    /// From a sensor frame's kernel timestamp to the first BENCH_STATUS sent after the core took
-    /// it (records are in the order the core saw them), over the session.
-    pub status_latency: Option<LatencySummary>,
-    /// Where the bus went away and came back (`/bench/bus`), on the recording's clock.
-    pub bus_outages: Vec<crate::shell::transport::Outage>,
-}
-
-/// Percentiles of a latency, in milliseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct LatencySummary {
-    pub count: usize,
-    pub p50_ms: f64,
-    pub p99_ms: f64,
-    pub max_ms: f64,
-}
-
-impl LatencySummary {
-    pub fn of(mut ns: Vec<u64>) -> Option<Self> {
-        if ns.is_empty() {
-            return None;
-        }
-        ns.sort_unstable();
-        let q = |f: f64| ns[((ns.len() - 1) as f64 * f).round() as usize] as f64 * 1e-6;
-        Some(LatencySummary {
-            count: ns.len(),
-            p50_ms: q(0.5),
-            p99_ms: q(0.99),
-            max_ms: q(1.0),
-        })
-    }
-}
-
-/// Reads a recording, finished or cut short.
-pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
-    let p = path.display().to_string();
-    let buf = std::fs::read(path).map_err(|source| RecorderError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    // A file that does not start with MCAP's magic (or has no message at all) is not a
-    // recording, however it is named: say so, rather than list an empty one.
-    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-    if !buf.starts_with(MAGIC) {
-        let why = if buf.is_empty() {
-            "the file is empty".to_string()
-        } else if buf.len() < MAGIC.len() && MAGIC.starts_with(&buf) {
-            format!("only {} bytes of its header", buf.len())
-        } else {
-            "its first bytes are not MCAP's magic".to_string()
-        };
-        return Err(RecorderError::NotARecording { path: p, why });
-    }
-    let mut out = Inspection::default();
-    let (mut pending, mut latencies): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
-    let stream =
-        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| {
-            RecorderError::Mcap {
-                path: p.clone(),
-                source,
-            }
-        })?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) if out.messages == 0 => {
-                return Err(RecorderError::NotARecording {
-                    path: p,
-                    why: format!("no message could be read: {e}"),
-                })
-            }
-            Err(e) => {
-                out.truncated = Some(format!("reading stopped: {e}"));
-                break;
-            }
-        };
-        out.messages += 1;
-        *out.channels.entry(m.channel.topic.clone()).or_insert(0) += 1;
-        if m.channel.topic != "/session" {
-            out.start_ns = Some(out.start_ns.map_or(m.log_time, |s: u64| s.min(m.log_time)));
-            out.end_ns = Some(out.end_ns.map_or(m.log_time, |s: u64| s.max(m.log_time)));
-        }
-        match m.channel.topic.as_str() {
-            "/can/raw" | "/can/sent" => {
-                let id = serde_json::from_slice::<serde_json::Value>(&m.data)
-                    .ok()
-                    .and_then(|v| v["id"].as_u64());
-                match (m.channel.topic.as_str(), id) {
-                    ("/can/raw", Some(id)) if ids::CLOCKED_SENSORS.iter().any(|&s| s as u64 == id) => {
-                        pending.push(m.log_time)
-                    }
-                    ("/can/sent", Some(id)) if id == ids::BENCH_STATUS as u64 => {
-                        latencies.extend(pending.drain(..).map(|t| m.log_time.saturating_sub(t)));
-                    }
-                    _ => {}
-                }
-            }
-            "/trials" => out
-                .trials
-                .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
-            "/session" => out.session = serde_json::from_slice(&m.data).ok(),
-            "/bench/bus" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
-                let t = v["t_ns"].as_u64().unwrap_or(m.log_time);
-                match (v["up"].as_bool(), out.bus_outages.last_mut()) {
-                    (Some(true), Some(o)) if o.to_ns.is_none() => o.to_ns = Some(t),
-                    (Some(false), _) => out.bus_outages.push(crate::shell::transport::Outage {
-                        from_ns: t,
-                        to_ns: None,
-                        why: v["detail"].as_str().unwrap_or_default().to_string(),
-                        failed_reopens: 0,
-                        last_reopen_error: None,
-                    }),
-                    _ => {}
-                }
-            }
-            _ => {}
-        }
-    }
-    // Metadata records, scanned linearly (works on a cut file too).
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        // Stop at the first damaged record: the reader would report it again and again.
-        for rec in reader.map_while(Result::ok) {
-            if let mcap::records::Record::Metadata(md) = rec {
-                out.metadata.extend(md.metadata.clone());
-            }
-        }
-    }
-    out.status_latency = LatencySummary::of(latencies);
-    if out.truncated.is_none() && !buf.ends_with(mcap::MAGIC) {
-        out.truncated = Some("no footer: the file was not finished (crash or still being written)".into());
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -724,7 +577,7 @@ mod tests {
         let len = std::fs::metadata(&path).unwrap().len();
         assert_eq!(len, good_bytes, "the file was cut back to its last whole chunk");
         assert!(good_bytes <= 120_000 && good_bytes > 20_000, "{good_bytes}");
-        let i = inspect(&path).unwrap();
+        let i = crate::shell::inspect::inspect(&path).unwrap();
         let raw = i.channels.get("/can/raw").copied().unwrap_or(0);
         assert!(raw > 1000, "{i:?}");
         assert!(

@@ -9,7 +9,7 @@ use launchbench::protocol::DBC as LAUNCHER_DBC;
 use launchbench::shell::demo::{self, DemoPlan};
 use launchbench::shell::live::{self, Limits};
 use launchbench::shell::liveview::{self, LiveView};
-use launchbench::shell::recorder::{self, Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::recorder::{Recorder, RecordingInfo, SessionStats};
 use launchbench::shell::socketcan::SocketCan;
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
@@ -489,7 +489,7 @@ pub struct InspectArgs {
 }
 
 pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
-    let i = recorder::inspect(&a.file)?;
+    let i = launchbench::shell::inspect::inspect(&a.file)?;
     let mut out = std::io::stdout().lock();
     if a.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&i)?)?;
