@@ -43,11 +43,14 @@ const SLEW_DIVISOR: i64 = 20_000;
 const REORDER_DEPTH: u64 = 3;
 
 /// Samples dated this many periods before their arrival while frames come at their own pace
-/// (not in a burst), for [`LAGGING_FRAMES`] frames running, mean the grid lost periods it
-/// cannot count (a counter that wrapped, a sensor that stopped counting in a dropout): the clock
-/// restarts at the arrivals. Far above any delivery jitter, half the 16 periods of a wrap.
+/// (not in a burst) and the lag does not shrink, for [`LAGGING_FRAMES`] frames running, mean
+/// the grid lost periods it cannot count (a counter that wrapped, a sensor that stopped
+/// counting in a dropout): the clock restarts at the arrivals. Far above any delivery jitter,
+/// half the 16 periods of a wrap; 50 frames, because a sender catching up on a backlog while
+/// its machine preempts it (the emulated machine's virtual launcher: 3 frames were seen) also
+/// lags at nearly its own pace for a while, where a grid that lost count lags for good.
 const LAG_RESYNC_PERIODS: u64 = 8;
-const LAGGING_FRAMES: u32 = 3;
+const LAGGING_FRAMES: u32 = 50;
 
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -113,6 +116,9 @@ pub struct SampleClock {
     offset_ns: i64,
     /// Frames running dated far before their arrival at the frames' own pace.
     lagging: u32,
+    /// The lag (arrival − sample time) of the last frame, to tell a backlog being caught up
+    /// from a grid that lost count.
+    last_lag_ns: u64,
     /// Why the last frame taken is not dated by its counter (None: it is).
     unresolved_why: Option<Unresolved>,
     pub lost_frames: u64,
@@ -133,6 +139,7 @@ impl SampleClock {
             envelope_ns: 0,
             offset_ns: 0,
             lagging: 0,
+            last_lag_ns: 0,
             unresolved_why: None,
             lost_frames: 0,
             duplicates: 0,
@@ -258,8 +265,14 @@ impl SampleClock {
         let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
         // Dated whole periods before the arrival at the frames' own pace (not in a burst), or
         // after the arrival: the grid has lost count.
+        // A sender catching up on its backlog a few frames per tick (the emulated machine's
+        // virtual launcher does) also comes at about its own pace with its samples far behind,
+        // but the lag shrinks frame by frame; a grid that lost count lags by the same amount.
         let own_pace = arrival_ns - last_arrival >= p / 2;
-        let lagging = own_pace && arrival_ns.saturating_sub(sample_t) > LAG_RESYNC_PERIODS * p;
+        let lag = arrival_ns.saturating_sub(sample_t);
+        let catching_up = lag + p / 4 <= self.last_lag_ns;
+        self.last_lag_ns = lag;
+        let lagging = own_pace && !catching_up && lag > LAG_RESYNC_PERIODS * p;
         self.lagging = if lagging { self.lagging + 1 } else { 0 };
         if self.lagging >= LAGGING_FRAMES || sample_t > arrival_ns + 2 * p {
             self.mark(Unresolved::Resync);
@@ -285,6 +298,7 @@ impl SampleClock {
         self.envelope_ns = 0;
         self.offset_ns = 0;
         self.lagging = 0;
+        self.last_lag_ns = 0;
         self.last_t_ns = Some(sample_ns);
         self.last_arrival_ns = Some(arrival_ns);
         self.last_counter = Some(counter);
@@ -373,16 +387,16 @@ mod tests {
                 let mut d: Vec<(u64, u64)> = (1..=100).map(|k| (k, k * 1_000_000 + 100_000)).collect();
                 let burst_at = (100 + backlog) * 1_000_000 + 200_000;
                 d.extend((101 + lost..=100 + backlog).map(|k| (k, burst_at + (k - 100) * 1_000)));
-                d.extend((101 + backlog..=160).map(|k| (k, k * 1_000_000 + 100_000)));
+                d.extend((101 + backlog..=260).map(|k| (k, k * 1_000_000 + 100_000)));
                 let out = feed(&d);
                 let unresolved_at = out.iter().position(|o| o.2);
                 for (i, &(truth, t, _)) in out.iter().enumerate() {
                     let err = t.unwrap().abs_diff(truth);
                     // Every sample dated more than half a period off comes with the clock saying
-                    // so, at most a burst and three steady frames after it.
+                    // so, at most a burst and LAGGING_FRAMES steady frames after it.
                     if err > 500_000 {
                         assert!(
-                            unresolved_at.is_some_and(|u| u <= i + 3 + backlog as usize),
+                            unresolved_at.is_some_and(|u| u <= i + LAGGING_FRAMES as usize + backlog as usize),
                             "backlog {backlog}, lost {lost}: sample {i} {err} ns off, unresolved at {unresolved_at:?}"
                         );
                     }
@@ -394,6 +408,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_backlog_caught_up_a_few_frames_per_tick_is_not_a_lost_count() {
+        // On time, then a 40 ms stall; the sender catches up two frames a millisecond, its
+        // machine preempting it between them (arrivals 0.6 ms apart): late, nearly at its own
+        // pace, but catching up, and every sample is dated right.
+        let mut d: Vec<(u64, u64)> = (1..=100).map(|k| (k, k * 1_000_000 + 100_000)).collect();
+        let mut arrival = 140_100_000;
+        for k in 101..=180u64 {
+            let due = k * 1_000_000 + 100_000;
+            arrival = (arrival + 600_000).max(due);
+            d.push((k, arrival));
+        }
+        let out = feed(&d);
+        assert!(
+            out.iter().all(|o| !o.2),
+            "marked unresolved: {:?}",
+            out.iter().position(|o| o.2)
+        );
     }
 
     #[test]
@@ -414,10 +448,10 @@ mod tests {
         // Exactly 16 frames lost in a stall: the counter cannot see it; the lag afterwards does.
         let mut d: Vec<(u64, u64)> = (1..=50).map(|k| (k, k * 1_000_000 + 100_000)).collect();
         d.extend((67..=80).map(|k| (k, 80_200_000 + k * 1_000)));
-        d.extend((81..=100).map(|k| (k, k * 1_000_000 + 100_000)));
+        d.extend((81..=200).map(|k| (k, k * 1_000_000 + 100_000)));
         let out = feed(&d);
         let u = out.iter().position(|o| o.2).expect("resynced");
-        assert!(u <= 50 + 14 + 3, "resynced at frame {u}");
+        assert!(u <= 50 + 14 + LAGGING_FRAMES as usize, "resynced at frame {u}");
         let (truth, t, _) = *out.last().unwrap();
         assert!(t.unwrap().abs_diff(truth) < 200_000, "dated right again");
     }

@@ -83,12 +83,6 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     for m in stream {
         let m = match m {
             Ok(m) => m,
-            Err(e) if out.messages == 0 => {
-                return Err(RecorderError::NotARecording {
-                    path: p,
-                    why: format!("no message could be read: {e}"),
-                })
-            }
             Err(e) => {
                 out.truncated = Some(format!("reading stopped: {e}"));
                 break;
