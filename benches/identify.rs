@@ -18,7 +18,7 @@ fn session() -> Session {
     for p in [400e3, 430e3, 460e3, 490e3, 531e3, 450e3] {
         plan += &format!("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = {p:.1}\n");
     }
-    plan += "[criteria]\n";
+    plan += "[criteria]\nlaunch_velocity_min_mps = 0.0\n";
     let plan = campaign::parse_plan("bench-plan.toml", &plan).unwrap();
     let cfg = config::reference();
     let set = |s: &str| s.parse::<Override>().unwrap();

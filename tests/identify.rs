@@ -50,6 +50,8 @@ inflation_pressure_pa = 450000.0
 label = "leak"
 
 [criteria]
+# The campaign only drives the firings; identify judges nothing. A plan needs a criterion.
+launch_velocity_min_mps = 0.0
 "#;
 
 /// The plant's truth: what the test changed in the launcher.

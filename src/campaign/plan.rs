@@ -2,7 +2,7 @@
 //! the criteria every trial must meet, parsed from TOML and validated like the bench config, so
 //! every error names the file, the line and the field.
 
-use crate::config::{closed, field_at, open_lo, ConfigError, Ctx, Num};
+use crate::config::{closed, open_lo, ConfigError, Ctx, Num};
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -102,7 +102,7 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
         overrides: &[],
     };
     let raw: RawPlan = toml::from_str(text).map_err(|e| {
-        let field = e.span().map(|s| field_at(text, &s)).unwrap_or_default();
+        let field = crate::config::error_field(text, e.span(), e.message());
         ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
     })?;
     let c = &raw.campaign;
@@ -199,6 +199,14 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
         no_sensor_faults: k.no_sensor_faults,
         zero_dropped_frames: k.zero_dropped_frames,
     };
+    if criteria == Criteria::default() {
+        // A plan that names no criterion would pass every trial, whatever the launcher did.
+        return Err(ctx.err(
+            "criteria",
+            None,
+            "no criterion is given, so every trial would pass: name at least one (e.g. launch_velocity_min_mps, no_deviation_flags)",
+        ));
+    }
     if let (Some(lo), Some(hi)) = (criteria.launch_velocity_min_mps, criteria.launch_velocity_max_mps) {
         if lo > hi {
             let span = k.launch_velocity_max_mps.as_ref().map(|n| n.span());
@@ -253,6 +261,13 @@ no_sensor_faults = true
         assert_eq!(p.charge_time_s, 0.2);
         assert_eq!(p.criteria.launch_velocity_max_mps, Some(28.0));
         assert!(p.criteria.no_sensor_faults && !p.criteria.zero_dropped_frames);
+    }
+
+    #[test]
+    fn a_plan_without_criteria_is_refused() {
+        let text = "[campaign]\nname = \"x\"\n\n[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n\n[criteria]\n";
+        let e = parse_plan("plan.toml", text).unwrap_err().to_string();
+        assert!(e.contains("criteria") && e.contains("every trial would pass"), "{e}");
     }
 
     #[test]

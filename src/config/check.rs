@@ -163,10 +163,28 @@ pub(crate) fn field_at(text: &str, span: &Range<usize>) -> String {
     if let Some(h) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
         return h.trim().to_string();
     }
+    // A comment or blank line (serde points at the document's start for a missing table) is no
+    // key: the field is the section's.
+    let t = if t.starts_with('#') { "" } else { t };
     let key = t.split('=').next().unwrap_or("").trim();
     match (section.is_empty(), key.is_empty()) {
         (_, true) => section.to_string(),
         (true, false) => key.to_string(),
         (false, false) => format!("{section}.{key}"),
+    }
+}
+
+/// The field a TOML parse error is about: where its span points, and for a missing field the
+/// field itself (`missing field `uav`` at the document's start is `uav`, not the first line).
+pub(crate) fn error_field(text: &str, span: Option<Range<usize>>, message: &str) -> String {
+    let at = span.map(|s| field_at(text, &s)).unwrap_or_default();
+    let missing = message
+        .strip_prefix("missing field `")
+        .and_then(|m| m.split('`').next())
+        .filter(|m| !m.is_empty());
+    match (missing, at.is_empty()) {
+        (Some(m), true) => m.to_string(),
+        (Some(m), false) => format!("{at}.{m}"),
+        (None, _) => at,
     }
 }

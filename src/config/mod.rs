@@ -13,7 +13,7 @@ mod overrides;
 mod raw;
 
 pub use check::Location;
-pub(crate) use check::{closed, field_at, open_lo, Ctx};
+pub(crate) use check::{closed, error_field, open_lo, Ctx};
 pub use overrides::Override;
 pub(crate) use raw::Num;
 
@@ -74,7 +74,7 @@ pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchCo
         overrides,
     };
     let raw: RawConfig = toml::from_str(&text).map_err(|e| {
-        let field = e.span().map(|s| field_at(&text, &s)).unwrap_or_default();
+        let field = check::error_field(&text, e.span(), e.message());
         ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
     })?;
     let launcher = validate(&ctx, &raw)?;
@@ -350,6 +350,21 @@ mod tests {
         let e = parse("bench.toml", REFERENCE_TOML, &[missing]).unwrap_err().to_string();
         assert!(e.contains("no key `uav.colour`"), "{e}");
         assert!("novalue".parse::<Override>().is_err());
+    }
+
+    #[test]
+    fn a_missing_table_or_key_is_named_not_the_first_line() {
+        let no_uav: String = REFERENCE_TOML
+            .lines()
+            .filter(|l| !l.starts_with("[uav]") && !l.starts_with("mass_kg"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let e = parse("bench.toml", &no_uav, &[]).unwrap_err();
+        assert_eq!(e.field(), Some("uav"), "{e}");
+        assert!(!e.to_string().contains("The reference launcher"), "{e}");
+        let no_mass = REFERENCE_TOML.replace("mass_kg = 20.0\n", "");
+        let e = parse("bench.toml", &no_mass, &[]).unwrap_err();
+        assert_eq!(e.field(), Some("uav.mass_kg"), "{e}");
     }
 
     #[test]
