@@ -224,13 +224,8 @@ mod tests {
         b.bus_down(50_000_000, "bus-off", &mut r);
         b.tick(3_100_000_000, &mut r, &mut Vec::new());
         let t = &b.trials()[0];
-        assert!(
-            t.flags
-                .iter()
-                .any(|f| f.kind == FlagKind::BusDown && f.kind.makes_trial_unjudgeable()),
-            "{:?}",
-            t.flags
-        );
+        assert!(t.flags.iter().any(|f| f.kind == FlagKind::BusDown), "{:?}", t.flags);
+        assert!(t.not_judged().is_some(), "not judgeable: {t:?}");
         assert!(t.verdict >= Verdict::Warn);
     }
 }

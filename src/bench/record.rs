@@ -53,11 +53,6 @@ impl FlagKind {
             FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid | FlagKind::BusDown
         )
     }
-
-    /// Whether a trial with this flag cannot be judged at all (its figures are not measured).
-    pub fn makes_trial_unjudgeable(self) -> bool {
-        matches!(self, FlagKind::BusDown | FlagKind::MeasurementInvalid)
-    }
 }
 
 impl From<Quantity> for FlagKind {

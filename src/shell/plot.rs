@@ -159,6 +159,18 @@ fn tick(v: &f64) -> String {
     }
 }
 
+/// A y axis for values spanning [lo, hi] (infinite when there were none): at least a tiny span,
+/// 5 % margin either side; (0, 1) without values. The campaign and identify reports share it.
+pub fn padded_axis(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    let (lo, hi) = if lo.is_finite() {
+        (lo, hi.max(lo + 1e-6))
+    } else {
+        (0.0, 1.0)
+    };
+    let pad = 0.05 * (hi - lo);
+    (lo - pad)..(hi + pad)
+}
+
 fn range_of(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = vals.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
     if !lo.is_finite() {

@@ -442,18 +442,14 @@ impl CampaignReport {
                     let span = (h - l).max(1e-6);
                     (l - 0.3 * span, h + 0.3 * span)
                 };
-                let (lo, hi) = if lo.is_finite() {
-                    (lo, hi.max(lo + 1e-6))
-                } else {
-                    (0.0, 1.0)
-                };
-                let pad = 0.05 * (hi - lo);
+                let y = crate::shell::plot::padded_axis(lo, hi);
+                let (y0, y1) = (y.start, y.end);
                 let mut chart = ChartBuilder::on(area)
                     .caption(title, ("sans-serif", 18))
                     .margin(8)
                     .x_label_area_size(32)
                     .y_label_area_size(60)
-                    .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+                    .build_cartesian_2d(t0..t1, y)
                     .map_err(plot_err)?;
                 chart
                     .configure_mesh()
@@ -488,7 +484,7 @@ impl CampaignReport {
                         measured
                             .iter()
                             .filter(|p| p.1.is_finite())
-                            .map(|p| (p.0, (p.1 * scale).clamp(lo - pad, hi + pad))),
+                            .map(|p| (p.0, (p.1 * scale).clamp(y0, y1))),
                         RED.stroke_width(1),
                     ))
                     .map_err(plot_err)?
@@ -497,7 +493,7 @@ impl CampaignReport {
                 for (t, kind) in &c.flags {
                     chart
                         .draw_series([PathElement::new(
-                            vec![(*t, lo - pad), (*t, hi + pad)],
+                            vec![(*t, y0), (*t, y1)],
                             RGBColor(200, 0, 120).stroke_width(2),
                         )])
                         .map_err(plot_err)?;

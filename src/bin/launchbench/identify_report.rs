@@ -61,18 +61,12 @@ fn plot_trial(t: &TrialData, before: &Curve, after: &Curve) -> Result<String> {
             let (x1, lo, hi) = all.fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
                 (x.max(px), l.min(py), h.max(py))
             });
-            let (lo, hi) = if lo.is_finite() {
-                (lo, hi.max(lo + 1e-6))
-            } else {
-                (0.0, 1.0)
-            };
-            let pad = 0.05 * (hi - lo);
             let mut chart = ChartBuilder::on(area)
                 .caption(title, ("sans-serif", 18))
                 .margin(8)
                 .x_label_area_size(32)
                 .y_label_area_size(60)
-                .build_cartesian_2d(0.0..x1, (lo - pad)..(hi + pad))
+                .build_cartesian_2d(0.0..x1, launchbench::shell::plot::padded_axis(lo, hi))
                 .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
             chart
                 .configure_mesh()
