@@ -46,13 +46,7 @@ fn main() {
         .unwrap();
         let mut times = Vec::with_capacity(frames.len() * 3);
         for round in 0..3 {
-            let mut bench = Bench::new(
-                &cfg.launcher,
-                &cfg.solver,
-                &cfg.bench,
-                launchbench::protocol::codec().clone(),
-                None,
-            );
+            let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
             for f in &frames {
                 let t0 = Instant::now();
                 bench.on_frame(f, &mut records, &mut send);
@@ -108,13 +102,7 @@ fn main() {
     let n_rounds = 10;
     let t0 = Instant::now();
     for _ in 0..n_rounds {
-        let mut bench = Bench::new(
-            &cfg.launcher,
-            &cfg.solver,
-            &cfg.bench,
-            launchbench::protocol::codec().clone(),
-            None,
-        );
+        let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
         for f in &frames {
             bench.on_frame(f, &mut records, &mut send);
             records.clear();

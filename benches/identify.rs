@@ -34,12 +34,7 @@ fn session() -> Session {
         ..LauncherOptions::default()
     };
     let mut ls = Lockstep::new(&cfg, opts.clone());
-    ls.launcher = VirtualLauncher::new(
-        &plant.launcher,
-        plant.solver.plant_step_s,
-        &launchbench::protocol::codec().clone(),
-        opts,
-    );
+    ls.launcher = VirtualLauncher::new(&plant.launcher, plant.solver.plant_step_s, &plant.bus, opts);
     let mut campaign = Campaign::new(plan, Box::new(Unattended));
     ls.run_controlled(&mut campaign, 200_000_000_000);
     let inputs = ls

@@ -33,10 +33,9 @@ pub struct Lockstep {
 
 impl Lockstep {
     pub fn new(cfg: &BenchConfig, opts: LauncherOptions) -> Self {
-        let codec = crate::protocol::codec().clone();
         Lockstep {
-            launcher: VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts),
-            bench: Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec, None),
+            launcher: VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &cfg.bus, opts),
+            bench: Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None),
             records: Vec::new(),
             launcher_frames: 0,
             launcher_stalls: Vec::new(),

@@ -12,7 +12,7 @@
 //! millisecond of frame time, as the live loop would have ticked.
 
 use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
-use crate::can::{Codec, Frame, TimedFrame};
+use crate::can::{Frame, TimedFrame};
 use crate::config::{self, BenchConfig, ConfigError};
 use crate::topics;
 use std::collections::BTreeMap;
@@ -248,20 +248,33 @@ pub fn session_config(s: &Session, other: Option<BenchConfig>) -> Result<BenchCo
     if let Some(c) = other {
         return Ok(c);
     }
+    attached_config(s, &[])
+}
+
+/// The config attached to a recording, with `overrides`; its `[bus] dbc` is the DBC attached
+/// beside it (the file the bench read then, whatever became of it since).
+pub fn attached_config(s: &Session, overrides: &[config::Override]) -> Result<BenchConfig, ReplayError> {
     let text = s
         .config_text
         .as_ref()
         .ok_or_else(|| ReplayError::NoConfig { path: s.source.clone() })?;
     let origin = format!("{} (attached bench-config.toml)", s.source);
-    config::parse(&origin, text, &[]).map_err(|source| ReplayError::Config {
+    let dbc = s.dbc_text.clone();
+    let source = s.source.clone();
+    let loader = move |path: &str| -> Result<(String, String), String> {
+        dbc.clone()
+            .map(|t| (format!("{source} (attached {path})"), t))
+            .ok_or_else(|| format!("the recording {source} has no DBC attached"))
+    };
+    config::parse_with(&origin, text, overrides, Some(&loader)).map_err(|source| ReplayError::Config {
         path: s.source.clone(),
         source,
     })
 }
 
 /// Runs the core on the session's inputs. Pure: no clock, no I/O.
-pub fn replay(s: &Session, cfg: BenchConfig, codec: Codec) -> Outcome {
-    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec, None);
+pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
     let mut records: Vec<Record> = Vec::with_capacity(64);
     let mut send: Vec<Frame> = Vec::with_capacity(8);
     let mut out = Outcome::default();

@@ -78,7 +78,7 @@ const LAYERS: [(&str, &[&str]); 13] = [
     ("protocol", &["can"]),
     ("bench", &["model", "can", "protocol"]),
     ("launcher", &["model", "can", "protocol"]),
-    ("config", &["model", "bench"]),
+    ("config", &["model", "bench", "can", "protocol"]),
     ("campaign", &["bench", "can", "protocol", "config"]),
     ("design", &["model", "config"]),
     (

@@ -91,12 +91,7 @@ fn campaign() -> &'static Files {
             ..LauncherOptions::default()
         };
         let mut ls = Lockstep::new(&cfg, opts.clone());
-        ls.launcher = VirtualLauncher::new(
-            &plant.launcher,
-            plant.solver.plant_step_s,
-            &launchbench::protocol::codec().clone(),
-            opts,
-        );
+        ls.launcher = VirtualLauncher::new(&plant.launcher, plant.solver.plant_step_s, &plant.bus, opts);
         let dir = std::env::temp_dir().join(format!("launchbench-identify-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let mcap = dir.join("campaign.mcap");
@@ -222,7 +217,7 @@ fn describe(f: &identify::Fit) {
 }
 
 fn replayed_trial(session: &replay::Session, cfg: BenchConfig, n: usize) -> TrialSummary {
-    replay::replay(session, cfg, launchbench::protocol::codec().clone()).trials[n - 1].clone()
+    replay::replay(session, cfg).trials[n - 1].clone()
 }
 
 #[test]

@@ -99,11 +99,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     // Replay with the recorded config: every compared channel byte for byte, same verdicts.
     let session = reader::read(&path).unwrap();
     assert!(!session.synthetic_clock, "the clock is recorded");
-    let again = replay::replay(
-        &session,
-        replay::session_config(&session, None).unwrap(),
-        launchbench::protocol::codec().clone(),
-    );
+    let again = replay::replay(&session, replay::session_config(&session, None).unwrap());
     for c in replay::compare(&session, &again) {
         assert!(c.recorded > 0 || c.topic == "/flags", "{} recorded nothing", c.topic);
         assert!(c.identical, "{c:?}");
@@ -119,7 +115,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         ],
     )
     .unwrap();
-    let rejudged = replay::replay(&session, strict, launchbench::protocol::codec().clone());
+    let rejudged = replay::replay(&session, strict);
     // The nominal trial raises no flag, but for sensor silences where this machine did not run
     // the launcher (it really was silent then).
     let flags = &summary.trials[0].flags;
@@ -139,7 +135,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     // The cut file replays up to the cut.
     let cut_session = reader::read(&cut).unwrap();
     assert!(cut_session.truncated.is_some());
-    let partial = replay::replay(&cut_session, cfg.clone(), launchbench::protocol::codec().clone());
+    let partial = replay::replay(&cut_session, cfg.clone());
     assert!(partial.frames > 0 && partial.frames < again.frames);
     // The same frames as a candump log (the clock synthesised): the same trials and verdicts.
     let log = dir.join("demo.log");
@@ -154,7 +150,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     }
     let dump = reader::read(&log).unwrap();
     assert_eq!(dump.format, "candump");
-    let from_log = replay::replay(&dump, cfg.clone(), launchbench::protocol::codec().clone());
+    let from_log = replay::replay(&dump, cfg.clone());
     let verdicts = |t: &[launchbench::bench::TrialSummary]| t.iter().map(|t| t.verdict).collect::<Vec<_>>();
     assert_eq!(verdicts(&from_log.trials), verdicts(&summary.trials));
     for (a, b) in from_log.trials.iter().zip(&summary.trials) {

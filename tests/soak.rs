@@ -370,13 +370,7 @@ fn retimed(time: impl Fn(u64) -> u64) -> Vec<TrialSummary> {
     };
     let mut s = Lockstep::new(&cfg, opts);
     s.run_until(2_500 * MS);
-    let mut bench = launchbench::bench::Bench::new(
-        &cfg.launcher,
-        &cfg.solver,
-        &cfg.bench,
-        launchbench::protocol::codec().clone(),
-        None,
-    );
+    let mut bench = launchbench::bench::Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
     let (mut records, mut send) = (Vec::new(), Vec::new());
     let frames = s.records.iter().filter_map(|r| match r {
         launchbench::bench::Record::Raw(f) => Some(f.frame),

@@ -25,7 +25,19 @@
 //! with time for 16 more steps before the arrival, a near-16 gap inside a burst — or where the
 //! dates are seen to have lost count (samples staying whole periods before their arrivals once
 //! the frames come at their own pace, or running ahead of them), the frame's sample time is
-//! [`Unresolved`]: the bench then does not judge what rests on that stretch.
+//! [`Unresolved`]: the bench then does not judge what rests on that stretch. A counter of
+//! other width (a launcher's own DBC) counts modulo its own range the same way.
+//!
+//! **Without a counter** (a bought sensor often has none) the steps come from the time alone:
+//! the periods between the grid and the arrival, less the envelope's offset, rounded, at least
+//! one (a sensor sends one frame per period). Delivery jitter below half a period is filtered as
+//! above; a longer silence is a gap of that many lost frames, detected by time. Frames coming
+//! faster than the period (dated ahead of their arrival) are a delayed backlog that time alone
+//! cannot date: the clock restarts at the arrival, [`Unresolved::Burst`], and the frames the
+//! silence before it was counted as losing are taken back.
+//!
+//! **Period.** The map's `period_s`, else the DBC's cycle time; with neither, the clock dates
+//! frames by arrival until it has seen [`LEARN_INTERVALS`] intervals and takes their median.
 
 /// A frame later than this many periods (per counter step) restarts the sample clock at its
 /// arrival (a sensor coming back after a dropout); anything sooner is taken as a delivery delay
@@ -51,6 +63,9 @@ const REORDER_DEPTH: u64 = 3;
 /// lags at nearly its own pace for a while, where a grid that lost count lags for good.
 const LAG_RESYNC_PERIODS: u64 = 8;
 const LAGGING_FRAMES: u32 = 50;
+
+/// Intervals a clock without a known period measures before it takes their median as the period.
+pub const LEARN_INTERVALS: usize = 9;
 
 /// What happened to one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,16 +94,24 @@ pub enum Unresolved {
     /// The clock's dates had drifted whole periods from the arrivals (lagging behind them at
     /// the frames' own pace, or ahead of them) and it restarted at the arrival.
     Resync,
+    /// Without a counter: frames came faster than the sensor's period, a delayed backlog whose
+    /// samples the timestamps cannot date.
+    Burst,
 }
 
 impl Unresolved {
     pub fn describe(self) -> &'static str {
         match self {
-            Unresolved::Wrap => "a gap longer than the 4-bit counter can count (it may have wrapped)",
-            Unresolved::Reorder => "a gap of nearly 16 counter steps inside a burst (lost frames or a reordered one)",
+            Unresolved::Wrap => "a gap longer than the rolling counter can count (it may have wrapped)",
+            Unresolved::Reorder => {
+                "a gap of nearly a whole counter cycle inside a burst (lost frames or a reordered one)"
+            }
             Unresolved::Silence => "a silence with frames lost, longer than the counter can date",
             Unresolved::Resync => {
                 "the samples' dates had drifted whole periods from their arrivals (uncounted lost periods)"
+            }
+            Unresolved::Burst => {
+                "frames came faster than the sensor's period (a delayed backlog), and there is no counter to date them"
             }
         }
     }
@@ -105,10 +128,16 @@ impl FrameCheck {
 #[derive(Debug, Clone)]
 pub struct SampleClock {
     period_ns: u64,
+    /// The rolling counter's range (16 for 4 bits); None: no counter, dated by time alone.
+    modulus: Option<u64>,
+    /// Intervals seen while the period is being learned (`period_ns` 0).
+    learning: Vec<u64>,
+    /// Frames the last time-detected gap counted as lost (taken back if a burst follows).
+    last_gap_lost: u64,
     /// Sample time of the last frame taken, and its arrival time.
     last_t_ns: Option<u64>,
     last_arrival_ns: Option<u64>,
-    last_counter: Option<u8>,
+    last_counter: Option<u16>,
     /// The sensor's grid: the last sample's nominal time (counter steps × period).
     grid_ns: u64,
     /// Lower envelope of (arrival − grid), and the offset applied to the grid.
@@ -129,9 +158,19 @@ pub struct SampleClock {
 }
 
 impl SampleClock {
+    /// A clock for a sensor with a 4-bit rolling counter (the built-in contract's).
     pub fn new(period_ns: u64) -> Self {
+        Self::with_counter(Some(period_ns), Some(16))
+    }
+
+    /// A clock of `period_ns` (None: learned from the stream) and a counter counting through
+    /// `modulus` values (None: no counter).
+    pub fn with_counter(period_ns: Option<u64>, modulus: Option<u32>) -> Self {
         SampleClock {
-            period_ns,
+            period_ns: period_ns.unwrap_or(0),
+            modulus: modulus.map(|m| m.max(2) as u64),
+            learning: Vec::new(),
+            last_gap_lost: 0,
             last_t_ns: None,
             last_arrival_ns: None,
             last_counter: None,
@@ -167,11 +206,19 @@ impl SampleClock {
         self.unresolved_why
     }
 
-    /// True when no frame came for three periods by `now_ns`.
+    /// True when no frame came for three periods by `now_ns` (never while the period is
+    /// still being learned).
     pub fn stale(&self, now_ns: u64) -> bool {
         // By arrival: a frame delivered late but on its grid was still heard.
-        self.last_arrival_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
+        self.period_ns > 0
+            && self
+                .last_arrival_ns
+                .is_some_and(|t| now_ns.saturating_sub(t) > 3 * self.period_ns)
+    }
+
+    /// Whether the sensor has a rolling counter.
+    pub fn counted(&self) -> bool {
+        self.modulus.is_some()
     }
 
     /// One frame that arrived at `arrival_ns` with `counter`: its check, and the time its sample
@@ -185,10 +232,16 @@ impl SampleClock {
     /// jumped (dated by its arrival on the grid). Consecutive counters after a silence are a
     /// backlog (a stalled sender's), as before; if they were a wrap, the samples after the burst
     /// stay dated whole periods before their arrivals, and the clock restarts there, unresolved.
-    pub fn take(&mut self, arrival_ns: u64, counter: u8, at_rest: bool) -> (FrameCheck, Option<u64>) {
+    pub fn take(&mut self, arrival_ns: u64, counter: Option<u32>, at_rest: bool) -> (FrameCheck, Option<u64>) {
+        if self.period_ns == 0 {
+            return self.learn(arrival_ns);
+        }
+        let (Some(m), Some(counter)) = (self.modulus, counter) else {
+            return self.take_timed(arrival_ns, at_rest);
+        };
         let p = self.period_ns;
-        // 4 bits on the bus; kept in range so the step arithmetic cannot underflow.
-        let counter = counter % 16;
+        // Kept in range so the step arithmetic cannot underflow.
+        let counter = (counter as u64 % m) as u16;
         let d = match (self.last_arrival_ns, self.last_counter) {
             (Some(t), _) if arrival_ns < t => {
                 self.out_of_order += 1;
@@ -198,7 +251,7 @@ impl SampleClock {
                 self.duplicates += 1;
                 return (FrameCheck::Duplicate, None);
             }
-            (_, Some(c)) => (counter as u64 + 16 - c as u64) % 16,
+            (_, Some(c)) => (counter as u64 + m - c as u64) % m,
             _ => 0,
         };
         self.unresolved_why = None;
@@ -206,7 +259,7 @@ impl SampleClock {
             self.restart(arrival_ns, arrival_ns, counter);
             return (FrameCheck::Ok, Some(arrival_ns));
         };
-        let lost = (d - 1) as u8;
+        let lost = (d - 1).min(u8::MAX as u64) as u8;
         let check = if d == 1 {
             FrameCheck::Ok
         } else {
@@ -229,7 +282,7 @@ impl SampleClock {
         let mut steps = d;
         if dated(d) > arrival + p as i64 / 2 {
             // The counter is ahead of the time: a frame from the past, or a counter that jumped.
-            if d >= 16 - REORDER_DEPTH {
+            if d >= m - REORDER_DEPTH {
                 self.out_of_order += 1;
                 return (FrameCheck::OutOfOrder, None);
             }
@@ -246,9 +299,9 @@ impl SampleClock {
             }
             steps = (fit as u64).min(d);
         }
-        if d >= 2 && dated(d + 16) <= arrival + p as i64 {
+        if d >= 2 && dated(d + m) <= arrival + p as i64 {
             self.mark(Unresolved::Wrap);
-        } else if d >= 16 - REORDER_DEPTH && arrival - dated(d) >= 2 * p as i64 {
+        } else if d >= m - REORDER_DEPTH && arrival - dated(d) >= 2 * p as i64 {
             self.mark(Unresolved::Reorder);
         }
         self.lost_frames += lost as u64;
@@ -286,6 +339,90 @@ impl SampleClock {
         (check, Some(sample_t))
     }
 
+    /// A frame of a sensor whose period is not known yet: dated by its arrival, its interval
+    /// kept; after [`LEARN_INTERVALS`] of them the period is their median.
+    fn learn(&mut self, arrival_ns: u64) -> (FrameCheck, Option<u64>) {
+        if let Some(t) = self.last_arrival_ns {
+            if arrival_ns < t {
+                self.out_of_order += 1;
+                return (FrameCheck::OutOfOrder, None);
+            }
+            if arrival_ns > t {
+                self.learning.push(arrival_ns - t);
+            }
+        }
+        let sample = self.last_t_ns.map_or(arrival_ns, |t0| arrival_ns.max(t0 + 1));
+        self.unresolved_why = None;
+        self.last_t_ns = Some(sample);
+        self.last_arrival_ns = Some(arrival_ns);
+        if self.learning.len() >= LEARN_INTERVALS {
+            self.learning.sort_unstable();
+            self.period_ns = self.learning[self.learning.len() / 2].max(1);
+            self.learning = Vec::new();
+            self.restart(arrival_ns, sample, 0);
+        }
+        (FrameCheck::Ok, Some(sample))
+    }
+
+    /// A frame of a sensor without a counter: its steps from the time since the last sample
+    /// (see the module's docs).
+    fn take_timed(&mut self, arrival_ns: u64, at_rest: bool) -> (FrameCheck, Option<u64>) {
+        let p = self.period_ns as i64;
+        if self.last_arrival_ns.is_some_and(|t| arrival_ns < t) {
+            self.out_of_order += 1;
+            return (FrameCheck::OutOfOrder, None);
+        }
+        self.unresolved_why = None;
+        let Some(t0) = self.last_t_ns else {
+            self.restart(arrival_ns, arrival_ns, 0);
+            return (FrameCheck::Ok, Some(arrival_ns));
+        };
+        let arrival = arrival_ns as i64;
+        let since = arrival - self.grid_ns as i64 - self.offset_ns;
+        let steps = ((since + p / 2) / p).max(1) as u64;
+        let lost = steps - 1;
+        let check = if lost == 0 {
+            FrameCheck::Ok
+        } else {
+            FrameCheck::Gap {
+                lost: lost.min(u8::MAX as u64) as u8,
+            }
+        };
+        self.lost_frames += lost;
+        if steps > RESYNC_PERIODS {
+            // A sensor back after a silence: its first frame is dated by its arrival.
+            self.last_gap_lost = lost;
+            self.restart(arrival_ns, arrival_ns.max(t0 + 1), 0);
+            return (check, self.last_t_ns);
+        }
+        self.grid_ns += steps * p as u64;
+        let lead = arrival - self.grid_ns as i64;
+        self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
+        let gap = self.envelope_ns - self.offset_ns;
+        let slew = if at_rest {
+            gap.abs()
+        } else {
+            self.relax_ns().max(gap.abs() / 256)
+        };
+        self.offset_ns += gap.clamp(-slew, slew);
+        let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
+        if sample_t > arrival_ns + p as u64 / 2 {
+            // Faster than the sensor's period: the silence before was a delay, not a loss.
+            self.lost_frames = self.lost_frames.saturating_sub(self.last_gap_lost + lost);
+            self.last_gap_lost = 0;
+            self.mark(Unresolved::Burst);
+            let sample_t = arrival_ns.max(t0 + 1);
+            self.restart(arrival_ns, sample_t, 0);
+            return (FrameCheck::Ok, Some(sample_t));
+        }
+        if lost > 0 {
+            self.last_gap_lost = lost;
+        }
+        self.last_t_ns = Some(sample_t);
+        self.last_arrival_ns = Some(arrival_ns);
+        (check, Some(sample_t))
+    }
+
     fn mark(&mut self, why: Unresolved) {
         self.unresolved += 1;
         self.unresolved_why = Some(why);
@@ -293,7 +430,7 @@ impl SampleClock {
 
     /// A new grid at `arrival_ns` (the last sample dated `sample_ns`): the first frame, a sensor
     /// back after a long silence, or a clock that lost count.
-    fn restart(&mut self, arrival_ns: u64, sample_ns: u64, counter: u8) {
+    fn restart(&mut self, arrival_ns: u64, sample_ns: u64, counter: u16) {
         self.grid_ns = arrival_ns;
         self.envelope_ns = 0;
         self.offset_ns = 0;
@@ -317,12 +454,12 @@ mod tests {
     #[test]
     fn counter_gaps_duplicates_out_of_order_and_stale() {
         let mut c = SampleClock::new(1_000_000);
-        assert_eq!(c.take(1_000_000, 14, true).0, FrameCheck::Ok);
-        assert_eq!(c.take(2_000_000, 15, true).0, FrameCheck::Ok);
-        assert_eq!(c.take(3_000_000, 0, true).0, FrameCheck::Ok, "wrap");
-        assert_eq!(c.take(6_000_000, 3, true).0, FrameCheck::Gap { lost: 2 });
-        assert_eq!(c.take(6_500_000, 3, true), (FrameCheck::Duplicate, None));
-        assert_eq!(c.take(5_000_000, 4, true), (FrameCheck::OutOfOrder, None));
+        assert_eq!(c.take(1_000_000, Some(14), true).0, FrameCheck::Ok);
+        assert_eq!(c.take(2_000_000, Some(15), true).0, FrameCheck::Ok);
+        assert_eq!(c.take(3_000_000, Some(0), true).0, FrameCheck::Ok, "wrap");
+        assert_eq!(c.take(6_000_000, Some(3), true).0, FrameCheck::Gap { lost: 2 });
+        assert_eq!(c.take(6_500_000, Some(3), true), (FrameCheck::Duplicate, None));
+        assert_eq!(c.take(5_000_000, Some(4), true), (FrameCheck::OutOfOrder, None));
         assert_eq!((c.lost_frames, c.duplicates, c.out_of_order), (2, 1, 1));
         assert!(!c.stale(8_000_000));
         assert!(c.stale(9_500_000), "silent for more than 3 periods");
@@ -334,7 +471,7 @@ mod tests {
         let mut counter = 0u8;
         let mut next = |c: &mut SampleClock, arrival: u64| {
             counter = (counter + 1) % 16;
-            c.take(arrival, counter, false).1.unwrap()
+            c.take(arrival, Some(counter as u32), false).1.unwrap()
         };
         // On time (100 µs of latency), then a 30 ms stall whose backlog lands within 30 µs.
         let mut last = 0;
@@ -355,10 +492,10 @@ mod tests {
     #[test]
     fn a_sensor_back_after_a_dropout_restarts_its_grid() {
         let mut c = SampleClock::new(1_000_000);
-        c.take(1_000_000, 1, false);
+        c.take(1_000_000, Some(1), false);
         // 100 ms of silence, 3 counter steps: a dropout, not a backlog.
         assert_eq!(
-            c.take(101_000_000, 4, false),
+            c.take(101_000_000, Some(4), false),
             (FrameCheck::Gap { lost: 2 }, Some(101_000_000))
         );
     }
@@ -372,7 +509,7 @@ mod tests {
         deliver
             .iter()
             .filter_map(|&(k, arrival)| {
-                let (_, t) = c.take(arrival, (k % 16) as u8, false);
+                let (_, t) = c.take(arrival, Some((k % 16) as u32), false);
                 t.map(|t| (k * 1_000_000, Some(t), c.unresolved().is_some()))
             })
             .collect()
@@ -434,12 +571,12 @@ mod tests {
     fn a_frame_from_the_past_is_dropped_not_taken_as_fifteen_lost() {
         let mut c = SampleClock::new(1_000_000);
         for k in 1..=10u64 {
-            c.take(k * 1_000_000 + 50_000, k as u8, false);
+            c.take(k * 1_000_000 + 50_000, Some(k as u32), false);
         }
         // Frame 11 is held back behind 12 (at their own pace).
-        assert_eq!(c.take(12_050_000, 12, false).0, FrameCheck::Gap { lost: 1 });
-        assert_eq!(c.take(12_060_000, 11, false), (FrameCheck::OutOfOrder, None));
-        assert_eq!(c.take(13_050_000, 13, false).1, Some(13_050_000));
+        assert_eq!(c.take(12_050_000, Some(12), false).0, FrameCheck::Gap { lost: 1 });
+        assert_eq!(c.take(12_060_000, Some(11), false), (FrameCheck::OutOfOrder, None));
+        assert_eq!(c.take(13_050_000, Some(13), false).1, Some(13_050_000));
         assert!(c.unresolved().is_none());
     }
 

@@ -59,14 +59,20 @@ pub struct SliderEstimator {
 }
 
 impl SliderEstimator {
+    /// An estimator of a sensor with the built-in contract's 4-bit counter at `period_ns`.
     pub fn new(noise_m: f64, jerk_density: f64, period_ns: u64) -> Self {
+        Self::with_clock(noise_m, jerk_density, SampleClock::new(period_ns))
+    }
+
+    /// An estimator dating its samples on `clock` (a launcher's own period and counter).
+    pub fn with_clock(noise_m: f64, jerk_density: f64, clock: SampleClock) -> Self {
         let quant = 1e-5_f64 * 1e-5 / 12.0;
         SliderEstimator {
             x: Vector3::zeros(),
             p: Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-2, 1e2)),
             q: jerk_density,
             r: noise_m * noise_m + quant,
-            clock: SampleClock::new(period_ns),
+            clock,
             last_position: None,
             repeated_positions: 0,
             innovation_m: 0.0,
@@ -112,7 +118,7 @@ impl SliderEstimator {
 
     /// One encoder frame that arrived at `t_ns`: checks the stream, then updates the filter at
     /// the frame's sample time (unless the frame is dropped).
-    pub fn update(&mut self, t_ns: u64, position_m: f64, counter: u8) -> FrameCheck {
+    pub fn update(&mut self, t_ns: u64, position_m: f64, counter: Option<u32>) -> FrameCheck {
         let previous = self.clock.last_t_ns();
         self.innovation_m = 0.0;
         let (check, sample) = self.clock.take(t_ns, counter, self.at_rest());
@@ -191,7 +197,7 @@ mod tests {
         let (mut ev, mut ea, mut n) = (0.0, 0.0, 0.0);
         for (i, s) in curves.samples.iter().enumerate().filter(|(i, _)| i % 10 == 0) {
             let z = ((s.upper_x_m + noise()) / 1e-5).round() * 1e-5;
-            est.update((s.t_s * 1e9) as u64, z, ((i / 10) % 16) as u8);
+            est.update((s.t_s * 1e9) as u64, z, Some(((i / 10) % 16) as u32));
             if s.t_s > 0.02 {
                 let e = est.estimate();
                 ev += (e.v_mps - s.upper_v_mps).powi(2);
@@ -237,7 +243,7 @@ mod tests {
             .max(last_arrival + 1_000);
             last_arrival = arrival;
             let z = (x / 1e-5).round() * 1e-5;
-            est.update(arrival, z, (k % 16) as u8);
+            est.update(arrival, z, Some((k % 16) as u32));
             k += 1;
             if let Some(v) = truth {
                 let e = est.estimate();
@@ -288,7 +294,7 @@ mod tests {
                     } else {
                         i as u64 * 1_000_000 + 100_000
                     };
-                    est.update(arrival, (s.upper_x_m / 1e-5).round() * 1e-5, (i % 16) as u8);
+                    est.update(arrival, (s.upper_x_m / 1e-5).round() * 1e-5, Some((i % 16) as u32));
                     said |= est.clock.unresolved().is_some() || est.jumped();
                     peak = peak.max(est.estimate().v_mps);
                 }

@@ -20,11 +20,11 @@ use self::estimator::{SliderEstimator, DEFAULT_JERK_DENSITY};
 use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
 pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
 use self::settings::{BenchSettings, ReleaseDetection};
-use crate::can::codec::Codec;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::model::{Launcher, Solver};
+use crate::protocol::map::{BusMap, Role};
 use crate::protocol::permit::permit_frame;
-use crate::protocol::{ids, BenchStatus, LauncherState};
+use crate::protocol::{BenchStatus, LauncherState};
 
 use self::outage::OutageInhibit;
 use crate::protocol::status::STATUS_PERIOD_NS;
@@ -39,7 +39,8 @@ pub struct Bench {
     launcher: Launcher,
     solver: Solver,
     settings: BenchSettings,
-    codec: Codec,
+    /// The bus: the DBC's codec and which signals carry what.
+    bus: BusMap,
     values: Vec<f64>,
     upper: SliderEstimator,
     lower: SliderEstimator,
@@ -53,7 +54,6 @@ pub struct Bench {
     /// released soon after, whose rest position and inflation pressure came from that stretch.
     pending_invalid: Option<(u64, String, String)>,
     ambient_pa: f64,
-    air_temp_c: f64,
     launcher_state: Option<LauncherState>,
     uav_mass_kg: f64,
     monitor: Monitor,
@@ -87,29 +87,23 @@ pub struct Bench {
 
 impl Bench {
     /// A bench for `launcher` (the twin's parameters; the UAV mass unless `uav_mass_kg` is
-    /// given), integrated with `solver`, judged with `settings`, decoding with `codec`.
+    /// given), integrated with `solver`, judged with `settings`, reading the bus through `bus`.
     pub fn new(
         launcher: &Launcher,
         solver: &Solver,
         settings: &BenchSettings,
-        codec: Codec,
+        bus: BusMap,
         uav_mass_kg: Option<f64>,
     ) -> Self {
         let noise = settings.encoder_noise_m;
-        // Sample periods from the DBC's cycle times (1 ms where it names none).
-        let period_ns = |id| {
-            codec
-                .message(id)
-                .and_then(|m| m.cycle_time_ms)
-                .filter(|&ms| ms > 0)
-                .map_or(1_000_000, |ms| ms as u64 * 1_000_000)
+        // Each sensor on its own period (the map's, the DBC's, or learned) and counter.
+        let clock = |role| {
+            let b = bus.binding(role);
+            SampleClock::with_counter(
+                b.map_or(Some(1_000_000), |b| b.period_ns),
+                b.and_then(|b| b.counter).map(|c| c.modulus),
+            )
         };
-        let (upper_ns, lower_ns, pressure_ns) = (
-            period_ns(ids::UPPER_ENCODER),
-            period_ns(ids::LOWER_ENCODER),
-            period_ns(ids::CYL_PRESSURE),
-        );
-        let (imu_ns, ambient_ns) = (period_ns(ids::UAV_ACCEL), period_ns(ids::AMBIENT));
         Bench {
             uav_mass_kg: uav_mass_kg.unwrap_or(launcher.uav_mass_kg),
             monitor: Monitor::new(settings.monitor.clone()),
@@ -117,16 +111,15 @@ impl Bench {
             launcher: launcher.clone(),
             solver: *solver,
             settings: settings.clone(),
-            codec,
             values: Vec::with_capacity(8),
-            upper: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, upper_ns),
-            lower: SliderEstimator::new(noise, DEFAULT_JERK_DENSITY, lower_ns),
+            upper: SliderEstimator::with_clock(noise, DEFAULT_JERK_DENSITY, clock(Role::UpperPosition)),
+            lower: SliderEstimator::with_clock(noise, DEFAULT_JERK_DENSITY, clock(Role::LowerPosition)),
             pressure: std::collections::VecDeque::with_capacity(512),
-            pressure_clock: SampleClock::new(pressure_ns),
-            imu_clock: SampleClock::new(imu_ns),
-            ambient_clock: SampleClock::new(ambient_ns),
+            pressure_clock: clock(Role::Pressure),
+            imu_clock: clock(Role::UavAcceleration),
+            ambient_clock: clock(Role::AmbientPressure),
+            bus,
             pending_invalid: None,
-            air_temp_c: f64::NAN,
             launcher_state: None,
             deviations: Vec::with_capacity(4),
             trial: None,
@@ -158,7 +151,6 @@ impl Bench {
         &mut self,
         t: u64,
         sensor: &str,
-        id: u32,
         check: FrameCheck,
         unresolved: Option<Unresolved>,
         judged_on: bool,
@@ -173,8 +165,8 @@ impl Bench {
         }
         if let Some(why) = unresolved.filter(|_| judged_on) {
             let lost = match check {
-                FrameCheck::Gap { lost } => format!("{lost} frames lost by the counter (or 16, 32… more)"),
-                _ => "no frame lost by the counter".into(),
+                FrameCheck::Gap { lost } => format!("{lost} frames lost by the count (or whole counter cycles more)"),
+                _ => "no frame lost by the count".into(),
             };
             let detail = format!("{sensor}: sample time not resolved: {}; {lost}", why.describe());
             records.push(Record::Event {
@@ -185,7 +177,7 @@ impl Bench {
             self.measurement_invalid(
                 t,
                 detail,
-                format!("{sensor} frames lost or delayed beyond what the 4-bit rolling counter can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
+                format!("{sensor} frames lost or delayed beyond what the rolling counter (or, without one, the timestamps) can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
                 records,
             );
         }
@@ -195,8 +187,8 @@ impl Bench {
                 self.session_bits |= flag_bits::COUNTER_GAP;
                 (EventKind::CounterGap, format!("{sensor}: {lost} frames lost"))
             }
-            FrameCheck::Duplicate => (EventKind::Duplicate, format!("0x{id:X}")),
-            FrameCheck::OutOfOrder => (EventKind::OutOfOrder, format!("0x{id:X}")),
+            FrameCheck::Duplicate => (EventKind::Duplicate, sensor.to_string()),
+            FrameCheck::OutOfOrder => (EventKind::OutOfOrder, sensor.to_string()),
         };
         records.push(Record::Event { t_ns: t, kind, detail });
         check.taken()
@@ -291,9 +283,8 @@ impl Bench {
             FrameKind::Remote => return,
             FrameKind::Data => {}
         }
-        let id = tf.frame.id;
-        match self.codec.decode_frame(&tf.frame, &mut self.values) {
-            Ok(_) => {}
+        let index = match self.bus.codec().decode_indexed(&tf.frame, &mut self.values) {
+            Ok(i) => i,
             Err(DecodeError::UnknownId(_)) => {
                 self.counts.unknown_id += 1;
                 self.session_bits |= flag_bits::BAD_FRAMES;
@@ -304,15 +295,18 @@ impl Bench {
                 self.session_bits |= flag_bits::BAD_FRAMES;
                 return;
             }
-        }
-        // Signal values are in the DBC's order (`self.values`).
-        match id {
-            ids::LAUNCHER_STATE => self.on_state(t, records),
-            ids::CYL_PRESSURE => self.on_pressure(t, id, records),
-            ids::AMBIENT => self.on_ambient(t, id, records),
-            ids::UPPER_ENCODER | ids::LOWER_ENCODER => self.on_encoder(t, id, records),
-            ids::UAV_ACCEL => self.on_uav_accel(t, id, records),
-            _ => {}
+        };
+        // Signal values are in the DBC's order (`self.values`); the map says which carry what.
+        // The ambient pressure first: an absolute cylinder pressure in the same frame uses it.
+        for role in self.bus.roles_in(index) {
+            match role {
+                Role::LauncherState => self.on_state(t, records),
+                Role::AmbientPressure => self.on_ambient(t, records),
+                Role::Pressure => self.on_pressure(t, records),
+                Role::UpperPosition => self.on_encoder(t, true, records),
+                Role::LowerPosition => self.on_encoder(t, false, records),
+                Role::UavAcceleration => self.on_uav_accel(t, records),
+            }
         }
         // Only the handlers above raise deviations, and this drains them: a frame that
         // returned early has raised none.
@@ -321,8 +315,7 @@ impl Bench {
 
     /// LAUNCHER_STATE: a change starts or ends a trial.
     fn on_state(&mut self, t: u64, records: &mut Vec<Record>) {
-        let v = &self.values;
-        let state = LauncherState::from_raw(v[0] as i64);
+        let state = self.bus.state_of(&self.values);
         let previous = self.launcher_state;
         self.launcher_state = state;
         if state != previous {
@@ -343,14 +336,16 @@ impl Bench {
     }
 
     /// CYL_PRESSURE: kept for the release, fed to the pressure-fed twin, compared with the twin.
-    fn on_pressure(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
-        let v = &self.values;
-        let p = v[0];
-        // Dated like the encoders, by its counter: a backlog delivered in a burst must
+    fn on_pressure(&mut self, t: u64, records: &mut Vec<Record>) {
+        let b = self.bus.binding(Role::Pressure).expect("a map has a pressure");
+        let (p, counter) = (b.si(&self.values), b.counter_value(&self.values));
+        // The bench works in gauge pressure.
+        let p = if b.absolute { p - self.ambient_pa } else { p };
+        // Dated like the encoders, on its sample clock: a backlog delivered in a burst must
         // drive the pressure-fed twin through the stall with its own samples.
-        let (check, sample) = self.pressure_clock.take(t, v[2] as u8, self.upper.at_rest());
+        let (check, sample) = self.pressure_clock.take(t, counter, self.upper.at_rest());
         let unresolved = self.pressure_clock.unresolved();
-        if !self.stream_event(t, "pressure", id, check, unresolved, true, records) {
+        if !self.stream_event(t, "pressure", check, unresolved, true, records) {
             return;
         }
         let ts = sample.unwrap_or(t);
@@ -384,17 +379,22 @@ impl Bench {
     }
 
     /// An encoder frame: the slider's estimate; the upper one drives the trial.
-    fn on_encoder(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
-        let v = &self.values;
-        let upper = id == ids::UPPER_ENCODER;
+    fn on_encoder(&mut self, t: u64, upper: bool, records: &mut Vec<Record>) {
+        let role = if upper {
+            Role::UpperPosition
+        } else {
+            Role::LowerPosition
+        };
+        let b = self.bus.binding(role).expect("the frame carries the role");
+        let (x, counter) = (b.si(&self.values), b.counter_value(&self.values));
         let est = if upper { &mut self.upper } else { &mut self.lower };
         let was_moving = !est.at_rest();
-        let check = est.update(t, v[0], v[1] as u8);
+        let check = est.update(t, x, counter);
         let e = est.estimate();
         let unresolved = est.clock.unresolved();
         let jump = (est.jumped() && unresolved.is_none()).then_some((est.innovation_m, est.innovation_sigma_m));
         let name = if upper { "upper encoder" } else { "lower encoder" };
-        if !self.stream_event(t, name, id, check, unresolved, upper, records) {
+        if !self.stream_event(t, name, check, unresolved, upper, records) {
             return;
         }
         // A jump in motion before the trial has started (its state frame late) counts too: the
@@ -425,15 +425,18 @@ impl Bench {
 
     /// AMBIENT: its pressure and temperature for the next release, dated and checked like the
     /// other periodic sensors.
-    fn on_ambient(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
-        let (pa, temp_c, counter) = (self.values[0], self.values[1], self.values[2] as u8);
+    fn on_ambient(&mut self, t: u64, records: &mut Vec<Record>) {
+        let b = self
+            .bus
+            .binding(Role::AmbientPressure)
+            .expect("the frame carries the role");
+        let (pa, counter) = (b.si(&self.values), b.counter_value(&self.values));
         let (check, _) = self.ambient_clock.take(t, counter, self.upper.at_rest());
         // Its value only feeds the next release's twin, and changes slowly: an unresolved time
         // there is an event.
         let unresolved = self.ambient_clock.unresolved();
-        if self.stream_event(t, "ambient", id, check, unresolved, false, records) {
+        if self.stream_event(t, "ambient", check, unresolved, false, records) {
             self.ambient_pa = pa;
-            self.air_temp_c = temp_c;
         }
     }
 
@@ -442,11 +445,15 @@ impl Bench {
     /// rail: in the powered phase, short of the twin's release position, and against an
     /// encoder estimate of about the same instant. (Dated by arrival, a burst compared the IMU of
     /// a UAV already gone with the encoders' acceleration from before.)
-    fn on_uav_accel(&mut self, t: u64, id: u32, records: &mut Vec<Record>) {
-        let (a_imu, counter) = (self.values[0], self.values[1] as u8);
+    fn on_uav_accel(&mut self, t: u64, records: &mut Vec<Record>) {
+        let b = self
+            .bus
+            .binding(Role::UavAcceleration)
+            .expect("the frame carries the role");
+        let (a_imu, counter) = (b.si(&self.values), b.counter_value(&self.values));
         let (check, sample) = self.imu_clock.take(t, counter, self.upper.at_rest());
         let unresolved = self.imu_clock.unresolved();
-        if !self.stream_event(t, "UAV IMU", id, check, unresolved, true, records) {
+        if !self.stream_event(t, "UAV IMU", check, unresolved, true, records) {
             return;
         }
         let ts = sample.unwrap_or(t);
@@ -514,6 +521,7 @@ impl Bench {
                     tr.flag_bits |= flag_bits::SENSOR_STALE;
                     let name = if i == 0 { "upper" } else { "lower" };
                     let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
+                    let period_ms = est.clock.period_ns() as f64 * 1e-6;
                     let f = Flag {
                         trial: tr.id,
                         kind: FlagKind::SensorStale,
@@ -521,8 +529,9 @@ impl Bench {
                         t_ns: now_ns,
                         since_release_s: now_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
                         detail: format!(
-                            "{name} encoder silent for {:.1} ms (3 periods: 3 ms)",
-                            since as f64 * 1e-6
+                            "{name} encoder silent for {:.1} ms (3 periods: {:.3} ms)",
+                            since as f64 * 1e-6,
+                            3.0 * period_ms
                         ),
                         cause: format!("{name} encoder dropout (sensor, cable or connector)"),
                         deviation: None,
@@ -557,9 +566,14 @@ impl Bench {
             acceleration_residual_mps2: r.acceleration_mps2,
             counter: self.status_counter,
         };
-        send.push(status.to_frame());
+        // What the launcher does not read is not sent (the map's [outputs]).
+        if self.bus.outputs.status {
+            send.push(status.to_frame());
+        }
         self.permit_counter = (self.permit_counter + 1) % 16;
-        send.push(permit_frame(self.permit, self.permit_counter));
+        if self.bus.outputs.permit {
+            send.push(permit_frame(self.permit, self.permit_counter));
+        }
         records.push(Record::Status {
             t_ns: now_ns,
             verdict: self.verdict,

@@ -154,13 +154,7 @@ mod tests {
 
     fn bench() -> Bench {
         let cfg = crate::config::reference();
-        Bench::new(
-            &cfg.launcher,
-            &cfg.solver,
-            &cfg.bench,
-            crate::protocol::codec().clone(),
-            None,
-        )
+        Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None)
     }
 
     fn state(b: &mut Bench, t_ns: u64, s: LauncherState, records: &mut Vec<Record>) {

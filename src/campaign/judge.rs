@@ -317,13 +317,7 @@ mod tests {
     #[test]
     fn a_trial_the_bus_went_away_in_fails_as_not_judgeable() {
         let cfg = crate::config::reference();
-        let mut b = Bench::new(
-            &cfg.launcher,
-            &cfg.solver,
-            &cfg.bench,
-            crate::protocol::codec().clone(),
-            None,
-        );
+        let mut b = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
         let mut r: Vec<Record> = Vec::new();
         let m = crate::protocol::codec().message(ids::LAUNCHER_STATE).unwrap();
         let data = m.encode(&[LauncherState::Firing as u8 as f64, 0.0, 0.0, 0.0]);

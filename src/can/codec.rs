@@ -394,6 +394,27 @@ impl Codec {
     }
 }
 
+impl Codec {
+    /// [`Codec::decode_frame`], returning the message's index in [`Codec::messages`] (what a
+    /// signal map is keyed by).
+    #[inline]
+    pub fn decode_indexed(&self, f: &Frame, out: &mut Vec<f64>) -> Result<usize, DecodeError> {
+        let &i = self
+            .by_id
+            .get(&key(f.id, f.extended))
+            .ok_or(DecodeError::UnknownId(f.id))?;
+        let m = &self.messages[i];
+        out.resize(m.signals.len(), 0.0);
+        m.decode_into(f.payload(), out)?;
+        Ok(i)
+    }
+
+    /// The index of a message in [`Codec::messages`].
+    pub fn index_of(&self, id: u32, extended: bool) -> Option<usize> {
+        self.by_id.get(&key(id, extended)).copied()
+    }
+}
+
 /// The lookup key of an identifier: the DBC's own numbering (bit 31 for extended).
 fn key(id: u32, extended: bool) -> u32 {
     id | (extended as u32) << 31

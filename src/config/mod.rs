@@ -8,10 +8,12 @@
 //! `raw` holds the file's shape, `check` the ranges and error locations, `overrides` the `--set`
 //! layer; this module validates raw into typed settings.
 
+mod bus;
 mod check;
 mod overrides;
 mod raw;
 
+pub use bus::DbcLoader;
 pub use check::Location;
 pub(crate) use check::{closed, error_field, open_lo, Ctx};
 pub use overrides::Override;
@@ -30,6 +32,8 @@ pub struct BenchConfig {
     pub launcher: Launcher,
     pub solver: Solver,
     pub bench: BenchSettings,
+    /// The bus: the launcher's DBC and which of its signals the bench reads.
+    pub bus: crate::protocol::map::BusMap,
     /// The TOML text the config was built from (after overrides), for recordings and hashes.
     pub text: String,
     /// Where it came from (a path, or a name for built-in configs).
@@ -67,6 +71,16 @@ pub fn reference() -> BenchConfig {
 
 /// Validates config text; `origin` names it in errors.
 pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchConfig, ConfigError> {
+    parse_with(origin, text, overrides, None)
+}
+
+/// [`parse`], with the shell's reader for a `[bus] dbc` file (`loader`).
+pub fn parse_with(
+    origin: &str,
+    text: &str,
+    overrides: &[Override],
+    loader: Option<DbcLoader<'_>>,
+) -> Result<BenchConfig, ConfigError> {
     let text = apply_overrides(origin, text, overrides)?;
     let ctx = Ctx {
         origin,
@@ -84,11 +98,23 @@ pub fn parse(origin: &str, text: &str, overrides: &[Override]) -> Result<BenchCo
         plant_step_s: ctx.num(&s.plant_step_s, "solver.plant_step_s", open_lo(0.0, 0.01, "s"))?,
         max_time_s: ctx.num(&s.max_time_s, "solver.max_time_s", open_lo(0.0, 60.0, "s"))?,
     };
-    let bench = validate_bench(&ctx, &raw.bench, &raw.monitor)?;
+    let mut bench = validate_bench(&ctx, &raw.bench, &raw.monitor)?;
+    let bus = bus::resolve(
+        &ctx,
+        raw.bus.as_ref(),
+        raw.signals.as_ref(),
+        raw.outputs.as_ref(),
+        loader,
+    )?;
+    if bus.binding(crate::protocol::map::Role::LauncherState).is_none() {
+        // Without a state signal there is no state to release on (the README says so).
+        bench.release_detection = ReleaseDetection::Motion;
+    }
     Ok(BenchConfig {
         launcher,
         solver,
         bench,
+        bus,
         origin: origin.to_string(),
         text,
     })
@@ -278,6 +304,15 @@ mod tests {
     fn invalid(text: &str) -> (String, String) {
         let e = parse("bench.toml", text, &[]).unwrap_err();
         (e.field().unwrap_or("").to_string(), e.to_string())
+    }
+
+    #[test]
+    fn the_reference_maps_the_built_in_contract_and_a_config_without_a_map_does_too() {
+        let contract = crate::protocol::map::BusMap::contract();
+        assert_eq!(reference().bus, contract);
+        let start = REFERENCE_TOML.find("\n[bus]").unwrap();
+        let bare = parse("bare.toml", &REFERENCE_TOML[..start], &[]).unwrap();
+        assert_eq!(bare.bus, contract);
     }
 
     #[test]

@@ -21,6 +21,12 @@ pub(super) struct RawConfig {
     pub(super) solver: RawSolver,
     pub(super) bench: RawBench,
     pub(super) monitor: RawMonitor,
+    #[serde(default)]
+    pub(super) bus: Option<super::bus::RawBus>,
+    #[serde(default)]
+    pub(super) signals: Option<super::bus::RawSignals>,
+    #[serde(default)]
+    pub(super) outputs: Option<super::bus::RawOutputs>,
 }
 
 #[derive(Deserialize)]

@@ -12,9 +12,9 @@
 
 use crate::bench::twin::{launcher_at_release, Prediction};
 use crate::bench::{Bench, EventKind, Record, Slider, TrialSummary};
-use crate::can::Codec;
 use crate::config::BenchConfig;
 use crate::model::ModelError;
+use crate::protocol::map::{BusMap, Role};
 use crate::replay::{Input, Session};
 use std::collections::VecDeque;
 
@@ -87,8 +87,10 @@ impl Sample {
 
 /// Collects the trials from the bench's records, as they come.
 struct Collector {
-    codec: Codec,
+    bus: BusMap,
     values: Vec<f64>,
+    /// The ambient pressure, for an absolute pressure sensor (the bench's own rule).
+    ambient_pa: f64,
     window_ns: u64,
     samples: VecDeque<Sample>,
     x_m: f64,
@@ -111,16 +113,24 @@ impl Collector {
                     v_mps: e.v_mps,
                 });
             }
-            Record::Raw(tf) if tf.frame.id == 0x101 && !tf.frame.extended => {
-                if let Ok(m) = self.codec.decode_into(0x101, tf.frame.payload(), &mut self.values) {
-                    let p = m
-                        .signal("PressureGauge")
-                        .map_or(self.values[0], |(i, _)| self.values[i]);
-                    self.samples.push_back(Sample::Pressure {
-                        t_ns: tf.t_ns,
-                        x_m: self.x_m,
-                        p_pa: p,
-                    });
+            Record::Raw(tf) => {
+                let Ok(index) = self.bus.codec().decode_indexed(&tf.frame, &mut self.values) else {
+                    return;
+                };
+                for role in self.bus.roles_in(index) {
+                    let b = self.bus.binding(role).expect("the message carries the role");
+                    match role {
+                        Role::AmbientPressure => self.ambient_pa = b.si(&self.values),
+                        Role::Pressure => {
+                            let p = b.si(&self.values);
+                            self.samples.push_back(Sample::Pressure {
+                                t_ns: tf.t_ns,
+                                x_m: self.x_m,
+                                p_pa: if b.absolute { p - self.ambient_pa } else { p },
+                            });
+                        }
+                        _ => {}
+                    }
                 }
             }
             Record::Event {
@@ -251,11 +261,11 @@ fn trial_data(summary: &TrialSummary, samples: &[Sample], window_ns: u64, source
 /// trials, numbered from `first_number`. A candump log's trials get the config's UAV mass; an
 /// MCAP recording's the mass it recorded.
 pub fn trials_from_session(session: &Session, cfg: &BenchConfig, first_number: usize) -> Vec<TrialData> {
-    let codec = crate::protocol::codec().clone();
     let window_ns = (cfg.bench.pre_release_window_s * 1e9) as u64;
-    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec.clone(), None);
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
     let mut c = Collector {
-        codec,
+        bus: cfg.bus.clone(),
+        ambient_pa: cfg.launcher.cylinder.atmospheric_pressure_pa,
         values: Vec::with_capacity(8),
         window_ns,
         samples: VecDeque::with_capacity(4096),

@@ -14,11 +14,12 @@
 //! Nothing here reads a clock or a socket: the shell calls `handle` for every received frame and
 //! `tick` every millisecond, and sends what `tick` returns.
 
-use crate::can::codec::{Codec, MessageLayout};
+use crate::can::codec::MessageLayout;
 use crate::can::{Frame, FrameKind};
 use crate::model::integrate::{rk4_step, Dynamics};
 use crate::model::plant::{Disturbance, PlantState};
 use crate::model::{Launcher, Plant, Sample};
+use crate::protocol::map::{BusMap, Counter, Role};
 use crate::protocol::permit::PermitWatch;
 use crate::protocol::{ids, Command, FireCommand, LauncherState};
 
@@ -84,8 +85,16 @@ pub struct Release {
     pub launch_velocity_mps: f64,
 }
 
-/// Sensor messages in a fixed order.
-const SENSORS: [u32; 6] = ids::LAUNCHER_PERIODIC;
+/// One periodic message the launcher sends: a mapped message and the roles it carries.
+struct Slot {
+    layout: MessageLayout,
+    roles: Vec<Role>,
+    /// The message's rolling counter, if the map gives one (shared by its roles).
+    counter: Option<Counter>,
+}
+
+/// A message's period where neither the map nor the DBC gives one.
+const DEFAULT_PERIOD_NS: u64 = 10_000_000;
 
 struct Firing {
     plant: Plant,
@@ -100,10 +109,14 @@ pub struct VirtualLauncher {
     launcher: Launcher,
     opts: LauncherOptions,
     step_s: f64,
-    layouts: Vec<MessageLayout>,
+    /// The map the launcher speaks (the same the bench reads, in reverse).
+    bus: BusMap,
+    slots: Vec<Slot>,
+    /// The slot of the launcher state message, if it is mapped.
+    state_slot: Option<usize>,
     period_ns: Vec<u64>,
     next_due_ns: Vec<u64>,
-    counters: Vec<u8>,
+    counters: Vec<u32>,
     frames_sent: Vec<u64>,
     /// The plant's samples since the previous tick (launcher ns), for the sensors due between.
     trace: Vec<(u64, Sample)>,
@@ -135,16 +148,37 @@ pub struct VirtualLauncher {
 }
 
 impl VirtualLauncher {
-    pub fn new(launcher: &Launcher, plant_step_s: f64, codec: &Codec, opts: LauncherOptions) -> Self {
-        let layouts: Vec<MessageLayout> = SENSORS
-            .iter()
-            .map(|id| codec.message(*id).expect("launcher DBC message").clone())
-            .collect();
-        let period_ns: Vec<u64> = layouts
-            .iter()
-            .map(|m| m.cycle_time_ms.unwrap_or(10).max(1) as u64 * 1_000_000)
-            .collect();
-        let n = layouts.len();
+    /// A launcher sending what `bus` maps: each mapped message at its period (the map's, the
+    /// DBC's, else 10 ms), with a counter only where mapped.
+    pub fn new(launcher: &Launcher, plant_step_s: f64, bus: &BusMap, opts: LauncherOptions) -> Self {
+        let mut slots: Vec<Slot> = Vec::new();
+        let mut period_ns = Vec::new();
+        let mut state_slot = None;
+        for role in Role::ALL {
+            let Some(b) = bus.binding(role) else { continue };
+            let m = &bus.codec().messages()[b.message];
+            let i = match slots
+                .iter()
+                .position(|s| s.layout.id == m.id && s.layout.extended == m.extended)
+            {
+                Some(i) => i,
+                None => {
+                    slots.push(Slot {
+                        layout: m.clone(),
+                        roles: Vec::new(),
+                        counter: None,
+                    });
+                    period_ns.push(b.period_ns.unwrap_or(DEFAULT_PERIOD_NS).max(1));
+                    slots.len() - 1
+                }
+            };
+            slots[i].roles.push(role);
+            slots[i].counter = slots[i].counter.or(b.counter);
+            if role == Role::LauncherState {
+                state_slot = Some(i);
+            }
+        }
+        let n = slots.len();
         VirtualLauncher {
             target_pa: launcher.cylinder.inflation_pressure_pa,
             launcher: launcher.clone(),
@@ -152,7 +186,9 @@ impl VirtualLauncher {
             permit: PermitWatch::new((opts.permit_timeout_s * 1e9) as u64),
             rng: opts.seed.max(1),
             opts,
-            layouts,
+            bus: bus.clone(),
+            slots,
+            state_slot,
             period_ns,
             next_due_ns: vec![0; n],
             counters: vec![0; n],
@@ -186,7 +222,11 @@ impl VirtualLauncher {
 
     /// Frames sent so far per sensor message id.
     pub fn frames_sent(&self) -> Vec<(u32, u64)> {
-        SENSORS.iter().copied().zip(self.frames_sent.iter().copied()).collect()
+        self.slots
+            .iter()
+            .map(|s| s.layout.id)
+            .zip(self.frames_sent.iter().copied())
+            .collect()
     }
 
     fn set_state(&mut self, s: LauncherState, t_ns: u64) {
@@ -205,10 +245,10 @@ impl VirtualLauncher {
             return;
         }
         match f.id {
-            ids::BENCH_PERMIT => {
+            ids::BENCH_PERMIT if !f.extended => {
                 self.permit.on_frame(t_ns, f);
             }
-            ids::FIRE_COMMAND => {
+            ids::FIRE_COMMAND if !f.extended => {
                 let Some(cmd) = FireCommand::from_frame(f) else {
                     return;
                 };
@@ -231,7 +271,13 @@ impl VirtualLauncher {
                         }
                         self.set_state(LauncherState::Charging, t_ns);
                     }
-                    (Command::Fire, LauncherState::Armed) if self.permit.permitted(t_ns) => self.fire(t_ns),
+                    // A bench that sends no permits (the map's `outputs.permit = false`) is not
+                    // waited for: the launcher emulated then does not read them.
+                    (Command::Fire, LauncherState::Armed)
+                        if !self.bus.outputs.permit || self.permit.permitted(t_ns) =>
+                    {
+                        self.fire(t_ns)
+                    }
                     (Command::VentAbort, LauncherState::Charging | LauncherState::Armed) => {
                         self.pressure_pa = 0.0;
                         self.set_state(LauncherState::Idle, t_ns);
@@ -423,8 +469,7 @@ mod tests {
 
     fn run(opts: LauncherOptions, until_s: f64) -> (VirtualLauncher, Vec<(u64, Frame)>) {
         let c = config::reference();
-        let codec = crate::protocol::codec().clone();
-        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, opts);
+        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &c.bus, opts);
         let mut frames = Vec::new();
         let mut out = Vec::new();
         for ms in 0..=(until_s * 1000.0) as u64 {
@@ -483,7 +528,7 @@ mod tests {
         let (_, punctual) = run(opts(), 1.0);
         let c = config::reference();
         let codec = crate::protocol::codec().clone();
-        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, opts());
+        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &c.bus, opts());
         let (mut late, mut out) = (Vec::new(), Vec::new());
         for ms in (0..=1000u64).filter(|ms| !(790..830).contains(ms)) {
             vl.tick(ms * 1_000_000, &mut out);
@@ -515,8 +560,7 @@ mod tests {
     #[test]
     fn fires_on_command_only_with_a_valid_permit() {
         let c = config::reference();
-        let codec = crate::protocol::codec().clone();
-        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &codec, LauncherOptions::default());
+        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &c.bus, LauncherOptions::default());
         let mut out = Vec::new();
         let mut cmd = [0u8; 8];
         cmd[0] = 1;

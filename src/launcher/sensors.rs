@@ -3,11 +3,12 @@
 //! the DBC's quantisation, noise, and the faults that act on the frames.
 
 use super::fault::FaultKind;
-use super::{VirtualLauncher, SENSORS};
+use super::VirtualLauncher;
 use crate::can::error::{class, controller};
 use crate::can::{Frame, FrameKind};
 use crate::model::Sample;
-use crate::protocol::{ids, LauncherState};
+use crate::protocol::map::Role;
+use crate::protocol::LauncherState;
 
 impl VirtualLauncher {
     /// Advances to `t_ns` (launcher time, nanoseconds since start) and appends the frames due.
@@ -22,20 +23,22 @@ impl VirtualLauncher {
                 None
             }
         });
-        for i in 0..SENSORS.len() {
+        for i in 0..self.slots.len() {
             // Catch up on missed periods (a late tick sends the frames it owes, so the rate holds
             // on average), but after 100 ms behind give up the backlog instead of flooding.
             if t_ns > self.next_due_ns[i] + 100_000_000 {
                 let resumed = t_ns - t_ns % self.period_ns[i];
                 // Those samples are lost, as on a real sensor: the counter says so.
                 let skipped = (resumed - self.next_due_ns[i]) / self.period_ns[i];
-                self.counters[i] = ((self.counters[i] as u64 + skipped) % 16) as u8;
+                if let Some(c) = self.slots[i].counter {
+                    self.counters[i] = ((self.counters[i] as u64 + skipped) % c.modulus as u64) as u32;
+                }
                 self.next_due_ns[i] = resumed;
             }
             loop {
                 // A state change sends LAUNCHER_STATE at once and restarts its period there,
                 // after the periodic frames owed from before it (a late tick owes both).
-                if i == 0 {
+                if Some(i) == self.state_slot {
                     if let Some(tc) = self.state_change_ns.filter(|&tc| self.next_due_ns[0] >= tc) {
                         self.next_due_ns[0] = tc;
                         self.state_change_ns = None;
@@ -50,17 +53,24 @@ impl VirtualLauncher {
                     continue;
                 }
                 let sample = self.sample_at(due, t_ns);
-                if let Some(values) = self.sensor_values(i, t_s, due, &sample) {
-                    let c = &mut self.counters[i];
-                    *c = (*c + 1) % 16;
-                    if skip_every.is_some_and(|n| n > 0 && (self.frames_sent[i] + 1) % n as u64 == 0) {
-                        *c = (*c + 1) % 16;
+                if let Some(mut v) = self.sensor_values(i, t_s, due, &sample) {
+                    if let Some(counter) = self.slots[i].counter {
+                        let (c, m) = (&mut self.counters[i], counter.modulus);
+                        *c = (*c + 1) % m;
+                        if skip_every.is_some_and(|n| n > 0 && (self.frames_sent[i] + 1) % n as u64 == 0) {
+                            *c = (*c + 1) % m;
+                        }
+                        v[counter.signal] = *c as f64;
                     }
-                    let mut v = values;
-                    *v.last_mut().expect("counter is the last signal") = self.counters[i] as f64;
-                    let m = &self.layouts[i];
+                    let m = &self.slots[i].layout;
                     let data = m.encode(&v);
-                    let frame = Frame::data(m.id, &data[..m.len as usize]).expect("classic frame");
+                    let frame = Frame {
+                        id: m.id,
+                        extended: m.extended,
+                        kind: FrameKind::Data,
+                        len: m.len,
+                        data,
+                    };
                     self.backlog.push((due, i, frame));
                     self.frames_sent[i] += 1;
                 }
@@ -125,75 +135,103 @@ impl VirtualLauncher {
         }
     }
 
-    /// Physical values (counter last, filled in by the caller), or None when the sensor is silent.
+    /// The message's physical values (its counter filled in by the caller; NaN leaves a signal
+    /// zero), or None when a fault silences one of its sensors. Signals the map does not name
+    /// but the built-in contract has (`SafetyPin`, `UavReleased`, `SensorTemp`, `AirTemp`) are
+    /// filled by name where the DBC has them, so the reference launcher's frames stay complete.
     fn sensor_values(&mut self, i: usize, t_s: f64, due_ns: u64, sample: &Sample) -> Option<Vec<f64>> {
-        let id = SENSORS[i];
         let active: Vec<FaultKind> = self.active(t_s).copied().collect();
         let s = *sample;
-        Some(match id {
-            ids::LAUNCHER_STATE => {
-                let (state, released) = self.state_at(due_ns);
-                vec![
-                    state as u8 as f64,
-                    (!matches!(state, LauncherState::Firing | LauncherState::Stopped)) as u8 as f64,
-                    released as u8 as f64,
-                    0.0,
-                ]
+        let slot = &self.slots[i];
+        let mut v = vec![f64::NAN; slot.layout.signals.len()];
+        let (state, released) = self.state_at(due_ns);
+        let firing = state == LauncherState::Firing;
+        let informational = [
+            (
+                "SafetyPin",
+                (!matches!(state, LauncherState::Firing | LauncherState::Stopped)) as u8 as f64,
+            ),
+            ("UavReleased", released as u8 as f64),
+            ("SensorTemp", self.opts.air_temp_c + 5.0),
+            ("AirTemp", self.opts.air_temp_c),
+        ];
+        for (name, value) in informational {
+            if let Some((k, _)) = slot.layout.signal(name) {
+                v[k] = value;
             }
-            ids::CYL_PRESSURE => {
-                let bias: f64 = active
-                    .iter()
-                    .map(|k| {
-                        if let FaultKind::PressureBias { bias_pa } = k {
-                            *bias_pa
-                        } else {
-                            0.0
-                        }
-                    })
-                    .sum();
-                let p = if self.state_at(due_ns).0 == LauncherState::Firing {
-                    s.pressure_pa
-                } else {
-                    self.pressure_pa
-                };
-                let p = p + bias + self.opts.noise.pressure_pa * self.gauss();
-                vec![p, self.opts.air_temp_c + 5.0, 0.0]
-            }
-            ids::AMBIENT => vec![
-                self.launcher.cylinder.atmospheric_pressure_pa,
-                self.opts.air_temp_c,
-                0.0,
-            ],
-            ids::UPPER_ENCODER | ids::LOWER_ENCODER => {
-                let upper = id == ids::UPPER_ENCODER;
-                if active
-                    .iter()
-                    .any(|k| matches!(k, FaultKind::EncoderDropout { upper: u } if *u == upper))
-                {
-                    return None;
+        }
+        let roles = slot.roles.clone();
+        let atmospheric_pa = self.launcher.cylinder.atmospheric_pressure_pa;
+        for role in roles {
+            let si = match role {
+                Role::LauncherState => {
+                    // A state the map does not list goes out as the nearest one it does.
+                    let listed = |st| self.bus.state_value(st);
+                    let value = listed(state).or_else(|| match state {
+                        LauncherState::Stopped | LauncherState::Fault => listed(LauncherState::Idle),
+                        _ => None,
+                    });
+                    let b = self.bus.binding(role).expect("slot roles are mapped");
+                    v[b.signal] = value.unwrap_or(f64::NAN);
+                    continue;
                 }
-                let slot = if upper { 0 } else { 1 };
-                if !active
-                    .iter()
-                    .any(|k| matches!(k, FaultKind::EncoderStuck { upper: u } if *u == upper))
-                {
-                    let x = if upper { s.upper_x_m } else { s.lower_x_m };
-                    self.last_positions[slot] = x + self.opts.noise.encoder_m * self.gauss();
+                Role::Pressure => {
+                    let bias: f64 = active
+                        .iter()
+                        .map(|k| {
+                            if let FaultKind::PressureBias { bias_pa } = k {
+                                *bias_pa
+                            } else {
+                                0.0
+                            }
+                        })
+                        .sum();
+                    let p = if firing { s.pressure_pa } else { self.pressure_pa };
+                    let p = p + bias + self.opts.noise.pressure_pa * self.gauss();
+                    let absolute = self.bus.binding(role).is_some_and(|b| b.absolute);
+                    if absolute {
+                        p + atmospheric_pa
+                    } else {
+                        p
+                    }
                 }
-                vec![self.last_positions[slot], 0.0]
-            }
-            ids::UAV_ACCEL => {
-                // The IMU rides the UAV: after release it reads nothing along the rail. (At its
-                // due time: a late tick owes samples from before the release too.)
-                let a = if self.state_at(due_ns).0 == LauncherState::Firing {
-                    s.upper_a_mps2
-                } else {
-                    0.0
-                };
-                vec![a + self.opts.noise.accel_mps2 * self.gauss(), 0.0]
-            }
-            _ => unreachable!("SENSORS lists the ids"),
-        })
+                Role::AmbientPressure => atmospheric_pa,
+                Role::UpperPosition | Role::LowerPosition => {
+                    let upper = role == Role::UpperPosition;
+                    if active
+                        .iter()
+                        .any(|k| matches!(k, FaultKind::EncoderDropout { upper: u } if *u == upper))
+                    {
+                        return None;
+                    }
+                    let slot = if upper { 0 } else { 1 };
+                    if !active
+                        .iter()
+                        .any(|k| matches!(k, FaultKind::EncoderStuck { upper: u } if *u == upper))
+                    {
+                        let x = if upper { s.upper_x_m } else { s.lower_x_m };
+                        self.last_positions[slot] = x + self.opts.noise.encoder_m * self.gauss();
+                    }
+                    self.last_positions[slot]
+                }
+                Role::UavAcceleration => {
+                    // The IMU rides the UAV: after release it reads nothing along the rail. (At
+                    // its due time: a late tick owes samples from before the release too.)
+                    let a = if firing { s.upper_a_mps2 } else { 0.0 };
+                    a + self.opts.noise.accel_mps2 * self.gauss()
+                }
+            };
+            let b = self.bus.binding(role).expect("slot roles are mapped");
+            v[b.signal] = b.physical(si);
+        }
+        Some(v)
+    }
+
+    /// An identifier the bus's DBC does not have (for `unknown_id` faults).
+    fn unknown_id(&self) -> u32 {
+        (0x3AB..0x7FF)
+            .find(|&id| self.bus.codec().message_of(id, false).is_none())
+            .unwrap_or(0x7FF)
     }
 
     fn extra_frames(&mut self, t_ns: u64, out: &mut Vec<Frame>) {
@@ -215,8 +253,16 @@ impl VirtualLauncher {
             while self.extra_due_ns[slot] <= t_ns {
                 self.extra_due_ns[slot] += period.max(1);
                 out.push(match slot {
-                    0 => Frame::data(ids::UPPER_ENCODER, &[0xDE, 0xAD, 0x00]).expect("3 bytes"),
-                    1 => Frame::data(0x3AB, &[0x55; 8]).expect("8 bytes"),
+                    0 => {
+                        let m = self
+                            .bus
+                            .message_of(Role::UpperPosition)
+                            .expect("a map has the upper encoder");
+                        let mut f = Frame::data(m.id, &[0xDE, 0xAD, 0x00]).expect("3 bytes");
+                        f.extended = m.extended;
+                        f
+                    }
+                    1 => Frame::data(self.unknown_id(), &[0x55; 8]).expect("8 bytes"),
                     _ => Frame {
                         id: class::CONTROLLER,
                         extended: false,

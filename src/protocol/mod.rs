@@ -8,6 +8,7 @@
 
 pub mod command;
 pub mod ids;
+pub mod map;
 pub mod permit;
 pub mod state;
 pub mod status;

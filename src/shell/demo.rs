@@ -44,7 +44,6 @@ pub async fn demo(
     let bus = MemoryBus::new();
     let clock_bus = bus.clone();
     let clock = move || clock_bus.now_ns();
-    let codec = crate::protocol::codec().clone();
     let mut faults: Vec<Fault> = Vec::new();
     if let Some(f) = &plan.fault {
         faults.push(f.parse().map_err(|e: String| TransportError::Io {
@@ -100,7 +99,7 @@ pub async fn demo(
         Ok::<usize, TransportError>(fired)
     });
     let mut bench_sock = bus.socket(1 << 16);
-    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, codec, None);
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
     let limits = Limits {
         trials: Some(plan.firings),
         duration: Some(Duration::from_secs(30)),
@@ -156,10 +155,9 @@ impl VirtualOutcome {
 
 impl VirtualOnBus {
     pub fn spawn(bus: &MemoryBus, cfg: &BenchConfig, opts: LauncherOptions) -> Self {
-        let codec = crate::protocol::codec().clone();
         let mut sock = bus.socket(4096);
         let clock = bus.clone();
-        let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
+        let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &cfg.bus, opts);
         let (done, mut rx) = tokio::sync::watch::channel(false);
         let thread = std::thread::Builder::new()
             .name("virtual-launcher".into())
@@ -225,13 +223,7 @@ pub async fn campaign_on_virtual_launcher(
     };
     let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
     let mut sock = bus.socket(1 << 16);
-    let mut bench = Bench::new(
-        &cfg.launcher,
-        &cfg.solver,
-        &cfg.bench,
-        crate::protocol::codec().clone(),
-        None,
-    );
+    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
     let summary = run_bench(
         &mut sock,
         &mut bench,

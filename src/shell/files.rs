@@ -12,7 +12,16 @@ pub fn load_config(path: &Path, overrides: &[Override]) -> Result<BenchConfig, C
         path: origin.clone(),
         source,
     })?;
-    config::parse(&origin, &text, overrides)
+    // `[bus] dbc` is relative to the config file.
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let loader = move |rel: &str| -> Result<(String, String), String> {
+        let p = dir.join(rel);
+        let shown = p.display().to_string();
+        std::fs::read_to_string(&p)
+            .map(|t| (shown.clone(), t))
+            .map_err(|e| format!("cannot read the DBC {shown}: {e}"))
+    };
+    config::parse_with(&origin, &text, overrides, Some(&loader))
 }
 
 /// Reads and validates a plan file.

@@ -378,13 +378,7 @@ mod tests {
 
     fn bench() -> Bench {
         let cfg = crate::config::reference();
-        Bench::new(
-            &cfg.launcher,
-            &cfg.solver,
-            &cfg.bench,
-            crate::protocol::codec().clone(),
-            None,
-        )
+        Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None)
     }
 
     fn state_frame() -> Frame {
@@ -435,7 +429,7 @@ mod tests {
         rec.finish(Default::default()).unwrap();
         let session = crate::shell::reader::read(&path).unwrap();
         // The recorded outage replays exactly, like every other input.
-        let again = replay::replay(&session, cfg, crate::protocol::codec().clone());
+        let again = replay::replay(&session, cfg);
         for c in replay::compare(&session, &again) {
             assert!(c.identical, "{c:?}");
         }

@@ -158,7 +158,7 @@ mod tests {
         let mut vl = VirtualLauncher::new(
             &cfg.launcher,
             cfg.solver.plant_step_s,
-            crate::protocol::codec(),
+            &cfg.bus,
             LauncherOptions::default(),
         );
         let link = bus.clone();

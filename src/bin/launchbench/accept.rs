@@ -7,7 +7,6 @@ use launchbench::bench::Bench;
 use launchbench::campaign::{self, Campaign, Operator, PlannedTrial, TrialResult, Unattended};
 use launchbench::config::BenchConfig;
 use launchbench::launcher::Fault;
-use launchbench::protocol::DBC as LAUNCHER_DBC;
 use launchbench::shell::demo;
 use launchbench::shell::live::{self, Limits, RunSummary};
 use launchbench::shell::recorder::{sha256_hex, Recorder, RecordingInfo, SessionStats};
@@ -132,7 +131,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let info = RecordingInfo {
         config_name: cfg.origin.clone(),
         config_text: cfg.text.clone(),
-        dbc_text: LAUNCHER_DBC.to_string(),
+        dbc_text: cfg.bus.dbc_text.clone(),
         interface: a.iface.clone(),
         notes: format!("acceptance campaign: {}", plan.name),
         attachments: vec![("plan.toml".into(), plan.text.clone())],
@@ -140,7 +139,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let rec = Recorder::create(
         &recording,
         info,
-        launchbench::protocol::codec().clone(),
+        cfg.bus.recording_codec(),
         1 << 18,
         Duration::from_millis(100),
     )?;
@@ -167,13 +166,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             rt.block_on(async {
                 let mut sock = SocketCan::open(&a.iface)?;
                 sock.force_receive_buffer(4 << 20)?;
-                let mut bench = Bench::new(
-                    &cfg.launcher,
-                    &cfg.solver,
-                    &cfg.bench,
-                    launchbench::protocol::codec().clone(),
-                    None,
-                );
+                let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
                 live::run_bench(
                     &mut sock,
                     &mut bench,
@@ -258,7 +251,7 @@ pub fn traceability(
         config_sha256: sha256_hex(cfg.text.as_bytes()),
         plan: plan.origin.clone(),
         plan_sha256: sha256_hex(plan.text.as_bytes()),
-        dbc_sha256: sha256_hex(LAUNCHER_DBC.as_bytes()),
+        dbc_sha256: sha256_hex(cfg.bus.dbc_text.as_bytes()),
         recording: recording.display().to_string(),
         recording_sha256: sha256_hex(rec_bytes),
         interface: iface.to_string(),

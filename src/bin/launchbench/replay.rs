@@ -4,7 +4,7 @@ use crate::common::print_summary;
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::campaign;
-use launchbench::config::{self, Override};
+use launchbench::config::Override;
 use launchbench::replay;
 use launchbench::shell::live::RunSummary;
 use launchbench::shell::reader;
@@ -74,11 +74,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let other = match (&a.config, a.set.is_empty()) {
         (Some(p), _) => Some(launchbench::shell::files::load_config(p, &a.set)?),
         (None, false) => {
-            let text = session
-                .config_text
-                .as_ref()
-                .context("--set without --config needs a recording with a bench config attached")?;
-            Some(config::parse(&format!("{} (attached)", session.source), text, &a.set)?)
+            anyhow::ensure!(
+                session.config_text.is_some(),
+                "--set without --config needs a recording with a bench config attached"
+            );
+            Some(replay::attached_config(&session, &a.set)?)
         }
         (None, true) => None,
     };
@@ -94,7 +94,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     };
     let used_cfg = cfg.clone();
     let started = std::time::Instant::now();
-    let outcome = replay::replay(&session, cfg, launchbench::protocol::codec().clone());
+    let outcome = replay::replay(&session, cfg);
     let elapsed_s = started.elapsed().as_secs_f64().max(1e-9);
     let comparisons = replay::compare(&session, &outcome);
     let exact_expected = !rejudge

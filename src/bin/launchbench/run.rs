@@ -5,7 +5,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::Bench;
 use launchbench::config::{self, BenchConfig};
-use launchbench::protocol::DBC as LAUNCHER_DBC;
 use launchbench::shell::demo::{self, DemoPlan};
 use launchbench::shell::live::{self, Limits};
 use launchbench::shell::liveview::{self, LiveView};
@@ -101,7 +100,7 @@ fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
     RecordingInfo {
         config_name: cfg.origin.clone(),
         config_text: cfg.text.clone(),
-        dbc_text: LAUNCHER_DBC.to_string(),
+        dbc_text: cfg.bus.dbc_text.clone(),
         interface: iface.to_string(),
         notes: String::new(),
         attachments: Vec::new(),
@@ -211,7 +210,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         Some(p) => Some(Recorder::create(
             p,
             info(&cfg, &a.iface),
-            launchbench::protocol::codec().clone(),
+            cfg.bus.recording_codec(),
             RECORDER_QUEUE,
             Duration::from_millis(a.flush_ms.max(1)),
         )?),
@@ -220,7 +219,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if let Some(p) = &path {
         crate::common::warn_if_disk_nearly_full(p);
     }
-    let view = start_view(a.live)?;
+    let view = start_view(a.live, &cfg)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let tty = std::io::stdout().is_terminal() && !a.json;
     let mut plain = PlainStatus::default();
@@ -238,13 +237,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 path.as_ref()
                     .map_or(String::new(), |p| format!(", recording to {}", p.display()))
             );
-            let mut bench = Bench::new(
-                &cfg.launcher,
-                &cfg.solver,
-                &cfg.bench,
-                launchbench::protocol::codec().clone(),
-                a.uav_mass,
-            );
+            let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), a.uav_mass);
             let stop = async {
                 let mut term =
                     tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
@@ -304,11 +297,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
 }
 
 /// Starts the live view if asked for, and says where.
-fn start_view(addr: Option<std::net::SocketAddr>) -> Result<Option<LiveView>> {
+fn start_view(addr: Option<std::net::SocketAddr>, cfg: &BenchConfig) -> Result<Option<LiveView>> {
     let Some(addr) = addr else { return Ok(None) };
     let v = LiveView::start(
         addr,
-        launchbench::protocol::codec().clone(),
+        cfg.bus.recording_codec(),
         liveview::Capacity {
             queue: RECORDER_QUEUE,
             ..Default::default()
@@ -405,11 +398,11 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         }
         None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
     };
-    let view = start_view(a.live)?;
+    let view = start_view(a.live, &cfg)?;
     let rec = Recorder::create(
         &record_file,
         info(&cfg, "memory (demo)"),
-        launchbench::protocol::codec().clone(),
+        cfg.bus.recording_codec(),
         RECORDER_QUEUE,
         Duration::from_millis(100),
     )?;

@@ -1,0 +1,733 @@
+//! The signal map: which signal of a launcher's DBC carries each quantity the bench needs, in
+//! which unit, with which counter and period, and what the bench sends back. The config's
+//! `[bus]`, `[signals.*]` and `[outputs]` tables say it ([`MapSpec`]); [`BusMap::resolve`]
+//! checks it against the DBC and compiles it. The built-in contract is one such map (the
+//! reference config's), with no special path: the bench and the virtual launcher read every
+//! sensor through a [`BusMap`].
+//!
+//! Conversions, for a signal's decoded (physical, DBC-unit) value `v`:
+//! `si = sign × (v − offset) × factor`, with `factor` the unit's factor to SI, `sign` −1 when
+//! inverted, and `offset` the zero in the signal's unit. An absolute pressure becomes gauge
+//! by subtracting the ambient pressure the bench holds (its sensor, else the config's).
+
+use super::units::{to_si, Dimension};
+use super::LauncherState;
+use crate::can::codec::{Codec, MessageLayout};
+
+/// A quantity the bench reads off the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    LauncherState,
+    Pressure,
+    AmbientPressure,
+    UpperPosition,
+    LowerPosition,
+    UavAcceleration,
+}
+
+impl Role {
+    /// In the order a tick's frames go out at the same due time (the state first).
+    pub const ALL: [Role; 6] = [
+        Role::LauncherState,
+        Role::Pressure,
+        Role::AmbientPressure,
+        Role::UpperPosition,
+        Role::LowerPosition,
+        Role::UavAcceleration,
+    ];
+
+    /// The key under `[signals]`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Role::LauncherState => "launcher_state",
+            Role::Pressure => "pressure",
+            Role::AmbientPressure => "ambient_pressure",
+            Role::UpperPosition => "upper_position",
+            Role::LowerPosition => "lower_position",
+            Role::UavAcceleration => "uav_acceleration",
+        }
+    }
+
+    pub fn from_key(key: &str) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| r.key() == key)
+    }
+
+    /// Required in every map: without them there is nothing to compare.
+    pub fn required(self) -> bool {
+        matches!(self, Role::UpperPosition | Role::Pressure)
+    }
+
+    fn dimension(self) -> Option<Dimension> {
+        match self {
+            Role::Pressure | Role::AmbientPressure => Some(Dimension::Pressure),
+            Role::UpperPosition | Role::LowerPosition => Some(Dimension::Length),
+            Role::UavAcceleration => Some(Dimension::Acceleration),
+            Role::LauncherState => None,
+        }
+    }
+
+    fn si_unit(self) -> &'static str {
+        match self.dimension() {
+            Some(Dimension::Pressure) => "Pa",
+            Some(Dimension::Length) => "m",
+            Some(Dimension::Acceleration) => "m/s²",
+            None => "",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// The bench states a launcher state signal's values are sorted into (`[signals.launcher_state]`
+/// keys), and the [`LauncherState`] each stands for.
+pub const STATE_KEYS: [(&str, LauncherState); 6] = [
+    ("idle", LauncherState::Idle),
+    ("charging", LauncherState::Charging),
+    ("armed", LauncherState::Armed),
+    ("firing", LauncherState::Firing),
+    ("stopped", LauncherState::Stopped),
+    ("fault", LauncherState::Fault),
+];
+
+/// A value of a state list: a DBC value name or a number.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StateValue {
+    Name(String),
+    Number(i64),
+}
+
+/// One `[signals.<role>]` table as written.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SignalSpec {
+    pub message: String,
+    pub signal: String,
+    pub unit: Option<String>,
+    pub counter: Option<String>,
+    pub invert: bool,
+    pub offset: f64,
+    pub period_s: Option<f64>,
+    /// "gauge" or "absolute" (pressures only).
+    pub reference: Option<String>,
+    /// Per [`STATE_KEYS`] key, its values (launcher state only).
+    pub states: Vec<(String, Vec<StateValue>)>,
+}
+
+/// The map as a config writes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapSpec {
+    pub fd: bool,
+    pub signals: Vec<(Role, SignalSpec)>,
+    pub outputs: Outputs,
+}
+
+/// What the bench sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Outputs {
+    /// BENCH_STATUS of the built-in contract.
+    pub status: bool,
+    /// BENCH_PERMIT; a launcher that does not read permits: false.
+    pub permit: bool,
+}
+
+impl Default for Outputs {
+    fn default() -> Self {
+        Outputs {
+            status: true,
+            permit: true,
+        }
+    }
+}
+
+/// A map that does not fit its DBC: the dotted field (`signals.pressure.unit`) and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct MapError {
+    pub field: String,
+    pub message: String,
+}
+
+fn err(field: impl Into<String>, message: impl Into<String>) -> MapError {
+    MapError {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// A rolling counter: its signal and how many values it counts through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Counter {
+    pub signal: usize,
+    pub modulus: u32,
+}
+
+/// One mapped quantity, compiled against the DBC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Binding {
+    pub role: Role,
+    /// Index of the message in the codec's messages.
+    pub message: usize,
+    /// Index of the signal in the message.
+    pub signal: usize,
+    pub counter: Option<Counter>,
+    /// The unit's factor to SI.
+    pub factor: f64,
+    pub invert: bool,
+    /// The zero, in the signal's unit.
+    pub offset: f64,
+    /// The sample period: the map's, else the DBC's cycle time; None: learned from the stream.
+    pub period_ns: Option<u64>,
+    /// An absolute pressure (gauge = absolute − ambient).
+    pub absolute: bool,
+    /// The unit as written (for messages and the survey's skeleton).
+    pub unit: String,
+}
+
+impl Binding {
+    /// The quantity in SI from the message's decoded values.
+    #[inline]
+    pub fn si(&self, values: &[f64]) -> f64 {
+        let v = (values[self.signal] - self.offset) * self.factor;
+        if self.invert {
+            -v
+        } else {
+            v
+        }
+    }
+
+    /// The signal's physical value (DBC unit) for an SI quantity: [`Binding::si`] reversed.
+    pub fn physical(&self, si: f64) -> f64 {
+        let v = if self.invert { -si } else { si };
+        v / self.factor + self.offset
+    }
+
+    /// The rolling counter's value, if the message has one mapped.
+    #[inline]
+    pub fn counter_value(&self, values: &[f64]) -> Option<u32> {
+        let c = self.counter?;
+        let v = values[c.signal];
+        (v.is_finite() && v >= 0.0).then(|| (v as u64 % c.modulus as u64) as u32)
+    }
+}
+
+/// The compiled map: the DBC's codec and every binding.
+#[derive(Debug, Clone)]
+pub struct BusMap {
+    codec: Codec,
+    /// Where the DBC came from (a path, or the built-in contract's).
+    pub dbc_origin: String,
+    /// The DBC's text (recorded beside the config, so a replay reads the same bus).
+    pub dbc_text: String,
+    pub fd: bool,
+    bindings: [Option<Binding>; 6],
+    /// The launcher state's physical values and what each means to the bench.
+    states: Vec<(f64, LauncherState)>,
+    pub outputs: Outputs,
+    /// Per codec message, the roles it carries (bit per [`Role`]).
+    carried: Vec<u8>,
+}
+
+impl PartialEq for BusMap {
+    fn eq(&self, other: &Self) -> bool {
+        self.dbc_origin == other.dbc_origin
+            && self.fd == other.fd
+            && self.bindings == other.bindings
+            && self.states == other.states
+            && self.outputs == other.outputs
+    }
+}
+
+impl BusMap {
+    /// Checks `spec` against `codec` and compiles it. Errors name the field.
+    pub fn resolve(codec: Codec, dbc_origin: &str, spec: &MapSpec) -> Result<BusMap, MapError> {
+        let mut bindings: [Option<Binding>; 6] = Default::default();
+        let mut states = Vec::new();
+        let mut used: Vec<((usize, usize), String)> = Vec::new();
+        for (role, s) in &spec.signals {
+            let field = |k: &str| format!("signals.{}.{k}", role.key());
+            if bindings[role.index()].is_some() {
+                return Err(err(format!("signals.{}", role.key()), "mapped twice"));
+            }
+            let (mi, m) = codec
+                .messages()
+                .iter()
+                .enumerate()
+                .find(|(_, m)| m.name == s.message)
+                .ok_or_else(|| {
+                    err(
+                        field("message"),
+                        format!("no message `{}` in {dbc_origin} (it has: {})", s.message, names(&codec)),
+                    )
+                })?;
+            let (si, sl) = m.signal(&s.signal).ok_or_else(|| {
+                err(
+                    field("signal"),
+                    format!(
+                        "message {} has no signal `{}` (it has: {})",
+                        m.name,
+                        s.signal,
+                        signal_names(m)
+                    ),
+                )
+            })?;
+            if let Some((_, other)) = used.iter().find(|(k, _)| *k == (mi, si)) {
+                return Err(err(
+                    field("signal"),
+                    format!("{}.{} is already mapped as {other}", m.name, s.signal),
+                ));
+            }
+            used.push(((mi, si), format!("signals.{}", role.key())));
+            let counter = match &s.counter {
+                None => None,
+                Some(c) => {
+                    let (ci, cl) = m.signal(c).ok_or_else(|| {
+                        err(
+                            field("counter"),
+                            format!("message {} has no signal `{c}` (it has: {})", m.name, signal_names(m)),
+                        )
+                    })?;
+                    if ci == si {
+                        return Err(err(field("counter"), "the counter cannot be the signal itself"));
+                    }
+                    if cl.factor != 1.0 || cl.offset != 0.0 || !(2..=16).contains(&cl.size) {
+                        return Err(err(
+                            field("counter"),
+                            format!(
+                                "{}.{c} is not a rolling counter: it needs 2 to 16 bits, factor 1 and offset 0",
+                                m.name
+                            ),
+                        ));
+                    }
+                    Some(Counter {
+                        signal: ci,
+                        modulus: 1 << cl.size,
+                    })
+                }
+            };
+            let (factor, unit) = match role.dimension() {
+                None => {
+                    if s.unit.is_some() {
+                        return Err(err(field("unit"), "the launcher state has no unit"));
+                    }
+                    (1.0, String::new())
+                }
+                Some(dim) => {
+                    let unit = s.unit.clone().unwrap_or_else(|| sl.unit.clone());
+                    let from = if s.unit.is_some() {
+                        ""
+                    } else {
+                        " (the DBC's unit; say `unit = …`)"
+                    };
+                    match to_si(&unit) {
+                        Some((d, f)) if d == dim => (f, unit),
+                        _ => {
+                            return Err(err(
+                                field("unit"),
+                                format!(
+                                    "`{unit}`{from} does not convert to {}; one of {}",
+                                    role.si_unit(),
+                                    units_of(dim)
+                                ),
+                            ))
+                        }
+                    }
+                }
+            };
+            if !s.offset.is_finite() {
+                return Err(err(field("offset"), "must be a finite number"));
+            }
+            let period_ns = match s.period_s {
+                Some(p) if !(p.is_finite() && p > 0.0 && p <= 10.0) => {
+                    return Err(err(field("period_s"), format!("{p} s: must be in (0, 10] s")))
+                }
+                Some(p) => Some((p * 1e9).round() as u64),
+                None => m.cycle_time_ms.filter(|&ms| ms > 0).map(|ms| ms as u64 * 1_000_000),
+            };
+            let absolute = match (s.reference.as_deref(), role) {
+                (None, Role::AmbientPressure) | (Some("absolute"), Role::Pressure | Role::AmbientPressure) => true,
+                (None | Some("gauge"), Role::Pressure) => false,
+                (Some("gauge"), Role::AmbientPressure) => {
+                    return Err(err(field("reference"), "the ambient pressure is absolute"))
+                }
+                (Some(r), Role::Pressure | Role::AmbientPressure) => {
+                    return Err(err(field("reference"), format!("`{r}`: \"gauge\" or \"absolute\"")))
+                }
+                (Some(_), _) => return Err(err(field("reference"), "only pressures have a reference")),
+                (None, _) => false,
+            };
+            if !s.states.is_empty() && *role != Role::LauncherState {
+                return Err(err(
+                    field(&s.states[0].0),
+                    "state lists belong to signals.launcher_state",
+                ));
+            }
+            if *role == Role::LauncherState {
+                for (key, list) in &s.states {
+                    let Some((_, st)) = STATE_KEYS.iter().find(|(k, _)| k == key) else {
+                        return Err(err(
+                            field(key),
+                            format!(
+                                "unknown key; the bench states are {}",
+                                STATE_KEYS.map(|(k, _)| k).join(", ")
+                            ),
+                        ));
+                    };
+                    for v in list {
+                        let raw = match v {
+                            StateValue::Number(n) => *n,
+                            StateValue::Name(name) => sl
+                                .values
+                                .iter()
+                                .find(|(_, n)| n == name)
+                                .map(|(raw, _)| *raw)
+                                .ok_or_else(|| {
+                                    let known: Vec<String> =
+                                        sl.values.iter().map(|(r, n)| format!("{n} ({r})")).collect();
+                                    err(
+                                        field(key),
+                                        format!(
+                                            "`{name}` is not a value of {}.{} (it has: {})",
+                                            m.name,
+                                            s.signal,
+                                            if known.is_empty() {
+                                                "no value names; give numbers".into()
+                                            } else {
+                                                known.join(", ")
+                                            }
+                                        ),
+                                    )
+                                })?,
+                        };
+                        let physical = raw as f64 * sl.factor + sl.offset;
+                        if let Some((_, other)) = states.iter().find(|(p, _)| *p == physical) {
+                            return Err(err(field(key), format!("value {raw} is already listed as {other:?}")));
+                        }
+                        states.push((physical, *st));
+                    }
+                }
+                if !states.iter().any(|(_, s)| *s == LauncherState::Firing) {
+                    return Err(err(field("firing"), "the values that mean firing are required"));
+                }
+            }
+            bindings[role.index()] = Some(Binding {
+                role: *role,
+                message: mi,
+                signal: si,
+                counter,
+                factor,
+                invert: s.invert,
+                offset: s.offset,
+                period_ns,
+                absolute,
+                unit,
+            });
+        }
+        for role in Role::ALL.into_iter().filter(|r| r.required()) {
+            if bindings[role.index()].is_none() {
+                return Err(err(
+                    format!("signals.{}", role.key()),
+                    "required: the bench cannot compare without it",
+                ));
+            }
+        }
+        if !spec.fd {
+            if let Some(m) = codec.messages().iter().find(|m| m.len > 8) {
+                return Err(err(
+                    "bus.fd",
+                    format!("message {} has {} bytes: a CAN FD bus (`fd = true`)", m.name, m.len),
+                ));
+            }
+        }
+        for (on, id, what) in [
+            (spec.outputs.status, super::ids::BENCH_STATUS, "status"),
+            (spec.outputs.permit, super::ids::BENCH_PERMIT, "permit"),
+        ] {
+            if let Some(m) = codec.message_of(id, false).filter(|_| on) {
+                let ours = super::codec().message_of(id, false).is_some_and(|c| c.name == m.name);
+                if !ours {
+                    return Err(err(
+                        format!("outputs.{what}"),
+                        format!(
+                            "the bench sends 0x{id:X}, which is {}'s {} on this bus",
+                            dbc_origin, m.name
+                        ),
+                    ));
+                }
+            }
+        }
+        let mut carried = vec![0u8; codec.messages().len()];
+        for b in bindings.iter().flatten() {
+            carried[b.message] |= 1 << b.role.index();
+        }
+        Ok(BusMap {
+            codec,
+            dbc_origin: dbc_origin.to_string(),
+            dbc_text: String::new(),
+            fd: spec.fd,
+            bindings,
+            states,
+            outputs: spec.outputs,
+            carried,
+        })
+    }
+
+    /// The built-in contract's map: the reference config's `[signals]`, spelled out for the
+    /// pure layers and tests that have no config (a config test holds the two equal).
+    pub fn contract() -> BusMap {
+        let counted = |message: &str, signal: &str| SignalSpec {
+            message: message.into(),
+            signal: signal.into(),
+            counter: Some("Counter".into()),
+            ..Default::default()
+        };
+        let mut pressure = counted("CYL_PRESSURE", "PressureGauge");
+        pressure.reference = Some("gauge".into());
+        let state = SignalSpec {
+            message: "LAUNCHER_STATE".into(),
+            signal: "State".into(),
+            states: STATE_KEYS
+                .iter()
+                .map(|(k, _)| (k.to_string(), vec![StateValue::Name(k.to_string())]))
+                .collect(),
+            ..Default::default()
+        };
+        let spec = MapSpec {
+            fd: false,
+            signals: vec![
+                (Role::UpperPosition, counted("UPPER_ENCODER", "Position")),
+                (Role::LowerPosition, counted("LOWER_ENCODER", "Position")),
+                (Role::Pressure, pressure),
+                (Role::AmbientPressure, counted("AMBIENT", "AmbientPressure")),
+                (Role::UavAcceleration, counted("UAV_ACCEL", "AccelX")),
+                (Role::LauncherState, state),
+            ],
+            outputs: Outputs::default(),
+        };
+        let mut m =
+            BusMap::resolve(super::codec().clone(), super::DBC_PATH, &spec).expect("the contract's map is valid");
+        m.dbc_text = super::DBC.to_string();
+        m
+    }
+
+    pub fn codec(&self) -> &Codec {
+        &self.codec
+    }
+
+    /// The codec a recording decodes with: the bus's messages and the built-in contract's
+    /// bench messages the bus does not have (what the bench and an operator send).
+    pub fn recording_codec(&self) -> Codec {
+        let mut messages = self.codec.messages().to_vec();
+        for id in [
+            super::ids::FIRE_COMMAND,
+            super::ids::BENCH_STATUS,
+            super::ids::BENCH_PERMIT,
+        ] {
+            let m = super::codec().message_of(id, false).expect("contract message");
+            if self.codec.message_of(id, false).is_none() && self.codec.message_by_name(&m.name).is_none() {
+                messages.push(m.clone());
+            }
+        }
+        Codec::from_messages(messages).unwrap_or_else(|_| self.codec.clone())
+    }
+
+    pub fn binding(&self, role: Role) -> Option<&Binding> {
+        self.bindings[role.index()].as_ref()
+    }
+
+    /// The roles the codec's message `index` carries, ambient pressure before the cylinder's
+    /// (an absolute pressure is made gauge with it).
+    #[inline]
+    pub fn roles_in(&self, index: usize) -> impl Iterator<Item = Role> {
+        let bits = self.carried.get(index).copied().unwrap_or(0);
+        const ORDER: [Role; 6] = [
+            Role::LauncherState,
+            Role::AmbientPressure,
+            Role::Pressure,
+            Role::UpperPosition,
+            Role::LowerPosition,
+            Role::UavAcceleration,
+        ];
+        ORDER.into_iter().filter(move |r| bits & (1 << r.index()) != 0)
+    }
+
+    /// The message a role is in.
+    pub fn message_of(&self, role: Role) -> Option<&MessageLayout> {
+        self.binding(role).map(|b| &self.codec.messages()[b.message])
+    }
+
+    /// What a launcher state signal's decoded value means (None: a value the map does not list).
+    #[inline]
+    pub fn state_of(&self, values: &[f64]) -> Option<LauncherState> {
+        let b = self.binding(Role::LauncherState)?;
+        let v = values[b.signal];
+        self.states.iter().find(|(p, _)| *p == v).map(|(_, s)| *s)
+    }
+
+    /// The physical value a launcher sends for `state`: the first listed; None if unlisted.
+    pub fn state_value(&self, state: LauncherState) -> Option<f64> {
+        self.states.iter().find(|(_, s)| *s == state).map(|(p, _)| *p)
+    }
+
+    /// The state of a frame, if it is the mapped launcher state message.
+    pub fn state_of_frame(&self, f: &crate::can::Frame) -> Option<LauncherState> {
+        let b = self.binding(Role::LauncherState)?;
+        let m = &self.codec.messages()[b.message];
+        if f.kind != crate::can::FrameKind::Data || f.id != m.id || f.extended != m.extended {
+            return None;
+        }
+        let mut v = vec![0.0; m.signals.len()];
+        m.decode_into(f.payload(), &mut v).ok()?;
+        self.state_of(&v)
+    }
+}
+
+fn names(c: &Codec) -> String {
+    let n: Vec<&str> = c.messages().iter().map(|m| m.name.as_str()).collect();
+    n.join(", ")
+}
+
+fn signal_names(m: &MessageLayout) -> String {
+    let n: Vec<&str> = m.signals.iter().map(|s| s.name.as_str()).collect();
+    n.join(", ")
+}
+
+fn units_of(dim: Dimension) -> &'static str {
+    match dim {
+        Dimension::Pressure => "Pa, kPa, MPa, bar, mbar, psi",
+        Dimension::Length => "m, mm, um",
+        Dimension::Acceleration => "m/s^2, g",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(signals: Vec<(Role, SignalSpec)>) -> MapSpec {
+        MapSpec {
+            fd: false,
+            signals,
+            outputs: Outputs::default(),
+        }
+    }
+
+    fn sig(message: &str, signal: &str) -> SignalSpec {
+        SignalSpec {
+            message: message.into(),
+            signal: signal.into(),
+            ..Default::default()
+        }
+    }
+
+    fn minimal() -> Vec<(Role, SignalSpec)> {
+        vec![
+            (Role::UpperPosition, sig("UPPER_ENCODER", "Position")),
+            (Role::Pressure, sig("CYL_PRESSURE", "PressureGauge")),
+        ]
+    }
+
+    fn resolve(s: Vec<(Role, SignalSpec)>) -> Result<BusMap, MapError> {
+        BusMap::resolve(super::super::codec().clone(), "test.dbc", &spec(s))
+    }
+
+    #[test]
+    fn a_minimal_map_resolves_with_the_dbc_units_and_periods() {
+        let m = resolve(minimal()).unwrap();
+        let b = m.binding(Role::UpperPosition).unwrap();
+        assert_eq!((b.factor, b.period_ns, b.counter), (1.0, Some(1_000_000), None));
+        assert!(m.binding(Role::LowerPosition).is_none());
+        assert_eq!(m.roles_in(b.message).collect::<Vec<_>>(), vec![Role::UpperPosition]);
+    }
+
+    #[test]
+    fn conversions_round_trip_with_unit_offset_and_invert() {
+        let mut s = minimal();
+        s[0].1.unit = Some("mm".into());
+        s[0].1.invert = true;
+        s[0].1.offset = 12.5;
+        let m = resolve(s).unwrap();
+        let b = m.binding(Role::UpperPosition).unwrap();
+        let mut v = vec![0.0; 2];
+        v[b.signal] = 1012.5;
+        assert!((b.si(&v) + 1.0).abs() < 1e-12, "1000 mm past the zero, inverted");
+        assert!((b.physical(b.si(&v)) - 1012.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_maps_name_their_field() {
+        let cases: Vec<(Box<dyn Fn(&mut Vec<(Role, SignalSpec)>)>, &str)> = vec![
+            (
+                Box::new(|s| s[0].1.message = "NOPE".into()),
+                "signals.upper_position.message",
+            ),
+            (Box::new(|s| s[1].1.signal = "Nope".into()), "signals.pressure.signal"),
+            (Box::new(|s| s[1].1.unit = Some("mm".into())), "signals.pressure.unit"),
+            (
+                Box::new(|s| s[0].1.counter = Some("Position".into())),
+                "signals.upper_position.counter",
+            ),
+            (
+                Box::new(|s| s[1].1.counter = Some("SensorTemp".into())),
+                "signals.pressure.counter",
+            ),
+            (
+                Box::new(|s| s[1].1.reference = Some("sealed".into())),
+                "signals.pressure.reference",
+            ),
+            (
+                Box::new(|s| s[0].1.period_s = Some(-1.0)),
+                "signals.upper_position.period_s",
+            ),
+            (
+                Box::new(|s| {
+                    s.remove(1);
+                }),
+                "signals.pressure",
+            ),
+            (
+                Box::new(|s| s.push((Role::LowerPosition, sig("UPPER_ENCODER", "Position")))),
+                "signals.lower_position.signal",
+            ),
+        ];
+        for (i, (edit, field)) in cases.iter().enumerate() {
+            let mut s = minimal();
+            edit(&mut s);
+            let e = resolve(s).expect_err(field);
+            assert_eq!(e.field, *field, "case {i}: {e}");
+        }
+    }
+
+    #[test]
+    fn launcher_states_by_name_or_number_and_their_errors() {
+        let mut st = sig("LAUNCHER_STATE", "State");
+        st.states = vec![
+            ("firing".into(), vec![StateValue::Name("firing".into())]),
+            (
+                "idle".into(),
+                vec![StateValue::Number(0), StateValue::Name("stopped".into())],
+            ),
+        ];
+        let mut s = minimal();
+        s.push((Role::LauncherState, st.clone()));
+        let m = resolve(s).unwrap();
+        assert_eq!(m.state_of(&[3.0, 0.0, 0.0, 0.0]), Some(LauncherState::Firing));
+        assert_eq!(m.state_of(&[4.0, 0.0, 0.0, 0.0]), Some(LauncherState::Idle));
+        assert_eq!(m.state_of(&[2.0, 0.0, 0.0, 0.0]), None, "unlisted");
+        assert_eq!(m.state_value(LauncherState::Idle), Some(0.0));
+        for (edit, field) in [
+            (
+                ("firing", StateValue::Name("launch".into())),
+                "signals.launcher_state.firing",
+            ),
+            (("armed", StateValue::Number(3)), "signals.launcher_state.armed"),
+            (("landed", StateValue::Number(9)), "signals.launcher_state.landed"),
+        ] {
+            let mut st = st.clone();
+            st.states.push((edit.0.into(), vec![edit.1]));
+            let mut s = minimal();
+            s.push((Role::LauncherState, st));
+            assert_eq!(resolve(s).unwrap_err().field, field);
+        }
+    }
+}
