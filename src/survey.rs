@@ -6,6 +6,7 @@
 //! the bench config to start from.
 
 use crate::can::{Codec, FrameKind, TimedFrame};
+use crate::protocol::map::{BusMap, Role as MapRole};
 use crate::protocol::units::{to_si, Dimension};
 use std::collections::BTreeMap;
 
@@ -302,6 +303,113 @@ impl Survey {
             }
         }
         t
+    }
+}
+
+/// A signal a config maps, as the survey found it (`survey --config`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MappedSignal {
+    /// The `[signals]` key.
+    pub role: &'static str,
+    pub message: String,
+    pub signal: String,
+    pub frames: u64,
+    /// The period the map expects and the median seen (ms; None: nothing seen, or not given).
+    pub expected_period_ms: Option<f64>,
+    pub period_ms: Option<f64>,
+    /// The quantity's range in SI (gauge pressure as the config's atmosphere makes it).
+    pub min_si: Option<f64>,
+    pub max_si: Option<f64>,
+    /// Present and plausible; else what is wrong or unproven.
+    pub plausible: bool,
+    pub why: String,
+}
+
+/// Whether each signal `map` names is on the bus in `frames`, at its period, and plausible: a
+/// pressure that moved (a charge), a position that moved (a firing), a state whose values the map
+/// lists. `atmospheric_pa` makes an absolute pressure gauge.
+pub fn check_map(frames: &[TimedFrame], map: &BusMap, atmospheric_pa: f64) -> Vec<MappedSignal> {
+    let codec = map.codec();
+    let mut out = Vec::new();
+    let mut values = Vec::new();
+    for role in MapRole::ALL {
+        let Some(b) = map.binding(role) else { continue };
+        let m = &codec.messages()[b.message];
+        let (mut times, mut lo, mut hi, mut unlisted) = (Vec::new(), f64::INFINITY, f64::NEG_INFINITY, 0u64);
+        values.resize(m.signals.len(), 0.0);
+        for f in frames.iter().filter(|f| f.frame.kind == FrameKind::Data) {
+            let mine = f.frame.id == m.id && f.frame.extended == m.extended;
+            if !mine || m.decode_into(f.frame.payload(), &mut values).is_err() {
+                continue;
+            }
+            times.push(f.t_ns);
+            if role == MapRole::LauncherState {
+                unlisted += map.state_of(&values).is_none() as u64;
+                continue;
+            }
+            let v = b.si(&values)
+                - if b.absolute && role == MapRole::Pressure {
+                    atmospheric_pa
+                } else {
+                    0.0
+                };
+            if v.is_finite() {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+        let mut gaps: Vec<u64> = times.windows(2).map(|w| w[1].saturating_sub(w[0])).collect();
+        gaps.sort_unstable();
+        let period_ms = (!gaps.is_empty()).then(|| percentile(&gaps, 0.5) as f64 * 1e-6);
+        let expected_period_ms = b.period_ns.map(|p| p as f64 * 1e-6);
+        let span = hi - lo;
+        let (plausible, why) = if times.is_empty() {
+            (false, format!("no {} frame on the bus", m.name))
+        } else if let (Some(e), Some(p)) = (expected_period_ms, period_ms) {
+            if role != MapRole::LauncherState && (p - e).abs() > 0.25 * e {
+                (false, format!("every {p:.3} ms, the map expects {e:.3} ms (period_s)"))
+            } else {
+                plausibility(role, span, unlisted)
+            }
+        } else {
+            plausibility(role, span, unlisted)
+        };
+        out.push(MappedSignal {
+            role: role.key(),
+            message: m.name.clone(),
+            signal: m.signals[b.signal].name.clone(),
+            frames: times.len() as u64,
+            expected_period_ms,
+            period_ms,
+            min_si: lo.is_finite().then_some(lo),
+            max_si: hi.is_finite().then_some(hi),
+            plausible,
+            why,
+        });
+    }
+    out
+}
+
+fn plausibility(role: MapRole, span_si: f64, unlisted: u64) -> (bool, String) {
+    match role {
+        MapRole::LauncherState if unlisted > 0 => {
+            (false, format!("{unlisted} frames with a value the map does not list"))
+        }
+        MapRole::LauncherState => (true, "every value seen is listed".into()),
+        MapRole::Pressure if span_si < 20_000.0 => (
+            false,
+            format!(
+                "moved {:.1} kPa only: charge the cylinder while surveying",
+                span_si * 1e-3
+            ),
+        ),
+        MapRole::UpperPosition | MapRole::LowerPosition if span_si < 0.1 => (
+            false,
+            format!("moved {:.1} mm only: fire while surveying", span_si * 1e3),
+        ),
+        MapRole::Pressure => (true, format!("moved {:.0} kPa", span_si * 1e-3)),
+        MapRole::UpperPosition | MapRole::LowerPosition => (true, format!("moved {:.3} m", span_si)),
+        MapRole::AmbientPressure | MapRole::UavAcceleration => (true, "present".into()),
     }
 }
 

@@ -249,7 +249,7 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
     let cfg = launchbench::config::reference();
     let codec = launchbench::protocol::codec().clone();
     let launcher_iface = iface.clone();
-    let (launcher, solver) = (cfg.launcher.clone(), cfg.solver);
+    let (launcher, solver, map) = (cfg.launcher.clone(), cfg.solver, cfg.bus.clone());
     let sim = std::thread::spawn(move || {
         rt().block_on(async {
             let mut sock = SocketCan::open(&launcher_iface).unwrap();
@@ -257,12 +257,7 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
                 auto_fire_s: Some(0.8),
                 ..Default::default()
             };
-            let mut vl = VirtualLauncher::new(
-                &launcher,
-                solver.plant_step_s,
-                &launchbench::protocol::codec().clone(),
-                opts,
-            );
+            let mut vl = VirtualLauncher::new(&launcher, solver.plant_step_s, &map, opts);
             let run = sim::drive(
                 &mut vl,
                 &mut sock,

@@ -656,7 +656,8 @@ mod tests {
 
     #[test]
     fn bad_maps_name_their_field() {
-        let cases: Vec<(Box<dyn Fn(&mut Vec<(Role, SignalSpec)>)>, &str)> = vec![
+        type Edit = Box<dyn Fn(&mut Vec<(Role, SignalSpec)>)>;
+        let cases: Vec<(Edit, &str)> = vec![
             (
                 Box::new(|s| s[0].1.message = "NOPE".into()),
                 "signals.upper_position.message",

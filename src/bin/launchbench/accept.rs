@@ -110,6 +110,7 @@ impl Operator for Prompt {
 
 pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
+    crate::common::say_bus(&cfg);
     let plan = launchbench::shell::files::load_plan(&a.plan)?;
     let virtual_launcher = a.iface == "virtual";
     if !a.fault.is_empty() && !virtual_launcher {

@@ -121,6 +121,32 @@ pub fn start_time_name(unix_s: u64) -> String {
 }
 
 /// Refuses an interface the kernel does not have, before any output is opened.
+/// What the config's bus map changes about the session, said at start: a launcher that reads
+/// no permits cannot be stopped by an abort, and one without a state signal is released by motion.
+pub fn say_bus(cfg: &BenchConfig) {
+    let bus = &cfg.bus;
+    if bus.dbc_origin != launchbench::protocol::DBC_PATH {
+        eprintln!(
+            "bus: {} ({} messages){}",
+            bus.dbc_origin,
+            bus.codec().messages().len(),
+            if bus.fd { ", CAN FD" } else { "" }
+        );
+    }
+    if !bus.outputs.permit {
+        eprintln!(
+            "warning: {}: outputs.permit = false: the bench sends no BENCH_PERMIT, so an abort cannot stop this launcher's firing",
+            cfg.origin
+        );
+    }
+    if !bus.outputs.status {
+        eprintln!("note: outputs.status = false: the bench sends no BENCH_STATUS");
+    }
+    if bus.binding(launchbench::protocol::map::Role::LauncherState).is_none() {
+        eprintln!("note: no [signals.launcher_state]: a release is detected by motion, and a trial ends 3 s after it");
+    }
+}
+
 pub fn check_interface(iface: &str) -> Result<()> {
     let net = Path::new("/sys/class/net");
     if net.is_dir() && !net.join(iface).exists() {

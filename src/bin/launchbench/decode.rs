@@ -25,12 +25,21 @@ use std::process::ExitCode;
 /// Examples:
 ///   candump -L vcan0 | launchbench decode --dbc dbc/launcher.dbc --json
 ///   launchbench decode --dbc dbc/launcher.dbc recordings/session.log
+///   launchbench decode --config bench-configs/kestrel/kestrel.toml kestrel.log
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct DecodeArgs {
     /// The DBC file, e.g. dbc/launcher.dbc.
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "config",
+        conflicts_with = "config"
+    )]
+    dbc: Option<PathBuf>,
+    /// Or a bench config: its bus's DBC (`[bus] dbc`), and the bench's own messages.
     #[arg(long, value_name = "FILE")]
-    dbc: PathBuf,
+    config: Option<PathBuf>,
     /// The candump log; `-` or nothing reads standard input.
     #[arg(value_name = "LOG|-")]
     log: Option<PathBuf>,
@@ -51,9 +60,15 @@ struct Counts {
 }
 
 pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
-    let dbc_path = a.dbc.display().to_string();
-    let text = std::fs::read_to_string(&a.dbc).with_context(|| format!("reading {dbc_path}"))?;
-    let codec = Codec::from_dbc(&dbc_path, &text)?;
+    let codec = match (&a.dbc, &a.config) {
+        (Some(dbc), _) => {
+            let dbc_path = dbc.display().to_string();
+            let text = std::fs::read_to_string(dbc).with_context(|| format!("reading {dbc_path}"))?;
+            Codec::from_dbc(&dbc_path, &text)?
+        }
+        (None, Some(cfg)) => launchbench::shell::files::load_config(cfg, &[])?.bus.recording_codec(),
+        (None, None) => unreachable!("clap requires --dbc or --config"),
+    };
     let input: Box<dyn BufRead> = match &a.log {
         None => Box::new(std::io::stdin().lock()),
         Some(p) if p.as_os_str() == "-" => Box::new(std::io::stdin().lock()),

@@ -184,6 +184,7 @@ fn live_line(b: &Bench) {
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
+    crate::common::say_bus(&cfg);
     if let Some(m) = a.uav_mass {
         anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
     }

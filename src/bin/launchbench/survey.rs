@@ -16,10 +16,13 @@ use std::time::Duration;
 /// steps by one. Then, for each signal the bench needs, the candidate that fits — a pressure
 /// that moved (charge the cylinder while surveying), positions that moved (fire), a state with
 /// named values — and a `[signals]` skeleton of the bench config to start from (--skeleton).
+/// With --config, each signal its map names: on the bus, at its period, plausible; exit 1 if
+/// any is not.
 ///
 /// Examples:
 ///   launchbench survey recordings/first-firing.log --dbc my-launcher.dbc
 ///   launchbench survey --iface can0 --dbc my-launcher.dbc --duration 30 --skeleton
+///   launchbench survey kestrel-firing.log --config bench-configs/kestrel/kestrel.toml
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct SurveyArgs {
@@ -33,8 +36,12 @@ pub struct SurveyArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0, value_parser = crate::common::seconds)]
     duration: f64,
     /// The launcher's DBC (default: the built-in contract, dbc/launcher.dbc).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "config")]
     dbc: Option<PathBuf>,
+    /// A bench config whose map to check: its DBC, and whether each signal it maps is on the
+    /// bus, at its period, and plausible (charge and fire while surveying).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
     /// Print the `[signals]` skeleton after the survey.
     #[arg(long)]
     skeleton: bool,
@@ -44,7 +51,12 @@ pub struct SurveyArgs {
 }
 
 pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
+    let cfg = match &a.config {
+        Some(p) => Some(launchbench::shell::files::load_config(p, &[])?),
+        None => None,
+    };
     let codec = match &a.dbc {
+        _ if cfg.is_some() => cfg.as_ref().map(|c| c.bus.codec().clone()).expect("a config"),
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             Codec::from_dbc(&p.display().to_string(), &text)?
@@ -69,15 +81,22 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
         (None, None) => unreachable!("clap requires LOG or --iface"),
     };
     let s = launchbench::survey::survey(&frames, &codec);
+    let mapped = cfg
+        .as_ref()
+        .map(|c| launchbench::survey::check_map(&frames, &c.bus, c.launcher.cylinder.atmospheric_pressure_pa));
     let mut out = std::io::stdout().lock();
     if a.json {
         let mut v = serde_json::to_value(&s)?;
         v["unreadable_lines"] = bad_lines.into();
+        if let Some(m) = &mapped {
+            v["mapped"] = serde_json::to_value(m)?;
+        }
         if a.skeleton {
             v["skeleton"] = s.skeleton().into();
         }
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
-        return Ok(ExitCode::SUCCESS);
+        let unfit = mapped.is_some_and(|m| m.iter().any(|r| !r.plausible));
+        return Ok(if unfit { ExitCode::from(1) } else { ExitCode::SUCCESS });
     }
     writeln!(
         out,
@@ -123,8 +142,27 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
             None => writeln!(out, "  {:<17} none: {}", r.role, r.why)?,
         }
     }
+    if let (Some(m), Some(c)) = (&mapped, &cfg) {
+        writeln!(out, "\nsignals mapped by {}:", c.origin)?;
+        for r in m {
+            let range = match (r.min_si, r.max_si) {
+                (Some(lo), Some(hi)) => format!(" [{lo:.4} … {hi:.4}] SI"),
+                _ => String::new(),
+            };
+            let ok = if r.plausible { "ok" } else { "CHECK" };
+            writeln!(
+                out,
+                "  {:<17} {}.{}: {} frames{range}: {ok}: {}",
+                r.role, r.message, r.signal, r.frames, r.why
+            )?;
+        }
+    }
     if a.skeleton {
         writeln!(out, "\n{}", s.skeleton())?;
+    }
+    // A map that does not fit the bus is the survey's finding: said by the exit code too.
+    if mapped.is_some_and(|m| m.iter().any(|r| !r.plausible)) {
+        return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
 }
