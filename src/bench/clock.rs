@@ -134,6 +134,8 @@ pub struct SampleClock {
     learning: Vec<u64>,
     /// Frames the last time-detected gap counted as lost (taken back if a burst follows).
     last_gap_lost: u64,
+    /// Without a counter: the delivery lateness seen lately (decaying maximum).
+    late_ns: i64,
     /// Sample time of the last frame taken, and its arrival time.
     last_t_ns: Option<u64>,
     last_arrival_ns: Option<u64>,
@@ -171,6 +173,7 @@ impl SampleClock {
             modulus: modulus.map(|m| m.max(2) as u64),
             learning: Vec::new(),
             last_gap_lost: 0,
+            late_ns: 0,
             last_t_ns: None,
             last_arrival_ns: None,
             last_counter: None,
@@ -379,7 +382,10 @@ impl SampleClock {
         };
         let arrival = arrival_ns as i64;
         let since = arrival - self.grid_ns as i64 - self.offset_ns;
-        let steps = ((since + p / 2) / p).max(1) as u64;
+        // Rounded towards fewer steps by the delivery lateness seen lately (up to 0.45 of a
+        // period): a frame that late is jitter, not a lost frame before it.
+        let bias = self.late_ns.min(p * 45 / 100);
+        let steps = ((since - bias + p / 2) / p).max(1) as u64;
         let lost = steps - 1;
         let check = if lost == 0 {
             FrameCheck::Ok
@@ -406,6 +412,9 @@ impl SampleClock {
         };
         self.offset_ns += gap.clamp(-slew, slew);
         let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
+        // Lateness beyond the envelope: a decaying maximum (halved every ~700 frames).
+        let late = arrival - sample_t as i64;
+        self.late_ns = (self.late_ns - self.late_ns / 1024).max(late.max(0));
         if sample_t > arrival_ns + p as u64 / 2 {
             // Faster than the sensor's period: the silence before was a delay, not a loss.
             self.lost_frames = self.lost_frames.saturating_sub(self.last_gap_lost + lost);
@@ -651,5 +660,65 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A 2 ms sensor without a counter, frames late by up to 0.8 ms at random.
+    fn jittered(c: &mut SampleClock, from: u64, n: u64, seed: &mut u64) -> Vec<u64> {
+        (from..from + n)
+            .map(|k| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let late = (*seed >> 33) % 800_000;
+                c.take(k * 2_000_000 + late, None, false).1.unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn without_a_counter_jitter_is_filtered_and_a_lost_frame_is_found_by_time() {
+        let mut c = SampleClock::with_counter(Some(2_000_000), None);
+        let mut seed = 7;
+        let t = jittered(&mut c, 1, 400, &mut seed);
+        let steps: Vec<u64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(
+            steps[200..].iter().all(|&d| d.abs_diff(2_000_000) < 20_000),
+            "{:?}",
+            &steps[200..210]
+        );
+        assert_eq!((c.lost_frames, c.unresolved), (0, 0));
+        // Frame 401 is lost: the next one, on time, is a gap of one.
+        assert_eq!(
+            c.take(402 * 2_000_000 + 100_000, None, false).0,
+            FrameCheck::Gap { lost: 1 }
+        );
+        assert_eq!(c.lost_frames, 1);
+    }
+
+    #[test]
+    fn without_a_counter_a_delayed_backlog_is_unresolved_and_not_counted_lost() {
+        let mut c = SampleClock::with_counter(Some(2_000_000), None);
+        for k in 1..=50u64 {
+            c.take(k * 2_000_000, None, false);
+        }
+        // The sender stalls 20 ms, then sends its 10 frames at once.
+        let (check, _) = c.take(120_000_000, None, false);
+        assert_eq!(check, FrameCheck::Gap { lost: 9 }, "a silence looks like loss at first");
+        c.take(120_010_000, None, false);
+        assert_eq!(
+            c.unresolved(),
+            Some(Unresolved::Burst),
+            "then the burst shows it was a delay"
+        );
+        assert_eq!(c.lost_frames, 0, "the frames were not lost");
+    }
+
+    #[test]
+    fn a_clock_without_a_period_learns_it_from_the_stream() {
+        let mut c = SampleClock::with_counter(None, None);
+        assert!(!c.stale(u64::MAX / 2), "not stale while learning");
+        for k in 1..=(LEARN_INTERVALS as u64 + 1) {
+            c.take(k * 5_000_000 + (k % 3) * 10_000, None, true);
+        }
+        assert!(c.period_ns().abs_diff(5_000_000) <= 20_000, "{}", c.period_ns());
+        assert!(c.stale(100 * 5_000_000));
     }
 }

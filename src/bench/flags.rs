@@ -47,6 +47,11 @@ impl Bench {
         for d in devs {
             let cause = self.cause(&d);
             let Some(tr) = self.trial.as_mut() else { continue };
+            if tr.invalid.is_some() {
+                // Figures from a stretch the sensors cannot support are not evidence of a
+                // deviation either: no flag, no abort on them.
+                continue;
+            }
             let f = Flag {
                 trial: tr.id,
                 kind: d.quantity.into(),

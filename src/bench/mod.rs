@@ -24,7 +24,7 @@ use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::model::{Launcher, Solver};
 use crate::protocol::map::{BusMap, Role};
 use crate::protocol::permit::permit_frame;
-use crate::protocol::{BenchStatus, LauncherState};
+use crate::protocol::{ids, BenchStatus, LauncherState};
 
 use self::outage::OutageInhibit;
 use crate::protocol::status::STATUS_PERIOD_NS;
@@ -285,6 +285,13 @@ impl Bench {
         }
         let index = match self.bus.codec().decode_indexed(&tf.frame, &mut self.values) {
             Ok(i) => i,
+            // The bench's own messages (and an operator's FIRE_COMMAND) on a bus whose DBC does
+            // not have them are not the launcher's unknown frames.
+            Err(DecodeError::UnknownId(id))
+                if !tf.frame.extended && [ids::FIRE_COMMAND, ids::BENCH_STATUS, ids::BENCH_PERMIT].contains(&id) =>
+            {
+                return
+            }
             Err(DecodeError::UnknownId(_)) => {
                 self.counts.unknown_id += 1;
                 self.session_bits |= flag_bits::BAD_FRAMES;

@@ -1,5 +1,6 @@
 //! The virtual launcher's sensors: each periodic message at its cycle time, sampled from the
-//! plant at its due time (a late tick sends what it owes, in due order), with rolling counters,
+//! plant at its due time (a late tick sends what it owes, in due order; a message without a
+//! counter only its newest sample), with rolling counters where the map has them,
 //! the DBC's quantisation, noise, and the faults that act on the frames.
 
 use super::fault::FaultKind;
@@ -50,6 +51,12 @@ impl VirtualLauncher {
                 let due = self.next_due_ns[i];
                 self.next_due_ns[i] += self.period_ns[i];
                 if silent {
+                    continue;
+                }
+                // A sensor without a counter sends each sample as it takes it: what a stalled
+                // emulator owes it could not have buffered and is lost (a gap the bench finds
+                // by time), not sent late in a burst no receiver could date.
+                if self.slots[i].counter.is_none() && self.next_due_ns[i] <= t_ns {
                     continue;
                 }
                 let sample = self.sample_at(due, t_ns);

@@ -486,6 +486,7 @@ impl BusMap {
         let state = SignalSpec {
             message: "LAUNCHER_STATE".into(),
             signal: "State".into(),
+            counter: Some("Counter".into()),
             states: STATE_KEYS
                 .iter()
                 .map(|(k, _)| (k.to_string(), vec![StateValue::Name(k.to_string())]))

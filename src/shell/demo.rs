@@ -62,6 +62,7 @@ pub async fn demo(
     let target = cfg.launcher.cylinder.inflation_pressure_pa;
     let firings = plan.firings;
     let second_fire_s = plan.second_fire_s;
+    let map = cfg.bus.clone();
     let operator = tokio::spawn(async move {
         let start = Instant::now();
         let mut fired = 0usize;
@@ -70,7 +71,7 @@ pub async fn demo(
         let mut charged = true;
         while fired < firings {
             let Some(f) = op.recv().await? else { break };
-            let Some(state) = LauncherState::from_frame(&f.frame).map(Some) else {
+            let Some(state) = map.state_of_frame(&f.frame).map(Some) else {
                 continue;
             };
             if state == last_state {
