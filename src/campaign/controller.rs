@@ -76,7 +76,12 @@ pub struct Campaign {
     phase_since_ns: u64,
     at_start: (SessionCounters, u64),
     stopped: Option<String>,
+    /// When the charge command was last sent (resent while the launcher still says idle).
+    charge_sent_ns: u64,
 }
+
+/// A charge not taken (the launcher still idle) is sent again after this long.
+const RECHARGE_NS: u64 = 500_000_000;
 
 impl Campaign {
     /// A campaign of `plan`, each firing confirmed by `operator`.
@@ -90,6 +95,7 @@ impl Campaign {
             phase_since_ns: 0,
             at_start: (SessionCounters::default(), 0),
             stopped: None,
+            charge_sent_ns: 0,
         }
     }
 
@@ -166,6 +172,7 @@ impl Controller for Campaign {
                         self.at_start = (session, bench.counts().lost_frames);
                         bench.set_uav_mass(now_ns, t.uav_mass_kg, records);
                         send.push(FireCommand::charge(t.inflation_pressure_pa, t.uav_mass_kg).to_frame());
+                        self.charge_sent_ns = now_ns;
                         self.enter(Phase::Charging, now_ns);
                     }
                 }
@@ -173,6 +180,12 @@ impl Controller for Campaign {
             Phase::Charging => {
                 if state == Some(LauncherState::Armed) {
                     self.enter(Phase::Armed, now_ns);
+                } else if state == Some(LauncherState::Idle) && now_ns.saturating_sub(self.charge_sent_ns) > RECHARGE_NS {
+                    // Not taken: a launcher whose map says idle for the state after a firing
+                    // (no `stopped` value) may still be finishing it; a command may be lost.
+                    let t = &self.plan.trials[self.next];
+                    send.push(FireCommand::charge(t.inflation_pressure_pa, t.uav_mass_kg).to_frame());
+                    self.charge_sent_ns = now_ns;
                 } else if self.waited(now_ns) > ARM_TIMEOUT_S + self.plan.charge_time_s {
                     send.push(FireCommand::vent_abort().to_frame());
                     self.finish_trial(bench, session, None, "the launcher did not arm (charge timed out)");
