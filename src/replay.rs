@@ -81,6 +81,9 @@ pub struct Session {
     pub recorder_dropped: u64,
     /// Lines of a candump log that were not frames.
     pub unreadable_lines: usize,
+    /// The virtual launcher's own reported stalls (`/launcher/stall`; none for real hardware):
+    /// a re-judged campaign excuses a sensor silence inside one, as the live one did.
+    pub launcher_stalls: Vec<crate::bench::record::LauncherStall>,
     /// Whether the clock was synthesised (no `/bench/clock` in the source).
     pub synthetic_clock: bool,
     /// Frames whose time went backwards (left out of the replay: the core's clock only runs

@@ -8,7 +8,7 @@ use crate::can::{Codec, FrameKind, TimedFrame};
 use serde_json::json;
 
 /// Every topic a [`Record`] becomes ([`message`]); the DBC's messages add `/can/<MESSAGE>`.
-pub const TOPICS: [&str; 14] = [
+pub const TOPICS: [&str; 16] = [
     "/can/raw",
     "/can/sent",
     "/estimate/upper",
@@ -23,6 +23,8 @@ pub const TOPICS: [&str; 14] = [
     "/bench/clock",
     "/bench/uav_mass",
     "/bench/bus",
+    "/launcher/stall",
+    "/bench/latency",
 ];
 
 /// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
@@ -46,6 +48,20 @@ pub fn schema(topic: &str) -> serde_json::Value {
         }
         "/bench/uav_mass" => json!({"uav_mass_kg": num}),
         "/bench/bus" => json!({"t_ns": num, "up": {"type": "boolean"}, "detail": {"type": "string"}}),
+        "/launcher/stall" => json!({"start_ns": num, "duration_ns": num, "duration_ms": num}),
+        "/bench/latency" => {
+            let pct = json!({"type": "object", "properties": {
+                "count": num, "p50_us": num, "p99_us": num, "p999_us": num, "max_us": num
+            }});
+            json!({
+                "t_ns": num,
+                "whole_session": {"type": "boolean"},
+                "window_ns": num,
+                "frame_to_processed": pct,
+                "tick_lateness": pct,
+                "frame_to_sent": pct
+            })
+        }
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
         }
@@ -137,6 +153,13 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
         Record::Tick(t_ns) => ("/bench/clock", *t_ns, json!({"t_ns": t_ns})),
         Record::UavMass { t_ns, kg } => ("/bench/uav_mass", *t_ns, json!({"uav_mass_kg": kg})),
         Record::Bus { t_ns, up, detail } => ("/bench/bus", *t_ns, json!({"t_ns": t_ns, "up": up, "detail": detail})),
+        // Logged when it was known: when the launcher's loop ran again.
+        Record::LauncherStall(s) => (
+            "/launcher/stall",
+            s.to_ns,
+            json!({"start_ns": s.from_ns, "duration_ns": s.duration_ns(), "duration_ms": s.duration_ns() as f64 * 1e-6}),
+        ),
+        Record::Latency(l) => ("/bench/latency", l.t_ns, serde_json::to_value(l).expect("latency")),
     }
 }
 

@@ -156,7 +156,69 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
     for key in ["frames_received", "frames_dropped", "recorder_dropped"] {
         assert!(v[key].is_u64(), "{key}");
     }
+    // The bench measured itself: in the summary, in the recording, and shown by inspect.
+    for key in ["frame_to_processed", "tick_lateness", "frame_to_sent"] {
+        let p = &v["latency"][key];
+        assert!(p["count"].as_u64().is_some_and(|n| n > 0), "{key}: {}", v["latency"]);
+        assert!(p["p50_us"].as_f64().unwrap() <= p["max_us"].as_f64().unwrap(), "{key}: {p}");
+    }
     let i = bin().arg("inspect").arg(&rec).output().unwrap();
     let text = String::from_utf8_lossy(&i.stdout);
     assert!(text.contains("/can/raw") && text.contains("trial 2"), "{text}");
+    assert!(text.contains("/bench/latency"), "{text}");
+    assert!(
+        text.contains("bench latency (whole session") && text.contains("tick lateness") && text.contains("p99.9"),
+        "{text}"
+    );
+    let j: serde_json::Value = serde_json::from_slice(&bin().args(["inspect", "--json"]).arg(&rec).output().unwrap().stdout).unwrap();
+    assert_eq!(j["bench_latency"]["whole_session"], true, "{}", j["bench_latency"]);
+    assert_eq!(
+        j["bench_latency"]["frame_to_processed"]["count"], v["latency"]["frame_to_processed"]["count"],
+        "inspect shows the summary's figures"
+    );
+    // The demo says how its virtual launcher was scheduled and how often it stalled.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("virtual launcher: ") && err.contains("per minute"), "{err}");
+}
+
+/// `run --rt` where real time is not permitted, and with a CPU that is not ours: a one-line
+/// error and exit 2, no panic, nothing recorded.
+#[test]
+fn run_rt_refuses_with_one_line_where_not_permitted() {
+    let dir = tmp("rt");
+    std::fs::create_dir_all(&dir).unwrap();
+    let check = |out: std::process::Output, want: &str| {
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(want), "{want}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    };
+    let run = |extra: &[&str]| {
+        let mut c = bin();
+        c.current_dir(&dir)
+            .args(["run", "--iface", "lo", "--config"])
+            .arg(reference())
+            .args(extra);
+        c
+    };
+    // Parse-time refusals: out of range, NaN, negative.
+    for bad in ["0", "100", "nan", "-3"] {
+        let out = run(&[&format!("--rt={bad}")]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "--rt={bad}");
+        assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    }
+    check(run(&["--cpu", "1000"]).output().unwrap(), "CPU 1000 is not one this process may run on");
+    // Without CAP_SYS_NICE (and with no rtprio limit): EPERM, said in one line.
+    let mut c = std::process::Command::new("setpriv");
+    c.current_dir(&dir).args(["--bounding-set=-sys_nice", "--inh-caps=-sys_nice"]);
+    c.arg(env!("CARGO_BIN_EXE_launchbench"))
+        .args(["run", "--iface", "lo", "--config"])
+        .arg(reference())
+        .args(["--rt", "10"]);
+    match c.output() {
+        Ok(out) if !String::from_utf8_lossy(&out.stderr).contains("setpriv:") => check(out, "not permitted"),
+        _ => eprintln!("setpriv cannot drop CAP_SYS_NICE here: the EPERM path is not tried"),
+    }
+    assert!(!dir.join("recordings").exists(), "nothing recorded before the refusal");
 }

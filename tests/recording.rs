@@ -60,6 +60,25 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     );
     assert_eq!(i.trials.len(), 2);
     every_message_validates_against_its_channel_schema(&path);
+    // The bench measured itself: a message a second, and the whole session's at the end.
+    assert!(
+        i.channels.get("/bench/latency").copied().unwrap_or(0) >= 2,
+        "{:?}",
+        i.channels
+    );
+    let l = i.bench_latency.expect("inspect reads /bench/latency");
+    let live = summary.latency.expect("the summary has the latencies");
+    assert!(l.whole_session, "{l:?}");
+    assert!(l.frame_to_processed.count > 1000 && l.tick_lateness.count > 1000 && l.frame_to_sent.count > 100, "{l:?}");
+    assert_eq!(l.frame_to_processed.count, live.frame_to_processed.count);
+    assert_eq!(l.tick_lateness.max_us, live.tick_lateness.max_us);
+    // The virtual launcher's stalls are on record as it reported them.
+    assert!(
+        i.launcher_stalls.iter().all(|s| releases.stalls.contains(s)),
+        "{:?} vs {:?}",
+        i.launcher_stalls,
+        releases.stalls
+    );
     assert_eq!(i.session.unwrap().frames_received, summary.frames_received);
     assert_eq!(i.session.unwrap().recorder_dropped, 0);
     for topic in [

@@ -251,6 +251,50 @@ pub enum Record {
         up: bool,
         detail: String,
     },
+    /// The virtual launcher reported that its own 1 ms loop did not run (this machine's
+    /// scheduling): its sensors were silent then. Pushed by the shell that runs it, never by
+    /// the core, and never for real hardware (`/launcher/stall`).
+    LauncherStall(LauncherStall),
+    /// The bench's own latencies, measured by the live shell (`/bench/latency`). Not a core
+    /// output: replay does not compare it.
+    Latency(Box<LatencyReport>),
+}
+
+/// A stretch in which the virtual launcher's loop did not run (on the bench's clock, ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct LauncherStall {
+    pub from_ns: u64,
+    pub to_ns: u64,
+}
+
+impl LauncherStall {
+    pub fn duration_ns(&self) -> u64 {
+        self.to_ns.saturating_sub(self.from_ns)
+    }
+}
+
+/// Percentiles of one latency (µs; absent — NaN — without values).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+}
+
+/// The bench's latencies over a window (`whole_session`: the session so far).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct LatencyReport {
+    pub t_ns: u64,
+    pub whole_session: bool,
+    pub window_ns: u64,
+    /// A frame's kernel timestamp → the core has taken it.
+    pub frame_to_processed: Percentiles,
+    /// A 1 ms tick's due time → it ran.
+    pub tick_lateness: Percentiles,
+    /// The freshest frame the core had (kernel timestamp) → a BENCH_STATUS or BENCH_PERMIT sent.
+    pub frame_to_sent: Percentiles,
 }
 
 /// Counters over the whole session.

@@ -2,8 +2,9 @@
 //! operator, charges, fires when armed, waits for the bench's trial summary, judges it and waits
 //! for idle. It hands back FIRE_COMMAND frames; the shells put them on the bus.
 
-use super::judge::{judge, TrialCounters, TrialResult};
+use super::judge::{judge_with_stalls, TrialCounters, TrialResult};
 use super::plan::{Plan, PlannedTrial};
+use crate::bench::record::LauncherStall;
 use crate::bench::{Bench, Record, TrialSummary};
 use crate::can::Frame;
 use crate::protocol::{FireCommand, LauncherState};
@@ -27,6 +28,10 @@ pub trait Controller {
         records: &mut Vec<Record>,
         send: &mut Vec<Frame>,
     ) -> bool;
+
+    /// The virtual launcher reported a stall of its own loop (bench clock). Only the shell that
+    /// runs the virtual launcher calls this; real hardware never does.
+    fn launcher_stall(&mut self, _stall: LauncherStall) {}
 }
 
 /// The operator's say before each firing (real hardware); the virtual launcher needs none.
@@ -76,7 +81,12 @@ pub struct Campaign {
     phase_since_ns: u64,
     at_start: (SessionCounters, u64),
     stopped: Option<String>,
+    /// The virtual launcher's reported stalls (the latest [`MAX_STALLS`]).
+    stalls: Vec<LauncherStall>,
 }
+
+/// Stalls kept for judging (a trial looks only at its own stretch; older ones are let go).
+const MAX_STALLS: usize = 10_000;
 
 impl Campaign {
     /// A campaign of `plan`, each firing confirmed by `operator`.
@@ -90,6 +100,7 @@ impl Campaign {
             phase_since_ns: 0,
             at_start: (SessionCounters::default(), 0),
             stopped: None,
+            stalls: Vec::new(),
         }
     }
 
@@ -119,7 +130,7 @@ impl Campaign {
             recorder_dropped: session.recorder_dropped - s0.recorder_dropped,
             encoder_frames_lost: bench.counts().lost_frames - lost0,
         };
-        let r = judge(planned, summary, counters, &self.plan.criteria, why);
+        let r = judge_with_stalls(planned, summary, counters, &self.plan.criteria, why, &self.stalls);
         self.results.push(r);
     }
 }
@@ -127,6 +138,13 @@ impl Campaign {
 /// FIRE_COMMAND frames go into `send`, the UAV mass change into `records` (through the bench);
 /// false when the campaign is over.
 impl Controller for Campaign {
+    fn launcher_stall(&mut self, stall: LauncherStall) {
+        if self.stalls.len() >= MAX_STALLS {
+            self.stalls.drain(..MAX_STALLS / 2);
+        }
+        self.stalls.push(stall);
+    }
+
     fn on_tick(
         &mut self,
         now_ns: u64,

@@ -2,7 +2,36 @@
 //! result per criterion, and the twin-vs-measured agreement over a whole campaign.
 
 use super::plan::{Criteria, PlannedTrial};
-use crate::bench::TrialSummary;
+use crate::bench::record::LauncherStall;
+use crate::bench::{Flag, FlagKind, TrialSummary};
+
+/// The bench notices a silence at its next tick and may take the launcher's resumed frames a
+/// little later: a `sensor_stale` flag up to this long after a stall's end is still inside it.
+pub const STALL_NOTICE_NS: u64 = 2_000_000;
+
+/// The stall of the virtual launcher (its own report) that explains `flag`, if one does: a
+/// `sensor_stale` flag raised while the launcher's loop was not running (or within
+/// [`STALL_NOTICE_NS`] after). Only the virtual launcher reports stalls; real hardware never
+/// gets this excuse.
+pub fn stall_explaining<'a>(flag: &Flag, stalls: &'a [LauncherStall]) -> Option<&'a LauncherStall> {
+    if flag.kind != FlagKind::SensorStale {
+        return None;
+    }
+    stalls
+        .iter()
+        .find(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns.saturating_add(STALL_NOTICE_NS))
+}
+
+/// A sensor fault not held against a trial: the virtual launcher itself reported that it was
+/// not running then.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Excused {
+    pub flag: &'static str,
+    pub t_ns: u64,
+    pub stall_from_ns: u64,
+    pub stall_ms: f64,
+    pub why: String,
+}
 
 /// Frames lost during one trial (counter deltas over it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -32,6 +61,9 @@ pub struct TrialResult {
     pub counters: TrialCounters,
     pub criteria: Vec<CriterionResult>,
     pub pass: bool,
+    /// Sensor faults inside the virtual launcher's own reported stalls: shown, not counted.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub excused: Vec<Excused>,
 }
 
 /// Judges one trial against the criteria. `not_fired` says why there is no summary.
@@ -41,6 +73,55 @@ pub fn judge(
     counters: TrialCounters,
     criteria: &Criteria,
     not_fired: &str,
+) -> TrialResult {
+    judge_with_stalls(planned, summary, counters, criteria, not_fired, &[])
+}
+
+/// [`judge`], against the virtual launcher: a `sensor_stale` flag inside one of `stalls` (the
+/// launcher's own report that it did not run: [`stall_explaining`]) is listed as excused and
+/// does not fail `no_sensor_faults`. Frames lost (counter gaps) still count.
+pub fn judge_with_stalls(
+    planned: &PlannedTrial,
+    summary: Option<&TrialSummary>,
+    counters: TrialCounters,
+    criteria: &Criteria,
+    not_fired: &str,
+    stalls: &[LauncherStall],
+) -> TrialResult {
+    let excused: Vec<Excused> = summary
+        .map(|t| {
+            t.flags
+                .iter()
+                .filter_map(|f| {
+                    let s = stall_explaining(f, stalls)?;
+                    let stall_ms = s.duration_ns() as f64 * 1e-6;
+                    Some(Excused {
+                        flag: f.kind.as_str(),
+                        t_ns: f.t_ns,
+                        stall_from_ns: s.from_ns,
+                        stall_ms,
+                        why: format!(
+                            "{} {:.3} s after release, inside the virtual launcher's own stall of {stall_ms:.1} ms \
+                             (this machine did not run it; its sensors were really silent): not counted",
+                            f.kind, f.since_release_s
+                        ),
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut r = judge_excusing(planned, summary, counters, criteria, not_fired, &excused);
+    r.excused = excused;
+    r
+}
+
+fn judge_excusing(
+    planned: &PlannedTrial,
+    summary: Option<&TrialSummary>,
+    counters: TrialCounters,
+    criteria: &Criteria,
+    not_fired: &str,
+    excused: &[Excused],
 ) -> TrialResult {
     let mut out = Vec::new();
     let mut push = |name, measured: f64, limit: String, unit, pass: bool, detail: String| {
@@ -165,25 +246,26 @@ pub fn judge(
                 );
             }
             if criteria.no_sensor_faults {
+                let is_excused = |f: &Flag| excused.iter().any(|e| e.t_ns == f.t_ns && e.flag == f.kind.as_str());
                 let bad: Vec<&str> = t
                     .flags
                     .iter()
-                    .filter(|f| f.kind.is_sensor_fault())
+                    .filter(|f| f.kind.is_sensor_fault() && !is_excused(f))
                     .map(|f| f.kind.as_str())
                     .collect();
                 let n = bad.len() as u64 + counters.encoder_frames_lost;
-                push(
-                    "no_sensor_faults",
-                    n as f64,
-                    "0".into(),
-                    "faults",
-                    n == 0,
-                    format!(
-                        "flags [{}], encoder frames lost {}",
-                        bad.join(", "),
-                        counters.encoder_frames_lost
-                    ),
+                let mut detail = format!(
+                    "flags [{}], encoder frames lost {}",
+                    bad.join(", "),
+                    counters.encoder_frames_lost
                 );
+                if !excused.is_empty() {
+                    detail.push_str(&format!(
+                        "; {} sensor_stale inside the virtual launcher's own stalls, not counted",
+                        excused.len()
+                    ));
+                }
+                push("no_sensor_faults", n as f64, "0".into(), "faults", n == 0, detail);
             }
         }
     }
@@ -219,6 +301,7 @@ fn finish(
         counters,
         criteria: out,
         pass,
+        excused: Vec::new(),
     }
 }
 
@@ -308,6 +391,56 @@ mod tests {
         assert_eq!(names, ["fired", "judgeable", "zero_dropped_frames"]);
         assert!(r.criteria[1].detail.starts_with("not judged: upper encoder"));
         assert_eq!(twin_agreement(&[ok, r]).trials, 1, "the absent figure is left out");
+    }
+
+    #[test]
+    fn a_sensor_silence_inside_the_virtual_launchers_own_stall_is_excused_and_shown() {
+        let planned = PlannedTrial {
+            index: 1,
+            uav_mass_kg: 20.0,
+            inflation_pressure_pa: 531_000.0,
+            label: "nominal".into(),
+        };
+        let criteria = Criteria {
+            no_sensor_faults: true,
+            ..Default::default()
+        };
+        let mut t = summary(None);
+        t.flags.push(Flag {
+            trial: 1,
+            kind: FlagKind::SensorStale,
+            severity: crate::bench::monitor::Severity::Warn,
+            t_ns: 1_005_000_000,
+            since_release_s: 0.005,
+            detail: "upper encoder silent for 3.0 ms".into(),
+            cause: "upper encoder dropout".into(),
+            deviation: None,
+        });
+        let stall = LauncherStall {
+            from_ns: 1_001_000_000,
+            to_ns: 1_004_000_000,
+        };
+        let nsf = |r: &TrialResult| r.criteria.iter().find(|c| c.name == "no_sensor_faults").cloned().unwrap();
+        // Real hardware (no stalls reported): the silence fails the trial.
+        let hw = judge(&planned, Some(&t), TrialCounters::default(), &criteria, "");
+        assert!(!hw.pass && hw.excused.is_empty());
+        // Inside the launcher's stall (noticed 1 ms after it ended): shown, not counted.
+        let v = judge_with_stalls(&planned, Some(&t), TrialCounters::default(), &criteria, "", &[stall]);
+        assert!(v.pass, "{:#?}", v.criteria);
+        assert_eq!(v.excused.len(), 1);
+        assert!(v.excused[0].why.contains("virtual launcher's own stall of 3.0 ms"), "{:?}", v.excused);
+        assert!(nsf(&v).detail.contains("not counted"), "{:?}", nsf(&v));
+        // A stall that ended long before does not explain it; lost frames are never excused.
+        let early = LauncherStall {
+            from_ns: 900_000_000,
+            to_ns: 1_000_000_000,
+        };
+        assert!(!judge_with_stalls(&planned, Some(&t), TrialCounters::default(), &criteria, "", &[early]).pass);
+        let lost = TrialCounters {
+            encoder_frames_lost: 2,
+            ..Default::default()
+        };
+        assert!(!judge_with_stalls(&planned, Some(&t), lost, &criteria, "", &[stall]).pass);
     }
 
     use crate::bench::{Bench, Record};

@@ -57,7 +57,8 @@ pub async fn demo(
         faults,
         ..LauncherOptions::default()
     };
-    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let mut launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let stalls = launcher.take_stalls();
     // The operator: charge, fire when armed, again after the launcher is back to idle.
     let mut op = bus.socket(4096);
     let target = cfg.launcher.cylinder.inflation_pressure_pa;
@@ -115,6 +116,7 @@ pub async fn demo(
         |_| {},
         None,
         view,
+        stalls.as_ref(),
     )
     .await?;
     // The operator may still wait for a state frame that will not come.
@@ -127,10 +129,22 @@ pub async fn demo(
 /// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
 /// hardware would be): sharing the bench's runtime, it would wait whenever the bench's worker
 /// is busy, and its frames would come late and in bursts.
+///
+/// Its thread asks for real-time priority ([`VIRTUAL_LAUNCHER_PRIORITY`], `SCHED_FIFO`) and
+/// paces its 1 ms loop with a short spin before each due time ([`sim::Pacing::Spin`]), so
+/// this machine's scheduling stalls it far less; where the priority is not permitted it runs
+/// at normal priority and says so ([`VirtualOutcome::scheduling`]). Each stall it still has is
+/// reported as it happens ([`VirtualOnBus::take_stalls`]) for the bench to record and the
+/// campaign to take into account.
 pub struct VirtualOnBus {
     done: tokio::sync::watch::Sender<bool>,
     thread: std::thread::JoinHandle<VirtualOutcome>,
+    stalls: Option<std::sync::mpsc::Receiver<sim::Stall>>,
 }
+
+/// The virtual launcher thread's `SCHED_FIFO` priority: above every normal thread, well below
+/// the kernel's own real-time threads (and below `run --rt`'s default, 50).
+pub const VIRTUAL_LAUNCHER_PRIORITY: i32 = 20;
 
 /// What the virtual launcher did: its releases (ground truth), and where this machine did not
 /// run it for a while (its sensors were silent then: a `sensor_stale` flag there is the
@@ -139,6 +153,10 @@ pub struct VirtualOnBus {
 pub struct VirtualOutcome {
     pub releases: Vec<crate::launcher::Release>,
     pub stalls: Vec<sim::Stall>,
+    /// How its thread was scheduled: `SCHED_FIFO` or why not.
+    pub scheduling: String,
+    /// How long it ran (ns).
+    pub ran_ns: u64,
 }
 
 impl VirtualOutcome {
@@ -146,11 +164,15 @@ impl VirtualOutcome {
     /// that began inside one of the stretches where the launcher's loop did not run (or within
     /// the 2 ms before it noticed).
     pub fn explains(&self, flag: &crate::bench::Flag) -> bool {
-        flag.kind == FlagKind::SensorStale
-            && self
-                .stalls
-                .iter()
-                .any(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns + sim::STALL_NS)
+        flag.kind == FlagKind::SensorStale && crate::campaign::stall_explaining(flag, &self.stalls).is_some()
+    }
+
+    /// Its stalls per minute of running.
+    pub fn stalls_per_minute(&self) -> f64 {
+        if self.ran_ns == 0 {
+            return 0.0;
+        }
+        self.stalls.len() as f64 * 60e9 / self.ran_ns as f64
     }
 }
 
@@ -161,22 +183,37 @@ impl VirtualOnBus {
         let clock = bus.clone();
         let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &codec, opts);
         let (done, mut rx) = tokio::sync::watch::channel(false);
+        let (stall_tx, stall_rx) = std::sync::mpsc::channel();
         let thread = std::thread::Builder::new()
             .name("virtual-launcher".into())
             .spawn(move || {
+                let scheduling = match crate::shell::rt::set_fifo(VIRTUAL_LAUNCHER_PRIORITY) {
+                    Ok(()) => format!("SCHED_FIFO priority {VIRTUAL_LAUNCHER_PRIORITY}"),
+                    Err(e) => format!("normal priority ({e})"),
+                };
                 let rt = tokio::runtime::Builder::new_current_thread()
                     .enable_all()
                     .build()
                     .expect("a runtime for the virtual launcher");
                 // The launcher's own clock starts here; the bus's started earlier.
                 let started_ns = clock.now_ns();
+                let opts = sim::DriveOptions {
+                    pacing: sim::Pacing::Spin { spin: sim::DEFAULT_SPIN },
+                    stalls: Some(stall_tx),
+                    stall_offset_ns: started_ns,
+                };
                 let run = rt.block_on(async {
                     let stop = async move {
                         let _ = rx.wait_for(|d| *d).await;
                     };
-                    sim::drive(&mut vl, &mut sock, None, stop).await.unwrap_or_default()
+                    sim::drive(&mut vl, &mut sock, None, stop, opts).await.unwrap_or_default()
                 });
                 VirtualOutcome {
+                    scheduling: format!(
+                        "{scheduling}, 1 ms loop paced with a {} µs spin",
+                        sim::DEFAULT_SPIN.as_micros()
+                    ),
+                    ran_ns: run.ran_ns,
                     releases: vl.releases().to_vec(),
                     stalls: run
                         .stalls
@@ -189,7 +226,17 @@ impl VirtualOnBus {
                 }
             })
             .expect("spawning the virtual launcher thread");
-        VirtualOnBus { done, thread }
+        VirtualOnBus {
+            done,
+            thread,
+            stalls: Some(stall_rx),
+        }
+    }
+
+    /// Its stalls (bench clock) as it reports them, each before the frames it sent after it;
+    /// once (then None).
+    pub fn take_stalls(&mut self) -> Option<std::sync::mpsc::Receiver<sim::Stall>> {
+        self.stalls.take()
     }
 
     /// Stops it; returns what it did.
@@ -223,7 +270,8 @@ pub async fn campaign_on_virtual_launcher(
         charge_time_s: campaign.plan.charge_time_s,
         ..LauncherOptions::default()
     };
-    let launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let mut launcher = VirtualOnBus::spawn(&bus, cfg, opts);
+    let stalls = launcher.take_stalls();
     let mut sock = bus.socket(1 << 16);
     let mut bench = Bench::new(
         &cfg.launcher,
@@ -242,6 +290,7 @@ pub async fn campaign_on_virtual_launcher(
         |_| {},
         Some(campaign),
         None,
+        stalls.as_ref(),
     )
     .await?;
     let launcher = launcher.stop().await?;

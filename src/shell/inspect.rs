@@ -3,6 +3,7 @@
 //! MCAP recording is refused.
 
 use super::recorder::{RecorderError, SessionStats};
+use crate::bench::record::{LatencyReport, LauncherStall, Percentiles};
 use crate::protocol::ids;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -24,6 +25,30 @@ pub struct Inspection {
     pub status_latency: Option<LatencySummary>,
     /// Where the bus went away and came back (`/bench/bus`), on the recording's clock.
     pub bus_outages: Vec<crate::shell::transport::Outage>,
+    /// The bench's own latencies (`/bench/latency`): the whole session's, or where the file
+    /// was cut short before it, the last second recorded.
+    pub bench_latency: Option<LatencyReport>,
+    /// The virtual launcher's own reported stalls (`/launcher/stall`).
+    pub launcher_stalls: Vec<LauncherStall>,
+}
+
+/// A `/bench/latency` message read back.
+fn latency_from_json(v: &serde_json::Value) -> Option<LatencyReport> {
+    let pct = |p: &serde_json::Value| Percentiles {
+        count: p["count"].as_u64().unwrap_or(0),
+        p50_us: p["p50_us"].as_f64().unwrap_or(f64::NAN),
+        p99_us: p["p99_us"].as_f64().unwrap_or(f64::NAN),
+        p999_us: p["p999_us"].as_f64().unwrap_or(f64::NAN),
+        max_us: p["max_us"].as_f64().unwrap_or(f64::NAN),
+    };
+    Some(LatencyReport {
+        t_ns: v["t_ns"].as_u64()?,
+        whole_session: v["whole_session"].as_bool()?,
+        window_ns: v["window_ns"].as_u64().unwrap_or(0),
+        frame_to_processed: pct(&v["frame_to_processed"]),
+        tick_lateness: pct(&v["tick_lateness"]),
+        frame_to_sent: pct(&v["frame_to_sent"]),
+    })
 }
 
 /// Percentiles of a latency, in milliseconds.
@@ -113,6 +138,24 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                 .trials
                 .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
             "/session" => out.session = serde_json::from_slice(&m.data).ok(),
+            "/bench/latency" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                if let Some(l) = latency_from_json(&v) {
+                    // The whole session's, once there; until then the latest second's.
+                    if l.whole_session || !out.bench_latency.is_some_and(|b| b.whole_session) {
+                        out.bench_latency = Some(l);
+                    }
+                }
+            }
+            "/launcher/stall" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                if let (Some(from), Some(d)) = (v["start_ns"].as_u64(), v["duration_ns"].as_u64()) {
+                    out.launcher_stalls.push(LauncherStall {
+                        from_ns: from,
+                        to_ns: from.saturating_add(d),
+                    });
+                }
+            }
             "/bench/bus" => {
                 let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
                 let t = v["t_ns"].as_u64().unwrap_or(m.log_time);

@@ -2,10 +2,13 @@
 //! frames back onto the bus, its records into the recorder and the live view, a controller (a
 //! campaign) beside it.
 
+use crate::bench::record::{LatencyReport, LauncherStall};
 use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::campaign::{Controller, SessionCounters};
 use crate::can::error::class as error_class;
 use crate::can::{Frame, FrameKind, TimedFrame};
+use crate::protocol::ids;
+use crate::shell::latency::Meter;
 use crate::shell::liveview::LiveView;
 use crate::shell::recorder::{Recorder, SessionStats};
 use crate::shell::transport::{Backoff, FrameSink, FrameSource, Outage, TransportError};
@@ -38,11 +41,14 @@ pub struct RunSummary {
     /// Set by the shell that finished the recording when it stopped early (a full disk): why,
     /// and how much was kept.
     pub recording_incomplete: Option<String>,
+    /// The bench's own latencies over the whole session (also the last `/bench/latency`).
+    pub latency: Option<LatencyReport>,
 }
 
 enum Ev {
     Frame(Result<Option<TimedFrame>, TransportError>),
-    Tick,
+    /// A tick, with the time it was due.
+    Tick(tokio::time::Instant),
     Stop,
     /// Time to try reopening the bus.
     Reopen,
@@ -180,6 +186,14 @@ impl Watch {
 /// recorded, the permit withdrawn, a trial under way flagged not judgeable), ticks and the
 /// controller carry on, what it would send is dropped and counted, and the socket is reopened
 /// with [`Backoff`] until the bus is back ([`Bench::bus_up`]). Other errors end the run.
+///
+/// The loop measures itself ([`Meter`]): kernel timestamp → frame taken by the core, tick
+/// lateness, freshest frame → BENCH_STATUS/BENCH_PERMIT sent; each second's percentiles go to
+/// `/bench/latency`, the whole session's at the end and into the summary.
+///
+/// `launcher_stalls`: the virtual launcher's reports of its own stalls (in-process runs only),
+/// taken before each tick: recorded (`/launcher/stall`) and told to the controller, which
+/// does not hold a sensor silence inside one against a trial.
 #[allow(clippy::too_many_arguments)]
 pub async fn run_bench<S: FrameSource + FrameSink>(
     sock: &mut S,
@@ -191,8 +205,10 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     mut on_live: impl FnMut(&Bench),
     mut controller: Option<&mut dyn Controller>,
     view: Option<&LiveView>,
+    launcher_stalls: Option<&std::sync::mpsc::Receiver<LauncherStall>>,
 ) -> Result<RunSummary, TransportError> {
     let started = Instant::now();
+    let mut meter = Meter::default();
     let mut records: Vec<Record> = Vec::with_capacity(256);
     let mut send: Vec<Frame> = Vec::with_capacity(8);
     let mut tick = tokio::time::interval(Duration::from_millis(1));
@@ -208,13 +224,13 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 let next_try = *next_try;
                 tokio::select! {
                     _ = tokio::time::sleep_until(next_try) => Ev::Reopen,
-                    _ = tick.tick() => Ev::Tick,
+                    d = tick.tick() => Ev::Tick(d),
                     _ = &mut stop => Ev::Stop,
                 }
             }
             _ => tokio::select! {
                 r = sock.recv() => Ev::Frame(r),
-                _ = tick.tick() => Ev::Tick,
+                d = tick.tick() => Ev::Tick(d),
                 _ = &mut stop => Ev::Stop,
             },
         };
@@ -229,16 +245,28 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             Ev::Reopen => watch.reopen(sock, bench, clock(), &mut records),
             Ev::Frame(Ok(Some(f))) => {
                 watch.frame(bench, &f, &mut records, &mut send);
+                meter.frame_processed(f.t_ns, clock());
                 // Take what else is queued before waiting again.
-                failed = take_queued(sock, bench, &mut watch, 256, &mut records, &mut send).err();
+                failed = take_queued(sock, bench, &mut watch, &mut meter, clock, 256, &mut records, &mut send).err();
             }
-            Ev::Tick => {
+            Ev::Tick(due) => {
+                let late = tokio::time::Instant::now().saturating_duration_since(due);
+                // The virtual launcher's stalls come before the frames it sent after them.
+                if let Some(rx) = launcher_stalls {
+                    for s in rx.try_iter() {
+                        records.push(Record::LauncherStall(s));
+                        if let Some(c) = controller.as_deref_mut() {
+                            c.launcher_stall(s);
+                        }
+                    }
+                }
                 // Frames already queued came before this tick: take them first, or a bench that
                 // was itself descheduled would judge the sensors silent on stale knowledge.
                 if !matches!(watch.bus, Bus::Gone { .. }) {
-                    failed = take_queued(sock, bench, &mut watch, 4096, &mut records, &mut send).err();
+                    failed = take_queued(sock, bench, &mut watch, &mut meter, clock, 4096, &mut records, &mut send).err();
                 }
                 let now = clock();
+                meter.tick_late(late.as_nanos() as u64, now);
                 bench.tick(now, &mut records, &mut send);
                 if let Some(c) = controller.as_deref_mut() {
                     let session = SessionCounters {
@@ -255,12 +283,15 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 if limits.duration.is_some_and(|d| started.elapsed() >= d) {
                     end = Some(true);
                 }
+                if let Some(r) = meter.due(now) {
+                    records.push(Record::Latency(Box::new(r)));
+                }
             }
         }
         if end == Some(true) && failed.is_none() && !matches!(watch.bus, Bus::Gone { .. }) {
             // What the kernel had received before the stop belongs to the session, though the
             // bench was behind: take it (a stop during a flood otherwise leaves frames unread).
-            failed = take_until(sock, bench, &mut watch, clock(), &mut records, &mut send).err();
+            failed = take_until(sock, bench, &mut watch, &mut meter, clock, &mut records, &mut send).err();
         }
         for f in send.drain(..) {
             if failed.is_some() || matches!(watch.bus, Bus::Gone { .. }) {
@@ -268,10 +299,13 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 continue;
             }
             match sock.send(&f).await {
-                Ok(()) => records.push(Record::Sent(TimedFrame {
-                    t_ns: clock(),
-                    frame: f,
-                })),
+                Ok(()) => {
+                    let t_ns = clock();
+                    if f.id == ids::BENCH_STATUS || f.id == ids::BENCH_PERMIT {
+                        meter.status_sent(t_ns);
+                    }
+                    records.push(Record::Sent(TimedFrame { t_ns, frame: f }));
+                }
                 // Bus-off on hardware fills the transmit queue: counted, not the end.
                 Err(TransportError::SendBufferFull { .. }) => watch.not_sent += 1,
                 Err(e) => {
@@ -314,6 +348,14 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             }
         }
     }
+    let latency = meter.total(clock());
+    let last = Record::Latency(Box::new(latency));
+    if let Some(v) = view {
+        v.push(&last);
+    }
+    if let Some(r) = recorder {
+        r.push(last);
+    }
     let s = sock.stats();
     Ok(RunSummary {
         trials: bench.trials().to_vec(),
@@ -325,21 +367,28 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
         outages: watch.outages,
         frames_not_sent: watch.not_sent,
         recording_incomplete: None,
+        latency: Some(latency),
     })
 }
 
 /// Feeds the bench up to `max` frames already queued on `sock`, without waiting.
+#[allow(clippy::too_many_arguments)]
 fn take_queued<S: FrameSource>(
     sock: &mut S,
     bench: &mut Bench,
     watch: &mut Watch,
+    meter: &mut Meter,
+    clock: &(dyn Fn() -> u64 + Sync),
     max: usize,
     records: &mut Vec<Record>,
     send: &mut Vec<Frame>,
 ) -> Result<(), TransportError> {
     for _ in 0..max {
         match sock.try_recv()? {
-            Some(f) => watch.frame(bench, &f, records, send),
+            Some(f) => {
+                watch.frame(bench, &f, records, send);
+                meter.frame_processed(f.t_ns, clock());
+            }
             None => break,
         }
     }
@@ -352,14 +401,17 @@ fn take_until<S: FrameSource>(
     sock: &mut S,
     bench: &mut Bench,
     watch: &mut Watch,
-    until_ns: u64,
+    meter: &mut Meter,
+    clock: &(dyn Fn() -> u64 + Sync),
     records: &mut Vec<Record>,
     send: &mut Vec<Frame>,
 ) -> Result<(), TransportError> {
+    let until_ns = clock();
     let deadline = Instant::now() + Duration::from_secs(2);
     let mut n = 0u64;
     while let Some(f) = sock.try_recv()? {
         watch.frame(bench, &f, records, send);
+        meter.frame_processed(f.t_ns, clock());
         n += 1;
         if f.t_ns > until_ns || (n % 1024 == 0 && Instant::now() >= deadline) {
             break;
@@ -427,6 +479,7 @@ mod tests {
             limits,
             std::future::pending(),
             |_| {},
+            None,
             None,
             None,
         )

@@ -8,7 +8,7 @@
 use super::transport::{FrameSink, FrameSource, SinkStats, SourceStats, TransportError};
 use crate::can::frame::{Frame, TimedFrame};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, RwLock};
 use tokio::sync::mpsc;
 
 struct Member {
@@ -23,9 +23,13 @@ struct Member {
 }
 
 /// The bus; clone it to hand it around, [`MemoryBus::socket`] to attach.
+///
+/// Senders share the member list (a read lock): a sender descheduled mid-delivery (the bench, at
+/// normal priority on a busy machine) does not hold up another (the virtual launcher, at real-time
+/// priority), as a mutex would — a priority inversion that stalled the launcher for milliseconds.
 #[derive(Clone)]
 pub struct MemoryBus {
-    members: Arc<Mutex<Vec<Member>>>,
+    members: Arc<RwLock<Vec<Member>>>,
     next_id: Arc<AtomicU64>,
     clock: Arc<dyn Fn() -> u64 + Send + Sync>,
     up: Arc<AtomicBool>,
@@ -41,7 +45,7 @@ impl MemoryBus {
     /// A bus with a given clock (tests: a fake one).
     pub fn with_clock(clock: Arc<dyn Fn() -> u64 + Send + Sync>) -> Self {
         MemoryBus {
-            members: Arc::new(Mutex::new(Vec::new())),
+            members: Arc::new(RwLock::new(Vec::new())),
             next_id: Arc::new(AtomicU64::new(0)),
             clock,
             up: Arc::new(AtomicBool::new(true)),
@@ -53,7 +57,7 @@ impl MemoryBus {
     pub fn set_link(&self, up: bool) {
         let was = self.up.swap(up, Ordering::SeqCst);
         if was && !up {
-            for m in self.members.lock().expect("bus lock").iter() {
+            for m in self.members.read().expect("bus lock").iter() {
                 m.went_down.store(true, Ordering::SeqCst);
                 m.wake.notify_one();
             }
@@ -76,7 +80,7 @@ impl MemoryBus {
         let dropped = Arc::new(AtomicU64::new(0));
         let went_down = Arc::new(AtomicBool::new(false));
         let wake = Arc::new(tokio::sync::Notify::new());
-        self.members.lock().expect("bus lock").push(Member {
+        self.members.write().expect("bus lock").push(Member {
             id,
             tx,
             dropped: dropped.clone(),
@@ -100,12 +104,19 @@ impl MemoryBus {
             return;
         }
         let t_ns = (self.clock)();
-        let mut members = self.members.lock().expect("bus lock");
-        members.retain(|m| !m.tx.is_closed());
-        for m in members.iter().filter(|m| m.id != from) {
-            if m.tx.try_send(TimedFrame { t_ns, frame: *frame }).is_err() {
-                m.dropped.fetch_add(1, Ordering::Relaxed);
+        let mut closed = false;
+        for m in self.members.read().expect("bus lock").iter().filter(|m| m.id != from) {
+            match m.tx.try_send(TimedFrame { t_ns, frame: *frame }) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Closed(_)) => closed = true,
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    m.dropped.fetch_add(1, Ordering::Relaxed);
+                }
             }
+        }
+        // A socket dropped: let it go (rare; the only writer besides attaching).
+        if closed {
+            self.members.write().expect("bus lock").retain(|m| !m.tx.is_closed());
         }
     }
 }

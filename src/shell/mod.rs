@@ -3,6 +3,7 @@
 pub mod demo;
 pub mod files;
 pub mod inspect;
+pub mod latency;
 pub mod live;
 pub mod liveview;
 pub mod memory;
@@ -10,6 +11,9 @@ pub mod plot;
 pub mod reader;
 pub mod recorder;
 pub mod report;
+// The other module with unsafe code: SCHED_FIFO, mlockall and CPU affinity through libc.
+#[allow(unsafe_code)]
+pub mod rt;
 pub mod sim;
 // The one module with unsafe code: recvmsg with control messages, write, getsockopt.
 #[allow(unsafe_code)]

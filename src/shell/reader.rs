@@ -99,6 +99,15 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                     },
                 });
             }
+            "/launcher/stall" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                if let (Some(from), Some(d)) = (v["start_ns"].as_u64(), v["duration_ns"].as_u64()) {
+                    s.launcher_stalls.push(crate::bench::record::LauncherStall {
+                        from_ns: from,
+                        to_ns: from.saturating_add(d),
+                    });
+                }
+            }
             "/session" => {
                 if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(&m.data) {
                     s.recorder_dropped = s.recorder_dropped.max(st.recorder_dropped);

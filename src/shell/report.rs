@@ -342,6 +342,13 @@ impl CampaignReport {
                 );
             }
             h += "</table>\n";
+            for e in &r.excused {
+                let _ = writeln!(
+                    h,
+                    "<p class=\"excused\"><b>Not counted</b> (the virtual launcher's own stall): {}</p>",
+                    esc(&e.why)
+                );
+            }
             if let Some(t) = &r.summary {
                 if let Some(why) = t.not_judged() {
                     let _ = writeln!(h, "<p class=\"flag\"><b>Not judged</b>: {}</p>", esc(why));
@@ -570,4 +577,4 @@ pub fn esc(s: &str) -> String {
 const CSS: &str = "body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:left}\
 tr.fail td{background:#fde2e2}tr.pass td{background:#e8f6e8}.verdict{font-size:1.3em;font-weight:bold}\
-.verdict.pass{color:#176917}.verdict.fail{color:#b00020}.flag{color:#8a005a}code{font-size:0.9em}";
+.verdict.pass{color:#176917}.verdict.fail{color:#b00020}.flag{color:#8a005a}.excused{color:#555}code{font-size:0.9em}";

@@ -4,6 +4,7 @@
 
 use crate::launcher::VirtualLauncher;
 use crate::shell::transport::{Backoff, FrameSink, FrameSource, Outage, TransportError};
+use futures_util::FutureExt;
 use std::time::{Duration, Instant};
 
 /// What a run of the virtual launcher did.
@@ -25,11 +26,35 @@ pub struct LauncherRun {
     pub ran_ns: u64,
 }
 
-/// A stretch of launcher time (ns since its start) in which the launcher sent nothing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub struct Stall {
-    pub from_ns: u64,
-    pub to_ns: u64,
+/// A stretch of launcher time (ns since its start, or on the bench's clock once shifted by
+/// [`DriveOptions::stall_offset_ns`]) in which the launcher sent nothing.
+pub type Stall = crate::bench::record::LauncherStall;
+
+/// How the 1 ms loop waits for its next due time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub enum Pacing {
+    /// tokio's interval (its timer has 1 ms granularity and wakes through the runtime).
+    #[default]
+    Interval,
+    /// Sleep (nanosleep, a high-resolution timer) until `spin` before the due time, then yield
+    /// the CPU in a loop until it: the tick runs within microseconds of its time rather than
+    /// whenever the timer wheel and the scheduler get round to it. Costs about `spin` of CPU
+    /// per millisecond.
+    Spin { spin: Duration },
+}
+
+/// The spin before each due time of [`Pacing::Spin`] by default: longer than a sleeping
+/// thread's usual wake-up delay (timer slack 50 µs) with margin.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
+
+/// How [`drive`] runs.
+#[derive(Debug, Clone, Default)]
+pub struct DriveOptions {
+    pub pacing: Pacing,
+    /// Where each stall goes as soon as it is noticed (before the frames after it are sent),
+    /// shifted by `stall_offset_ns` onto the listener's clock.
+    pub stalls: Option<std::sync::mpsc::Sender<Stall>>,
+    pub stall_offset_ns: u64,
 }
 
 /// A loop gap this long is a stall (the bench calls an encoder stale after 3 ms).
@@ -44,20 +69,36 @@ pub async fn drive<S: FrameSource + FrameSink>(
     sock: &mut S,
     duration: Option<Duration>,
     stop: impl std::future::Future<Output = ()>,
+    opts: DriveOptions,
 ) -> Result<LauncherRun, TransportError> {
+    const PERIOD: Duration = Duration::from_millis(1);
     let start = Instant::now();
     let mut run = LauncherRun::default();
-    let mut interval = tokio::time::interval(Duration::from_millis(1));
+    let mut interval = tokio::time::interval(PERIOD);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut due = start;
     let mut out = Vec::with_capacity(64);
     let mut last_ns = 0u64;
     // While the bus is away: when to try again, and the backoff.
     let mut away: Option<(Instant, Backoff)> = None;
     tokio::pin!(stop);
     loop {
-        tokio::select! {
-            _ = &mut stop => break,
-            _ = interval.tick() => {}
+        match opts.pacing {
+            Pacing::Interval => tokio::select! {
+                _ = &mut stop => break,
+                _ = interval.tick() => {}
+            },
+            Pacing::Spin { spin } => {
+                // Let the runtime look at its sockets and timers once per tick.
+                tokio::task::yield_now().await;
+                if (&mut stop).now_or_never().is_some() {
+                    break;
+                }
+                wait_until(due, spin);
+                // The next due time on the 1 ms grid, missed ones skipped.
+                let behind = Instant::now().saturating_duration_since(due);
+                due += PERIOD * (behind.as_nanos() / PERIOD.as_nanos() + 1) as u32;
+            }
         }
         let elapsed = start.elapsed();
         if duration.is_some_and(|d| elapsed >= d) {
@@ -65,10 +106,17 @@ pub async fn drive<S: FrameSource + FrameSink>(
         }
         let t_ns = elapsed.as_nanos() as u64;
         if t_ns.saturating_sub(last_ns) >= STALL_NS && run.stalls.len() < MAX_STALLS {
-            run.stalls.push(Stall {
+            let stall = Stall {
                 from_ns: last_ns,
                 to_ns: t_ns,
-            });
+            };
+            run.stalls.push(stall);
+            if let Some(tx) = &opts.stalls {
+                let _ = tx.send(Stall {
+                    from_ns: stall.from_ns + opts.stall_offset_ns,
+                    to_ns: stall.to_ns + opts.stall_offset_ns,
+                });
+            }
         }
         last_ns = t_ns;
         if let Some((at, backoff)) = away.as_mut() {
@@ -143,6 +191,22 @@ pub async fn drive<S: FrameSource + FrameSink>(
     Ok(run)
 }
 
+/// Sleeps until `spin` before `due`, then yields the CPU in a loop until `due`.
+fn wait_until(due: Instant, spin: Duration) {
+    loop {
+        let now = Instant::now();
+        if now >= due {
+            return;
+        }
+        let left = due - now;
+        if left > spin {
+            std::thread::sleep(left - spin);
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,6 +237,7 @@ mod tests {
             &mut sock,
             Some(Duration::from_millis(500)),
             std::future::pending(),
+            DriveOptions::default(),
         )
         .await
         .expect("an outage does not end the launcher");

@@ -159,6 +159,14 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             faults,
             Some(&rec),
         ))?;
+        eprintln!(
+            "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
+            launcher.scheduling,
+            launcher.stalls.len(),
+            launchbench::shell::sim::STALL_NS as f64 * 1e-6,
+            launcher.ran_ns as f64 * 1e-9,
+            launcher.stalls_per_minute()
+        );
         stalls = launcher.stalls;
         summary
     } else {
@@ -185,6 +193,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                     },
                     |_| {},
                     Some(&mut campaign),
+                    None,
                     None,
                 )
                 .await
@@ -352,6 +361,19 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
             } else {
                 format!("FAIL: {}", failed.join("; "))
             }
+        )?;
+    }
+    let excused: Vec<String> = r
+        .results
+        .iter()
+        .filter(|t| !t.excused.is_empty())
+        .map(|t| format!("trial {} ({})", t.planned.index, t.excused.len()))
+        .collect();
+    if !excused.is_empty() {
+        writeln!(
+            out,
+            "sensor silences inside the virtual launcher's own stalls, shown in the report and not counted: {}",
+            excused.join(", ")
         )?;
     }
     let a = r.agreement();

@@ -150,6 +150,44 @@ pub fn positive(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A SCHED_FIFO priority from the command line: an integer 1 to 99 (Linux's range).
+pub fn rt_priority(s: &str) -> Result<i32, String> {
+    let v: i64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a real-time priority: give an integer 1 to 99"))?;
+    if (1..=99).contains(&v) {
+        Ok(v as i32)
+    } else {
+        Err(format!("`{s}`: SCHED_FIFO priorities are 1 to 99"))
+    }
+}
+
+/// A CPU number from the command line (checked against the allowed CPUs before anything opens).
+pub fn cpu_index(s: &str) -> Result<usize, String> {
+    let v: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a CPU number (0, 1, …; `nproc` counts them)"))?;
+    // CPU_SETSIZE: the most an affinity mask holds.
+    const MAX_CPUS: usize = 1024;
+    if v >= MAX_CPUS {
+        return Err(format!("`{s}`: CPU numbers are below {MAX_CPUS}"));
+    }
+    Ok(v)
+}
+
+/// p50/p99/p99.9/max of one latency, in µs, or that it has none.
+pub fn percentiles_line(p: &launchbench::bench::record::Percentiles) -> String {
+    if p.count == 0 {
+        return "no values".to_string();
+    }
+    format!(
+        "p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.0}  ({} values)",
+        p.p50_us, p.p99_us, p.p999_us, p.max_us, p.count
+    )
+}
+
 /// A finite value that is not negative.
 pub fn non_negative(s: &str) -> Result<f64, String> {
     bounded(s, 0.0, f64::MAX, "")
@@ -309,6 +347,7 @@ pub fn print_summary(
             "bus_down_ms": s.counts.bus_down_ns as f64 * 1e-6,
             "frames_not_sent": s.frames_not_sent,
             "live_view": live_view,
+            "latency": s.latency,
         });
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
         return Ok(());
@@ -382,6 +421,16 @@ pub fn print_summary(
             writeln!(out, "  {l}")?;
         }
     }
+    if let Some(l) = &s.latency {
+        writeln!(out, "bench latency, µs:")?;
+        for (name, p) in [
+            ("frame → processed", &l.frame_to_processed),
+            ("tick lateness", &l.tick_lateness),
+            ("frame → status sent", &l.frame_to_sent),
+        ] {
+            writeln!(out, "  {name:<20} {}", percentiles_line(p))?;
+        }
+    }
     if let Some(p) = path {
         writeln!(out, "recording: {} (launchbench inspect {})", p.display(), p.display())?;
     }
@@ -406,6 +455,12 @@ mod tests {
         assert!(positive("nan").is_err());
         assert_eq!(positive("18"), Ok(18.0));
         assert!(non_negative("-1e-9").is_err());
+        for bad in ["0", "100", "-1", "nan", "50.5", "", "x"] {
+            assert!(rt_priority(bad).is_err(), "{bad}");
+        }
+        assert_eq!(rt_priority("80"), Ok(80));
+        assert!(cpu_index("-1").is_err() && cpu_index("nan").is_err() && cpu_index("99999").is_err());
+        assert_eq!(cpu_index("1"), Ok(1));
     }
 
     #[test]

@@ -114,6 +114,8 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         outages: recorded_outages(&session),
         frames_not_sent: 0,
         recording_incomplete: None,
+        // The bench's latency is the live loop's, not the core's: a replay has none.
+        latency: None,
     };
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -219,7 +221,14 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
                     recorder_dropped: 0,
                     encoder_frames_lost: outcome.lost_frames_per_trial.get(i).copied().unwrap_or(0),
                 };
-                Some(campaign::judge(planned, Some(t), counters, &plan.criteria, ""))
+                Some(campaign::judge_with_stalls(
+                    planned,
+                    Some(t),
+                    counters,
+                    &plan.criteria,
+                    "",
+                    &session.launcher_stalls,
+                ))
             })
             .collect();
         let stopped = (results.len() < plan.trials.len()).then(|| {
@@ -233,7 +242,9 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         let mut trace =
             crate::accept::traceability(&used_cfg, &plan, &a.file, &rec_bytes, "replay", &summary, "replay")?;
         trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
-        let report = crate::accept::build_report(&used_cfg, plan, results, trace, &a.file, &rec_bytes, stopped)?;
+        let mut report = crate::accept::build_report(&used_cfg, plan, results, trace, &a.file, &rec_bytes, stopped)?;
+        // The virtual launcher's stalls as recorded: the report agrees with the live one.
+        report.launcher_stalls = session.launcher_stalls.clone();
         let files = report.write(dir)?;
         if !a.json {
             crate::accept::print_report(&report, false, &files)?;

@@ -48,11 +48,24 @@ const RECORDER_QUEUE: usize = 1 << 18;
 /// the bench goes on judging. Less than 256 MB free where the recording goes is warned about at
 /// start.
 ///
-/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error, 3 when the session ran
-/// and was judged but its recording is incomplete (a full disk; the verdicts are printed).
+/// Real time: --rt [PRIO] runs the loop thread under SCHED_FIFO at PRIO (1-99, default 50),
+/// locks the process's memory (mlockall) and, with --cpu N, pins the loop to CPU N (isolate it
+/// with isolcpus= or a cpuset for the best figures). Where that is not permitted (EPERM: no
+/// root, CAP_SYS_NICE or rtprio limit; a locked-memory limit) the bench refuses to start with a
+/// one-line error naming what to allow; nothing is opened or recorded before.
+///
+/// The bench measures itself, always: kernel timestamp of a frame → the core has taken it;
+/// lateness of each 1 ms tick; freshest frame's kernel timestamp → BENCH_STATUS/BENCH_PERMIT
+/// sent. Their p50/p99/p99.9/max are in the summary, on /bench/latency in the recording (each
+/// second's, and the whole session's at the end) and in `inspect`.
+///
+/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error (also: --rt not
+/// permitted), 3 when the session ran and was judged but its recording is incomplete (a full
+/// disk; the verdicts are printed).
 ///
 /// Examples:
 ///   launchbench run --iface vcan0 --config bench-configs/reference.toml --trials 1
+///   launchbench run --iface can0 --config bench-configs/reference.toml --rt 80 --cpu 1
 ///   launchbench run --iface can0 --config bench-configs/reference.toml --record-file trial.mcap --uav-mass 18 --json
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
@@ -95,6 +108,15 @@ pub struct RunArgs {
     /// end); the bench and the recording lose nothing.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
+    /// Real time: the loop thread under SCHED_FIFO at PRIO (1-99; 50 if not given), memory
+    /// locked (mlockall). Needs root, CAP_SYS_NICE or an rtprio limit; refused with a clear
+    /// error otherwise. Give it as --rt=PRIO, or as --rt PRIO before another option.
+    #[arg(long, value_name = "PRIO", num_args = 0..=1,
+          default_missing_value = "50", value_parser = crate::common::rt_priority)]
+    rt: Option<i32>,
+    /// Pin the loop thread to this CPU (one of the process's allowed CPUs; with or without --rt).
+    #[arg(long, value_name = "N", value_parser = crate::common::cpu_index)]
+    cpu: Option<usize>,
 }
 
 fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
@@ -190,6 +212,14 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     // Outputs open only once the inputs and the interface have been checked.
     crate::common::check_interface(&a.iface)?;
+    // And once real time is known to be permitted (tried on a throwaway thread).
+    if let Some(prio) = a.rt {
+        launchbench::shell::rt::probe_fifo(prio).context("--rt")?;
+        launchbench::shell::rt::check_memory_lock().context("--rt")?;
+    }
+    if let Some(cpu) = a.cpu {
+        launchbench::shell::rt::check_cpu(cpu).context("--cpu")?;
+    }
     let path = match (&a.record, &a.record_file, a.no_record) {
         (_, _, true) => {
             eprintln!("not recording (--no-record): this session leaves no recording");
@@ -222,6 +252,24 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     let view = start_view(a.live)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    // The recorder and the live view have their threads (normal priority, any CPU): from here
+    // on this thread is the loop's.
+    if let Some(prio) = a.rt {
+        launchbench::shell::rt::lock_memory().context("--rt")?;
+        launchbench::shell::rt::set_fifo(prio).context("--rt")?;
+    }
+    if let Some(cpu) = a.cpu {
+        launchbench::shell::rt::pin_to_cpu(cpu).context("--cpu")?;
+    }
+    if a.rt.is_some() || a.cpu.is_some() {
+        eprintln!(
+            "real time: the loop {}{}",
+            a.rt.map_or("at normal priority".to_string(), |p| format!(
+                "under SCHED_FIFO priority {p}, memory locked"
+            )),
+            a.cpu.map_or(String::new(), |c| format!(", on CPU {c}"))
+        );
+    }
     let tty = std::io::stdout().is_terminal() && !a.json;
     let mut plain = PlainStatus::default();
     let summary = counting_interface_drops(&a.iface, || {
@@ -273,6 +321,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 },
                 None,
                 view.as_ref(),
+                None,
             )
             .await
             .context("live bench")
@@ -451,6 +500,14 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             );
         }
     }
+    eprintln!(
+        "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
+        launcher.scheduling,
+        launcher.stalls.len(),
+        launchbench::shell::sim::STALL_NS as f64 * 1e-6,
+        launcher.ran_ns as f64 * 1e-9,
+        launcher.stalls_per_minute()
+    );
     if let Some(note) = stalls_note(&launcher.stalls) {
         eprintln!("{note}");
     }
@@ -526,6 +583,33 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             s.frames_received, s.frames_dropped, s.recorder_dropped
         )?,
         None => writeln!(out, "  no session counters (the file was cut short)")?,
+    }
+    if let Some(l) = &i.bench_latency {
+        writeln!(
+            out,
+            "  bench latency ({}, /bench/latency), µs:",
+            if l.whole_session {
+                format!("whole session, {:.1} s", l.window_ns as f64 * 1e-9)
+            } else {
+                "last second recorded (the file has no whole-session figures)".to_string()
+            }
+        )?;
+        for (name, p) in [
+            ("frame → processed", &l.frame_to_processed),
+            ("tick lateness", &l.tick_lateness),
+            ("frame → status sent", &l.frame_to_sent),
+        ] {
+            writeln!(out, "    {name:<20} {}", crate::common::percentiles_line(p))?;
+        }
+    }
+    if !i.launcher_stalls.is_empty() {
+        let longest = i.launcher_stalls.iter().map(|s| s.duration_ns()).max().unwrap_or(0);
+        writeln!(
+            out,
+            "  virtual launcher stalls (/launcher/stall): {}, longest {:.1} ms",
+            i.launcher_stalls.len(),
+            longest as f64 * 1e-6
+        )?;
     }
     if let Some(l) = &i.status_latency {
         writeln!(

@@ -80,7 +80,13 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        let run = sim::drive(&mut vl, &mut sock, a.duration.map(Duration::from_secs_f64), stop)
+        let run = sim::drive(
+            &mut vl,
+            &mut sock,
+            a.duration.map(Duration::from_secs_f64),
+            stop,
+            sim::DriveOptions::default(),
+        )
             .await
             .context("virtual launcher")?;
         for r in vl.releases() {
