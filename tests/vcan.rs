@@ -268,6 +268,7 @@ fn virtual_launcher_sends_at_dbc_rates_with_consecutive_counters() {
                 &mut sock,
                 Some(Duration::from_secs_f64(2.6)),
                 std::future::pending(),
+                sim::DriveOptions::default(),
             )
             .await
             .unwrap();

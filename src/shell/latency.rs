@@ -101,7 +101,7 @@ impl Histogram {
 
     /// p50, p99, p99.9 and the maximum, in µs (absent — NaN — without values).
     pub fn percentiles(&self) -> Percentiles {
-        let us = |q: f64| self.quantile_ns(q).map_or(f64::NAN, |ns| ns as f64 * 1e-3);
+        let us = |q: f64| self.quantile_ns(q).map_or(f64::NAN, |ns| ns as f64 / 1e3);
         Percentiles {
             count: self.count,
             p50_us: us(0.5),
@@ -110,7 +110,7 @@ impl Histogram {
             max_us: if self.count == 0 {
                 f64::NAN
             } else {
-                self.max_ns as f64 * 1e-3
+                self.max_ns as f64 / 1e3
             },
         }
     }
@@ -258,8 +258,9 @@ mod tests {
     fn the_meter_reports_each_second_and_the_whole_session() {
         let mut m = Meter::default();
         let s = 1_000_000_000u64;
-        m.frame_processed(10 * s, 10 * s + 50_000);
+        // The window starts with the first measurement.
         m.tick_late(20_000, 10 * s);
+        m.frame_processed(10 * s, 10 * s + 50_000);
         m.status_sent(10 * s + 400_000);
         assert!(m.due(10 * s + s / 2).is_none());
         let r = m.due(11 * s).expect("a second has passed");
