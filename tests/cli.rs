@@ -160,7 +160,10 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
     for key in ["frame_to_processed", "tick_lateness", "frame_to_sent"] {
         let p = &v["latency"][key];
         assert!(p["count"].as_u64().is_some_and(|n| n > 0), "{key}: {}", v["latency"]);
-        assert!(p["p50_us"].as_f64().unwrap() <= p["max_us"].as_f64().unwrap(), "{key}: {p}");
+        assert!(
+            p["p50_us"].as_f64().unwrap() <= p["max_us"].as_f64().unwrap(),
+            "{key}: {p}"
+        );
     }
     let i = bin().arg("inspect").arg(&rec).output().unwrap();
     let text = String::from_utf8_lossy(&i.stdout);
@@ -170,7 +173,8 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
         text.contains("bench latency (whole session") && text.contains("tick lateness") && text.contains("p99.9"),
         "{text}"
     );
-    let j: serde_json::Value = serde_json::from_slice(&bin().args(["inspect", "--json"]).arg(&rec).output().unwrap().stdout).unwrap();
+    let j: serde_json::Value =
+        serde_json::from_slice(&bin().args(["inspect", "--json"]).arg(&rec).output().unwrap().stdout).unwrap();
     assert_eq!(j["bench_latency"]["whole_session"], true, "{}", j["bench_latency"]);
     assert_eq!(
         j["bench_latency"]["frame_to_processed"]["count"], v["latency"]["frame_to_processed"]["count"],
@@ -178,7 +182,10 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
     );
     // The demo says how its virtual launcher was scheduled and how often it stalled.
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("virtual launcher: ") && err.contains("per minute"), "{err}");
+    assert!(
+        err.contains("virtual launcher: ") && err.contains("per minute"),
+        "{err}"
+    );
 }
 
 /// `run --rt` where real time is not permitted, and with a CPU that is not ours: a one-line
@@ -208,10 +215,14 @@ fn run_rt_refuses_with_one_line_where_not_permitted() {
         assert_eq!(out.status.code(), Some(2), "--rt={bad}");
         assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
     }
-    check(run(&["--cpu", "1000"]).output().unwrap(), "CPU 1000 is not one this process may run on");
+    check(
+        run(&["--cpu", "1000"]).output().unwrap(),
+        "CPU 1000 is not one this process may run on",
+    );
     // Without CAP_SYS_NICE (and with no rtprio limit): EPERM, said in one line.
     let mut c = std::process::Command::new("setpriv");
-    c.current_dir(&dir).args(["--bounding-set=-sys_nice", "--inh-caps=-sys_nice"]);
+    c.current_dir(&dir)
+        .args(["--bounding-set=-sys_nice", "--inh-caps=-sys_nice"]);
     c.arg(env!("CARGO_BIN_EXE_launchbench"))
         .args(["run", "--iface", "lo", "--config"])
         .arg(reference())

@@ -69,9 +69,15 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
     let l = i.bench_latency.expect("inspect reads /bench/latency");
     let live = summary.latency.expect("the summary has the latencies");
     assert!(l.whole_session, "{l:?}");
-    assert!(l.frame_to_processed.count > 1000 && l.tick_lateness.count > 1000 && l.frame_to_sent.count > 100, "{l:?}");
+    assert!(
+        l.frame_to_processed.count > 1000 && l.tick_lateness.count > 1000 && l.frame_to_sent.count > 100,
+        "{l:?}"
+    );
     assert_eq!(l.frame_to_processed.count, live.frame_to_processed.count);
-    assert!((l.tick_lateness.max_us - live.tick_lateness.max_us).abs() < 1e-6, "{l:?} vs {live:?}");
+    assert!(
+        (l.tick_lateness.max_us - live.tick_lateness.max_us).abs() < 1e-6,
+        "{l:?} vs {live:?}"
+    );
     // The virtual launcher's stalls are on record as it reported them.
     assert!(
         i.launcher_stalls.iter().all(|s| releases.stalls.contains(s)),

@@ -420,7 +420,13 @@ mod tests {
             from_ns: 1_001_000_000,
             to_ns: 1_004_000_000,
         };
-        let nsf = |r: &TrialResult| r.criteria.iter().find(|c| c.name == "no_sensor_faults").cloned().unwrap();
+        let nsf = |r: &TrialResult| {
+            r.criteria
+                .iter()
+                .find(|c| c.name == "no_sensor_faults")
+                .cloned()
+                .unwrap()
+        };
         // Real hardware (no stalls reported): the silence fails the trial.
         let hw = judge(&planned, Some(&t), TrialCounters::default(), &criteria, "");
         assert!(!hw.pass && hw.excused.is_empty());
@@ -428,7 +434,11 @@ mod tests {
         let v = judge_with_stalls(&planned, Some(&t), TrialCounters::default(), &criteria, "", &[stall]);
         assert!(v.pass, "{:#?}", v.criteria);
         assert_eq!(v.excused.len(), 1);
-        assert!(v.excused[0].why.contains("virtual launcher's own stall of 3.0 ms"), "{:?}", v.excused);
+        assert!(
+            v.excused[0].why.contains("virtual launcher's own stall of 3.0 ms"),
+            "{:?}",
+            v.excused
+        );
         assert!(nsf(&v).detail.contains("not counted"), "{:?}", nsf(&v));
         // A stall that ended long before does not explain it; lost frames are never excused.
         let early = LauncherStall {

@@ -198,7 +198,9 @@ impl VirtualOnBus {
                 // The launcher's own clock starts here; the bus's started earlier.
                 let started_ns = clock.now_ns();
                 let opts = sim::DriveOptions {
-                    pacing: sim::Pacing::Spin { spin: sim::DEFAULT_SPIN },
+                    pacing: sim::Pacing::Spin {
+                        spin: sim::DEFAULT_SPIN,
+                    },
                     stalls: Some(stall_tx),
                     stall_offset_ns: started_ns,
                 };
@@ -206,7 +208,9 @@ impl VirtualOnBus {
                     let stop = async move {
                         let _ = rx.wait_for(|d| *d).await;
                     };
-                    sim::drive(&mut vl, &mut sock, None, stop, opts).await.unwrap_or_default()
+                    sim::drive(&mut vl, &mut sock, None, stop, opts)
+                        .await
+                        .unwrap_or_default()
                 });
                 VirtualOutcome {
                     scheduling: format!(

@@ -263,7 +263,17 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 // Frames already queued came before this tick: take them first, or a bench that
                 // was itself descheduled would judge the sensors silent on stale knowledge.
                 if !matches!(watch.bus, Bus::Gone { .. }) {
-                    failed = take_queued(sock, bench, &mut watch, &mut meter, clock, 4096, &mut records, &mut send).err();
+                    failed = take_queued(
+                        sock,
+                        bench,
+                        &mut watch,
+                        &mut meter,
+                        clock,
+                        4096,
+                        &mut records,
+                        &mut send,
+                    )
+                    .err();
                 }
                 let now = clock();
                 meter.tick_late(late.as_nanos() as u64, now);

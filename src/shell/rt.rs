@@ -142,7 +142,9 @@ pub fn check_memory_lock() -> Result<(), RtError> {
     // SAFETY: geteuid has no preconditions.
     let root = unsafe { libc::geteuid() } == 0;
     match memlock_limit() {
-        Some(limit) if !root => Err(RtError::MemoryLimit { limit_kib: limit / 1024 }),
+        Some(limit) if !root => Err(RtError::MemoryLimit {
+            limit_kib: limit / 1024,
+        }),
         _ => Ok(()),
     }
 }

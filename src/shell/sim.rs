@@ -213,6 +213,58 @@ mod tests {
     use crate::launcher::LauncherOptions;
     use crate::shell::memory::MemoryBus;
 
+    #[tokio::test(flavor = "current_thread")]
+    async fn spin_paced_it_ticks_on_time_and_reports_each_stall_as_it_happens() {
+        let cfg = crate::config::reference();
+        let bus = MemoryBus::new();
+        let mut sock = bus.socket(4096);
+        let mut listener = bus.socket(1 << 16);
+        let mut vl = VirtualLauncher::new(
+            &cfg.launcher,
+            cfg.solver.plant_step_s,
+            crate::protocol::codec(),
+            LauncherOptions::default(),
+        );
+        // Something on its thread that does not yield for 6 ms, three times: stalls.
+        let hog = tokio::spawn(async {
+            for _ in 0..3 {
+                tokio::time::sleep(Duration::from_millis(60)).await;
+                std::thread::sleep(Duration::from_millis(6));
+            }
+        });
+        let (tx, rx) = std::sync::mpsc::channel();
+        let opts = DriveOptions {
+            pacing: Pacing::Spin { spin: DEFAULT_SPIN },
+            stalls: Some(tx),
+            stall_offset_ns: 1_000,
+        };
+        let run = drive(
+            &mut vl,
+            &mut sock,
+            Some(Duration::from_millis(400)),
+            std::future::pending(),
+            opts,
+        )
+        .await
+        .unwrap();
+        hog.await.unwrap();
+        assert!(run.stalls.len() >= 3, "{:?}", run.stalls);
+        let told: Vec<Stall> = rx.try_iter().collect();
+        let shifted: Vec<Stall> = run
+            .stalls
+            .iter()
+            .map(|s| Stall {
+                from_ns: s.from_ns + 1_000,
+                to_ns: s.to_ns + 1_000,
+            })
+            .collect();
+        assert_eq!(told, shifted, "each stall told, on the listener's clock");
+        assert!(run.stalls.iter().all(|s| s.duration_ns() >= STALL_NS));
+        let heard = std::iter::from_fn(|| listener.try_recv().ok().flatten()).count() as u64;
+        assert_eq!(heard, run.frames_sent);
+        assert!(run.frames_sent > 1000, "{run:?}");
+    }
+
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_virtual_launcher_rides_out_an_outage_and_reopens() {
         let cfg = crate::config::reference();

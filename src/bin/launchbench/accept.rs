@@ -26,7 +26,12 @@ use std::time::Duration;
 /// armed, records the firing and judges the bench's trial against the plan's criteria. With
 /// real hardware the operator confirms each firing at a prompt (type `fire`, or `stop`); --yes
 /// fires unattended. `--iface virtual` runs the campaign against the built-in virtual launcher
-/// on an in-process bus, in real time (its charge time is the plan's).
+/// on an in-process bus, in real time (its charge time is the plan's). Its thread runs under
+/// SCHED_FIFO where permitted, its 1 ms loop paced with a short spin; stderr says how it was
+/// scheduled and how often it still stalled (its loop did not run for 2 ms or more). Each stall
+/// is recorded (/launcher/stall); a sensor_stale flag inside one is this machine's, not the
+/// launcher's: listed as excused in the reports and not counted by no_sensor_faults. Real
+/// hardware never gets this excuse.
 ///
 /// DIR receives campaign.mcap (the recording, with config, DBC and plan attached),
 /// report.json (every trial, every criterion, measured value, limit, pass/fail), report.html

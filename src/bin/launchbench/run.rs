@@ -404,7 +404,9 @@ fn finish_view(view: Option<LiveView>) -> Option<liveview::LiveViewStats> {
 /// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise, 3 when
 /// the recording is incomplete (a full disk: said, the summary printed). A
 /// sensor silence where this machine did not run the virtual launcher (it says so) is not held
-/// against the nominal firing.
+/// against the nominal firing. The virtual launcher's thread runs under SCHED_FIFO where
+/// permitted (said, with its stalls per minute); the summary ends with the bench's own
+/// latencies, also on /bench/latency in the recording.
 ///
 /// Examples:
 ///   launchbench demo

@@ -87,8 +87,8 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
             stop,
             sim::DriveOptions::default(),
         )
-            .await
-            .context("virtual launcher")?;
+        .await
+        .context("virtual launcher")?;
         for r in vl.releases() {
             eprintln!(
                 "sim-launcher: fired at {:.3} s, released after {:.4} s at {:.3} m/s",
