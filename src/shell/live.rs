@@ -11,6 +11,7 @@ use crate::protocol::ids;
 use crate::shell::latency::Meter;
 use crate::shell::liveview::LiveView;
 use crate::shell::recorder::{Recorder, SessionStats};
+use crate::shell::rt::PeriodicTimer;
 use crate::shell::transport::{Backoff, FrameSink, FrameSource, Outage, TransportError};
 use std::future::Future;
 use std::time::{Duration, Instant};
@@ -47,11 +48,57 @@ pub struct RunSummary {
 
 enum Ev {
     Frame(Result<Option<TimedFrame>, TransportError>),
-    /// A tick, with the time it was due.
-    Tick(tokio::time::Instant),
+    /// A tick, and how late it came.
+    Tick(Duration),
     Stop,
     /// Time to try reopening the bus.
     Reopen,
+}
+
+/// The loop's 1 ms clock: a timerfd (the kernel's high-resolution timer, through epoll) where
+/// there is one, else tokio's interval, whose timer rounds each deadline up to its 1 ms wheel
+/// (ticks then run about a millisecond late). Missed ticks are skipped either way.
+enum Ticker {
+    Fd(tokio::io::unix::AsyncFd<PeriodicTimer>),
+    Tokio(tokio::time::Interval),
+}
+
+impl Ticker {
+    fn new(period: Duration) -> Self {
+        // `AsyncFd::new` is deprecated in this tokio for a replacement it does not ship yet
+        // (as in shell/socketcan.rs).
+        #[allow(deprecated)]
+        let fd = PeriodicTimer::new(period).and_then(tokio::io::unix::AsyncFd::new);
+        match fd {
+            Ok(fd) => Ticker::Fd(fd),
+            Err(_) => {
+                let mut i = tokio::time::interval(period);
+                i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+                Ticker::Tokio(i)
+            }
+        }
+    }
+
+    /// The next tick: how long after its due time it came (cancel-safe).
+    async fn tick(&mut self) -> Duration {
+        match self {
+            Ticker::Tokio(i) => {
+                let due = i.tick().await;
+                tokio::time::Instant::now().saturating_duration_since(due)
+            }
+            Ticker::Fd(fd) => loop {
+                let Ok(mut ready) = fd.readable().await else {
+                    return Duration::ZERO;
+                };
+                match ready.try_io(|t| t.get_ref().take()) {
+                    Ok(Ok((_, late))) => return late,
+                    // A timer that cannot be read still ticks (not expected of a timerfd).
+                    Ok(Err(_)) => return Duration::ZERO,
+                    Err(_would_block) => continue,
+                }
+            },
+        }
+    }
 }
 
 /// Whether the bus is there, and if not, since when and what was tried.
@@ -211,8 +258,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     let mut meter = Meter::default();
     let mut records: Vec<Record> = Vec::with_capacity(256);
     let mut send: Vec<Frame> = Vec::with_capacity(8);
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut tick = Ticker::new(Duration::from_millis(1));
     let mut last_stats = Instant::now();
     let mut last_live = Instant::now();
     let mut break_after = false;
@@ -249,8 +295,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 // Take what else is queued before waiting again.
                 failed = take_queued(sock, bench, &mut watch, &mut meter, clock, 256, &mut records, &mut send).err();
             }
-            Ev::Tick(due) => {
-                let late = tokio::time::Instant::now().saturating_duration_since(due);
+            Ev::Tick(late) => {
                 // The virtual launcher's stalls come before the frames it sent after them.
                 if let Some(rx) = launcher_stalls {
                     for s in rx.try_iter() {

@@ -215,6 +215,74 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), RtError> {
     }
 }
 
+/// A periodic timer on CLOCK_MONOTONIC (the clock of [`std::time::Instant`]) as a file
+/// descriptor (`timerfd_create(2)`): the kernel's high-resolution timer wakes the loop through
+/// epoll at each due time, where tokio's own timer rounds every deadline up to its 1 ms wheel.
+#[derive(Debug)]
+pub struct PeriodicTimer {
+    fd: std::os::fd::OwnedFd,
+    period: std::time::Duration,
+}
+
+impl PeriodicTimer {
+    /// A non-blocking timer that expires every `period`, the first time one period from now.
+    pub fn new(period: std::time::Duration) -> io::Result<Self> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: timerfd_create takes a clock id and flags and touches no memory of ours.
+        let raw = unsafe { libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_NONBLOCK | libc::TFD_CLOEXEC) };
+        if raw < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: `raw` is a descriptor just opened for us and owned by nothing else.
+        let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(raw) };
+        let ts = libc::timespec {
+            tv_sec: period.as_secs() as libc::time_t,
+            tv_nsec: period.subsec_nanos() as libc::c_long,
+        };
+        let spec = libc::itimerspec {
+            it_interval: ts,
+            it_value: ts,
+        };
+        use std::os::fd::AsRawFd;
+        // SAFETY: a valid timerfd; `spec` is initialised and only read; the old value is not asked for.
+        let rc = unsafe { libc::timerfd_settime(fd.as_raw_fd(), 0, &spec, std::ptr::null_mut()) };
+        if rc != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(PeriodicTimer { fd, period })
+    }
+
+    /// Takes the expirations since the last call (WouldBlock: none yet) and says how long ago the
+    /// latest one was due (missed ones are skipped, as tokio's `MissedTickBehavior::Skip`).
+    pub fn take(&self) -> io::Result<(u64, std::time::Duration)> {
+        use std::os::fd::AsRawFd;
+        let mut n = 0u64;
+        // SAFETY: a valid timerfd; `n` is 8 writable bytes, the size read(2) is given.
+        let got = unsafe { libc::read(self.fd.as_raw_fd(), (&mut n as *mut u64).cast(), 8) };
+        if got != 8 {
+            return Err(io::Error::last_os_error());
+        }
+        let mut cur = libc::itimerspec {
+            it_interval: libc::timespec { tv_sec: 0, tv_nsec: 0 },
+            it_value: libc::timespec { tv_sec: 0, tv_nsec: 0 },
+        };
+        // SAFETY: a valid timerfd; `cur` is a live, writable itimerspec.
+        let rc = unsafe { libc::timerfd_gettime(self.fd.as_raw_fd(), &mut cur) };
+        if rc != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // The next expiration is `it_value` away: the latest was a period before it.
+        let next = std::time::Duration::new(cur.it_value.tv_sec as u64, cur.it_value.tv_nsec as u32);
+        Ok((n, self.period.saturating_sub(next)))
+    }
+}
+
+impl std::os::fd::AsRawFd for PeriodicTimer {
+    fn as_raw_fd(&self) -> std::os::fd::RawFd {
+        self.fd.as_raw_fd()
+    }
+}
+
 /// "0-3,6": a list of CPUs as the kernel writes them.
 pub fn cpu_list(cpus: &[usize]) -> String {
     let mut out: Vec<String> = Vec::new();
@@ -241,6 +309,17 @@ pub fn cpu_list(cpus: &[usize]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_periodic_timer_expires_each_period_and_says_how_late_it_is_read() {
+        let period = std::time::Duration::from_millis(1);
+        let t = PeriodicTimer::new(period).unwrap();
+        assert_eq!(t.take().unwrap_err().kind(), io::ErrorKind::WouldBlock);
+        std::thread::sleep(std::time::Duration::from_micros(5_500));
+        let (n, late) = t.take().unwrap();
+        assert!((4..=7).contains(&n), "{n} expirations in 5.5 ms");
+        assert!(late < period, "{late:?}");
+    }
 
     #[test]
     fn cpu_lists_read_like_the_kernels() {
