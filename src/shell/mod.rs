@@ -11,11 +11,11 @@ pub mod plot;
 pub mod reader;
 pub mod recorder;
 pub mod report;
-// The other module with unsafe code: SCHED_FIFO, mlockall and CPU affinity through libc.
+// The other module with unsafe code: SCHED_FIFO, mlockall, CPU affinity, timerfd through libc.
 #[allow(unsafe_code)]
 pub mod rt;
 pub mod sim;
-// The one module with unsafe code: recvmsg with control messages, write, getsockopt.
+// One of the two modules with unsafe code: recvmsg with control messages, write, getsockopt.
 #[allow(unsafe_code)]
 pub mod socketcan;
 pub mod transport;

@@ -1,5 +1,6 @@
 //! Real-time scheduling for a loop thread: `SCHED_FIFO` priority, locked memory (`mlockall`)
-//! and CPU affinity, for `run --rt` and the virtual launcher's 1 ms driver. The crate's second
+//! and CPU affinity, for `run --rt` and the virtual launcher's 1 ms driver; and the live loop's
+//! 1 ms clock, a `timerfd` ([`PeriodicTimer`]). The crate's second
 //! module with `unsafe` code (each block with its `SAFETY:` comment): libc's scheduler calls
 //! have no safe wrapper in the standard library.
 //!
@@ -14,9 +15,9 @@ pub enum RtError {
     #[error("real-time priority {priority}: SCHED_FIFO priorities here are {min} to {max}")]
     Priority { priority: i32, min: i32, max: i32 },
     #[error(
-        "SCHED_FIFO priority {priority} not permitted ({source}): run as root, or with CAP_SYS_NICE \
-         (setcap cap_sys_nice+ep), or raise the user's rtprio limit (ulimit -r {priority}; limits.conf); \
-         in a container, allow a real-time budget (cpu.rt_runtime_us)"
+        "SCHED_FIFO priority {priority} not permitted (run as root, or with CAP_SYS_NICE: \
+         setcap cap_sys_nice,cap_ipc_lock+ep; or raise the user's rtprio limit: ulimit -r {priority}, \
+         limits.conf; in a container, allow a real-time budget: cpu.rt_runtime_us): {source}"
     )]
     NotPermitted {
         priority: i32,

@@ -1,6 +1,7 @@
 //! SocketCAN on tokio, with the kernel's receive timestamp and drop counter of every frame.
-//! The crate's one module with `unsafe` code (`recvmsg`, `write`, `getsockopt`, each with its
-//! `SAFETY:` comment): the `socketcan` crate has no reader that returns both control messages.
+//! One of the crate's two modules with `unsafe` code (`recvmsg`, `write`, `getsockopt`, each with
+//! its `SAFETY:` comment; the other is `shell/rt.rs`): the `socketcan` crate has no reader that
+//! returns both control messages.
 //!
 //! The socket is opened with the `socketcan` crate (interface lookup, bind, error filter) and
 //! driven by tokio's `AsyncFd`. Frames are read with `recvmsg(2)` ourselves because two things
