@@ -226,6 +226,21 @@ fn nominal_campaign_passes_with_reports_that_parse_render_and_replay() {
     let rj: serde_json::Value = serde_json::from_slice(&std::fs::read(again.join("report.json")).unwrap()).unwrap();
     assert_eq!(rj["pass"], pass);
     assert_eq!(rj["traceability"]["source"], "replay");
+    // The virtual launcher's stalls come back from the recording (/launcher/stall), and with them
+    // the same excused sensor silences.
+    let excused = |r: &serde_json::Value| -> Vec<serde_json::Value> {
+        r["trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["excused"].clone())
+            .collect()
+    };
+    assert_eq!(
+        excused(&rj),
+        excused(&report),
+        "the replayed report excuses what the live one did"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&again);
 }

@@ -21,7 +21,9 @@ use std::process::ExitCode;
 /// re-judges old trials with other tolerances or another launcher. It also reads candump logs
 /// (`candump -l`), whose clock it synthesises at 1 kHz.
 ///
-/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error.
+/// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error. With --report, as
+/// `accept`: 0 when every criterion of every trial holds, 1 when one fails (a sensor silence
+/// inside the virtual launcher's own recorded stalls, /launcher/stall, is excused as it was live).
 ///
 /// Examples:
 ///   launchbench replay recordings/demo.mcap
@@ -204,6 +206,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         drop(out);
         print_summary(&summary, false, None, None)?;
     }
+    let mut report_pass = None;
     if let Some(dir) = &a.report {
         let plan = match (plan_given, &session.plan_text) {
             (Some(p), _) => p,
@@ -245,6 +248,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         let mut report = crate::accept::build_report(&used_cfg, plan, results, trace, &a.file, &rec_bytes, stopped)?;
         // The virtual launcher's stalls as recorded: the report agrees with the live one.
         report.launcher_stalls = session.launcher_stalls.clone();
+        report_pass = Some(report.pass());
         let files = report.write(dir)?;
         if !a.json {
             crate::accept::print_report(&report, false, &files)?;
@@ -252,6 +256,9 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     }
     if exact_expected && !identical {
         anyhow::bail!("the replay with the recording's own config differs from the recording (see above): the core is not deterministic");
+    }
+    if let Some(pass) = report_pass {
+        return Ok(if pass { ExitCode::SUCCESS } else { ExitCode::from(1) });
     }
     Ok(if crate::common::flagged(&summary.trials) {
         ExitCode::from(1)
