@@ -59,7 +59,7 @@ enum Ev {
 /// there is one, else tokio's interval, whose timer rounds each deadline up to its 1 ms wheel
 /// (ticks then run about a millisecond late). Missed ticks are skipped either way.
 enum Ticker {
-    Fd(tokio::io::unix::AsyncFd<PeriodicTimer>),
+    Fd(tokio::io::unix::AsyncFd<PeriodicTimer>, Duration),
     Tokio(tokio::time::Interval),
 }
 
@@ -70,7 +70,7 @@ impl Ticker {
         #[allow(deprecated)]
         let fd = PeriodicTimer::new(period).and_then(tokio::io::unix::AsyncFd::new);
         match fd {
-            Ok(fd) => Ticker::Fd(fd),
+            Ok(fd) => Ticker::Fd(fd, period),
             Err(_) => {
                 let mut i = tokio::time::interval(period);
                 i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -79,19 +79,20 @@ impl Ticker {
         }
     }
 
-    /// The next tick: how long after its due time it came (cancel-safe).
+    /// The next tick: how long after its due time it came (cancel-safe). Where ticks were
+    /// missed, it stands for the earliest of them, and its lateness counts from that one.
     async fn tick(&mut self) -> Duration {
         match self {
             Ticker::Tokio(i) => {
                 let due = i.tick().await;
                 tokio::time::Instant::now().saturating_duration_since(due)
             }
-            Ticker::Fd(fd) => loop {
+            Ticker::Fd(fd, period) => loop {
                 let Ok(mut ready) = fd.readable().await else {
                     return Duration::ZERO;
                 };
                 match ready.try_io(|t| t.get_ref().take()) {
-                    Ok(Ok((_, late))) => return late,
+                    Ok(Ok((n, late))) => return late + *period * n.saturating_sub(1).min(u32::MAX as u64) as u32,
                     // A timer that cannot be read still ticks (not expected of a timerfd).
                     Ok(Err(_)) => return Duration::ZERO,
                     Err(_would_block) => continue,
