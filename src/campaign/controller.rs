@@ -2,8 +2,9 @@
 //! operator, charges, fires when armed, waits for the bench's trial summary, judges it and waits
 //! for idle. It hands back FIRE_COMMAND frames; the shells put them on the bus.
 
-use super::judge::{judge, TrialCounters, TrialResult};
+use super::judge::{judge_with_stalls, TrialCounters, TrialResult};
 use super::plan::{Plan, PlannedTrial};
+use crate::bench::record::LauncherStall;
 use crate::bench::{Bench, Record, TrialSummary};
 use crate::can::Frame;
 use crate::protocol::{FireCommand, LauncherState};
@@ -27,6 +28,10 @@ pub trait Controller {
         records: &mut Vec<Record>,
         send: &mut Vec<Frame>,
     ) -> bool;
+
+    /// The virtual launcher reported a stall of its own loop (bench clock). Only the shell that
+    /// runs the virtual launcher calls this; real hardware never does.
+    fn launcher_stall(&mut self, _stall: LauncherStall) {}
 }
 
 /// The operator's say before each firing (real hardware); the virtual launcher needs none.
@@ -78,10 +83,15 @@ pub struct Campaign {
     stopped: Option<String>,
     /// When the charge command was last sent (resent while the launcher still says idle).
     charge_sent_ns: u64,
+    /// The virtual launcher's reported stalls (the latest [`MAX_STALLS`]).
+    stalls: Vec<LauncherStall>,
 }
 
 /// A charge not taken (the launcher still idle) is sent again after this long.
 const RECHARGE_NS: u64 = 500_000_000;
+
+/// Stalls kept for judging (a trial looks only at its own stretch; older ones are let go).
+const MAX_STALLS: usize = 10_000;
 
 impl Campaign {
     /// A campaign of `plan`, each firing confirmed by `operator`.
@@ -96,6 +106,7 @@ impl Campaign {
             at_start: (SessionCounters::default(), 0),
             stopped: None,
             charge_sent_ns: 0,
+            stalls: Vec::new(),
         }
     }
 
@@ -125,7 +136,7 @@ impl Campaign {
             recorder_dropped: session.recorder_dropped - s0.recorder_dropped,
             encoder_frames_lost: bench.counts().lost_frames - lost0,
         };
-        let r = judge(planned, summary, counters, &self.plan.criteria, why);
+        let r = judge_with_stalls(planned, summary, counters, &self.plan.criteria, why, &self.stalls);
         self.results.push(r);
     }
 }
@@ -133,6 +144,13 @@ impl Campaign {
 /// FIRE_COMMAND frames go into `send`, the UAV mass change into `records` (through the bench);
 /// false when the campaign is over.
 impl Controller for Campaign {
+    fn launcher_stall(&mut self, stall: LauncherStall) {
+        if self.stalls.len() >= MAX_STALLS {
+            self.stalls.drain(..MAX_STALLS / 2);
+        }
+        self.stalls.push(stall);
+    }
+
     fn on_tick(
         &mut self,
         now_ns: u64,
@@ -180,7 +198,8 @@ impl Controller for Campaign {
             Phase::Charging => {
                 if state == Some(LauncherState::Armed) {
                     self.enter(Phase::Armed, now_ns);
-                } else if state == Some(LauncherState::Idle) && now_ns.saturating_sub(self.charge_sent_ns) > RECHARGE_NS {
+                } else if state == Some(LauncherState::Idle) && now_ns.saturating_sub(self.charge_sent_ns) > RECHARGE_NS
+                {
                     // Not taken: a launcher whose map says idle for the state after a firing
                     // (no `stopped` value) may still be finishing it; a command may be lost.
                     let t = &self.plan.trials[self.next];

@@ -25,7 +25,12 @@ use std::time::Duration;
 /// armed, records the firing and judges the bench's trial against the plan's criteria. With
 /// real hardware the operator confirms each firing at a prompt (type `fire`, or `stop`); --yes
 /// fires unattended. `--iface virtual` runs the campaign against the built-in virtual launcher
-/// on an in-process bus, in real time (its charge time is the plan's).
+/// on an in-process bus, in real time (its charge time is the plan's). Its thread runs under
+/// SCHED_FIFO where permitted, its 1 ms loop paced with a short spin; stderr says how it was
+/// scheduled and how often it still stalled (its loop did not run for 2 ms or more). Each stall
+/// is recorded (/launcher/stall); a sensor_stale flag inside one is this machine's, not the
+/// launcher's: listed as excused in the reports and not counted by no_sensor_faults. Real
+/// hardware never gets this excuse.
 ///
 /// DIR receives campaign.mcap (the recording, with config, DBC and plan attached),
 /// report.json (every trial, every criterion, measured value, limit, pass/fail), report.html
@@ -159,6 +164,14 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             faults,
             Some(&rec),
         ))?;
+        eprintln!(
+            "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
+            launcher.scheduling,
+            launcher.stalls.len(),
+            launchbench::shell::sim::STALL_NS as f64 * 1e-6,
+            launcher.ran_ns as f64 * 1e-9,
+            launcher.stalls_per_minute()
+        );
         stalls = launcher.stalls;
         summary
     } else {
@@ -179,6 +192,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                     },
                     |_| {},
                     Some(&mut campaign),
+                    None,
                     None,
                 )
                 .await
@@ -346,6 +360,19 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
             } else {
                 format!("FAIL: {}", failed.join("; "))
             }
+        )?;
+    }
+    let excused: Vec<String> = r
+        .results
+        .iter()
+        .filter(|t| !t.excused.is_empty())
+        .map(|t| format!("trial {} ({})", t.planned.index, t.excused.len()))
+        .collect();
+    if !excused.is_empty() {
+        writeln!(
+            out,
+            "sensor silences inside the virtual launcher's own stalls, shown in the report and not counted: {}",
+            excused.join(", ")
         )?;
     }
     let a = r.agreement();

@@ -75,9 +75,15 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        let run = sim::drive(&mut vl, &mut sock, a.duration.map(Duration::from_secs_f64), stop)
-            .await
-            .context("virtual launcher")?;
+        let run = sim::drive(
+            &mut vl,
+            &mut sock,
+            a.duration.map(Duration::from_secs_f64),
+            stop,
+            sim::DriveOptions::default(),
+        )
+        .await
+        .context("virtual launcher")?;
         for r in vl.releases() {
             eprintln!(
                 "sim-launcher: fired at {:.3} s, released after {:.4} s at {:.3} m/s",
