@@ -244,6 +244,8 @@ pub struct Outcome {
     pub produced: BTreeMap<String, Vec<Vec<u8>>>,
     /// Encoder frames lost (counter gaps) since the previous trial ended, per trial.
     pub lost_frames_per_trial: Vec<u64>,
+    /// The encoder gaps (arrival, frames lost) of the same stretches, per trial.
+    pub encoder_gaps_per_trial: Vec<Vec<(u64, u64)>>,
 }
 
 /// The config a session replays with: `other` if given, else the one attached to it.
@@ -284,6 +286,7 @@ pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
     let mut first = None;
     let mut last = 0;
     let mut lost_at_last_trial = 0;
+    let mut gaps_after_ns = 0u64;
     for input in &s.inputs {
         let t = match input {
             Input::Frame(f) => {
@@ -315,6 +318,9 @@ pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
             let lost = bench.counts().lost_frames;
             out.lost_frames_per_trial.push(lost - lost_at_last_trial);
             lost_at_last_trial = lost;
+            let gaps: Vec<(u64, u64)> = bench.encoder_gaps().filter(|&(g, _)| g > gaps_after_ns).collect();
+            gaps_after_ns = t;
+            out.encoder_gaps_per_trial.push(gaps);
         }
         send.clear();
         for r in records.drain(..) {

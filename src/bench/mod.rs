@@ -83,7 +83,13 @@ pub struct Bench {
     outage_inhibit: OutageInhibit,
     /// The newest time of any input (ticks and frames), for an outage still on.
     newest_ns: u64,
+    /// The latest encoder counter gaps (arrival time, frames lost), for a judge that excuses
+    /// those inside the virtual launcher's own stalls; bounded.
+    encoder_gaps: std::collections::VecDeque<(u64, u64)>,
 }
+
+/// Encoder gaps kept ([`Bench::encoder_gaps`]).
+const ENCODER_GAPS_KEPT: usize = 4096;
 
 impl Bench {
     /// A bench for `launcher` (the twin's parameters; the UAV mass unless `uav_mass_kg` is
@@ -139,6 +145,7 @@ impl Bench {
             bus_down_since: None,
             outage_inhibit: OutageInhibit::None,
             newest_ns: 0,
+            encoder_gaps: std::collections::VecDeque::new(),
         }
     }
 
@@ -185,6 +192,12 @@ impl Bench {
             FrameCheck::Ok => return true,
             FrameCheck::Gap { lost } => {
                 self.session_bits |= flag_bits::COUNTER_GAP;
+                if sensor.ends_with("encoder") {
+                    if self.encoder_gaps.len() >= ENCODER_GAPS_KEPT {
+                        self.encoder_gaps.pop_front();
+                    }
+                    self.encoder_gaps.push_back((t, lost as u64));
+                }
                 (EventKind::CounterGap, format!("{sensor}: {lost} frames lost"))
             }
             FrameCheck::Duplicate => (EventKind::Duplicate, sensor.to_string()),
@@ -223,6 +236,11 @@ impl Bench {
         self.verdict = self.verdict.max(Verdict::Warn);
         tr.flags.push(f.clone());
         records.push(Record::Flag(Box::new(f)));
+    }
+
+    /// The latest encoder counter gaps: (arrival time, frames lost), oldest first.
+    pub fn encoder_gaps(&self) -> impl Iterator<Item = (u64, u64)> + '_ {
+        self.encoder_gaps.iter().copied()
     }
 
     pub fn trials(&self) -> &[TrialSummary] {

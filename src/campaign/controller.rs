@@ -2,7 +2,7 @@
 //! operator, charges, fires when armed, waits for the bench's trial summary, judges it and waits
 //! for idle. It hands back FIRE_COMMAND frames; the shells put them on the bus.
 
-use super::judge::{judge_with_stalls, TrialCounters, TrialResult};
+use super::judge::{judge_with_stalls, lost_in_stalls, TrialCounters, TrialResult};
 use super::plan::{Plan, PlannedTrial};
 use crate::bench::record::LauncherStall;
 use crate::bench::{Bench, Record, TrialSummary};
@@ -81,6 +81,8 @@ pub struct Campaign {
     phase_since_ns: u64,
     at_start: (SessionCounters, u64),
     stopped: Option<String>,
+    /// When the trial under way was started (its charge commanded).
+    at_start_ns: u64,
     /// When the charge command was last sent (resent while the launcher still says idle).
     charge_sent_ns: u64,
     /// The virtual launcher's reported stalls (the latest [`MAX_STALLS`]).
@@ -106,6 +108,7 @@ impl Campaign {
             at_start: (SessionCounters::default(), 0),
             stopped: None,
             charge_sent_ns: 0,
+            at_start_ns: 0,
             stalls: Vec::new(),
         }
     }
@@ -135,6 +138,7 @@ impl Campaign {
             kernel_dropped: session.kernel_dropped - s0.kernel_dropped,
             recorder_dropped: session.recorder_dropped - s0.recorder_dropped,
             encoder_frames_lost: bench.counts().lost_frames - lost0,
+            encoder_frames_lost_in_stalls: lost_in_stalls(bench.encoder_gaps(), self.at_start_ns, &self.stalls),
         };
         let r = judge_with_stalls(planned, summary, counters, &self.plan.criteria, why, &self.stalls);
         self.results.push(r);
@@ -188,6 +192,7 @@ impl Controller for Campaign {
                     }
                     Some(true) => {
                         self.at_start = (session, bench.counts().lost_frames);
+                        self.at_start_ns = now_ns;
                         bench.set_uav_mass(now_ns, t.uav_mass_kg, records);
                         send.push(FireCommand::charge(t.inflation_pressure_pa, t.uav_mass_kg).to_frame());
                         self.charge_sent_ns = now_ns;

@@ -22,6 +22,20 @@ pub fn stall_explaining<'a>(flag: &Flag, stalls: &'a [LauncherStall]) -> Option<
         .find(|s| s.from_ns <= flag.t_ns && flag.t_ns <= s.to_ns.saturating_add(STALL_NOTICE_NS))
 }
 
+/// Of the encoder gaps `(arrival, frames lost)` after `since_ns`, the frames lost inside the
+/// virtual launcher's own stalls (the frame after the gap within [`STALL_NOTICE_NS`] of a
+/// stall's end): its loop did not run, so a sensor it emulates without a counter sent nothing.
+pub fn lost_in_stalls(gaps: impl Iterator<Item = (u64, u64)>, since_ns: u64, stalls: &[LauncherStall]) -> u64 {
+    gaps.filter(|&(t, _)| t >= since_ns)
+        .filter(|&(t, _)| {
+            stalls
+                .iter()
+                .any(|s| s.from_ns <= t && t <= s.to_ns.saturating_add(STALL_NOTICE_NS))
+        })
+        .map(|(_, lost)| lost)
+        .sum()
+}
+
 /// A sensor fault not held against a trial: the virtual launcher itself reported that it was
 /// not running then.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -39,6 +53,10 @@ pub struct TrialCounters {
     pub kernel_dropped: u64,
     pub recorder_dropped: u64,
     pub encoder_frames_lost: u64,
+    /// Of those, lost inside the virtual launcher's own stalls ([`lost_in_stalls`]): shown, not
+    /// counted.
+    #[serde(default)]
+    pub encoder_frames_lost_in_stalls: u64,
 }
 
 /// One criterion of one trial.
@@ -253,12 +271,17 @@ fn judge_excusing(
                     .filter(|f| f.kind.is_sensor_fault() && !is_excused(f))
                     .map(|f| f.kind.as_str())
                     .collect();
-                let n = bad.len() as u64 + counters.encoder_frames_lost;
-                let mut detail = format!(
-                    "flags [{}], encoder frames lost {}",
-                    bad.join(", "),
-                    counters.encoder_frames_lost
-                );
+                let lost = counters
+                    .encoder_frames_lost
+                    .saturating_sub(counters.encoder_frames_lost_in_stalls);
+                let n = bad.len() as u64 + lost;
+                let mut detail = format!("flags [{}], encoder frames lost {lost}", bad.join(", "));
+                if counters.encoder_frames_lost_in_stalls > 0 {
+                    detail.push_str(&format!(
+                        " (and {} inside the virtual launcher's own stalls, not counted)",
+                        counters.encoder_frames_lost_in_stalls.min(counters.encoder_frames_lost)
+                    ));
+                }
                 if !excused.is_empty() {
                     detail.push_str(&format!(
                         "; {} sensor_stale inside the virtual launcher's own stalls, not counted",

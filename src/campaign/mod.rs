@@ -15,7 +15,7 @@ mod plan;
 
 pub use controller::{Campaign, Controller, Operator, SessionCounters, Unattended};
 pub use judge::{
-    judge, judge_with_stalls, stall_explaining, twin_agreement, CriterionResult, Excused, TrialCounters, TrialResult,
-    TwinAgreement, STALL_NOTICE_NS,
+    judge, judge_with_stalls, lost_in_stalls, stall_explaining, twin_agreement, CriterionResult, Excused,
+    TrialCounters, TrialResult, TwinAgreement, STALL_NOTICE_NS,
 };
 pub use plan::{parse_plan, Criteria, Plan, PlannedTrial, MAX_TRIALS};

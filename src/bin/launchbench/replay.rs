@@ -223,6 +223,9 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
                     kernel_dropped: 0,
                     recorder_dropped: 0,
                     encoder_frames_lost: outcome.lost_frames_per_trial.get(i).copied().unwrap_or(0),
+                    encoder_frames_lost_in_stalls: outcome.encoder_gaps_per_trial.get(i).map_or(0, |g| {
+                        campaign::lost_in_stalls(g.iter().copied(), 0, &session.launcher_stalls)
+                    }),
                 };
                 Some(campaign::judge_with_stalls(
                     planned,
