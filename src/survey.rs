@@ -1,6 +1,7 @@
 //! A survey of a launcher's bus, for onboarding it (pure: frames in, a report out). Per
-//! identifier: how many frames, at what rate and with what timing jitter, which lengths, which
-//! DBC message it is and whether its rolling counter (if it has one) steps by one; then which
+//! identifier: how many frames, at what rate and with what timing jitter, which lengths, CAN FD
+//! or classic, which DBC message it is and whether its rolling counter (if it has one) steps by
+//! one; then which
 //! signals look like the ones the bench needs — a pressure that moves while charging, a
 //! position that moves while firing, a state with named values — and a `[signals]` skeleton of
 //! the bench config to start from.
@@ -22,6 +23,8 @@ pub struct IdSurvey {
     pub jitter_ms: f64,
     /// Data lengths seen.
     pub lengths: Vec<u8>,
+    /// Some of its frames came as CAN FD.
+    pub fd: bool,
     /// The DBC message of this identifier, if the DBC has one.
     pub message: Option<String>,
     /// Frames whose length the DBC does not allow.
@@ -79,6 +82,7 @@ pub fn survey(frames: &[TimedFrame], codec: &Codec) -> Survey {
     struct Acc {
         times: Vec<u64>,
         lengths: Vec<u8>,
+        fd: bool,
         wrong_length: u64,
         mins: Vec<f64>,
         maxs: Vec<f64>,
@@ -102,12 +106,14 @@ pub fn survey(frames: &[TimedFrame], codec: &Codec) -> Survey {
         let acc = by_id.entry((f.frame.id, f.frame.extended)).or_insert_with(|| Acc {
             times: Vec::new(),
             lengths: Vec::new(),
+            fd: false,
             wrong_length: 0,
             mins: Vec::new(),
             maxs: Vec::new(),
             counter: None,
         });
         acc.times.push(f.t_ns);
+        acc.fd |= f.frame.fd;
         if !acc.lengths.contains(&f.frame.len) {
             acc.lengths.push(f.frame.len);
         }
@@ -173,6 +179,7 @@ pub fn survey(frames: &[TimedFrame], codec: &Codec) -> Survey {
             period_ms: percentile(&gaps, 0.5) as f64 * 1e-6,
             jitter_ms: (percentile(&gaps, 0.99).saturating_sub(percentile(&gaps, 0.5))) as f64 * 1e-6,
             lengths: acc.lengths,
+            fd: acc.fd,
             message: m.map(|m| m.name.clone()),
             wrong_length: acc.wrong_length,
             counter_steps_ok: acc.counter.filter(|_| n > 1).map(|(.., ok)| ok as f64 / (n - 1) as f64),
@@ -366,5 +373,28 @@ mod tests {
         assert_eq!(sv.ids.len(), 1);
         assert_eq!(sv.ids[0].message, None);
         assert!(sv.ids[0].extended);
+    }
+
+    #[test]
+    fn fd_frames_are_said_per_identifier() {
+        let frames: Vec<TimedFrame> = (0..10u64)
+            .flat_map(|k| {
+                [
+                    TimedFrame {
+                        t_ns: k * 1_000_000,
+                        frame: crate::can::Frame::new_data(0x1AB, true, true, &[k as u8; 24]).unwrap(),
+                    },
+                    TimedFrame {
+                        t_ns: k * 1_000_000 + 1,
+                        frame: crate::can::Frame::data(0x1AB, &[k as u8; 8]).unwrap(),
+                    },
+                ]
+            })
+            .collect();
+        let sv = survey(&frames, crate::protocol::codec());
+        let fd = sv.ids.iter().find(|i| i.extended).unwrap();
+        assert!(fd.fd && fd.lengths == [24] && fd.frames == 10);
+        let classic = sv.ids.iter().find(|i| !i.extended).unwrap();
+        assert!(!classic.fd);
     }
 }

@@ -30,7 +30,7 @@ pub fn schema(topic: &str) -> serde_json::Value {
     let num = json!({"type": "number"});
     let props = match topic {
         "/can/raw" | "/can/sent" => {
-            json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}})
+            json!({"t_ns": num, "id": num, "kind": {"type": "string"}, "len": num, "data": {"type": "string"}, "extended": {"type": "boolean"}, "fd": {"type": "boolean"}, "brs": {"type": "boolean"}, "esi": {"type": "boolean"}})
         }
         "/estimate/upper" | "/estimate/lower" => json!({"x_m": num, "v_mps": num, "a_mps2": num}),
         "/twin" => json!({"x_m": num, "v_mps": num, "a_mps2": num, "pressure_pa": num, "pressure_fed_v_mps": num}),
@@ -54,9 +54,16 @@ pub fn schema(topic: &str) -> serde_json::Value {
     json!({"type": "object", "properties": props})
 }
 
+/// A frame on `/can/raw` and `/can/sent`: `fd` always (recordings from before it have none:
+/// read as classic), the FD flags `brs` and `esi` on FD frames only.
 fn frame_json(f: &TimedFrame) -> serde_json::Value {
     let hex: String = f.frame.payload().iter().map(|b| format!("{b:02X}")).collect();
-    json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended})
+    let mut v = json!({"t_ns": f.t_ns, "id": f.frame.id, "kind": f.frame.kind, "len": f.frame.len, "data": hex, "extended": f.frame.extended, "fd": f.frame.fd});
+    if f.frame.fd {
+        v["brs"] = json!(f.frame.brs);
+        v["esi"] = json!(f.frame.esi);
+    }
+    v
 }
 
 /// The message a record becomes: topic, log time, JSON payload. One place, shared by the

@@ -114,15 +114,7 @@ fn error_frames_are_classified() {
             (class::PROTOCOL | class::NO_ACK, [0, 0, 0x08, 0x19, 0, 0, 0, 0]),
         ];
         for (id, data) in cases {
-            tx.send(&Frame {
-                id,
-                extended: false,
-                kind: FrameKind::Error,
-                len: 8,
-                data,
-            })
-            .await
-            .unwrap();
+            tx.send(&Frame::error(id, data)).await.unwrap();
         }
         let mut seen = Vec::new();
         for _ in 0..cases.len() {

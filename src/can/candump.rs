@@ -2,10 +2,11 @@
 //!
 //! One frame per line: the receive time in seconds with microseconds, the interface, and the
 //! frame in candump's compact form (`ID#DATA`, `ID#R` for remote frames; IDs of 8 hex digits are
-//! extended, with bit 29 set they are error frames). CAN FD lines (`ID##FDATA`) are not classic
-//! CAN: they are reported as errors like any other unreadable line, never a panic.
+//! extended, with bit 29 set they are error frames). CAN FD frames are `ID##FDATA`: `##`, one
+//! hex nibble of flags (1 = bit rate switch, 2 = error state indicator), then up to 64 bytes in
+//! a length FD allows. Unreadable lines are errors with their line number, never a panic.
 
-use super::frame::{Frame, FrameKind, TimedFrame};
+use super::frame::{is_fd_len, Frame, FrameKind, TimedFrame, CLASSIC_MAX_DATA, MAX_DATA};
 use std::io::{self, BufRead, Write};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -49,12 +50,10 @@ fn digits(s: &str) -> Option<u64> {
         .try_fold(0u64, |n, c| c.is_ascii_digit().then(|| n * 10 + (c - b'0') as u64))
 }
 
-/// Parses candump's compact frame form.
+/// Parses candump's compact frame form: `ID#DATA`, `ID#R`, CAN FD `ID##FDATA` (`F` one hex
+/// nibble of flags: bit 0 BRS, bit 1 ESI; bit 2, FDF, as newer kernels report it, is implied).
 pub fn parse_frame(body: &str) -> Result<Frame, String> {
     let (id_hex, data) = body.split_once('#').ok_or_else(|| format!("`{body}` is not ID#DATA"))?;
-    if data.starts_with('#') {
-        return Err("CAN FD frame (ID##...): classic CAN only".into());
-    }
     if id_hex.is_empty() || id_hex.len() > 8 {
         return Err(format!("bad id `{id_hex}`"));
     }
@@ -65,28 +64,45 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
     if !extended && id > 0x7FF {
         return Err(format!("standard id `{id_hex}` above 0x7FF"));
     }
-    if let Some(rest) = data.strip_prefix('R') {
-        let len = if rest.is_empty() {
-            0
-        } else {
-            rest.parse::<u8>().map_err(|_| format!("bad remote length `{rest}`"))?
-        };
-        return Ok(Frame {
-            id,
-            extended,
-            kind: FrameKind::Remote,
-            len: len.min(8),
-            data: [0; 8],
-        });
+    let (fd, flags, data) = match data.strip_prefix('#') {
+        Some(rest) => {
+            let mut c = rest.chars();
+            let flags = c
+                .next()
+                .and_then(|f| f.to_digit(16))
+                .ok_or_else(|| format!("CAN FD frame `{body}`: no flags nibble after `##`"))?;
+            if error {
+                return Err(format!("`{body}`: an error frame is not a CAN FD frame"));
+            }
+            (true, flags as u8, c.as_str())
+        }
+        None => (false, 0, data),
+    };
+    if !fd {
+        if let Some(rest) = data.strip_prefix('R') {
+            let len = if rest.is_empty() {
+                0
+            } else {
+                rest.parse::<u8>().map_err(|_| format!("bad remote length `{rest}`"))?
+            };
+            return Ok(Frame {
+                id,
+                extended,
+                kind: FrameKind::Remote,
+                len: len.min(8),
+                ..Default::default()
+            });
+        }
     }
     // Hex digits, optionally separated by dots (`candump -a`), without allocating: decode runs
     // this for every line of logs of millions.
-    let bad = || format!("bad data `{data}` (up to 8 bytes of hex)");
-    let mut bytes = [0u8; 8];
+    let max = if fd { MAX_DATA } else { CLASSIC_MAX_DATA };
+    let bad = || format!("bad data `{data}` (up to {max} bytes of hex)");
+    let mut bytes = [0u8; MAX_DATA];
     let mut nibbles = 0usize;
     for c in data.bytes().filter(|&c| c != b'.') {
         let v = (c as char).to_digit(16).ok_or_else(bad)? as u8;
-        if nibbles == 16 {
+        if nibbles == 2 * max {
             return Err(bad());
         }
         bytes[nibbles / 2] |= if nibbles % 2 == 0 { v << 4 } else { v };
@@ -95,14 +111,22 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
     if nibbles % 2 != 0 {
         return Err(bad());
     }
-    let hex_len = nibbles;
+    let len = nibbles / 2;
+    if fd && !is_fd_len(len) {
+        return Err(format!(
+            "CAN FD frame of {len} bytes: FD allows 0-8, 12, 16, 20, 24, 32, 48, 64"
+        ));
+    }
     let kind = if error { FrameKind::Error } else { FrameKind::Data };
     let id = if error { id & !0x2000_0000 } else { id };
     Ok(Frame {
         id,
         extended: extended && !error,
         kind,
-        len: (hex_len / 2) as u8,
+        len: len as u8,
+        fd,
+        brs: flags & 0x1 != 0,
+        esi: flags & 0x2 != 0,
         data: bytes,
     })
 }
@@ -168,6 +192,7 @@ impl<W: Write> LogWriter<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn parses_candump_lines() {
@@ -175,6 +200,7 @@ mod tests {
         assert_eq!(iface, "vcan0");
         assert_eq!(f.t_ns, 1_700_000_000_123_456_000);
         assert_eq!(f.frame.id, 0x110);
+        assert!(!f.frame.fd);
         assert_eq!(f.frame.payload(), &[0x10, 0x27, 0, 0, 0, 0, 0, 0xA0]);
         let (e, _) = parse_line("(1.000001) can0 20000004#0004000000000000").unwrap();
         assert_eq!(e.frame.kind, FrameKind::Error);
@@ -185,15 +211,76 @@ mod tests {
         assert_eq!(r.frame.kind, FrameKind::Remote);
     }
 
+    /// Lines as `candump -L` writes them for CAN FD frames (can-utils' `sprint_canframe`),
+    /// read and written back unchanged.
+    #[test]
+    fn golden_fd_lines() {
+        let cases: [(&str, u32, bool, bool, bool, usize); 6] = [
+            ("(1700000000.000001) can0 123##1DEADBEEF", 0x123, false, true, false, 4),
+            ("(1700000000.000002) can0 123##0", 0x123, false, false, false, 0),
+            (
+                "(1700000000.000003) can0 18DAF110##3000102030405060708090A0B",
+                0x18DA_F110,
+                true,
+                true,
+                true,
+                12,
+            ),
+            (
+                "(1700000000.000004) can0 7FF##2AABBCCDDEEFF0011",
+                0x7FF,
+                false,
+                false,
+                true,
+                8,
+            ),
+            ("(1700000000.000005) can0 00000100##1", 0x100, true, true, false, 0),
+            ("(1700000000.000006) can0 101##1", 0x101, false, true, false, 0),
+        ];
+        for (line, id, ext, brs, esi, len) in cases {
+            let (f, iface) = parse_line(line).unwrap();
+            assert_eq!(iface, "can0");
+            let f0 = f.frame;
+            assert!(f0.fd && f0.kind == FrameKind::Data, "{line}");
+            assert_eq!(
+                (f0.id, f0.extended, f0.brs, f0.esi, f0.len as usize),
+                (id, ext, brs, esi, len),
+                "{line}"
+            );
+            let mut out = Vec::new();
+            LogWriter::new(&mut out, "can0").write(&f).unwrap();
+            assert_eq!(String::from_utf8(out).unwrap().trim_end(), line);
+        }
+        // 64 bytes, dotted as `candump -a` separates them; FDF (4) in the flags, as newer
+        // kernels report it, is implied and not kept.
+        let data: String = (0..64).map(|b| format!("{b:02X}")).collect();
+        let (f, _) = parse_line(&format!("(5.000000) can1 1FFFFFFF##5{data}")).unwrap();
+        assert_eq!(f.frame.payload(), (0..64).collect::<Vec<u8>>());
+        assert!(f.frame.brs && !f.frame.esi && f.frame.extended);
+        assert_eq!(f.frame.to_string(), format!("1FFFFFFF##1{data}"));
+        let (d, _) = parse_line("(5.0) can1 123##1DE.AD.BE.EF").unwrap();
+        assert_eq!(d.frame.payload(), [0xDE, 0xAD, 0xBE, 0xEF]);
+    }
+
     #[test]
     fn bad_lines_are_errors() {
+        let long = format!("(1.0) vcan0 123##0{}", "00".repeat(65));
+        let nine = format!("(1.0) vcan0 123##0{}", "00".repeat(9));
         for bad in [
             "",
             "1.0 vcan0 123#00",
             "(1.0) vcan0",
             "(1.0) vcan0 800#00",
             "(1.0) vcan0 123#0",
-            "(1.0) vcan0 123##1AA",
+            "(1.0) vcan0 123#001122334455667788",
+            "(1.0) vcan0 123##",
+            "(1.0) vcan0 123##G00",
+            "(1.0) vcan0 123##1A",
+            "(1.0) vcan0 123##R",
+            "(1.0) vcan0 20000004##0000",
+            "(1.0) vcan0 800##0",
+            &nine,
+            &long,
             "(x) a 1#",
         ] {
             assert!(parse_line(bad).is_err(), "{bad}");
@@ -211,6 +298,10 @@ mod tests {
                 t_ns: 1_700_000_000_500_000_000,
                 frame: Frame::data(0x1234567, &[0xAB]).unwrap(),
             },
+            TimedFrame {
+                t_ns: 1_700_000_000_600_000_000,
+                frame: Frame::new_data(0x1234567, true, true, &[0xCD; 48]).unwrap(),
+            },
         ];
         let mut buf = Vec::new();
         let mut w = LogWriter::new(&mut buf, "vcan0");
@@ -222,25 +313,60 @@ mod tests {
         assert_eq!(back.iter().map(|(f, _)| *f).collect::<Vec<_>>(), frames);
     }
 
-    proptest::proptest! {
-        /// Any classic data frame, written as a log line and read back, is the same frame at
-        /// the same microsecond; a line of random bytes is an error or a frame, never a panic.
+    /// The FD lengths, for the strategies.
+    const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+
+    fn any_frame() -> impl Strategy<Value = Frame> {
+        (
+            0u32..0x2000_0000,
+            any::<bool>(),
+            any::<bool>(),
+            0usize..16,
+            proptest::collection::vec(any::<u8>(), 64),
+            any::<bool>(),
+            any::<bool>(),
+        )
+            .prop_map(|(id, ext, fd, len_i, data, brs, esi)| {
+                let id = if ext { id } else { id & 0x7FF };
+                let len = if fd { FD_LENS[len_i] } else { len_i.min(8) };
+                let mut f = Frame::new_data(id, ext, fd, &data[..len]).expect("valid by construction");
+                f.brs = fd && brs;
+                f.esi = fd && esi;
+                f
+            })
+    }
+
+    proptest! {
+        /// Any data frame — classic or FD, standard or extended, with any flags — written as a
+        /// log line and read back, is the same frame at the same microsecond.
         #[test]
-        fn any_frame_round_trips(id in 0u32..0x2000_0000, ext in proptest::bool::ANY, len in 0usize..=8,
-                                 data in proptest::array::uniform8(0u8..), us in 0u64..4_000_000_000_000_000) {
-            let id = if ext { id } else { id & 0x7FF };
-            let mut f = Frame::data(id, &data[..len]).unwrap();
-            f.extended = ext || id > 0x7FF;
+        fn any_frame_round_trips(f in any_frame(), us in 0u64..4_000_000_000_000_000) {
             let tf = TimedFrame { t_ns: us * 1000, frame: f };
             let mut buf = Vec::new();
             LogWriter::new(&mut buf, "can0").write(&tf).unwrap();
             let (back, _) = parse_line(std::str::from_utf8(&buf).unwrap().trim_end()).unwrap();
-            proptest::prop_assert_eq!(back, tf);
+            prop_assert_eq!(back, tf);
+        }
+
+        /// A frame's compact form alone round-trips through `parse_frame`.
+        #[test]
+        fn compact_form_round_trips(f in any_frame()) {
+            prop_assert_eq!(parse_frame(&f.to_string()).unwrap(), f);
         }
 
         #[test]
         fn random_lines_never_panic(line in "\\PC{0,60}") {
             let _ = parse_line(&line);
+        }
+
+        /// Lines that look like FD frames, with any id, flags and hex of any length: a frame of
+        /// a valid FD length, or an error; never a panic.
+        #[test]
+        fn fd_like_lines_never_panic(id in "[0-9A-F]{1,9}", flags in "[0-9A-Za-z]?", hex in "[0-9A-F.]{0,140}") {
+            let line = format!("(1.0) can0 {id}##{flags}{hex}");
+            if let Ok((f, _)) = parse_line(&line) {
+                prop_assert!(f.frame.fd && is_fd_len(f.frame.len as usize));
+            }
         }
     }
 }

@@ -1,12 +1,17 @@
 //! The DBC signal codec: bit layouts compiled from a DBC (`can/dbc.rs` loads it), then decode
 //! and encode of signals at run time. Pure: bytes in, numbers out.
 //!
-//! Bit numbering follows the DBC convention. The frame is read as one 64-bit word: Intel
+//! Bit numbering follows the DBC convention. A classic frame is read as one 64-bit word: Intel
 //! (little-endian) signals count bits from the least significant bit of byte 0; Motorola
 //! (big-endian) signals give the position of their most significant bit in the same numbering
 //! and continue into the *next* byte ("sawtooth"), so they are extracted from the frame read as a
 //! big-endian word. IEEE floats are declared with `SIG_VALTYPE_` (1 = float32, 2 = float64).
 //! Simple multiplexing (one `M` switch, `mN` signals) is supported.
+//!
+//! CAN FD messages (up to 64 bytes) are read the same way through a window of 8 bytes per
+//! signal, starting at the signal's first byte: a signal in a frame longer than 8 bytes must lie
+//! within 8 consecutive bytes (only a field of more than 57 bits off a byte boundary does not,
+//! and is refused). Classic messages keep the one word for all signals.
 //!
 //! Loading refuses signals that leave the frame or overlap (unless both are multiplexed on
 //! different switch values), naming the message and the signals. Decoding a frame of the wrong
@@ -51,11 +56,13 @@ pub struct SignalLayout {
     pub mux: Mux,
     /// Value table (raw value → name), e.g. the launcher states.
     pub values: Vec<(i64, String)>,
-    /// Shift of the field in the little- or big-endian frame word.
+    /// First byte of the 8-byte window the signal is read from (0 in a classic frame).
+    base: usize,
+    /// Shift of the field in the little- or big-endian window word.
     shift: u32,
     mask: u64,
-    /// Which bits of the frame (little-endian numbering) the signal occupies.
-    occupied: u64,
+    /// Which bits of the frame (little-endian numbering, 512 of them) the signal occupies.
+    occupied: [u64; 8],
 }
 
 /// Why a signal layout is impossible.
@@ -67,6 +74,8 @@ pub enum LayoutError {
     FloatSize { kind: RawKind, need: u32, size: u32 },
     #[error("bits outside the {frame_bits}-bit frame")]
     OutsideFrame { frame_bits: u32 },
+    #[error("spans more than 8 bytes of a CAN FD frame (a field of over 57 bits off a byte boundary)")]
+    SpansNineBytes,
     #[error("factor must be finite and non-zero")]
     BadFactor,
 }
@@ -95,31 +104,42 @@ impl SignalLayout {
         if !(factor.is_finite() && factor != 0.0 && offset.is_finite()) {
             return Err(LayoutError::BadFactor);
         }
-        let frame_bits = frame_bytes.min(8) * 8;
+        let frame_bits = frame_bytes.min(64) * 8;
         let outside = LayoutError::OutsideFrame { frame_bits };
-        let (shift, occupied) = if big_endian {
-            if start_bit >= 64 {
-                return Err(outside);
-            }
-            // Index of the MSB counted from the most significant bit of the big-endian word.
+        if start_bit >= frame_bits {
+            return Err(outside);
+        }
+        let mut occupied = [0u64; 8];
+        let mut occupy = |p: u32| occupied[(p / 64) as usize] |= 1 << (p % 64);
+        // The bytes the field covers, first to last, in the order the bytes come.
+        let (first, last, shift) = if big_endian {
+            // Index of the MSB counted from the most significant bit of byte 0 of the
+            // big-endian byte stream.
             let msb = (start_bit / 8) * 8 + (7 - start_bit % 8);
             if msb + size > frame_bits {
                 return Err(outside);
             }
-            let mut occupied = 0u64;
             let mut p = start_bit;
             for _ in 0..size {
-                occupied |= 1 << p;
+                occupy(p);
                 p = if p % 8 == 0 { p + 15 } else { p - 1 };
             }
-            (64 - (msb + size), occupied)
+            let first = msb / 8;
+            let base = if frame_bytes <= 8 { 0 } else { first };
+            (first, (msb + size - 1) / 8, 64 - (msb - base * 8 + size))
         } else {
             if start_bit + size > frame_bits {
                 return Err(outside);
             }
-            let m = if size == 64 { u64::MAX } else { (1u64 << size) - 1 };
-            (start_bit, m << start_bit)
+            (start_bit..start_bit + size).for_each(&mut occupy);
+            let first = start_bit / 8;
+            let base = if frame_bytes <= 8 { 0 } else { first };
+            (first, (start_bit + size - 1) / 8, start_bit - base * 8)
         };
+        if last - first >= 8 {
+            return Err(LayoutError::SpansNineBytes);
+        }
+        let base = if frame_bytes <= 8 { 0 } else { first as usize };
         let mask = if size == 64 { u64::MAX } else { (1u64 << size) - 1 };
         Ok(SignalLayout {
             name: name.to_string(),
@@ -132,6 +152,7 @@ impl SignalLayout {
             unit: String::new(),
             mux: Mux::Plain,
             values: Vec::new(),
+            base,
             shift,
             mask,
             occupied,
@@ -159,15 +180,28 @@ impl SignalLayout {
         }
     }
 
-    /// Physical value from frame words.
+    /// Physical value from the words of the signal's window (the frame's words in a classic
+    /// frame).
     #[inline]
     pub fn decode_words(&self, le: u64, be: u64) -> f64 {
         self.raw_value(self.raw_bits(le, be)) * self.factor + self.offset
     }
 
+    /// First byte of the 8-byte window the signal is read from ([`Self::decode_words`] takes
+    /// the words of `data[window..]`); 0 in a classic frame.
+    pub fn window(&self) -> usize {
+        self.base
+    }
+
+    /// The physical value of this signal in a frame's data (of any length).
+    pub fn decode(&self, data: &[u8]) -> f64 {
+        let (le, be) = words(data.get(self.base..).unwrap_or(&[]));
+        self.decode_words(le, be)
+    }
+
     /// Raw integer value (for switches, counters and value tables); floats truncate.
     pub fn decode_raw(&self, data: &[u8]) -> i64 {
-        let (le, be) = words(data);
+        let (le, be) = words(data.get(self.base..).unwrap_or(&[]));
         let bits = self.raw_bits(le, be);
         match self.kind {
             RawKind::Signed => {
@@ -205,7 +239,7 @@ impl SignalLayout {
         }
     }
 
-    /// Writes raw bits into the frame words.
+    /// Writes raw bits into the window's words.
     pub fn insert_bits(&self, bits: u64, le: &mut u64, be: &mut u64) {
         let word = if self.big_endian { be } else { le };
         *word = (*word & !(self.mask << self.shift)) | ((bits & self.mask) << self.shift);
@@ -232,7 +266,12 @@ pub struct MessageLayout {
     /// different messages (the DBC marks extended IDs with bit 31).
     pub extended: bool,
     pub name: String,
+    /// Data bytes: up to 8 classic, up to 64 CAN FD (in a length FD allows).
     pub len: u8,
+    /// Sent as CAN FD (`VFrameFormat` `StandardCAN_FD` / `ExtendedCAN_FD`, or longer than 8
+    /// bytes). Decoding goes by identifier and length: a classic frame of an FD message's
+    /// identifier and length decodes too.
+    pub fd: bool,
     pub sender: String,
     pub signals: Vec<SignalLayout>,
     switch: Option<usize>,
@@ -246,7 +285,7 @@ impl MessageLayout {
         for (i, a) in signals.iter().enumerate() {
             for b in &signals[i + 1..] {
                 let exclusive = matches!((a.mux, b.mux), (Mux::When(x), Mux::When(y)) if x != y);
-                if !exclusive && a.occupied & b.occupied != 0 {
+                if !exclusive && a.occupied.iter().zip(&b.occupied).any(|(x, y)| x & y != 0) {
                     return Err(DbcError::Overlap {
                         message: name.to_string(),
                         a: a.name.clone(),
@@ -260,6 +299,7 @@ impl MessageLayout {
             extended: id > 0x7FF,
             name: name.to_string(),
             len,
+            fd: len > 8,
             sender: String::new(),
             signals,
             switch,
@@ -283,19 +323,46 @@ impl MessageLayout {
                 got: data.len(),
             });
         }
-        let (le, be) = words(data);
-        let switch = self.switch.map(|i| self.signals[i].raw_bits(le, be));
-        for (s, o) in self.signals.iter().zip(out.iter_mut()) {
-            *o = match s.mux {
-                Mux::When(v) if Some(v) != switch => f64::NAN,
-                _ => s.decode_words(le, be),
-            };
+        if self.len <= 8 {
+            let (le, be) = words(data);
+            let switch = self.switch.map(|i| self.signals[i].raw_bits(le, be));
+            for (s, o) in self.signals.iter().zip(out.iter_mut()) {
+                *o = match s.mux {
+                    Mux::When(v) if Some(v) != switch => f64::NAN,
+                    _ => s.decode_words(le, be),
+                };
+            }
+        } else {
+            // CAN FD: each signal from its own window.
+            let window = |s: &SignalLayout| words(data.get(s.base..).unwrap_or(&[]));
+            let switch = self.switch.map(|i| {
+                let (le, be) = window(&self.signals[i]);
+                self.signals[i].raw_bits(le, be)
+            });
+            for (s, o) in self.signals.iter().zip(out.iter_mut()) {
+                *o = match s.mux {
+                    Mux::When(v) if Some(v) != switch => f64::NAN,
+                    _ => {
+                        let (le, be) = window(s);
+                        s.decode_words(le, be)
+                    }
+                };
+            }
         }
         Ok(())
     }
 
-    /// Encodes physical values (one per signal, in order; NaN leaves the field zero).
+    /// Encodes physical values (one per signal, in order; NaN leaves the field zero): the
+    /// first 8 bytes, all of a classic message. Any length: [`Self::encode_into`],
+    /// [`Self::encode_frame`].
     pub fn encode(&self, values: &[f64]) -> [u8; 8] {
+        if self.len > 8 {
+            let mut out = [0u8; 64];
+            self.encode_into(values, &mut out);
+            let mut first = [0u8; 8];
+            first.copy_from_slice(&out[..8]);
+            return first;
+        }
         let (mut le, mut be) = (0u64, 0u64);
         for (s, &v) in self.signals.iter().zip(values) {
             if v.is_nan() {
@@ -310,6 +377,42 @@ impl MessageLayout {
             }
         }
         le.to_le_bytes()
+    }
+
+    /// Encodes physical values into `out` (zeroed first; what does not fit in it is left
+    /// out): a message of any length, CAN FD ones too. Returns the bytes written, at most the
+    /// message's length.
+    pub fn encode_into(&self, values: &[f64], out: &mut [u8]) -> usize {
+        let n = out.len().min(self.len as usize);
+        let out = &mut out[..n];
+        out.fill(0);
+        for (s, &v) in self.signals.iter().zip(values) {
+            if v.is_nan() {
+                continue;
+            }
+            let Some(w) = out.get_mut(s.base..) else { continue };
+            let k = w.len().min(8);
+            let mut b = [0u8; 8];
+            b[..k].copy_from_slice(&w[..k]);
+            let (mut le, mut be) = (u64::from_le_bytes(b), u64::from_be_bytes(b));
+            s.insert_bits(s.encode_bits(v), &mut le, &mut be);
+            let bytes = if s.big_endian {
+                be.to_be_bytes()
+            } else {
+                le.to_le_bytes()
+            };
+            w[..k].copy_from_slice(&bytes[..k]);
+        }
+        n
+    }
+
+    /// The frame of this message with these values: its identifier and format (standard or
+    /// extended, classic or FD), its length. `None` only for a layout no frame can carry (an
+    /// identifier beyond its format, an FD length FD does not have).
+    pub fn encode_frame(&self, values: &[f64]) -> Option<Frame> {
+        let mut data = [0u8; 64];
+        let n = self.encode_into(values, &mut data);
+        Frame::new_data(self.id, self.extended, self.fd, &data[..n])
     }
 }
 

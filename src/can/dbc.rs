@@ -3,7 +3,13 @@
 //! overlap or leave the frame name the message and signals.
 
 use super::codec::{Codec, LayoutError, MessageLayout, Mux, RawKind, SignalLayout};
-use can_dbc::{ByteOrder, Dbc, MultiplexIndicator, SignalExtendedValueType, ValueType};
+use super::frame::is_fd_len;
+#[cfg(test)]
+use super::frame::Frame;
+use can_dbc::{
+    AttributeDefinition, AttributeValue, AttributeValueType, ByteOrder, Dbc, MultiplexIndicator,
+    SignalExtendedValueType, ValueType,
+};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DbcError {
@@ -19,7 +25,7 @@ pub enum DbcError {
     },
     #[error("message {message}: signal {signal}: multiplexed on a switch the message does not have")]
     NoSwitch { message: String, signal: String },
-    #[error("message {message}: length {len} bytes: classic CAN allows 0..=8")]
+    #[error("message {message}: length {len} bytes: CAN allows 0..=8, CAN FD also 12, 16, 20, 24, 32, 48, 64")]
     Length { message: String, len: u64 },
     #[error("message id 0x{id:X} is defined twice ({a}, {b})")]
     DuplicateId { id: u32, a: String, b: String },
@@ -43,6 +49,31 @@ fn parse_message(e: &can_dbc::DbcError) -> String {
     }
 }
 
+/// A message's `VFrameFormat` (Vector's attribute: `StandardCAN`, `ExtendedCAN`,
+/// `StandardCAN_FD`, `ExtendedCAN_FD`, …): its own value or the default, an enum index read
+/// through the attribute's definition, or the name itself.
+fn frame_format(dbc: &Dbc, id: can_dbc::MessageId) -> Option<String> {
+    const NAME: &str = "VFrameFormat";
+    let value = dbc
+        .attribute_values_message
+        .iter()
+        .find(|a| a.name == NAME && a.message_id == id)
+        .map(|a| &a.value)
+        .or_else(|| dbc.attribute_defaults.iter().find(|d| d.name == NAME).map(|d| &d.value))?;
+    let names = dbc.attribute_definitions.iter().find_map(|d| match d {
+        AttributeDefinition::Message(n, AttributeValueType::Enum(names)) if n == NAME => Some(names),
+        _ => None,
+    });
+    let index = match value {
+        AttributeValue::String(s) => return Some(s.clone()),
+        AttributeValue::Uint(v) => usize::try_from(*v).ok()?,
+        AttributeValue::Int(v) => usize::try_from(*v).ok()?,
+        AttributeValue::Double(v) if *v >= 0.0 && v.fract() == 0.0 => *v as usize,
+        AttributeValue::Double(_) => return None,
+    };
+    names?.get(index).cloned()
+}
+
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
@@ -61,9 +92,10 @@ impl Codec {
                     _ => None,
                 })
         };
+        let fd_format = |id: can_dbc::MessageId| frame_format(&dbc, id).is_some_and(|f| f.ends_with("CAN_FD"));
         let mut messages = Vec::new();
         for m in &dbc.messages {
-            if m.size > 8 {
+            if !is_fd_len(usize::try_from(m.size).unwrap_or(usize::MAX)) {
                 return Err(DbcError::Length {
                     message: m.name.clone(),
                     len: m.size,
@@ -119,10 +151,89 @@ impl Codec {
             };
             let mut layout = MessageLayout::new(id, &m.name, m.size as u8, signals)?;
             layout.extended = extended;
+            layout.fd = m.size > 8 || fd_format(m.id);
             layout.sender = m.transmitter.clone().unwrap_or_default();
             layout.cycle_time_ms = cycle(m.id);
             messages.push(layout);
         }
         Self::from_messages(messages)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HEADER: &str = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A\n\n";
+    const FORMAT: &str = "BA_DEF_ BO_ \"VFrameFormat\" ENUM \"StandardCAN\",\"ExtendedCAN\",\"reserved\",\"J1939PG\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"StandardCAN_FD\",\"ExtendedCAN_FD\";\nBA_DEF_DEF_ \"VFrameFormat\" \"StandardCAN\";\n";
+
+    #[test]
+    fn fd_messages_load_by_length_and_frame_format() {
+        let text = format!(
+            "{HEADER}BO_ 2147484000 LONG: 64 A\n SG_ Tail : 504|8@1+ (1,0) [0|0] \"\" A\n SG_ Moto : 487|16@0+ (0.5,0) [0|0] \"\" A\n\n\
+             BO_ 291 SHORT_FD: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\n\
+             BO_ 292 CLASSIC: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n\n\
+             {FORMAT}BA_ \"VFrameFormat\" BO_ 291 14;\nBA_ \"VFrameFormat\" BO_ 2147484000 15;\n"
+        );
+        let c = Codec::from_dbc("fd.dbc", &text).unwrap();
+        let long = c.message_by_name("LONG").unwrap();
+        assert!(long.fd && long.extended && long.len == 64);
+        assert!(c.message_by_name("SHORT_FD").unwrap().fd, "VFrameFormat StandardCAN_FD");
+        assert!(!c.message_by_name("CLASSIC").unwrap().fd, "the default, StandardCAN");
+        // Bytes 60..62 big-endian (Motorola MSB at bit 487 = byte 60, bit 7), byte 63 Intel.
+        let mut data = [0u8; 64];
+        data[60] = 0x12;
+        data[61] = 0x34;
+        data[63] = 0xAB;
+        let mut out = vec![0.0; 2];
+        long.decode_into(&data, &mut out).unwrap();
+        assert_eq!(out, vec![171.0, 0x1234 as f64 * 0.5]);
+        let f = long.encode_frame(&out).unwrap();
+        assert!(f.fd && f.extended && f.payload() == data);
+        let mut values = Vec::new();
+        assert_eq!(c.decode_frame(&f, &mut values).unwrap().name, "LONG");
+        // A wrong length is an error value.
+        let short = Frame::new_data(f.id, true, true, &data[..48]).unwrap();
+        assert!(matches!(
+            c.decode_frame(&short, &mut values),
+            Err(crate::can::DecodeError::WrongLength {
+                expected: 64,
+                got: 48,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn lengths_fd_does_not_have_are_refused() {
+        let text = format!("{HEADER}BO_ 16 M: 10 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\n");
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &text).unwrap_err().to_string(),
+            "message M: length 10 bytes: CAN allows 0..=8, CAN FD also 12, 16, 20, 24, 32, 48, 64"
+        );
+        let text = format!("{HEADER}BO_ 16 M: 12 A\n SG_ X : 90|8@1+ (1,0) [0|0] \"\" A\n\n");
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &text).unwrap_err().to_string(),
+            "message M: signal X: bits outside the 96-bit frame"
+        );
+        let text = format!("{HEADER}BO_ 16 M: 16 A\n SG_ X : 4|64@1+ (1,0) [0|0] \"\" A\n\n");
+        assert!(matches!(
+            Codec::from_dbc("x.dbc", &text).unwrap_err(),
+            DbcError::Layout {
+                source: LayoutError::SpansNineBytes,
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn signals_overlapping_beyond_byte_8_are_refused() {
+        let text = format!(
+            "{HEADER}BO_ 16 M: 32 A\n SG_ One : 200|12@1+ (1,0) [0|0] \"\" A\n SG_ Two : 208|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &text).unwrap_err().to_string(),
+            "message M: signals One and Two overlap"
+        );
     }
 }

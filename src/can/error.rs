@@ -107,16 +107,9 @@ pub fn classify(f: &Frame) -> BusError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::frame::FrameKind;
 
     fn err(id: u32, data: [u8; 8]) -> Frame {
-        Frame {
-            id,
-            extended: false,
-            kind: FrameKind::Error,
-            len: 8,
-            data,
-        }
+        Frame::error(id, data)
     }
 
     #[test]

@@ -79,7 +79,8 @@ struct MessageText {
 
 /// Prints decoded frames of one codec.
 pub struct FrameText {
-    messages: HashMap<u32, MessageText>,
+    /// By identifier and format: a standard and an extended message of one number differ.
+    messages: HashMap<(u32, bool), MessageText>,
 }
 
 impl FrameText {
@@ -90,7 +91,7 @@ impl FrameText {
             .map(|m| {
                 let name = serde_json::Value::from(m.name.as_str());
                 (
-                    m.id,
+                    (m.id, m.extended),
                     MessageText {
                         json_prefix: format!(",\"id\":{},\"name\":{name},\"signals\":{{", m.id).into_bytes(),
                         text_name: format!(" {:<14}", m.name).into_bytes(),
@@ -105,7 +106,9 @@ impl FrameText {
     /// One JSON object and newline: `{"t":s,"id":n,"name":"M","signals":{"S":v,…}}`; signals
     /// not present (multiplexed out) are left out. `values` as [`Codec::decode_into`] gave them.
     pub fn json(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&m.id) else { return };
+        let Some(mt) = self.messages.get(&(m.id, m.extended)) else {
+            return;
+        };
         out.extend_from_slice(b"{\"t\":");
         seconds(out, t_ns);
         out.extend_from_slice(&mt.json_prefix);
@@ -128,7 +131,9 @@ impl FrameText {
     /// One line for people: time, message, then `Signal=value` with its unit, or the name the
     /// value table gives it (`State=armed`).
     pub fn text(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&m.id) else { return };
+        let Some(mt) = self.messages.get(&(m.id, m.extended)) else {
+            return;
+        };
         seconds(out, t_ns);
         out.extend_from_slice(&mt.text_name);
         for (s, &v) in mt.signals.iter().zip(values) {

@@ -5,7 +5,7 @@
 use super::fault::FaultKind;
 use super::{VirtualLauncher, SENSORS};
 use crate::can::error::{class, controller};
-use crate::can::{Frame, FrameKind};
+use crate::can::Frame;
 use crate::model::Sample;
 use crate::protocol::{ids, LauncherState};
 
@@ -217,13 +217,7 @@ impl VirtualLauncher {
                 out.push(match slot {
                     0 => Frame::data(ids::UPPER_ENCODER, &[0xDE, 0xAD, 0x00]).expect("3 bytes"),
                     1 => Frame::data(0x3AB, &[0x55; 8]).expect("8 bytes"),
-                    _ => Frame {
-                        id: class::CONTROLLER,
-                        extended: false,
-                        kind: FrameKind::Error,
-                        len: 8,
-                        data: [0, controller::RX_WARNING, 0, 0, 0, 0, 0, 97],
-                    },
+                    _ => Frame::error(class::CONTROLLER, [0, controller::RX_WARNING, 0, 0, 0, 0, 0, 97]),
                 });
             }
         }

@@ -504,13 +504,7 @@ mod tests {
         let mut other = bus.socket(1024);
         let mut sock = bus.socket(4096);
         let task = tokio::spawn(async move {
-            let bus_off = Frame {
-                id: error_class::BUS_OFF,
-                extended: false,
-                kind: FrameKind::Error,
-                len: 8,
-                data: [0; 8],
-            };
+            let bus_off = Frame::error(error_class::BUS_OFF, [0; 8]);
             tokio::time::sleep(Duration::from_millis(50)).await;
             other.send(&bus_off).await.unwrap();
             tokio::time::sleep(Duration::from_millis(100)).await;

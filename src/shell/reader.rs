@@ -2,6 +2,7 @@
 //! core inputs (`/can/raw`, `/bench/clock`, `/bench/uav_mass`), its attachments and recorded
 //! channels; a candump log's frames, with a synthesised clock.
 
+use crate::can::frame::{is_fd_len, CLASSIC_MAX_DATA, MAX_DATA};
 use crate::can::{candump, Frame, FrameKind, TimedFrame};
 use crate::replay::{with_synthetic_clock, Input, ReplayError, Session, COMPARED_TOPICS};
 use crate::shell::recorder;
@@ -23,10 +24,17 @@ fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
         "error" => FrameKind::Error,
         _ => return None,
     };
-    let len = u8::try_from(v["len"].as_u64()?).ok().filter(|&l| l <= 8)?;
+    // Recordings from before CAN FD have no `fd` (nor `brs`, `esi`): classic frames.
+    let fd = v.get("fd").map_or(Some(false), serde_json::Value::as_bool)?;
+    let flag = |name: &str| v.get(name).map_or(Some(false), serde_json::Value::as_bool);
+    let (brs, esi) = (flag("brs")?, flag("esi")?);
+    let max = if fd { MAX_DATA } else { CLASSIC_MAX_DATA };
+    let len = u8::try_from(v["len"].as_u64()?)
+        .ok()
+        .filter(|&l| l as usize <= max && (!fd || is_fd_len(l as usize)))?;
     let hex = v["data"].as_str()?;
-    let mut data = [0u8; 8];
-    if hex.len() % 2 != 0 || hex.len() / 2 > 8 {
+    let mut data = [0u8; MAX_DATA];
+    if hex.len() % 2 != 0 || hex.len() / 2 > len as usize {
         return None;
     }
     for (i, b) in data.iter_mut().enumerate().take(hex.len() / 2) {
@@ -39,6 +47,9 @@ fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
             extended: v["extended"].as_bool()?,
             kind,
             len,
+            fd,
+            brs,
+            esi,
             data,
         },
     })

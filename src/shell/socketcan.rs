@@ -15,6 +15,13 @@
 //!   `received + dropped = sent` can be checked exactly.
 //!
 //! Error frames are enabled (all classes) and classified in [`crate::can::error`].
+//!
+//! CAN FD: [`SocketCan::open_with`] with `fd` sets `CAN_RAW_FD_FRAMES`; the socket then reads
+//! classic frames and FD frames alike into a `struct canfd_frame` (the size `recvmsg` returns,
+//! 16 or 72 bytes, tells which) and writes FD frames as `canfd_frame` (72 bytes), classic ones
+//! as `can_frame`. A classic socket (`open`) is unchanged: the kernel gives it no FD frames, and
+//! sending one through it is refused before the write ([`TransportError::FdNotEnabled`]). The
+//! interface must take FD frames too (`ip link set vcan0 mtu 72`; a CAN FD controller).
 //! A full transmit queue answers `ENOBUFS`; [`SocketCan::send`] retries with a bounded backoff
 //! and counts every retry, so a stuck bus ends in an error, never a hang.
 
@@ -36,6 +43,8 @@ const SEND_ATTEMPTS: u32 = 200;
 pub struct SocketCan {
     fd: AsyncFd<socketcan::CanSocket>,
     iface: String,
+    /// Opened with `CAN_RAW_FD_FRAMES` (CAN FD frames in and out).
+    can_fd: bool,
     /// This socket's own counts (its drop counter starts at 0 with each socket).
     stats: SourceStats,
     /// What the sockets before a reopen received and dropped.
@@ -63,11 +72,18 @@ pub fn interface_rx_drops(iface: &str) -> Option<u64> {
 }
 
 impl SocketCan {
-    /// Opens `iface` (e.g. `vcan0`); must be called inside a tokio runtime.
+    /// Opens `iface` (e.g. `vcan0`) for classic CAN; must be called inside a tokio runtime.
     pub fn open(iface: &str) -> Result<Self, TransportError> {
+        Self::open_with(iface, false)
+    }
+
+    /// Opens `iface`, for CAN FD frames too when `fd` (`[bus] fd = true`): `CAN_RAW_FD_FRAMES`
+    /// is set, and FD frames are read and written besides classic ones. A reopen keeps it.
+    pub fn open_with(iface: &str, fd: bool) -> Result<Self, TransportError> {
         Ok(SocketCan {
-            fd: Self::bind(iface)?,
+            fd: Self::bind(iface, fd)?,
             iface: iface.to_string(),
+            can_fd: fd,
             stats: SourceStats::default(),
             earlier: SourceStats::default(),
             sink: SinkStats::default(),
@@ -76,7 +92,7 @@ impl SocketCan {
     }
 
     /// A socket bound to `iface`, set up for the bench; an error if the interface is not up.
-    fn bind(iface: &str) -> Result<AsyncFd<socketcan::CanSocket>, TransportError> {
+    fn bind(iface: &str, can_fd: bool) -> Result<AsyncFd<socketcan::CanSocket>, TransportError> {
         let io = |context: &'static str| {
             move |source| TransportError::Io {
                 iface: iface.to_string(),
@@ -90,6 +106,10 @@ impl SocketCan {
         sock.set_recv_timestamp(true).map_err(io("enable SO_TIMESTAMPNS"))?;
         sock.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)
             .map_err(io("enable SO_RXQ_OVFL"))?;
+        if can_fd {
+            sock.set_socket_option_int(libc::SOL_CAN_RAW, libc::CAN_RAW_FD_FRAMES, 1)
+                .map_err(io("enable CAN_RAW_FD_FRAMES"))?;
+        }
         // Binding to an interface that is down succeeds, with ENETDOWN pending on the socket:
         // take it here, so that a reopen says "still down" instead of a bus that fails at once.
         match socket2::SockRef::from(&sock).take_error() {
@@ -139,6 +159,11 @@ impl SocketCan {
         &self.iface
     }
 
+    /// Whether the socket takes CAN FD frames (opened with `fd`).
+    pub fn is_fd(&self) -> bool {
+        self.can_fd
+    }
+
     fn try_read(&mut self) -> Result<Option<TimedFrame>, TransportError> {
         match recv_raw(self.fd.as_raw_fd()) {
             Ok(r) => Ok(Some(self.account(r))),
@@ -173,13 +198,15 @@ impl SocketCan {
     }
 }
 
-/// `recvmsg` of one `struct can_frame` with its control messages.
+/// `recvmsg` of one frame with its control messages: into a `struct canfd_frame`, which a
+/// classic `can_frame` fills the first 16 bytes of (the same header, the data at the same
+/// offset); the size read says which it was.
 fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
-    // SAFETY: can_frame is plain old data (integers and a byte array): all zeros is valid.
-    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    // SAFETY: canfd_frame is plain old data (integers and a byte array): all zeros is valid.
+    let mut raw: libc::canfd_frame = unsafe { std::mem::zeroed() };
     let mut iov = libc::iovec {
-        iov_base: &mut raw as *mut libc::can_frame as *mut libc::c_void,
-        iov_len: std::mem::size_of::<libc::can_frame>(),
+        iov_base: &mut raw as *mut libc::canfd_frame as *mut libc::c_void,
+        iov_len: std::mem::size_of::<libc::canfd_frame>(),
     };
     let mut control = [0u64; 16];
     // SAFETY: msghdr is plain old data (null pointers and zero lengths are valid); it is
@@ -189,18 +216,22 @@ fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
     msg.msg_iovlen = 1;
     msg.msg_control = control.as_mut_ptr() as *mut libc::c_void;
     msg.msg_controllen = std::mem::size_of_val(&control) as _;
-    // SAFETY: `msg` points at `iov` (one live can_frame) and `control`, both alive for the call
-    // and of the sizes stated; MSG_DONTWAIT keeps the call from blocking.
+    // SAFETY: `msg` points at `iov` (one live canfd_frame) and `control`, both alive for the
+    // call and of the sizes stated; MSG_DONTWAIT keeps the call from blocking.
     let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
     if n < 0 {
         return Err(std::io::Error::last_os_error());
     }
-    if (n as usize) < std::mem::size_of::<libc::can_frame>() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("short CAN frame read: {n} bytes"),
-        ));
-    }
+    let fd_frame = match n as usize {
+        libc::CAN_MTU => false,
+        libc::CANFD_MTU => true,
+        n => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("CAN frame read of {n} bytes: neither a can_frame (16) nor a canfd_frame (72)"),
+            ))
+        }
+    };
     let (mut t_ns, mut dropped) = (None, None);
     // SAFETY: the CMSG_* walk stays inside msg_control as the kernel filled it.
     unsafe {
@@ -216,10 +247,19 @@ fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
             c = libc::CMSG_NXTHDR(&msg, c);
         }
     }
-    let id_field = raw.can_id;
+    Ok((
+        frame_from_raw(raw.can_id, raw.len, raw.flags, &raw.data, fd_frame),
+        t_ns,
+        dropped,
+    ))
+}
+
+/// A frame from the kernel's fields: `can_id` with its flags, the length (`can_dlc` of a classic
+/// frame, `len` of an FD one), the FD flags, the data. Bytes beyond the length are left zero.
+fn frame_from_raw(id_field: u32, len: u8, flags: u8, data: &[u8; 64], fd_frame: bool) -> Frame {
     let kind = if id_field & CAN_ERR_FLAG != 0 {
         FrameKind::Error
-    } else if id_field & CAN_RTR_FLAG != 0 {
+    } else if id_field & CAN_RTR_FLAG != 0 && !fd_frame {
         FrameKind::Remote
     } else {
         FrameKind::Data
@@ -230,29 +270,59 @@ fn recv_raw(fd: i32) -> std::io::Result<(Frame, Option<u64>, Option<u32>)> {
     } else {
         id_field & 0x7FF
     };
-    let frame = Frame {
+    let fd = fd_frame && kind == FrameKind::Data;
+    let len = len.min(if fd_frame { 64 } else { 8 });
+    let mut frame = Frame {
         id,
         extended,
         kind,
-        len: raw.can_dlc.min(8),
-        data: raw.data,
+        len,
+        fd,
+        brs: fd && flags as i32 & libc::CANFD_BRS != 0,
+        esi: fd && flags as i32 & libc::CANFD_ESI != 0,
+        ..Default::default()
     };
-    Ok((frame, t_ns, dropped))
+    // A remote frame's length is the one asked for; it carries no data.
+    if kind != FrameKind::Remote {
+        frame.data[..len as usize].copy_from_slice(&data[..len as usize]);
+    }
+    frame
 }
 
-fn send_raw(fd: i32, f: &Frame) -> std::io::Result<()> {
-    // SAFETY: can_frame is plain old data (integers and a byte array): all zeros is valid.
-    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
-    raw.can_id = match f.kind {
+/// The `can_id` field of a frame: the identifier with its format and kind flags.
+fn id_field(f: &Frame) -> u32 {
+    match f.kind {
         FrameKind::Error => f.id | CAN_ERR_FLAG,
         FrameKind::Remote => f.id | CAN_RTR_FLAG | if f.extended { CAN_EFF_FLAG } else { 0 },
         FrameKind::Data => f.id | if f.extended { CAN_EFF_FLAG } else { 0 },
-    };
-    raw.can_dlc = f.len;
-    raw.data = f.data;
+    }
+}
+
+fn send_raw(fd: i32, f: &Frame) -> std::io::Result<()> {
+    if f.fd {
+        // SAFETY: canfd_frame is plain old data (integers and a byte array): all zeros is valid.
+        let mut raw: libc::canfd_frame = unsafe { std::mem::zeroed() };
+        raw.can_id = id_field(f);
+        raw.len = f.len.min(64);
+        raw.flags = (if f.brs { libc::CANFD_BRS } else { 0 } | if f.esi { libc::CANFD_ESI } else { 0 }) as u8;
+        raw.data = f.data;
+        let size = std::mem::size_of::<libc::canfd_frame>();
+        // SAFETY: writes one fully initialised canfd_frame of `size` bytes.
+        let n = unsafe { libc::write(fd, &raw as *const libc::canfd_frame as *const libc::c_void, size) };
+        return written(n, size);
+    }
+    // SAFETY: can_frame is plain old data (integers and a byte array): all zeros is valid.
+    let mut raw: libc::can_frame = unsafe { std::mem::zeroed() };
+    raw.can_id = id_field(f);
+    raw.can_dlc = f.len.min(8);
+    raw.data.copy_from_slice(&f.data[..8]);
     let size = std::mem::size_of::<libc::can_frame>();
     // SAFETY: writes one fully initialised can_frame.
     let n = unsafe { libc::write(fd, &raw as *const libc::can_frame as *const libc::c_void, size) };
+    written(n, size)
+}
+
+fn written(n: isize, size: usize) -> std::io::Result<()> {
     if n < 0 {
         Err(std::io::Error::last_os_error())
     } else if n as usize != size {
@@ -304,7 +374,7 @@ impl FrameSource for SocketCan {
     /// with another index), with the receive buffer asked for before; an error while it is
     /// missing or down. The old socket is closed once the new one is bound.
     fn reopen(&mut self) -> Result<(), TransportError> {
-        let fd = Self::bind(&self.iface)?;
+        let fd = Self::bind(&self.iface, self.can_fd)?;
         self.earlier = self.stats();
         self.stats = SourceStats::default();
         self.fd = fd;
@@ -348,6 +418,12 @@ fn socket_drops(fd: std::os::fd::RawFd) -> Option<u32> {
 
 impl FrameSink for SocketCan {
     async fn send(&mut self, frame: &Frame) -> Result<(), TransportError> {
+        if frame.fd && !self.can_fd {
+            self.sink.failed += 1;
+            return Err(TransportError::FdNotEnabled {
+                iface: self.iface.clone(),
+            });
+        }
         let mut waited_us = 0u64;
         for attempt in 0..SEND_ATTEMPTS {
             match self
@@ -386,5 +462,41 @@ impl FrameSink for SocketCan {
 
     fn sink_stats(&self) -> SinkStats {
         self.sink
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernel_fields_become_frames() {
+        let mut data = [0u8; 64];
+        data[..12].copy_from_slice(&[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+        data[20] = 0xFF; // beyond the length: not kept
+        let f = frame_from_raw(
+            0x18DA_F110 | CAN_EFF_FLAG,
+            12,
+            libc::CANFD_BRS as u8 | 0x04,
+            &data,
+            true,
+        );
+        assert_eq!(f, {
+            let mut g = Frame::new_data(0x18DA_F110, true, true, &data[..12]).unwrap();
+            g.brs = true;
+            g
+        });
+        let c = frame_from_raw(0x123, 3, 0, &data, false);
+        assert_eq!(c, Frame::data(0x123, &[1, 2, 3]).unwrap());
+        let e = frame_from_raw(0x40 | CAN_ERR_FLAG, 8, 0, &[0; 64], false);
+        assert_eq!(e, Frame::error(0x40, [0; 8]));
+        let r = frame_from_raw(0x123 | CAN_RTR_FLAG, 4, 0, &data, false);
+        assert!(r.kind == FrameKind::Remote && r.len == 4 && r.payload() == [0; 4]);
+        assert_eq!(
+            frame_from_raw(0x7FF, 200, 0, &data, true).len,
+            64,
+            "a length beyond 64 is clipped"
+        );
+        assert_eq!(id_field(&f), 0x18DA_F110 | CAN_EFF_FLAG);
     }
 }

@@ -44,6 +44,8 @@ pub enum TransportError {
         attempts: u32,
         waited_ms: u64,
     },
+    #[error("{iface}: a CAN FD frame on a socket opened for classic CAN (open it with fd; [bus] fd = true)")]
+    FdNotEnabled { iface: String },
     #[error("the bus is closed")]
     Closed,
 }

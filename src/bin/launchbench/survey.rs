@@ -12,7 +12,7 @@ use std::time::Duration;
 /// Survey a launcher's bus before writing its bench config.
 ///
 /// Per identifier: frames, rate, median period and timing jitter (p99 − p50), data lengths,
-/// which DBC message it is, and whether its rolling counter (a signal named like a counter)
+/// whether it came as CAN FD, which DBC message it is, and whether its rolling counter (a signal named like a counter)
 /// steps by one. Then, for each signal the bench needs, the candidate that fits — a pressure
 /// that moved (charge the cylinder while surveying), positions that moved (fire), a state with
 /// named values — and a `[signals]` skeleton of the bench config to start from (--skeleton).
@@ -86,8 +86,8 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
     )?;
     writeln!(
         out,
-        "{:<10} {:>8} {:>9} {:>9} {:>9} {:>6}  {:<18} counter",
-        "id", "frames", "rate Hz", "period ms", "jitter ms", "dlc", "message"
+        "{:<10} {:>8} {:>9} {:>9} {:>9} {:>6} {:>3}  {:<18} counter",
+        "id", "frames", "rate Hz", "period ms", "jitter ms", "dlc", "fd", "message"
     )?;
     for i in &s.ids {
         let id = if i.extended {
@@ -98,12 +98,13 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
         let dlc: Vec<String> = i.lengths.iter().map(u8::to_string).collect();
         writeln!(
             out,
-            "{id:<10} {:>8} {:>9.1} {:>9.3} {:>9.3} {:>6}  {:<18} {}",
+            "{id:<10} {:>8} {:>9.1} {:>9.3} {:>9.3} {:>6} {:>3}  {:<18} {}",
             i.frames,
             i.rate_hz,
             i.period_ms,
             i.jitter_ms,
             dlc.join(","),
+            if i.fd { "FD" } else { "-" },
             i.message.as_deref().unwrap_or("(not in the DBC)"),
             i.counter_steps_ok
                 .map_or("-".to_string(), |r| format!("{:.1} % steps of +1", r * 100.0))
@@ -134,7 +135,9 @@ fn listen(iface: &str, duration: Duration) -> Result<Vec<TimedFrame>> {
     crate::common::check_interface(iface)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
-        let mut sock = launchbench::shell::socketcan::SocketCan::open(iface)?;
+        // With CAN FD frames enabled: a survey sees FD frames as well as classic ones (a classic
+        // interface simply has none).
+        let mut sock = launchbench::shell::socketcan::SocketCan::open_with(iface, true)?;
         eprintln!(
             "survey: listening on {iface} for {:.0} s; Ctrl-C stops early",
             duration.as_secs_f64()
