@@ -113,4 +113,55 @@ proptest! {
         let mut out = Vec::new();
         let _ = codec.decode_into(id, &data, &mut out);
     }
+
+    /// A signal of a CAN FD frame, k bytes in, reads as the same signal of a classic frame of
+    /// those 8 bytes, whatever the rest of the frame holds; and encodes back into them.
+    #[test]
+    fn fd_signals_read_as_classic_ones_shifted((s, _) in signal(), k in 0u32..=56, window in proptest::array::uniform8(any::<u8>()),
+                                               rest in proptest::collection::vec(any::<u8>(), 64)) {
+        let classic = MessageLayout::new(1, "M", 8, vec![s.clone()]).unwrap();
+        let Ok(wide) = SignalLayout::new("S", s.start_bit + 8 * k, s.size, s.big_endian, s.kind, 1.0, 0.0, 64) else {
+            // Only a field of over 57 bits off a byte boundary spans 9 bytes.
+            prop_assert!(s.size > 57);
+            return Ok(());
+        };
+        let fd = MessageLayout::new(1, "M", 64, vec![wide]).unwrap();
+        prop_assert!(fd.fd);
+        let mut data = rest.clone();
+        data[k as usize..k as usize + 8].copy_from_slice(&window);
+        let (mut a, mut b) = ([0.0], [0.0]);
+        classic.decode_into(&window, &mut a).unwrap();
+        fd.decode_into(&data, &mut b).unwrap();
+        prop_assert_eq!(a[0].to_bits(), b[0].to_bits());
+        let mut enc = [0u8; 64];
+        fd.encode_into(&b, &mut enc);
+        let mut back = [0.0];
+        fd.decode_into(&enc, &mut back).unwrap();
+        prop_assert_eq!(back[0].to_bits(), b[0].to_bits());
+        let f = fd.encode_frame(&b).unwrap();
+        prop_assert!(f.fd && f.payload() == enc);
+    }
+
+    /// Two signals anywhere in a 64-byte frame: refused if they overlap, else both come back.
+    #[test]
+    fn two_fd_signals_do_not_disturb_each_other(a in signal(), b in signal(), ka in 0u32..=56, kb in 0u32..=56) {
+        let ((sa, ra), (sb, rb)) = (a, b);
+        let place = |s: &SignalLayout, k: u32, name: &str| SignalLayout::new(name, s.start_bit + 8 * k, s.size, s.big_endian, s.kind, 1.0, 0.0, 64).ok();
+        let (Some(sa), Some(sb)) = (place(&sa, ka, "S"), place(&sb, kb, "T")) else { return Ok(()) };
+        let Ok(m) = MessageLayout::new(1, "M", 64, vec![sa, sb]) else { return Ok(()) };
+        let mut data = [0u8; 64];
+        m.encode_into(&[ra as f64, rb as f64], &mut data);
+        let mut out = [0.0; 2];
+        m.decode_into(&data, &mut out).unwrap();
+        prop_assert_eq!(out, [ra as f64, rb as f64]);
+    }
+
+    #[test]
+    fn random_fd_bytes_never_panic(len in 0usize..=64, data in proptest::collection::vec(any::<u8>(), 64), msg_len in prop_oneof![Just(12u8), Just(32), Just(64)]) {
+        let s = SignalLayout::new("S", (msg_len as u32 - 1) * 8, 8, false, RawKind::Unsigned, 1.0, 0.0, msg_len as u32).unwrap();
+        let m = MessageLayout::new(0x18DA_F110, "M", msg_len, vec![s]).unwrap();
+        let mut out = [0.0];
+        let r = m.decode_into(&data[..len], &mut out);
+        prop_assert_eq!(r.is_ok(), len == msg_len as usize);
+    }
 }

@@ -171,6 +171,14 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
 /// fields, where present, have the declared type (a schema-validating reader such as Foxglove's
 /// rejects a `null` where it says `number`).
 fn every_message_validates_against_its_channel_schema(path: &std::path::Path) {
+    validates_against_schemas(
+        path,
+        &["/twin", "/residuals", "/status", "/estimate/upper", "/trials", "/flags"],
+    );
+}
+
+/// As above, with these topics required to have messages.
+fn validates_against_schemas(path: &std::path::Path, required: &[&str]) {
     let buf = std::fs::read(path).unwrap();
     let mut checked = std::collections::BTreeMap::<String, u64>::new();
     for m in mcap::MessageStream::new(&buf).unwrap() {
@@ -205,10 +213,130 @@ fn every_message_validates_against_its_channel_schema(path: &std::path::Path) {
         );
         *checked.entry(topic.clone()).or_default() += 1;
     }
-    for topic in ["/twin", "/residuals", "/status", "/estimate/upper", "/trials", "/flags"] {
+    for &topic in required {
         assert!(
             checked.get(topic).copied().unwrap_or(0) > 0,
             "{topic} not checked: {checked:?}"
         );
     }
+}
+
+/// CAN FD frames (64 bytes, extended, bit rate switch) among a firing's classic frames: recorded
+/// on `/can/raw` whole, read back as the same frames, and replayed to the same channels byte
+/// for byte; written as a candump log and read back, the same frames too.
+#[test]
+fn fd_frames_are_recorded_read_back_and_replayed_byte_for_byte() {
+    use launchbench::bench::{Bench, Record};
+    use launchbench::can::{Frame, TimedFrame};
+    use launchbench::launcher::LauncherOptions;
+    use launchbench::lockstep::Lockstep;
+    let cfg = config::reference();
+    let mut s = Lockstep::new(
+        &cfg,
+        LauncherOptions {
+            auto_fire_s: Some(0.6),
+            ..Default::default()
+        },
+    );
+    s.run_until(1_500_000_000);
+    let mut inputs = Vec::new();
+    let (mut next_fd_ns, mut n_fd) = (0, 0u8);
+    for r in &s.records {
+        match r {
+            Record::Raw(f) => {
+                inputs.push(replay::Input::Frame(*f));
+                if f.t_ns >= next_fd_ns {
+                    next_fd_ns = f.t_ns + 50_000_000;
+                    n_fd += 1;
+                    let mut fd = Frame::new_data(0x18DA_F110, true, true, &[n_fd; 64]).unwrap();
+                    fd.brs = n_fd % 2 == 0;
+                    inputs.push(replay::Input::Frame(TimedFrame {
+                        t_ns: f.t_ns,
+                        frame: fd,
+                    }));
+                }
+            }
+            Record::Tick(t) => inputs.push(replay::Input::Tick(*t)),
+            Record::UavMass { t_ns, kg } => inputs.push(replay::Input::UavMass { t_ns: *t_ns, kg: *kg }),
+            _ => {}
+        }
+    }
+    let frames_in = |inputs: &[replay::Input]| -> Vec<TimedFrame> {
+        inputs
+            .iter()
+            .filter_map(|i| match i {
+                replay::Input::Frame(f) => Some(*f),
+                _ => None,
+            })
+            .collect()
+    };
+    let sent = frames_in(&inputs);
+    assert!(sent.iter().filter(|f| f.frame.fd).count() >= 20);
+
+    // The bench over these inputs, everything it records into the recorder.
+    let dir = common::scratch("rec-fd");
+    let path = dir.join("fd.mcap");
+    let rec = Recorder::create(
+        &path,
+        RecordingInfo {
+            config_text: cfg.text.clone(),
+            ..Default::default()
+        },
+        launchbench::protocol::codec().clone(),
+        1 << 20,
+        Duration::from_millis(100),
+    )
+    .unwrap();
+    let mut bench = Bench::new(
+        &cfg.launcher,
+        &cfg.solver,
+        &cfg.bench,
+        launchbench::protocol::codec().clone(),
+        None,
+    );
+    let (mut records, mut send) = (Vec::new(), Vec::new());
+    for i in &inputs {
+        match i {
+            replay::Input::Frame(f) => bench.on_frame(f, &mut records, &mut send),
+            replay::Input::Tick(t) => bench.tick(*t, &mut records, &mut send),
+            replay::Input::UavMass { t_ns, kg } => bench.set_uav_mass(*t_ns, *kg, &mut records),
+            replay::Input::Bus { .. } => unreachable!(),
+        }
+        send.clear();
+        records.drain(..).for_each(|r| rec.push(r));
+    }
+    assert_eq!(bench.trials().len(), 1);
+    assert_eq!(rec.dropped(), 0);
+    rec.finish(SessionStats::default()).unwrap();
+    validates_against_schemas(&path, &["/can/raw", "/twin", "/status", "/trials"]);
+
+    let session = reader::read(&path).unwrap();
+    assert_eq!(frames_in(&session.inputs), sent, "every frame back, FD ones whole");
+    let again = replay::replay(
+        &session,
+        replay::session_config(&session, None).unwrap(),
+        launchbench::protocol::codec().clone(),
+    );
+    for c in replay::compare(&session, &again) {
+        assert!(c.identical, "{c:?}");
+    }
+    assert_eq!(again.trials, bench.trials());
+
+    // As a candump log: `##` lines, read back to the same frames at the same microsecond.
+    let mut log = Vec::new();
+    let mut w = candump::LogWriter::new(&mut log, "can0");
+    sent.iter().for_each(|f| w.write(f).unwrap());
+    let text = String::from_utf8(log).unwrap();
+    assert!(text.contains(" 18DAF110##1"), "{}", &text[..text.len().min(400)]);
+    let (back, errors) = candump::read_log(text.as_bytes()).unwrap();
+    assert!(errors.is_empty(), "{errors:?}");
+    let micros = |f: &TimedFrame| TimedFrame {
+        t_ns: f.t_ns / 1000 * 1000,
+        frame: f.frame,
+    };
+    assert_eq!(
+        back.into_iter().map(|(f, _)| f).collect::<Vec<_>>(),
+        sent.iter().map(micros).collect::<Vec<_>>()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -258,6 +258,30 @@ mod tests {
         );
     }
 
+    #[test]
+    fn fd_messages_and_extended_twins_print_by_their_own_layout() {
+        let dbc = "VERSION \"\"\nBO_ 2147483904 EXT_FD: 64 X\n SG_ Far : 496|16@1+ (0.1,0) [0|0] \"bar\" Y\nBO_ 256 STD: 8 X\n SG_ Near : 0|8@1+ (1,0) [0|0] \"\" Y\n";
+        let codec = Codec::from_dbc("fd.dbc", dbc).unwrap();
+        let t = FrameText::new(&codec);
+        let mut data = [0u8; 64];
+        data[62..].copy_from_slice(&1234u16.to_le_bytes());
+        let f = crate::can::Frame::new_data(0x100, true, true, &data).unwrap();
+        let mut values = Vec::new();
+        let m = codec.decode_frame(&f, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.text(&mut out, 1_000_000, m, &values);
+        t.json(&mut out, 1_000_000, m, &values);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "0.001000 EXT_FD         Far=123.4bar\n{\"t\":0.001000,\"id\":256,\"name\":\"EXT_FD\",\"signals\":{\"Far\":123.4}}\n"
+        );
+        let std = crate::can::Frame::data(0x100, &[7; 8]).unwrap();
+        let m = codec.decode_frame(&std, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.text(&mut out, 0, m, &values);
+        assert_eq!(String::from_utf8(out).unwrap(), "0.000000 STD            Near=7\n");
+    }
+
     proptest! {
         #[test]
         fn fixed_decimals_are_the_rounded_value(v in -1e12f64..1e12, d in 0usize..7) {

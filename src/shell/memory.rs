@@ -233,4 +233,14 @@ mod tests {
         assert_eq!(got_c + c.stats().dropped, 3, "received + dropped = sent");
         assert_eq!(c.stats().dropped, 1);
     }
+
+    #[tokio::test]
+    async fn fd_frames_cross_whole() {
+        let bus = MemoryBus::with_clock(Arc::new(|| 7));
+        let (mut a, mut b) = (bus.socket(4), bus.socket(4));
+        let mut f = Frame::new_data(0x18DA_F110, true, true, &[0x5A; 64]).unwrap();
+        f.brs = true;
+        a.send(&f).await.unwrap();
+        assert_eq!(b.take(), Some(TimedFrame { t_ns: 7, frame: f }));
+    }
 }

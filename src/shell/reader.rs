@@ -165,3 +165,46 @@ fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
         ..Default::default()
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::Record;
+
+    #[test]
+    fn raw_frames_read_back_from_their_messages_fd_and_classic() {
+        let mut fd = Frame::new_data(0x18DA_F110, true, true, &[0xC3; 48]).unwrap();
+        fd.brs = true;
+        let mut remote = Frame::data(0x123, &[]).unwrap();
+        remote.kind = FrameKind::Remote;
+        remote.len = 4;
+        for frame in [
+            fd,
+            Frame::new_data(0x7FF, false, true, &[]).unwrap(),
+            Frame::data(0x101, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap(),
+            Frame::error(0x40, [0, 0, 0, 0, 0, 0, 9, 9]),
+            remote,
+        ] {
+            let tf = TimedFrame { t_ns: 42, frame };
+            let (_, _, v) = crate::topics::message(&Record::Raw(tf));
+            assert_eq!(frame_from_json(&v), Some(tf), "{v}");
+        }
+    }
+
+    #[test]
+    fn a_recording_from_before_fd_reads_as_classic_and_bad_fd_messages_do_not() {
+        let old =
+            serde_json::json!({"t_ns": 5, "id": 0x110, "kind": "data", "len": 2, "data": "0A0B", "extended": false});
+        let f = frame_from_json(&old).unwrap().frame;
+        assert_eq!(f, Frame::data(0x110, &[10, 11]).unwrap());
+        for bad in [
+            serde_json::json!({"t_ns": 5, "id": 1, "kind": "data", "len": 12, "data": "", "extended": false}),
+            serde_json::json!({"t_ns": 5, "id": 1, "kind": "data", "len": 10, "data": "", "extended": false, "fd": true}),
+            serde_json::json!({"t_ns": 5, "id": 1, "kind": "data", "len": 65, "data": "", "extended": false, "fd": true}),
+            serde_json::json!({"t_ns": 5, "id": 1, "kind": "data", "len": 1, "data": "0A0B", "extended": false, "fd": true}),
+            serde_json::json!({"t_ns": 5, "id": 1, "kind": "data", "len": 1, "data": "0A", "extended": false, "fd": "yes"}),
+        ] {
+            assert_eq!(frame_from_json(&bad), None, "{bad}");
+        }
+    }
+}
