@@ -989,7 +989,10 @@ struct FdVcan(String);
 
 impl FdVcan {
     fn create(name: &str) -> Self {
-        let _ = std::process::Command::new("ip").args(["link", "del", name]).status();
+        let _ = std::process::Command::new("ip")
+            .args(["link", "del", name])
+            .stderr(std::process::Stdio::null())
+            .status();
         ip(&["link", "add", "dev", name, "type", "vcan"]);
         ip(&["link", "set", name, "mtu", "72"]);
         ip(&["link", "set", name, "up"]);
@@ -1057,8 +1060,9 @@ fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
         }
         let classic_frames: Vec<Frame> = frames.iter().filter(|f| !f.fd).copied().collect();
         assert_eq!(classic_seen, [classic_frames.clone(), classic_frames].concat());
+        let an_fd_frame = *frames.iter().find(|f| f.fd && f.len > 8).unwrap();
         assert!(matches!(
-            classic.send(&frames[1]).await,
+            classic.send(&an_fd_frame).await,
             Err(launchbench::shell::transport::TransportError::FdNotEnabled { .. })
         ));
         assert_eq!(a.stats().missing_timestamps, 0);
@@ -1079,7 +1083,7 @@ fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
         // On a classic vcan an FD socket still carries classic frames; an FD frame is refused
         // by the kernel (EINVAL), an error like any other.
         let mut on_classic = SocketCan::open_with(&classic_iface, true).unwrap();
-        assert!(on_classic.send(&frames[frames.len() - 1]).await.is_err());
+        assert!(on_classic.send(&an_fd_frame).await.is_err());
         on_classic.send(&Frame::data(0x123, &[1]).unwrap()).await.unwrap();
     });
 }

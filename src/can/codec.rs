@@ -111,8 +111,9 @@ impl SignalLayout {
         }
         let mut occupied = [0u64; 8];
         let mut occupy = |p: u32| occupied[(p / 64) as usize] |= 1 << (p % 64);
-        // The bytes the field covers, first to last, in the order the bytes come.
-        let (first, last, shift) = if big_endian {
+        // The window's first byte (the field's, in a frame longer than 8 bytes) and the
+        // field's shift in the window's word.
+        let (base, shift) = if big_endian {
             // Index of the MSB counted from the most significant bit of byte 0 of the
             // big-endian byte stream.
             let msb = (start_bit / 8) * 8 + (7 - start_bit % 8);
@@ -125,21 +126,24 @@ impl SignalLayout {
                 p = if p % 8 == 0 { p + 15 } else { p - 1 };
             }
             let first = msb / 8;
+            if (msb + size - 1) / 8 - first >= 8 {
+                return Err(LayoutError::SpansNineBytes);
+            }
             let base = if frame_bytes <= 8 { 0 } else { first };
-            (first, (msb + size - 1) / 8, 64 - (msb - base * 8 + size))
+            (base, 64 - (msb - base * 8 + size))
         } else {
             if start_bit + size > frame_bits {
                 return Err(outside);
             }
             (start_bit..start_bit + size).for_each(&mut occupy);
             let first = start_bit / 8;
+            if (start_bit + size - 1) / 8 - first >= 8 {
+                return Err(LayoutError::SpansNineBytes);
+            }
             let base = if frame_bytes <= 8 { 0 } else { first };
-            (first, (start_bit + size - 1) / 8, start_bit - base * 8)
+            (base, start_bit - base * 8)
         };
-        if last - first >= 8 {
-            return Err(LayoutError::SpansNineBytes);
-        }
-        let base = if frame_bytes <= 8 { 0 } else { first as usize };
+        let base = base as usize;
         let mask = if size == 64 { u64::MAX } else { (1u64 << size) - 1 };
         Ok(SignalLayout {
             name: name.to_string(),

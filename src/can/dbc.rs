@@ -216,14 +216,20 @@ mod tests {
             Codec::from_dbc("x.dbc", &text).unwrap_err().to_string(),
             "message M: signal X: bits outside the 96-bit frame"
         );
-        let text = format!("{HEADER}BO_ 16 M: 16 A\n SG_ X : 4|64@1+ (1,0) [0|0] \"\" A\n\n");
-        assert!(matches!(
-            Codec::from_dbc("x.dbc", &text).unwrap_err(),
-            DbcError::Layout {
-                source: LayoutError::SpansNineBytes,
-                ..
-            }
-        ));
+        for sg in ["4|64@1+", "3|64@0+", "7|58@1-"] {
+            let text = format!("{HEADER}BO_ 16 M: 16 A\n SG_ X : {sg} (1,0) [0|0] \"\" A\n\n");
+            let e = Codec::from_dbc("x.dbc", &text).unwrap_err();
+            assert!(
+                matches!(
+                    &e,
+                    DbcError::Layout {
+                        source: LayoutError::SpansNineBytes,
+                        ..
+                    }
+                ),
+                "{sg}: {e}"
+            );
+        }
     }
 
     #[test]

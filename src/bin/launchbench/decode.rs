@@ -11,8 +11,9 @@ use std::process::ExitCode;
 
 /// Decode a candump log into signals using a DBC.
 ///
-/// Reads `candump -L` / `candump -l` lines, `(seconds.micros) iface ID#DATA`, and prints each
-/// frame's message name and physical signal values. Frames that do not decode (unknown ID, a
+/// Reads `candump -L` / `candump -l` lines, `(seconds.micros) iface ID#DATA` (CAN FD:
+/// `ID##FDATA`, up to 64 bytes), and prints each frame's message name and physical signal
+/// values. A standard and an extended ID of the same number are different messages. Frames that do not decode (unknown ID, a
 /// length the DBC does not allow, error frames, unreadable lines) are counted and reported on
 /// stderr at the end, never dropped silently.
 ///
