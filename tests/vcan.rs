@@ -984,17 +984,18 @@ async fn recv(s: &mut SocketCan) -> launchbench::can::TimedFrame {
         .unwrap()
 }
 
-/// A CAN FD vcan (`mtu 72`) of this test's own, deleted when done.
+/// A vcan of this test's own with an MTU (72: CAN FD; 16: classic only), deleted when done.
+/// (`ip link add … type vcan` alone makes an FD-capable vcan: mtu 72.)
 struct FdVcan(String);
 
 impl FdVcan {
-    fn create(name: &str) -> Self {
+    fn create(name: &str, mtu: u32) -> Self {
         let _ = std::process::Command::new("ip")
             .args(["link", "del", name])
             .stderr(std::process::Stdio::null())
             .status();
         ip(&["link", "add", "dev", name, "type", "vcan"]);
-        ip(&["link", "set", name, "mtu", "72"]);
+        ip(&["link", "set", name, "mtu", &mtu.to_string()]);
         ip(&["link", "set", name, "up"]);
         FdVcan(name.to_string())
     }
@@ -1013,8 +1014,10 @@ impl Drop for FdVcan {
 /// classic vcan (mtu 16) an FD frame is an error, not a panic.
 #[test]
 fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
-    let Some(classic_iface) = bus() else { return };
-    let fd_bus = FdVcan::create("lbfd0");
+    if bus().is_none() {
+        return;
+    }
+    let fd_bus = FdVcan::create("lbfd0", 72);
     let iface = fd_bus.0.clone();
     const LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
     let mut frames = Vec::new();
@@ -1081,8 +1084,9 @@ fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
         let _ = std::fs::remove_file(&log);
 
         // On a classic vcan an FD socket still carries classic frames; an FD frame is refused
-        // by the kernel (EINVAL), an error like any other.
-        let mut on_classic = SocketCan::open_with(&classic_iface, true).unwrap();
+        // by the kernel (EMSGSIZE: longer than the interface takes), an error like any other.
+        let classic_bus = FdVcan::create("lbcl0", 16);
+        let mut on_classic = SocketCan::open_with(&classic_bus.0, true).unwrap();
         assert!(on_classic.send(&an_fd_frame).await.is_err());
         on_classic.send(&Frame::data(0x123, &[1]).unwrap()).await.unwrap();
     });

@@ -21,7 +21,8 @@
 //! 16 or 72 bytes, tells which) and writes FD frames as `canfd_frame` (72 bytes), classic ones
 //! as `can_frame`. A classic socket (`open`) is unchanged: the kernel gives it no FD frames, and
 //! sending one through it is refused before the write ([`TransportError::FdNotEnabled`]). The
-//! interface must take FD frames too (`ip link set vcan0 mtu 72`; a CAN FD controller).
+//! interface must take FD frames too (mtu 72: a vcan's default, `ip link set vcan0 mtu 72`; a CAN
+//! FD controller with `fd on`), else the kernel refuses FD frames longer than 8 bytes.
 //! A full transmit queue answers `ENOBUFS`; [`SocketCan::send`] retries with a bounded backoff
 //! and counts every retry, so a stuck bus ends in an error, never a hang.
 
