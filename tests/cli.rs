@@ -160,3 +160,61 @@ fn demo_runs_the_whole_pipeline_and_inspect_reads_it() {
     let text = String::from_utf8_lossy(&i.stdout);
     assert!(text.contains("/can/raw") && text.contains("trial 2"), "{text}");
 }
+
+/// `decode` of a log with CAN FD lines against a DBC with an FD message (64 bytes, extended,
+/// `VFrameFormat` ExtendedCAN_FD) and a standard message of the same number: each frame by its
+/// own message; an FD frame of the wrong length and a bad FD line are counted, not printed.
+#[test]
+fn decode_reads_fd_lines_by_their_own_messages() {
+    let dir = common::scratch("cli-fd");
+    let dbc = dir.join("fd.dbc");
+    std::fs::write(
+        &dbc,
+        "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A\n\n\
+         BO_ 2147483904 PT_FD: 64 A\n SG_ P_abs : 496|16@1+ (0.001,0) [0|65] \"bar\" A\n SG_ Mode : 0|8@1+ (1,0) [0|3] \"\" A\n\n\
+         BO_ 256 STD: 8 A\n SG_ X : 0|8@1+ (1,0) [0|255] \"\" A\n\n\
+         BA_DEF_ BO_ \"VFrameFormat\" ENUM \"StandardCAN\",\"ExtendedCAN\",\"reserved\",\"J1939PG\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"StandardCAN_FD\",\"ExtendedCAN_FD\";\n\
+         BA_ \"VFrameFormat\" BO_ 2147483904 15;\n\
+         VAL_ 2147483904 Mode 0 \"safe\" 1 \"filling\" 2 \"ready\" 3 \"launch\" ;\n",
+    )
+    .unwrap();
+    let mut pt = vec![0u8; 64];
+    pt[0] = 2;
+    pt[62..].copy_from_slice(&3029u16.to_le_bytes());
+    let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02X}")).collect::<String>();
+    let log = dir.join("fd.log");
+    std::fs::write(
+        &log,
+        format!(
+            "(1.000000) can0 00000100##1{}\n(1.000100) can0 100#0700000000000000\n(1.000200) can0 00000100##1{}\n(1.000300) can0 100##0{}\n",
+            hex(&pt),
+            hex(&pt[..48]),
+            "00".repeat(13)
+        ),
+    )
+    .unwrap();
+    let out = bin().arg("decode").arg("--dbc").arg(&dbc).arg(&log).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        text, "1.000000 PT_FD          P_abs=3.029bar Mode=ready\n1.000100 STD            X=7\n",
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(
+            "2 frames decoded; 0 unknown id, 1 wrong length, 0 error frames, 0 remote frames, 1 unreadable lines"
+        ),
+        "{stderr}"
+    );
+    let out = bin()
+        .args(["decode", "--json", "--dbc"])
+        .arg(&dbc)
+        .arg(&log)
+        .output()
+        .unwrap();
+    let first: serde_json::Value = serde_json::from_slice(out.stdout.split(|&b| b == b'\n').next().unwrap()).unwrap();
+    assert_eq!(first["name"], "PT_FD");
+    assert_eq!(first["signals"]["P_abs"], 3.029);
+    let _ = std::fs::remove_dir_all(&dir);
+}
