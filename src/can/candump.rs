@@ -98,14 +98,23 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
     // this for every line of logs of millions.
     let max = if fd { MAX_DATA } else { CLASSIC_MAX_DATA };
     let bad = || format!("bad data `{data}` (up to {max} bytes of hex)");
-    let mut bytes = [0u8; MAX_DATA];
+    // Written into the frame in place: a frame is 76 bytes, and this runs per line.
+    let mut f = Frame {
+        id: if error { id & !0x2000_0000 } else { id },
+        extended: extended && !error,
+        kind: if error { FrameKind::Error } else { FrameKind::Data },
+        fd,
+        brs: flags & 0x1 != 0,
+        esi: flags & 0x2 != 0,
+        ..Default::default()
+    };
     let mut nibbles = 0usize;
     for c in data.bytes().filter(|&c| c != b'.') {
         let v = (c as char).to_digit(16).ok_or_else(bad)? as u8;
         if nibbles == 2 * max {
             return Err(bad());
         }
-        bytes[nibbles / 2] |= if nibbles % 2 == 0 { v << 4 } else { v };
+        f.data[nibbles / 2] |= if nibbles % 2 == 0 { v << 4 } else { v };
         nibbles += 1;
     }
     if nibbles % 2 != 0 {
@@ -117,18 +126,8 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
             "CAN FD frame of {len} bytes: FD allows 0-8, 12, 16, 20, 24, 32, 48, 64"
         ));
     }
-    let kind = if error { FrameKind::Error } else { FrameKind::Data };
-    let id = if error { id & !0x2000_0000 } else { id };
-    Ok(Frame {
-        id,
-        extended: extended && !error,
-        kind,
-        len: len as u8,
-        fd,
-        brs: flags & 0x1 != 0,
-        esi: flags & 0x2 != 0,
-        data: bytes,
-    })
+    f.len = len as u8;
+    Ok(f)
 }
 
 /// Frames of a log with the interface each was logged on.

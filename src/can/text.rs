@@ -79,8 +79,9 @@ struct MessageText {
 
 /// Prints decoded frames of one codec.
 pub struct FrameText {
-    /// By identifier and format: a standard and an extended message of one number differ.
-    messages: HashMap<(u32, bool), MessageText>,
+    /// By identifier and format ([`key`]): a standard and an extended message of one number
+    /// differ.
+    messages: HashMap<u32, MessageText>,
 }
 
 impl FrameText {
@@ -91,7 +92,7 @@ impl FrameText {
             .map(|m| {
                 let name = serde_json::Value::from(m.name.as_str());
                 (
-                    (m.id, m.extended),
+                    key(m),
                     MessageText {
                         json_prefix: format!(",\"id\":{},\"name\":{name},\"signals\":{{", m.id).into_bytes(),
                         text_name: format!(" {:<14}", m.name).into_bytes(),
@@ -106,7 +107,7 @@ impl FrameText {
     /// One JSON object and newline: `{"t":s,"id":n,"name":"M","signals":{"S":v,…}}`; signals
     /// not present (multiplexed out) are left out. `values` as [`Codec::decode_into`] gave them.
     pub fn json(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&(m.id, m.extended)) else {
+        let Some(mt) = self.messages.get(&key(m)) else {
             return;
         };
         out.extend_from_slice(b"{\"t\":");
@@ -131,7 +132,7 @@ impl FrameText {
     /// One line for people: time, message, then `Signal=value` with its unit, or the name the
     /// value table gives it (`State=armed`).
     pub fn text(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&(m.id, m.extended)) else {
+        let Some(mt) = self.messages.get(&key(m)) else {
             return;
         };
         seconds(out, t_ns);
@@ -151,6 +152,12 @@ impl FrameText {
         }
         out.push(b'\n');
     }
+}
+
+/// One number per message, as the codec numbers them (bit 31 for extended): hashing one u32
+/// costs less than a pair, and this runs per printed frame.
+fn key(m: &MessageLayout) -> u32 {
+    m.id | (m.extended as u32) << 31
 }
 
 /// Seconds with microseconds, as candump writes them.
