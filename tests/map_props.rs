@@ -84,12 +84,9 @@ proptest! {
         let mut v = vec![f64::NAN; m.signals.len()];
         v[b.signal] = b.physical(si);
         v[b.counter.unwrap().signal] = 7.0;
-        let data = m.encode(&v);
+        let frame = m.encode_frame(&v).unwrap();
         let mut out = Vec::new();
-        let index = map.codec().decode_indexed(
-            &launchbench::can::Frame { id: m.id, extended: m.extended, kind: launchbench::can::FrameKind::Data, len: m.len, data },
-            &mut out,
-        ).unwrap();
+        let index = map.codec().decode_indexed(&frame, &mut out).unwrap();
         prop_assert_eq!(map.roles_in(index).any(|r| r == role), true);
         let back = b.si(&out);
         let resolution_si = factor * b.factor;

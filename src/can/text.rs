@@ -79,6 +79,8 @@ struct MessageText {
 
 /// Prints decoded frames of one codec.
 pub struct FrameText {
+    /// By identifier and format ([`key`]): a standard and an extended message of one number
+    /// differ.
     messages: HashMap<u32, MessageText>,
 }
 
@@ -90,7 +92,7 @@ impl FrameText {
             .map(|m| {
                 let name = serde_json::Value::from(m.name.as_str());
                 (
-                    m.id,
+                    key(m),
                     MessageText {
                         json_prefix: format!(",\"id\":{},\"name\":{name},\"signals\":{{", m.id).into_bytes(),
                         text_name: format!(" {:<14}", m.name).into_bytes(),
@@ -105,7 +107,9 @@ impl FrameText {
     /// One JSON object and newline: `{"t":s,"id":n,"name":"M","signals":{"S":v,…}}`; signals
     /// not present (multiplexed out) are left out. `values` as [`Codec::decode_into`] gave them.
     pub fn json(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&m.id) else { return };
+        let Some(mt) = self.messages.get(&key(m)) else {
+            return;
+        };
         out.extend_from_slice(b"{\"t\":");
         seconds(out, t_ns);
         out.extend_from_slice(&mt.json_prefix);
@@ -128,7 +132,9 @@ impl FrameText {
     /// One line for people: time, message, then `Signal=value` with its unit, or the name the
     /// value table gives it (`State=armed`).
     pub fn text(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
-        let Some(mt) = self.messages.get(&m.id) else { return };
+        let Some(mt) = self.messages.get(&key(m)) else {
+            return;
+        };
         seconds(out, t_ns);
         out.extend_from_slice(&mt.text_name);
         for (s, &v) in mt.signals.iter().zip(values) {
@@ -146,6 +152,12 @@ impl FrameText {
         }
         out.push(b'\n');
     }
+}
+
+/// One number per message, as the codec numbers them (bit 31 for extended): hashing one u32
+/// costs less than a pair, and this runs per printed frame.
+fn key(m: &MessageLayout) -> u32 {
+    m.id | (m.extended as u32) << 31
 }
 
 /// Seconds with microseconds, as candump writes them.
@@ -251,6 +263,30 @@ mod tests {
             String::from_utf8(out).unwrap(),
             "0.000000 UPPER_ENCODER  Position=0.00000m Counter=3\n"
         );
+    }
+
+    #[test]
+    fn fd_messages_and_extended_twins_print_by_their_own_layout() {
+        let dbc = "VERSION \"\"\nBO_ 2147483904 EXT_FD: 64 X\n SG_ Far : 496|16@1+ (0.1,0) [0|0] \"bar\" Y\nBO_ 256 STD: 8 X\n SG_ Near : 0|8@1+ (1,0) [0|0] \"\" Y\n";
+        let codec = Codec::from_dbc("fd.dbc", dbc).unwrap();
+        let t = FrameText::new(&codec);
+        let mut data = [0u8; 64];
+        data[62..].copy_from_slice(&1234u16.to_le_bytes());
+        let f = crate::can::Frame::new_data(0x100, true, true, &data).unwrap();
+        let mut values = Vec::new();
+        let m = codec.decode_frame(&f, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.text(&mut out, 1_000_000, m, &values);
+        t.json(&mut out, 1_000_000, m, &values);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "0.001000 EXT_FD         Far=123.4bar\n{\"t\":0.001000,\"id\":256,\"name\":\"EXT_FD\",\"signals\":{\"Far\":123.4}}\n"
+        );
+        let std = crate::can::Frame::data(0x100, &[7; 8]).unwrap();
+        let m = codec.decode_frame(&std, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.text(&mut out, 0, m, &values);
+        assert_eq!(String::from_utf8(out).unwrap(), "0.000000 STD            Near=7\n");
     }
 
     proptest! {

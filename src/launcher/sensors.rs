@@ -6,7 +6,7 @@
 use super::fault::FaultKind;
 use super::VirtualLauncher;
 use crate::can::error::{class, controller};
-use crate::can::{Frame, FrameKind};
+use crate::can::Frame;
 use crate::model::Sample;
 use crate::protocol::map::Role;
 use crate::protocol::LauncherState;
@@ -70,14 +70,8 @@ impl VirtualLauncher {
                         v[counter.signal] = *c as f64;
                     }
                     let m = &self.slots[i].layout;
-                    let data = m.encode(&v);
-                    let frame = Frame {
-                        id: m.id,
-                        extended: m.extended,
-                        kind: FrameKind::Data,
-                        len: m.len,
-                        data,
-                    };
+                    // Its identifier and format, classic or CAN FD, its length (up to 64 bytes).
+                    let Some(frame) = m.encode_frame(&v) else { continue };
                     self.backlog.push((due, i, frame));
                     self.frames_sent[i] += 1;
                 }
@@ -265,18 +259,10 @@ impl VirtualLauncher {
                             .bus
                             .message_of(Role::UpperPosition)
                             .expect("a map has the upper encoder");
-                        let mut f = Frame::data(m.id, &[0xDE, 0xAD, 0x00]).expect("3 bytes");
-                        f.extended = m.extended;
-                        f
+                        Frame::new_data(m.id, m.extended, m.fd, &[0xDE, 0xAD, 0x00]).expect("3 bytes")
                     }
                     1 => Frame::data(self.unknown_id(), &[0x55; 8]).expect("8 bytes"),
-                    _ => Frame {
-                        id: class::CONTROLLER,
-                        extended: false,
-                        kind: FrameKind::Error,
-                        len: 8,
-                        data: [0, controller::RX_WARNING, 0, 0, 0, 0, 0, 97],
-                    },
+                    _ => Frame::error(class::CONTROLLER, [0, controller::RX_WARNING, 0, 0, 0, 0, 0, 97]),
                 });
             }
         }
