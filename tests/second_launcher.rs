@@ -20,6 +20,15 @@ fn kestrel() -> BenchConfig {
     launchbench::shell::files::load_config(&common::repo("bench-configs/kestrel/kestrel.toml"), &[]).unwrap()
 }
 
+/// Kestrel's CAN FD bus: the same config with its FD DBC (the encoder in a 16-byte FD frame).
+fn kestrel_fd() -> BenchConfig {
+    let set: Vec<launchbench::config::Override> = ["bus.dbc=kestrel-fd.dbc", "bus.fd=true"]
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    launchbench::shell::files::load_config(&common::repo("bench-configs/kestrel/kestrel.toml"), &set).unwrap()
+}
+
 fn fire(cfg: &BenchConfig, faults: &[&str]) -> (TrialSummary, Lockstep) {
     let opts = LauncherOptions {
         auto_fire_s: Some(0.6),
@@ -132,4 +141,33 @@ fn a_kestrel_candump_log_replays_to_the_same_trial() {
         t.launch_velocity_mps
     );
     assert_eq!(r.verdict, t.verdict);
+}
+
+#[test]
+fn kestrel_on_can_fd_fires_the_same_and_a_classic_bus_is_refused_its_fd_dbc() {
+    let cfg = kestrel_fd();
+    assert!(cfg.bus.fd);
+    let (t, s) = fire(&cfg, &[]);
+    assert!(t.flags.is_empty(), "{:#?}", t.flags);
+    let truth = s.launcher.releases()[0].launch_velocity_mps;
+    assert!((t.launch_velocity_mps - truth).abs() / truth < 0.01);
+    let fd: Vec<_> = s
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            launchbench::bench::Record::Raw(tf) if tf.frame.fd => Some(tf.frame),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        !fd.is_empty() && fd.iter().all(|f| f.extended && f.len == 16),
+        "{:?}",
+        fd.first()
+    );
+    // The FD DBC on a bus said to be classic: a config error naming bus.fd.
+    let set: Vec<launchbench::config::Override> =
+        ["bus.dbc=kestrel-fd.dbc"].iter().map(|s| s.parse().unwrap()).collect();
+    let e =
+        launchbench::shell::files::load_config(&common::repo("bench-configs/kestrel/kestrel.toml"), &set).unwrap_err();
+    assert_eq!(e.field(), Some("bus.fd"), "{e}");
 }

@@ -359,17 +359,14 @@ fn inspect_json(path: &std::path::Path) -> serde_json::Value {
 /// returned once it says it is reading the bus (starting a process from the 9p root under TCG
 /// can take over a second, and frames sent before its socket is bound never reach it).
 fn spawn_run(iface: &str, rec: &std::path::Path, extra: &[&str]) -> RunProcess {
+    spawn_run_with(iface, &reference_config(), rec, extra)
+}
+
+/// [`spawn_run`] with another bench config.
+fn spawn_run_with(iface: &str, config: &str, rec: &std::path::Path, extra: &[&str]) -> RunProcess {
     use std::io::BufRead;
     let mut child = launchbench()
-        .args([
-            "run",
-            "--iface",
-            iface,
-            "--config",
-            &reference_config(),
-            "--json",
-            "--record-file",
-        ])
+        .args(["run", "--iface", iface, "--config", config, "--json", "--record-file"])
         .arg(rec)
         .args(extra)
         .stdout(std::process::Stdio::piped())
@@ -426,13 +423,18 @@ impl RunProcess {
 
 /// `launchbench sim-launcher` on the bus, firing by itself at `auto_fire` seconds.
 fn sim_launcher(iface: &str, auto_fire: &str, duration: &str) -> std::process::Command {
+    sim_launcher_with(iface, &reference_config(), auto_fire, duration)
+}
+
+/// [`sim_launcher`] with another bench config (the virtual launcher speaks its map).
+fn sim_launcher_with(iface: &str, config: &str, auto_fire: &str, duration: &str) -> std::process::Command {
     let mut c = launchbench();
     c.args([
         "sim-launcher",
         "--iface",
         iface,
         "--config",
-        &reference_config(),
+        config,
         "--auto-fire",
         auto_fire,
         "--duration",
@@ -1086,4 +1088,131 @@ fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
         assert!(on_classic.send(&an_fd_frame).await.is_err());
         on_classic.send(&Frame::data(0x123, &[1]).unwrap()).await.unwrap();
     });
+}
+
+/// One firing of the second launcher (Kestrel, `bench-configs/kestrel/`) over `iface`, with
+/// `candump -L` recording beside the bench as a new user would: `run`'s trial, the launcher's
+/// own release velocity, and the candump log.
+fn kestrel_firing(
+    iface: &str,
+    set: &[&str],
+    fault: Option<&str>,
+    tag: &str,
+) -> (serde_json::Value, f64, std::path::PathBuf) {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/bench-configs/kestrel/kestrel.toml");
+    let dir = std::env::temp_dir();
+    let (rec, log) = (
+        dir.join(format!("kestrel-{tag}-{}.mcap", std::process::id())),
+        dir.join(format!("kestrel-{tag}-{}.log", std::process::id())),
+    );
+    let mut candump = std::process::Command::new("candump")
+        .args(["-L", iface])
+        .stdout(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .expect("candump (can-utils)");
+    let mut extra = vec!["--duration", "5"];
+    let mut sets = Vec::new();
+    for s in set {
+        sets.push("--set".to_string());
+        sets.push(s.to_string());
+    }
+    extra.extend(sets.iter().map(String::as_str));
+    let run = spawn_run_with(iface, config, &rec, &extra);
+    let mut sim = sim_launcher_with(iface, config, "1.0", "3.5");
+    for s in set {
+        sim.args(["--set", s]);
+    }
+    if let Some(f) = fault {
+        sim.args(["--fault", f]);
+    }
+    let sim = sim.output().unwrap();
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let out = run.wait_with_output().unwrap();
+    let _ = candump.kill();
+    let _ = candump.wait();
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "run: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let truth: f64 = String::from_utf8_lossy(&sim.stderr)
+        .lines()
+        .find_map(|l| {
+            l.rsplit(" at ")
+                .next()
+                .and_then(|r| r.strip_suffix(" m/s"))
+                .and_then(|v| v.parse().ok())
+        })
+        .expect("sim-launcher reports its release");
+    let _ = std::fs::remove_file(&rec);
+    (summary["trials"][0].clone(), truth, log)
+}
+
+fn flag_kinds(t: &serde_json::Value) -> Vec<String> {
+    t["flags"].as_array().map_or(Vec::new(), |a| {
+        a.iter().map(|f| f["kind"].as_str().unwrap_or("").to_string()).collect()
+    })
+}
+
+/// The second launcher over vcan: its nominal firing within 1 % and flagged with nothing the
+/// machine's stalls do not explain; its leak flagged; its candump log replayed to the same
+/// trial; and the same on CAN FD (an mtu-72 vcan, the encoder in 16-byte FD frames).
+#[test]
+fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
+    let Some(iface) = bus() else { return };
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/bench-configs/kestrel/kestrel.toml");
+    let fd_bus = FdVcan::create("lbkfd0", 72);
+    for (bus, set, tag) in [
+        (iface.as_str(), &[][..], "classic"),
+        (fd_bus.0.as_str(), &["bus.dbc=kestrel-fd.dbc", "bus.fd=true"][..], "fd"),
+    ] {
+        let (t, truth, log) = kestrel_firing(bus, set, None, tag);
+        let kinds = flag_kinds(&t);
+        let v = t["launch_velocity_mps"].as_f64();
+        eprintln!(
+            "kestrel {tag} over vcan: measured {v:?} m/s, launcher {truth:.3} m/s, verdict {}, flags {kinds:?}",
+            t["verdict"]
+        );
+        // A stall of the emulated launcher is a silence (sensor_stale) or, for the encoder
+        // without a counter, a stretch it cannot date (measurement_invalid: figures absent).
+        assert!(
+            kinds.iter().all(|k| k == "sensor_stale" || k == "measurement_invalid"),
+            "{kinds:?}"
+        );
+        if let Some(v) = v {
+            assert!((v - truth).abs() / truth < 0.01, "measured {v} vs launcher {truth}");
+        }
+        // Its candump log, replayed with the same config, gives the same trial.
+        let mut replay = launchbench();
+        replay.args(["replay"]).arg(&log).args(["--config", config, "--json"]);
+        for s in set {
+            replay.args(["--set", s]);
+        }
+        let out = replay.output().unwrap();
+        assert!(out.status.success(), "replay: {}", String::from_utf8_lossy(&out.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let rt0 = &r["trials"][0];
+        assert_eq!(rt0["verdict"], t["verdict"], "replayed {rt0}");
+        if let (Some(a), Some(b)) = (rt0["launch_velocity_mps"].as_f64(), v) {
+            assert!((a - b).abs() < 0.05, "replayed {a} vs live {b}");
+        }
+        if tag == "fd" {
+            let text = std::fs::read_to_string(&log).unwrap();
+            assert!(
+                text.lines().any(|l| l.contains("18FF1020##")),
+                "FD frames in the candump log"
+            );
+        }
+        let _ = std::fs::remove_file(&log);
+    }
+    let (t, _, log) = kestrel_firing(&iface, &[], Some("leak:rate=1.5,start=1.0"), "leak");
+    let kinds = flag_kinds(&t);
+    eprintln!("kestrel leak over vcan: verdict {}, flags {kinds:?}", t["verdict"]);
+    assert!(
+        kinds.iter().any(|k| k == "pressure") || t["verdict"] == "invalid",
+        "the leak is flagged: {kinds:?}"
+    );
+    let _ = std::fs::remove_file(&log);
 }
