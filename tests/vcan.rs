@@ -1172,9 +1172,13 @@ fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
         let kinds = flag_kinds(&t);
         let v = t["launch_velocity_mps"].as_f64();
         eprintln!(
-            "kestrel {tag} over vcan: measured {v:?} m/s, launcher {truth:.3} m/s, verdict {}, flags {kinds:?}",
-            t["verdict"]
+            "kestrel {tag} over vcan: measured {v:?} m/s, launcher {truth:.3} m/s, verdict {}, flags {kinds:?}, not judged because {}",
+            t["verdict"],
+            t["invalid"]
         );
+        for f in t["flags"].as_array().into_iter().flatten() {
+            eprintln!("  {} {}", f["kind"], f["detail"]);
+        }
         // A stall of the emulated launcher is a silence (sensor_stale) or, for the encoder
         // without a counter, a stretch it cannot date (measurement_invalid: figures absent).
         assert!(
@@ -1191,7 +1195,12 @@ fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
             replay.args(["--set", s]);
         }
         let out = replay.output().unwrap();
-        assert!(out.status.success(), "replay: {}", String::from_utf8_lossy(&out.stderr));
+        // 1: a trial flagged or not judged, as live.
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "replay: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         let rt0 = &r["trials"][0];
         assert_eq!(rt0["verdict"], t["verdict"], "replayed {rt0}");
@@ -1215,4 +1224,127 @@ fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
         "the leak is flagged: {kinds:?}"
     );
     let _ = std::fs::remove_file(&log);
+}
+
+/// Issue 14's measure of done: 20 nominal firings of the reference launcher over vcan in the
+/// emulated machine, an acceptance campaign with `candump -L` recording beside the bench. None
+/// may be off the launcher's own release velocity by more than 1 %, or carry a flag the
+/// launcher's stalls do not explain (a silence, or a stretch no counter could date: not judged,
+/// figures absent). `LAUNCHBENCH_FIRINGS` sets the count.
+#[test]
+fn twenty_nominal_firings_over_vcan_with_candump_beside() {
+    let Some(iface) = bus() else { return };
+    let n: usize = std::env::var("LAUNCHBENCH_FIRINGS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    let dir = std::env::temp_dir().join(format!("twenty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let nominal = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/bench-configs/acceptance/vcan-nominal.toml"
+    ))
+    .unwrap();
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, nominal.replace("repeats = 3", &format!("repeats = {n}"))).unwrap();
+    let log = dir.join("candump.log");
+    let mut candump = std::process::Command::new("candump")
+        .args(["-L", &iface])
+        .stdout(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .expect("candump (can-utils)");
+    let sim = launchbench()
+        .args([
+            "sim-launcher",
+            "--iface",
+            &iface,
+            "--config",
+            &reference_config(),
+            "--charge-time",
+            "0.3",
+            "--duration",
+            "600",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    let report_dir = dir.join("report");
+    let out = launchbench()
+        .args(["accept", "--iface", &iface, "--config", &reference_config(), "--plan"])
+        .arg(&plan)
+        .args(["--yes", "--report"])
+        .arg(&report_dir)
+        .output()
+        .unwrap();
+    sigint(sim.id());
+    let sim_out = sim.wait_with_output().unwrap();
+    let _ = candump.kill();
+    let _ = candump.wait();
+    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let truths: Vec<f64> = String::from_utf8_lossy(&sim_out.stderr)
+        .lines()
+        .filter(|l| l.contains("released after"))
+        .filter_map(|l| {
+            l.rsplit(" at ")
+                .next()
+                .and_then(|r| r.strip_suffix(" m/s"))
+                .and_then(|v| v.parse().ok())
+        })
+        .collect();
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(report_dir.join("report.json"))
+            .unwrap_or_else(|e| panic!("no report ({e}): {}", String::from_utf8_lossy(&out.stderr))),
+    )
+    .unwrap();
+    let trials = report["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), n, "{report}");
+    assert_eq!(truths.len(), n, "the launcher released {} times", truths.len());
+    let (mut judged, mut invalid, mut worst) = (0, 0, 0.0f64);
+    for (t, truth) in trials.iter().zip(&truths) {
+        let s = &t["summary"];
+        let kinds: Vec<&str> = s["flags"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|f| f["kind"].as_str())
+            .collect();
+        assert!(
+            kinds
+                .iter()
+                .all(|k| *k == "sensor_stale" || *k == "measurement_invalid"),
+            "trial {}: flags {kinds:?}",
+            t["planned"]["index"]
+        );
+        match s["launch_velocity_mps"].as_f64() {
+            Some(v) => {
+                judged += 1;
+                let err = (v - truth).abs() / truth;
+                worst = worst.max(err);
+                assert!(
+                    err <= 0.01,
+                    "trial {}: measured {v} vs launcher {truth}",
+                    t["planned"]["index"]
+                );
+            }
+            None => {
+                invalid += 1;
+                eprintln!("trial {} not judged: {}", t["planned"]["index"], s["invalid"]);
+            }
+        }
+    }
+    let lines = std::fs::read_to_string(&log).map_or(0, |t| t.lines().count());
+    eprintln!(
+        "{n} nominal firings over vcan (TCG) with candump beside ({lines} lines logged): {judged} judged, worst {:.3} % off the launcher; {invalid} not judged (the launcher's stalls)",
+        worst * 100.0
+    );
+    assert!(judged * 2 >= n, "most firings are judged: {judged} of {n}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGINT, so sim-launcher prints its summary (its releases) and exits.
+fn sigint(pid: u32) {
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
 }

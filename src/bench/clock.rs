@@ -236,11 +236,26 @@ impl SampleClock {
     /// backlog (a stalled sender's), as before; if they were a wrap, the samples after the burst
     /// stay dated whole periods before their arrivals, and the clock restarts there, unresolved.
     pub fn take(&mut self, arrival_ns: u64, counter: Option<u32>, at_rest: bool) -> (FrameCheck, Option<u64>) {
+        self.take_fitting(arrival_ns, counter, at_rest, &|_| 0.0)
+    }
+
+    /// [`SampleClock::take`], where a frame without a counter whose arrival fits two step
+    /// counts about as well (late by about half a period, or on time after a lost frame) is
+    /// dated at the one whose sample time `misfit` finds the lower (an estimator: how far the
+    /// measured position is from the one predicted then). A moving slider tells them apart by
+    /// a whole period of travel.
+    pub fn take_fitting(
+        &mut self,
+        arrival_ns: u64,
+        counter: Option<u32>,
+        at_rest: bool,
+        misfit: &dyn Fn(u64) -> f64,
+    ) -> (FrameCheck, Option<u64>) {
         if self.period_ns == 0 {
             return self.learn(arrival_ns);
         }
         let (Some(m), Some(counter)) = (self.modulus, counter) else {
-            return self.take_timed(arrival_ns, at_rest);
+            return self.take_timed(arrival_ns, at_rest, misfit);
         };
         let p = self.period_ns;
         // Kept in range so the step arithmetic cannot underflow.
@@ -369,7 +384,7 @@ impl SampleClock {
 
     /// A frame of a sensor without a counter: its steps from the time since the last sample
     /// (see the module's docs).
-    fn take_timed(&mut self, arrival_ns: u64, at_rest: bool) -> (FrameCheck, Option<u64>) {
+    fn take_timed(&mut self, arrival_ns: u64, at_rest: bool, misfit: &dyn Fn(u64) -> f64) -> (FrameCheck, Option<u64>) {
         let p = self.period_ns as i64;
         if self.last_arrival_ns.is_some_and(|t| arrival_ns < t) {
             self.out_of_order += 1;
@@ -385,7 +400,21 @@ impl SampleClock {
         // Rounded towards fewer steps by the delivery lateness seen lately (up to 0.45 of a
         // period): a frame that late is jitter, not a lost frame before it.
         let bias = self.late_ns.min(p * 45 / 100);
-        let steps = ((since - bias + p / 2) / p).max(1) as u64;
+        let mut steps = ((since - bias + p / 2) / p).max(1) as u64;
+        // A sender late by a period or more reads as a lost frame, and one a period early after
+        // it as a burst: time alone cannot tell. While the slider moves, the sample itself
+        // decides between one period fewer or more (never dated after its arrival).
+        if !at_rest {
+            let at = |k: u64| ((self.grid_ns + k * p as u64) as i64 + self.offset_ns).max(0) as u64;
+            let fits = |k: u64| k >= 1 && at(k) <= arrival_ns + p as u64 / 2;
+            let best = [steps.saturating_sub(1), steps, steps + 1]
+                .into_iter()
+                .filter(|&k| fits(k))
+                .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))));
+            if let Some(k) = best.filter(|&k| misfit(at(k)) < misfit(at(steps))) {
+                steps = k;
+            }
+        }
         let lost = steps - 1;
         let check = if lost == 0 {
             FrameCheck::Ok

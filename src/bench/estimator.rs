@@ -121,7 +121,13 @@ impl SliderEstimator {
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: Option<u32>) -> FrameCheck {
         let previous = self.clock.last_t_ns();
         self.innovation_m = 0.0;
-        let (check, sample) = self.clock.take(t_ns, counter, self.at_rest());
+        // Where the time alone cannot tell which period a sample is from, its position can.
+        let (x, t0) = (self.x, previous.unwrap_or(0));
+        let misfit = |t: u64| {
+            let dt = t.saturating_sub(t0) as f64 * 1e-9;
+            (x[0] + x[1] * dt + 0.5 * x[2] * dt * dt - position_m).abs()
+        };
+        let (check, sample) = self.clock.take_fitting(t_ns, counter, self.at_rest(), &misfit);
         let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
             self.repeated_positions += 1;
@@ -309,5 +315,38 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// An encoder without a counter at 500 Hz on a slider accelerating at 150 m/s², its frames
+    /// late by up to 1.4 periods at random (a stalling sender) and one in ten lost: the time
+    /// alone would misdate some by a whole period; the position tells which period each is from,
+    /// so the estimate neither jumps nor drifts.
+    #[test]
+    fn without_a_counter_the_position_tells_a_late_frame_from_a_lost_one() {
+        use super::super::clock::SampleClock;
+        let p = 2_000_000u64;
+        let mut est = SliderEstimator::with_clock(2e-5, DEFAULT_JERK_DENSITY, SampleClock::with_counter(Some(p), None));
+        let (a, mut seed) = (150.0, 11u64);
+        let mut jumps = 0;
+        for k in 0..100u64 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            if k > 5 && (seed >> 40) % 10 == 0 {
+                continue; // lost
+            }
+            let late = (seed >> 33) % (p * 14 / 10);
+            let t = 1_000_000_000 + k * p;
+            let ts = (t - 1_000_000_000) as f64 * 1e-9;
+            let x = if k < 5 {
+                0.0
+            } else {
+                0.5 * a * (ts - 0.01) * (ts - 0.01)
+            };
+            est.update(t + late, (x / 1e-5f64).round() * 1e-5, None);
+            jumps += est.jumped() as u32;
+        }
+        let e = est.estimate();
+        let v_true = a * ((e.t_ns - 1_000_000_000) as f64 * 1e-9 - 0.01);
+        assert_eq!(jumps, 0);
+        assert!((e.v_mps - v_true).abs() / v_true < 0.01, "v {} vs {v_true}", e.v_mps);
     }
 }

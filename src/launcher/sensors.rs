@@ -55,8 +55,10 @@ impl VirtualLauncher {
                 }
                 // A sensor without a counter sends each sample as it takes it: what a stalled
                 // emulator owes it could not have buffered and is lost (a gap the bench finds
-                // by time), not sent late in a burst no receiver could date.
-                if self.slots[i].counter.is_none() && self.next_due_ns[i] <= t_ns {
+                // by time), not sent late in a burst no receiver could date. Half a period late
+                // is the most it may be: later, a receiver cannot tell it from the next one.
+                let late_ns = t_ns - due;
+                if self.slots[i].counter.is_none() && (self.next_due_ns[i] <= t_ns || late_ns > self.period_ns[i] / 2) {
                     continue;
                 }
                 let sample = self.sample_at(due, t_ns);
