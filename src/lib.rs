@@ -10,12 +10,15 @@
 //!
 //! - [`model`]: the physics (gas force, wedge, twin, plant, RK4 with event location).
 //! - [`protocol`]: the CAN contract: message IDs, launcher states, FIRE_COMMAND, BENCH_STATUS,
-//!   the permit, the compiled-in DBC.
-//! - [`can`]: frames, the DBC codec, candump text, error-frame classification.
+//!   the permit, the compiled-in DBC; and the signal map ([`protocol::map`]) through which the
+//!   bench and the virtual launcher read and speak any launcher's bus.
+//! - [`can`]: frames (classic and CAN FD), the DBC codec, candump text, error-frame
+//!   classification.
 //! - [`bench`]: the live comparison: sample clocks, estimator, twin, monitor, trials, flags.
 //! - [`launcher`]: the virtual launcher (state machine, plant, sensors, faults).
 //! - [`campaign`]: acceptance plans, criteria and the campaign controller.
-//! - [`config`]: TOML text to validated settings, errors naming file, line and field.
+//! - [`config`]: TOML text to validated settings and the bus map, errors naming file, line and
+//!   field.
 //! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
 //! - [`identify`]: the twin fitted to a launcher's own recorded firings.
 //! - [`survey`]: a launcher's bus surveyed for onboarding: rates, counters, candidate signals.

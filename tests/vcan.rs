@@ -1299,9 +1299,26 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     .unwrap();
     let trials = report["trials"].as_array().unwrap();
     assert_eq!(trials.len(), n, "{report}");
-    assert_eq!(truths.len(), n, "the launcher released {} times", truths.len());
+    // A firing the launcher refused (its permit watchdog under a stalled bench) is a trial
+    // without a summary: said, and not matched to a release.
+    let fired: Vec<&serde_json::Value> = trials.iter().filter(|t| !t["summary"].is_null()).collect();
+    for t in trials.iter().filter(|t| t["summary"].is_null()) {
+        let why: Vec<&str> = t["criteria"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|c| c["detail"].as_str())
+            .collect();
+        eprintln!("trial {} did not fire: {why:?}", t["planned"]["index"]);
+    }
+    assert_eq!(
+        truths.len(),
+        fired.len(),
+        "the launcher released {} times",
+        truths.len()
+    );
     let (mut judged, mut invalid, mut worst) = (0, 0, 0.0f64);
-    for (t, truth) in trials.iter().zip(&truths) {
+    for (t, truth) in fired.into_iter().zip(&truths) {
         let s = &t["summary"];
         let kinds: Vec<&str> = s["flags"]
             .as_array()
@@ -1335,7 +1352,8 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     }
     let lines = std::fs::read_to_string(&log).map_or(0, |t| t.lines().count());
     eprintln!(
-        "{n} nominal firings over vcan (TCG) with candump beside ({lines} lines logged): {judged} judged, worst {:.3} % off the launcher; {invalid} not judged (the launcher's stalls)",
+        "{n} nominal firings over vcan (TCG) with candump beside ({lines} lines logged): {} fired, {judged} judged, worst {:.3} % off the launcher; {invalid} not judged (the launcher's stalls)",
+        truths.len(),
         worst * 100.0
     );
     assert!(judged * 2 >= n, "most firings are judged: {judged} of {n}");
