@@ -171,3 +171,28 @@ fn kestrel_on_can_fd_fires_the_same_and_a_classic_bus_is_refused_its_fd_dbc() {
         launchbench::shell::files::load_config(&common::repo("bench-configs/kestrel/kestrel.toml"), &set).unwrap_err();
     assert_eq!(e.field(), Some("bus.fd"), "{e}");
 }
+
+#[test]
+fn survey_finds_every_signal_kestrels_map_names_present_and_plausible() {
+    let cfg = kestrel();
+    let (_, s) = fire(&cfg, &[]);
+    let frames: Vec<_> = s
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            launchbench::bench::Record::Raw(tf) => Some(*tf),
+            _ => None,
+        })
+        .collect();
+    let mapped = launchbench::survey::check_map(&frames, &cfg.bus, cfg.launcher.cylinder.atmospheric_pressure_pa);
+    assert_eq!(mapped.len(), 3, "{mapped:#?}");
+    for m in &mapped {
+        assert!(m.plausible, "{m:#?}");
+    }
+    let enc = mapped.iter().find(|m| m.role == "upper_position").unwrap();
+    assert!(enc.max_si.unwrap() > 3.0, "the carriage ran the rail: {enc:?}");
+    assert!((enc.period_ms.unwrap() - 2.0).abs() < 0.1);
+    // The reference's map over Kestrel's bus finds none of its messages: said, not guessed.
+    let wrong = launchbench::survey::check_map(&frames, &launchbench::config::reference().bus, 101_325.0);
+    assert!(wrong.iter().all(|m| !m.plausible && m.frames == 0), "{wrong:#?}");
+}
