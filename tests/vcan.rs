@@ -1366,3 +1366,34 @@ fn sigint(pid: u32) {
         .args(["-INT", &pid.to_string()])
         .status();
 }
+
+/// An interface that is down when `run` starts: the bench starts anyway, says the bus is away
+/// (an outage from the start, on record), binds again once it is up, and finishes its file and
+/// summary as after any outage.
+#[test]
+fn an_interface_down_at_start_is_an_outage_from_the_start_not_an_exit() {
+    if bus().is_none() {
+        return;
+    }
+    let down = FdVcan::create("lbdown0", 16);
+    ip(&["link", "set", &down.0, "down"]);
+    let rec = std::env::temp_dir().join(format!("down-at-start-{}.mcap", std::process::id()));
+    let run = spawn_run(&down.0, &rec, &["--duration", "4"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    ip(&["link", "set", &down.0, "up"]);
+    let out = run.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    eprintln!("down at start: run exited {:?}; said:\n{err}", out.status.code());
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "run: {}{err}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let outages = summary["outages"].as_array().unwrap();
+    assert!(!outages.is_empty(), "the down interface is an outage: {summary}");
+    assert!(outages[0]["to_ns"].as_u64().is_some(), "and it ended: {outages:?}");
+    let i = inspect_json(&rec);
+    assert!(i["truncated"].is_null(), "{}", i["truncated"]);
+    let _ = std::fs::remove_file(&rec);
+}

@@ -54,6 +54,9 @@ pub struct SocketCan {
     sink: SinkStats,
     /// The receive buffer asked for (given again to a reopened socket), forced or not.
     receive_buffer: Option<(i32, bool)>,
+    /// The interface was down when the socket was bound ([`SocketCan::open_even_if_down`]):
+    /// the first receive says so, as the kernel would have for a bus that went away.
+    down_at_open: Option<std::io::Error>,
 }
 
 /// One of the interface's own counters in sysfs (`/sys/class/net/IFACE/statistics/NAME`, e.g.
@@ -82,19 +85,43 @@ impl SocketCan {
     /// Opens `iface`, for CAN FD frames too when `fd` (`[bus] fd = true`): `CAN_RAW_FD_FRAMES`
     /// is set, and FD frames are read and written besides classic ones. A reopen keeps it.
     pub fn open_with(iface: &str, fd: bool) -> Result<Self, TransportError> {
+        Self::open_mode(iface, fd, false)
+    }
+
+    /// [`SocketCan::open_with`], where an interface that exists but is down is not an error: the
+    /// socket is bound to it, and its first receive fails as a bus that went away does, so the
+    /// live loop treats it as an outage from the start and reopens once the interface is up.
+    pub fn open_even_if_down(iface: &str, fd: bool) -> Result<Self, TransportError> {
+        Self::open_mode(iface, fd, true)
+    }
+
+    fn open_mode(iface: &str, fd: bool, down_ok: bool) -> Result<Self, TransportError> {
+        let (sock, down_at_open) = Self::bind_or_down(iface, fd, down_ok)?;
         Ok(SocketCan {
-            fd: Self::bind(iface, fd)?,
+            fd: sock,
             iface: iface.to_string(),
             can_fd: fd,
             stats: SourceStats::default(),
             earlier: SourceStats::default(),
             sink: SinkStats::default(),
             receive_buffer: None,
+            down_at_open,
         })
     }
 
     /// A socket bound to `iface`, set up for the bench; an error if the interface is not up.
     fn bind(iface: &str, can_fd: bool) -> Result<AsyncFd<socketcan::CanSocket>, TransportError> {
+        Self::bind_or_down(iface, can_fd, false).map(|(s, _)| s)
+    }
+
+    /// [`SocketCan::bind`]; with `down_ok`, an interface that is down gives the socket and the
+    /// error it would have been (ENETDOWN).
+    #[allow(clippy::type_complexity)]
+    fn bind_or_down(
+        iface: &str,
+        can_fd: bool,
+        down_ok: bool,
+    ) -> Result<(AsyncFd<socketcan::CanSocket>, Option<std::io::Error>), TransportError> {
         let io = |context: &'static str| {
             move |source| TransportError::Io {
                 iface: iface.to_string(),
@@ -114,15 +141,16 @@ impl SocketCan {
         }
         // Binding to an interface that is down succeeds, with ENETDOWN pending on the socket:
         // take it here, so that a reopen says "still down" instead of a bus that fails at once.
-        match socket2::SockRef::from(&sock).take_error() {
-            Ok(None) => {}
+        let down = match socket2::SockRef::from(&sock).take_error() {
+            Ok(None) => None,
+            Ok(Some(e)) if down_ok && e.raw_os_error() == Some(libc::ENETDOWN) => Some(e),
             Ok(Some(e)) => return Err(io("bind")(e)),
             Err(e) => return Err(io("SO_ERROR")(e)),
-        }
+        };
         // `AsyncFd::new` is deprecated in this tokio for a replacement it does not ship yet.
         #[allow(deprecated)]
         let fd = AsyncFd::new(sock).map_err(io("register with tokio"))?;
-        Ok(fd)
+        Ok((fd, down))
     }
 
     /// Sets the receive buffer size (SO_RCVBUF), e.g. to provoke or avoid drops.
@@ -167,6 +195,13 @@ impl SocketCan {
     }
 
     fn try_read(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        if let Some(source) = self.down_at_open.take() {
+            return Err(TransportError::Io {
+                iface: self.iface.clone(),
+                context: "bind (the interface was down at the start)",
+                source,
+            });
+        }
         match recv_raw(self.fd.as_raw_fd()) {
             Ok(r) => Ok(Some(self.account(r))),
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
@@ -339,6 +374,13 @@ fn written(n: isize, size: usize) -> std::io::Result<()> {
 
 impl FrameSource for SocketCan {
     async fn recv(&mut self) -> Result<Option<TimedFrame>, TransportError> {
+        if let Some(source) = self.down_at_open.take() {
+            return Err(TransportError::Io {
+                iface: self.iface.clone(),
+                context: "bind (the interface was down at the start)",
+                source,
+            });
+        }
         let r = self
             .fd
             .async_io(Interest::READABLE, |s| recv_raw(s.as_raw_fd()))

@@ -178,7 +178,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
         counting_interface_drops(&a.iface, || {
             rt.block_on(async {
-                let mut sock = SocketCan::open_with(&a.iface, cfg.bus.fd)?;
+                let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
                 sock.force_receive_buffer(4 << 20)?;
                 let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
                 live::run_bench(

@@ -274,7 +274,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let mut plain = PlainStatus::default();
     let summary = counting_interface_drops(&a.iface, || {
         rt.block_on(async {
-            let mut sock = SocketCan::open_with(&a.iface, cfg.bus.fd)?;
+            let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
             // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
             // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
             sock.force_receive_buffer(4 << 20)?;

@@ -70,7 +70,7 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
     };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
-        let mut sock = SocketCan::open_with(&a.iface, cfg.bus.fd)?;
+        let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
         let mut vl = VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &cfg.bus, opts);
         let stop = async {
             let _ = tokio::signal::ctrl_c().await;
