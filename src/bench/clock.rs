@@ -403,12 +403,11 @@ impl SampleClock {
         let mut steps = ((since - bias + p / 2) / p).max(1) as u64;
         // A sender late by a period or more reads as a lost frame, and one a period early after
         // it as a burst: time alone cannot tell. While the slider moves, the sample itself
-        // decides between one period fewer or more (never dated after its arrival).
+        // decides, within two periods either way (never dated after its arrival).
         if !at_rest {
             let at = |k: u64| ((self.grid_ns + k * p as u64) as i64 + self.offset_ns).max(0) as u64;
             let fits = |k: u64| k >= 1 && at(k) <= arrival_ns + p as u64 / 2;
-            let best = [steps.saturating_sub(1), steps, steps + 1]
-                .into_iter()
+            let best = (steps.saturating_sub(2)..=steps + 2)
                 .filter(|&k| fits(k))
                 .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))));
             if let Some(k) = best.filter(|&k| misfit(at(k)) < misfit(at(steps))) {

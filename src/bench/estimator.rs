@@ -318,7 +318,7 @@ mod tests {
     }
 
     /// An encoder without a counter at 500 Hz on a slider accelerating at 150 m/s², its frames
-    /// late by up to 1.4 periods at random (a stalling sender) and one in ten lost: the time
+    /// late by up to 1.4 periods at random (a stalling sender, in order) and one in ten lost: the time
     /// alone would misdate some by a whole period; the position tells which period each is from,
     /// so the estimate neither jumps nor drifts.
     #[test]
@@ -326,14 +326,15 @@ mod tests {
         use super::super::clock::SampleClock;
         let p = 2_000_000u64;
         let mut est = SliderEstimator::with_clock(2e-5, DEFAULT_JERK_DENSITY, SampleClock::with_counter(Some(p), None));
-        let (a, mut seed) = (150.0, 11u64);
+        const LATE_TENTHS: u64 = 14;
+        let (a, mut seed, mut arrived) = (150.0, 11u64, 0u64);
         let mut jumps = 0;
         for k in 0..100u64 {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             if k > 5 && (seed >> 40) % 10 == 0 {
                 continue; // lost
             }
-            let late = (seed >> 33) % (p * 14 / 10);
+            let late = (seed >> 33) % (p * LATE_TENTHS / 10);
             let t = 1_000_000_000 + k * p;
             let ts = (t - 1_000_000_000) as f64 * 1e-9;
             let x = if k < 5 {
@@ -341,7 +342,9 @@ mod tests {
             } else {
                 0.5 * a * (ts - 0.01) * (ts - 0.01)
             };
-            est.update(t + late, (x / 1e-5f64).round() * 1e-5, None);
+            // A sender sends in order: a frame behind a late one is at least as late.
+            arrived = arrived.max(t + late) + 1_000;
+            est.update(arrived, (x / 1e-5f64).round() * 1e-5, None);
             jumps += est.jumped() as u32;
         }
         let e = est.estimate();
