@@ -68,6 +68,16 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
         faults: a.faults,
         ..LauncherOptions::default()
     };
+    // Paced like the in-process virtual launcher: real-time priority where allowed and a short
+    // spin before each due time, so a loaded machine stalls it less (the emulator is not the
+    // hardware, but the less it stalls the less its stalls look like the launcher's faults).
+    let scheduling = match launchbench::shell::rt::set_fifo(launchbench::shell::demo::VIRTUAL_LAUNCHER_PRIORITY) {
+        Ok(()) => format!(
+            "SCHED_FIFO priority {}",
+            launchbench::shell::demo::VIRTUAL_LAUNCHER_PRIORITY
+        ),
+        Err(e) => format!("normal priority ({e})"),
+    };
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
         let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
@@ -80,7 +90,10 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
             &mut sock,
             a.duration.map(Duration::from_secs_f64),
             stop,
-            sim::DriveOptions::default(),
+            sim::DriveOptions {
+                pacing: sim::Pacing::Spin { spin: sim::DEFAULT_SPIN },
+                ..sim::DriveOptions::default()
+            },
         )
         .await
         .context("virtual launcher")?;
@@ -93,8 +106,12 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
             );
         }
         eprintln!(
-            "sim-launcher: {} frames sent, {} received, {} send failures, {} late ticks",
-            run.frames_sent, run.frames_received, run.send_errors, run.late_ticks
+            "sim-launcher: {} frames sent, {} received, {} send failures, {} late ticks; {scheduling}, paced with a {} µs spin",
+            run.frames_sent,
+            run.frames_received,
+            run.send_errors,
+            run.late_ticks,
+            sim::DEFAULT_SPIN.as_micros()
         );
         if !run.outages.is_empty() {
             eprintln!(
