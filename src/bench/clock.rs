@@ -323,17 +323,7 @@ impl SampleClock {
             self.mark(Unresolved::Reorder);
         }
         self.lost_frames += lost as u64;
-        self.grid_ns += steps * p;
-        let lead = arrival - self.grid_ns as i64;
-        self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
-        let gap = self.envelope_ns - self.offset_ns;
-        let slew = if at_rest {
-            gap.abs()
-        } else {
-            self.relax_ns().max(gap.abs() / 256)
-        };
-        self.offset_ns += gap.clamp(-slew, slew);
-        let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
+        let sample_t = self.step_grid(steps, arrival, at_rest, t0);
         // Dated whole periods before the arrival at the frames' own pace (not in a burst), or
         // after the arrival: the grid has lost count.
         // A sender catching up on its backlog a few frames per tick (the emulated machine's
@@ -429,17 +419,7 @@ impl SampleClock {
             self.restart(arrival_ns, arrival_ns.max(t0 + 1), 0);
             return (check, self.last_t_ns);
         }
-        self.grid_ns += steps * p as u64;
-        let lead = arrival - self.grid_ns as i64;
-        self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
-        let gap = self.envelope_ns - self.offset_ns;
-        let slew = if at_rest {
-            gap.abs()
-        } else {
-            self.relax_ns().max(gap.abs() / 256)
-        };
-        self.offset_ns += gap.clamp(-slew, slew);
-        let sample_t = ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1);
+        let sample_t = self.step_grid(steps, arrival, at_rest, t0);
         // Lateness beyond the envelope: a decaying maximum (halved every ~700 frames).
         let late = arrival - sample_t as i64;
         self.late_ns = (self.late_ns - self.late_ns / 1024).max(late.max(0));
@@ -458,6 +438,22 @@ impl SampleClock {
         self.last_t_ns = Some(sample_t);
         self.last_arrival_ns = Some(arrival_ns);
         (check, Some(sample_t))
+    }
+
+    /// The grid `steps` periods on, the envelope and the offset after a frame that arrived at
+    /// `arrival` (see the module's docs), and the sample time it gives (after `t0`, the last).
+    fn step_grid(&mut self, steps: u64, arrival: i64, at_rest: bool, t0: u64) -> u64 {
+        self.grid_ns += steps * self.period_ns;
+        let lead = arrival - self.grid_ns as i64;
+        self.envelope_ns = (self.envelope_ns + self.relax_ns()).min(lead);
+        let gap = self.envelope_ns - self.offset_ns;
+        let slew = if at_rest {
+            gap.abs()
+        } else {
+            self.relax_ns().max(gap.abs() / 256)
+        };
+        self.offset_ns += gap.clamp(-slew, slew);
+        ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1)
     }
 
     fn mark(&mut self, why: Unresolved) {
