@@ -174,6 +174,26 @@ impl VirtualOutcome {
         }
         self.stalls.len() as f64 * 60e9 / self.ran_ns as f64
     }
+    /// The line `demo` and `accept` print about it: scheduling, stalls, stalls per minute.
+    pub fn pacing_line(&self) -> String {
+        format!(
+            "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
+            self.scheduling,
+            self.stalls.len(),
+            sim::STALL_NS as f64 * 1e-6,
+            self.ran_ns as f64 * 1e-9,
+            self.stalls_per_minute()
+        )
+    }
+}
+
+/// Asks for real-time priority ([`VIRTUAL_LAUNCHER_PRIORITY`]) for the calling thread, the
+/// virtual launcher's; says how it is scheduled (`SCHED_FIFO`, or normal priority and why).
+pub fn schedule_virtual_launcher() -> String {
+    match crate::shell::rt::set_fifo(VIRTUAL_LAUNCHER_PRIORITY) {
+        Ok(()) => format!("SCHED_FIFO priority {VIRTUAL_LAUNCHER_PRIORITY}"),
+        Err(e) => format!("normal priority ({e})"),
+    }
 }
 
 impl VirtualOnBus {
@@ -186,10 +206,7 @@ impl VirtualOnBus {
         let thread = std::thread::Builder::new()
             .name("virtual-launcher".into())
             .spawn(move || {
-                let scheduling = match crate::shell::rt::set_fifo(VIRTUAL_LAUNCHER_PRIORITY) {
-                    Ok(()) => format!("SCHED_FIFO priority {VIRTUAL_LAUNCHER_PRIORITY}"),
-                    Err(e) => format!("normal priority ({e})"),
-                };
+                let scheduling = schedule_virtual_launcher();
                 let rt = tokio::runtime::Builder::new_current_thread()
                     .enable_all()
                     .build()

@@ -164,14 +164,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
             faults,
             Some(&rec),
         ))?;
-        eprintln!(
-            "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
-            launcher.scheduling,
-            launcher.stalls.len(),
-            launchbench::shell::sim::STALL_NS as f64 * 1e-6,
-            launcher.ran_ns as f64 * 1e-9,
-            launcher.stalls_per_minute()
-        );
+        eprintln!("{}", launcher.pacing_line());
         stalls = launcher.stalls;
         summary
     } else {

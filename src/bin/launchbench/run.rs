@@ -496,14 +496,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
             );
         }
     }
-    eprintln!(
-        "virtual launcher: {}; {} stall(s) of {:.0} ms or more in {:.1} s ({:.1} per minute)",
-        launcher.scheduling,
-        launcher.stalls.len(),
-        launchbench::shell::sim::STALL_NS as f64 * 1e-6,
-        launcher.ran_ns as f64 * 1e-9,
-        launcher.stalls_per_minute()
-    );
+    eprintln!("{}", launcher.pacing_line());
     if let Some(note) = stalls_note(&launcher.stalls) {
         eprintln!("{note}");
     }

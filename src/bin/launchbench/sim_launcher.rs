@@ -71,13 +71,7 @@ pub fn sim_launcher(a: SimLauncherArgs) -> Result<ExitCode> {
     // Paced like the in-process virtual launcher: real-time priority where allowed and a short
     // spin before each due time, so a loaded machine stalls it less (the emulator is not the
     // hardware, but the less it stalls the less its stalls look like the launcher's faults).
-    let scheduling = match launchbench::shell::rt::set_fifo(launchbench::shell::demo::VIRTUAL_LAUNCHER_PRIORITY) {
-        Ok(()) => format!(
-            "SCHED_FIFO priority {}",
-            launchbench::shell::demo::VIRTUAL_LAUNCHER_PRIORITY
-        ),
-        Err(e) => format!("normal priority ({e})"),
-    };
+    let scheduling = launchbench::shell::demo::schedule_virtual_launcher();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     rt.block_on(async {
         let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
