@@ -41,6 +41,17 @@ fn fire(cfg: &BenchConfig, faults: &[&str]) -> (TrialSummary, Lockstep) {
     (s.bench.trials()[0].clone(), s)
 }
 
+/// The frames on the bus of a lock-step session, as the bench received them.
+fn raw_frames(s: &Lockstep) -> Vec<launchbench::can::TimedFrame> {
+    s.records
+        .iter()
+        .filter_map(|r| match r {
+            launchbench::bench::Record::Raw(tf) => Some(*tf),
+            _ => None,
+        })
+        .collect()
+}
+
 #[test]
 fn kestrels_map_is_what_its_config_says() {
     let cfg = kestrel();
@@ -109,14 +120,7 @@ fn a_kestrel_candump_log_replays_to_the_same_trial() {
     let cfg = kestrel();
     let (t, s) = fire(&cfg, &[]);
     // The bus as `candump -L` would have written it, read back as a log.
-    let raws: Vec<_> = s
-        .records
-        .iter()
-        .filter_map(|r| match r {
-            launchbench::bench::Record::Raw(tf) => Some(*tf),
-            _ => None,
-        })
-        .collect();
+    let raws = raw_frames(&s);
     assert!(
         raws.iter().any(|tf| tf.frame.extended),
         "the 29-bit encoder is on the bus"
@@ -151,14 +155,7 @@ fn kestrel_on_can_fd_fires_the_same_and_a_classic_bus_is_refused_its_fd_dbc() {
     assert!(t.flags.is_empty(), "{:#?}", t.flags);
     let truth = s.launcher.releases()[0].launch_velocity_mps;
     assert!((t.launch_velocity_mps - truth).abs() / truth < 0.01);
-    let fd: Vec<_> = s
-        .records
-        .iter()
-        .filter_map(|r| match r {
-            launchbench::bench::Record::Raw(tf) if tf.frame.fd => Some(tf.frame),
-            _ => None,
-        })
-        .collect();
+    let fd: Vec<_> = raw_frames(&s).into_iter().map(|tf| tf.frame).filter(|f| f.fd).collect();
     assert!(
         !fd.is_empty() && fd.iter().all(|f| f.extended && f.len == 16),
         "{:?}",
@@ -176,14 +173,7 @@ fn kestrel_on_can_fd_fires_the_same_and_a_classic_bus_is_refused_its_fd_dbc() {
 fn survey_finds_every_signal_kestrels_map_names_present_and_plausible() {
     let cfg = kestrel();
     let (_, s) = fire(&cfg, &[]);
-    let frames: Vec<_> = s
-        .records
-        .iter()
-        .filter_map(|r| match r {
-            launchbench::bench::Record::Raw(tf) => Some(*tf),
-            _ => None,
-        })
-        .collect();
+    let frames = raw_frames(&s);
     let mapped = launchbench::survey::check_map(&frames, &cfg.bus, cfg.launcher.cylinder.atmospheric_pressure_pa);
     assert_eq!(mapped.len(), 3, "{mapped:#?}");
     for m in &mapped {

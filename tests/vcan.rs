@@ -145,11 +145,7 @@ fn candump_sees_the_same_frames_and_timestamps() {
     }
     rt().block_on(async {
         let log = std::env::temp_dir().join(format!("candump-{}.log", std::process::id()));
-        let mut child = std::process::Command::new("candump")
-            .args(["-L", "-n", "50", &iface])
-            .stdout(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
+        let mut child = candump_to(&iface, Some(50), &log);
         tokio::time::sleep(Duration::from_millis(500)).await;
         let mut tx = SocketCan::open(&iface).unwrap();
         let mut rx = SocketCan::open(&iface).unwrap();
@@ -443,6 +439,33 @@ fn sim_launcher_with(iface: &str, config: &str, auto_fire: &str, duration: &str)
     c
 }
 
+/// `candump -L` on `iface` (at most `count` frames) into `log`, running beside the test.
+fn candump_to(iface: &str, count: Option<usize>, log: &std::path::Path) -> std::process::Child {
+    let mut c = std::process::Command::new("candump");
+    c.arg("-L");
+    if let Some(n) = count {
+        c.args(["-n", &n.to_string()]);
+    }
+    c.arg(iface)
+        .stdout(std::fs::File::create(log).unwrap())
+        .spawn()
+        .expect("candump (can-utils)")
+}
+
+/// The launch velocities sim-launcher says its releases had (`… released after T s at V m/s`).
+fn releases_said(stderr: &[u8]) -> Vec<f64> {
+    String::from_utf8_lossy(stderr)
+        .lines()
+        .filter(|l| l.contains("released after"))
+        .filter_map(|l| {
+            l.rsplit(" at ")
+                .next()
+                .and_then(|r| r.strip_suffix(" m/s"))
+                .and_then(|v| v.parse().ok())
+        })
+        .collect()
+}
+
 fn sent_by_launcher(stderr: &[u8]) -> u64 {
     let text = String::from_utf8_lossy(stderr);
     let line = text
@@ -473,14 +496,9 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
     // velocity must be within 1 % of the twin, and no deviation may be flagged. The stalls are
     // real silences of the encoders, though, so `sensor_stale` may be flagged here, and is
     // reported, not asserted against.
-    let truth: f64 = String::from_utf8_lossy(&sim.stderr)
-        .lines()
-        .find_map(|l| {
-            l.rsplit(" at ")
-                .next()
-                .and_then(|r| r.strip_suffix(" m/s"))
-                .and_then(|v| v.parse().ok())
-        })
+    let truth = releases_said(&sim.stderr)
+        .first()
+        .copied()
         .expect("sim-launcher reports its release");
     let (v, twin) = (
         t["launch_velocity_mps"].as_f64().unwrap(),
@@ -1031,11 +1049,7 @@ fn fd_frames_cross_an_fd_vcan_both_ways_and_candump_logs_them() {
     let n_each = frames.len();
     rt().block_on(async {
         let log = std::env::temp_dir().join(format!("candump-fd-{}.log", std::process::id()));
-        let mut child = std::process::Command::new("candump")
-            .args(["-L", "-n", &(2 * n_each).to_string(), &iface])
-            .stdout(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap();
+        let mut child = candump_to(&iface, Some(2 * n_each), &log);
         tokio::time::sleep(Duration::from_millis(500)).await;
         let mut a = SocketCan::open_with(&iface, true).unwrap();
         let mut b = SocketCan::open_with(&iface, true).unwrap();
@@ -1105,11 +1119,7 @@ fn kestrel_firing(
         dir.join(format!("kestrel-{tag}-{}.mcap", std::process::id())),
         dir.join(format!("kestrel-{tag}-{}.log", std::process::id())),
     );
-    let mut candump = std::process::Command::new("candump")
-        .args(["-L", iface])
-        .stdout(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .expect("candump (can-utils)");
+    let mut candump = candump_to(&iface, None, &log);
     let mut extra = vec!["--duration", "5"];
     let mut sets = Vec::new();
     for s in set {
@@ -1137,14 +1147,9 @@ fn kestrel_firing(
         String::from_utf8_lossy(&out.stderr)
     );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let truth: f64 = String::from_utf8_lossy(&sim.stderr)
-        .lines()
-        .find_map(|l| {
-            l.rsplit(" at ")
-                .next()
-                .and_then(|r| r.strip_suffix(" m/s"))
-                .and_then(|v| v.parse().ok())
-        })
+    let truth = releases_said(&sim.stderr)
+        .first()
+        .copied()
         .expect("sim-launcher reports its release");
     let _ = std::fs::remove_file(&rec);
     (summary["trials"][0].clone(), truth, log)
@@ -1248,11 +1253,7 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     let plan = dir.join("plan.toml");
     std::fs::write(&plan, nominal.replace("repeats = 3", &format!("repeats = {n}"))).unwrap();
     let log = dir.join("candump.log");
-    let mut candump = std::process::Command::new("candump")
-        .args(["-L", &iface])
-        .stdout(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .expect("candump (can-utils)");
+    let mut candump = candump_to(&iface, None, &log);
     let sim = launchbench()
         .args([
             "sim-launcher",
@@ -1282,16 +1283,7 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     let _ = candump.kill();
     let _ = candump.wait();
     eprintln!("{}", String::from_utf8_lossy(&out.stdout));
-    let truths: Vec<f64> = String::from_utf8_lossy(&sim_out.stderr)
-        .lines()
-        .filter(|l| l.contains("released after"))
-        .filter_map(|l| {
-            l.rsplit(" at ")
-                .next()
-                .and_then(|r| r.strip_suffix(" m/s"))
-                .and_then(|v| v.parse().ok())
-        })
-        .collect();
+    let truths = releases_said(&sim_out.stderr);
     let report: serde_json::Value = serde_json::from_slice(
         &std::fs::read(report_dir.join("report.json"))
             .unwrap_or_else(|e| panic!("no report ({e}): {}", String::from_utf8_lossy(&out.stderr))),
