@@ -1119,7 +1119,7 @@ fn kestrel_firing(
         dir.join(format!("kestrel-{tag}-{}.mcap", std::process::id())),
         dir.join(format!("kestrel-{tag}-{}.log", std::process::id())),
     );
-    let mut candump = candump_to(&iface, None, &log);
+    let mut candump = candump_to(iface, None, &log);
     let mut extra = vec!["--duration", "5"];
     let mut sets = Vec::new();
     for s in set {
