@@ -2,7 +2,7 @@
 //! the criteria every trial must meet, parsed from TOML and validated like the bench config, so
 //! every error names the file, the line and the field.
 
-use crate::config::{closed, open_lo, ConfigError, Ctx, Num};
+use crate::config::{ConfigError, Ctx, Num, Range};
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -91,6 +91,62 @@ struct RawCriteria {
     zero_dropped_frames: bool,
 }
 
+/// A numeric key of a plan: its unit and allowed range, declared once.
+#[derive(Debug)]
+pub struct PlanKey {
+    /// Dotted key; a trial's keys are named `trial[i].…` in errors.
+    pub key: &'static str,
+    pub unit: &'static str,
+    pub range: Range,
+}
+
+impl PlanKey {
+    const fn new(key: &'static str, unit: &'static str, range: Range) -> PlanKey {
+        PlanKey { key, unit, range }
+    }
+    fn allowed(&self) -> crate::config::Allowed {
+        crate::config::Allowed {
+            range: self.range,
+            unit: self.unit,
+        }
+    }
+}
+
+pub const CHARGE_TIME: PlanKey = PlanKey::new("campaign.charge_time_s", "s", Range::open_lo(0.0, 600.0));
+pub const PAUSE: PlanKey = PlanKey::new("campaign.pause_s", "s", Range::closed(0.0, 3600.0));
+/// FIRE_COMMAND carries the mass in 0.01 kg in 16 bits (655.35 kg); below 0.5 kg no UAV.
+pub const TRIAL_UAV_MASS: PlanKey = PlanKey::new("uav_mass_kg", "kg", Range::closed(0.5, 655.0));
+pub const TRIAL_INFLATION: PlanKey = PlanKey::new("inflation_pressure_pa", "Pa (gauge)", Range::open_lo(0.0, 2.0e6));
+
+/// A numeric criterion: its key, limits, where the file has it and where the plan keeps it.
+pub struct Criterion {
+    pub key: PlanKey,
+    raw: fn(&RawCriteria) -> &Option<Num>,
+    slot: fn(&mut Criteria) -> &mut Option<f64>,
+}
+
+macro_rules! criterion {
+    ($field:ident, $unit:literal, $range:expr) => {
+        Criterion {
+            key: PlanKey::new(concat!("criteria.", stringify!($field)), $unit, $range),
+            raw: |r| &r.$field,
+            slot: |c| &mut c.$field,
+        }
+    };
+}
+
+/// Every numeric criterion of a plan.
+pub static CRITERIA: &[Criterion] = &[
+    criterion!(launch_velocity_min_mps, "m/s", Range::closed(0.0, 500.0)),
+    criterion!(launch_velocity_max_mps, "m/s", Range::closed(0.0, 500.0)),
+    criterion!(max_overload_g, "g", Range::open_lo(0.0, 1000.0)),
+    criterion!(max_acceleration_fluctuation_mps2, "m/s²", Range::open_lo(0.0, 10_000.0)),
+    criterion!(max_twin_velocity_error_rel, "", Range::open_lo(0.0, 1.0)),
+    criterion!(max_velocity_residual_mps, "m/s", Range::open_lo(0.0, 500.0)),
+    criterion!(max_acceleration_residual_mps2, "m/s²", Range::open_lo(0.0, 10_000.0)),
+    criterion!(max_pressure_residual_pa, "Pa", Range::open_lo(0.0, 2.0e6)),
+];
+
 /// Most firings one plan may hold.
 pub const MAX_TRIALS: usize = 10_000;
 
@@ -106,28 +162,23 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
         ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
     })?;
     let c = &raw.campaign;
-    let opt = |v: &Option<Num>, field: &str, allowed, default: f64| match v {
-        Some(n) => ctx.num(n, field, allowed),
+    let opt = |v: &Option<Num>, key: &PlanKey, default: f64| match v {
+        Some(n) => ctx.num(n, key.key, key.allowed()),
         None => Ok(default),
     };
-    let charge_time_s = opt(
-        &c.charge_time_s,
-        "campaign.charge_time_s",
-        open_lo(0.0, 600.0, "s"),
-        0.5,
-    )?;
-    let pause_s = opt(&c.pause_s, "campaign.pause_s", closed(0.0, 3600.0, "s"), 0.2)?;
+    let charge_time_s = opt(&c.charge_time_s, &CHARGE_TIME, 0.5)?;
+    let pause_s = opt(&c.pause_s, &PAUSE, 0.2)?;
     if raw.trial.is_empty() {
         return Err(ctx.err("trial", None, "the plan has no [[trial]]"));
     }
     let mut trials = Vec::new();
     for (i, t) in raw.trial.iter().enumerate() {
         let f = |k: &str| format!("trial[{i}].{k}");
-        let uav_mass_kg = ctx.num(&t.uav_mass_kg, &f("uav_mass_kg"), closed(0.5, 655.0, "kg"))?;
+        let uav_mass_kg = ctx.num(&t.uav_mass_kg, &f(TRIAL_UAV_MASS.key), TRIAL_UAV_MASS.allowed())?;
         let inflation_pressure_pa = ctx.num(
             &t.inflation_pressure_pa,
-            &f("inflation_pressure_pa"),
-            open_lo(0.0, 2.0e6, "Pa (gauge)"),
+            &f(TRIAL_INFLATION.key),
+            TRIAL_INFLATION.allowed(),
         )?;
         let repeats = match &t.repeats {
             Some(r) => ctx.count(r, &f("repeats"), 1000)?,
@@ -153,52 +204,17 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
         }
     }
     let k = &raw.criteria;
-    let crit = |v: &Option<Num>, name: &str, allowed| -> Result<Option<f64>, ConfigError> {
-        v.as_ref()
-            .map(|n| ctx.num(n, &format!("criteria.{name}"), allowed))
-            .transpose()
-    };
-    let criteria = Criteria {
-        launch_velocity_min_mps: crit(
-            &k.launch_velocity_min_mps,
-            "launch_velocity_min_mps",
-            closed(0.0, 500.0, "m/s"),
-        )?,
-        launch_velocity_max_mps: crit(
-            &k.launch_velocity_max_mps,
-            "launch_velocity_max_mps",
-            closed(0.0, 500.0, "m/s"),
-        )?,
-        max_overload_g: crit(&k.max_overload_g, "max_overload_g", open_lo(0.0, 1000.0, "g"))?,
-        max_acceleration_fluctuation_mps2: crit(
-            &k.max_acceleration_fluctuation_mps2,
-            "max_acceleration_fluctuation_mps2",
-            open_lo(0.0, 10_000.0, "m/s²"),
-        )?,
-        max_twin_velocity_error_rel: crit(
-            &k.max_twin_velocity_error_rel,
-            "max_twin_velocity_error_rel",
-            open_lo(0.0, 1.0, ""),
-        )?,
-        max_velocity_residual_mps: crit(
-            &k.max_velocity_residual_mps,
-            "max_velocity_residual_mps",
-            open_lo(0.0, 500.0, "m/s"),
-        )?,
-        max_acceleration_residual_mps2: crit(
-            &k.max_acceleration_residual_mps2,
-            "max_acceleration_residual_mps2",
-            open_lo(0.0, 10_000.0, "m/s²"),
-        )?,
-        max_pressure_residual_pa: crit(
-            &k.max_pressure_residual_pa,
-            "max_pressure_residual_pa",
-            open_lo(0.0, 2.0e6, "Pa"),
-        )?,
+    let mut criteria = Criteria {
         no_deviation_flags: k.no_deviation_flags,
         no_sensor_faults: k.no_sensor_faults,
         zero_dropped_frames: k.zero_dropped_frames,
+        ..Criteria::default()
     };
+    for c in CRITERIA {
+        if let Some(n) = (c.raw)(k) {
+            *(c.slot)(&mut criteria) = Some(ctx.num(n, c.key.key, c.key.allowed())?);
+        }
+    }
     if criteria == Criteria::default() {
         // A plan that names no criterion would pass every trial, whatever the launcher did.
         return Err(ctx.err(

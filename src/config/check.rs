@@ -3,6 +3,7 @@
 //! error, so every error names the file, the line and the field.
 
 use super::overrides::Override;
+use super::params::Range as Interval;
 use super::raw::Num;
 use super::ConfigError;
 use std::fmt;
@@ -12,9 +13,17 @@ use toml::Spanned;
 /// Where a config error is.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Location {
-    Line { file: String, line: usize },
+    Line {
+        file: String,
+        line: usize,
+    },
     Override(String),
     File(String),
+    /// A typed config changed by a program (`BenchConfig::with`), not by its file.
+    Changed {
+        origin: String,
+        change: String,
+    },
 }
 
 impl fmt::Display for Location {
@@ -23,61 +32,21 @@ impl fmt::Display for Location {
             Location::Line { file, line } => write!(f, "{file}:{line}"),
             Location::Override(s) => write!(f, "--set {s}"),
             Location::File(file) => write!(f, "{file}"),
+            Location::Changed { origin, change } => write!(f, "{origin} with {change}"),
         }
     }
 }
 
-/// Allowed range of a number, for checks and messages.
+/// Allowed range of a number with its unit, for checks and messages.
 #[derive(Clone, Copy)]
 pub(crate) struct Allowed {
-    lo: f64,
-    lo_open: bool,
-    hi: f64,
-    hi_open: bool,
-    unit: &'static str,
-}
-
-pub(crate) const fn closed(lo: f64, hi: f64, unit: &'static str) -> Allowed {
-    Allowed {
-        lo,
-        lo_open: false,
-        hi,
-        hi_open: false,
-        unit,
-    }
-}
-pub(crate) const fn open_lo(lo: f64, hi: f64, unit: &'static str) -> Allowed {
-    Allowed {
-        lo,
-        lo_open: true,
-        hi,
-        hi_open: false,
-        unit,
-    }
-}
-pub(super) const fn open_both(lo: f64, hi: f64, unit: &'static str) -> Allowed {
-    Allowed {
-        lo,
-        lo_open: true,
-        hi,
-        hi_open: true,
-        unit,
-    }
-}
-
-impl Allowed {
-    fn contains(&self, v: f64) -> bool {
-        v.is_finite()
-            && (if self.lo_open { v > self.lo } else { v >= self.lo })
-            && (if self.hi_open { v < self.hi } else { v <= self.hi })
-    }
+    pub(crate) range: Interval,
+    pub(crate) unit: &'static str,
 }
 
 impl fmt::Display for Allowed {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let l = if self.lo_open { '(' } else { '[' };
-        let r = if self.hi_open { ')' } else { ']' };
-        write!(f, "{l}{}, {}{r}", self.lo, self.hi)?;
+        write!(f, "{}", self.range)?;
         if !self.unit.is_empty() {
             write!(f, " {}", self.unit)?;
         }
@@ -121,7 +90,7 @@ impl Ctx<'_> {
 
     pub(crate) fn num(&self, v: &Num, field: &str, allowed: Allowed) -> Result<f64, ConfigError> {
         let x = *v.get_ref();
-        if allowed.contains(x) {
+        if allowed.range.contains(x) {
             Ok(x)
         } else {
             Err(self.err(

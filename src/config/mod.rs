@@ -11,20 +11,23 @@
 mod bus;
 mod check;
 mod overrides;
+pub mod params;
 mod raw;
+mod write;
 
 pub use bus::DbcLoader;
 pub use check::Location;
-pub(crate) use check::{closed, error_field, open_lo, Ctx};
+pub(crate) use check::{error_field, Allowed, Ctx};
 pub use overrides::Override;
 pub(crate) use raw::Num;
 
 use crate::bench::monitor::{MonitorSettings, Tube};
 use crate::bench::settings::{BenchSettings, ReleaseDetection};
 use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgeProfile};
-use check::open_both;
 use overrides::apply_overrides;
-use raw::{RawBench, RawConfig, RawMonitor};
+pub use params::{param, Kind, Param, Range, PARAMS};
+use raw::{RawBench, RawConfig};
+pub use write::{dbc_path, round, with_dbc_path, write_text, Written};
 
 /// A validated bench config.
 #[derive(Debug, Clone, PartialEq)]
@@ -91,61 +94,137 @@ pub fn parse_with(
         let field = check::error_field(&text, e.span(), e.message());
         ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
     })?;
-    let launcher = validate(&ctx, &raw)?;
-    let s = &raw.solver;
-    let solver = Solver {
-        twin_step_s: ctx.num(&s.twin_step_s, "solver.twin_step_s", open_lo(0.0, 0.01, "s"))?,
-        plant_step_s: ctx.num(&s.plant_step_s, "solver.plant_step_s", open_lo(0.0, 0.01, "s"))?,
-        max_time_s: ctx.num(&s.max_time_s, "solver.max_time_s", open_lo(0.0, 60.0, "s"))?,
-    };
-    let mut bench = validate_bench(&ctx, &raw.bench, &raw.monitor)?;
-    let bus = bus::resolve(
-        &ctx,
-        raw.bus.as_ref(),
-        raw.signals.as_ref(),
-        raw.outputs.as_ref(),
-        loader,
-    )?;
-    if bus.binding(crate::protocol::map::Role::LauncherState).is_none() {
-        // Without a state signal there is no state to release on (the README says so).
-        bench.release_detection = ReleaseDetection::Motion;
-    }
-    Ok(BenchConfig {
-        launcher,
-        solver,
-        bench,
-        bus,
+    let mut cfg = BenchConfig {
+        launcher: Launcher {
+            wedge: wedge(&ctx, &raw)?,
+            twin_friction: raw.twin.friction,
+            ..blank_launcher()
+        },
+        solver: Solver {
+            twin_step_s: f64::NAN,
+            plant_step_s: f64::NAN,
+            max_time_s: f64::NAN,
+        },
+        bench: blank_bench(release_detection(&ctx, &raw.bench)?),
+        bus: bus::resolve(
+            &ctx,
+            raw.bus.as_ref(),
+            raw.signals.as_ref(),
+            raw.outputs.as_ref(),
+            loader,
+        )?,
         origin: origin.to_string(),
-        text,
-    })
+        text: String::new(),
+    };
+    // Every number through its row of the table: checked, then set on the typed config.
+    for p in PARAMS {
+        let v = p.raw(&raw);
+        let x = *v.get_ref();
+        if let Some(message) = p.refuses(x) {
+            return Err(ctx.err(p.key, Some(&v.span()), message));
+        }
+        p.set(&mut cfg, x);
+    }
+    if cfg.bus.binding(crate::protocol::map::Role::LauncherState).is_none() {
+        // Without a state signal there is no state to release on (the README says so).
+        cfg.bench.release_detection = ReleaseDetection::Motion;
+    }
+    cfg.text = text;
+    Ok(cfg)
 }
 
-fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
-    let mass = open_lo(0.0, 1000.0, "kg");
-    let c = &raw.cylinder;
-    let e = &raw.environment;
-    let cylinder = GasCylinder {
-        inflation_pressure_pa: ctx.num(
-            &c.inflation_pressure_pa,
-            "cylinder.inflation_pressure_pa",
-            closed(0.0, 2.0e6, "Pa (gauge)"),
-        )?,
-        atmospheric_pressure_pa: ctx.num(
-            &e.atmospheric_pressure_pa,
-            "environment.atmospheric_pressure_pa",
-            closed(50_000.0, 110_000.0, "Pa"),
-        )?,
-        volume_m3: ctx.num(&c.volume_m3, "cylinder.volume_m3", open_lo(0.0, 10.0, "m³"))?,
-        piston_area_m2: ctx.num(&c.piston_area_m2, "cylinder.piston_area_m2", open_lo(0.0, 1.0, "m²"))?,
-        efficiency: ctx.num(&c.efficiency, "cylinder.efficiency", open_lo(0.0, 1.0, ""))?,
-        adiabatic_exponent: ctx.num(
-            &c.adiabatic_exponent,
-            "cylinder.adiabatic_exponent",
-            open_lo(1.0, 1.7, ""),
-        )?,
-    };
+impl BenchConfig {
+    /// A copy with `changes` (numeric keys of [`PARAMS`], in their own units) made, each
+    /// checked against its row; the bus map, the wedge and the source text are kept. An error
+    /// names the key and the value, and says what is allowed.
+    pub fn with(&self, changes: &[(&str, f64)]) -> Result<BenchConfig, ConfigError> {
+        let mut c = self.clone();
+        for &(key, value) in changes {
+            let bad = |message: String| ConfigError::Invalid {
+                location: Location::Changed {
+                    origin: self.origin.clone(),
+                    change: format!("{key}={value}"),
+                },
+                field: key.to_string(),
+                message,
+            };
+            let p = param(key).ok_or_else(|| bad("not a numeric key of a bench config".into()))?;
+            if let Some(message) = p.refuses(value) {
+                return Err(bad(message));
+            }
+            p.set(&mut c, value);
+        }
+        Ok(c)
+    }
+
+    /// The value of a numeric key, in its own unit.
+    pub fn value(&self, key: &str) -> Option<f64> {
+        param(key).map(|p| p.get(self))
+    }
+}
+
+/// The typed launcher before the table sets its numbers (NaN, so a field no row sets shows).
+fn blank_launcher() -> Launcher {
+    let nan = f64::NAN;
+    Launcher {
+        uav_mass_kg: nan,
+        upper_slider_mass_kg: nan,
+        lower_slider_mass_kg: nan,
+        cylinder: GasCylinder {
+            inflation_pressure_pa: nan,
+            atmospheric_pressure_pa: nan,
+            volume_m3: nan,
+            piston_area_m2: nan,
+            efficiency: nan,
+            adiabatic_exponent: nan,
+        },
+        launch_angle_rad: nan,
+        gravity_mps2: nan,
+        wedge: WedgeProfile::new(&[0.0, 1.0], &[0.0, 0.0]).expect("a flat wedge is a wedge"),
+        friction: Friction {
+            slider_rail: nan,
+            pulley_block: nan,
+            pulley_bearing: nan,
+            bearing_radius_ratio: nan,
+        },
+        cable: CableSystem {
+            moving_mass_kg: nan,
+            drive_stiffness_n_per_m: nan,
+            drive_damping_n_s_per_m: nan,
+            link_stiffness_n_per_m: nan,
+            link_damping_n_s_per_m: nan,
+            drive_pulleys: 0,
+            link_pulleys: 0,
+        },
+        rail_stop_m: nan,
+        twin_friction: false,
+    }
+}
+
+fn blank_bench(release_detection: ReleaseDetection) -> BenchSettings {
+    let nan = f64::NAN;
+    let tube = Tube { abs: nan, rel: nan };
+    BenchSettings {
+        release_detection,
+        release_motion_threshold_m: nan,
+        encoder_noise_m: nan,
+        pre_release_window_s: nan,
+        acceleration_settle_s: nan,
+        monitor: MonitorSettings {
+            velocity: tube,
+            acceleration: tube,
+            pressure: tube,
+            mechanical: tube,
+            uav_accel: tube,
+            persistence_s: nan,
+            abort_factor: nan,
+        },
+    }
+}
+
+fn wedge(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<WedgeProfile, ConfigError> {
     let w = &raw.wedge;
-    let wedge = WedgeProfile::new(w.x_m.get_ref(), w.slope.get_ref()).map_err(|err| {
+    WedgeProfile::new(w.x_m.get_ref(), w.slope.get_ref()).map_err(|err| {
         use crate::model::wedge::ProfileError as P;
         let (field, span) = match &err {
             P::NotIncreasing { index, .. } => (format!("wedge.x_m[{index}]"), w.x_m.span()),
@@ -155,137 +234,19 @@ fn validate(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<Launcher, ConfigError> {
             P::LengthMismatch { .. } => ("wedge.slope".to_string(), w.slope.span()),
         };
         ctx.err(&field, Some(&span), err.to_string())
-    })?;
-    let f = &raw.friction;
-    let friction = Friction {
-        slider_rail: ctx.num(&f.slider_rail, "friction.slider_rail", closed(0.0, 0.5, ""))?,
-        pulley_block: ctx.num(&f.pulley_block, "friction.pulley_block", closed(0.0, 0.5, ""))?,
-        pulley_bearing: ctx.num(&f.pulley_bearing, "friction.pulley_bearing", closed(0.0, 0.2, ""))?,
-        bearing_radius_ratio: ctx.num(
-            &f.bearing_radius_ratio,
-            "friction.bearing_radius_ratio",
-            open_lo(0.0, 1.0, ""),
-        )?,
-    };
-    let p = &raw.plant;
-    let stiffness = open_lo(0.0, 1.0e10, "N/m");
-    let damping = closed(0.0, 1.0e7, "N·s/m");
-    let cable = CableSystem {
-        moving_mass_kg: ctx.num(&p.moving_mass_kg, "plant.moving_mass_kg", open_lo(0.0, 100.0, "kg"))?,
-        drive_stiffness_n_per_m: ctx.num(&p.drive_stiffness_n_per_m, "plant.drive_stiffness_n_per_m", stiffness)?,
-        drive_damping_n_s_per_m: ctx.num(&p.drive_damping_n_s_per_m, "plant.drive_damping_n_s_per_m", damping)?,
-        link_stiffness_n_per_m: ctx.num(&p.link_stiffness_n_per_m, "plant.link_stiffness_n_per_m", stiffness)?,
-        link_damping_n_s_per_m: ctx.num(&p.link_damping_n_s_per_m, "plant.link_damping_n_s_per_m", damping)?,
-        drive_pulleys: ctx.count(&p.drive_pulleys, "plant.drive_pulleys", 20)?,
-        link_pulleys: ctx.count(&p.link_pulleys, "plant.link_pulleys", 20)?,
-    };
-    Ok(Launcher {
-        uav_mass_kg: ctx.num(&raw.uav.mass_kg, "uav.mass_kg", mass)?,
-        upper_slider_mass_kg: ctx.num(&raw.sliders.upper_mass_kg, "sliders.upper_mass_kg", mass)?,
-        lower_slider_mass_kg: ctx.num(&raw.sliders.lower_mass_kg, "sliders.lower_mass_kg", mass)?,
-        cylinder,
-        launch_angle_rad: ctx
-            .num(
-                &e.launch_angle_deg,
-                "environment.launch_angle_deg",
-                open_both(-1.0, 90.0, "°"),
-            )?
-            .max(0.0)
-            .to_radians(),
-        gravity_mps2: ctx.num(&e.gravity_mps2, "environment.gravity_mps2", open_lo(0.0, 30.0, "m/s²"))?,
-        wedge,
-        friction,
-        cable,
-        rail_stop_m: ctx.num(
-            &raw.rail.stop_position_m,
-            "rail.stop_position_m",
-            open_lo(0.0, 100.0, "m"),
-        )?,
-        twin_friction: raw.twin.friction,
     })
 }
 
-fn validate_bench(ctx: &Ctx<'_>, b: &RawBench, m: &RawMonitor) -> Result<BenchSettings, ConfigError> {
-    let release_detection = match b.release_detection.get_ref().as_str() {
-        "state" => ReleaseDetection::State,
-        "motion" => ReleaseDetection::Motion,
-        other => {
-            return Err(ctx.err(
-                "bench.release_detection",
-                Some(&b.release_detection.span()),
-                format!(
-                    "`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"
-                ),
-            ))
-        }
-    };
-    let rel = closed(0.0, 1.0, "");
-    let tube =
-        |abs: &Num, abs_field: &str, r: &Num, rel_field: &str, unit: &'static str| -> Result<Tube, ConfigError> {
-            Ok(Tube {
-                abs: ctx.num(abs, abs_field, closed(0.0, 1.0e7, unit))?,
-                rel: ctx.num(r, rel_field, rel)?,
-            })
-        };
-    let monitor = MonitorSettings {
-        velocity: tube(
-            &m.velocity_abs_mps,
-            "monitor.velocity_abs_mps",
-            &m.velocity_rel,
-            "monitor.velocity_rel",
-            "m/s",
-        )?,
-        acceleration: tube(
-            &m.acceleration_abs_mps2,
-            "monitor.acceleration_abs_mps2",
-            &m.acceleration_rel,
-            "monitor.acceleration_rel",
-            "m/s²",
-        )?,
-        pressure: tube(
-            &m.pressure_abs_pa,
-            "monitor.pressure_abs_pa",
-            &m.pressure_rel,
-            "monitor.pressure_rel",
-            "Pa",
-        )?,
-        mechanical: tube(
-            &m.mechanical_abs_mps,
-            "monitor.mechanical_abs_mps",
-            &m.mechanical_rel,
-            "monitor.mechanical_rel",
-            "m/s",
-        )?,
-        uav_accel: tube(
-            &m.uav_accel_abs_mps2,
-            "monitor.uav_accel_abs_mps2",
-            &m.uav_accel_rel,
-            "monitor.uav_accel_rel",
-            "m/s²",
-        )?,
-        persistence_s: ctx.num(&m.persistence_s, "monitor.persistence_s", closed(0.0, 1.0, "s"))?,
-        abort_factor: ctx.num(&m.abort_factor, "monitor.abort_factor", closed(1.0, 100.0, ""))?,
-    };
-    Ok(BenchSettings {
-        release_detection,
-        release_motion_threshold_m: ctx.num(
-            &b.release_motion_threshold_m,
-            "bench.release_motion_threshold_m",
-            open_lo(0.0, 1.0, "m"),
-        )?,
-        encoder_noise_m: ctx.num(&b.encoder_noise_m, "bench.encoder_noise_m", open_lo(0.0, 0.01, "m"))?,
-        pre_release_window_s: ctx.num(
-            &b.pre_release_window_s,
-            "bench.pre_release_window_s",
-            open_lo(0.0, 10.0, "s"),
-        )?,
-        acceleration_settle_s: ctx.num(
-            &b.acceleration_settle_s,
-            "bench.acceleration_settle_s",
-            closed(0.0, 1.0, "s"),
-        )?,
-        monitor,
-    })
+fn release_detection(ctx: &Ctx<'_>, b: &RawBench) -> Result<ReleaseDetection, ConfigError> {
+    match b.release_detection.get_ref().as_str() {
+        "state" => Ok(ReleaseDetection::State),
+        "motion" => Ok(ReleaseDetection::Motion),
+        other => Err(ctx.err(
+            "bench.release_detection",
+            Some(&b.release_detection.span()),
+            format!("`{other}`: allowed are \"state\" (LAUNCHER_STATE → firing) and \"motion\" (first encoder motion)"),
+        )),
+    }
 }
 
 #[cfg(test)]

@@ -117,8 +117,8 @@ pub(super) struct RawPlant {
     pub(super) drive_damping_n_s_per_m: Num,
     pub(super) link_stiffness_n_per_m: Num,
     pub(super) link_damping_n_s_per_m: Num,
-    pub(super) drive_pulleys: Spanned<i64>,
-    pub(super) link_pulleys: Spanned<i64>,
+    pub(super) drive_pulleys: Num,
+    pub(super) link_pulleys: Num,
 }
 
 #[derive(Deserialize)]

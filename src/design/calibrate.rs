@@ -25,6 +25,7 @@
 //! cannot be flat from the start; it rises from about two thirds of the peak to the peak, then
 //! falls.
 
+use crate::config::{self, BenchConfig, ConfigError, Written};
 use crate::design::paper::{self, PaperFigures};
 use crate::model::{self, CableSystem, LaunchMetrics, Launcher, ModelError, ModelKind, Solver, WedgeProfile};
 use argmin::core::{CostFunction, Executor};
@@ -306,53 +307,25 @@ pub fn calibrate(base: &Launcher, solver: &Solver) -> Result<Calibration, Calibr
     })
 }
 
-/// Writes the calibrated values (wedge table, plant cable) into the config text, keeping its
-/// layout and comments.
-pub fn write_config(text: &str, l: &Launcher) -> Result<String, toml_edit::TomlError> {
-    let mut doc: toml_edit::DocumentMut = text.parse()?;
-    // Round to `digits` significant digits, so the file stays readable.
-    let round = |v: f64, digits: i32| {
-        if v == 0.0 || !v.is_finite() {
-            return v;
-        }
-        let scale = 10f64.powi(digits - 1 - v.abs().log10().floor() as i32);
-        (v * scale).round() / scale
-    };
-    let array = |vals: &[f64], digits: i32| {
-        let mut a = toml_edit::Array::new();
-        for &v in vals {
-            a.push(round(v, digits));
-        }
-        a
-    };
-    let set = |doc: &mut toml_edit::DocumentMut, table: &str, key: &str, v: toml_edit::Value| {
-        let slot = &mut doc[table][key];
-        let decor = slot.as_value().map(|old| old.decor().clone());
-        let mut v = v;
-        if let Some(d) = decor {
-            *v.decor_mut() = d;
-        }
-        *slot = toml_edit::Item::Value(v);
-    };
-    set(&mut doc, "wedge", "x_m", array(l.wedge.knots_m(), 6).into());
-    set(&mut doc, "wedge", "slope", array(l.wedge.slopes(), 9).into());
-    set(
-        &mut doc,
-        "plant",
-        "link_stiffness_n_per_m",
-        round(l.cable.link_stiffness_n_per_m, 9).into(),
-    );
-    set(
-        &mut doc,
-        "plant",
-        "link_damping_n_s_per_m",
-        round(l.cable.link_damping_n_s_per_m, 9).into(),
-    );
-    set(
-        &mut doc,
-        "plant",
-        "moving_mass_kg",
-        round(l.cable.moving_mass_kg, 9).into(),
-    );
-    Ok(doc.to_string())
+/// The keys calibration sets besides the wedge table.
+pub const CALIBRATED_KEYS: [&str; 3] = [
+    "plant.link_stiffness_n_per_m",
+    "plant.link_damping_n_s_per_m",
+    "plant.moving_mass_kg",
+];
+
+/// `cfg`'s text with the calibrated launcher `l`'s values (wedge table, plant cable) written
+/// in, its layout and comments kept.
+pub fn write_config(cfg: &BenchConfig, l: &Launcher) -> Result<String, ConfigError> {
+    let mut calibrated = cfg.clone();
+    calibrated.launcher = l.clone();
+    config::write_text(
+        &calibrated,
+        &Written {
+            keys: &CALIBRATED_KEYS,
+            wedge: true,
+            digits: 9,
+            note: &[],
+        },
+    )
 }

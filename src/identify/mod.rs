@@ -68,6 +68,4 @@ pub enum IdentifyError {
     Model { message: String },
     #[error("{0}")]
     Config(#[from] ConfigError),
-    #[error("writing the config: {0}")]
-    Write(String),
 }

@@ -415,10 +415,9 @@ fn write_config(
         ));
     }
     note.push(format!("starting from {}", cfg.origin));
-    let fitted: Vec<(String, f64)> = fit.params.iter().map(|p| (p.name.clone(), p.value)).collect();
-    let text = identify::write_config(&cfg.text, &fitted, &note)?;
-    // The written file must load as it stands.
-    launchbench::config::parse(&path.display().to_string(), &text, &[])
+    let text = identify::write_config(cfg, fit, &note)?;
+    // The written file must load as it stands, where it stands (its DBC found from there).
+    let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;
     let mut opts = std::fs::OpenOptions::new();
     opts.write(true);

@@ -228,7 +228,9 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
     ];
     writeln!(out, "{}", table(&runs))?;
     if let Some(path) = &a.write {
-        let text = launchbench::design::calibrate::write_config(&cfg.text, &cal.launcher)?;
+        let text = launchbench::design::calibrate::write_config(&cfg, &cal.launcher)?;
+        let text = launchbench::shell::files::relocate_config(&text, &a.config, path)
+            .context("the calibrated config does not validate")?;
         crate::common::write_file(path, text.as_bytes())?;
         writeln!(out, "wrote {}", path.display())?;
     }

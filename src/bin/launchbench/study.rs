@@ -388,6 +388,8 @@ pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
     }
     if let Some(path) = &a.write {
         let text = study::config_text(&opt.after, a.wedge)?;
+        let text = launchbench::shell::files::relocate_config(&text, &a.cfg.config, path)
+            .context("the optimised config does not validate")?;
         crate::common::write_file(path, text.as_bytes())?;
         if !a.json {
             writeln!(out, "wrote {}", path.display())?;

@@ -4,9 +4,10 @@
 //! **Variables.** The paper's design variables (Table 3) have short names — `V` (cylinder volume,
 //! m³), `S` (piston area, m²), `P0` (inflation pressure, Pa gauge), `alpha` (launch angle, degrees,
 //! as the config has it) and `u` (the mass ratio of lower to upper slider at a fixed total slider
-//! mass) — and any numeric config key (`friction.slider_rail`, `uav.mass_kg`, …) can be varied
-//! too. A value is applied as a config override and the config is validated again, so a value a
-//! config would refuse is refused here with the same message.
+//! mass) — and any numeric key of the config's table (`friction.slider_rail`, `uav.mass_kg`, …;
+//! [`config::PARAMS`]) can be varied too. A value is set on the typed config through
+//! [`BenchConfig::with`], checked against the key's row, so a value a config would refuse is
+//! refused here with the same range.
 //!
 //! **Optimisation** (paper Eqs. 7–9): minimise the maximum acceleration of the UAV subject to the
 //! launch velocity staying in [27, 27.2] m/s, the variables within Table 3's ranges. argmin's
@@ -32,7 +33,7 @@ mod sweep;
 pub use optimize::{config_text, optimize, Design, OptimizeSpec, Optimum, WedgeBound, WEDGE_KNOT_SPACING_M};
 pub use sweep::{sweep, Axis, Sweep, SweepPoint, MAX_SWEEP_POINTS};
 
-use crate::config::{self, BenchConfig, ConfigError, Override};
+use crate::config::{self, BenchConfig, ConfigError};
 use crate::model::ModelError;
 use std::fmt;
 
@@ -86,11 +87,13 @@ impl Variable {
             "P0" => Variable::InflationPressure,
             "alpha" => Variable::LaunchAngle,
             "u" => Variable::MassRatio,
-            k if k.contains('.') && !k.split('.').any(str::is_empty) => Variable::Key(k.to_string()),
+            k if config::param(k).is_some() => Variable::Key(k.to_string()),
             other => {
+                let keys: Vec<&str> = config::PARAMS.iter().map(|p| p.key).collect();
                 return Err(StudyError::Spec(format!(
-                    "unknown design variable `{other}`: use {VARIABLE_HELP}"
-                )))
+                    "unknown design variable `{other}`: use {VARIABLE_HELP}; the config's numeric keys are {}",
+                    keys.join(", ")
+                )));
             }
         })
     }
@@ -115,7 +118,10 @@ impl Variable {
             Variable::InflationPressure => "P0 [Pa]".into(),
             Variable::LaunchAngle => "alpha [°]".into(),
             Variable::MassRatio => "u [-]".into(),
-            Variable::Key(k) => k.clone(),
+            Variable::Key(k) => match config::param(k) {
+                Some(p) if !p.unit.is_empty() => format!("{k} [{}]", p.unit),
+                _ => k.clone(),
+            },
         }
     }
 
@@ -151,26 +157,28 @@ impl Variable {
             Variable::InflationPressure => l.cylinder.inflation_pressure_pa,
             Variable::LaunchAngle => l.launch_angle_rad.to_degrees(),
             Variable::MassRatio => l.lower_slider_mass_kg / l.upper_slider_mass_kg,
-            Variable::Key(k) => key_value(&cfg.text, k)
-                .ok_or_else(|| StudyError::Spec(format!("{}: {k}: no numeric value there", cfg.origin)))?,
+            Variable::Key(k) => cfg
+                .value(k)
+                .ok_or_else(|| StudyError::Spec(format!("{k}: not a numeric key of a bench config")))?,
         })
     }
 
-    fn overrides(&self, value: f64, base: &BenchConfig, out: &mut Vec<Override>) {
-        let set = |key: &str, v: f64| Override {
-            key: key.to_string(),
-            // Debug formatting keeps a decimal point, so TOML reads a float.
-            value: format!("{v:?}"),
-        };
+    /// The config keys and values that set the variable to `value` on `base`.
+    fn changes(&self, value: f64, base: &BenchConfig, out: &mut Vec<(&'static str, f64)>) -> Result<(), StudyError> {
         match self.key() {
-            Some(k) => out.push(set(k, value)),
+            Some(k) => {
+                let p = config::param(k)
+                    .ok_or_else(|| StudyError::Spec(format!("{k}: not a numeric key of a bench config")))?;
+                out.push((p.key, value));
+            }
             None => {
                 let l = &base.launcher;
                 let total = l.upper_slider_mass_kg + l.lower_slider_mass_kg;
-                out.push(set("sliders.upper_mass_kg", total / (1.0 + value)));
-                out.push(set("sliders.lower_mass_kg", total * value / (1.0 + value)));
+                out.push(("sliders.upper_mass_kg", total / (1.0 + value)));
+                out.push(("sliders.lower_mass_kg", total * value / (1.0 + value)));
             }
         }
+        Ok(())
     }
 }
 
@@ -180,25 +188,16 @@ impl fmt::Display for Variable {
     }
 }
 
-fn key_value(text: &str, key: &str) -> Option<f64> {
-    let doc: toml_edit::DocumentMut = text.parse().ok()?;
-    let mut item = doc.as_item();
-    for part in key.split('.') {
-        item = item.get(part)?;
-    }
-    item.as_float().or_else(|| item.as_integer().map(|i| i as f64))
-}
-
 /// `base` with the variables set to the given values, validated like any config.
 pub fn configure(base: &BenchConfig, assignments: &[(&Variable, f64)]) -> Result<BenchConfig, StudyError> {
-    let mut overrides = Vec::with_capacity(assignments.len() + 1);
+    let mut changes = Vec::with_capacity(assignments.len() + 1);
     for (var, value) in assignments {
         if !value.is_finite() {
             return Err(StudyError::Spec(format!("{var}={value}: not a finite number")));
         }
-        var.overrides(*value, base, &mut overrides);
+        var.changes(*value, base, &mut changes)?;
     }
-    config::parse(&base.origin, &base.text, &overrides).map_err(|source| StudyError::Config {
+    base.with(&changes).map_err(|source| StudyError::Config {
         assignment: assignments
             .iter()
             .map(|(v, x)| format!("{v}={x}"))
@@ -227,17 +226,18 @@ mod tests {
         let base = config::reference();
         let e = configure(&base, &[(&Variable::Volume, -1.0)]).unwrap_err().to_string();
         assert!(e.contains("V=-1") && e.contains("cylinder.volume_m3"), "{e}");
-        let e = configure(&base, &[(&Variable::Key("cylinder.nope".into()), 1.0)])
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("cylinder.nope"), "{e}");
+        let e = Variable::parse("cylinder.nope").unwrap_err().to_string();
+        assert!(e.contains("cylinder.nope") && e.contains("cylinder.volume_m3"), "{e}");
     }
 
     #[test]
-    fn key_values_read_from_the_text() {
+    fn key_values_read_from_the_typed_config() {
         let base = config::reference();
         let v = Variable::Key("friction.pulley_block".into()).value(&base).unwrap();
         assert_eq!(v, 0.05);
-        assert!(Variable::Key("wedge.x_m".into()).value(&base).is_err());
+        assert!(
+            Variable::parse("wedge.x_m").is_err(),
+            "an array is not a design variable"
+        );
     }
 }

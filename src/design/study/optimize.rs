@@ -353,24 +353,40 @@ pub fn optimize(base: &BenchConfig, spec: &OptimizeSpec) -> Result<Optimum, Stud
 /// The bench config text of an optimised design, ready for `simulate` and `run`: the base file
 /// with the new values (and wedge table), under a header that says where it came from.
 pub fn config_text(d: &Design, wedge: bool) -> Result<String, StudyError> {
-    let body = if wedge {
-        calibrate::write_config(&d.config.text, &d.config.launcher)
-            .map_err(|e| StudyError::Optimiser(format!("cannot write the wedge into the config: {e}")))?
-    } else {
-        d.config.text.clone()
-    };
+    let mut keys: Vec<&str> = Vec::new();
+    for (name, _) in &d.variables {
+        let var = Variable::parse(name)?;
+        match var.key() {
+            Some(k) => keys.extend(crate::config::param(k).map(|p| p.key)),
+            None => keys.extend(["sliders.upper_mass_kg", "sliders.lower_mass_kg"]),
+        }
+    }
     let vars: Vec<String> = d.variables.iter().map(|(n, v)| format!("{n}={v}")).collect();
-    Ok(format!(
-        "# Optimised by `launchbench optimize{}` from {}: {}.\n\
-         # Maximum acceleration {:.2} m/s², launch velocity {:.3} m/s.\n{body}",
-        if wedge { " --wedge" } else { "" },
-        d.config.origin,
-        if vars.is_empty() {
-            "wedge only".to_string()
-        } else {
-            vars.join(", ")
-        },
-        d.metrics.max_acceleration_mps2,
-        d.metrics.launch_velocity_mps,
-    ))
+    let note = [
+        format!(
+            "Optimised by `launchbench optimize{}` from {}: {}.",
+            if wedge { " --wedge" } else { "" },
+            d.config.origin,
+            if vars.is_empty() {
+                "wedge only".to_string()
+            } else {
+                vars.join(", ")
+            },
+        ),
+        format!(
+            "Maximum acceleration {:.2} m/s², launch velocity {:.3} m/s.",
+            d.metrics.max_acceleration_mps2, d.metrics.launch_velocity_mps,
+        ),
+    ];
+    let what = crate::config::Written {
+        keys: &keys,
+        wedge,
+        // The optimum's own values, as the optimiser found them.
+        digits: 17,
+        note: &note,
+    };
+    crate::config::write_text(&d.config, &what).map_err(|source| StudyError::Config {
+        assignment: vars.join(", "),
+        source,
+    })
 }
