@@ -79,6 +79,10 @@ fn relative_to(target: &Path, base: &Path) -> Option<PathBuf> {
     let tc: Vec<Component> = t.components().collect();
     let bc: Vec<Component> = b.components().collect();
     let common = tc.iter().zip(&bc).take_while(|(x, y)| x == y).count();
+    if common <= 1 {
+        // Nothing shared but the root: the absolute path says more than a climb to it.
+        return Some(t);
+    }
     let mut out = PathBuf::new();
     for _ in common..bc.len() {
         out.push("..");
