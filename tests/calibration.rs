@@ -91,7 +91,7 @@ fn calibration_re_derives_the_committed_reference() {
     within(&cal.twin, &paper::TWIN);
     within(&cal.plant, &paper::PLANT);
     // Writing the result over the reference text gives the reference text back.
-    let written = calibrate::write_config(&c.text, &cal.launcher).unwrap();
+    let written = calibrate::write_config(&c, &cal.launcher).unwrap();
     assert_eq!(
         written, c.text,
         "bench-configs/reference.toml is not what `launchbench calibrate` derives"

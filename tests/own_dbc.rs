@@ -185,4 +185,10 @@ fn a_key_that_is_not_a_launcher_unknown_is_refused_on_kestrel_too() {
         stderr.contains("monitor.velocity_rel") && stderr.contains("setting of the bench"),
         "{stderr}"
     );
+    // A trial named twice would count as two firings.
+    let mut args = vec!["identify", "--config", s(&config), "--trials", "1,1"];
+    args.extend(logs().iter().take(1).map(|p| s(p)));
+    let (code, _, stderr) = run(&args);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("trial 1 is named twice"), "{stderr}");
 }

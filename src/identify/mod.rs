@@ -1,10 +1,10 @@
-//! Identification of the twin's unknowns from recorded firings (issue 15).
+//! Identification of the twin's unknowns from recorded firings.
 //!
 //! `calibrate` fits the twin to the paper's four figures; this fits it to a launcher's own
 //! firings. Pure: it takes the sessions already read into memory (the `replay` readers do the
 //! files), runs the bench core over them to find the trials, and fits in memory.
 //!
-//! The trials (`trials.rs`), the free parameters and their bounds (`params.rs`), the fit
+//! The trials (`trials.rs`) and which of them a fit uses (`select.rs`), the free parameters and their bounds (`params.rs`), the fit
 //! (`fit.rs`, with `lm.rs` and `stats.rs`) and the written config (`write.rs`); this file is
 //! the errors and the public paths.
 //!
@@ -15,6 +15,7 @@
 pub mod fit;
 mod lm;
 mod params;
+mod select;
 mod stats;
 mod trials;
 mod write;
@@ -24,10 +25,19 @@ use crate::model::ModelError;
 
 pub use fit::{identify, Fit, FitOptions, FittedParam, Inseparable, Separator, TrialFit};
 pub use params::{config_with, free_params, FreeParam, DEFAULT_FREE, WEDGE_SCALE, WEDGE_SCALE_BOUNDS};
+pub use select::{select, Selection};
 pub use trials::{
     parse_list, trials_from_session, TrialData, MIN_MOTION_MPS, MIN_PRESSURE_NOISE_PA, MIN_VELOCITY_NOISE_MPS,
 };
 pub use write::write_config;
+
+/// A recording a fit read: where, its SHA-256 (the evidence's identity) and its trials.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Recording {
+    pub path: String,
+    pub sha256: String,
+    pub trials: usize,
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
@@ -56,6 +66,8 @@ pub enum IdentifyError {
     NoSuchTrial(usize),
     #[error("trial {0} is both fitted and held out (--trials and --validate)")]
     BothFittedAndHeldOut(usize),
+    #[error("trial {0} is named twice: each firing counts once")]
+    NamedTwice(usize),
     #[error("--free {key}: {message}")]
     BadKey { key: String, message: String },
     #[error("the twin does not launch with the config as given, for trial {trial}: {source}")]

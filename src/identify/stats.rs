@@ -36,6 +36,40 @@ pub struct Inseparable {
     pub candidates_tried: usize,
 }
 
+impl Inseparable {
+    /// What to say about the pair: that these firings cannot tell them apart, and which further
+    /// firing would (or that none would).
+    pub fn describe(&self) -> String {
+        let head = format!(
+            "{} and {} cannot be told apart with these firings (correlation {:.3})",
+            self.a, self.b, self.correlation
+        );
+        let firing = |f: &Separator| {
+            format!(
+                "{:.0} kPa with a {:.1} kg UAV",
+                f.inflation_pressure_pa / 1e3,
+                f.uav_mass_kg
+            )
+        };
+        match &self.best_firing {
+            Some(f) if self.separates => format!(
+                "{head}: a further firing at {} would bring it to {:.3}.",
+                firing(f),
+                f.correlation_after
+            ),
+            Some(f) => format!(
+                "{head}: no further firing at 0.5–1.5× these inflation pressures and 0.5–2× this UAV mass \
+                 would separate them (the best of {} tried, {}, leaves {:.3}): they act alike on every firing; \
+                 fit one of them and keep the other at a value measured another way.",
+                self.candidates_tried,
+                firing(f),
+                f.correlation_after
+            ),
+            None => format!("{head}: the twin did not launch at any of the further firings tried."),
+        }
+    }
+}
+
 pub(super) fn rms(r: &DVector<f64>) -> f64 {
     if r.is_empty() {
         0.0

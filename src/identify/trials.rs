@@ -300,6 +300,9 @@ pub fn trials_from_session(session: &Session, cfg: &BenchConfig, first_number: u
 }
 
 /// Parses a trial list: `1,2,5` or ranges `1-3,6`.
+/// Most trials one list may name (a campaign plan holds at most as many firings).
+pub const MAX_LISTED_TRIALS: usize = 10_000;
+
 pub fn parse_list(s: &str) -> Result<Vec<usize>, String> {
     let mut out = Vec::new();
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
@@ -316,9 +319,15 @@ pub fn parse_list(s: &str) -> Result<Vec<usize>, String> {
                 if a > b {
                     return Err(format!("`{part}`: the range runs backwards"));
                 }
+                if b - a >= MAX_LISTED_TRIALS {
+                    return Err(format!("`{part}`: more than {MAX_LISTED_TRIALS} trials"));
+                }
                 out.extend(a..=b);
             }
             None => out.push(num(part)?),
+        }
+        if out.len() > MAX_LISTED_TRIALS {
+            return Err(format!("more than {MAX_LISTED_TRIALS} trials"));
         }
     }
     if out.is_empty() {
@@ -356,6 +365,10 @@ mod tests {
     #[test]
     fn trial_lists() {
         assert_eq!(parse_list("1,3-5, 7").unwrap(), vec![1, 3, 4, 5, 7]);
+        // A range too long to be trials is refused before anything is allocated.
+        for huge in ["1-18446744073709551615", "1-99999999999", "1-10001"] {
+            assert!(parse_list(huge).unwrap_err().contains("more than"), "{huge}");
+        }
         for bad in ["", "0", "a", "3-1", "1,,x"] {
             assert!(parse_list(bad).is_err(), "{bad}");
         }

@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod files;
+pub mod identify_report;
 pub mod inspect;
 pub mod latency;
 pub mod live;

@@ -1,6 +1,8 @@
 //! SVG plots of launch curves: v(t) and a(t), one panel each, both sliders for the plant.
 //! A shell: it writes a file, the core only hands it samples.
 
+use crate::config::BenchConfig;
+use crate::identify::TrialData;
 use crate::model::{Curves, ModelKind};
 use plotters::prelude::*;
 use std::path::Path;
@@ -393,4 +395,95 @@ fn sweep_heat_map(root: &Area<'_>, sw: &crate::design::study::Sweep) -> Result<(
             .map_err(err)?;
     }
     Ok(())
+}
+
+/// (x, v) and (x, p) of a trial's twin at the measured positions.
+pub type Curve = (Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+pub fn twin_curve(t: &TrialData, cfg: &BenchConfig) -> Curve {
+    let Ok(pred) = t.predict(cfg) else {
+        return (Vec::new(), Vec::new());
+    };
+    let at = |x: f64| pred.at(x).or_else(|| pred.at(pred.end_m()));
+    (
+        t.velocity
+            .iter()
+            .filter_map(|&(x, _)| at(x).map(|p| (x, p.v_mps)))
+            .collect(),
+        t.pressure
+            .iter()
+            .filter_map(|&(x, _)| at(x).map(|p| (x, p.pressure_pa * 1e-3)))
+            .collect(),
+    )
+}
+
+/// One trial of `identify --report`: measured v(x) and p(x) against the twin before and after the
+/// fit.
+pub fn identify_trial_svg(t: &TrialData, before: &Curve, after: &Curve) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let areas = root.split_evenly((2, 1));
+        let measured_p: Vec<(f64, f64)> = t.pressure.iter().map(|&(x, p)| (x, p * 1e-3)).collect();
+        // The legend where the curve is not: v rises, p falls.
+        let panels = [
+            (
+                "Velocity v(x)",
+                "v [m/s]",
+                &t.velocity,
+                &before.0,
+                &after.0,
+                SeriesLabelPosition::LowerRight,
+            ),
+            (
+                "Cylinder pressure p(x)",
+                "p [kPa]",
+                &measured_p,
+                &before.1,
+                &after.1,
+                SeriesLabelPosition::UpperRight,
+            ),
+        ];
+        for (area, (title, unit, measured, b, af, legend)) in areas.iter().zip(panels) {
+            let all = measured.iter().chain(b.iter()).chain(af.iter());
+            let (x1, lo, hi) = all.fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
+                (x.max(px), l.min(py), h.max(py))
+            });
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 18))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..x1, padded_axis(lo, hi))
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("x since release [m]")
+                .y_desc(unit)
+                .draw()
+                .map_err(err)?;
+            let series = [
+                (b, RGBColor(150, 150, 150), "twin, config as given"),
+                (af, BLUE, "twin, fitted"),
+                (measured, RED, "measured"),
+            ];
+            for (pts, colour, label) in series {
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
+                    .map_err(err)?
+                    .label(label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(legend)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
 }

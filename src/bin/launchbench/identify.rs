@@ -2,11 +2,11 @@
 //! output; the fit is `launchbench::identify`).
 
 use crate::common::ConfigArgs;
-use crate::identify_report::write_report;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::config::BenchConfig;
-use launchbench::identify::{self, Fit, FitOptions, TrialData, TrialFit};
+use launchbench::identify::{self, Fit, FitOptions, Recording, Selection, TrialData, TrialFit};
+use launchbench::shell::identify_report::{file_name, pct, write_identify_report};
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -72,70 +72,46 @@ pub struct IdentifyArgs {
     recordings: Vec<PathBuf>,
 }
 
-/// A recording as read: its path, hash and trials.
-pub(super) struct Input {
-    pub(super) path: PathBuf,
-    pub(super) sha256: String,
-    pub(super) trials: usize,
-}
-
 fn list(s: &Option<String>, what: &str) -> Result<Option<Vec<usize>>> {
     s.as_deref()
         .map(|s| identify::parse_list(s).map_err(|e| anyhow::anyhow!("--{what}: {e}")))
         .transpose()
 }
 
-pub(super) fn file_name(p: &Path) -> String {
-    p.file_name()
-        .map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
-}
-
-/// What to say about two parameters these firings cannot tell apart.
-pub(super) fn inseparable_text(s: &identify::Inseparable) -> String {
-    let head = format!(
-        "{} and {} cannot be told apart with these firings (correlation {:.3})",
-        s.a, s.b, s.correlation
-    );
-    let firing = |f: &identify::Separator| {
-        format!(
-            "{:.0} kPa with a {:.1} kg UAV",
-            f.inflation_pressure_pa / 1e3,
-            f.uav_mass_kg
-        )
-    };
-    match &s.best_firing {
-        Some(f) if s.separates => format!(
-            "{head}: a further firing at {} would bring it to {:.3}.",
-            firing(f),
-            f.correlation_after
-        ),
-        Some(f) => format!(
-            "{head}: no further firing at 0.5–1.5× these inflation pressures and 0.5–2× this UAV mass \
-             would separate them (the best of {} tried, {}, leaves {:.3}): they act alike on every firing; \
-             fit one of them and keep the other at a value measured another way.",
-            s.candidates_tried,
-            firing(f),
-            f.correlation_after
-        ),
-        None => format!("{head}: the twin did not launch at any of the further firings tried."),
-    }
-}
-
-pub(super) fn pct(x: f64) -> String {
-    format!("{:+.3} %", x * 100.0)
+/// `identify --json`.
+#[derive(serde::Serialize)]
+struct Output<'a> {
+    config: &'a str,
+    recordings: &'a [Recording],
+    #[serde(flatten)]
+    selection: &'a Selection,
+    params: &'a [identify::FittedParam],
+    correlation: &'a [Vec<f64>],
+    inseparable: &'a [identify::Inseparable],
+    trials: &'a [TrialFit],
+    held_out: &'a [TrialFit],
+    outliers: Vec<usize>,
+    on_bound: Vec<&'a str>,
+    residual_autocorrelation: f64,
+    twin_launches: u64,
+    iterations: usize,
+    reweightings: usize,
+    written: Option<String>,
+    report: Option<String>,
+    elapsed_s: f64,
 }
 
 pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let started = std::time::Instant::now();
     let cfg = a.config.load()?;
-    let mut inputs = Vec::new();
+    let mut inputs: Vec<Recording> = Vec::new();
     let mut all: Vec<TrialData> = Vec::new();
     for path in &a.recordings {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         let session = launchbench::shell::reader::read(path)?;
         let trials = identify::trials_from_session(&session, &cfg, all.len() + 1);
-        inputs.push(Input {
-            path: path.clone(),
+        inputs.push(Recording {
+            path: path.display().to_string(),
             sha256: sha256_hex(&bytes),
             trials: trials.len(),
         });
@@ -144,70 +120,57 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     if !all.iter().any(TrialData::has_motion) {
         return Err(identify::IdentifyError::NoMotion.into());
     }
-    let held_numbers = list(&a.validate, "validate")?.unwrap_or_default();
-    let fit_numbers = match list(&a.trials, "trials")? {
-        Some(l) => l,
-        None => all
-            .iter()
-            .filter(|t| t.has_motion() && !held_numbers.contains(&t.number))
-            .map(|t| t.number)
-            .collect(),
-    };
-    for &n in fit_numbers.iter().chain(&held_numbers) {
-        if n > all.len() {
-            return Err(identify::IdentifyError::NoSuchTrial(n).into());
-        }
-    }
-    if let Some(&n) = fit_numbers.iter().find(|n| held_numbers.contains(n)) {
-        return Err(identify::IdentifyError::BothFittedAndHeldOut(n).into());
-    }
-    let pick = |ns: &[usize]| -> Vec<TrialData> { ns.iter().map(|&n| all[n - 1].clone()).collect() };
-    let (fit_trials, held_trials) = (pick(&fit_numbers), pick(&held_numbers));
-    let skipped: Vec<usize> = all
-        .iter()
-        .filter(|t| !t.has_motion() && a.trials.is_none() && !held_numbers.contains(&t.number))
-        .map(|t| t.number)
-        .collect();
+    let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
+    let sel = identify::select(&all, trials.as_deref(), validate.as_deref())?;
+    let (fit_trials, held_trials) = (Selection::pick(&all, &sel.fitted), Selection::pick(&all, &sel.held_out));
     let params = identify::free_params(&cfg, &a.free)?;
     let fit = identify::identify(&cfg, &params, &fit_trials, &held_trials, &FitOptions::default())?;
 
     let written = match &a.write {
-        Some(path) => Some(write_config(&a, &cfg, &fit, &inputs, &fit_numbers, path)?),
+        Some(path) => Some(write_config(&a, &cfg, &fit, &inputs, &sel.fitted, path)?),
         None => None,
     };
     let report = match &a.report {
-        Some(dir) => Some(write_report(dir, &cfg, &fit, &fit_trials, &held_trials, &inputs)?),
+        Some(dir) => Some(write_identify_report(
+            dir,
+            &cfg,
+            &fit,
+            &fit_trials,
+            &held_trials,
+            &inputs,
+        )?),
         None => None,
     };
     let elapsed_s = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
     if a.json {
-        let v = serde_json::json!({
-            "config": cfg.origin,
-            "recordings": inputs.iter().map(|i| serde_json::json!({
-                "path": i.path.display().to_string(), "sha256": i.sha256, "trials": i.trials,
-            })).collect::<Vec<_>>(),
-            "fitted_trials": fit_numbers,
-            "held_out_trials": held_numbers,
-            "skipped_without_motion": skipped,
-            "params": fit.params,
-            "correlation": fit.correlation,
-            "inseparable": fit.inseparable,
-            "trials": fit.trials,
-            "held_out": fit.held_out,
-            "outliers": fit.trials.iter().filter(|t| t.outlier).map(|t| t.trial).collect::<Vec<_>>(),
-            "on_bound": fit.params.iter().filter(|p| p.on_bound).map(|p| p.name.clone()).collect::<Vec<_>>(),
-            "residual_autocorrelation": fit.residual_autocorrelation,
-            "twin_launches": fit.evaluations,
-            "iterations": fit.iterations,
-            "reweightings": fit.reweightings,
-            "written": written.as_ref().map(|p| p.display().to_string()),
-            "report": report.as_ref().map(|p| p.display().to_string()),
-            "elapsed_s": elapsed_s,
-        });
+        let v = Output {
+            config: &cfg.origin,
+            recordings: &inputs,
+            selection: &sel,
+            params: &fit.params,
+            correlation: &fit.correlation,
+            inseparable: &fit.inseparable,
+            trials: &fit.trials,
+            held_out: &fit.held_out,
+            outliers: fit.trials.iter().filter(|t| t.outlier).map(|t| t.trial).collect(),
+            on_bound: fit
+                .params
+                .iter()
+                .filter(|p| p.on_bound)
+                .map(|p| p.name.as_str())
+                .collect(),
+            residual_autocorrelation: fit.residual_autocorrelation,
+            twin_launches: fit.evaluations,
+            iterations: fit.iterations,
+            reweightings: fit.reweightings,
+            written: written.as_ref().map(|p| p.display().to_string()),
+            report: report.as_ref().map(|p| p.display().to_string()),
+            elapsed_s,
+        };
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        print_text(&mut out, &fit, &inputs, &fit_numbers, &held_numbers, &skipped)?;
+        print_text(&mut out, &fit, &inputs, &sel)?;
         if let Some(p) = &written {
             writeln!(out, "wrote {}", p.display())?;
         }
@@ -223,17 +186,11 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn print_text(
-    out: &mut impl Write,
-    fit: &Fit,
-    inputs: &[Input],
-    fit_numbers: &[usize],
-    held_numbers: &[usize],
-    skipped: &[usize],
-) -> Result<()> {
+fn print_text(out: &mut impl Write, fit: &Fit, inputs: &[Recording], sel: &Selection) -> Result<()> {
+    let (fit_numbers, held_numbers, skipped) = (&sel.fitted, &sel.held_out, &sel.skipped_without_motion);
     let nums = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(", ");
     for i in inputs {
-        writeln!(out, "{}: {} trial(s), sha256 {}", i.path.display(), i.trials, i.sha256)?;
+        writeln!(out, "{}: {} trial(s), sha256 {}", i.path, i.trials, i.sha256)?;
     }
     write!(out, "fitted trials {}", nums(fit_numbers))?;
     if !held_numbers.is_empty() {
@@ -271,7 +228,7 @@ fn print_text(
         }
     }
     for s in &fit.inseparable {
-        writeln!(out, "\n{}", inseparable_text(s))?;
+        writeln!(out, "\n{}", s.describe())?;
     }
     writeln!(
         out,
@@ -377,7 +334,7 @@ fn write_config(
     a: &IdentifyArgs,
     cfg: &BenchConfig,
     fit: &Fit,
-    inputs: &[Input],
+    inputs: &[Recording],
     fit_numbers: &[usize],
     path: &Path,
 ) -> Result<PathBuf> {
@@ -406,7 +363,7 @@ fn write_config(
         fit_numbers.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
     )];
     for i in inputs {
-        note.push(format!("  {} (sha256 {})", file_name(&i.path), i.sha256));
+        note.push(format!("  {} (sha256 {})", file_name(Path::new(&i.path)), i.sha256));
     }
     for p in &fit.params {
         note.push(format!(
@@ -432,6 +389,3 @@ fn write_config(
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(path.to_path_buf())
 }
-
-#[cfg(test)]
-mod tests {}

@@ -5,7 +5,6 @@ mod accept;
 mod common;
 mod decode;
 mod identify;
-mod identify_report;
 mod replay;
 mod run;
 mod sim_launcher;
