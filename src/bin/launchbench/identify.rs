@@ -12,25 +12,27 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Fit the twin's unknowns (piston efficiency, friction, a wedge correction) to recorded firings.
+/// Fit the twin's unknowns to a unit's recorded firings.
 ///
 /// Reads every trial of the recordings (MCAP: with the inflation pressure, ambient pressure and
 /// UAV mass recorded; candump logs: decoded through the config, the UAV mass from the config or
 /// --set), numbers them across the inputs in order, and fits the --free config keys so the twin
 /// matches the measured v(x) and p(x) at the measured positions, weighted by the sensors' noise
 /// (measured at rest before each release). Levenberg–Marquardt within the bounds the config's
-/// validation allows, the trials in parallel, and a robust weight per firing: a firing that does
+/// key table declares, the trials in parallel, and a robust weight per firing: a firing that does
 /// not agree with the others (a leak) is weighed down and named an outlier.
 ///
 /// Says: the fitted values with standard errors and their correlation (and which parameters these
 /// firings cannot tell apart), each trial's launch-velocity error and residual RMS before and
 /// after, the held-out trials' prediction errors (--validate), and a warning for a value on its
 /// bound. --write writes the config with the fitted values (comments kept, a comment naming the
-/// recordings with their SHA-256 and the date); it never overwrites a file without --force.
+/// recordings with their SHA-256 and the date; a `[bus] dbc` path rewritten to be found from the
+/// written file's directory); it never overwrites a file without --force.
 ///
-/// Keys: any numeric key of the launcher the twin uses (e.g. cylinder.efficiency,
-/// friction.slider_rail, friction.pulley_bearing, cylinder.volume_m3; the plant's own keys are
-/// refused) and wedge.slope_scale (a factor on every wedge slope, within [0.5, 2]).
+/// Keys: any numeric key the config's table declares a launcher unknown that the twin uses (e.g.
+/// cylinder.efficiency, friction.slider_rail, friction.pulley_bearing, cylinder.volume_m3; a trial's
+/// own inputs, the bench's settings, counts and keys only the plant uses are refused) and
+/// wedge.slope_scale (a factor on every wedge slope, within [0.5, 2]).
 ///
 /// Exit code: 0 done, 2 error.
 ///

@@ -73,7 +73,15 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     let out = std::io::stdout();
     let mut out = out.lock();
     if a.json {
-        let objs: Vec<serde_json::Value> = runs.iter().map(|(k, m, _)| metrics_json(*k, m)).collect();
+        let objs: Vec<serde_json::Value> = runs
+            .iter()
+            .map(|(k, m, _)| {
+                serde_json::to_value(MetricsJson {
+                    model: k.name(),
+                    metrics: m,
+                })
+            })
+            .collect::<Result<_, _>>()?;
         let v = if objs.len() == 1 {
             objs.into_iter().next().unwrap()
         } else {
@@ -115,18 +123,12 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn metrics_json(kind: ModelKind, m: &LaunchMetrics) -> serde_json::Value {
-    serde_json::json!({
-        "model": kind.name(),
-        "launch_velocity_mps": m.launch_velocity_mps,
-        "max_overload_g": m.max_overload_g,
-        "max_acceleration_mps2": m.max_acceleration_mps2,
-        "launch_distance_m": m.launch_distance_m,
-        "launch_time_s": m.launch_time_s,
-        "acceleration_fluctuation_mps2": m.acceleration_fluctuation_mps2,
-        "release_pressure_pa": m.release_pressure_pa,
-        "end_reason": m.end_reason,
-    })
+/// One model's figures in `simulate --json`.
+#[derive(serde::Serialize)]
+struct MetricsJson<'a> {
+    model: &'static str,
+    #[serde(flatten)]
+    metrics: &'a LaunchMetrics,
 }
 
 fn table(runs: &[(ModelKind, LaunchMetrics, Curves)]) -> String {
@@ -183,7 +185,7 @@ fn table(runs: &[(ModelKind, LaunchMetrics, Curves)]) -> String {
     s.trim_end().to_string()
 }
 
-/// Re-derive the reference launcher's wedge profile and cable parameters from the paper.
+/// Re-derive the reference launcher's wedge and cable from the paper.
 ///
 /// Keeps the config's masses, cylinder, angle and friction; fits the wedge profile so the twin
 /// reproduces the paper's twin figures (Sect. 3), then the plant's link stiffness, damping and

@@ -5,12 +5,12 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::design::study::{self, Axis, Design, OptimizeSpec, Sweep, Variable};
 use launchbench::model::{LaunchMetrics, ModelKind};
-use serde_json::json;
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Sweep design variables over a grid and tabulate the launch figures at every point.
+/// Sweep design variables over a grid and tabulate the launch figures.
 ///
 /// Each --vary NAME=FROM:TO:STEPS adds an axis (STEPS values from FROM to TO inclusive); the
 /// grid is their product and runs in parallel on all cores. NAME is V (cylinder volume, m³),
@@ -163,46 +163,105 @@ fn sweep_table(sw: &Sweep) -> String {
     s
 }
 
-fn metrics_obj(m: &LaunchMetrics) -> serde_json::Value {
-    json!({
-        "launch_velocity_mps": m.launch_velocity_mps,
-        "max_acceleration_mps2": m.max_acceleration_mps2,
-        "max_overload_g": m.max_overload_g,
-        "launch_distance_m": m.launch_distance_m,
-        "launch_time_s": m.launch_time_s,
-        "acceleration_fluctuation_mps2": m.acceleration_fluctuation_mps2,
-        "end_reason": m.end_reason,
-    })
+/// `sweep --json`.
+#[derive(serde::Serialize)]
+struct SweepJson<'a> {
+    model: &'static str,
+    axes: Vec<AxisJson<'a>>,
+    points: Vec<PointJson>,
+    elapsed_s: f64,
 }
 
-fn sweep_json(sw: &Sweep, elapsed_s: f64) -> serde_json::Value {
-    let axes: Vec<_> = sw
-        .axes
-        .iter()
-        .map(|a| json!({"name": a.variable.name(), "from": a.from, "to": a.to, "steps": a.steps}))
-        .collect();
-    let points: Vec<_> = sw
-        .points
-        .iter()
-        .map(|p| {
-            let values: serde_json::Map<String, serde_json::Value> = sw
-                .axes
-                .iter()
-                .zip(&p.values)
-                .map(|(a, v)| (a.variable.name().to_string(), json!(v)))
-                .collect();
-            let mut o = match &p.outcome {
-                Ok(m) => metrics_obj(m),
-                Err(e) => json!({"error": e.to_string()}),
-            };
-            o["values"] = serde_json::Value::Object(values);
-            o
-        })
-        .collect();
-    json!({"model": sw.kind.name(), "axes": axes, "points": points, "elapsed_s": elapsed_s})
+#[derive(serde::Serialize)]
+struct AxisJson<'a> {
+    name: &'a str,
+    from: f64,
+    to: f64,
+    steps: usize,
 }
 
-/// Minimise the launcher's maximum acceleration with the launch velocity held in [27, 27.2] m/s.
+/// A grid point: its figures, or why the model did not launch there.
+#[derive(serde::Serialize)]
+struct PointJson {
+    #[serde(flatten)]
+    metrics: Option<LaunchMetrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<String>,
+    values: BTreeMap<String, f64>,
+}
+
+fn sweep_json(sw: &Sweep, elapsed_s: f64) -> SweepJson<'_> {
+    SweepJson {
+        model: sw.kind.name(),
+        axes: sw
+            .axes
+            .iter()
+            .map(|a| AxisJson {
+                name: a.variable.name(),
+                from: a.from,
+                to: a.to,
+                steps: a.steps,
+            })
+            .collect(),
+        points: sw
+            .points
+            .iter()
+            .map(|p| PointJson {
+                metrics: p.outcome.as_ref().ok().copied(),
+                error: p.outcome.as_ref().err().map(ToString::to_string),
+                values: sw
+                    .axes
+                    .iter()
+                    .zip(&p.values)
+                    .map(|(a, v)| (a.variable.name().to_string(), *v))
+                    .collect(),
+            })
+            .collect(),
+        elapsed_s,
+    }
+}
+
+/// `optimize --json`.
+#[derive(serde::Serialize)]
+struct OptimizeJson<'a> {
+    model: &'static str,
+    before: DesignJson<'a>,
+    after: DesignJson<'a>,
+    change_percent: BTreeMap<&'static str, f64>,
+    feasible: bool,
+    velocity_window_mps: [f64; 2],
+    evaluations: u64,
+    elapsed_s: f64,
+    wedge: Option<WedgeJson<'a>>,
+}
+
+#[derive(serde::Serialize)]
+struct DesignJson<'a> {
+    #[serde(flatten)]
+    metrics: &'a LaunchMetrics,
+    variables: BTreeMap<&'a str, f64>,
+    piston_stroke_m: f64,
+}
+
+impl<'a> DesignJson<'a> {
+    fn of(d: &'a Design) -> DesignJson<'a> {
+        DesignJson {
+            metrics: &d.metrics,
+            variables: d.variables.iter().map(|(n, v)| (n.as_str(), *v)).collect(),
+            piston_stroke_m: d.piston_stroke_m,
+        }
+    }
+}
+
+#[derive(serde::Serialize)]
+struct WedgeJson<'a> {
+    bound: &'a study::WedgeBound,
+    shape: Option<String>,
+}
+
+/// Minimise the peak acceleration with the launch velocity held in a window.
+///
+/// The window is [27, 27.2] m/s by default (the paper's Eq. 9).
 ///
 /// The paper's optimisation (Sect. 4, Eqs. 7–9): the design variables (by default V, S, P0 and u,
 /// as in Eq. 7) move within Table 3's ranges; argmin's Nelder–Mead searches from several starts
@@ -290,27 +349,20 @@ pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
         }),
     ];
     if a.json {
-        let obj = |d: &Design| {
-            let mut o = metrics_obj(&d.metrics);
-            o["variables"] = d.variables.iter().map(|(n, v)| (n.clone(), json!(v))).collect();
-            o["piston_stroke_m"] = json!(d.piston_stroke_m);
-            o
+        let v = OptimizeJson {
+            model: a.model.name(),
+            before: DesignJson::of(&opt.before),
+            after: DesignJson::of(&opt.after),
+            change_percent: rows.iter().map(|(_, k, f)| (*k, change(*f))).collect(),
+            feasible: opt.feasible,
+            velocity_window_mps: [a.min_velocity, a.max_velocity],
+            evaluations: opt.evaluations,
+            elapsed_s: elapsed,
+            wedge: opt.bound.as_ref().map(|b| WedgeJson {
+                bound: b,
+                shape: opt.shape.map(|s| format!("{s:?}")),
+            }),
         };
-        let changes: serde_json::Map<String, serde_json::Value> = rows
-            .iter()
-            .map(|(_, k, f)| (k.to_string(), json!(change(*f))))
-            .collect();
-        let v = json!({
-            "model": a.model.name(),
-            "before": obj(&opt.before),
-            "after": obj(&opt.after),
-            "change_percent": changes,
-            "feasible": opt.feasible,
-            "velocity_window_mps": [a.min_velocity, a.max_velocity],
-            "evaluations": opt.evaluations,
-            "elapsed_s": elapsed,
-            "wedge": opt.bound.map(|b| json!({"bound": b, "shape": opt.shape.map(|s| format!("{s:?}"))})),
-        });
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         writeln!(
