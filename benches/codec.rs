@@ -1,4 +1,4 @@
-//! Decoding one frame into signals (issue: < 100 ns median).
+//! Decoding one frame into signals (target: < 100 ns median).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;

@@ -1,5 +1,5 @@
 //! `launchbench decode`'s path: a candump log line parsed, decoded through the DBC and printed
-//! as a JSON line (issue: at least 3 M frames/s). The log is a virtual launcher's firing in lock
+//! as a JSON line (target: at least 3 M frames/s). The log is a virtual launcher's firing in lock
 //! step, as candump would have written it.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};

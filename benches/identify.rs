@@ -1,4 +1,4 @@
-//! Speed of `identify` (issue 15: five trials, two free parameters, under 10 s on two cores).
+//! Speed of `identify` (target: five trials, two free parameters, under 10 s on two cores).
 //! The trials come from a lock-step campaign of the virtual launcher whose plant differs from
 //! the config (efficiency 0.82, rail friction 4×), built once before timing; `identify` also
 //! prints its own run time.

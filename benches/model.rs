@@ -1,4 +1,4 @@
-//! Speed of one full launch of each model (issue: twin < 100 µs, plant < 1 ms, median).
+//! Speed of one full launch of each model (target: twin < 100 µs, plant < 1 ms, median).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use launchbench::config;

@@ -1,4 +1,4 @@
-//! Speed of the design studies (issue: a 20 × 20 sweep of the plant in < 2 s on two cores).
+//! Speed of the design studies (target: a 20 × 20 sweep of the plant in < 2 s on two cores).
 //! `optimize` is timed by the command itself (it prints its run time).
 
 use criterion::{criterion_group, criterion_main, Criterion};

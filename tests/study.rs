@@ -1,4 +1,4 @@
-//! Design studies (issue: sweeps reproduce the paper's qualitative findings; the optimum meets its
+//! Design studies (sweeps reproduce the paper's qualitative findings; the optimum meets its
 //! constraints when re-simulated from the written config; the wedge beats the variables alone).
 
 mod common;
