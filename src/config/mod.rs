@@ -140,14 +140,7 @@ impl BenchConfig {
     pub fn with(&self, changes: &[(&str, f64)]) -> Result<BenchConfig, ConfigError> {
         let mut c = self.clone();
         for &(key, value) in changes {
-            let bad = |message: String| ConfigError::Invalid {
-                location: Location::Changed {
-                    origin: self.origin.clone(),
-                    change: format!("{key}={value}"),
-                },
-                field: key.to_string(),
-                message,
-            };
+            let bad = |message: String| self.change_error(key, value, message);
             let p = param(key).ok_or_else(|| bad("not a numeric key of a bench config".into()))?;
             if let Some(message) = p.refuses(value) {
                 return Err(bad(message));
@@ -155,6 +148,18 @@ impl BenchConfig {
             p.set(&mut c, value);
         }
         Ok(c)
+    }
+
+    /// The error of a change `key=value` made by a program to this config.
+    pub fn change_error(&self, key: &str, value: f64, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            location: Location::Changed {
+                origin: self.origin.clone(),
+                change: format!("{key}={value}"),
+            },
+            field: key.to_string(),
+            message: message.into(),
+        }
     }
 
     /// The value of a numeric key, in its own unit.

@@ -7,7 +7,7 @@
 //! [`WEDGE_SCALE`], a factor on every wedge slope.
 
 use super::IdentifyError;
-use crate::config::{self, BenchConfig, ConfigError, Location};
+use crate::config::{self, BenchConfig, ConfigError};
 use crate::model::WedgeProfile;
 
 /// The pseudo-key of the wedge correction: every slope of `[wedge] slope` times this factor.
@@ -103,14 +103,7 @@ pub fn config_with(cfg: &BenchConfig, params: &[FreeParam], values: &[f64]) -> R
     }
     let mut c = cfg.with(&changes)?;
     if let Some(k) = scale {
-        let bad = |message: String| ConfigError::Invalid {
-            location: Location::Changed {
-                origin: cfg.origin.clone(),
-                change: format!("{WEDGE_SCALE}={k}"),
-            },
-            field: WEDGE_SCALE.to_string(),
-            message,
-        };
+        let bad = |message: String| cfg.change_error(WEDGE_SCALE, k, message);
         if !(WEDGE_SCALE_BOUNDS.0..=WEDGE_SCALE_BOUNDS.1).contains(&k) {
             return Err(bad(format!(
                 "{k} is out of range: allowed is [{}, {}]",
