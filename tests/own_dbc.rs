@@ -191,4 +191,17 @@ fn a_key_that_is_not_a_launcher_unknown_is_refused_on_kestrel_too() {
     let (code, _, stderr) = run(&args);
     assert_eq!(code, 2);
     assert!(stderr.contains("trial 1 is named twice"), "{stderr}");
+    // So would a recording given twice, under another name too.
+    let copy = common::scratch("own-dbc").join("copy.log");
+    std::fs::copy(&logs()[0], &copy).unwrap();
+    let (code, _, stderr) = run(&[
+        "identify",
+        "--config",
+        s(&config),
+        s(&logs()[0]),
+        s(&logs()[1]),
+        s(&copy),
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("is the same recording as"), "{stderr}");
 }

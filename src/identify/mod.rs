@@ -39,6 +39,23 @@ pub struct Recording {
     pub trials: usize,
 }
 
+impl Recording {
+    /// Refuses a recording given twice (by content, whatever its name): its firings would count
+    /// twice and shrink the standard errors.
+    pub fn check_distinct(recordings: &[Recording]) -> Result<(), IdentifyError> {
+        for (i, r) in recordings.iter().enumerate() {
+            if let Some(first) = recordings[..i].iter().find(|f| f.sha256 == r.sha256) {
+                return Err(IdentifyError::SameRecording {
+                    first: first.path.clone(),
+                    second: r.path.clone(),
+                    sha256: r.sha256.clone(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
     #[error(
@@ -68,6 +85,12 @@ pub enum IdentifyError {
     BothFittedAndHeldOut(usize),
     #[error("trial {0} is named twice: each firing counts once")]
     NamedTwice(usize),
+    #[error("{second} is the same recording as {first} (SHA-256 {sha256}): each firing counts once")]
+    SameRecording {
+        first: String,
+        second: String,
+        sha256: String,
+    },
     #[error("--free {key}: {message}")]
     BadKey { key: String, message: String },
     #[error("the twin does not launch with the config as given, for trial {trial}: {source}")]

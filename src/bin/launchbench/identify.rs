@@ -119,6 +119,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         });
         all.extend(trials);
     }
+    Recording::check_distinct(&inputs)?;
     if !all.iter().any(TrialData::has_motion) {
         return Err(identify::IdentifyError::NoMotion.into());
     }
