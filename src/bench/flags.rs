@@ -6,7 +6,6 @@ use super::record::{EventKind, Flag, Record, Residuals};
 use super::Bench;
 use crate::can::Frame;
 use crate::protocol::permit::permit_frame;
-use crate::protocol::Verdict;
 
 impl Bench {
     pub(super) fn cause(&self, d: &Deviation) -> String {
@@ -33,7 +32,7 @@ impl Bench {
             _ => 0.0,
         };
         self.trial.as_ref().is_some_and(|t| {
-            t.flags
+            t.flags()
                 .iter()
                 .any(|f| f.deviation.as_ref().is_some_and(|d| d.quantity == q))
         }) || value.abs() > self.settings.monitor.tube(q).abs
@@ -46,8 +45,8 @@ impl Bench {
         let devs = std::mem::take(&mut self.deviations);
         for d in devs {
             let cause = self.cause(&d);
-            let Some(tr) = self.trial.as_mut() else { continue };
-            if tr.invalid.is_some() {
+            let Some(tr) = self.trial.as_ref() else { continue };
+            if tr.is_invalid() {
                 // Figures from a stretch the sensors cannot support are not evidence of a
                 // deviation either: no flag, no abort on them.
                 continue;
@@ -76,16 +75,7 @@ impl Bench {
                 cause,
                 deviation: Some(d.clone()),
             };
-            tr.flag_bits |= d.quantity.bit();
-            let v = if d.severity == Severity::Abort {
-                Verdict::Abort
-            } else {
-                Verdict::Warn
-            };
-            tr.verdict = tr.verdict.max(v);
-            self.verdict = self.verdict.max(v);
-            tr.flags.push(f.clone());
-            records.push(Record::Flag(Box::new(f)));
+            self.raise(f, records);
             if d.severity == Severity::Abort && self.permit {
                 // Withdraw the permit at once, not at the next period.
                 self.permit = false;

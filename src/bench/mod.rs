@@ -17,7 +17,7 @@ use self::trial::Trial;
 
 use self::clock::{FrameCheck, SampleClock, Unresolved};
 use self::estimator::{SliderEstimator, DEFAULT_JERK_DENSITY};
-use self::monitor::{flag_bits, Deviation, Monitor, Quantity, Severity};
+use self::monitor::{flag_bits, Deviation, Monitor, Quantity};
 pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
 use self::settings::{BenchSettings, ReleaseDetection};
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
@@ -212,30 +212,16 @@ impl Bench {
     /// Only while the figures are being taken (the powered phase); outside a trial, it is kept
     /// for a release that follows within [`PENDING_INVALID_NS`].
     fn measurement_invalid(&mut self, t: u64, detail: String, cause: String, records: &mut Vec<Record>) {
-        let Some(tr) = self.trial.as_mut() else {
+        let Some(tr) = self.trial.as_ref() else {
             self.pending_invalid = Some((t, detail, cause));
             return;
         };
-        if !tr.powered || tr.invalid.is_some() {
+        if !tr.powered || tr.is_invalid() {
             return;
         }
-        tr.invalid = Some(detail.clone());
-        tr.flag_bits |= flag_bits::MEASUREMENT_INVALID;
-        let f = Flag {
-            trial: tr.id,
-            kind: FlagKind::MeasurementInvalid,
-            severity: Severity::Warn,
-            t_ns: t,
-            since_release_s: t.saturating_sub(tr.release_ns) as f64 * 1e-9,
-            detail,
-            cause,
-            deviation: None,
-        };
-        tr.verdict = tr.verdict.max(Verdict::Warn);
         // The bus carries warn; the trial's own verdict becomes `Invalid` at its end.
-        self.verdict = self.verdict.max(Verdict::Warn);
-        tr.flags.push(f.clone());
-        records.push(Record::Flag(Box::new(f)));
+        let f = tr.warning(FlagKind::MeasurementInvalid, t, detail, cause);
+        self.raise(f, records);
     }
 
     /// The latest encoder counter gaps: (arrival time, frames lost), oldest first.
@@ -539,34 +525,28 @@ impl Bench {
     }
 
     fn periodic(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
-        if let Some(tr) = self.trial.as_mut() {
-            for (i, est) in [&self.upper, &self.lower].into_iter().enumerate() {
-                if tr.powered && est.stale(now_ns) && !tr.stale_reported[i] {
-                    tr.stale_reported[i] = true;
-                    tr.flag_bits |= flag_bits::SENSOR_STALE;
-                    let name = if i == 0 { "upper" } else { "lower" };
-                    let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
-                    let period_ms = est.clock.period_ns() as f64 * 1e-6;
-                    let f = Flag {
-                        trial: tr.id,
-                        kind: FlagKind::SensorStale,
-                        severity: Severity::Warn,
-                        t_ns: now_ns,
-                        since_release_s: now_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
-                        detail: format!(
-                            "{name} encoder silent for {:.1} ms (3 periods: {:.3} ms)",
-                            since as f64 * 1e-6,
-                            3.0 * period_ms
-                        ),
-                        cause: format!("{name} encoder dropout (sensor, cable or connector)"),
-                        deviation: None,
-                    };
-                    tr.verdict = tr.verdict.max(Verdict::Warn);
-                    self.verdict = self.verdict.max(Verdict::Warn);
-                    tr.flags.push(f.clone());
-                    records.push(Record::Flag(Box::new(f)));
-                }
+        for i in 0..2 {
+            let Some(tr) = self.trial.as_mut() else { break };
+            let est = if i == 0 { &self.upper } else { &self.lower };
+            if tr.powered && est.stale(now_ns) && !tr.stale_reported[i] {
+                tr.stale_reported[i] = true;
+                let name = if i == 0 { "upper" } else { "lower" };
+                let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
+                let period_ms = est.clock.period_ns() as f64 * 1e-6;
+                let f = tr.warning(
+                    FlagKind::SensorStale,
+                    now_ns,
+                    format!(
+                        "{name} encoder silent for {:.1} ms (3 periods: {:.3} ms)",
+                        since as f64 * 1e-6,
+                        3.0 * period_ms
+                    ),
+                    format!("{name} encoder dropout (sensor, cable or connector)"),
+                );
+                self.raise(f, records);
             }
+        }
+        if let Some(tr) = self.trial.as_ref() {
             // A trial whose launcher never reports the stop ends 3 s after release.
             if now_ns.saturating_sub(tr.release_ns) > 3_000_000_000 {
                 self.end_trial(now_ns, records);
@@ -581,7 +561,7 @@ impl Bench {
         } else {
             self.next_status_ns + STATUS_PERIOD_NS
         };
-        let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits);
+        let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
         let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
         self.status_counter = (self.status_counter + 1) % 16;
         let status = BenchStatus {

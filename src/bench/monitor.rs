@@ -5,6 +5,8 @@
 //! **abort** flag once it has stayed outside `abort_factor` tubes for the persistence time.
 //! Each quantity raises each severity at most once per trial; the flag keeps the first instant.
 
+use crate::protocol::Verdict;
+
 /// Which residual.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -72,6 +74,16 @@ pub mod flag_bits {
 pub enum Severity {
     Warn,
     Abort,
+}
+
+impl Severity {
+    /// The verdict a flag of this severity gives its trial and the bench.
+    pub fn verdict(self) -> Verdict {
+        match self {
+            Severity::Warn => Verdict::Warn,
+            Severity::Abort => Verdict::Abort,
+        }
+    }
 }
 
 /// One tube: `abs + rel·|reference|`.

@@ -4,12 +4,12 @@
 //! judgeable and keeps the permit withdrawn until the launcher has been seen arming again.
 //! Both calls are inputs like the ticks (recorded as [`Record::Bus`]), so a replay repeats them.
 
-use super::monitor::{flag_bits, Severity};
-use super::record::{EventKind, Flag, FlagKind, Record};
+use super::monitor::flag_bits;
+use super::record::{EventKind, FlagKind, Record};
 use super::Bench;
 use crate::can::error::classify;
 use crate::can::TimedFrame;
-use crate::protocol::{LauncherState, Verdict};
+use crate::protocol::LauncherState;
 
 /// Where the permit stands after an outage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,28 +76,19 @@ impl Bench {
                 detail: "bus down: until the launcher is seen arming again".into(),
             });
         }
-        if let Some(tr) = self.trial.as_mut() {
+        if let Some(tr) = self.trial.as_ref() {
+            // Not judged, like any stretch the sensors could not support: its figures absent.
             let since = t_ns.saturating_sub(tr.release_ns) as f64 * 1e-9;
-            let f = Flag {
-                trial: tr.id,
-                kind: FlagKind::BusDown,
-                severity: Severity::Warn,
+            let f = tr.warning(
+                FlagKind::BusDown,
                 t_ns,
-                since_release_s: since,
-                detail: format!(
+                format!(
                     "the bus went away {:.1} ms after release ({why}): the sensors were not heard, the trial is not judgeable",
                     since * 1e3
                 ),
-                cause: "CAN interface down, unplugged or deleted, or the controller bus-off".into(),
-                deviation: None,
-            };
-            tr.flag_bits |= flag_bits::BUS_ERROR;
-            tr.verdict = tr.verdict.max(Verdict::Warn);
-            self.verdict = self.verdict.max(Verdict::Warn);
-            // Not judged, like any stretch the sensors could not support: its figures absent.
-            tr.invalid.get_or_insert_with(|| f.detail.clone());
-            tr.flags.push(f.clone());
-            records.push(Record::Flag(Box::new(f)));
+                "CAN interface down, unplugged or deleted, or the controller bus-off".into(),
+            );
+            self.raise(f, records);
         }
     }
 
@@ -150,7 +141,7 @@ impl Bench {
 mod tests {
     use super::*;
     use crate::can::{Frame, TimedFrame};
-    use crate::protocol::ids;
+    use crate::protocol::{ids, Verdict};
 
     fn bench() -> Bench {
         let cfg = crate::config::reference();

@@ -3,7 +3,7 @@
 //! and reports have always carried.
 
 use super::estimator::Estimate;
-use super::monitor::{Deviation, Quantity, Severity};
+use super::monitor::{flag_bits, Deviation, Quantity, Severity};
 use crate::can::TimedFrame;
 use crate::protocol::{LauncherState, Verdict};
 
@@ -44,6 +44,26 @@ impl FlagKind {
             FlagKind::MeasurementInvalid => "measurement_invalid",
             FlagKind::BusDown => "bus_down",
         }
+    }
+
+    /// Its bit in BENCH_STATUS.Flags (a bus outage is a bus error there).
+    pub(super) fn bit(self) -> u16 {
+        match self {
+            FlagKind::Velocity => Quantity::Velocity.bit(),
+            FlagKind::Acceleration => Quantity::Acceleration.bit(),
+            FlagKind::Pressure => Quantity::Pressure.bit(),
+            FlagKind::Mechanical => Quantity::Mechanical.bit(),
+            FlagKind::UavAccel => Quantity::UavAccel.bit(),
+            FlagKind::SensorStale => flag_bits::SENSOR_STALE,
+            FlagKind::SensorStuck => flag_bits::SENSOR_STUCK,
+            FlagKind::MeasurementInvalid => flag_bits::MEASUREMENT_INVALID,
+            FlagKind::BusDown => flag_bits::BUS_ERROR,
+        }
+    }
+
+    /// The trial it is raised on is not judged: the sensors could not support its figures.
+    pub(super) fn invalidates(self) -> bool {
+        matches!(self, FlagKind::MeasurementInvalid | FlagKind::BusDown)
     }
 
     /// A sensor fault rather than a deviation of the launcher.

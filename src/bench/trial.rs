@@ -3,7 +3,7 @@
 //! and its summary at the end.
 
 use super::estimator::Estimate;
-use super::monitor::{self, flag_bits, Quantity, Severity};
+use super::monitor::{self, Quantity, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
 use super::settings::ReleaseDetection;
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
@@ -25,9 +25,11 @@ pub(super) struct Trial {
     pub(super) peak_a: f64,
     pub(super) min_a_before_peak: f64,
     pub(super) min_a: f64,
-    pub(super) flags: Vec<Flag>,
-    pub(super) verdict: Verdict,
-    pub(super) flag_bits: u16,
+    /// Raised only through [`Trial::raise`] (with the bench: [`Bench::raise`]), so that the
+    /// flags, the status bits, the verdict and the invalid reason agree.
+    flags: Vec<Flag>,
+    verdict: Verdict,
+    flag_bits: u16,
     pub(super) stale_reported: [bool; 2],
     pub(super) stuck_reported: bool,
     pub(super) last: Residuals,
@@ -36,11 +38,55 @@ pub(super) struct Trial {
     pub(super) release_dated: bool,
     pub(super) inflation_launcher: crate::model::Launcher,
     /// Why the measurement is invalid (the first reason), if it is.
-    pub(super) invalid: Option<String>,
+    invalid: Option<String>,
     /// Upper encoder samples taken since the release.
     pub(super) upper_samples: u32,
     /// What the launcher's physics allows the upper slider ([`physics_bounds`]).
     pub(super) bounds: PhysicsBounds,
+}
+
+impl Trial {
+    /// A warning on this trial at `t_ns`, with no deviation behind it.
+    pub(super) fn warning(&self, kind: FlagKind, t_ns: u64, detail: String, cause: String) -> Flag {
+        Flag {
+            trial: self.id,
+            kind,
+            severity: Severity::Warn,
+            t_ns,
+            since_release_s: t_ns.saturating_sub(self.release_ns) as f64 * 1e-9,
+            detail,
+            cause,
+            deviation: None,
+        }
+    }
+
+    /// Raises `f` on this trial: its bit in the status flags, its severity in the verdict, its
+    /// detail as the reason the figures are absent where it invalidates them. Returns the
+    /// verdict it gives (the bench's takes it too: [`Bench::raise`]).
+    fn raise(&mut self, f: Flag) -> Verdict {
+        self.flag_bits |= f.kind.bit();
+        let v = f.severity.verdict();
+        self.verdict = self.verdict.max(v);
+        if f.kind.invalidates() {
+            self.invalid.get_or_insert_with(|| f.detail.clone());
+        }
+        self.flags.push(f);
+        v
+    }
+
+    /// The status flag bits its flags have set.
+    pub(super) fn flag_bits(&self) -> u16 {
+        self.flag_bits
+    }
+
+    pub(super) fn flags(&self) -> &[Flag] {
+        &self.flags
+    }
+
+    /// Whether its figures are not judged (a flag said the sensors could not support them).
+    pub(super) fn is_invalid(&self) -> bool {
+        self.invalid.is_some()
+    }
 }
 
 /// The most the upper slider can do on a launcher with these parameters; an estimate beyond
@@ -104,6 +150,16 @@ pub(super) fn physics_bounds(
 }
 
 impl Bench {
+    /// Raises `f` on the trial under way and records it; the trial's verdict and the bench's
+    /// (what BENCH_STATUS carries) both take its severity. Every flag is raised here. Without a
+    /// trial, nothing.
+    pub(super) fn raise(&mut self, f: Flag, records: &mut Vec<Record>) {
+        let Some(tr) = self.trial.as_mut() else { return };
+        records.push(Record::Flag(Box::new(f.clone())));
+        let v = tr.raise(f);
+        self.verdict = self.verdict.max(v);
+    }
+
     /// One upper-slider estimate: `t` is when its frame arrived (the records' time), `e.t_ns`
     /// when its sample was taken, on which the trial is judged (a backlog delivered in a burst
     /// arrives at once, but its samples keep their spacing).
@@ -273,24 +329,18 @@ impl Bench {
         // A stuck encoder: the same count again and again while the twin says it moves fast.
         if self.upper.repeated_positions >= 5 && pred.v_mps > 1.0 && !tr.stuck_reported {
             tr.stuck_reported = true;
-            tr.flag_bits |= flag_bits::SENSOR_STUCK;
-            let f = Flag {
-                trial: tr.id,
-                kind: FlagKind::SensorStuck,
-                severity: Severity::Warn,
-                t_ns: ts,
-                since_release_s: since,
-                detail: format!(
+            let f = tr.warning(
+                FlagKind::SensorStuck,
+                ts,
+                format!(
                     "upper encoder repeated {:.5} m for {} frames at a predicted {:.1} m/s",
                     e.x_m, self.upper.repeated_positions, pred.v_mps
                 ),
-                cause: "upper encoder stuck (repeats its value)".into(),
-                deviation: None,
-            };
-            tr.flags.push(f.clone());
-            tr.verdict = tr.verdict.max(Verdict::Warn);
-            records.push(Record::Flag(Box::new(f)));
+                "upper encoder stuck (repeats its value)".into(),
+            );
+            self.raise(f, records);
         }
+        let Some(tr) = self.trial.as_ref() else { return };
         records.push(Record::Twin {
             t_ns: t,
             x_m: x,
@@ -539,6 +589,7 @@ impl Bench {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bench::monitor::flag_bits;
     use crate::config;
 
     #[test]
@@ -563,5 +614,41 @@ mod tests {
         );
         // A lower measured inflation pressure does not lower the bound below the configured one.
         assert_eq!(physics_bounds(l, 0.0, l.uav_mass_kg, None).v_mps, b.v_mps);
+    }
+    /// A stuck upper encoder is a warning on the bus as well as on the trial: the status sent
+    /// after the flag carries it. (Stuck early, at a few m/s, before it looks like a jump; the
+    /// velocity tubes wide enough that it is the only flag for a while.)
+    #[test]
+    fn a_stuck_encoder_warns_on_the_bus_too() {
+        let mut cfg = config::reference();
+        cfg.bench.monitor.velocity.abs = 100.0;
+        cfg.bench.monitor.mechanical.abs = 100.0;
+        let opts = crate::launcher::LauncherOptions {
+            auto_fire_s: Some(0.6),
+            faults: vec!["encoder-stuck:which=upper,start=0.61,end=0.625".parse().unwrap()],
+            ..Default::default()
+        };
+        let mut s = crate::lockstep::Lockstep::new(&cfg, opts);
+        s.run_until(2_500_000_000);
+        let at = s
+            .records
+            .iter()
+            .position(|r| matches!(r, Record::Flag(f) if f.kind == FlagKind::SensorStuck))
+            .expect("a sensor_stuck flag");
+        let flags: Vec<_> = s.records[..at]
+            .iter()
+            .filter(|r| matches!(r, Record::Flag(_)))
+            .collect();
+        assert!(flags.is_empty(), "the stuck flag is the trial's first: {flags:?}");
+        let status = s.records[at..]
+            .iter()
+            .find_map(|r| match r {
+                Record::Status { verdict, flags, .. } => Some((*verdict, *flags)),
+                _ => None,
+            })
+            .expect("a status after the flag");
+        assert_eq!(status.0, Verdict::Warn, "{status:?}");
+        assert_ne!(status.1 & flag_bits::SENSOR_STUCK, 0);
+        assert!(s.bench.trials()[0].verdict >= Verdict::Warn);
     }
 }
