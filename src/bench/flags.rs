@@ -1,11 +1,14 @@
-//! From the monitor's deviations to flags: the likely cause, the verdict, and the permit an
-//! abort withdraws at once.
+//! What is flagged beyond the trial's own checks: the monitor's deviations, with their likely
+//! cause (an abort withdraws the permit at once), and a measurement the sensors cannot support.
 
 use super::monitor::{Deviation, Quantity, Severity};
-use super::record::{EventKind, Flag, Record, Residuals};
+use super::record::{Flag, FlagKind, Record, Residuals};
 use super::Bench;
 use crate::can::Frame;
-use crate::protocol::permit::permit_frame;
+
+/// An invalid measurement this long before a release invalidates the trial (its rest position
+/// and inflation pressure come from the stretch before it).
+pub(super) const PENDING_INVALID_NS: u64 = 200_000_000;
 
 impl Bench {
     pub(super) fn cause(&self, d: &Deviation) -> String {
@@ -76,18 +79,26 @@ impl Bench {
                 deviation: Some(d.clone()),
             };
             self.raise(f, records);
-            if d.severity == Severity::Abort && self.permit {
-                // Withdraw the permit at once, not at the next period.
-                self.permit = false;
-                self.permit_counter = (self.permit_counter + 1) % 16;
-                let pf = permit_frame(false, self.permit_counter);
-                send.push(pf);
-                records.push(Record::Event {
-                    t_ns: t,
-                    kind: EventKind::PermitWithdrawn,
-                    detail: format!("abort: {:?}", d.quantity),
-                });
+            if d.severity == Severity::Abort {
+                self.withdraw_permit(t, format!("abort: {:?}", d.quantity), records, send);
             }
         }
+    }
+
+    /// The sensors cannot support the trial's measurement (`detail`: what was seen): a
+    /// `measurement_invalid` flag, once per trial, and the trial's figures absent at its end.
+    /// Only while the figures are being taken (the powered phase); outside a trial, it is kept
+    /// for a release that follows within [`PENDING_INVALID_NS`].
+    pub(super) fn measurement_invalid(&mut self, t: u64, detail: String, cause: String, records: &mut Vec<Record>) {
+        let Some(tr) = self.trial.as_ref() else {
+            self.pending_invalid = Some((t, detail, cause));
+            return;
+        };
+        if !tr.powered || tr.is_invalid() {
+            return;
+        }
+        // The bus carries warn; the trial's own verdict becomes `Invalid` at its end.
+        let f = tr.warning(FlagKind::MeasurementInvalid, t, detail, cause);
+        self.raise(f, records);
     }
 }

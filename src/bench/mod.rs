@@ -1,6 +1,11 @@
 //! The bench: frames in, estimates, twin comparisons, flags, status/permit frames and records
 //! out. One code path for live runs, replays and tests: everything is driven by the frames'
 //! timestamps and by [`Bench::tick`] with the same clock.
+//!
+//! This module holds the bench's state and dispatches: a frame to the handler of each role its
+//! message carries (`launcher_state`, `pressure`, `encoders`, `imu`, `ambient`; their streams
+//! checked in `stream`), a tick to the stale-encoder check, the trial's timeout and the status
+//! and permit (`status`). Trials are in `trial`, flags in `flags`, outages in `outage`.
 
 pub mod clock;
 pub mod estimator;
@@ -9,30 +14,31 @@ pub mod record;
 pub mod settings;
 pub mod twin;
 
+mod ambient;
+mod encoders;
 mod flags;
+mod imu;
+mod launcher_state;
 mod outage;
+mod pressure;
+mod status;
+mod stream;
 mod trial;
 
 use self::trial::Trial;
 
-use self::clock::{FrameCheck, SampleClock, Unresolved};
+use self::clock::SampleClock;
 use self::estimator::{SliderEstimator, DEFAULT_JERK_DENSITY};
-use self::monitor::{flag_bits, Deviation, Monitor, Quantity};
+use self::monitor::{flag_bits, Deviation, Monitor};
 pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
-use self::settings::{BenchSettings, ReleaseDetection};
+use self::settings::BenchSettings;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::model::{Launcher, Solver};
 use crate::protocol::map::{BusMap, Role};
-use crate::protocol::permit::permit_frame;
-use crate::protocol::{ids, BenchStatus, LauncherState};
+use crate::protocol::{ids, LauncherState};
 
 use self::outage::OutageInhibit;
-use crate::protocol::status::STATUS_PERIOD_NS;
 pub use crate::protocol::Verdict;
-
-/// An invalid measurement this long before a release invalidates the trial (its rest position
-/// and inflation pressure come from the stretch before it).
-const PENDING_INVALID_NS: u64 = 200_000_000;
 
 /// The live bench core.
 pub struct Bench {
@@ -87,9 +93,6 @@ pub struct Bench {
     /// those inside the virtual launcher's own stalls; bounded.
     encoder_gaps: std::collections::VecDeque<(u64, u64)>,
 }
-
-/// Encoder gaps kept ([`Bench::encoder_gaps`]).
-const ENCODER_GAPS_KEPT: usize = 4096;
 
 impl Bench {
     /// A bench for `launcher` (the twin's parameters; the UAV mass unless `uav_mass_kg` is
@@ -147,81 +150,6 @@ impl Bench {
             newest_ns: 0,
             encoder_gaps: std::collections::VecDeque::new(),
         }
-    }
-
-    /// Puts a stream problem of a sensor's frame on record; false when the frame is dropped. A
-    /// sample time the counter could not resolve (`unresolved`) is an event, and makes the
-    /// measurement invalid where the trial's figures rest on the sensor (`judged_on`: the upper
-    /// encoder, the pressure, the IMU; not the lower encoder or the ambient frame).
-    #[allow(clippy::too_many_arguments)]
-    fn stream_event(
-        &mut self,
-        t: u64,
-        sensor: &str,
-        check: FrameCheck,
-        unresolved: Option<Unresolved>,
-        judged_on: bool,
-        records: &mut Vec<Record>,
-    ) -> bool {
-        if let Some(why) = unresolved.filter(|_| !judged_on) {
-            records.push(Record::Event {
-                t_ns: t,
-                kind: EventKind::SampleTimeUnresolved,
-                detail: format!("{sensor}: sample time not resolved: {}", why.describe()),
-            });
-        }
-        if let Some(why) = unresolved.filter(|_| judged_on) {
-            let lost = match check {
-                FrameCheck::Gap { lost } => format!("{lost} frames lost by the count (or whole counter cycles more)"),
-                _ => "no frame lost by the count".into(),
-            };
-            let detail = format!("{sensor}: sample time not resolved: {}; {lost}", why.describe());
-            records.push(Record::Event {
-                t_ns: t,
-                kind: EventKind::SampleTimeUnresolved,
-                detail: detail.clone(),
-            });
-            self.measurement_invalid(
-                t,
-                detail,
-                format!("{sensor} frames lost or delayed beyond what the rolling counter (or, without one, the timestamps) can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
-                records,
-            );
-        }
-        let (kind, detail) = match check {
-            FrameCheck::Ok => return true,
-            FrameCheck::Gap { lost } => {
-                self.session_bits |= flag_bits::COUNTER_GAP;
-                if sensor.ends_with("encoder") {
-                    if self.encoder_gaps.len() >= ENCODER_GAPS_KEPT {
-                        self.encoder_gaps.pop_front();
-                    }
-                    self.encoder_gaps.push_back((t, lost as u64));
-                }
-                (EventKind::CounterGap, format!("{sensor}: {lost} frames lost"))
-            }
-            FrameCheck::Duplicate => (EventKind::Duplicate, sensor.to_string()),
-            FrameCheck::OutOfOrder => (EventKind::OutOfOrder, sensor.to_string()),
-        };
-        records.push(Record::Event { t_ns: t, kind, detail });
-        check.taken()
-    }
-
-    /// The sensors cannot support the trial's measurement (`detail`: what was seen): a
-    /// `measurement_invalid` flag, once per trial, and the trial's figures absent at its end.
-    /// Only while the figures are being taken (the powered phase); outside a trial, it is kept
-    /// for a release that follows within [`PENDING_INVALID_NS`].
-    fn measurement_invalid(&mut self, t: u64, detail: String, cause: String, records: &mut Vec<Record>) {
-        let Some(tr) = self.trial.as_ref() else {
-            self.pending_invalid = Some((t, detail, cause));
-            return;
-        };
-        if !tr.powered || tr.is_invalid() {
-            return;
-        }
-        // The bus carries warn; the trial's own verdict becomes `Invalid` at its end.
-        let f = tr.warning(FlagKind::MeasurementInvalid, t, detail, cause);
-        self.raise(f, records);
     }
 
     /// The latest encoder counter gaps: (arrival time, frames lost), oldest first.
@@ -324,179 +252,15 @@ impl Bench {
         self.raise_deviations(t, records, send);
     }
 
-    /// LAUNCHER_STATE: a change starts or ends a trial.
-    fn on_state(&mut self, t: u64, records: &mut Vec<Record>) {
-        let state = self.bus.state_of(&self.values);
-        let previous = self.launcher_state;
-        self.launcher_state = state;
-        if state != previous {
-            self.outage_inhibit_on_state(state);
-            records.push(Record::Event {
-                t_ns: t,
-                kind: EventKind::State,
-                detail: format!("{previous:?} → {state:?}"),
-            });
-            match state {
-                Some(LauncherState::Firing) if self.settings.release_detection == ReleaseDetection::State => {
-                    self.start_trial(t, records)
-                }
-                Some(LauncherState::Stopped | LauncherState::Idle | LauncherState::Fault) => self.end_trial(t, records),
-                _ => {}
-            }
-        }
-    }
-
-    /// CYL_PRESSURE: kept for the release, fed to the pressure-fed twin, compared with the twin.
-    fn on_pressure(&mut self, t: u64, records: &mut Vec<Record>) {
-        let b = self.bus.binding(Role::Pressure).expect("a map has a pressure");
-        let (p, counter) = (b.si(&self.values), b.counter_value(&self.values));
-        // The bench works in gauge pressure.
-        let p = if b.absolute { p - self.ambient_pa } else { p };
-        // Dated like the encoders, on its sample clock: a backlog delivered in a burst must
-        // drive the pressure-fed twin through the stall with its own samples.
-        let (check, sample) = self.pressure_clock.take(t, counter, self.upper.at_rest());
-        let unresolved = self.pressure_clock.unresolved();
-        if !self.stream_event(t, "pressure", check, unresolved, true, records) {
-            return;
-        }
-        let ts = sample.unwrap_or(t);
-        self.pressure.push_back((ts, p));
-        let keep_ns = (self.settings.pre_release_window_s * 1e9) as u64 * 4;
-        while self
-            .pressure
-            .front()
-            .is_some_and(|&(t0, _)| ts.saturating_sub(t0) > keep_ns)
-        {
-            self.pressure.pop_front();
-        }
-        if let Some(tr) = self.trial.as_mut() {
-            tr.fed.on_pressure(ts, p);
-            let x = self.upper.estimate().x_m - tr.x0_m;
-            if tr.powered {
-                if let Some(pred) = tr.prediction.as_ref().and_then(|pr| pr.at(x)) {
-                    tr.last.pressure_pa = p - pred.pressure_pa;
-                    self.monitor.check(
-                        Quantity::Pressure,
-                        ts,
-                        tr.release_ns,
-                        p,
-                        pred.pressure_pa,
-                        x,
-                        &mut self.deviations,
-                    );
-                }
-            }
-        }
-    }
-
-    /// An encoder frame: the slider's estimate; the upper one drives the trial.
-    fn on_encoder(&mut self, t: u64, upper: bool, records: &mut Vec<Record>) {
-        let role = if upper {
-            Role::UpperPosition
-        } else {
-            Role::LowerPosition
-        };
-        let b = self.bus.binding(role).expect("the frame carries the role");
-        let (x, counter) = (b.si(&self.values), b.counter_value(&self.values));
-        let est = if upper { &mut self.upper } else { &mut self.lower };
-        let was_moving = !est.at_rest();
-        let check = est.update(t, x, counter);
-        let e = est.estimate();
-        let unresolved = est.clock.unresolved();
-        let jump = (est.jumped() && unresolved.is_none()).then_some((est.innovation_m, est.innovation_sigma_m));
-        let name = if upper { "upper encoder" } else { "lower encoder" };
-        if !self.stream_event(t, name, check, unresolved, upper, records) {
-            return;
-        }
-        // A jump in motion before the trial has started (its state frame late) counts too: the
-        // filter carries it into the trial. One at rest does not (a slider put back by hand).
-        if let Some((nu, sigma)) = jump.filter(|_| upper && (self.trial.is_some() || was_moving)) {
-            // An estimate that jumps: the position is not where any motion could have taken it.
-            self.measurement_invalid(
-                e.t_ns,
-                format!(
-                    "upper encoder jumped {:+.1} mm from the estimate's prediction ({:.0} σ of {:.3} mm)",
-                    nu * 1e3,
-                    nu.abs() / sigma.max(1e-12),
-                    sigma * 1e3
-                ),
-                "upper encoder sample dated wrongly (frames lost or delayed beyond what the counter can date) or an encoder glitch".into(),
-                records,
-            );
-        }
-        records.push(Record::Estimate {
-            t_ns: t,
-            slider: if upper { Slider::Upper } else { Slider::Lower },
-            estimate: e,
-        });
-        if upper {
-            self.on_upper(t, e, records);
-        }
-    }
-
-    /// AMBIENT: its pressure and temperature for the next release, dated and checked like the
-    /// other periodic sensors.
-    fn on_ambient(&mut self, t: u64, records: &mut Vec<Record>) {
-        let b = self
-            .bus
-            .binding(Role::AmbientPressure)
-            .expect("the frame carries the role");
-        let (pa, counter) = (b.si(&self.values), b.counter_value(&self.values));
-        let (check, _) = self.ambient_clock.take(t, counter, self.upper.at_rest());
-        // Its value only feeds the next release's twin, and changes slowly: an unresolved time
-        // there is an event.
-        let unresolved = self.ambient_clock.unresolved();
-        if self.stream_event(t, "ambient", check, unresolved, false, records) {
-            self.ambient_pa = pa;
-        }
-    }
-
-    /// UAV_ACCEL: the IMU against the upper slider's estimated acceleration, at the IMU's sample
-    /// time (its own counter and clock, like the encoders), and only while the UAV is on the
-    /// rail: in the powered phase, short of the twin's release position, and against an
-    /// encoder estimate of about the same instant. (Dated by arrival, a burst compared the IMU of
-    /// a UAV already gone with the encoders' acceleration from before.)
-    fn on_uav_accel(&mut self, t: u64, records: &mut Vec<Record>) {
-        let b = self
-            .bus
-            .binding(Role::UavAcceleration)
-            .expect("the frame carries the role");
-        let (a_imu, counter) = (b.si(&self.values), b.counter_value(&self.values));
-        let (check, sample) = self.imu_clock.take(t, counter, self.upper.at_rest());
-        let unresolved = self.imu_clock.unresolved();
-        if !self.stream_event(t, "UAV IMU", check, unresolved, true, records) {
-            return;
-        }
-        let ts = sample.unwrap_or(t);
-        let same_instant_ns = 2 * self.imu_clock.period_ns().max(self.upper.clock.period_ns());
-        let settle = self.settings.acceleration_settle_s;
-        if let Some(tr) = self.trial.as_mut() {
-            let e = self.upper.estimate();
-            let x = e.x_m - tr.x0_m;
-            let on_rail = tr.powered && tr.prediction.as_ref().is_none_or(|p| x <= p.end_m());
-            let since = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
-            if on_rail && ts.abs_diff(e.t_ns) <= same_instant_ns && since > settle {
-                tr.last.uav_accel_mps2 = a_imu - e.a_mps2;
-                self.monitor.check(
-                    Quantity::UavAccel,
-                    ts,
-                    tr.release_ns,
-                    a_imu,
-                    e.a_mps2,
-                    x,
-                    &mut self.deviations,
-                );
-            }
-        }
-    }
-
     /// Periodic work at `now_ns` (same clock as the frames): status and permit at 100 Hz,
     /// stale sensors.
     pub fn tick(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
         self.record_mass_once(now_ns, records);
         self.newest_ns = self.newest_ns.max(now_ns);
         records.push(Record::Tick(now_ns));
-        self.periodic(now_ns, records, send);
+        self.check_stale_encoders(now_ns, records);
+        self.end_overdue_trial(now_ns, records);
+        self.send_status(now_ns, records, send);
         if !self.in_trial() && !self.permit && !self.trials.is_empty() {
             // The aborted trial is over: the next firing may be permitted again.
             self.rearm();
@@ -522,77 +286,5 @@ impl Bench {
 
     pub fn uav_mass_kg(&self) -> f64 {
         self.uav_mass_kg
-    }
-
-    fn periodic(&mut self, now_ns: u64, records: &mut Vec<Record>, send: &mut Vec<Frame>) {
-        for i in 0..2 {
-            let Some(tr) = self.trial.as_mut() else { break };
-            let est = if i == 0 { &self.upper } else { &self.lower };
-            if tr.powered && est.stale(now_ns) && !tr.stale_reported[i] {
-                tr.stale_reported[i] = true;
-                let name = if i == 0 { "upper" } else { "lower" };
-                let since = now_ns.saturating_sub(est.last_arrival_ns().unwrap_or(now_ns));
-                let period_ms = est.clock.period_ns() as f64 * 1e-6;
-                let f = tr.warning(
-                    FlagKind::SensorStale,
-                    now_ns,
-                    format!(
-                        "{name} encoder silent for {:.1} ms (3 periods: {:.3} ms)",
-                        since as f64 * 1e-6,
-                        3.0 * period_ms
-                    ),
-                    format!("{name} encoder dropout (sensor, cable or connector)"),
-                );
-                self.raise(f, records);
-            }
-        }
-        if let Some(tr) = self.trial.as_ref() {
-            // A trial whose launcher never reports the stop ends 3 s after release.
-            if now_ns.saturating_sub(tr.release_ns) > 3_000_000_000 {
-                self.end_trial(now_ns, records);
-            }
-        }
-        // Nothing can be sent while the bus is away (the shell would drop it): no status then.
-        if now_ns < self.next_status_ns || self.bus_down_since.is_some() {
-            return;
-        }
-        self.next_status_ns = if self.next_status_ns == 0 || now_ns - self.next_status_ns > STATUS_PERIOD_NS {
-            now_ns + STATUS_PERIOD_NS
-        } else {
-            self.next_status_ns + STATUS_PERIOD_NS
-        };
-        let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
-        let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
-        self.status_counter = (self.status_counter + 1) % 16;
-        let status = BenchStatus {
-            verdict: self.verdict,
-            flags: bits,
-            velocity_residual_mps: r.velocity_mps,
-            acceleration_residual_mps2: r.acceleration_mps2,
-            counter: self.status_counter,
-        };
-        // What the launcher does not read is not sent (the map's [outputs]).
-        if self.bus.outputs.status {
-            send.push(status.to_frame());
-        }
-        self.permit_counter = (self.permit_counter + 1) % 16;
-        if self.bus.outputs.permit {
-            send.push(permit_frame(self.permit, self.permit_counter));
-        }
-        records.push(Record::Status {
-            t_ns: now_ns,
-            verdict: self.verdict,
-            flags: bits,
-            permit: self.permit,
-        });
-    }
-
-    /// A new session state for the next firing: the permit comes back once the trial is over.
-    /// Not while an outage inhibits it (see [`Bench::bus_down`]).
-    pub fn rearm(&mut self) {
-        if self.trial.is_none() && self.outage_inhibit == OutageInhibit::None {
-            self.permit = true;
-            self.verdict = Verdict::Idle;
-        }
     }
 }

@@ -4,6 +4,11 @@
 
 use super::monitor::MonitorSettings;
 
+/// How long after its release a trial ends if the launcher never reports the stop: far beyond
+/// any launch (the reference's UAV leaves the rail 0.2 s after release), short enough that a
+/// launcher gone quiet does not hold the next firing's permit for long.
+pub const DEFAULT_TRIAL_TIMEOUT_S: f64 = 3.0;
+
 /// How a trial starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -25,5 +30,8 @@ pub struct BenchSettings {
     pub pre_release_window_s: f64,
     /// Acceleration is compared only this long after release (the estimator settles).
     pub acceleration_settle_s: f64,
+    /// A trial whose launcher never reports the stop ends this long after its release
+    /// ([`DEFAULT_TRIAL_TIMEOUT_S`]).
+    pub trial_timeout_s: f64,
     pub monitor: MonitorSettings,
 }

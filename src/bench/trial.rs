@@ -3,11 +3,12 @@
 //! and its summary at the end.
 
 use super::estimator::Estimate;
+use super::flags::PENDING_INVALID_NS;
 use super::monitor::{self, Quantity, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
 use super::settings::ReleaseDetection;
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
-use super::{Bench, PENDING_INVALID_NS};
+use super::Bench;
 use crate::model::STANDARD_GRAVITY_MPS2;
 use crate::protocol::Verdict;
 
@@ -488,6 +489,19 @@ impl Bench {
         }
     }
 
+    /// A trial whose launcher never reports the stop ends `trial_timeout_s` after its release
+    /// ([`super::settings::BenchSettings`]).
+    pub(super) fn end_overdue_trial(&mut self, now_ns: u64, records: &mut Vec<Record>) {
+        let timeout_ns = (self.settings.trial_timeout_s * 1e9) as u64;
+        if self
+            .trial
+            .as_ref()
+            .is_some_and(|tr| now_ns.saturating_sub(tr.release_ns) > timeout_ns)
+        {
+            self.end_trial(now_ns, records);
+        }
+    }
+
     pub(super) fn end_trial(&mut self, t: u64, records: &mut Vec<Record>) {
         // A trial that ends while the upper encoder is silent, its powered phase not seen to
         // end, has figures from before the silence only (a stalled sender that gave up its
@@ -650,5 +664,28 @@ mod tests {
         assert_eq!(status.0, Verdict::Warn, "{status:?}");
         assert_ne!(status.1 & flag_bits::SENSOR_STUCK, 0);
         assert!(s.bench.trials()[0].verdict >= Verdict::Warn);
+    }
+    /// A trial whose launcher never says it stopped ends at the settings' timeout, not before.
+    #[test]
+    fn a_trial_never_stopped_ends_at_the_timeout() {
+        let mut cfg = config::reference();
+        cfg.bench.trial_timeout_s = 1.0;
+        let mut b = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
+        let m = crate::protocol::codec()
+            .message(crate::protocol::ids::LAUNCHER_STATE)
+            .unwrap();
+        let data = m.encode(&[crate::protocol::LauncherState::Firing as u8 as f64, 0.0, 0.0, 0.0]);
+        let firing = crate::can::TimedFrame {
+            t_ns: 2_000_000,
+            frame: crate::can::Frame::data(crate::protocol::ids::LAUNCHER_STATE, &data).unwrap(),
+        };
+        let (mut r, mut send) = (Vec::new(), Vec::new());
+        b.on_frame(&firing, &mut r, &mut send);
+        assert!(b.in_trial());
+        b.tick(1_002_000_000, &mut r, &mut send);
+        assert!(b.in_trial(), "not before the timeout");
+        b.tick(1_003_000_000, &mut r, &mut send);
+        assert!(!b.in_trial(), "ended after the timeout");
+        assert_eq!(b.trials().len(), 1);
     }
 }

@@ -284,6 +284,7 @@ fn validate_bench(ctx: &Ctx<'_>, b: &RawBench, m: &RawMonitor) -> Result<BenchSe
             "bench.acceleration_settle_s",
             closed(0.0, 1.0, "s"),
         )?,
+        trial_timeout_s: crate::bench::settings::DEFAULT_TRIAL_TIMEOUT_S,
         monitor,
     })
 }
