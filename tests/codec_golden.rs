@@ -1,8 +1,18 @@
 //! The codec against golden vectors made by cantools (scripts/make-golden.py), and property
 //! tests: encode → decode round trips over random layouts and values.
 
-use launchbench::can::codec::{MessageLayout, RawKind, SignalLayout};
+use launchbench::can::codec::{BitField, MessageLayout, RawKind, SignalLayout};
 use proptest::prelude::*;
+
+/// A signal's bits.
+fn field(start_bit: u32, size: u32, big_endian: bool, kind: RawKind) -> BitField {
+    BitField {
+        start_bit,
+        size,
+        big_endian,
+        kind,
+    }
+}
 
 #[test]
 fn launcher_frames_match_cantools() {
@@ -56,7 +66,7 @@ fn signal() -> impl Strategy<Value = (SignalLayout, i64)> {
         any::<u64>(),
     )
         .prop_filter_map("fits", |(size, big, start, kind, seed)| {
-            let s = SignalLayout::new("S", start, size, big, kind, 1.0, 0.0, 8).ok()?;
+            let s = SignalLayout::new("S", field(start, size, big, kind), 1.0, 0.0, 8).ok()?;
             let raw = match kind {
                 RawKind::Signed if size == 64 => seed as i64,
                 RawKind::Signed => ((seed << (64 - size)) as i64) >> (64 - size),
@@ -74,7 +84,7 @@ proptest! {
         // Physical values are f64: with a factor or an offset, raw values beyond about 2^40
         // cannot come back exactly, so wide signals are tested with their top 40 bits there.
         let raw = if s.size > 40 && (factor != 1.0 || offset != 0.0) { raw >> (s.size - 40) } else { raw };
-        let s = SignalLayout::new("S", s.start_bit, s.size, s.big_endian, s.kind, factor, offset, 8).unwrap();
+        let s = SignalLayout::new("S", s.field(), factor, offset, 8).unwrap();
         let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
         let physical = raw as f64 * factor + offset;
         let mut out = [0.0];
@@ -86,12 +96,12 @@ proptest! {
     #[test]
     fn float_round_trip(v in any::<f32>().prop_filter("finite", |v| v.is_finite()), start in 0u32..=32, big in any::<bool>(), d in any::<f64>().prop_filter("finite", |v| v.is_finite())) {
         let start = if big { [7u32, 15, 23, 31, 39][start as usize % 5] } else { start };
-        let s = SignalLayout::new("F", start, 32, big, RawKind::Float32, 1.0, 0.0, 8).unwrap();
+        let s = SignalLayout::new("F", field(start, 32, big, RawKind::Float32), 1.0, 0.0, 8).unwrap();
         let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
         let mut out = [0.0];
         m.decode_into(&m.encode(&[v as f64]), &mut out).unwrap();
         prop_assert_eq!(out[0], v as f64);
-        let s = SignalLayout::new("D", if big { 7 } else { 0 }, 64, big, RawKind::Float64, 1.0, 0.0, 8).unwrap();
+        let s = SignalLayout::new("D", field(if big { 7 } else { 0 }, 64, big, RawKind::Float64), 1.0, 0.0, 8).unwrap();
         let m = MessageLayout::new(1, "M", 8, vec![s]).unwrap();
         m.decode_into(&m.encode(&[d]), &mut out).unwrap();
         prop_assert_eq!(out[0], d);
@@ -120,7 +130,7 @@ proptest! {
     fn fd_signals_read_as_classic_ones_shifted((s, _) in signal(), k in 0u32..=56, window in proptest::array::uniform8(any::<u8>()),
                                                rest in proptest::collection::vec(any::<u8>(), 64)) {
         let classic = MessageLayout::new(1, "M", 8, vec![s.clone()]).unwrap();
-        let Ok(wide) = SignalLayout::new("S", s.start_bit + 8 * k, s.size, s.big_endian, s.kind, 1.0, 0.0, 64) else {
+        let Ok(wide) = SignalLayout::new("S", BitField { start_bit: s.start_bit + 8 * k, ..s.field() }, 1.0, 0.0, 64) else {
             // Only a field of over 57 bits off a byte boundary spans 9 bytes.
             prop_assert!(s.size > 57);
             return Ok(());
@@ -146,7 +156,7 @@ proptest! {
     #[test]
     fn two_fd_signals_do_not_disturb_each_other(a in signal(), b in signal(), ka in 0u32..=56, kb in 0u32..=56) {
         let ((sa, ra), (sb, rb)) = (a, b);
-        let place = |s: &SignalLayout, k: u32, name: &str| SignalLayout::new(name, s.start_bit + 8 * k, s.size, s.big_endian, s.kind, 1.0, 0.0, 64).ok();
+        let place = |s: &SignalLayout, k: u32, name: &str| SignalLayout::new(name, BitField { start_bit: s.start_bit + 8 * k, ..s.field() }, 1.0, 0.0, 64).ok();
         let (Some(sa), Some(sb)) = (place(&sa, ka, "S"), place(&sb, kb, "T")) else { return Ok(()) };
         let Ok(m) = MessageLayout::new(1, "M", 64, vec![sa, sb]) else { return Ok(()) };
         let mut data = [0u8; 64];
@@ -158,7 +168,7 @@ proptest! {
 
     #[test]
     fn random_fd_bytes_never_panic(len in 0usize..=64, data in proptest::collection::vec(any::<u8>(), 64), msg_len in prop_oneof![Just(12u8), Just(32), Just(64)]) {
-        let s = SignalLayout::new("S", (msg_len as u32 - 1) * 8, 8, false, RawKind::Unsigned, 1.0, 0.0, msg_len as u32).unwrap();
+        let s = SignalLayout::new("S", field((msg_len as u32 - 1) * 8, 8, false, RawKind::Unsigned), 1.0, 0.0, msg_len as u32).unwrap();
         let m = MessageLayout::new(0x18DA_F110, "M", msg_len, vec![s]).unwrap();
         let mut out = [0.0];
         let r = m.decode_into(&data[..len], &mut out);

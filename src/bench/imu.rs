@@ -1,7 +1,7 @@
 //! UAV_ACCEL: the UAV's IMU against the upper slider's estimated acceleration while the UAV is
 //! on the rail.
 
-use super::monitor::Quantity;
+use super::monitor::{Comparison, Quantity};
 use super::record::Record;
 use super::Bench;
 use crate::protocol::map::Role;
@@ -34,11 +34,13 @@ impl Bench {
                 tr.last.uav_accel_mps2 = a_imu - e.a_mps2;
                 self.monitor.check(
                     Quantity::UavAccel,
-                    ts,
-                    tr.release_ns,
-                    a_imu,
-                    e.a_mps2,
-                    x,
+                    Comparison {
+                        t_ns: ts,
+                        release_ns: tr.release_ns,
+                        measured: a_imu,
+                        reference: e.a_mps2,
+                        position_m: x,
+                    },
                     &mut self.deviations,
                 );
             }

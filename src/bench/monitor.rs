@@ -148,6 +148,17 @@ struct Track {
     peak_abs: f64,
 }
 
+/// One measured value against its reference (the twin, the pressure-fed twin or the encoders), at
+/// `t_ns` in a trial released at `release_ns`, the upper slider at `position_m` from its rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    pub t_ns: u64,
+    pub release_ns: u64,
+    pub measured: f64,
+    pub reference: f64,
+    pub position_m: f64,
+}
+
 /// Per-trial monitor state.
 #[derive(Debug, Clone)]
 pub struct Monitor {
@@ -175,18 +186,15 @@ impl Monitor {
         self.tracks[q as usize].peak_abs
     }
 
-    /// One residual sample; returns the flags it raises.
-    #[allow(clippy::too_many_arguments)]
-    pub fn check(
-        &mut self,
-        q: Quantity,
-        t_ns: u64,
-        release_ns: u64,
-        measured: f64,
-        reference: f64,
-        position_m: f64,
-        out: &mut Vec<Deviation>,
-    ) {
+    /// One residual sample of `q`; the deviations it raises go to `out`.
+    pub fn check(&mut self, q: Quantity, c: Comparison, out: &mut Vec<Deviation>) {
+        let Comparison {
+            t_ns,
+            release_ns,
+            measured,
+            reference,
+            position_m,
+        } = c;
         let tube = self.settings.tube(q).width(reference);
         let residual = measured - reference;
         let abort_factor = self.settings.abort_factor;
@@ -249,22 +257,33 @@ mod tests {
         }
     }
 
+    /// Velocity `measured` against 10 m/s at `t_ns`, released at 0, at 1 m.
+    fn velocity(t_ns: u64, measured: f64) -> Comparison {
+        Comparison {
+            t_ns,
+            release_ns: 0,
+            measured,
+            reference: 10.0,
+            position_m: 1.0,
+        }
+    }
+
     #[test]
     fn flags_only_after_the_persistence_time_and_abort_beyond_factor() {
         let mut m = Monitor::new(settings());
         let mut out = Vec::new();
         // Reference 10: tube 2. Residual 3 (warn band) for 9 ms: nothing; at 10 ms: warn.
         for ms in 0..=9u64 {
-            m.check(Quantity::Velocity, ms * 1_000_000, 0, 13.0, 10.0, 1.0, &mut out);
+            m.check(Quantity::Velocity, velocity(ms * 1_000_000, 13.0), &mut out);
         }
         assert!(out.is_empty());
-        m.check(Quantity::Velocity, 10_000_000, 0, 13.0, 10.0, 1.0, &mut out);
+        m.check(Quantity::Velocity, velocity(10_000_000, 13.0), &mut out);
         assert_eq!(out.len(), 1);
         assert_eq!((out[0].severity, out[0].t_ns, out[0].tube), (Severity::Warn, 0, 2.0));
         // Back inside resets the timer; beyond 2 tubes (residual 5) for 10 ms: abort.
-        m.check(Quantity::Velocity, 11_000_000, 0, 10.0, 10.0, 1.0, &mut out);
+        m.check(Quantity::Velocity, velocity(11_000_000, 10.0), &mut out);
         for ms in 12..=22u64 {
-            m.check(Quantity::Velocity, ms * 1_000_000, 0, 15.0, 10.0, 1.0, &mut out);
+            m.check(Quantity::Velocity, velocity(ms * 1_000_000, 15.0), &mut out);
         }
         assert_eq!(out.len(), 2);
         assert_eq!((out[1].severity, out[1].t_ns), (Severity::Abort, 12_000_000));

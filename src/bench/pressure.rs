@@ -1,7 +1,7 @@
 //! CYL_PRESSURE: the cylinder pressure, dated on its sample clock, kept for the release's
 //! inflation pressure, fed to the pressure-fed twin and compared with the twin's.
 
-use super::monitor::Quantity;
+use super::monitor::{Comparison, Quantity};
 use super::record::Record;
 use super::Bench;
 use crate::protocol::map::Role;
@@ -37,11 +37,13 @@ impl Bench {
                     tr.last.pressure_pa = p - pred.pressure_pa;
                     self.monitor.check(
                         Quantity::Pressure,
-                        ts,
-                        tr.release_ns,
-                        p,
-                        pred.pressure_pa,
-                        x,
+                        Comparison {
+                            t_ns: ts,
+                            release_ns: tr.release_ns,
+                            measured: p,
+                            reference: pred.pressure_pa,
+                            position_m: x,
+                        },
                         &mut self.deviations,
                     );
                 }

@@ -4,7 +4,7 @@
 
 use super::estimator::Estimate;
 use super::flags::PENDING_INVALID_NS;
-use super::monitor::{self, Quantity, Severity};
+use super::monitor::{self, Comparison, Quantity, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
 use super::settings::ReleaseDetection;
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
@@ -291,41 +291,28 @@ impl Bench {
         let fed = tr.fed.velocity_at_position(x);
         let fed_v = fed.unwrap_or(f64::NAN);
         let since = ts.saturating_sub(tr.release_ns) as f64 * 1e-9;
+        let release_ns = tr.release_ns;
+        let at = |measured, reference| Comparison {
+            t_ns: ts,
+            release_ns,
+            measured,
+            reference,
+            position_m: x,
+        };
         tr.last.velocity_mps = e.v_mps - pred.v_mps;
         if fed.is_some() {
             tr.last.mechanical_mps = e.v_mps - fed_v;
         }
-        self.monitor.check(
-            Quantity::Velocity,
-            ts,
-            tr.release_ns,
-            e.v_mps,
-            pred.v_mps,
-            x,
-            &mut self.deviations,
-        );
+        self.monitor
+            .check(Quantity::Velocity, at(e.v_mps, pred.v_mps), &mut self.deviations);
         if fed.is_some() {
-            self.monitor.check(
-                Quantity::Mechanical,
-                ts,
-                tr.release_ns,
-                e.v_mps,
-                fed_v,
-                x,
-                &mut self.deviations,
-            );
+            self.monitor
+                .check(Quantity::Mechanical, at(e.v_mps, fed_v), &mut self.deviations);
         }
         if since > settle {
             tr.last.acceleration_mps2 = e.a_mps2 - pred.a_mps2;
-            self.monitor.check(
-                Quantity::Acceleration,
-                ts,
-                tr.release_ns,
-                e.a_mps2,
-                pred.a_mps2,
-                x,
-                &mut self.deviations,
-            );
+            self.monitor
+                .check(Quantity::Acceleration, at(e.a_mps2, pred.a_mps2), &mut self.deviations);
         }
         // A stuck encoder: the same count again and again while the twin says it moves fast.
         if self.upper.repeated_positions >= 5 && pred.v_mps > 1.0 && !tr.stuck_reported {

@@ -33,6 +33,16 @@ pub enum RawKind {
     Float64,
 }
 
+/// Where a signal's raw bits sit in its frame and how they are read: a DBC signal line's
+/// `start|size@order kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BitField {
+    pub start_bit: u32,
+    pub size: u32,
+    pub big_endian: bool,
+    pub kind: RawKind,
+}
+
 /// Where a signal sits in the multiplexing scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mux {
@@ -81,18 +91,15 @@ pub enum LayoutError {
 }
 
 impl SignalLayout {
-    /// Compiles a layout for a frame of `frame_bytes` bytes.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        name: &str,
-        start_bit: u32,
-        size: u32,
-        big_endian: bool,
-        kind: RawKind,
-        factor: f64,
-        offset: f64,
-        frame_bytes: u32,
-    ) -> Result<Self, LayoutError> {
+    /// Compiles a layout of the bits `field`, physical value `raw × factor + offset`, for a
+    /// frame of `frame_bytes` bytes.
+    pub fn new(name: &str, field: BitField, factor: f64, offset: f64, frame_bytes: u32) -> Result<Self, LayoutError> {
+        let BitField {
+            start_bit,
+            size,
+            big_endian,
+            kind,
+        } = field;
         if !(1..=64).contains(&size) {
             return Err(LayoutError::BadSize(size));
         }
@@ -161,6 +168,16 @@ impl SignalLayout {
             mask,
             occupied,
         })
+    }
+
+    /// Its bits (to lay the same signal out elsewhere).
+    pub fn field(&self) -> BitField {
+        BitField {
+            start_bit: self.start_bit,
+            size: self.size,
+            big_endian: self.big_endian,
+            kind: self.kind,
+        }
     }
 
     /// The raw field, right-aligned.
@@ -515,11 +532,6 @@ impl Codec {
         m.decode_into(f.payload(), out)?;
         Ok(i)
     }
-
-    /// The index of a message in [`Codec::messages`].
-    pub fn index_of(&self, id: u32, extended: bool) -> Option<usize> {
-        self.by_id.get(&key(id, extended)).copied()
-    }
 }
 
 /// The lookup key of an identifier: the DBC's own numbering (bit 31 for extended).
@@ -631,7 +643,19 @@ mod tests {
             1,
             "M",
             8,
-            vec![SignalLayout::new("S", 0, 8, false, RawKind::Signed, 1.0, 0.0, 8).unwrap()],
+            vec![SignalLayout::new(
+                "S",
+                BitField {
+                    start_bit: 0,
+                    size: 8,
+                    big_endian: false,
+                    kind: RawKind::Signed,
+                },
+                1.0,
+                0.0,
+                8,
+            )
+            .unwrap()],
         )
         .unwrap();
         let mut out = [0.0];

@@ -2,7 +2,7 @@
 //! ([`Codec`]). Refusals name the file and, for syntax, the line and column; layouts that
 //! overlap or leave the frame name the message and signals.
 
-use super::codec::{Codec, LayoutError, MessageLayout, Mux, RawKind, SignalLayout};
+use super::codec::{BitField, Codec, LayoutError, MessageLayout, Mux, RawKind, SignalLayout};
 use super::frame::is_fd_len;
 #[cfg(test)]
 use super::frame::Frame;
@@ -110,22 +110,20 @@ impl Codec {
                     (_, ValueType::Signed) => RawKind::Signed,
                     (_, ValueType::Unsigned) => RawKind::Unsigned,
                 };
-                let big = s.byte_order == ByteOrder::BigEndian;
-                let mut layout = SignalLayout::new(
-                    &s.name,
-                    s.start_bit as u32,
-                    s.size as u32,
-                    big,
+                let field = BitField {
+                    start_bit: s.start_bit as u32,
+                    size: s.size as u32,
+                    big_endian: s.byte_order == ByteOrder::BigEndian,
                     kind,
-                    s.factor,
-                    s.offset,
-                    m.size as u32,
-                )
-                .map_err(|source| DbcError::Layout {
-                    message: m.name.clone(),
-                    signal: s.name.clone(),
-                    source,
-                })?;
+                };
+                let mut layout =
+                    SignalLayout::new(&s.name, field, s.factor, s.offset, m.size as u32).map_err(|source| {
+                        DbcError::Layout {
+                            message: m.name.clone(),
+                            signal: s.name.clone(),
+                            source,
+                        }
+                    })?;
                 layout.unit = s.unit.clone();
                 layout.mux = match s.multiplexer_indicator {
                     MultiplexIndicator::Plain => Mux::Plain,
