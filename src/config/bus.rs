@@ -2,8 +2,9 @@
 //! tables are read here with their spans; `protocol::map` checks them against the DBC, and its
 //! errors (a dotted field) are located here by that field's span.
 //!
-//! A config without them maps the built-in contract as the reference config does: the default
-//! is the reference config's own tables, parsed by the same code.
+//! A config without `[signals]` maps the built-in contract as the reference config does: the
+//! default is the reference config's own `[signals]` tables, read by the same code. They are the
+//! one source of the built-in contract's map.
 
 use super::check::Ctx;
 use super::raw::Num;
@@ -13,6 +14,7 @@ use crate::protocol::map::{BusMap, MapSpec, Outputs, Role, SignalSpec, StateValu
 use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap};
 use std::ops::Range;
+use std::sync::OnceLock;
 use toml::Spanned;
 
 #[derive(Deserialize, Default)]
@@ -101,15 +103,12 @@ pub(super) fn resolve(
             }
         }
     }
-    let default_signals;
-    let signals = match signals {
-        Some(s) => s,
-        None => {
-            // The built-in contract, as the reference config maps it. Its spans are the
-            // reference's, not this file's: errors there cannot happen (a test holds it valid).
-            default_signals = reference_signals();
-            &default_signals
-        }
+    // Without a map of its own, the built-in contract as the reference config maps it. Those
+    // tables' spans are the reference's, not this file's: an error in them (this file's own
+    // DBC lacks the contract's messages) is located at its `[bus] dbc`.
+    let (signals, own) = match signals {
+        Some(s) => (s, true),
+        None => (reference_signals(), false),
     };
     let mut spec_signals = Vec::new();
     for (key, table) in signals {
@@ -122,10 +121,12 @@ pub(super) fn resolve(
                 format!("unknown signal; the bench reads {}", known.join(", ")),
             ));
         };
-        spans.insert(field.clone(), key.span());
+        if own {
+            spans.insert(field.clone(), key.span());
+        }
         let t = table.get_ref();
         let mut note = |k: &str, s: Option<Range<usize>>| {
-            if let Some(s) = s {
+            if let Some(s) = s.filter(|_| own) {
                 spans.insert(format!("{field}.{k}"), s);
             }
         };
@@ -191,29 +192,56 @@ pub(super) fn resolve(
         outputs: out,
     };
     let mut map = BusMap::resolve(codec, &origin, &spec).map_err(|e| {
-        // The field's own span, else its table's.
+        // The field's own span, else its table's; in the built-in tables, the DBC that they do
+        // not fit.
         let span = spans
             .get(&e.field)
-            .or_else(|| e.field.rsplit_once('.').and_then(|(t, _)| spans.get(t)));
+            .or_else(|| e.field.rsplit_once('.').and_then(|(t, _)| spans.get(t)))
+            .or_else(|| spans.get("bus.dbc").filter(|_| !own));
         ctx.err(&e.field, span, e.message)
     })?;
     map.dbc_text = dbc_text;
     Ok(map)
 }
 
-/// The reference config's `[signals]`: the built-in contract's map.
-fn reference_signals() -> RawSignals {
+/// The reference config's `[signals]` tables: the built-in contract's map. Read from the whole
+/// reference document (its other tables are ignored here), once.
+fn reference_signals() -> &'static RawSignals {
     #[derive(Deserialize)]
-    struct Only {
+    struct Signals {
         signals: RawSignals,
     }
-    // Only the [signals] tables: the rest of the reference is another struct's business.
-    let start = super::REFERENCE_TOML
-        .find("[signals.")
-        .expect("the reference config maps its signals");
-    let end = super::REFERENCE_TOML[start..]
-        .find("\n[outputs]")
-        .map_or(super::REFERENCE_TOML.len(), |e| start + e);
-    let only: Only = toml::from_str(&super::REFERENCE_TOML[start..end]).expect("the reference [signals] parse");
-    only.signals
+    static SIGNALS: OnceLock<RawSignals> = OnceLock::new();
+    SIGNALS.get_or_init(|| {
+        toml::from_str::<Signals>(super::REFERENCE_TOML)
+            .expect("the reference config maps its signals")
+            .signals
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{parse_with, ConfigError, Location, REFERENCE_TOML};
+
+    #[test]
+    fn the_built_in_tables_over_a_dbc_without_the_contract_are_refused_at_its_line() {
+        let mut text = REFERENCE_TOML[..REFERENCE_TOML.find("\n[bus]").unwrap()].to_string();
+        text.push_str("\n[bus]\ndbc = \"own.dbc\"\n");
+        let line = text.lines().position(|l| l.starts_with("dbc = ")).unwrap() + 1;
+        let dbc = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A B\nBO_ 272 POS: 8 A\n SG_ X : 0|32@1- (1e-05,0) [0|0] \"m\" B\n";
+        let loader = |_: &str| -> Result<(String, String), String> { Ok(("own.dbc".into(), dbc.into())) };
+        match parse_with("own.toml", &text, &[], Some(&loader)) {
+            Err(ConfigError::Invalid { location, field, .. }) => {
+                assert!(field.starts_with("signals.") && field.ends_with(".message"), "{field}");
+                assert_eq!(
+                    location,
+                    Location::Line {
+                        file: "own.toml".into(),
+                        line
+                    }
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }

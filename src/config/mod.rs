@@ -309,8 +309,19 @@ mod tests {
 
     #[test]
     fn the_reference_maps_the_built_in_contract_and_a_config_without_a_map_does_too() {
-        let contract = crate::protocol::map::BusMap::contract();
-        assert_eq!(reference().bus, contract);
+        use crate::protocol::{ids, map::Role};
+        let contract = reference().bus;
+        assert_eq!(contract.dbc_origin, crate::protocol::DBC_PATH);
+        for (role, id) in [
+            (Role::LauncherState, ids::LAUNCHER_STATE),
+            (Role::Pressure, ids::CYL_PRESSURE),
+            (Role::AmbientPressure, ids::AMBIENT),
+            (Role::UpperPosition, ids::UPPER_ENCODER),
+            (Role::LowerPosition, ids::LOWER_ENCODER),
+            (Role::UavAcceleration, ids::UAV_ACCEL),
+        ] {
+            assert_eq!(contract.message_of(role).map(|m| m.id), Some(id), "{role:?}");
+        }
         let start = REFERENCE_TOML.find("\n[bus]").unwrap();
         let bare = parse("bare.toml", &REFERENCE_TOML[..start], &[]).unwrap();
         assert_eq!(bare.bus, contract);

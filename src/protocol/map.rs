@@ -1,9 +1,12 @@
 //! The signal map: which signal of a launcher's DBC carries each quantity the bench needs, in
 //! which unit, with which counter and period, and what the bench sends back. The config's
 //! `[bus]`, `[signals.*]` and `[outputs]` tables say it ([`MapSpec`]); [`BusMap::resolve`]
-//! checks it against the DBC and compiles it. The built-in contract is one such map (the
-//! reference config's), with no special path: the bench and the virtual launcher read every
-//! sensor through a [`BusMap`].
+//! checks it against the DBC and compiles it, one part of a table at a time where the roles
+//! differ (the unit by the quantity's dimension, the reference for pressures, the state values
+//! for the launcher state). The built-in contract is one such map, with no special path: the
+//! reference config's tables (`bench-configs/reference.toml`), which `config` also gives a
+//! config without `[signals]`. The bench and the virtual launcher read every sensor through a
+//! [`BusMap`].
 //!
 //! Conversions, for a signal's decoded (physical, DBC-unit) value `v`:
 //! `si = sign × (v − offset) × factor`, with `factor` the unit's factor to SI, `sign` −1 when
@@ -12,7 +15,7 @@
 
 use super::units::{to_si, Dimension};
 use super::LauncherState;
-use crate::can::codec::{Codec, MessageLayout};
+use crate::can::codec::{Codec, MessageLayout, SignalLayout};
 
 /// A quantity the bench reads off the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -243,177 +246,40 @@ impl BusMap {
     pub fn resolve(codec: Codec, dbc_origin: &str, spec: &MapSpec) -> Result<BusMap, MapError> {
         let mut bindings: [Option<Binding>; 6] = Default::default();
         let mut states = Vec::new();
-        let mut used: Vec<((usize, usize), String)> = Vec::new();
+        let mut used: Vec<((usize, usize), Role)> = Vec::new();
         for (role, s) in &spec.signals {
-            let field = |k: &str| format!("signals.{}.{k}", role.key());
             if bindings[role.index()].is_some() {
                 return Err(err(format!("signals.{}", role.key()), "mapped twice"));
             }
-            let (mi, m) = codec
-                .messages()
-                .iter()
-                .enumerate()
-                .find(|(_, m)| m.name == s.message)
-                .ok_or_else(|| {
-                    err(
-                        field("message"),
-                        format!("no message `{}` in {dbc_origin} (it has: {})", s.message, names(&codec)),
-                    )
-                })?;
-            let (si, sl) = m.signal(&s.signal).ok_or_else(|| {
-                err(
-                    field("signal"),
+            let at = Located::find(&codec, dbc_origin, *role, s)?;
+            if let Some((_, other)) = used.iter().find(|(k, _)| *k == (at.mi, at.si)) {
+                return Err(err(
+                    at.field("signal"),
                     format!(
-                        "message {} has no signal `{}` (it has: {})",
-                        m.name,
+                        "{}.{} is already mapped as signals.{}",
+                        at.m.name,
                         s.signal,
-                        signal_names(m)
+                        other.key()
                     ),
-                )
-            })?;
-            if let Some((_, other)) = used.iter().find(|(k, _)| *k == (mi, si)) {
-                return Err(err(
-                    field("signal"),
-                    format!("{}.{} is already mapped as {other}", m.name, s.signal),
                 ));
             }
-            used.push(((mi, si), format!("signals.{}", role.key())));
-            let counter = match &s.counter {
-                None => None,
-                Some(c) => {
-                    let (ci, cl) = m.signal(c).ok_or_else(|| {
-                        err(
-                            field("counter"),
-                            format!("message {} has no signal `{c}` (it has: {})", m.name, signal_names(m)),
-                        )
-                    })?;
-                    if ci == si {
-                        return Err(err(field("counter"), "the counter cannot be the signal itself"));
-                    }
-                    if cl.factor != 1.0 || cl.offset != 0.0 || !(2..=16).contains(&cl.size) {
-                        return Err(err(
-                            field("counter"),
-                            format!(
-                                "{}.{c} is not a rolling counter: it needs 2 to 16 bits, factor 1 and offset 0",
-                                m.name
-                            ),
-                        ));
-                    }
-                    Some(Counter {
-                        signal: ci,
-                        modulus: 1 << cl.size,
-                    })
-                }
-            };
-            let (factor, unit) = match role.dimension() {
-                None => {
-                    if s.unit.is_some() {
-                        return Err(err(field("unit"), "the launcher state has no unit"));
-                    }
-                    (1.0, String::new())
-                }
-                Some(dim) => {
-                    let unit = s.unit.clone().unwrap_or_else(|| sl.unit.clone());
-                    let from = if s.unit.is_some() {
-                        ""
-                    } else {
-                        " (the DBC's unit; say `unit = …`)"
-                    };
-                    match to_si(&unit) {
-                        Some((d, f)) if d == dim => (f, unit),
-                        _ => {
-                            return Err(err(
-                                field("unit"),
-                                format!(
-                                    "`{unit}`{from} does not convert to {}; one of {}",
-                                    role.si_unit(),
-                                    units_of(dim)
-                                ),
-                            ))
-                        }
-                    }
-                }
-            };
+            used.push(((at.mi, at.si), *role));
+            let counter = at.counter()?;
+            let (factor, unit) = at.conversion()?;
             if !s.offset.is_finite() {
-                return Err(err(field("offset"), "must be a finite number"));
+                return Err(err(at.field("offset"), "must be a finite number"));
             }
-            let period_ns = match s.period_s {
-                Some(p) if !(p.is_finite() && p > 0.0 && p <= 10.0) => {
-                    return Err(err(field("period_s"), format!("{p} s: must be in (0, 10] s")))
-                }
-                Some(p) => Some((p * 1e9).round() as u64),
-                None => m.cycle_time_ms.filter(|&ms| ms > 0).map(|ms| ms as u64 * 1_000_000),
-            };
-            let absolute = match (s.reference.as_deref(), role) {
-                (None, Role::AmbientPressure) | (Some("absolute"), Role::Pressure | Role::AmbientPressure) => true,
-                (None | Some("gauge"), Role::Pressure) => false,
-                (Some("gauge"), Role::AmbientPressure) => {
-                    return Err(err(field("reference"), "the ambient pressure is absolute"))
-                }
-                (Some(r), Role::Pressure | Role::AmbientPressure) => {
-                    return Err(err(field("reference"), format!("`{r}`: \"gauge\" or \"absolute\"")))
-                }
-                (Some(_), _) => return Err(err(field("reference"), "only pressures have a reference")),
-                (None, _) => false,
-            };
-            if !s.states.is_empty() && *role != Role::LauncherState {
-                return Err(err(
-                    field(&s.states[0].0),
-                    "state lists belong to signals.launcher_state",
-                ));
-            }
+            let period_ns = at.period_ns()?;
+            let absolute = at.absolute()?;
             if *role == Role::LauncherState {
-                for (key, list) in &s.states {
-                    let Some((_, st)) = STATE_KEYS.iter().find(|(k, _)| k == key) else {
-                        return Err(err(
-                            field(key),
-                            format!(
-                                "unknown key; the bench states are {}",
-                                STATE_KEYS.map(|(k, _)| k).join(", ")
-                            ),
-                        ));
-                    };
-                    for v in list {
-                        let raw = match v {
-                            StateValue::Number(n) => *n,
-                            StateValue::Name(name) => sl
-                                .values
-                                .iter()
-                                .find(|(_, n)| n == name)
-                                .map(|(raw, _)| *raw)
-                                .ok_or_else(|| {
-                                    let known: Vec<String> =
-                                        sl.values.iter().map(|(r, n)| format!("{n} ({r})")).collect();
-                                    err(
-                                        field(key),
-                                        format!(
-                                            "`{name}` is not a value of {}.{} (it has: {})",
-                                            m.name,
-                                            s.signal,
-                                            if known.is_empty() {
-                                                "no value names; give numbers".into()
-                                            } else {
-                                                known.join(", ")
-                                            }
-                                        ),
-                                    )
-                                })?,
-                        };
-                        let physical = raw as f64 * sl.factor + sl.offset;
-                        if let Some((_, other)) = states.iter().find(|(p, _)| *p == physical) {
-                            return Err(err(field(key), format!("value {raw} is already listed as {other:?}")));
-                        }
-                        states.push((physical, *st));
-                    }
-                }
-                if !states.iter().any(|(_, s)| *s == LauncherState::Firing) {
-                    return Err(err(field("firing"), "the values that mean firing are required"));
-                }
+                states = at.launcher_states()?;
+            } else if let Some((key, _)) = s.states.first() {
+                return Err(err(at.field(key), "state lists belong to signals.launcher_state"));
             }
             bindings[role.index()] = Some(Binding {
                 role: *role,
-                message: mi,
-                signal: si,
+                message: at.mi,
+                signal: at.si,
                 counter,
                 factor,
                 invert: s.invert,
@@ -431,31 +297,8 @@ impl BusMap {
                 ));
             }
         }
-        if !spec.fd {
-            if let Some(m) = codec.messages().iter().find(|m| m.len > 8) {
-                return Err(err(
-                    "bus.fd",
-                    format!("message {} has {} bytes: a CAN FD bus (`fd = true`)", m.name, m.len),
-                ));
-            }
-        }
-        for (on, id, what) in [
-            (spec.outputs.status, super::ids::BENCH_STATUS, "status"),
-            (spec.outputs.permit, super::ids::BENCH_PERMIT, "permit"),
-        ] {
-            if let Some(m) = codec.message_of(id, false).filter(|_| on) {
-                let ours = super::codec().message_of(id, false).is_some_and(|c| c.name == m.name);
-                if !ours {
-                    return Err(err(
-                        format!("outputs.{what}"),
-                        format!(
-                            "the bench sends 0x{id:X}, which is {}'s {} on this bus",
-                            dbc_origin, m.name
-                        ),
-                    ));
-                }
-            }
-        }
+        check_fd(&codec, spec.fd)?;
+        check_outputs(&codec, dbc_origin, spec.outputs)?;
         let mut carried = vec![0u8; codec.messages().len()];
         for b in bindings.iter().flatten() {
             carried[b.message] |= 1 << b.role.index();
@@ -470,45 +313,6 @@ impl BusMap {
             outputs: spec.outputs,
             carried,
         })
-    }
-
-    /// The built-in contract's map: the reference config's `[signals]`, spelled out for the
-    /// pure layers and tests that have no config (a config test holds the two equal).
-    pub fn contract() -> BusMap {
-        let counted = |message: &str, signal: &str| SignalSpec {
-            message: message.into(),
-            signal: signal.into(),
-            counter: Some("Counter".into()),
-            ..Default::default()
-        };
-        let mut pressure = counted("CYL_PRESSURE", "PressureGauge");
-        pressure.reference = Some("gauge".into());
-        let state = SignalSpec {
-            message: "LAUNCHER_STATE".into(),
-            signal: "State".into(),
-            counter: Some("Counter".into()),
-            states: STATE_KEYS
-                .iter()
-                .map(|(k, _)| (k.to_string(), vec![StateValue::Name(k.to_string())]))
-                .collect(),
-            ..Default::default()
-        };
-        let spec = MapSpec {
-            fd: false,
-            signals: vec![
-                (Role::UpperPosition, counted("UPPER_ENCODER", "Position")),
-                (Role::LowerPosition, counted("LOWER_ENCODER", "Position")),
-                (Role::Pressure, pressure),
-                (Role::AmbientPressure, counted("AMBIENT", "AmbientPressure")),
-                (Role::UavAcceleration, counted("UAV_ACCEL", "AccelX")),
-                (Role::LauncherState, state),
-            ],
-            outputs: Outputs::default(),
-        };
-        let mut m =
-            BusMap::resolve(super::codec().clone(), super::DBC_PATH, &spec).expect("the contract's map is valid");
-        m.dbc_text = super::DBC.to_string();
-        m
     }
 
     pub fn codec(&self) -> &Codec {
@@ -581,6 +385,244 @@ impl BusMap {
         m.decode_into(f.payload(), &mut v).ok()?;
         self.state_of(&v)
     }
+}
+
+/// One `[signals.<role>]` table found in the DBC: its message and signal, from which the rest
+/// of its binding is resolved, each part where the roles differ.
+struct Located<'a> {
+    role: Role,
+    spec: &'a SignalSpec,
+    /// The message's index in the codec, and the message.
+    mi: usize,
+    m: &'a MessageLayout,
+    /// The signal's index in the message, and the signal.
+    si: usize,
+    sl: &'a SignalLayout,
+}
+
+impl<'a> Located<'a> {
+    fn find(codec: &'a Codec, dbc_origin: &str, role: Role, spec: &'a SignalSpec) -> Result<Self, MapError> {
+        let field = |k: &str| format!("signals.{}.{k}", role.key());
+        let (mi, m) = codec
+            .messages()
+            .iter()
+            .enumerate()
+            .find(|(_, m)| m.name == spec.message)
+            .ok_or_else(|| {
+                err(
+                    field("message"),
+                    format!(
+                        "no message `{}` in {dbc_origin} (it has: {})",
+                        spec.message,
+                        names(codec)
+                    ),
+                )
+            })?;
+        let (si, sl) = m.signal(&spec.signal).ok_or_else(|| {
+            err(
+                field("signal"),
+                format!(
+                    "message {} has no signal `{}` (it has: {})",
+                    m.name,
+                    spec.signal,
+                    signal_names(m)
+                ),
+            )
+        })?;
+        Ok(Located {
+            role,
+            spec,
+            mi,
+            m,
+            si,
+            sl,
+        })
+    }
+
+    /// The dotted field of a key of this table.
+    fn field(&self, k: &str) -> String {
+        format!("signals.{}.{k}", self.role.key())
+    }
+
+    /// The rolling counter: another signal of the same message, 2 to 16 plain bits.
+    fn counter(&self) -> Result<Option<Counter>, MapError> {
+        let Some(c) = &self.spec.counter else {
+            return Ok(None);
+        };
+        let m = self.m;
+        let (ci, cl) = m.signal(c).ok_or_else(|| {
+            err(
+                self.field("counter"),
+                format!("message {} has no signal `{c}` (it has: {})", m.name, signal_names(m)),
+            )
+        })?;
+        if ci == self.si {
+            return Err(err(self.field("counter"), "the counter cannot be the signal itself"));
+        }
+        if cl.factor != 1.0 || cl.offset != 0.0 || !(2..=16).contains(&cl.size) {
+            return Err(err(
+                self.field("counter"),
+                format!(
+                    "{}.{c} is not a rolling counter: it needs 2 to 16 bits, factor 1 and offset 0",
+                    m.name
+                ),
+            ));
+        }
+        Ok(Some(Counter {
+            signal: ci,
+            modulus: 1 << cl.size,
+        }))
+    }
+
+    /// The unit's factor to SI and the unit as written (the map's, else the DBC's): a quantity
+    /// converts to its role's dimension; the launcher state has no unit.
+    fn conversion(&self) -> Result<(f64, String), MapError> {
+        let Some(dim) = self.role.dimension() else {
+            if self.spec.unit.is_some() {
+                return Err(err(self.field("unit"), "the launcher state has no unit"));
+            }
+            return Ok((1.0, String::new()));
+        };
+        let unit = self.spec.unit.clone().unwrap_or_else(|| self.sl.unit.clone());
+        let from = if self.spec.unit.is_some() {
+            ""
+        } else {
+            " (the DBC's unit; say `unit = …`)"
+        };
+        match to_si(&unit) {
+            Some((d, f)) if d == dim => Ok((f, unit)),
+            _ => Err(err(
+                self.field("unit"),
+                format!(
+                    "`{unit}`{from} does not convert to {}; one of {}",
+                    self.role.si_unit(),
+                    units_of(dim)
+                ),
+            )),
+        }
+    }
+
+    /// The sample period: the map's, else the DBC's cycle time; None: learned from the stream.
+    fn period_ns(&self) -> Result<Option<u64>, MapError> {
+        match self.spec.period_s {
+            Some(p) if !(p.is_finite() && p > 0.0 && p <= 10.0) => {
+                Err(err(self.field("period_s"), format!("{p} s: must be in (0, 10] s")))
+            }
+            Some(p) => Ok(Some((p * 1e9).round() as u64)),
+            None => Ok(self
+                .m
+                .cycle_time_ms
+                .filter(|&ms| ms > 0)
+                .map(|ms| ms as u64 * 1_000_000)),
+        }
+    }
+
+    /// Whether a pressure is absolute: the cylinder's gauge unless said, the ambient always;
+    /// no other quantity has a reference.
+    fn absolute(&self) -> Result<bool, MapError> {
+        match (self.spec.reference.as_deref(), self.role) {
+            (None, Role::AmbientPressure) | (Some("absolute"), Role::Pressure | Role::AmbientPressure) => Ok(true),
+            (None | Some("gauge"), Role::Pressure) => Ok(false),
+            (Some("gauge"), Role::AmbientPressure) => {
+                Err(err(self.field("reference"), "the ambient pressure is absolute"))
+            }
+            (Some(r), Role::Pressure | Role::AmbientPressure) => Err(err(
+                self.field("reference"),
+                format!("`{r}`: \"gauge\" or \"absolute\""),
+            )),
+            (Some(_), _) => Err(err(self.field("reference"), "only pressures have a reference")),
+            (None, _) => Ok(false),
+        }
+    }
+
+    /// The launcher state's values (DBC value names or numbers) sorted into the bench's states:
+    /// each value once, firing required.
+    fn launcher_states(&self) -> Result<Vec<(f64, LauncherState)>, MapError> {
+        let (m, sl) = (self.m, self.sl);
+        let mut states: Vec<(f64, LauncherState)> = Vec::new();
+        for (key, list) in &self.spec.states {
+            let Some((_, st)) = STATE_KEYS.iter().find(|(k, _)| k == key) else {
+                return Err(err(
+                    self.field(key),
+                    format!(
+                        "unknown key; the bench states are {}",
+                        STATE_KEYS.map(|(k, _)| k).join(", ")
+                    ),
+                ));
+            };
+            for v in list {
+                let raw = match v {
+                    StateValue::Number(n) => *n,
+                    StateValue::Name(name) => sl
+                        .values
+                        .iter()
+                        .find(|(_, n)| n == name)
+                        .map(|(raw, _)| *raw)
+                        .ok_or_else(|| {
+                            let known: Vec<String> = sl.values.iter().map(|(r, n)| format!("{n} ({r})")).collect();
+                            err(
+                                self.field(key),
+                                format!(
+                                    "`{name}` is not a value of {}.{} (it has: {})",
+                                    m.name,
+                                    self.spec.signal,
+                                    if known.is_empty() {
+                                        "no value names; give numbers".into()
+                                    } else {
+                                        known.join(", ")
+                                    }
+                                ),
+                            )
+                        })?,
+                };
+                let physical = raw as f64 * sl.factor + sl.offset;
+                if let Some((_, other)) = states.iter().find(|(p, _)| *p == physical) {
+                    return Err(err(
+                        self.field(key),
+                        format!("value {raw} is already listed as {other:?}"),
+                    ));
+                }
+                states.push((physical, *st));
+            }
+        }
+        if !states.iter().any(|(_, s)| *s == LauncherState::Firing) {
+            return Err(err(self.field("firing"), "the values that mean firing are required"));
+        }
+        Ok(states)
+    }
+}
+
+/// A bus not said to be FD has no message longer than 8 bytes.
+fn check_fd(codec: &Codec, fd: bool) -> Result<(), MapError> {
+    match codec.messages().iter().find(|m| m.len > 8) {
+        Some(m) if !fd => Err(err(
+            "bus.fd",
+            format!("message {} has {} bytes: a CAN FD bus (`fd = true`)", m.name, m.len),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// What the bench sends must not be another message of the launcher's DBC.
+fn check_outputs(codec: &Codec, dbc_origin: &str, outputs: Outputs) -> Result<(), MapError> {
+    for (on, id, what) in [
+        (outputs.status, super::ids::BENCH_STATUS, "status"),
+        (outputs.permit, super::ids::BENCH_PERMIT, "permit"),
+    ] {
+        if let Some(m) = codec.message_of(id, false).filter(|_| on) {
+            let ours = super::codec().message_of(id, false).is_some_and(|c| c.name == m.name);
+            if !ours {
+                return Err(err(
+                    format!("outputs.{what}"),
+                    format!(
+                        "the bench sends 0x{id:X}, which is {}'s {} on this bus",
+                        dbc_origin, m.name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn names(c: &Codec) -> String {
@@ -691,6 +733,40 @@ mod tests {
                 Box::new(|s| s.push((Role::LowerPosition, sig("UPPER_ENCODER", "Position")))),
                 "signals.lower_position.signal",
             ),
+            (
+                Box::new(|s| s.push((Role::UpperPosition, sig("LOWER_ENCODER", "Position")))),
+                "signals.upper_position",
+            ),
+            (Box::new(|s| s[0].1.offset = f64::NAN), "signals.upper_position.offset"),
+            (
+                Box::new(|s| s[0].1.reference = Some("gauge".into())),
+                "signals.upper_position.reference",
+            ),
+            (
+                Box::new(|s| s[0].1.states = vec![("firing".into(), vec![StateValue::Number(3)])]),
+                "signals.upper_position.firing",
+            ),
+            (
+                Box::new(|s| {
+                    let mut a = sig("AMBIENT", "AmbientPressure");
+                    a.reference = Some("gauge".into());
+                    s.push((Role::AmbientPressure, a));
+                }),
+                "signals.ambient_pressure.reference",
+            ),
+            (
+                Box::new(|s| {
+                    let mut st = sig("LAUNCHER_STATE", "State");
+                    st.unit = Some("m".into());
+                    st.states = vec![("firing".into(), vec![StateValue::Number(3)])];
+                    s.push((Role::LauncherState, st));
+                }),
+                "signals.launcher_state.unit",
+            ),
+            (
+                Box::new(|s| s.push((Role::LauncherState, sig("LAUNCHER_STATE", "State")))),
+                "signals.launcher_state.firing",
+            ),
         ];
         for (i, (edit, field)) in cases.iter().enumerate() {
             let mut s = minimal();
@@ -698,6 +774,28 @@ mod tests {
             let e = resolve(s).expect_err(field);
             assert_eq!(e.field, *field, "case {i}: {e}");
         }
+    }
+
+    #[test]
+    fn an_fd_message_needs_an_fd_bus_and_the_bench_does_not_send_over_a_launcher_message() {
+        let dbc = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A B\n\
+                   BO_ 272 POS: 8 A\n SG_ X : 0|32@1- (1e-05,0) [0|0] \"m\" B\n\
+                   BO_ 257 PRESS: 8 A\n SG_ P : 0|32@1+ (1,0) [0|0] \"Pa\" B\n\
+                   BO_ 512 OTHER: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" B\n\
+                   BO_ 300 WIDE: 12 A\n SG_ Z : 64|8@1+ (1,0) [0|0] \"\" B\n";
+        let codec = Codec::from_dbc("own.dbc", dbc).unwrap();
+        let mut spec = spec(vec![
+            (Role::UpperPosition, sig("POS", "X")),
+            (Role::Pressure, sig("PRESS", "P")),
+        ]);
+        let e = BusMap::resolve(codec.clone(), "own.dbc", &spec).unwrap_err();
+        assert_eq!(e.field, "bus.fd", "{e}");
+        spec.fd = true;
+        let e = BusMap::resolve(codec.clone(), "own.dbc", &spec).unwrap_err();
+        assert_eq!(e.field, "outputs.status", "{e}");
+        assert!(e.message.contains("OTHER"), "{e}");
+        spec.outputs.status = false;
+        BusMap::resolve(codec, "own.dbc", &spec).unwrap();
     }
 
     #[test]
