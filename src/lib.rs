@@ -14,7 +14,8 @@
 //!   bench and the virtual launcher read and speak any launcher's bus.
 //! - [`can`]: frames (classic and CAN FD), the DBC codec, candump text, error-frame
 //!   classification.
-//! - [`bench`]: the live comparison: sample clocks, estimator, twin, monitor, trials, flags.
+//! - [`bench`]: the live comparison: each sensor's frames dated on its sample clock, the
+//!   estimator, the twin, the monitor, trials, flags, outages, the status and permit it sends.
 //! - [`launcher`]: the virtual launcher (state machine, plant, sensors, faults).
 //! - [`campaign`]: acceptance plans, criteria and the campaign controller.
 //! - [`config`]: TOML text to validated settings and the bus map, errors naming file, line and
@@ -24,9 +25,11 @@
 //! - [`survey`]: a launcher's bus surveyed for onboarding: rates, counters, candidate signals.
 //! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
 //!   messages.
+//! - [`replay`]: a session's recorded inputs through a new core, and the byte-exact comparison
+//!   of what it records with what was recorded.
 //!
-//! and [`shell`], everything that does I/O: the live loop, SocketCAN, the recorder, replay,
-//! reports, the live view, files. `docs/ARCHITECTURE.md` walks through the layers, a frame's path
+//! and [`shell`], everything that does I/O: the live loop, SocketCAN, the recorder, reading
+//! recordings and logs, reports, the live view, files. `docs/ARCHITECTURE.md` walks through the layers, a frame's path
 //! from socket to recorder and permit, and the CAN contract; `tests/architecture.rs` checks that
 //! no pure module imports a shell.
 

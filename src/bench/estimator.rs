@@ -277,7 +277,7 @@ mod tests {
 
     #[test]
     fn a_backlog_of_17_to_40_periods_with_its_head_lost_is_said_never_an_impossible_velocity() {
-        // The aliasing: the sender stalls mid-stroke, then delivers its backlog in one
+        // Aliasing by a stalled sender: it stalls mid-stroke, then delivers its backlog in one
         // burst without its first `lost` frames. Dated by the counter alone, 16 frames more
         // lost than counted put 27 m/s × 16 ms of travel into one period (hundreds of m/s).
         let c = config::reference();
