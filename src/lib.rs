@@ -14,7 +14,7 @@
 //!   bench and the virtual launcher read and speak any launcher's bus.
 //! - [`can`]: frames (classic and CAN FD), the DBC codec, candump text, error-frame
 //!   classification.
-//! - [`bench`]: the live comparison: each sensor's frames dated on its sample clock, the
+//! - [`bench`](mod@bench): the live comparison: each sensor's frames dated on its sample clock, the
 //!   estimator, the twin, the monitor, trials, flags, outages, the status and permit it sends.
 //! - [`launcher`]: the virtual launcher (state machine, plant, sensors, faults).
 //! - [`campaign`]: acceptance plans, criteria and the campaign controller.

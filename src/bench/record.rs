@@ -159,7 +159,7 @@ pub struct Flag {
 ///
 /// When the sensors could not support the measurement (`invalid`: why), the measured figures
 /// (launch velocity, overload, launch time, fluctuation, largest residuals) are NaN, which every
-/// JSON output leaves out or writes as null, and every table prints as "not judged: <why>"
+/// JSON output leaves out or writes as null, and every table prints as `not judged: <why>`
 /// ([`TrialSummary::not_judged`]); the twin's figures and the inflation pressure stay.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrialSummary {
@@ -190,7 +190,7 @@ impl TrialSummary {
         self.invalid.as_deref()
     }
 
-    /// A measured figure as text: the number with `decimals`, or "not judged: <why>".
+    /// A measured figure as text: the number with `decimals`, or `not judged: <why>`.
     pub fn show(&self, value: f64, decimals: usize) -> String {
         match self.not_judged() {
             Some(why) => format!("not judged: {why}"),
@@ -253,7 +253,7 @@ pub enum Record {
     Trial(Box<TrialSummary>),
     /// A frame the bench sent.
     Sent(TimedFrame),
-    /// The core's clock: every [`Bench::tick`]. With the raw frames, these are all of the core's
+    /// The core's clock: every [`Bench::tick`](super::Bench::tick). With the raw frames, these are all of the core's
     /// inputs, in the order it saw them, so a replay reproduces the session exactly.
     Tick(u64),
     /// The UAV mass the trials are compared for from now on (an input, like the ticks).
