@@ -3,7 +3,7 @@
 //! and reports have always carried.
 
 use super::estimator::Estimate;
-use super::monitor::{Deviation, Quantity, Severity};
+use super::monitor::{flag_bits, Deviation, Quantity, Severity};
 use crate::can::TimedFrame;
 use crate::protocol::{LauncherState, Verdict};
 
@@ -44,6 +44,26 @@ impl FlagKind {
             FlagKind::MeasurementInvalid => "measurement_invalid",
             FlagKind::BusDown => "bus_down",
         }
+    }
+
+    /// Its bit in BENCH_STATUS.Flags (a bus outage is a bus error there).
+    pub(super) fn bit(self) -> u16 {
+        match self {
+            FlagKind::Velocity => Quantity::Velocity.bit(),
+            FlagKind::Acceleration => Quantity::Acceleration.bit(),
+            FlagKind::Pressure => Quantity::Pressure.bit(),
+            FlagKind::Mechanical => Quantity::Mechanical.bit(),
+            FlagKind::UavAccel => Quantity::UavAccel.bit(),
+            FlagKind::SensorStale => flag_bits::SENSOR_STALE,
+            FlagKind::SensorStuck => flag_bits::SENSOR_STUCK,
+            FlagKind::MeasurementInvalid => flag_bits::MEASUREMENT_INVALID,
+            FlagKind::BusDown => flag_bits::BUS_ERROR,
+        }
+    }
+
+    /// The trial it is raised on is not judged: the sensors could not support its figures.
+    pub(super) fn invalidates(self) -> bool {
+        matches!(self, FlagKind::MeasurementInvalid | FlagKind::BusDown)
     }
 
     /// A sensor fault rather than a deviation of the launcher.
@@ -139,7 +159,7 @@ pub struct Flag {
 ///
 /// When the sensors could not support the measurement (`invalid`: why), the measured figures
 /// (launch velocity, overload, launch time, fluctuation, largest residuals) are NaN, which every
-/// JSON output leaves out or writes as null, and every table prints as "not judged: <why>"
+/// JSON output leaves out or writes as null, and every table prints as `not judged: <why>`
 /// ([`TrialSummary::not_judged`]); the twin's figures and the inflation pressure stay.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrialSummary {
@@ -170,7 +190,7 @@ impl TrialSummary {
         self.invalid.as_deref()
     }
 
-    /// A measured figure as text: the number with `decimals`, or "not judged: <why>".
+    /// A measured figure as text: the number with `decimals`, or `not judged: <why>`.
     pub fn show(&self, value: f64, decimals: usize) -> String {
         match self.not_judged() {
             Some(why) => format!("not judged: {why}"),
@@ -233,7 +253,7 @@ pub enum Record {
     Trial(Box<TrialSummary>),
     /// A frame the bench sent.
     Sent(TimedFrame),
-    /// The core's clock: every [`Bench::tick`]. With the raw frames, these are all of the core's
+    /// The core's clock: every [`Bench::tick`](super::Bench::tick). With the raw frames, these are all of the core's
     /// inputs, in the order it saw them, so a replay reproduces the session exactly.
     Tick(u64),
     /// The UAV mass the trials are compared for from now on (an input, like the ticks).
