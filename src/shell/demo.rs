@@ -1,15 +1,16 @@
-//! The virtual launcher on an in-process bus, in real time: the demo (launcher, operator and
-//! bench in one process) and campaigns against the virtual launcher (`accept --iface virtual`).
+//! The virtual launcher on an in-process bus, in real time ([`VirtualOnBus`]: what a session's
+//! [`BusChoice::Virtual`] runs, for `demo` and `accept --iface virtual`), and the demo itself:
+//! launcher, operator and bench in one process, and its verdict ([`judge_demo`]).
 
-use crate::bench::{Bench, FlagKind};
-use crate::campaign::Campaign;
+use crate::bench::{FlagKind, TrialSummary};
 use crate::config::BenchConfig;
 use crate::launcher::{Fault, LauncherOptions, VirtualLauncher};
 use crate::protocol::{FireCommand, LauncherState};
-use crate::shell::live::{run_bench, Limits, RunSummary};
+use crate::shell::live::{flagged, Limits, RunSummary};
 use crate::shell::liveview::LiveView;
 use crate::shell::memory::MemoryBus;
 use crate::shell::recorder::Recorder;
+use crate::shell::session::{BusChoice, Session, SessionOptions};
 use crate::shell::sim;
 use crate::shell::transport::{FrameSink, FrameSource, TransportError};
 use std::time::{Duration, Instant};
@@ -41,9 +42,6 @@ pub async fn demo(
     view: Option<&LiveView>,
     plan: DemoPlan,
 ) -> Result<(RunSummary, VirtualOutcome), TransportError> {
-    let bus = MemoryBus::new();
-    let clock_bus = bus.clone();
-    let clock = move || clock_bus.now_ns();
     let mut faults: Vec<Fault> = Vec::new();
     if let Some(f) = &plan.fault {
         faults.push(f.parse().map_err(|e: String| TransportError::Io {
@@ -52,12 +50,26 @@ pub async fn demo(
             source: std::io::Error::other(e),
         })?);
     }
-    let opts = LauncherOptions {
+    let bus = MemoryBus::new();
+    let launcher = LauncherOptions {
         faults,
         ..LauncherOptions::default()
     };
-    let mut launcher = VirtualOnBus::spawn(&bus, cfg, opts);
-    let stalls = launcher.take_stalls();
+    let session = Session::open(SessionOptions {
+        limits: Limits {
+            trials: Some(plan.firings),
+            duration: Some(Duration::from_secs(30)),
+        },
+        recorder,
+        view,
+        ..SessionOptions::new(
+            cfg,
+            BusChoice::Virtual {
+                bus: bus.clone(),
+                launcher,
+            },
+        )
+    })?;
     // The operator: charge, fire when armed, again after the launcher is back to idle.
     let mut op = bus.socket(4096);
     let target = cfg.launcher.cylinder.inflation_pressure_pa;
@@ -100,30 +112,41 @@ pub async fn demo(
         }
         Ok::<usize, TransportError>(fired)
     });
-    let mut bench_sock = bus.socket(1 << 16);
-    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
-    let limits = Limits {
-        trials: Some(plan.firings),
-        duration: Some(Duration::from_secs(30)),
-    };
-    let summary = run_bench(
-        &mut bench_sock,
-        &mut bench,
-        recorder,
-        &clock,
-        limits,
-        std::future::pending(),
-        |_| {},
-        None,
-        view,
-        stalls.as_ref(),
-    )
-    .await?;
+    let outcome = session.run(std::future::pending(), |_| {}).await;
     // The operator may still wait for a state frame that will not come.
     operator.abort();
     let _ = operator.await;
-    let launcher = launcher.stop().await?;
-    Ok((summary, launcher))
+    let outcome = outcome?;
+    Ok((outcome.summary, outcome.launcher.unwrap_or_default()))
+}
+
+/// The demo's verdict on its two firings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DemoVerdict {
+    /// The nominal firing passed and the faulty one was flagged.
+    pub pass: bool,
+    /// The nominal firing's only flags were sensor silences inside the virtual launcher's own
+    /// stalls, and it was taken as passed.
+    pub nominal_excused: bool,
+}
+
+/// Judges the demo: its nominal firing must pass and its faulty one be flagged. A sensor
+/// silence inside one of the virtual launcher's stalls is this machine's doing, not the
+/// launcher's ([`VirtualOutcome::explains`]): it stays in the summary and the recording, but
+/// does not fail the nominal firing (nor make the faulty one flagged). Any other number of
+/// trials than two fails.
+pub fn judge_demo(trials: &[TrialSummary], launcher: &VirtualOutcome) -> DemoVerdict {
+    let real = |t: &TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
+    let [nominal, faulty] = trials else {
+        return DemoVerdict {
+            pass: false,
+            nominal_excused: false,
+        };
+    };
+    DemoVerdict {
+        pass: !real(nominal) && real(faulty),
+        nominal_excused: flagged(nominal) && !real(nominal),
+    }
 }
 
 /// The virtual launcher in real time on an in-process bus, on a thread of its own (as separate
@@ -275,38 +298,91 @@ impl VirtualOnBus {
     }
 }
 
-/// A campaign on the in-process bus against the virtual launcher, in real time.
-pub async fn campaign_on_virtual_launcher(
-    cfg: &BenchConfig,
-    campaign: &mut Campaign,
-    faults: Vec<Fault>,
-    recorder: Option<&Recorder>,
-) -> Result<(RunSummary, VirtualOutcome), TransportError> {
-    let bus = MemoryBus::new();
-    let clock_bus = bus.clone();
-    let clock = move || clock_bus.now_ns();
-    let opts = LauncherOptions {
-        faults,
-        charge_time_s: campaign.plan.charge_time_s,
-        ..LauncherOptions::default()
-    };
-    let mut launcher = VirtualOnBus::spawn(&bus, cfg, opts);
-    let stalls = launcher.take_stalls();
-    let mut sock = bus.socket(1 << 16);
-    let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
-    let summary = run_bench(
-        &mut sock,
-        &mut bench,
-        recorder,
-        &clock,
-        Limits::default(),
-        std::future::pending(),
-        |_| {},
-        Some(campaign),
-        None,
-        stalls.as_ref(),
-    )
-    .await?;
-    let launcher = launcher.stop().await?;
-    Ok((summary, launcher))
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::monitor::Severity;
+    use crate::bench::{Flag, Residuals, Verdict};
+
+    fn flag(kind: FlagKind, t_ns: u64) -> Flag {
+        Flag {
+            trial: 1,
+            kind,
+            severity: Severity::Warn,
+            t_ns,
+            since_release_s: 0.0,
+            detail: String::new(),
+            cause: String::new(),
+            deviation: None,
+        }
+    }
+
+    fn trial(flags: Vec<Flag>) -> TrialSummary {
+        TrialSummary {
+            trial: 1,
+            release_t_ns: 0,
+            verdict: if flags.is_empty() { Verdict::Ok } else { Verdict::Warn },
+            flags,
+            invalid: None,
+            inflation_pressure_pa: 531e3,
+            ambient_pressure_pa: 101_325.0,
+            uav_mass_kg: 20.0,
+            launch_velocity_mps: 27.0,
+            twin_launch_velocity_mps: 27.0,
+            max_overload_g: 18.0,
+            twin_max_overload_g: 18.0,
+            launch_time_s: 0.22,
+            twin_launch_time_s: 0.22,
+            acceleration_fluctuation_mps2: 0.0,
+            largest_residuals: Residuals::default(),
+        }
+    }
+
+    #[test]
+    fn the_demo_passes_when_the_nominal_firing_passes_and_the_faulty_one_is_flagged() {
+        let stalled = VirtualOutcome {
+            stalls: vec![sim::Stall {
+                from_ns: 1_000_000_000,
+                to_ns: 1_004_000_000,
+            }],
+            ..Default::default()
+        };
+        let pressure = || flag(FlagKind::Pressure, 3_100_000_000);
+        // A silence inside the stall: this machine's, not the launcher's.
+        let excused = || flag(FlagKind::SensorStale, 1_002_000_000);
+        let v = judge_demo(&[trial(vec![]), trial(vec![pressure()])], &stalled);
+        assert_eq!(
+            v,
+            DemoVerdict {
+                pass: true,
+                nominal_excused: false
+            }
+        );
+        let v = judge_demo(&[trial(vec![excused()]), trial(vec![pressure()])], &stalled);
+        assert_eq!(
+            v,
+            DemoVerdict {
+                pass: true,
+                nominal_excused: true
+            }
+        );
+        // The same silence without a stall to explain it fails the nominal firing.
+        let v = judge_demo(
+            &[trial(vec![excused()]), trial(vec![pressure()])],
+            &VirtualOutcome::default(),
+        );
+        assert!(!v.pass && !v.nominal_excused, "{v:?}");
+        // A faulty firing flagged only inside a stall was not caught.
+        let v = judge_demo(&[trial(vec![]), trial(vec![excused()])], &stalled);
+        assert!(!v.pass, "{v:?}");
+        let v = judge_demo(&[trial(vec![pressure()]), trial(vec![pressure()])], &stalled);
+        assert!(!v.pass, "a flagged nominal firing fails");
+        for trials in [
+            vec![],
+            vec![trial(vec![])],
+            vec![trial(vec![]), trial(vec![pressure()]), trial(vec![])],
+        ] {
+            assert!(!judge_demo(&trials, &stalled).pass, "{} trials", trials.len());
+        }
+    }
 }

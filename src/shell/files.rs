@@ -1,9 +1,10 @@
 //! Config and plan files: read, then validated by the pure parsers (which name the file, line
-//! and field of an error).
+//! and field of an error); and where outputs go: a recording's name, a free name beside one
+//! that exists, whether the disk has room.
 
 use crate::campaign::{self, Plan};
 use crate::config::{self, BenchConfig, ConfigError, Override};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Reads and validates a bench config file.
 pub fn load_config(path: &Path, overrides: &[Override]) -> Result<BenchConfig, ConfigError> {
@@ -32,4 +33,93 @@ pub fn load_plan(path: &Path) -> Result<Plan, ConfigError> {
         source,
     })?;
     campaign::parse_plan(&origin, &text)
+}
+
+/// `path`, or where it exists already, the first free `stem-N.ext` beside it (an earlier output
+/// is evidence, never overwritten).
+pub fn free_name(path: &Path) -> PathBuf {
+    if !path.exists() {
+        return path.to_path_buf();
+    }
+    let stem = path
+        .file_stem()
+        .map_or("out".into(), |s| s.to_string_lossy().into_owned());
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    (2u64..)
+        .map(|n| path.with_file_name(format!("{stem}-{n}{ext}")))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| path.to_path_buf())
+}
+
+/// The UTC calendar date and time of a Unix time: (year, month, day, hour, minute, second).
+pub fn utc(unix_s: u64) -> (i64, i64, i64, u64, u64, u64) {
+    let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    (y, m, d, secs / 3600, secs / 60 % 60, secs % 60)
+}
+
+/// The UTC date of a Unix time, e.g. `2026-12-16`.
+pub fn utc_date(unix_s: u64) -> String {
+    let (y, m, d, ..) = utc(unix_s);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// A file name for a recording started at `unix_s` (UTC), e.g.
+/// `launchbench-20261216T154210Z.mcap`.
+pub fn start_time_name(unix_s: u64) -> String {
+    let (y, m, d, h, mi, s) = utc(unix_s);
+    format!("launchbench-{y:04}{m:02}{d:02}T{h:02}{mi:02}{s:02}Z.mcap")
+}
+
+/// Below this much free space where a recording goes, it is warned about at start: a busy bus
+/// records a few MB a minute, and a recording that fills the disk stops early.
+pub const LOW_DISK_BYTES: u64 = 256 << 20;
+
+/// Where `output` goes and how many bytes are free there, if that is less than
+/// [`LOW_DISK_BYTES`] (None: enough, or it cannot be told).
+pub fn low_free_space(output: &Path) -> Option<(PathBuf, u64)> {
+    let dir = match output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let free = crate::shell::socketcan::free_space(dir)?;
+    (free < LOW_DISK_BYTES).then(|| (dir.to_path_buf(), free))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn start_time_names_are_utc_dates() {
+        assert_eq!(start_time_name(0), "launchbench-19700101T000000Z.mcap");
+        assert_eq!(start_time_name(1_797_435_730), "launchbench-20261216T154210Z.mcap");
+        assert_eq!(start_time_name(951_782_400), "launchbench-20000229T000000Z.mcap");
+        assert_eq!(utc_date(1_797_379_200), "2026-12-16");
+    }
+
+    #[test]
+    fn a_name_that_exists_gets_the_next_free_number() {
+        let dir = std::env::temp_dir().join(format!("files-free-name-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let demo = dir.join("demo.mcap");
+        let _ = std::fs::remove_file(&demo);
+        assert_eq!(free_name(&demo), demo, "a new name is itself");
+        std::fs::write(&demo, b"x").unwrap();
+        std::fs::write(dir.join("demo-2.mcap"), b"x").unwrap();
+        assert_eq!(free_name(&demo), dir.join("demo-3.mcap"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -3,7 +3,7 @@
 //! campaign) beside it.
 
 use crate::bench::record::{LatencyReport, LauncherStall};
-use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
+use crate::bench::{Bench, BenchCounts, Record, TrialSummary, Verdict};
 use crate::campaign::{Controller, SessionCounters};
 use crate::can::error::class as error_class;
 use crate::can::{Frame, FrameKind, TimedFrame};
@@ -44,6 +44,18 @@ pub struct RunSummary {
     pub recording_incomplete: Option<String>,
     /// The bench's own latencies over the whole session (also the last `/bench/latency`).
     pub latency: Option<LatencyReport>,
+}
+
+impl RunSummary {
+    /// Whether any trial was flagged.
+    pub fn flagged(&self) -> bool {
+        self.trials.iter().any(flagged)
+    }
+}
+
+/// Whether a trial was flagged: a flag raised, or a verdict worse than ok.
+pub fn flagged(t: &TrialSummary) -> bool {
+    !t.flags.is_empty() || t.verdict > Verdict::Ok
 }
 
 enum Ev {
@@ -227,7 +239,36 @@ impl Watch {
     }
 }
 
-/// Runs the bench on `sock` until `stop`, the limits, or the source ends.
+/// What the live loop runs with besides its source and its bench: its clock, when it stops
+/// by itself, and who else gets its records and its ticks.
+pub struct LoopOptions<'a> {
+    /// The clock frames are stamped with (Unix time on SocketCAN, the bus's clock in process).
+    pub clock: &'a (dyn Fn() -> u64 + Sync),
+    pub limits: Limits,
+    pub recorder: Option<&'a Recorder>,
+    pub view: Option<&'a LiveView>,
+    /// Run after each tick (a campaign); the loop ends when it says so.
+    pub controller: Option<&'a mut dyn Controller>,
+    /// The virtual launcher's reports of its own stalls (in-process runs only).
+    pub launcher_stalls: Option<&'a std::sync::mpsc::Receiver<LauncherStall>>,
+}
+
+impl<'a> LoopOptions<'a> {
+    /// On `clock`, without limits, recorder, live view, controller or stall reports.
+    pub fn new(clock: &'a (dyn Fn() -> u64 + Sync)) -> Self {
+        LoopOptions {
+            clock,
+            limits: Limits::default(),
+            recorder: None,
+            view: None,
+            controller: None,
+            launcher_stalls: None,
+        }
+    }
+}
+
+/// Runs the bench on `sock` until `stop`, the limits, or the source ends; `on_live` sees the
+/// bench every 100 ms (a status line).
 ///
 /// When the bus goes away (the socket fails with ENETDOWN, ENODEV or ENXIO, or an error frame
 /// says bus-off) the session goes on: the core is told ([`Bench::bus_down`]: the outage is
@@ -239,34 +280,40 @@ impl Watch {
 /// lateness, freshest frame → BENCH_STATUS/BENCH_PERMIT sent; each second's percentiles go to
 /// `/bench/latency`, the whole session's at the end and into the summary.
 ///
-/// `launcher_stalls`: the virtual launcher's reports of its own stalls (in-process runs only),
-/// taken before each tick: recorded (`/launcher/stall`) and told to the controller, which
-/// does not hold a sensor silence inside one against a trial.
-#[allow(clippy::too_many_arguments)]
+/// The virtual launcher's stall reports ([`LoopOptions::launcher_stalls`]) are taken before
+/// each tick: recorded (`/launcher/stall`) and told to the controller, which does not hold a
+/// sensor silence inside one against a trial.
 pub async fn run_bench<S: FrameSource + FrameSink>(
     sock: &mut S,
     bench: &mut Bench,
-    recorder: Option<&Recorder>,
-    clock: &(dyn Fn() -> u64 + Sync),
-    limits: Limits,
+    opts: LoopOptions<'_>,
     stop: impl Future<Output = ()>,
     mut on_live: impl FnMut(&Bench),
-    mut controller: Option<&mut dyn Controller>,
-    view: Option<&LiveView>,
-    launcher_stalls: Option<&std::sync::mpsc::Receiver<LauncherStall>>,
 ) -> Result<RunSummary, TransportError> {
+    let LoopOptions {
+        clock,
+        limits,
+        recorder,
+        view,
+        mut controller,
+        launcher_stalls,
+    } = opts;
     let started = Instant::now();
-    let mut meter = Meter::default();
-    let mut records: Vec<Record> = Vec::with_capacity(256);
-    let mut send: Vec<Frame> = Vec::with_capacity(8);
+    let mut core = Core {
+        bench,
+        watch: Watch::new(),
+        meter: Meter::default(),
+        clock,
+        records: Vec::with_capacity(256),
+        send: Vec::with_capacity(8),
+    };
     let mut tick = Ticker::new(Duration::from_millis(1));
     let mut last_stats = Instant::now();
     let mut last_live = Instant::now();
     let mut break_after = false;
-    let mut watch = Watch::new();
     tokio::pin!(stop);
     loop {
-        let ev = match &watch.bus {
+        let ev = match &core.watch.bus {
             Bus::Gone { next_try, .. } => {
                 let next_try = *next_try;
                 tokio::select! {
@@ -289,18 +336,17 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             Ev::Frame(Err(e)) => failed = Some(e),
             Ev::Frame(Ok(None)) => end = Some(false),
             Ev::Stop => end = Some(true),
-            Ev::Reopen => watch.reopen(sock, bench, clock(), &mut records),
+            Ev::Reopen => core.reopen(sock),
             Ev::Frame(Ok(Some(f))) => {
-                watch.frame(bench, &f, &mut records, &mut send);
-                meter.frame_processed(f.t_ns, clock());
+                core.take(&f);
                 // Take what else is queued before waiting again.
-                failed = take_queued(sock, bench, &mut watch, &mut meter, clock, 256, &mut records, &mut send).err();
+                failed = core.take_queued(sock, 256).err();
             }
             Ev::Tick(late) => {
                 // The virtual launcher's stalls come before the frames it sent after them.
                 if let Some(rx) = launcher_stalls {
                     for s in rx.try_iter() {
-                        records.push(Record::LauncherStall(s));
+                        core.records.push(Record::LauncherStall(s));
                         if let Some(c) = controller.as_deref_mut() {
                             c.launcher_stall(s);
                         }
@@ -308,64 +354,54 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 }
                 // Frames already queued came before this tick: take them first, or a bench that
                 // was itself descheduled would judge the sensors silent on stale knowledge.
-                if !matches!(watch.bus, Bus::Gone { .. }) {
-                    failed = take_queued(
-                        sock,
-                        bench,
-                        &mut watch,
-                        &mut meter,
-                        clock,
-                        4096,
-                        &mut records,
-                        &mut send,
-                    )
-                    .err();
+                if !matches!(core.watch.bus, Bus::Gone { .. }) {
+                    failed = core.take_queued(sock, 4096).err();
                 }
                 let now = clock();
-                meter.tick_late(late.as_nanos() as u64, now);
-                bench.tick(now, &mut records, &mut send);
+                core.meter.tick_late(late.as_nanos() as u64, now);
+                core.bench.tick(now, &mut core.records, &mut core.send);
                 if let Some(c) = controller.as_deref_mut() {
                     let session = SessionCounters {
                         kernel_dropped: sock.stats().dropped,
                         recorder_dropped: recorder.map_or(0, |r| r.dropped()),
                     };
-                    if !c.on_tick(now, bench, session, &mut records, &mut send) {
+                    if !c.on_tick(now, core.bench, session, &mut core.records, &mut core.send) {
                         break_after = true;
                     }
                 }
-                if bench.trials().len() >= limits.trials.unwrap_or(usize::MAX) && !bench.in_trial() {
+                if core.bench.trials().len() >= limits.trials.unwrap_or(usize::MAX) && !core.bench.in_trial() {
                     end = Some(true);
                 }
                 if limits.duration.is_some_and(|d| started.elapsed() >= d) {
                     end = Some(true);
                 }
-                if let Some(r) = meter.due(now) {
-                    records.push(Record::Latency(Box::new(r)));
+                if let Some(r) = core.meter.due(now) {
+                    core.records.push(Record::Latency(Box::new(r)));
                 }
             }
         }
-        if end == Some(true) && failed.is_none() && !matches!(watch.bus, Bus::Gone { .. }) {
+        if end == Some(true) && failed.is_none() && !matches!(core.watch.bus, Bus::Gone { .. }) {
             // What the kernel had received before the stop belongs to the session, though the
             // bench was behind: take it (a stop during a flood otherwise leaves frames unread).
-            failed = take_until(sock, bench, &mut watch, &mut meter, clock, &mut records, &mut send).err();
+            failed = core.take_until(sock).err();
         }
-        for f in send.drain(..) {
-            if failed.is_some() || matches!(watch.bus, Bus::Gone { .. }) {
-                watch.not_sent += 1;
+        for f in core.send.drain(..) {
+            if failed.is_some() || matches!(core.watch.bus, Bus::Gone { .. }) {
+                core.watch.not_sent += 1;
                 continue;
             }
             match sock.send(&f).await {
                 Ok(()) => {
                     let t_ns = clock();
                     if f.id == ids::BENCH_STATUS || f.id == ids::BENCH_PERMIT {
-                        meter.status_sent(t_ns);
+                        core.meter.status_sent(t_ns);
                     }
-                    records.push(Record::Sent(TimedFrame { t_ns, frame: f }));
+                    core.records.push(Record::Sent(TimedFrame { t_ns, frame: f }));
                 }
                 // Bus-off on hardware fills the transmit queue: counted, not the end.
-                Err(TransportError::SendBufferFull { .. }) => watch.not_sent += 1,
+                Err(TransportError::SendBufferFull { .. }) => core.watch.not_sent += 1,
                 Err(e) => {
-                    watch.not_sent += 1;
+                    core.watch.not_sent += 1;
                     failed = Some(e);
                 }
             }
@@ -374,20 +410,20 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             if !e.is_bus_gone() {
                 return Err(e);
             }
-            watch.gone(sock, bench, clock(), e, &mut records, &mut send);
+            core.gone(sock, e);
             // Whatever the core answered to the last frames cannot go out now.
-            watch.not_sent += send.drain(..).count() as u64;
+            core.watch.not_sent += core.send.drain(..).count() as u64;
         }
         if let Some(v) = view {
-            records.iter().for_each(|rec| v.push(rec));
+            core.records.iter().for_each(|rec| v.push(rec));
         }
         match recorder {
-            Some(r) => records.drain(..).for_each(|rec| r.push(rec)),
-            None => records.clear(),
+            Some(r) => core.records.drain(..).for_each(|rec| r.push(rec)),
+            None => core.records.clear(),
         }
         if last_live.elapsed() >= Duration::from_millis(100) {
             last_live = Instant::now();
-            on_live(bench);
+            on_live(core.bench);
         }
         if break_after || end.is_some() {
             break;
@@ -404,7 +440,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
             }
         }
     }
-    let latency = meter.total(clock());
+    let latency = core.meter.total(clock());
     let last = Record::Latency(Box::new(latency));
     if let Some(v) = view {
         v.push(&last);
@@ -414,66 +450,74 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
     }
     let s = sock.stats();
     Ok(RunSummary {
-        trials: bench.trials().to_vec(),
+        trials: core.bench.trials().to_vec(),
         frames_received: s.received,
         frames_dropped: s.dropped,
         recorder_dropped: recorder.map_or(0, |r| r.dropped()),
         interface_dropped: 0,
-        counts: bench.counts(),
-        outages: watch.outages,
-        frames_not_sent: watch.not_sent,
+        counts: core.bench.counts(),
+        outages: core.watch.outages,
+        frames_not_sent: core.watch.not_sent,
         recording_incomplete: None,
         latency: Some(latency),
     })
 }
 
-/// Feeds the bench up to `max` frames already queued on `sock`, without waiting.
-#[allow(clippy::too_many_arguments)]
-fn take_queued<S: FrameSource>(
-    sock: &mut S,
-    bench: &mut Bench,
-    watch: &mut Watch,
-    meter: &mut Meter,
-    clock: &(dyn Fn() -> u64 + Sync),
-    max: usize,
-    records: &mut Vec<Record>,
-    send: &mut Vec<Frame>,
-) -> Result<(), TransportError> {
-    for _ in 0..max {
-        match sock.try_recv()? {
-            Some(f) => {
-                watch.frame(bench, &f, records, send);
-                meter.frame_processed(f.t_ns, clock());
-            }
-            None => break,
-        }
-    }
-    Ok(())
+/// The loop's side of the core: the bench, what it is told of the bus, the loop's own
+/// measurement, and what the core produced since the loop last handed it on.
+struct Core<'a> {
+    bench: &'a mut Bench,
+    watch: Watch,
+    meter: Meter,
+    clock: &'a (dyn Fn() -> u64 + Sync),
+    records: Vec<Record>,
+    send: Vec<Frame>,
 }
 
-/// Takes the frames queued with kernel timestamps up to `until_ns` (and the first one after),
-/// for at most 2 s: on a live bus the queue never empties.
-fn take_until<S: FrameSource>(
-    sock: &mut S,
-    bench: &mut Bench,
-    watch: &mut Watch,
-    meter: &mut Meter,
-    clock: &(dyn Fn() -> u64 + Sync),
-    records: &mut Vec<Record>,
-    send: &mut Vec<Frame>,
-) -> Result<(), TransportError> {
-    let until_ns = clock();
-    let deadline = Instant::now() + Duration::from_secs(2);
-    let mut n = 0u64;
-    while let Some(f) = sock.try_recv()? {
-        watch.frame(bench, &f, records, send);
-        meter.frame_processed(f.t_ns, clock());
-        n += 1;
-        if f.t_ns > until_ns || (n % 1024 == 0 && Instant::now() >= deadline) {
-            break;
-        }
+impl Core<'_> {
+    /// One frame into the core, and how long it took to get there.
+    fn take(&mut self, f: &TimedFrame) {
+        self.watch.frame(self.bench, f, &mut self.records, &mut self.send);
+        self.meter.frame_processed(f.t_ns, (self.clock)());
     }
-    Ok(())
+
+    /// Feeds the bench up to `max` frames already queued on `sock`, without waiting.
+    fn take_queued<S: FrameSource>(&mut self, sock: &mut S, max: usize) -> Result<(), TransportError> {
+        for _ in 0..max {
+            match sock.try_recv()? {
+                Some(f) => self.take(&f),
+                None => break,
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes the frames queued with kernel timestamps up to now (and the first one after), for
+    /// at most 2 s: on a live bus the queue never empties.
+    fn take_until<S: FrameSource>(&mut self, sock: &mut S) -> Result<(), TransportError> {
+        let until_ns = (self.clock)();
+        let deadline = Instant::now() + Duration::from_secs(2);
+        let mut n = 0u64;
+        while let Some(f) = sock.try_recv()? {
+            self.take(&f);
+            n += 1;
+            if f.t_ns > until_ns || (n % 1024 == 0 && Instant::now() >= deadline) {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn reopen<S: FrameSource>(&mut self, sock: &mut S) {
+        let now = (self.clock)();
+        self.watch.reopen(sock, self.bench, now, &mut self.records);
+    }
+
+    fn gone<S: FrameSource>(&mut self, sock: &mut S, e: TransportError) {
+        let now = (self.clock)();
+        self.watch
+            .gone(sock, self.bench, now, e, &mut self.records, &mut self.send);
+    }
 }
 
 #[cfg(test)]
@@ -521,20 +565,14 @@ mod tests {
             trials: None,
         };
         let mut b = bench();
-        let s = run_bench(
-            sock,
-            &mut b,
-            Some(&rec),
-            &clock,
+        let opts = LoopOptions {
             limits,
-            std::future::pending(),
-            |_| {},
-            None,
-            None,
-            None,
-        )
-        .await
-        .expect("an outage does not end the run");
+            recorder: Some(&rec),
+            ..LoopOptions::new(&clock)
+        };
+        let s = run_bench(sock, &mut b, opts, std::future::pending(), |_| {})
+            .await
+            .expect("an outage does not end the run");
         rec.finish(Default::default()).unwrap();
         let session = crate::shell::reader::read(&path).unwrap();
         // The recorded outage replays exactly, like every other input.

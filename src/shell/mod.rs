@@ -10,10 +10,12 @@ pub mod memory;
 pub mod plot;
 pub mod reader;
 pub mod recorder;
+pub mod replayed;
 pub mod report;
 // The other module with unsafe code: SCHED_FIFO, mlockall, CPU affinity, timerfd through libc.
 #[allow(unsafe_code)]
 pub mod rt;
+pub mod session;
 pub mod sim;
 // One of the two modules with unsafe code: recvmsg with control messages, write, getsockopt.
 #[allow(unsafe_code)]

@@ -1,7 +1,10 @@
-//! SVG plots of launch curves: v(t) and a(t), one panel each, both sliders for the plant.
-//! A shell: it writes a file, the core only hands it samples.
+//! SVG plots: launch curves (v(t) and a(t), one panel each, both sliders for the plant),
+//! sweeps, and a campaign trial's measured and twin curves for its report. A shell: it writes
+//! files and SVG text, the core only hands it samples.
 
+use crate::bench::monitor::{MonitorSettings, Quantity};
 use crate::model::{Curves, ModelKind};
+use crate::shell::report::TrialCurves;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -122,6 +125,154 @@ pub fn sweep_svg(path: &Path, sw: &crate::design::study::Sweep) -> Result<(), Pl
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+/// One campaign trial as an SVG document: v(t), a(t) and p(t), measured and twin, the
+/// monitor's tolerance tube around the twin, the flags marked.
+pub fn trial_svg(c: &TrialCurves, monitor: &MonitorSettings) -> Result<String, PlotError> {
+    type Pick = fn(&(f64, f64, f64, f64)) -> f64;
+    /// Title, unit, tube, twin value, measured (t, value), scale to the unit.
+    type Panel<'a> = (&'a str, &'a str, Quantity, Pick, Vec<(f64, f64)>, f64);
+    let panels: [Panel; 3] = [
+        (
+            "Velocity",
+            "v [m/s]",
+            Quantity::Velocity,
+            |t| t.1,
+            c.measured.iter().map(|m| (m.0, m.1)).collect(),
+            1.0,
+        ),
+        (
+            "Acceleration",
+            "a [m/s²]",
+            Quantity::Acceleration,
+            |t| t.2,
+            c.measured.iter().map(|m| (m.0, m.2)).collect(),
+            1.0,
+        ),
+        (
+            "Cylinder pressure",
+            "p [kPa]",
+            Quantity::Pressure,
+            |t| t.3,
+            c.pressure.to_vec(),
+            1e-3,
+        ),
+    ];
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 780)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let areas = root.split_evenly((3, 1));
+        let (t0, t1) = c
+            .measured
+            .iter()
+            .map(|m| m.0)
+            .chain(c.pressure.iter().map(|p| p.0))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), t| (l.min(t), h.max(t)));
+        let (t0, t1) = if t0.is_finite() {
+            (t0, t1.max(t0 + 1e-3))
+        } else {
+            (0.0, 1.0)
+        };
+        for (area, (title, unit, q, pick, measured, scale)) in areas.iter().zip(panels) {
+            let tube = monitor.tube(q);
+            let twin: Vec<(f64, f64, f64)> = c
+                .twin
+                .iter()
+                .map(|t| (t.0, pick(t), tube.width(pick(t))))
+                .filter(|p| p.1.is_finite())
+                .collect();
+            // The scale follows the twin and its tube (the measurement beyond it, e.g. the
+            // slider braking at the buffers, is drawn clipped at the edge).
+            let band_values = twin.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]);
+            let all_values = measured.iter().map(|p| p.1);
+            let pick_range = |it: &mut dyn Iterator<Item = f64>| {
+                it.filter(|v| v.is_finite())
+                    .map(|v| v * scale)
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)))
+            };
+            let (lo, hi) = if twin.is_empty() {
+                pick_range(&mut all_values.into_iter())
+            } else {
+                let (l, h) = pick_range(&mut band_values.into_iter());
+                let span = (h - l).max(1e-6);
+                (l - 0.3 * span, h + 0.3 * span)
+            };
+            let y = padded_axis(lo, hi);
+            let (y0, y1) = (y.start, y.end);
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 18))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(60)
+                .build_cartesian_2d(t0..t1, y)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("t since release [s]")
+                .y_desc(unit)
+                .draw()
+                .map_err(err)?;
+            if !twin.is_empty() {
+                let band: Vec<(f64, f64)> = twin
+                    .iter()
+                    .map(|p| (p.0, (p.1 + p.2) * scale))
+                    .chain(twin.iter().rev().map(|p| (p.0, (p.1 - p.2) * scale)))
+                    .collect();
+                chart
+                    .draw_series([Polygon::new(band, RGBColor(120, 160, 230).mix(0.25).filled())])
+                    .map_err(err)?
+                    .label("tolerance tube (warn)")
+                    .legend(|(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(120, 160, 230).mix(0.4).filled())
+                    });
+                chart
+                    .draw_series(LineSeries::new(
+                        twin.iter().map(|p| (p.0, p.1 * scale)),
+                        BLUE.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label("twin")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    measured
+                        .iter()
+                        .filter(|p| p.1.is_finite())
+                        .map(|p| (p.0, (p.1 * scale).clamp(y0, y1))),
+                    RED.stroke_width(1),
+                ))
+                .map_err(err)?
+                .label("measured")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+            for (t, kind) in &c.flags {
+                chart
+                    .draw_series([PathElement::new(
+                        vec![(*t, y0), (*t, y1)],
+                        RGBColor(200, 0, 120).stroke_width(2),
+                    )])
+                    .map_err(err)?;
+                chart
+                    .draw_series([Text::new(
+                        kind.clone(),
+                        (*t, hi),
+                        ("sans-serif", 13).into_font().color(&RGBColor(200, 0, 120)),
+                    )])
+                    .map_err(err)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
 }
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;

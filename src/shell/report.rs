@@ -5,10 +5,13 @@
 //! The HTML page has no external fetches: inline CSS and inline SVG plots of measured vs twin
 //! v(t), a(t) and p(t) per trial, with the monitor's tolerance tubes and the flags marked.
 
-use crate::bench::monitor::{MonitorSettings, Quantity};
-use crate::campaign::{twin_agreement, Plan, TrialResult, TwinAgreement};
-use plotters::prelude::*;
-use serde_json::json;
+use crate::bench::monitor::MonitorSettings;
+use crate::campaign::{twin_agreement, Campaign, Criteria, Plan, TrialResult, TwinAgreement};
+use crate::config::BenchConfig;
+use crate::replay::{Outcome, Session};
+use crate::shell::live::RunSummary;
+use crate::shell::recorder::sha256_hex;
+use crate::shell::sim::Stall;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -18,8 +21,8 @@ pub enum ReportError {
     Io { path: String, source: std::io::Error },
     #[error("{path}: {message}")]
     Recording { path: String, message: String },
-    #[error("plot: {0}")]
-    Plot(String),
+    #[error(transparent)]
+    Plot(#[from] crate::shell::plot::PlotError),
 }
 
 /// Where the evidence came from.
@@ -131,6 +134,154 @@ pub fn curves_from_recording(
     Ok(out)
 }
 
+/// The report as JSON.
+#[derive(serde::Serialize)]
+struct ReportJson<'a> {
+    campaign: &'a str,
+    pass: bool,
+    trials_planned: usize,
+    trials_judged: usize,
+    trials_passed: usize,
+    criteria_failed: usize,
+    stopped: &'a Option<String>,
+    twin_agreement: TwinAgreement,
+    criteria: &'a Criteria,
+    trials: &'a [TrialResult],
+    traceability: &'a Traceability,
+    virtual_launcher_stalls: &'a [Stall],
+}
+
+/// The traceability of evidence: this software, the inputs' and the recording's hashes, where
+/// it ran and what was dropped on the way. `source`: "accept" or "replay".
+pub fn traceability(
+    cfg: &BenchConfig,
+    plan: &Plan,
+    recording: &Path,
+    rec_bytes: &[u8],
+    iface: &str,
+    s: &RunSummary,
+    source: &str,
+) -> Traceability {
+    Traceability {
+        software: format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+        git_commit: GIT_COMMIT.to_string(),
+        config: cfg.origin.clone(),
+        config_sha256: sha256_hex(cfg.text.as_bytes()),
+        plan: plan.origin.clone(),
+        plan_sha256: sha256_hex(plan.text.as_bytes()),
+        dbc_sha256: sha256_hex(cfg.bus.dbc_text.as_bytes()),
+        recording: recording.display().to_string(),
+        recording_sha256: sha256_hex(rec_bytes),
+        interface: iface.to_string(),
+        kernel: kernel(),
+        frames_received: s.frames_received,
+        frames_dropped: s.frames_dropped,
+        interface_dropped: s.interface_dropped,
+        recorder_dropped: s.recorder_dropped,
+        generated_at: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        source: source.to_string(),
+    }
+}
+
+/// Judged trials and their curves from the recording: the report (without stalls).
+pub fn build_report(
+    cfg: &BenchConfig,
+    plan: Plan,
+    results: Vec<TrialResult>,
+    trace: Traceability,
+    recording: &Path,
+    rec_bytes: &[u8],
+    stopped: Option<String>,
+) -> Result<CampaignReport, ReportError> {
+    let releases: Vec<(u32, u64, f64)> = results
+        .iter()
+        .filter_map(|r| r.summary.as_ref())
+        .map(|t| (t.trial, t.release_t_ns, t.launch_time_s))
+        .collect();
+    let mut curves = curves_from_recording(recording, rec_bytes, &releases)?.into_iter();
+    let curves = results
+        .iter()
+        .map(|r| {
+            if r.summary.is_some() {
+                curves.next().unwrap_or_default()
+            } else {
+                Default::default()
+            }
+        })
+        .collect();
+    Ok(CampaignReport {
+        plan,
+        results,
+        trace,
+        monitor: cfg.bench.monitor.clone(),
+        curves,
+        stopped,
+        launcher_stalls: Vec::new(),
+    })
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, ReportError> {
+    std::fs::read(path).map_err(|source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+impl CampaignReport {
+    /// The report of a campaign that ran live on `iface` and was recorded (finished) at
+    /// `recording`; `stalls`: the virtual launcher's, where it ran against one. A campaign
+    /// neither done nor stopped by its operator was interrupted.
+    pub fn of_campaign(
+        cfg: &BenchConfig,
+        campaign: Campaign,
+        summary: &RunSummary,
+        recording: &Path,
+        iface: &str,
+        stalls: Vec<Stall>,
+    ) -> Result<Self, ReportError> {
+        let stopped = campaign
+            .stopped()
+            .map(str::to_string)
+            .or_else(|| (!campaign.done()).then(|| "interrupted (Ctrl-C) before the plan was finished".to_string()));
+        let rec_bytes = read(recording)?;
+        let trace = traceability(cfg, &campaign.plan, recording, &rec_bytes, iface, summary, "accept");
+        let mut report = build_report(
+            cfg,
+            campaign.plan,
+            campaign.results,
+            trace,
+            recording,
+            &rec_bytes,
+            stopped,
+        )?;
+        report.launcher_stalls = stalls;
+        Ok(report)
+    }
+
+    /// The report of a recording replayed with `cfg`, its trials judged against `plan` in
+    /// order ([`crate::shell::replayed::judge`]); the interface and the virtual launcher's
+    /// stalls are the recording's, so the report agrees with the live one.
+    pub fn of_replay(
+        cfg: &BenchConfig,
+        plan: Plan,
+        session: &Session,
+        outcome: &Outcome,
+        summary: &RunSummary,
+        recording: &Path,
+    ) -> Result<Self, ReportError> {
+        let (results, stopped) = crate::shell::replayed::judge(&plan, outcome, &session.launcher_stalls);
+        let rec_bytes = read(recording)?;
+        let mut trace = traceability(cfg, &plan, recording, &rec_bytes, "replay", summary, "replay");
+        trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
+        let mut report = build_report(cfg, plan, results, trace, recording, &rec_bytes, stopped)?;
+        report.launcher_stalls = session.launcher_stalls.clone();
+        Ok(report)
+    }
+}
+
 /// A whole campaign's report.
 #[derive(Debug, Clone)]
 pub struct CampaignReport {
@@ -167,21 +318,23 @@ impl CampaignReport {
             .sum()
     }
 
+    /// report.json (and `accept --json`): keys sorted at every level, as they have always been.
     pub fn to_json(&self) -> serde_json::Value {
-        json!({
-            "campaign": self.plan.name,
-            "pass": self.pass(),
-            "trials_planned": self.plan.trials.len(),
-            "trials_judged": self.results.len(),
-            "trials_passed": self.results.iter().filter(|r| r.pass).count(),
-            "criteria_failed": self.failures(),
-            "stopped": self.stopped,
-            "twin_agreement": self.agreement(),
-            "criteria": self.plan.criteria,
-            "trials": self.results,
-            "traceability": self.trace,
-            "virtual_launcher_stalls": self.launcher_stalls,
-        })
+        let r = ReportJson {
+            campaign: &self.plan.name,
+            pass: self.pass(),
+            trials_planned: self.plan.trials.len(),
+            trials_judged: self.results.len(),
+            trials_passed: self.results.iter().filter(|r| r.pass).count(),
+            criteria_failed: self.failures(),
+            stopped: &self.stopped,
+            twin_agreement: self.agreement(),
+            criteria: &self.plan.criteria,
+            trials: &self.results,
+            traceability: &self.trace,
+            virtual_launcher_stalls: &self.launcher_stalls,
+        };
+        serde_json::to_value(r).expect("a report serialises")
     }
 
     /// Writes report.json, report.html and junit.xml into `dir`; returns their paths.
@@ -366,7 +519,8 @@ impl CampaignReport {
                 }
             }
             if let Some(c) = self.curves.get(i).filter(|c| !c.measured.is_empty()) {
-                h += &self.plots(c)?;
+                let svg = crate::shell::plot::trial_svg(c, &self.monitor)?;
+                let _ = writeln!(h, "<div class=\"plot\">{svg}</div>");
             }
             h += "</section>\n";
         }
@@ -377,157 +531,6 @@ impl CampaignReport {
         h += "</table>\n</body></html>\n";
         Ok(h)
     }
-
-    /// v(t), a(t), p(t): measured and twin, the tube around the twin, the flags.
-    fn plots(&self, c: &TrialCurves) -> Result<String, ReportError> {
-        type Pick = fn(&(f64, f64, f64, f64)) -> f64;
-        /// Title, unit, tube, twin value, measured (t, value), scale to the unit.
-        type Panel<'a> = (&'a str, &'a str, Quantity, Pick, Vec<(f64, f64)>, f64);
-        let panels: [Panel; 3] = [
-            (
-                "Velocity",
-                "v [m/s]",
-                Quantity::Velocity,
-                |t| t.1,
-                c.measured.iter().map(|m| (m.0, m.1)).collect(),
-                1.0,
-            ),
-            (
-                "Acceleration",
-                "a [m/s²]",
-                Quantity::Acceleration,
-                |t| t.2,
-                c.measured.iter().map(|m| (m.0, m.2)).collect(),
-                1.0,
-            ),
-            (
-                "Cylinder pressure",
-                "p [kPa]",
-                Quantity::Pressure,
-                |t| t.3,
-                c.pressure.to_vec(),
-                1e-3,
-            ),
-        ];
-        let mut svg = String::new();
-        {
-            let root = SVGBackend::with_string(&mut svg, (900, 780)).into_drawing_area();
-            root.fill(&WHITE).map_err(plot_err)?;
-            let areas = root.split_evenly((3, 1));
-            let (t0, t1) = c
-                .measured
-                .iter()
-                .map(|m| m.0)
-                .chain(c.pressure.iter().map(|p| p.0))
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), t| (l.min(t), h.max(t)));
-            let (t0, t1) = if t0.is_finite() {
-                (t0, t1.max(t0 + 1e-3))
-            } else {
-                (0.0, 1.0)
-            };
-            for (area, (title, unit, q, pick, measured, scale)) in areas.iter().zip(panels) {
-                let tube = self.monitor.tube(q);
-                let twin: Vec<(f64, f64, f64)> = c
-                    .twin
-                    .iter()
-                    .map(|t| (t.0, pick(t), tube.width(pick(t))))
-                    .filter(|p| p.1.is_finite())
-                    .collect();
-                // The scale follows the twin and its tube (the measurement beyond it, e.g. the
-                // slider braking at the buffers, is drawn clipped at the edge).
-                let band_values = twin.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]);
-                let all_values = measured.iter().map(|p| p.1);
-                let pick_range = |it: &mut dyn Iterator<Item = f64>| {
-                    it.filter(|v| v.is_finite())
-                        .map(|v| v * scale)
-                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)))
-                };
-                let (lo, hi) = if twin.is_empty() {
-                    pick_range(&mut all_values.into_iter())
-                } else {
-                    let (l, h) = pick_range(&mut band_values.into_iter());
-                    let span = (h - l).max(1e-6);
-                    (l - 0.3 * span, h + 0.3 * span)
-                };
-                let y = crate::shell::plot::padded_axis(lo, hi);
-                let (y0, y1) = (y.start, y.end);
-                let mut chart = ChartBuilder::on(area)
-                    .caption(title, ("sans-serif", 18))
-                    .margin(8)
-                    .x_label_area_size(32)
-                    .y_label_area_size(60)
-                    .build_cartesian_2d(t0..t1, y)
-                    .map_err(plot_err)?;
-                chart
-                    .configure_mesh()
-                    .x_desc("t since release [s]")
-                    .y_desc(unit)
-                    .draw()
-                    .map_err(plot_err)?;
-                if !twin.is_empty() {
-                    let band: Vec<(f64, f64)> = twin
-                        .iter()
-                        .map(|p| (p.0, (p.1 + p.2) * scale))
-                        .chain(twin.iter().rev().map(|p| (p.0, (p.1 - p.2) * scale)))
-                        .collect();
-                    chart
-                        .draw_series([Polygon::new(band, RGBColor(120, 160, 230).mix(0.25).filled())])
-                        .map_err(plot_err)?
-                        .label("tolerance tube (warn)")
-                        .legend(|(x, y)| {
-                            Rectangle::new([(x, y - 5), (x + 20, y + 5)], RGBColor(120, 160, 230).mix(0.4).filled())
-                        });
-                    chart
-                        .draw_series(LineSeries::new(
-                            twin.iter().map(|p| (p.0, p.1 * scale)),
-                            BLUE.stroke_width(2),
-                        ))
-                        .map_err(plot_err)?
-                        .label("twin")
-                        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-                }
-                chart
-                    .draw_series(LineSeries::new(
-                        measured
-                            .iter()
-                            .filter(|p| p.1.is_finite())
-                            .map(|p| (p.0, (p.1 * scale).clamp(y0, y1))),
-                        RED.stroke_width(1),
-                    ))
-                    .map_err(plot_err)?
-                    .label("measured")
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-                for (t, kind) in &c.flags {
-                    chart
-                        .draw_series([PathElement::new(
-                            vec![(*t, y0), (*t, y1)],
-                            RGBColor(200, 0, 120).stroke_width(2),
-                        )])
-                        .map_err(plot_err)?;
-                    chart
-                        .draw_series([Text::new(
-                            kind.clone(),
-                            (*t, hi),
-                            ("sans-serif", 13).into_font().color(&RGBColor(200, 0, 120)),
-                        )])
-                        .map_err(plot_err)?;
-                }
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(plot_err)?;
-            }
-            root.present().map_err(plot_err)?;
-        }
-        Ok(format!("<div class=\"plot\">{svg}</div>\n"))
-    }
-}
-
-fn plot_err<E: std::fmt::Display>(e: E) -> ReportError {
-    ReportError::Plot(e.to_string())
 }
 
 fn fmt_num(v: f64) -> String {

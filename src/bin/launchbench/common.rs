@@ -2,11 +2,18 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::bench::{TrialSummary, Verdict};
+use launchbench::bench::record::LatencyReport;
+use launchbench::bench::{BenchCounts, Flag, Residuals, Verdict};
 use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
+use launchbench::shell::liveview::{LiveView, LiveViewStats};
+use launchbench::shell::recorder::{Recorder, RecordingInfo};
+use launchbench::shell::report::CampaignReport;
+use launchbench::shell::transport::Outage;
+use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// The bench config and its command-line overrides.
 #[derive(Args)]
@@ -74,53 +81,15 @@ fn same_file(a: &Path, b: &Path) -> bool {
 
 /// `path`, or where it exists already, the first free `stem-N.ext` beside it (said on stderr).
 pub fn free_name(path: &Path) -> PathBuf {
-    if !path.exists() {
-        return path.to_path_buf();
+    let free = launchbench::shell::files::free_name(path);
+    if free != path {
+        eprintln!("{} exists; writing {} instead", path.display(), free.display());
     }
-    let stem = path
-        .file_stem()
-        .map_or("out".into(), |s| s.to_string_lossy().into_owned());
-    let ext = path
-        .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
-        .unwrap_or_default();
-    let free = (2..)
-        .map(|n| path.with_file_name(format!("{stem}-{n}{ext}")))
-        .find(|p| !p.exists())
-        .expect("a free name");
-    eprintln!("{} exists; writing {} instead", path.display(), free.display());
     free
 }
 
-/// The UTC calendar date and time of a Unix time: (year, month, day, hour, minute, second).
-pub fn utc(unix_s: u64) -> (i64, i64, i64, u64, u64, u64) {
-    let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + (m <= 2) as i64;
-    (y, m, d, secs / 3600, secs / 60 % 60, secs % 60)
-}
+pub use launchbench::shell::files::utc_date;
 
-/// The UTC date of a Unix time, e.g. `2026-12-16`.
-pub fn utc_date(unix_s: u64) -> String {
-    let (y, m, d, ..) = utc(unix_s);
-    format!("{y:04}-{m:02}-{d:02}")
-}
-
-/// A file name for a recording started now (UTC), e.g. `launchbench-20261216T154210Z.mcap`.
-pub fn start_time_name(unix_s: u64) -> String {
-    let (y, m, d, h, mi, s) = utc(unix_s);
-    format!("launchbench-{y:04}{m:02}{d:02}T{h:02}{mi:02}{s:02}Z.mcap")
-}
-
-/// Refuses an interface the kernel does not have, before any output is opened.
 /// What the config's bus map changes about the session, said at start: a launcher that reads
 /// no permits cannot be stopped by an abort, and one without a state signal is released by motion.
 pub fn say_bus(cfg: &BenchConfig) {
@@ -147,6 +116,7 @@ pub fn say_bus(cfg: &BenchConfig) {
     }
 }
 
+/// Refuses an interface the kernel does not have, before any output is opened.
 pub fn check_interface(iface: &str) -> Result<()> {
     let net = Path::new("/sys/class/net");
     if net.is_dir() && !net.join(iface).exists() {
@@ -248,22 +218,8 @@ pub fn stalls_note(stalls: &[launchbench::shell::sim::Stall]) -> Option<String> 
     ))
 }
 
-/// Runs `session` on `iface` and adds to its summary what the interface itself dropped below
-/// any socket meanwhile (sysfs; where the interface has no such counters, nothing).
-pub fn counting_interface_drops(
-    iface: &str,
-    session: impl FnOnce() -> anyhow::Result<launchbench::shell::live::RunSummary>,
-) -> anyhow::Result<launchbench::shell::live::RunSummary> {
-    let before = launchbench::shell::socketcan::interface_rx_drops(iface);
-    let mut summary = session()?;
-    if let (Some(before), Some(after)) = (before, launchbench::shell::socketcan::interface_rx_drops(iface)) {
-        summary.interface_dropped = after.saturating_sub(before);
-    }
-    Ok(summary)
-}
-
 /// The outages of a session, one line each (empty when there were none).
-pub fn outage_lines(outages: &[launchbench::shell::transport::Outage], end_ns: u64) -> Vec<String> {
+pub fn outage_lines(outages: &[Outage], end_ns: u64) -> Vec<String> {
     outages
         .iter()
         .map(|o| {
@@ -285,50 +241,137 @@ pub fn outage_lines(outages: &[launchbench::shell::transport::Outage], end_ns: u
         .collect()
 }
 
-/// Below this much free space where a recording goes, it is warned about at start: a busy bus
-/// records a few MB a minute, and a recording that fills the disk stops early (said, exit 3).
-pub const LOW_DISK_BYTES: u64 = 256 << 20;
+/// Creates the recording at `path` for a session on `cfg`'s bus, and warns on stderr where its
+/// disk has little room left (a recording that fills it stops early: said, exit 3).
+pub fn create_recorder(path: &Path, info: RecordingInfo, cfg: &BenchConfig, flush: Duration) -> Result<Recorder> {
+    let rec = Recorder::create(
+        path,
+        info,
+        cfg.bus.recording_codec(),
+        launchbench::shell::session::RECORDER_QUEUE,
+        flush,
+    )?;
+    if let Some((dir, free)) = launchbench::shell::files::low_free_space(path) {
+        eprintln!(
+            "warning: only {:.1} MB free at {}: the recording may fill it and stop early (it would say so; exit 3)",
+            free as f64 / 1e6,
+            dir.display()
+        );
+    }
+    Ok(rec)
+}
 
-/// Warns on stderr when the file system of `recording` has less than [`LOW_DISK_BYTES`] free.
-pub fn warn_if_disk_nearly_full(recording: &Path) {
-    let dir = match recording.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    if let Some(free) = launchbench::shell::socketcan::free_space(dir) {
-        if free < LOW_DISK_BYTES {
-            eprintln!(
-                "warning: only {:.1} MB free at {}: the recording may fill it and stop early (it would say so; exit 3)",
-                free as f64 / 1e6,
-                dir.display()
-            );
-        }
+/// What a recording of a session on `cfg` says about itself.
+pub fn recording_info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
+    RecordingInfo {
+        config_name: cfg.origin.clone(),
+        config_text: cfg.text.clone(),
+        dbc_text: cfg.bus.dbc_text.clone(),
+        interface: iface.to_string(),
+        notes: String::new(),
+        attachments: Vec::new(),
     }
 }
 
-/// The end of a recording: Ok(None) when it was finished whole, Ok(Some(why)) when it stopped
-/// early on a failed write (a full disk; already said on stderr, the verdicts still count:
-/// exit 3), an error otherwise.
-pub fn finish_recording(
-    rec: launchbench::shell::recorder::Recorder,
-    stats: launchbench::shell::recorder::SessionStats,
-) -> Result<Option<String>> {
-    match rec.finish(stats) {
-        Ok(_) => Ok(None),
-        Err(e @ launchbench::shell::recorder::RecorderError::Incomplete { .. }) => {
-            eprintln!("launchbench: {e}");
-            Ok(Some(e.to_string()))
-        }
-        Err(e) => Err(e.into()),
+/// Finishes a session's recording; one cut short (a full disk) is said on stderr and set in
+/// the summary (exit 3), the verdicts still count.
+pub fn finish_recording(rec: Recorder, summary: &mut RunSummary) -> Result<()> {
+    launchbench::shell::session::finish_recording(rec, summary)?;
+    if let Some(why) = &summary.recording_incomplete {
+        eprintln!("launchbench: {why}");
     }
+    Ok(())
 }
 
 /// Exit code 3: the session ran and was judged, but its recording is incomplete.
 pub const EXIT_RECORDING_INCOMPLETE: u8 = 3;
 
-/// Whether any trial was flagged (exit code 1).
-pub fn flagged(trials: &[TrialSummary]) -> bool {
-    trials.iter().any(|t| !t.flags.is_empty() || t.verdict > Verdict::Ok)
+/// Starts the live view if asked for, and says where.
+pub fn start_view(addr: Option<std::net::SocketAddr>, cfg: &BenchConfig) -> Result<Option<LiveView>> {
+    let Some(addr) = addr else { return Ok(None) };
+    let v = LiveView::start(
+        addr,
+        cfg.bus.recording_codec(),
+        launchbench::shell::liveview::Capacity {
+            queue: launchbench::shell::session::RECORDER_QUEUE,
+            ..Default::default()
+        },
+    )?;
+    eprintln!(
+        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
+        v.addr()
+    );
+    Ok(Some(v))
+}
+
+/// Stops the live view (viewers get a moment to catch up) and gives its account on stderr.
+pub fn finish_view(view: Option<LiveView>) -> Option<LiveViewStats> {
+    let v = view?;
+    let s = v.finish();
+    eprintln!(
+        "live view: {} messages, {} records dropped by its queue; {} viewer(s){}",
+        s.messages,
+        s.queue_dropped,
+        s.viewers.len(),
+        if s.viewers.is_empty() { "" } else { ":" }
+    );
+    for v in &s.viewers {
+        eprintln!(
+            "  {}: {} messages on its subscriptions, {} sent, {} lost{}",
+            v.addr,
+            v.offered,
+            v.sent,
+            v.lost,
+            if v.lost > 0 {
+                " (it read too slowly; the recording has them all)"
+            } else {
+                ""
+            }
+        );
+    }
+    Some(s)
+}
+
+/// Prints `value` as pretty JSON on stdout. Through a `Value`: its keys come out sorted at
+/// every level, as launchbench's JSON output always had them.
+pub fn print_json(value: &impl Serialize) -> Result<()> {
+    let v = serde_json::to_value(value)?;
+    writeln!(std::io::stdout().lock(), "{}", serde_json::to_string_pretty(&v)?)?;
+    Ok(())
+}
+
+/// One trial of a run's JSON summary.
+#[derive(Serialize)]
+struct TrialJson<'a> {
+    trial: u32,
+    verdict: Verdict,
+    invalid: &'a Option<String>,
+    flags: &'a [Flag],
+    launch_velocity_mps: f64,
+    twin_launch_velocity_mps: f64,
+    max_overload_g: f64,
+    twin_max_overload_g: f64,
+    launch_time_s: f64,
+    inflation_pressure_pa: f64,
+    largest_residuals: Residuals,
+}
+
+/// A run's, demo's or replay's JSON summary.
+#[derive(Serialize)]
+struct SummaryJson<'a> {
+    trials: Vec<TrialJson<'a>>,
+    frames_received: u64,
+    frames_dropped: u64,
+    interface_dropped: u64,
+    recorder_dropped: u64,
+    counts: &'a BenchCounts,
+    recording: Option<String>,
+    outages: &'a [Outage],
+    recording_incomplete: &'a Option<String>,
+    bus_down_ms: f64,
+    frames_not_sent: u64,
+    live_view: Option<&'a LiveViewStats>,
+    latency: &'a Option<LatencyReport>,
 }
 
 /// The per-trial table of a run, demo or replay, or its JSON summary (with the live view's
@@ -337,46 +380,43 @@ pub fn print_summary(
     s: &RunSummary,
     json: bool,
     path: Option<&PathBuf>,
-    live_view: Option<&launchbench::shell::liveview::LiveViewStats>,
+    live_view: Option<&LiveViewStats>,
 ) -> Result<()> {
     let mut out = std::io::stdout().lock();
     if json {
-        let trials: Vec<serde_json::Value> = s
+        let trials = s
             .trials
             .iter()
-            .map(|t| {
-                serde_json::json!({
-                    "trial": t.trial,
-                    "verdict": t.verdict,
-                    "invalid": t.invalid,
-                    "flags": t.flags,
-                    "launch_velocity_mps": t.launch_velocity_mps,
-                    "twin_launch_velocity_mps": t.twin_launch_velocity_mps,
-                    "max_overload_g": t.max_overload_g,
-                    "twin_max_overload_g": t.twin_max_overload_g,
-                    "launch_time_s": t.launch_time_s,
-                    "inflation_pressure_pa": t.inflation_pressure_pa,
-                    "largest_residuals": t.largest_residuals,
-                })
+            .map(|t| TrialJson {
+                trial: t.trial,
+                verdict: t.verdict,
+                invalid: &t.invalid,
+                flags: &t.flags,
+                launch_velocity_mps: t.launch_velocity_mps,
+                twin_launch_velocity_mps: t.twin_launch_velocity_mps,
+                max_overload_g: t.max_overload_g,
+                twin_max_overload_g: t.twin_max_overload_g,
+                launch_time_s: t.launch_time_s,
+                inflation_pressure_pa: t.inflation_pressure_pa,
+                largest_residuals: t.largest_residuals,
             })
             .collect();
-        let v = serde_json::json!({
-            "trials": trials,
-            "frames_received": s.frames_received,
-            "frames_dropped": s.frames_dropped,
-            "interface_dropped": s.interface_dropped,
-            "recorder_dropped": s.recorder_dropped,
-            "counts": s.counts,
-            "recording": path.map(|p| p.display().to_string()),
-            "outages": s.outages,
-            "recording_incomplete": s.recording_incomplete,
-            "bus_down_ms": s.counts.bus_down_ns as f64 * 1e-6,
-            "frames_not_sent": s.frames_not_sent,
-            "live_view": live_view,
-            "latency": s.latency,
+        drop(out);
+        return print_json(&SummaryJson {
+            trials,
+            frames_received: s.frames_received,
+            frames_dropped: s.frames_dropped,
+            interface_dropped: s.interface_dropped,
+            recorder_dropped: s.recorder_dropped,
+            counts: &s.counts,
+            recording: path.map(|p| p.display().to_string()),
+            outages: &s.outages,
+            recording_incomplete: &s.recording_incomplete,
+            bus_down_ms: s.counts.bus_down_ns as f64 * 1e-6,
+            frames_not_sent: s.frames_not_sent,
+            live_view,
+            latency: &s.latency,
         });
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
-        return Ok(());
     }
     writeln!(
         out,
@@ -466,6 +506,92 @@ pub fn print_summary(
     Ok(())
 }
 
+/// A campaign report as a table (or its JSON), and the files written.
+pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result<()> {
+    if json {
+        return print_json(&r.to_json());
+    }
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", r.plan.name)?;
+    writeln!(
+        out,
+        "{:<6} {:<24} {:>9} {:>9} {:>8} {:>8}  result",
+        "trial", "set", "v [m/s]", "twin", "n [g]", "t [s]"
+    )?;
+    for t in &r.results {
+        let s = t.summary.as_ref();
+        let f = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
+        let failed: Vec<String> = t
+            .criteria
+            .iter()
+            .filter(|c| !c.pass)
+            .map(|c| match c.name {
+                "judgeable" => c.detail.clone(),
+                _ => format!("{} ({} {}, limit {})", c.name, c.measured, c.unit, c.limit),
+            })
+            .collect();
+        // Absent figures of a trial not judged: a dash here, the reason in the result column.
+        let judged = s.filter(|x| x.not_judged().is_none());
+        writeln!(
+            out,
+            "{:<6} {:<24} {:>9} {:>9} {:>8} {:>8}  {}",
+            t.planned.index,
+            t.planned.label,
+            f(judged.map(|x| x.launch_velocity_mps), 3),
+            f(s.map(|x| x.twin_launch_velocity_mps), 3),
+            f(judged.map(|x| x.max_overload_g), 2),
+            f(judged.map(|x| x.launch_time_s), 3),
+            if t.pass {
+                "pass".to_string()
+            } else {
+                format!("FAIL: {}", failed.join("; "))
+            }
+        )?;
+    }
+    let excused: Vec<String> = r
+        .results
+        .iter()
+        .filter(|t| !t.excused.is_empty())
+        .map(|t| format!("trial {} ({})", t.planned.index, t.excused.len()))
+        .collect();
+    if !excused.is_empty() {
+        writeln!(
+            out,
+            "sensor silences inside the virtual launcher's own stalls, shown in the report and not counted: {}",
+            excused.join(", ")
+        )?;
+    }
+    let a = r.agreement();
+    writeln!(
+        out,
+        "twin vs measured launch velocity: mean {:.3} %, max {:.3} % over {} trials",
+        a.mean_abs_error_rel * 100.0,
+        a.max_abs_error_rel * 100.0,
+        a.trials
+    )?;
+    if let Some(s) = &r.stopped {
+        writeln!(out, "stopped: {s}")?;
+    }
+    if r.trace.interface_dropped > 0 {
+        writeln!(
+            out,
+            "the interface {} dropped {} frames below the socket during the campaign (its sysfs counters): the evidence is incomplete",
+            r.trace.interface, r.trace.interface_dropped
+        )?;
+    }
+    writeln!(
+        out,
+        "campaign {}: {} of {} trials passed",
+        if r.pass() { "PASS" } else { "FAIL" },
+        r.results.iter().filter(|t| t.pass).count(),
+        r.plan.trials.len()
+    )?;
+    for f in files {
+        writeln!(out, "wrote {}", f.display())?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -487,13 +613,5 @@ mod tests {
         assert_eq!(rt_priority("80"), Ok(80));
         assert!(cpu_index("-1").is_err() && cpu_index("nan").is_err() && cpu_index("99999").is_err());
         assert_eq!(cpu_index("1"), Ok(1));
-    }
-
-    #[test]
-    fn start_time_names_are_utc_dates() {
-        assert_eq!(start_time_name(0), "launchbench-19700101T000000Z.mcap");
-        assert_eq!(start_time_name(1_797_435_730), "launchbench-20261216T154210Z.mcap");
-        assert_eq!(start_time_name(951_782_400), "launchbench-20000229T000000Z.mcap");
-        assert_eq!(utc_date(1_797_379_200), "2026-12-16");
     }
 }

@@ -1,13 +1,15 @@
 //! `launchbench replay`: the bench core run again on a recording's inputs.
 
-use crate::common::print_summary;
-use anyhow::{Context, Result};
+use crate::common::{print_json, print_report, print_summary};
+use anyhow::Result;
 use clap::Args;
+use launchbench::bench::{BenchCounts, TrialSummary};
 use launchbench::campaign;
 use launchbench::config::Override;
-use launchbench::replay;
-use launchbench::shell::live::RunSummary;
-use launchbench::shell::reader;
+use launchbench::replay::{self, ClockAnomalies, Comparison};
+use launchbench::shell::report::CampaignReport;
+use launchbench::shell::{reader, replayed};
+use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -88,59 +90,38 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let cfg = replay::session_config(&session, other)?;
     // The recorded UAV mass is an input of the session (a campaign sets it per trial); an
     // explicit --set uav.mass_kg replaces it, and says so.
-    let mass_set = a.set.iter().any(|o| o.key == "uav.mass_kg");
-    let masses_replaced = if mass_set {
-        replay::set_uav_mass(&mut session, cfg.launcher.uav_mass_kg)
-    } else {
-        0
-    };
+    let masses_replaced = replayed::replace_uav_mass(&mut session, &a.set, &cfg);
     let used_cfg = cfg.clone();
     let started = std::time::Instant::now();
     let outcome = replay::replay(&session, cfg);
     let elapsed_s = started.elapsed().as_secs_f64().max(1e-9);
     let comparisons = replay::compare(&session, &outcome);
-    let exact_expected = !rejudge
-        && session.format == "mcap"
-        && !session.synthetic_clock
-        && session.truncated.is_none()
-        && session.recorder_dropped == 0;
+    let exact_expected = replayed::exact_expected(&session, rejudge);
     let identical = comparisons.iter().all(|c| c.identical);
     let span_s = (outcome.span_ns.1 - outcome.span_ns.0) as f64 * 1e-9;
-    let summary = RunSummary {
-        trials: outcome.trials.clone(),
-        frames_received: outcome.frames,
-        frames_dropped: 0,
-        recorder_dropped: session.recorder_dropped,
-        interface_dropped: 0,
-        counts: outcome.counts,
-        outages: recorded_outages(&session),
-        frames_not_sent: 0,
-        recording_incomplete: None,
-        // The bench's latency is the live loop's, not the core's: a replay has none.
-        latency: None,
-    };
+    let summary = replayed::summary(&session, &outcome);
     let mut out = std::io::stdout().lock();
     if a.json {
-        let v = serde_json::json!({
-            "source": session.source,
-            "format": session.format,
-            "rejudged": rejudge,
-            "identical": identical,
-            "comparisons": comparisons,
-            "trials": summary.trials,
-            "frames": outcome.frames,
-            "counts": outcome.counts,
-            "recorder_dropped": session.recorder_dropped,
-            "truncated": session.truncated,
-            "synthetic_clock": session.synthetic_clock,
-            "unreadable_lines": session.unreadable_lines,
-            "clock_anomalies": session.clock,
-            "uav_mass_inputs_replaced": masses_replaced,
-            "span_s": span_s,
-            "elapsed_s": elapsed_s,
-            "frames_per_s": outcome.frames as f64 / elapsed_s,
-        });
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        drop(out);
+        print_json(&ReplayJson {
+            source: &session.source,
+            format: session.format,
+            rejudged: rejudge,
+            identical,
+            comparisons: &comparisons,
+            trials: &summary.trials,
+            frames: outcome.frames,
+            counts: &outcome.counts,
+            recorder_dropped: session.recorder_dropped,
+            truncated: &session.truncated,
+            synthetic_clock: session.synthetic_clock,
+            unreadable_lines: session.unreadable_lines,
+            clock_anomalies: &session.clock,
+            uav_mass_inputs_replaced: masses_replaced,
+            span_s,
+            elapsed_s,
+            frames_per_s: outcome.frames as f64 / elapsed_s,
+        })?;
     } else {
         writeln!(
             out,
@@ -213,48 +194,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             (None, Some(text)) => campaign::parse_plan(&format!("{} (attached plan.toml)", session.source), text)?,
             (None, None) => anyhow::bail!("--report needs criteria: give --plan (the recording has no plan attached)"),
         };
-        let results: Vec<_> = plan
-            .trials
-            .iter()
-            .enumerate()
-            .filter_map(|(i, planned)| {
-                let t = outcome.trials.get(i)?;
-                let counters = campaign::TrialCounters {
-                    kernel_dropped: 0,
-                    recorder_dropped: 0,
-                    encoder_frames_lost: outcome.lost_frames_per_trial.get(i).copied().unwrap_or(0),
-                    encoder_frames_lost_in_stalls: outcome.encoder_gaps_per_trial.get(i).map_or(0, |g| {
-                        campaign::lost_in_stalls(g.iter().copied(), 0, &session.launcher_stalls)
-                    }),
-                };
-                Some(campaign::judge_with_stalls(
-                    planned,
-                    Some(t),
-                    counters,
-                    &plan.criteria,
-                    "",
-                    &session.launcher_stalls,
-                ))
-            })
-            .collect();
-        let stopped = (results.len() < plan.trials.len()).then(|| {
-            format!(
-                "the recording holds {} of the plan's {} trials",
-                results.len(),
-                plan.trials.len()
-            )
-        });
-        let rec_bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
-        let mut trace =
-            crate::accept::traceability(&used_cfg, &plan, &a.file, &rec_bytes, "replay", &summary, "replay")?;
-        trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
-        let mut report = crate::accept::build_report(&used_cfg, plan, results, trace, &a.file, &rec_bytes, stopped)?;
-        // The virtual launcher's stalls as recorded: the report agrees with the live one.
-        report.launcher_stalls = session.launcher_stalls.clone();
+        let report = CampaignReport::of_replay(&used_cfg, plan, &session, &outcome, &summary, &a.file)?;
         report_pass = Some(report.pass());
         let files = report.write(dir)?;
         if !a.json {
-            crate::accept::print_report(&report, false, &files)?;
+            print_report(&report, false, &files)?;
         }
     }
     if exact_expected && !identical {
@@ -263,30 +207,31 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
     if let Some(pass) = report_pass {
         return Ok(if pass { ExitCode::SUCCESS } else { ExitCode::from(1) });
     }
-    Ok(if crate::common::flagged(&summary.trials) {
+    Ok(if summary.flagged() {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
 }
 
-/// The bus outages the live shell told the core of, as recorded (`/bench/bus`).
-fn recorded_outages(s: &launchbench::replay::Session) -> Vec<launchbench::shell::transport::Outage> {
-    let mut out: Vec<launchbench::shell::transport::Outage> = Vec::new();
-    for i in &s.inputs {
-        if let launchbench::replay::Input::Bus { t_ns, up, detail } = i {
-            match (up, out.last_mut()) {
-                (true, Some(o)) if o.to_ns.is_none() => o.to_ns = Some(*t_ns),
-                (false, _) => out.push(launchbench::shell::transport::Outage {
-                    from_ns: *t_ns,
-                    to_ns: None,
-                    why: detail.clone(),
-                    failed_reopens: 0,
-                    last_reopen_error: None,
-                }),
-                _ => {}
-            }
-        }
-    }
-    out
+/// `replay --json`.
+#[derive(Serialize)]
+struct ReplayJson<'a> {
+    source: &'a str,
+    format: &'a str,
+    rejudged: bool,
+    identical: bool,
+    comparisons: &'a [Comparison],
+    trials: &'a [TrialSummary],
+    frames: u64,
+    counts: &'a BenchCounts,
+    recorder_dropped: u64,
+    truncated: &'a Option<String>,
+    synthetic_clock: bool,
+    unreadable_lines: usize,
+    clock_anomalies: &'a ClockAnomalies,
+    uav_mass_inputs_replaced: usize,
+    span_s: f64,
+    elapsed_s: f64,
+    frames_per_s: f64,
 }

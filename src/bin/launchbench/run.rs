@@ -1,23 +1,20 @@
 //! `launchbench run`, `launchbench demo` and `launchbench inspect`.
 
-use crate::common::{counting_interface_drops, flagged, print_summary, stalls_note, ConfigArgs};
+use crate::common::{
+    finish_recording, finish_view, print_summary, recording_info, stalls_note, start_view, ConfigArgs,
+};
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::bench::Bench;
-use launchbench::config::{self, BenchConfig};
+use launchbench::config;
 use launchbench::shell::demo::{self, DemoPlan};
-use launchbench::shell::live::{self, Limits};
-use launchbench::shell::liveview::{self, LiveView};
-use launchbench::shell::recorder::{Recorder, RecordingInfo, SessionStats};
-use launchbench::shell::socketcan::SocketCan;
+use launchbench::shell::live::Limits;
+use launchbench::shell::liveview;
+use launchbench::shell::session::{BusChoice, Session, SessionOptions};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
-
-/// Records that may wait for the writer: deep enough to ride out a slow disk (or an emulated
-/// machine) for several seconds at a full bus; each is at most a few dozen bytes.
-const RECORDER_QUEUE: usize = 1 << 18;
 
 /// Run the bench live on a CAN interface: twin in parallel, deviation flags, status and permit
 /// frames, and a recording of everything.
@@ -116,17 +113,6 @@ pub struct RunArgs {
     /// Pin the loop thread to this CPU (one of the process's allowed CPUs; with or without --rt).
     #[arg(long, value_name = "N", value_parser = crate::common::cpu_index)]
     cpu: Option<usize>,
-}
-
-fn info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
-    RecordingInfo {
-        config_name: cfg.origin.clone(),
-        config_text: cfg.text.clone(),
-        dbc_text: cfg.bus.dbc_text.clone(),
-        interface: iface.to_string(),
-        notes: String::new(),
-        attachments: Vec::new(),
-    }
 }
 
 /// The status as plain lines on stderr (not a terminal): a line per state change and trial.
@@ -234,22 +220,20 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 .duration_since(std::time::UNIX_EPOCH)?
                 .as_secs();
             let dir = dir.clone().unwrap_or_else(|| PathBuf::from("recordings"));
-            Some(crate::common::free_name(&dir.join(crate::common::start_time_name(now))))
+            Some(crate::common::free_name(
+                &dir.join(launchbench::shell::files::start_time_name(now)),
+            ))
         }
     };
     let rec = match &path {
-        Some(p) => Some(Recorder::create(
+        Some(p) => Some(crate::common::create_recorder(
             p,
-            info(&cfg, &a.iface),
-            cfg.bus.recording_codec(),
-            RECORDER_QUEUE,
+            recording_info(&cfg, &a.iface),
+            &cfg,
             Duration::from_millis(a.flush_ms.max(1)),
         )?),
         None => None,
     };
-    if let Some(p) = &path {
-        crate::common::warn_if_disk_nearly_full(p);
-    }
     let view = start_view(a.live, &cfg)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     // The recorder and the live view have their threads (normal priority, any CPU): from here
@@ -272,124 +256,59 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     let tty = std::io::stdout().is_terminal() && !a.json;
     let mut plain = PlainStatus::default();
-    let summary = counting_interface_drops(&a.iface, || {
-        rt.block_on(async {
-            let mut sock = SocketCan::open_even_if_down(&a.iface, cfg.bus.fd)?;
-            // A deep receive queue rides out scheduling hiccups instead of losing frames (4 MB is
-            // several seconds of a full bus); without CAP_NET_ADMIN it falls back to rmem_max.
-            sock.force_receive_buffer(4 << 20)?;
-            // From here on nothing on the bus is missed: said, so that whoever starts the traffic
-            // (an operator, a script) knows when.
-            eprintln!(
-                "reading {}{}; Ctrl-C to stop",
-                a.iface,
-                path.as_ref()
-                    .map_or(String::new(), |p| format!(", recording to {}", p.display()))
-            );
-            let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), a.uav_mass);
-            let stop = async {
-                let mut term =
-                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {},
-                    _ = term.recv() => {},
-                }
-            };
-            let limits = Limits {
-                duration: a.duration.map(Duration::from_secs_f64),
-                trials: a.trials,
-            };
-            live::run_bench(
-                &mut sock,
-                &mut bench,
-                rec.as_ref(),
-                &launchbench::shell::unix_time_ns,
-                limits,
-                stop,
-                |b| {
-                    if tty {
-                        live_line(b)
-                    } else {
-                        plain.update(b)
-                    }
-                },
-                None,
-                view.as_ref(),
-                None,
-            )
-            .await
-            .context("live bench")
-        })
+    let opts = SessionOptions {
+        uav_mass_kg: a.uav_mass,
+        limits: Limits {
+            duration: a.duration.map(Duration::from_secs_f64),
+            trials: a.trials,
+        },
+        recorder: rec.as_ref(),
+        view: view.as_ref(),
+        ..SessionOptions::new(&cfg, BusChoice::Socket { iface: a.iface.clone() })
+    };
+    let outcome = rt.block_on(async {
+        let session = Session::open(opts)?;
+        // From here on nothing on the bus is missed: said, so that whoever starts the traffic
+        // (an operator, a script) knows when.
+        eprintln!(
+            "reading {}{}; Ctrl-C to stop",
+            a.iface,
+            path.as_ref()
+                .map_or(String::new(), |p| format!(", recording to {}", p.display()))
+        );
+        let stop = async {
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {},
+                _ = term.recv() => {},
+            }
+        };
+        let on_live = |b: &Bench| {
+            if tty {
+                live_line(b)
+            } else {
+                plain.update(b)
+            }
+        };
+        session.run(stop, on_live).await.context("live bench")
     })?;
-    let mut summary = summary;
+    let mut summary = outcome.summary;
     if tty {
         println!();
     }
     if let Some(r) = rec {
-        summary.recording_incomplete = crate::common::finish_recording(
-            r,
-            SessionStats {
-                frames_received: summary.frames_received,
-                frames_dropped: summary.frames_dropped,
-                ..Default::default()
-            },
-        )?;
+        finish_recording(r, &mut summary)?;
     }
     let live_view = finish_view(view);
     print_summary(&summary, a.json, path.as_ref(), live_view.as_ref())?;
     Ok(if summary.recording_incomplete.is_some() {
         ExitCode::from(crate::common::EXIT_RECORDING_INCOMPLETE)
-    } else if flagged(&summary.trials) {
+    } else if summary.flagged() {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
     })
-}
-
-/// Starts the live view if asked for, and says where.
-fn start_view(addr: Option<std::net::SocketAddr>, cfg: &BenchConfig) -> Result<Option<LiveView>> {
-    let Some(addr) = addr else { return Ok(None) };
-    let v = LiveView::start(
-        addr,
-        cfg.bus.recording_codec(),
-        liveview::Capacity {
-            queue: RECORDER_QUEUE,
-            ..Default::default()
-        },
-    )?;
-    eprintln!(
-        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
-        v.addr()
-    );
-    Ok(Some(v))
-}
-
-/// Stops the live view (viewers get a moment to catch up) and gives its account on stderr.
-fn finish_view(view: Option<LiveView>) -> Option<liveview::LiveViewStats> {
-    let v = view?;
-    let s = v.finish();
-    eprintln!(
-        "live view: {} messages, {} records dropped by its queue; {} viewer(s){}",
-        s.messages,
-        s.queue_dropped,
-        s.viewers.len(),
-        if s.viewers.is_empty() { "" } else { ":" }
-    );
-    for v in &s.viewers {
-        eprintln!(
-            "  {}: {} messages on its subscriptions, {} sent, {} lost{}",
-            v.addr,
-            v.offered,
-            v.sent,
-            v.lost,
-            if v.lost > 0 {
-                " (it read too slowly; the recording has them all)"
-            } else {
-                ""
-            }
-        );
-    }
-    Some(s)
 }
 
 /// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
@@ -451,14 +370,12 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
     };
     let view = start_view(a.live, &cfg)?;
-    let rec = Recorder::create(
+    let rec = crate::common::create_recorder(
         &record_file,
-        info(&cfg, "memory (demo)"),
-        cfg.bus.recording_codec(),
-        RECORDER_QUEUE,
+        recording_info(&cfg, "memory (demo)"),
+        &cfg,
         Duration::from_millis(100),
     )?;
-    crate::common::warn_if_disk_nearly_full(&record_file);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -478,14 +395,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     }
     let (mut summary, launcher) = rt.block_on(demo::demo(&cfg, Some(&rec), view.as_ref(), plan))?;
     let live_view = finish_view(view);
-    summary.recording_incomplete = crate::common::finish_recording(
-        rec,
-        SessionStats {
-            frames_received: summary.frames_received,
-            frames_dropped: summary.frames_dropped,
-            ..Default::default()
-        },
-    )?;
+    finish_recording(rec, &mut summary)?;
     print_summary(&summary, a.json, Some(&record_file), live_view.as_ref())?;
     if !a.json {
         for r in &launcher.releases {
@@ -500,19 +410,14 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     if let Some(note) = stalls_note(&launcher.stalls) {
         eprintln!("{note}");
     }
-    // A sensor silence inside one of those stalls is this machine's doing, not the launcher's:
-    // it stays in the summary and the recording, but does not fail the demo.
-    let real = |t: &launchbench::bench::TrialSummary| t.flags.iter().any(|f| !launcher.explains(f));
     if summary.recording_incomplete.is_some() {
         return Ok(ExitCode::from(crate::common::EXIT_RECORDING_INCOMPLETE));
     }
-    let [nominal, faulty] = &summary.trials[..] else {
-        return Ok(ExitCode::from(1));
-    };
-    if flagged(std::slice::from_ref(nominal)) && !real(nominal) {
+    let verdict = demo::judge_demo(&summary.trials, &launcher);
+    if verdict.nominal_excused {
         eprintln!("demo: the nominal firing's only flags are sensor silences inside those stalls; taken as passed");
     }
-    Ok(if !real(nominal) && real(faulty) {
+    Ok(if verdict.pass {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)

@@ -4,6 +4,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::can::{candump, Codec, TimedFrame};
 use launchbench::shell::transport::FrameSource;
+use launchbench::survey::{MappedSignal, Survey};
+use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -84,20 +86,17 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
     let mapped = cfg
         .as_ref()
         .map(|c| launchbench::survey::check_map(&frames, &c.bus, c.launcher.cylinder.atmospheric_pressure_pa));
-    let mut out = std::io::stdout().lock();
     if a.json {
-        let mut v = serde_json::to_value(&s)?;
-        v["unreadable_lines"] = bad_lines.into();
-        if let Some(m) = &mapped {
-            v["mapped"] = serde_json::to_value(m)?;
-        }
-        if a.skeleton {
-            v["skeleton"] = s.skeleton().into();
-        }
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        crate::common::print_json(&SurveyJson {
+            survey: &s,
+            unreadable_lines: bad_lines,
+            mapped: mapped.as_deref(),
+            skeleton: a.skeleton.then(|| s.skeleton()),
+        })?;
         let unfit = mapped.is_some_and(|m| m.iter().any(|r| !r.plausible));
         return Ok(if unfit { ExitCode::from(1) } else { ExitCode::SUCCESS });
     }
+    let mut out = std::io::stdout().lock();
     writeln!(
         out,
         "{} frames over {:.2} s; {} error frames, {} remote frames",
@@ -166,6 +165,18 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `survey --json`: the survey, and what this command adds to it.
+#[derive(Serialize)]
+struct SurveyJson<'a> {
+    #[serde(flatten)]
+    survey: &'a Survey,
+    unreadable_lines: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mapped: Option<&'a [MappedSignal]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    skeleton: Option<String>,
 }
 
 /// Frames from `iface` for `duration` or until Ctrl-C.
