@@ -10,7 +10,7 @@ use crate::launcher::LauncherOptions;
 use crate::shell::demo::{VirtualOnBus, VirtualOutcome};
 use crate::shell::live::{self, Limits, LoopOptions, RunSummary};
 use crate::shell::liveview::LiveView;
-use crate::shell::memory::MemoryBus;
+use crate::shell::memory::{MemoryBus, MemorySocket};
 use crate::shell::recorder::{Recorder, RecorderError, SessionStats};
 use crate::shell::sim::Stall;
 use crate::shell::socketcan::{self, SocketCan};
@@ -81,6 +81,7 @@ enum Link {
     },
     Virtual {
         bus: MemoryBus,
+        sock: MemorySocket,
         launcher: VirtualOnBus,
         stalls: Option<std::sync::mpsc::Receiver<Stall>>,
     },
@@ -124,7 +125,15 @@ impl<'a> Session<'a> {
             BusChoice::Virtual { bus, launcher } => {
                 let mut launcher = VirtualOnBus::spawn(&bus, cfg, launcher);
                 let stalls = launcher.take_stalls();
-                Link::Virtual { bus, launcher, stalls }
+                // The bench's socket attaches now, before anyone else the caller puts on the bus
+                // sends (the demo's operator charges at once): it hears the whole session.
+                let sock = bus.socket(1 << 16);
+                Link::Virtual {
+                    bus,
+                    sock,
+                    launcher,
+                    stalls,
+                }
             }
         };
         Ok(Session {
@@ -156,7 +165,7 @@ impl<'a> Session<'a> {
             controller,
             link,
         } = self;
-        let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), uav_mass_kg);
+        let new_bench = || Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), uav_mass_kg);
         match link {
             Link::Socket {
                 mut sock,
@@ -170,6 +179,7 @@ impl<'a> Session<'a> {
                     controller: controller.map(|c| c as &mut dyn Controller),
                     ..LoopOptions::new(&crate::shell::unix_time_ns)
                 };
+                let mut bench = new_bench();
                 let mut summary = live::run_bench(&mut sock, &mut bench, opts, stop, on_live).await?;
                 if let (Some(before), Some(after)) = (drops_before, socketcan::interface_rx_drops(&iface)) {
                     summary.interface_dropped = after.saturating_sub(before);
@@ -179,9 +189,13 @@ impl<'a> Session<'a> {
                     launcher: None,
                 })
             }
-            Link::Virtual { bus, launcher, stalls } => {
-                // The bench attaches now, after whoever else the caller put on the bus.
-                let mut sock = bus.socket(1 << 16);
+            Link::Virtual {
+                bus,
+                mut sock,
+                launcher,
+                stalls,
+            } => {
+                let mut bench = new_bench();
                 let clock = move || bus.now_ns();
                 let opts = LoopOptions {
                     limits,
