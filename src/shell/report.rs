@@ -21,8 +21,8 @@ pub enum ReportError {
     Io { path: String, source: std::io::Error },
     #[error("{path}: {message}")]
     Recording { path: String, message: String },
-    #[error(transparent)]
-    Plot(#[from] crate::shell::plot::PlotError),
+    #[error("plot: {0}")]
+    Plot(String),
 }
 
 /// Where the evidence came from.
