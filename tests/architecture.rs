@@ -1,6 +1,7 @@
 //! The tree's promise, checked: everything outside `src/shell/` and `src/bin/` is pure — it
 //! imports no shell and touches no socket, file, thread or clock — so live runs, replays and
-//! tests share one path. The bench core does not reach into the emulator either.
+//! tests share one path. The bench core does not reach into the emulator either, and the CLI's
+//! subcommands do not import each other.
 
 use std::path::{Path, PathBuf};
 
@@ -122,6 +123,75 @@ fn each_pure_layer_imports_only_the_layers_below_it() {
     assert!(
         bad.is_empty(),
         "imports against the layering (docs/ARCHITECTURE.md):\n{}",
+        bad.join("\n")
+    );
+}
+
+/// The crate modules a piece of code names: `crate::NAME` and `super::NAME`, also each item of
+/// a `crate::{a, b::c}` group.
+fn modules_named(text: &str) -> Vec<String> {
+    let ident = |s: &str| -> String {
+        s.trim_start()
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let mut names = Vec::new();
+    for prefix in ["crate::", "super::"] {
+        for (i, _) in text.match_indices(prefix) {
+            let rest = &text[i + prefix.len()..];
+            match rest.strip_prefix('{') {
+                Some(group) => {
+                    let group = &group[..group.find('}').unwrap_or(group.len())];
+                    names.extend(group.split(',').map(ident));
+                }
+                None => names.push(ident(rest)),
+            }
+        }
+    }
+    names.retain(|n| !n.is_empty());
+    names
+}
+
+#[test]
+fn module_names_are_found_in_paths_and_groups() {
+    let text = "use crate::common::Force;\nuse crate::{run, accept::x};\nlet y = super::replay::f();";
+    assert_eq!(modules_named(text), ["common", "run", "accept", "replay"]);
+}
+
+/// A subcommand's module (src/bin/launchbench/) uses the library, `common` and what main.rs
+/// shares, never another subcommand's module: what two subcommands need belongs below the CLI
+/// (docs/ARCHITECTURE.md, "Where a subcommand's logic goes"). `common` imports none of them.
+#[test]
+fn no_subcommand_module_imports_another() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/bin/launchbench");
+    let mut files = Vec::new();
+    rust_files(&dir, &mut files);
+    let module = |p: &Path| p.file_stem().unwrap().to_string_lossy().into_owned();
+    let modules: Vec<String> = files.iter().map(|p| module(p)).filter(|m| m != "main").collect();
+    assert!(
+        ["common", "run", "accept", "replay"]
+            .iter()
+            .all(|m| modules.iter().any(|x| x == m)),
+        "the CLI's modules moved: {modules:?}"
+    );
+    let mut bad = Vec::new();
+    for p in &files {
+        let me = module(p);
+        if me == "main" {
+            continue;
+        }
+        for name in modules_named(&code(p)) {
+            if name != me && name != "common" && modules.contains(&name) {
+                bad.push(format!("src/bin/launchbench/{me}.rs: crate::{name}"));
+            }
+        }
+    }
+    bad.sort();
+    bad.dedup();
+    assert!(
+        bad.is_empty(),
+        "subcommand modules importing each other (move the shared part into the library or common.rs):\n{}",
         bad.join("\n")
     );
 }
