@@ -291,3 +291,34 @@ fn decode_reads_fd_lines_by_their_own_messages() {
     assert_eq!(first["signals"]["P_abs"], 3.029);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn help_lists_each_command_in_one_line_each_a_whole_sentence() {
+    // 100 columns: what clap wraps at where it cannot tell a terminal's width.
+    let out = bin().arg("--help").env("COLUMNS", "100").output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let commands: Vec<&str> = text
+        .lines()
+        .skip_while(|l| *l != "Commands:")
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .collect();
+    let names: Vec<&str> = commands.iter().filter_map(|l| l.split_whitespace().next()).collect();
+    for name in [
+        "demo", "run", "accept", "inspect", "replay", "identify", "decode", "survey",
+    ] {
+        assert!(names.contains(&name), "{name} missing:\n{text}");
+    }
+    for line in &commands {
+        // A continuation line would start with the summary column's indent.
+        assert!(
+            !line.starts_with("   "),
+            "a summary broken over lines: `{line}`\n{text}"
+        );
+        let summary = line.split_whitespace().skip(1).collect::<Vec<_>>().join(" ");
+        if !line.trim_start().starts_with("help ") {
+            assert!(summary.ends_with('.'), "not a whole sentence: `{line}`");
+        }
+    }
+}

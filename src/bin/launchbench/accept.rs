@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use std::sync::mpsc;
 use std::time::Duration;
 
-/// Run an acceptance campaign: fire every trial of a plan, judge it, and hand over the evidence.
+/// Run an acceptance campaign: fire a plan's trials, judge them, write the reports.
 ///
 /// For each trial of the plan (UAV mass, inflation pressure, repeats) the bench sets the UAV
 /// mass, charges the launcher through FIRE_COMMAND (with the payload mass), fires when it is

@@ -14,7 +14,9 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Run the bench core again on a recording: the same frames, timestamps, clock ticks and UAV mass.
+/// Run the bench core again on a recording, byte for byte, or re-judge it.
+///
+/// The same frames, timestamps, clock ticks and UAV mass as recorded.
 ///
 /// With the config attached to the recording (the default) the replay reproduces the live run:
 /// its verdicts and its twin, residual, flag, status and estimate channels, compared message by

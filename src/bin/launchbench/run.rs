@@ -16,8 +16,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-/// Run the bench live on a CAN interface: twin in parallel, deviation flags, status and permit
-/// frames, and a recording of everything.
+/// Run the bench live on a CAN interface, judging and recording each firing.
+///
+/// The twin in parallel, deviation flags, status and permit frames, and a recording of
+/// everything.
 ///
 /// Each firing is a trial: at release (LAUNCHER_STATE → firing, or first encoder motion, as the
 /// config's [bench] says) the twin starts with the inflation pressure measured just before,
@@ -311,8 +313,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     })
 }
 
-/// The whole pipeline in one process, on the in-process bus: the virtual launcher (plant) and
-/// the bench (twin), one nominal firing and one with an injected fault, recorded.
+/// Run the whole pipeline in one process: a nominal firing and a faulty one.
+///
+/// The virtual launcher (plant) and the bench (twin) on the in-process bus: one nominal firing
+/// and one with an injected fault, recorded.
 ///
 /// Exit code 0 when the nominal firing passes and the faulty one is flagged, 1 otherwise, 3 when
 /// the recording is incomplete (a full disk: said, the summary printed). A
@@ -424,8 +428,10 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     })
 }
 
-/// Summarise a recording: channels, message counts, time span, trials with their verdicts,
-/// drop counters. Works on a file cut short by a crash (it reads up to where the data ends).
+/// Summarise a recording, also one cut short by a crash.
+///
+/// Channels, message counts, time span, trials with their verdicts, drop counters. A file cut
+/// short by a crash is read up to where its data ends.
 ///
 /// Example:
 ///   launchbench inspect recordings/demo.mcap --json
