@@ -322,3 +322,23 @@ fn help_lists_each_command_in_one_line_each_a_whole_sentence() {
         }
     }
 }
+
+#[test]
+fn run_refuses_a_uav_mass_outside_the_config_tables_range_before_opening_anything() {
+    let out = bin()
+        .args([
+            "run",
+            "--iface",
+            "no-such-iface",
+            "--no-record",
+            "--uav-mass",
+            "1000.5",
+            "--config",
+        ])
+        .arg(reference())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--uav-mass 1000.5: allowed is (0, 1000] kg"), "{err}");
+}

@@ -196,7 +196,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let cfg = a.cfg.load()?;
     crate::common::say_bus(&cfg);
     if let Some(m) = a.uav_mass {
-        anyhow::ensure!(m > 0.0 && m <= 1000.0, "--uav-mass {m}: allowed is (0, 1000] kg");
+        // The bound of uav.mass_kg in the config's table of keys.
+        let row = config::param("uav.mass_kg").context("uav.mass_kg: not a config key")?;
+        anyhow::ensure!(row.refuses(m).is_none(), "--uav-mass {m}: allowed is {}", row.allowed());
     }
     // Outputs open only once the inputs and the interface have been checked.
     crate::common::check_interface(&a.iface)?;
