@@ -116,7 +116,7 @@ pub fn write_identify_report(
             if held { " (held out)" } else { "" },
             t.inflation_pressure_pa / 1e3,
             t.uav_mass_kg,
-            identify_trial_svg(t, &before, &after).map_err(|e| ReportError::Plot(e.to_string()))?
+            identify_trial_svg(t, &before, &after)?
         );
     }
     h += "</body></html>\n";
