@@ -4,6 +4,9 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+#[cfg(feature = "vcan-tests")]
+pub mod vcan;
+
 /// The `launchbench` binary cargo built for these tests.
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_launchbench"))
