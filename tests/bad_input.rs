@@ -167,9 +167,21 @@ fn files_that_are_not_what_they_claim_are_refused_or_counted() {
     // A line that is not text is counted with its line number; the rest is decoded.
     let log = dir.join("mixed.log");
     std::fs::write(&log, b"abc\xff\n(1.000000) vcan0 110#0000000000000000\n").unwrap();
-    let o = run(&["decode", "--dbc", dbc.to_str().unwrap(), log.to_str().unwrap()]);
+    let o = run(&[
+        "decode",
+        "--json",
+        "--dbc",
+        dbc.to_str().unwrap(),
+        log.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("1 frames decoded"), "{}", stderr(&o));
+    let decoded: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(decoded.len(), 1, "{decoded:?}{}", stderr(&o));
+    assert_eq!(decoded[0]["id"], 0x110, "{decoded:?}");
+    // The bad line is named on stderr (decode's JSON is its frames only).
     assert!(stderr(&o).contains("line 1: not UTF-8 text"), "{}", stderr(&o));
     // A forward jump of 300 years in a log: replayed in bounded time and memory, and said.
     let jump = dir.join("jump.log");
@@ -180,10 +192,17 @@ fn files_that_are_not_what_they_claim_are_refused_or_counted() {
     .unwrap();
     let started = std::time::Instant::now();
     let cfg = reference();
-    let o = run(&["replay", jump.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    let o = run(&[
+        "replay",
+        jump.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(started.elapsed().as_secs() < 30, "replay took {:?}", started.elapsed());
-    let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("jumps forward 1 time"), "{out}{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("replay --json ({e}): {}", stderr(&o)));
+    assert_eq!(v["clock_anomalies"]["forward_jumps"], 1, "{}", v["clock_anomalies"]);
     // A plan that does not parse is refused before the replay runs.
     let bad_plan = dir.join("bad-plan.toml");
     std::fs::write(&bad_plan, "[campaign]\nname = 3\n").unwrap();

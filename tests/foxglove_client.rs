@@ -88,29 +88,17 @@ fn foxglove_reference_client_receives_every_recorded_message() {
     assert_eq!(seen["problemCount"], 0, "{}", seen["problems"]);
     assert!(seen["statuses"].as_array().unwrap().is_empty(), "{}", seen["statuses"]);
 
-    // The demo's account of its one viewer: "  ADDR: N messages on its subscriptions, S sent, L lost".
-    let account: Vec<u64> = rest
-        .iter()
-        .find(|l| l.contains("messages on its subscriptions"))
-        .expect("the demo accounts for the viewer")
-        .split(|c: char| !c.is_ascii_digit())
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .take(3)
-        .collect();
-    let (lost, sent, offered) = (account[0], account[1], account[2]);
+    // The demo's account of its one viewer, in its JSON summary: every message on its
+    // subscriptions offered and sent, none lost.
     let counts = seen["counts"].as_object().unwrap();
     let received: u64 = counts.values().map(|v| v.as_u64().unwrap()).sum();
-    assert_eq!((lost, sent, offered), (0, received, received), "{rest:?}");
-    // The same account in the JSON summary.
     let viewers = summary["live_view"]["viewers"].as_array().unwrap();
-    assert_eq!(viewers.len(), 1);
+    assert_eq!(viewers.len(), 1, "{}", summary["live_view"]);
+    let v = &viewers[0];
     assert_eq!(
-        (viewers[0]["sent"].as_u64(), viewers[0]["lost"].as_u64()),
-        (Some(received), Some(0))
+        (v["offered"].as_u64(), v["sent"].as_u64(), v["lost"].as_u64()),
+        (Some(received), Some(received), Some(0)),
+        "{v}"
     );
 
     // Every recorded channel, message for message (/session is written when the file closes).
