@@ -17,9 +17,14 @@ use std::time::Duration;
 fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant() {
     let Some(iface) = bus() else { return };
     let rec = temp("nominal.mcap");
-    let run = spawn_run(&iface, &rec, &["--duration", "5"]);
+    let run = spawn_run(&iface, &rec, &[]);
     let sim = sim_launcher(&iface, "1.0", "3.5").output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    // Stopped once the launcher has stopped sending (not after a fixed time, which a slow start
+    // of sim-launcher under TCG outlasts), so every frame sent could have been received.
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: a signal to our own child process.
+    unsafe { libc::kill(run.id() as i32, libc::SIGINT) };
     let summary = run_summary(&run.wait_with_output().unwrap());
     let t = &summary["trials"][0];
     // Under TCG the emulated launcher's 1 ms loop stalls now and then for several milliseconds

@@ -11,8 +11,8 @@ use std::time::Duration;
 fn outage_the_interface_down_up_and_recreated_mid_session_is_ridden_out() {
     let Some(iface) = bus() else { return };
     let rec = temp("outage.mcap");
-    let run = spawn_run(&iface, &rec, &["--duration", "14"]);
-    let sim = sim_launcher(&iface, "1.0", "11")
+    let run = spawn_run(&iface, &rec, &["--duration", "16"]);
+    let sim = sim_launcher(&iface, "1.0", "13")
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
@@ -22,7 +22,9 @@ fn outage_the_interface_down_up_and_recreated_mid_session_is_ridden_out() {
     ip(&["link", "set", &iface, "down"]);
     std::thread::sleep(Duration::from_millis(500));
     ip(&["link", "set", &iface, "up"]);
-    std::thread::sleep(Duration::from_secs(2));
+    // Long enough for both to reopen (backoff up to 1 s, and the emulated machine's stalls)
+    // before the next outage.
+    std::thread::sleep(Duration::from_secs(4));
     // Deleted and created again (another index): the sockets must be opened anew.
     ip(&["link", "del", &iface]);
     std::thread::sleep(Duration::from_millis(300));

@@ -34,8 +34,24 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        // SIGINT after the firing; SIGKILL during it (release at about 0.8 s, launch 0.22 s).
-        std::thread::sleep(Duration::from_millis(if signal == libc::SIGINT { 2500 } else { 950 }));
+        if signal == libc::SIGINT {
+            // After the firing (release at about 0.8 s, launch 0.22 s).
+            std::thread::sleep(Duration::from_millis(2500));
+        } else {
+            // During the firing: as soon as the release is on disk (a flush is at most 100 ms
+            // after it), not after a fixed time, which a slow start of sim-launcher in the
+            // emulated machine outlasts.
+            let events_so_far = |p: &std::path::Path| {
+                let out = common::bin().arg("inspect").arg(p).arg("--json").output().unwrap();
+                serde_json::from_slice::<serde_json::Value>(&out.stdout)
+                    .map_or(0, |v| v["channels"]["/events"].as_u64().unwrap_or(0))
+            };
+            let since = std::time::Instant::now();
+            while events_so_far(&rec) == 0 {
+                assert!(since.elapsed() < Duration::from_secs(20), "no release recorded");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
         let kill_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap()
