@@ -171,7 +171,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
             report: report.as_ref().map(|p| p.display().to_string()),
             elapsed_s,
         };
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        crate::common::print_json(&v)?;
     } else {
         print_text(&mut out, &fit, &inputs, &sel)?;
         if let Some(p) = &written {

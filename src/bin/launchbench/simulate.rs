@@ -87,7 +87,7 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
         } else {
             serde_json::Value::Array(objs)
         };
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        crate::common::print_json(&v)?;
     } else {
         writeln!(out, "{}", table(&runs))?;
     }

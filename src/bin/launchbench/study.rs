@@ -74,7 +74,7 @@ pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
     let elapsed = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
     if a.json {
-        writeln!(out, "{}", serde_json::to_string_pretty(&sweep_json(&sw, elapsed))?)?;
+        crate::common::print_json(&sweep_json(&sw, elapsed))?;
     } else {
         write!(out, "{}", sweep_table(&sw))?;
         writeln!(
@@ -363,7 +363,7 @@ pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
                 shape: opt.shape.map(|s| format!("{s:?}")),
             }),
         };
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        crate::common::print_json(&v)?;
     } else {
         writeln!(
             out,
