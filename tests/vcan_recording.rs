@@ -34,24 +34,25 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        if signal == libc::SIGINT {
-            // After the firing (release at about 0.8 s, launch 0.22 s).
-            std::thread::sleep(Duration::from_millis(2500));
-        } else {
-            // During the firing: as soon as the release is on disk (a flush is at most 100 ms
-            // after it), not after a fixed time, which a slow start of sim-launcher in the
-            // emulated machine outlasts.
-            let events_so_far = |p: &std::path::Path| {
-                let out = common::bin().arg("inspect").arg(p).arg("--json").output().unwrap();
-                serde_json::from_slice::<serde_json::Value>(&out.stdout)
-                    .map_or(0, |v| v["channels"]["/events"].as_u64().unwrap_or(0))
-            };
-            let since = std::time::Instant::now();
-            while events_so_far(&rec) == 0 {
-                assert!(since.elapsed() < Duration::from_secs(20), "no release recorded");
-                std::thread::sleep(Duration::from_millis(20));
-            }
+        // Timed from the launcher's first frame in the recording, not from its spawn (a slow
+        // process start in the emulated machine outlasts a fixed delay), and without polling
+        // while the firing runs (each poll is a process on the same emulated CPUs).
+        let raw_so_far = |p: &std::path::Path| {
+            let out = common::bin().arg("inspect").arg(p).arg("--json").output().unwrap();
+            serde_json::from_slice::<serde_json::Value>(&out.stdout)
+                .map_or(0, |v| v["channels"]["/can/raw"].as_u64().unwrap_or(0))
+        };
+        let since = std::time::Instant::now();
+        while raw_so_far(&rec) == 0 {
+            assert!(
+                since.elapsed() < Duration::from_secs(20),
+                "no frame of the launcher recorded"
+            );
+            std::thread::sleep(Duration::from_millis(100));
         }
+        // SIGINT after the firing; SIGKILL during it (release at about 0.8 s of the launcher's
+        // time, launch 0.22 s; the first frame is on disk up to a flush, 100 ms, after it came).
+        std::thread::sleep(Duration::from_millis(if signal == libc::SIGINT { 2500 } else { 850 }));
         let kill_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap()
