@@ -19,6 +19,8 @@ impl Bench {
         // there is an event (the ambient is not judged on).
         if self.stream_event(t, Role::AmbientPressure, check, records) {
             self.ambient_pa = pa;
+            // An absolute cylinder pressure can now be read as gauge at rest.
+            self.prerelease.ambient_measured = true;
         }
     }
 }

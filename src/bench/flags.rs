@@ -13,7 +13,24 @@ pub(super) const PENDING_INVALID_NS: u64 = 200_000_000;
 impl Bench {
     pub(super) fn cause(&self, d: &Deviation) -> String {
         let outside = |q: Quantity| self.deviations_active(q);
+        // What the pre-release checks saw before this trial's release names the cause.
+        let seen = |k: FlagKind| {
+            self.trial
+                .as_ref()
+                .is_some_and(|t| t.flags().iter().any(|f| f.kind == k))
+        };
         match d.quantity {
+            Quantity::Pressure if d.residual < 0.0 && seen(FlagKind::LeakArmed) => {
+                "air side: a leak (the charged pressure was seen decaying while armed)".into()
+            }
+            Quantity::Pressure if d.residual > 0.0 && seen(FlagKind::PressureBiasAtRest) => {
+                "pressure sensor bias (it read high at rest before the charge)".into()
+            }
+            Quantity::Velocity | Quantity::Acceleration
+                if seen(FlagKind::PressureBiasAtRest) && !outside(Quantity::Mechanical) =>
+            {
+                "follows the pressure sensor's bias seen at rest: the twin was given a biased inflation pressure".into()
+            }
             Quantity::Pressure if d.residual < 0.0 => {
                 "air side: cylinder pressure below the twin's at this position (leak, valve or low charge; or the drive cable slipping, so the piston travels further than the wedge says)".into()
             }

@@ -14,6 +14,7 @@ impl Bench {
         self.launcher_state = state;
         if state != previous {
             self.outage_inhibit_on_state(state);
+            self.prerelease_on_state(previous, state);
             records.push(Record::Event {
                 t_ns: t,
                 kind: EventKind::State,

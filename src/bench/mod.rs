@@ -10,6 +10,7 @@
 pub mod clock;
 pub mod estimator;
 pub mod monitor;
+pub mod prerelease;
 pub mod record;
 pub mod settings;
 pub mod twin;
@@ -92,6 +93,8 @@ pub struct Bench {
     /// The latest encoder counter gaps (arrival time, frames lost), for a judge that excuses
     /// those inside the virtual launcher's own stalls; bounded.
     encoder_gaps: std::collections::VecDeque<(u64, u64)>,
+    /// The leak check while armed and the bias check at rest (`prerelease`).
+    prerelease: self::prerelease::PreRelease,
 }
 
 impl Bench {
@@ -149,6 +152,7 @@ impl Bench {
             outage_inhibit: OutageInhibit::None,
             newest_ns: 0,
             encoder_gaps: std::collections::VecDeque::new(),
+            prerelease: self::prerelease::PreRelease::new(),
         }
     }
 
@@ -250,6 +254,7 @@ impl Bench {
         // Only the handlers above raise deviations, and this drains them: a frame that
         // returned early has raised none.
         self.raise_deviations(t, records, send);
+        self.prerelease_withhold(t, records, send);
     }
 
     /// Periodic work at `now_ns` (same clock as the frames): status and permit at 100 Hz,

@@ -67,6 +67,10 @@ pub mod flag_bits {
     pub const DROPPED: u16 = 1 << 10;
     /// A trial's measurement is invalid (not judged).
     pub const MEASUREMENT_INVALID: u16 = 1 << 11;
+    /// The charged pressure decays while armed (the permit is withheld).
+    pub const LEAK_ARMED: u16 = 1 << 12;
+    /// The gauge pressure is not zero at rest.
+    pub const PRESSURE_BIAS: u16 = 1 << 13;
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]

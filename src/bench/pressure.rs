@@ -20,6 +20,7 @@ impl Bench {
             return;
         }
         let ts = sample.unwrap_or(t);
+        self.prerelease_on_pressure(ts, p, records);
         self.pressure.push_back((ts, p));
         let keep_ns = (self.settings.pre_release_window_s * 1e9) as u64 * 4;
         while self

@@ -28,6 +28,10 @@ pub enum FlagKind {
     /// The bus went away during the trial (interface down or gone, bus-off): the sensors were
     /// not heard, so the trial is not judgeable.
     BusDown,
+    /// The charged cylinder's pressure decays while armed (a leak): the permit is withheld.
+    LeakArmed,
+    /// The gauge pressure is not zero at rest, the cylinder vented (a sensor bias).
+    PressureBiasAtRest,
 }
 
 impl FlagKind {
@@ -43,6 +47,8 @@ impl FlagKind {
             FlagKind::SensorStuck => "sensor_stuck",
             FlagKind::MeasurementInvalid => "measurement_invalid",
             FlagKind::BusDown => "bus_down",
+            FlagKind::LeakArmed => "leak_armed",
+            FlagKind::PressureBiasAtRest => "pressure_bias_at_rest",
         }
     }
 
@@ -58,6 +64,8 @@ impl FlagKind {
             FlagKind::SensorStuck => flag_bits::SENSOR_STUCK,
             FlagKind::MeasurementInvalid => flag_bits::MEASUREMENT_INVALID,
             FlagKind::BusDown => flag_bits::BUS_ERROR,
+            FlagKind::LeakArmed => flag_bits::LEAK_ARMED,
+            FlagKind::PressureBiasAtRest => flag_bits::PRESSURE_BIAS,
         }
     }
 
@@ -70,7 +78,11 @@ impl FlagKind {
     pub fn is_sensor_fault(self) -> bool {
         matches!(
             self,
-            FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid | FlagKind::BusDown
+            FlagKind::SensorStale
+                | FlagKind::SensorStuck
+                | FlagKind::MeasurementInvalid
+                | FlagKind::BusDown
+                | FlagKind::PressureBiasAtRest
         )
     }
 }
@@ -129,6 +141,8 @@ pub enum EventKind {
     BusDown,
     /// The bus is back (the socket reopened, or frames again after bus-off).
     BusUp,
+    /// At a release: what the pre-release checks concluded (bench/prerelease.rs).
+    PreReleaseChecks,
 }
 
 /// The bench at this instant, for a status line.

@@ -3,6 +3,7 @@
 //! `[bench]` and `[monitor]` tables.
 
 use super::monitor::MonitorSettings;
+pub use super::prerelease::PreReleaseSettings;
 
 /// How long after its release a trial ends if the launcher never reports the stop: far beyond
 /// any launch (the reference's UAV leaves the rail 0.2 s after release), short enough that a
@@ -34,4 +35,7 @@ pub struct BenchSettings {
     /// ([`DEFAULT_TRIAL_TIMEOUT_S`]).
     pub trial_timeout_s: f64,
     pub monitor: MonitorSettings,
+    /// The leak check while armed and the bias check at rest (their defaults derived in
+    /// bench/prerelease.rs).
+    pub pre_release: PreReleaseSettings,
 }

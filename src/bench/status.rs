@@ -22,7 +22,7 @@ impl Bench {
         } else {
             self.next_status_ns + STATUS_PERIOD_NS
         };
-        let bits = self.session_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
+        let bits = self.session_bits | self.prerelease.bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
         let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
         self.status_counter = (self.status_counter + 1) % 16;
         let status = BenchStatus {
@@ -65,9 +65,10 @@ impl Bench {
     }
 
     /// A new session state for the next firing: the permit comes back once the trial is over.
-    /// Not while an outage inhibits it (see [`Bench::bus_down`]).
+    /// Not while an outage inhibits it (see [`Bench::bus_down`]), nor while the launcher stays
+    /// armed after a leak was seen (bench/prerelease.rs).
     pub fn rearm(&mut self) {
-        if self.trial.is_none() && self.outage_inhibit == OutageInhibit::None {
+        if self.trial.is_none() && self.outage_inhibit == OutageInhibit::None && !self.prerelease.holds_permit {
             self.permit = true;
             self.verdict = Verdict::Idle;
         }

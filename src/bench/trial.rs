@@ -75,6 +75,11 @@ impl Trial {
         v
     }
 
+    /// Raises a flag raised before the release (recorded then, [`Bench::raise`]) on this trial.
+    pub(super) fn raise_pre_release(&mut self, f: Flag) -> Verdict {
+        self.raise(f)
+    }
+
     /// The status flag bits its flags have set.
     pub(super) fn flag_bits(&self) -> u16 {
         self.flag_bits
@@ -153,10 +158,16 @@ pub(super) fn physics_bounds(
 impl Bench {
     /// Raises `f` on the trial under way and records it; the trial's verdict and the bench's
     /// (what BENCH_STATUS carries) both take its severity. Every flag is raised here. Without a
-    /// trial, nothing.
+    /// trial (a pre-release check), it is recorded, its bit and severity go to BENCH_STATUS at
+    /// once, and it is kept for the trial that follows ([`Bench::prerelease_to_trial`]).
     pub(super) fn raise(&mut self, f: Flag, records: &mut Vec<Record>) {
-        let Some(tr) = self.trial.as_mut() else { return };
         records.push(Record::Flag(Box::new(f.clone())));
+        let Some(tr) = self.trial.as_mut() else {
+            self.verdict = self.verdict.max(f.severity.verdict());
+            self.prerelease.bits |= f.kind.bit();
+            self.prerelease.pending.push(f);
+            return;
+        };
         let v = tr.raise(f);
         self.verdict = self.verdict.max(v);
     }
@@ -460,6 +471,7 @@ impl Bench {
             upper_samples: 0,
             bounds,
         });
+        self.prerelease_to_trial(t, records);
         // What made the stretch before the release invalid, or a twin with nothing to compare.
         if let Some((tp, detail, cause)) = self.pending_invalid.take() {
             if tp + PENDING_INVALID_NS >= t_seen.max(t) {

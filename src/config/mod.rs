@@ -225,6 +225,7 @@ fn blank_bench(release_detection: ReleaseDetection) -> BenchSettings {
             persistence_s: nan,
             abort_factor: nan,
         },
+        pre_release: Default::default(),
     }
 }
 
