@@ -30,7 +30,7 @@ use crate::protocol::LauncherState;
 
 /// Probability of a false pre-release flag per phase (one armed phase for the leak check, one
 /// idle phase for the bias check) on a launcher whose pressure is constant with white noise.
-pub const PRE_RELEASE_FALSE_ALARM: f64 = 1e-3;
+pub const PRE_RELEASE_FALSE_ALARM: f64 = 1e-4;
 
 /// The smallest leak stopped: 0.2 %/s of the absolute charge. Half of what the reference loses
 /// to a 1 %/s leak over the 0.5 s it typically waits armed, 2.5 kPa, would be a 0.3 % lower launch
@@ -718,8 +718,10 @@ mod tests {
     #[test]
     fn the_leak_test_keeps_its_false_alarm_rate_and_catches_a_one_percent_leak() {
         let settings = PreReleaseSettings {
-            // The rate floor off: the statistical threshold alone is what is tested here.
+            // The rate floor off: the statistical threshold alone is what is tested here, at a
+            // false-alarm probability that 4 000 phases can measure.
             min_leak_rate_per_s: 0.0,
+            false_alarm: 1e-3,
             ..Default::default()
         };
         let run = |rate: f64, phases: u32, samples: u64, seed: u64| {
@@ -772,9 +774,10 @@ mod tests {
             flagged
         };
         assert_eq!(run(0.0, 2_000, 300, 5), 0, "the 1 kPa floor is 2σ of one sample");
-        // Without the floor, the statistical threshold alone.
+        // Without the floor, the statistical threshold alone (at a measurable 1e-3).
         let bare = PreReleaseSettings {
             min_bias_pa: 0.0,
+            false_alarm: 1e-3,
             ..settings
         };
         let mut g = Noise(9);
