@@ -319,3 +319,45 @@ fn nominal_firings_raise_no_pre_release_flag() {
     assert_eq!(judged_ref, n_ref);
     assert!(judged_kes >= n_kes * 3 / 4, "{judged_kes}");
 }
+
+/// A LAUNCHER_STATE frame lost at the release (a bus that drops it, the next one 20 ms later):
+/// the launch's falling pressure, still under `armed`, is not a leak. The fire command is timed
+/// so that the 256-sample look would fall 30 ms into the launch.
+#[test]
+fn the_launch_under_a_late_state_frame_is_not_a_leak() {
+    let cfg = config::reference();
+    let state_id = cfg
+        .bus
+        .message_of(launchbench::protocol::map::Role::LauncherState)
+        .unwrap()
+        .id;
+    let opts = LauncherOptions {
+        seed: 6,
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(&cfg, opts);
+    s.run_until(200 * MS);
+    s.command(FireCommand::charge(cfg.launcher.cylinder.inflation_pressure_pa, cfg.launcher.uav_mass_kg).to_frame());
+    s.run_until(800 * MS);
+    let armed = armed_at(&s);
+    let fire_ns = armed + 226 * MS;
+    s.bus = Some(Box::new(move |t, frames| {
+        if t >= fire_ns && t < fire_ns + 80 * MS {
+            frames.retain(|f| f.id != state_id);
+        }
+    }));
+    s.run_until(fire_ns);
+    s.command(FireCommand::fire().to_frame());
+    s.run_until(fire_ns + 1_500 * MS);
+    assert_eq!(s.launcher.releases().len(), 1);
+    assert!(
+        flags(&s, FlagKind::LeakArmed).is_empty(),
+        "{:#?}",
+        flags(&s, FlagKind::LeakArmed)
+    );
+    assert_eq!(s.bench.trials().len(), 1);
+    // The check stopped taking samples when the carriage moved, not when the state said so.
+    let ev = pre_release_events(&s)[0];
+    let samples: u64 = ev.split(' ').nth(3).and_then(|n| n.parse().ok()).expect(ev);
+    assert!(samples < 226 + 10, "{ev}");
+}

@@ -323,11 +323,6 @@ impl Looks {
         self.next_n = self.next_n.saturating_mul(2);
         Some(alpha)
     }
-
-    /// How many looks have been made.
-    pub fn made(&self) -> u32 {
-        self.k
-    }
 }
 
 /// The leak test at one look: the decay rate (Pa/s) and its threshold, and the fit.
@@ -407,8 +402,10 @@ struct Phase {
     series: Series,
     looks: Looks,
     flagged: bool,
-    /// The last look's figures, for the release's record.
-    last: Option<(f64, f64)>,
+    /// The carriage moved during the phase: no more samples taken.
+    moved: bool,
+    /// The last judged look's samples, statistic and threshold, for the release's record.
+    last: Option<(u64, f64, f64)>,
 }
 
 impl Phase {
@@ -417,6 +414,7 @@ impl Phase {
             series: Series::default(),
             looks: Looks::new(min_samples),
             flagged: false,
+            moved: false,
             last: None,
         }
     }
@@ -470,14 +468,13 @@ impl Bench {
         if previous == Some(LauncherState::Armed) {
             pr.armed_summary = pr.armed.take().map(|ph| match (ph.flagged, ph.last) {
                 (true, _) => "leak check: flagged".to_string(),
-                (false, Some((decay, threshold))) => format!(
-                    "leak check: passed at {} looks, {} samples over {:.0} ms armed (decay {decay:.0} Pa/s ≤ threshold {threshold:.0} Pa/s)",
-                    ph.looks.made(),
+                (false, Some((n, decay, threshold))) => format!(
+                    "leak check: passed, {} samples over {:.0} ms armed, the last judged look at {n} (decay {decay:.0} Pa/s ≤ threshold {threshold:.0} Pa/s)",
                     ph.series.len(),
                     ph.series.line().map_or(0.0, |f| f.span_s * 1e3)
                 ),
                 (false, None) => format!(
-                    "leak check: not judged, {} samples armed, the first look needs {}",
+                    "leak check: not judged, {} samples armed (a look needs {}, {MIN_EFFECTIVE_SAMPLES} of them effectively independent)",
                     ph.series.len(),
                     min.max(3)
                 ),
@@ -501,6 +498,12 @@ impl Bench {
     pub(super) fn prerelease_on_pressure(&mut self, ts: u64, p: f64, records: &mut Vec<Record>) {
         let settings = self.settings.pre_release;
         if let Some(ph) = self.prerelease.armed.as_mut().filter(|ph| !ph.flagged) {
+            if ph.moved || !self.upper.at_rest() {
+                // The carriage moves: it fired, whatever the state says yet (a late or lost
+                // LAUNCHER_STATE frame); the launch's falling pressure is not a leak.
+                ph.moved = true;
+                return;
+            }
             ph.series.push(ts, p);
             let Some(alpha) = ph.looks.due(ph.series.len(), settings.false_alarm) else {
                 return;
@@ -508,7 +511,7 @@ impl Bench {
             let Some(test) = leak_test(&ph.series, alpha, self.ambient_pa, &settings) else {
                 return;
             };
-            ph.last = Some((test.decay_pa_s, test.threshold_pa_s));
+            ph.last = Some((test.fit.n, test.decay_pa_s, test.threshold_pa_s));
             if !test.flagged() {
                 return;
             }
@@ -553,7 +556,7 @@ impl Bench {
             let Some(test) = bias_test(&ph.series, alpha, &settings) else {
                 return;
             };
-            ph.last = Some((test.fit.mean, test.threshold_pa));
+            ph.last = Some((test.fit.n, test.fit.mean, test.threshold_pa));
             if !test.flagged() {
                 return;
             }
