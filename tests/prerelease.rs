@@ -361,3 +361,41 @@ fn the_launch_under_a_late_state_frame_is_not_a_leak() {
     let samples: u64 = ev.split(' ').nth(3).and_then(|n| n.parse().ok()).expect(ev);
     assert!(samples < 226 + 10, "{ev}");
 }
+
+/// What the checks saw before the release names the cause of the launch's deviations: a leak
+/// on Kestrel (fired anyway: its PLC reads no permit), a large bias on the reference.
+#[test]
+fn the_pre_release_flags_name_the_cause_of_the_launchs_deviations() {
+    let firing = |fault| Firing {
+        pressure_pa: 531_000.0,
+        charge_ms: 300,
+        fire_ms: 1_300,
+        end_ms: 3_000,
+        seed: 9,
+        faults: vec![fault],
+    };
+    let s = run(&kestrel(), &firing("leak:rate=0.3"));
+    let t = &s.bench.trials()[0];
+    let p = t
+        .flags
+        .iter()
+        .find(|f| f.kind == FlagKind::Pressure)
+        .expect("a pressure deviation");
+    assert!(
+        p.cause.contains("a leak (the charged pressure was seen decaying"),
+        "{}",
+        p.cause
+    );
+
+    let s = run(&config::reference(), &firing("pressure-bias:pa=80000"));
+    let t = &s.bench.trials()[0];
+    let deviations: Vec<&Flag> = t.flags.iter().filter(|f| f.deviation.is_some()).collect();
+    assert!(
+        deviations.iter().any(|f| f.kind == FlagKind::Pressure)
+            && deviations.iter().any(|f| f.kind == FlagKind::Mechanical),
+        "{deviations:#?}"
+    );
+    for f in deviations {
+        assert!(f.cause.contains("bias"), "{}: {}", f.kind, f.cause);
+    }
+}

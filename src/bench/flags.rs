@@ -19,17 +19,22 @@ impl Bench {
                 .as_ref()
                 .is_some_and(|t| t.flags().iter().any(|f| f.kind == k))
         };
+        let bias = self.prerelease.bias_pa.filter(|_| seen(FlagKind::PressureBiasAtRest));
         match d.quantity {
             Quantity::Pressure if d.residual < 0.0 && seen(FlagKind::LeakArmed) => {
                 "air side: a leak (the charged pressure was seen decaying while armed)".into()
             }
-            Quantity::Pressure if d.residual > 0.0 && seen(FlagKind::PressureBiasAtRest) => {
-                "pressure sensor bias (it read high at rest before the charge)".into()
-            }
-            Quantity::Velocity | Quantity::Acceleration
-                if seen(FlagKind::PressureBiasAtRest) && !outside(Quantity::Mechanical) =>
+            // A biased sensor reads off the twin in the bias's direction, and gives both twins a
+            // biased pressure, so the motion falls short of them the other way.
+            Quantity::Pressure | Quantity::Velocity | Quantity::Acceleration | Quantity::Mechanical
+                if bias.is_some_and(|b| (d.residual * b > 0.0) == (d.quantity == Quantity::Pressure)) =>
             {
-                "follows the pressure sensor's bias seen at rest: the twin was given a biased inflation pressure".into()
+                let b = bias.unwrap_or_default();
+                if d.quantity == Quantity::Pressure {
+                    format!("pressure sensor bias (it read {b:+.0} Pa at rest before the charge)")
+                } else {
+                    format!("follows the pressure sensor's bias seen at rest ({b:+.0} Pa): the twins were given a biased pressure")
+                }
             }
             Quantity::Pressure if d.residual < 0.0 => {
                 "air side: cylinder pressure below the twin's at this position (leak, valve or low charge; or the drive cable slipping, so the piston travels further than the wedge says)".into()

@@ -438,6 +438,9 @@ pub(super) struct PreRelease {
     withhold: Option<String>,
     /// An ambient pressure has been measured on the bus.
     pub(super) ambient_measured: bool,
+    /// The mean reading of the last idle phase, if it was flagged as a bias (for the cause of
+    /// the next trial's deviations).
+    pub(super) bias_pa: Option<f64>,
 }
 
 impl PreRelease {
@@ -451,6 +454,7 @@ impl PreRelease {
             holds_permit: false,
             withhold: None,
             ambient_measured: false,
+            bias_pa: None,
         }
     }
 }
@@ -492,6 +496,9 @@ impl Bench {
         let pr = &mut self.prerelease;
         pr.armed = (state == Some(LauncherState::Armed)).then(|| Phase::new(min));
         pr.idle = (state == Some(LauncherState::Idle)).then(|| Phase::new(min));
+        if pr.idle.is_some() {
+            pr.bias_pa = None;
+        }
     }
 
     /// One pressure sample (sample time, gauge Pa) for the phase under way.
@@ -562,6 +569,7 @@ impl Bench {
             }
             ph.flagged = true;
             let f = test.fit;
+            self.prerelease.bias_pa = Some(f.mean);
             let detail = format!(
                 "at rest (idle, vented) the gauge pressure reads {:+.0} Pa on average over {} samples: beyond the threshold ±{:.0} Pa = max(t(α/2 = {:.1e}, ν = {:.0}) {:.2} × σ_mean {:.0} Pa, floor {:.0} Pa); ρ = {:.2}",
                 f.mean,
