@@ -32,9 +32,10 @@ use crate::protocol::LauncherState;
 /// idle phase for the bias check) on a launcher whose pressure is constant with white noise.
 pub const PRE_RELEASE_FALSE_ALARM: f64 = 1e-4;
 
-/// The smallest leak stopped: 0.2 %/s of the absolute charge. Half of what the reference loses
-/// to a 1 %/s leak over the 0.5 s it typically waits armed, 2.5 kPa, would be a 0.3 % lower launch
-/// velocity; anything slower is within the twin's own error and not worth a refused firing.
+/// The smallest leak stopped: 0.2 %/s of the absolute charge. Over an armed wait of 0.5 s it
+/// costs 0.1 % of the charge (0.6 kPa on the reference), under 0.1 % of launch velocity: within
+/// the twin's own error, and the inflation is measured just before the release anyway. Slower
+/// leaks are not worth a refused firing.
 pub const MIN_LEAK_RATE_PER_S: f64 = 0.002;
 
 /// The smallest bias flagged at rest: 1 kPa, 0.2 % of the reference's 531 kPa charge (twice the
