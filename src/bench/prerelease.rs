@@ -496,7 +496,11 @@ impl Bench {
         }
         let pr = &mut self.prerelease;
         pr.armed = (state == Some(LauncherState::Armed)).then(|| Phase::new(min));
-        pr.idle = (state == Some(LauncherState::Idle)).then(|| Phase::new(min));
+        // Idle straight from firing (a map without a `stopped` state) may still hold the
+        // launch's residual pressure: only an idle phase after a stop, a vent or at the start is
+        // taken as vented.
+        pr.idle =
+            (state == Some(LauncherState::Idle) && previous != Some(LauncherState::Firing)).then(|| Phase::new(min));
         if pr.idle.is_some() {
             pr.bias_pa = None;
         }
