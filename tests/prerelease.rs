@@ -295,6 +295,19 @@ fn nominal(cfg: &BenchConfig, n: u64, seed0: u64) -> (u64, u64) {
         if ev[0].starts_with("leak check: passed") {
             judged += 1;
         }
+        // Idle 200–500 ms before the charge: the bias check judged it where it can (Kestrel:
+        // absolute, no ambient sensor).
+        let absolute = cfg
+            .bus
+            .binding(launchbench::protocol::map::Role::Pressure)
+            .unwrap()
+            .absolute;
+        let bias = if !absolute {
+            "bias check: passed"
+        } else {
+            "bias check: not judged, an absolute reading"
+        };
+        assert!(ev[0].contains(bias), "{}", ev[0]);
     }
     (fired, judged)
 }

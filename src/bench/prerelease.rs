@@ -429,6 +429,8 @@ pub(super) struct PreRelease {
     idle: Option<Phase>,
     /// What the last armed phase concluded, for the release that ends it.
     armed_summary: Option<String>,
+    /// What the last idle phase concluded, for the next release.
+    idle_summary: Option<String>,
     /// Flags raised with no trial under way, for the trial that follows.
     pub(super) pending: Vec<Flag>,
     /// Their status bits (BENCH_STATUS carries them until that trial starts).
@@ -450,6 +452,7 @@ impl PreRelease {
             armed: None,
             idle: None,
             armed_summary: None,
+            idle_summary: None,
             pending: Vec::new(),
             bits: 0,
             holds_permit: false,
@@ -494,7 +497,26 @@ impl Bench {
                 }
             }
         }
+        let gauge = self.bus.binding(Role::Pressure).is_some_and(|b| !b.absolute) || self.prerelease.ambient_measured;
         let pr = &mut self.prerelease;
+        if previous == Some(LauncherState::Idle) {
+            pr.idle_summary = Some(match pr.idle.take() {
+                None => "bias check: not judged, idle straight from firing (maybe not vented)".to_string(),
+                Some(_) if !gauge => "bias check: not judged, an absolute reading with no ambient measured".to_string(),
+                Some(ph) => match (ph.flagged, ph.last) {
+                    (true, _) => "bias check: flagged".to_string(),
+                    (false, Some((n, mean, threshold))) => format!(
+                        "bias check: passed, {} samples at rest, the last judged look at {n} (mean {mean:+.0} Pa within ±{threshold:.0} Pa)",
+                        ph.series.len()
+                    ),
+                    (false, None) => format!(
+                        "bias check: not judged, {} samples at rest (a look needs {})",
+                        ph.series.len(),
+                        min.max(3)
+                    ),
+                },
+            });
+        }
         pr.armed = (state == Some(LauncherState::Armed)).then(|| Phase::new(min));
         // Idle straight from firing (a map without a `stopped` state) may still hold the
         // launch's residual pressure: only an idle phase after a stop, a vent or at the start is
@@ -629,10 +651,15 @@ impl Bench {
             .armed_summary
             .take()
             .unwrap_or_else(|| "leak check: not judged, no armed phase seen".into());
+        let idle = self
+            .prerelease
+            .idle_summary
+            .take()
+            .unwrap_or_else(|| "bias check: not judged, no idle phase seen".into());
         records.push(Record::Event {
             t_ns: t,
             kind: EventKind::PreReleaseChecks,
-            detail: format!("{summary}; {} pre-release flags", pending.len()),
+            detail: format!("{summary}; {idle}; {} pre-release flags", pending.len()),
         });
         let Some(tr) = self.trial.as_mut() else { return };
         for mut f in pending {
