@@ -134,6 +134,29 @@ fn identify_fits_kestrel_and_its_written_config_replays_with_its_dbc() {
 }
 
 #[test]
+fn a_second_report_into_the_same_directory_needs_force() {
+    let config = kestrel_path();
+    let dir = common::scratch("own-dbc").join("report");
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut args = vec!["identify", "--config", s(&config), "--report", s(&dir)];
+    args.extend(logs().iter().map(|p| s(p)));
+    let (code, _, stderr) = run(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let first = std::fs::read_to_string(dir.join("identify.html")).unwrap();
+    let (code, _, stderr) = run(&args);
+    assert_eq!(code, 2, "refused: {stderr}");
+    assert!(stderr.contains("exists") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("identify.html")).unwrap(),
+        first,
+        "kept"
+    );
+    args.push("--force");
+    let (code, _, stderr) = run(&args);
+    assert_eq!(code, 0, "with --force: {stderr}");
+}
+
+#[test]
 fn sweep_and_optimize_run_on_kestrel() {
     let config = kestrel_path();
     let (code, v, stderr) = run(&[

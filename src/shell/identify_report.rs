@@ -8,6 +8,9 @@ use crate::identify::{Fit, Recording, TrialData};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// The report's file in its directory.
+pub const REPORT_FILE: &str = "identify.html";
+
 /// A file's name (its path where it has none), as tables show a recording.
 pub fn file_name(p: &Path) -> String {
     p.file_name()
@@ -120,7 +123,7 @@ pub fn write_identify_report(
         );
     }
     h += "</body></html>\n";
-    let path = dir.join("identify.html");
+    let path = dir.join(REPORT_FILE);
     std::fs::write(&path, h).map_err(io(&path))?;
     Ok(path)
 }

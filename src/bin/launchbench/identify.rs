@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use launchbench::config::BenchConfig;
 use launchbench::identify::{self, Fit, FitOptions, Recording, Selection, TrialData, TrialFit};
-use launchbench::shell::identify_report::{file_name, pct, write_identify_report};
+use launchbench::shell::identify_report::{file_name, pct, write_identify_report, REPORT_FILE};
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -60,7 +60,8 @@ pub struct IdentifyArgs {
     /// Write the config with the fitted values here.
     #[arg(long, value_name = "FILE")]
     write: Option<PathBuf>,
-    /// Let --write overwrite an existing file (also the input config).
+    /// Let --write overwrite an existing file (also the input config), and --report an existing
+    /// identify.html.
     #[arg(long)]
     force: bool,
     /// Write identify.html (measured vs twin before and after, per trial) into this directory.
@@ -107,6 +108,11 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let started = std::time::Instant::now();
     let cfg = a.config.load()?;
     let mut inputs: Vec<Recording> = Vec::new();
+    if let Some(dir) = &a.report {
+        // An earlier report is evidence: checked before the fit, replaced only with --force.
+        let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+        crate::common::Force { force: a.force }.check(&dir.join(REPORT_FILE), &recordings)?;
+    }
     let mut all: Vec<TrialData> = Vec::new();
     for path in &a.recordings {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
