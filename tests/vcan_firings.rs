@@ -240,14 +240,19 @@ fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
         if let Some(v) = v {
             assert!((v - truth).abs() / truth < 0.01, "measured {v} vs launcher {truth}");
         }
-        // Its candump log, replayed with the same config, gives the same trial.
+        // Its candump log, replayed with the same config, gives the same trial: no deviation
+        // flag, the same figures. A log holds frames, not the bench's ticks: replay ticks it at
+        // 1 kHz on the frames' clock, so a silence at the staleness limit (3 periods) can be
+        // judged on the other side of it (seen: 6.1 ms against 6.0 ms, live `ok`, replayed
+        // `warn`); a stall's flag may differ, and with it whether the figures are judged; where
+        // both are, they agree.
         let mut extra = vec!["--config", config.as_str()];
         for s in set {
             extra.extend(["--set", s]);
         }
         let r = replay_json(&log, &extra);
         let rt0 = &r["trials"][0];
-        assert_eq!(rt0["verdict"], t["verdict"], "replayed {rt0}");
+        assert!(only_stall_flags(&flag_kinds(rt0)), "replayed {rt0}");
         if let (Some(a), Some(b)) = (rt0["launch_velocity_mps"].as_f64(), v) {
             assert!((a - b).abs() < 0.05, "replayed {a} vs live {b}");
         }
