@@ -264,7 +264,7 @@ fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
 
     // Replayed with the written config, the held-out firing raises no flag; with the config as
     // it was, it does.
-    let text = identify::write_config(&cfg, &f, &["identified by a test".into()]).unwrap();
+    let text = identify::write_config(&f, &["identified by a test".into()]).unwrap();
     let written = config::parse("written.toml", &text, &[]).unwrap();
     let before = replayed_trial(&session, cfg.clone(), 4);
     let after = replayed_trial(&session, written, 4);
@@ -329,7 +329,7 @@ fn the_same_from_a_candump_log_of_the_campaign() {
     );
     assert!(f.trials[3].outlier, "{:?}", f.trials[3]);
     assert_eq!(f.trials.iter().filter(|t| t.outlier).count(), 1);
-    let text = identify::write_config(&cfg, &f, &[]).unwrap();
+    let text = identify::write_config(&f, &[]).unwrap();
     let written = config::parse("written.toml", &text, &[]).unwrap();
     assert!(!replayed_trial(&session, cfg.clone(), 4).flags.is_empty());
     let after = replayed_trial(&session, written, 4);

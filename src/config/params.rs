@@ -140,11 +140,11 @@ impl Param {
         } else {
             ""
         };
-        if self.unit.is_empty() {
-            format!("{}{whole}", self.range)
-        } else {
-            format!("{} {}{whole}", self.range, self.unit)
-        }
+        let allowed = super::Allowed {
+            range: self.range,
+            unit: self.unit,
+        };
+        format!("{allowed}{whole}")
     }
 
     /// Why `v` is not allowed here, if it is not.

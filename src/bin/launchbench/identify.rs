@@ -381,7 +381,7 @@ fn write_config(
         ));
     }
     note.push(format!("starting from {}", cfg.origin));
-    let text = identify::write_config(cfg, fit, &note)?;
+    let text = identify::write_config(fit, &note)?;
     // The written file must load as it stands, where it stands (its DBC found from there).
     let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;

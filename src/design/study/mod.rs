@@ -54,6 +54,9 @@ pub enum Variable {
     Key(String),
 }
 
+/// The keys `u` sets: the two slider masses, their sum held.
+const MASS_RATIO_KEYS: [&str; 2] = ["sliders.upper_mass_kg", "sliders.lower_mass_kg"];
+
 /// What the short names mean (for `--help` and errors).
 pub const VARIABLE_HELP: &str = "V (cylinder volume, m³), S (piston area, m²), P0 (inflation pressure, Pa gauge), \
 alpha (launch angle, °), u (lower/upper slider mass ratio, total slider mass fixed), or any numeric config key \
@@ -166,19 +169,26 @@ impl Variable {
     /// The config keys and values that set the variable to `value` on `base`.
     fn changes(&self, value: f64, base: &BenchConfig, out: &mut Vec<(&'static str, f64)>) -> Result<(), StudyError> {
         match self.key() {
-            Some(k) => {
-                let p = config::param(k)
-                    .ok_or_else(|| StudyError::Spec(format!("{k}: not a numeric key of a bench config")))?;
-                out.push((p.key, value));
-            }
+            Some(_) => out.extend(self.keys()?.into_iter().map(|k| (k, value))),
             None => {
                 let l = &base.launcher;
                 let total = l.upper_slider_mass_kg + l.lower_slider_mass_kg;
-                out.push(("sliders.upper_mass_kg", total / (1.0 + value)));
-                out.push(("sliders.lower_mass_kg", total * value / (1.0 + value)));
+                let [upper, lower] = MASS_RATIO_KEYS;
+                out.push((upper, total / (1.0 + value)));
+                out.push((lower, total * value / (1.0 + value)));
             }
         }
         Ok(())
+    }
+
+    /// The config keys the variable sets.
+    pub fn keys(&self) -> Result<Vec<&'static str>, StudyError> {
+        match self.key() {
+            Some(k) => config::param(k)
+                .map(|p| vec![p.key])
+                .ok_or_else(|| StudyError::Spec(format!("{k}: not a numeric key of a bench config"))),
+            None => Ok(MASS_RATIO_KEYS.to_vec()),
+        }
     }
 }
 

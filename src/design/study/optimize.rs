@@ -355,11 +355,7 @@ pub fn optimize(base: &BenchConfig, spec: &OptimizeSpec) -> Result<Optimum, Stud
 pub fn config_text(d: &Design, wedge: bool) -> Result<String, StudyError> {
     let mut keys: Vec<&str> = Vec::new();
     for (name, _) in &d.variables {
-        let var = Variable::parse(name)?;
-        match var.key() {
-            Some(k) => keys.extend(crate::config::param(k).map(|p| p.key)),
-            None => keys.extend(["sliders.upper_mass_kg", "sliders.lower_mass_kg"]),
-        }
+        keys.extend(Variable::parse(name)?.keys()?);
     }
     let vars: Vec<String> = d.variables.iter().map(|(n, v)| format!("{n}={v}")).collect();
     let note = [
