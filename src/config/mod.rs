@@ -5,8 +5,9 @@
 //! `--set section.key=VALUE` overrides are applied to the document before it is parsed; an error
 //! in an overridden value names the `--set` argument instead of a line.
 //!
-//! `raw` holds the file's shape, `check` the ranges and error locations, `overrides` the `--set`
-//! layer; this module validates raw into typed settings.
+//! `raw` holds the file's shape, `params` the table of every numeric key, `check` the error
+//! locations, `overrides` the `--set` layer, `write` the one config writer; this module validates
+//! raw into typed settings through the table.
 
 mod bus;
 mod check;
@@ -37,7 +38,8 @@ pub struct BenchConfig {
     pub bench: BenchSettings,
     /// The bus: the launcher's DBC and which of its signals the bench reads.
     pub bus: crate::protocol::map::BusMap,
-    /// The TOML text the config was built from (after overrides), for recordings and hashes.
+    /// The TOML text the config was built from (after overrides), for recordings and hashes;
+    /// [`BenchConfig::with`] keeps it as it is, and [`write_text`] writes typed values into it.
     pub text: String,
     /// Where it came from (a path, or a name for built-in configs).
     pub origin: String,
