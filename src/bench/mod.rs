@@ -8,8 +8,10 @@
 //! and permit (`status`). Trials are in `trial`, flags in `flags`, outages in `outage`.
 
 pub mod clock;
+pub mod detect;
 pub mod estimator;
 pub mod monitor;
+pub mod noise;
 pub mod prerelease;
 pub mod record;
 pub mod settings;

@@ -196,6 +196,10 @@ pub struct TrialSummary {
     /// Measured peak acceleration minus the lowest before it (after the settle time).
     pub acceleration_fluctuation_mps2: f64,
     pub largest_residuals: Residuals,
+    /// Each detector's largest statistic in the trial against its threshold.
+    pub detectors: Vec<super::detect::DetectorReading>,
+    /// The likely causes of what was flagged, best first (empty when nothing was).
+    pub causes: Vec<super::detect::RankedCause>,
 }
 
 impl TrialSummary {

@@ -2,7 +2,9 @@
 //! windows it averages and settles over, the monitor's tubes. Built by `config` from the
 //! `[bench]` and `[monitor]` tables.
 
+use super::detect::DetectorSettings;
 use super::monitor::MonitorSettings;
+use super::noise::NoiseModel;
 pub use super::prerelease::PreReleaseSettings;
 
 /// How long after its release a trial ends if the launcher never reports the stop: far beyond
@@ -38,4 +40,8 @@ pub struct BenchSettings {
     /// The leak check while armed and the bias check at rest (their defaults derived in
     /// bench/prerelease.rs).
     pub pre_release: PreReleaseSettings,
+    /// The unit's noise model (`[noise]`, written by `identify --write`); None: the tubes only.
+    pub noise: Option<NoiseModel>,
+    /// The detectors' thresholds (`[detect]`); used only with a noise model.
+    pub detect: Option<DetectorSettings>,
 }

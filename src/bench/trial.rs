@@ -572,6 +572,8 @@ impl Bench {
                 mechanical_mps: self.monitor.peak(Quantity::Mechanical),
                 uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
             },
+            detectors: Vec::new(),
+            causes: Vec::new(),
         };
         if let Some(why) = tr.invalid {
             // Absent, not numbers: what the sensors could not support is not reported.

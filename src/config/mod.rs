@@ -228,6 +228,8 @@ fn blank_bench(release_detection: ReleaseDetection) -> BenchSettings {
             abort_factor: nan,
         },
         pre_release: Default::default(),
+        noise: None,
+        detect: None,
     }
 }
 

@@ -335,6 +335,8 @@ mod tests {
             twin_launch_time_s: 0.22,
             acceleration_fluctuation_mps2: 0.0,
             largest_residuals: Residuals::default(),
+            detectors: Vec::new(),
+            causes: Vec::new(),
         }
     }
 

@@ -160,6 +160,8 @@ mod tests {
             twin_launch_time_s: 0.217,
             acceleration_fluctuation_mps2: 0.0,
             largest_residuals: Residuals::default(),
+            detectors: Vec::new(),
+            causes: Vec::new(),
         }
     }
 
