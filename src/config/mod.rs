@@ -22,13 +22,15 @@ pub(crate) use check::{error_field, Allowed, Ctx};
 pub use overrides::Override;
 pub(crate) use raw::Num;
 
+use crate::bench::detect::{DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
 use crate::bench::monitor::{MonitorSettings, Tube};
+use crate::bench::noise::{ChannelNoise, FigureNoise, NoiseModel};
 use crate::bench::settings::{BenchSettings, ReleaseDetection};
 use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgeProfile};
 use overrides::apply_overrides;
 pub use params::{param, Kind, Param, Range, PARAMS};
 use raw::{RawBench, RawConfig};
-pub use write::{dbc_path, round, with_dbc_path, write_text, Written};
+pub use write::{dbc_path, round, with_dbc_path, write_text, write_text_and_tables, TableNotes, Written};
 
 /// A validated bench config.
 #[derive(Debug, Clone, PartialEq)]
@@ -118,14 +120,40 @@ pub fn parse_with(
         origin: origin.to_string(),
         text: String::new(),
     };
+    // The optional tables: present in the typed config when the file has them (their numbers
+    // set below like every other); a `[detect]` alone is refused, as its thresholds are in units
+    // of the noise model's σ.
+    if raw.noise.is_some() {
+        cfg.bench.noise = Some(blank_noise());
+    }
+    if let Some(d) = &raw.detect {
+        if raw.noise.is_none() {
+            return Err(ctx.err(
+                "detect",
+                Some(&d.span()),
+                "a [detect] table needs the [noise] table it was derived from: the detectors normalise each residual \
+                 by the unit's noise (write both with `identify --write`, or remove [detect])",
+            ));
+        }
+        cfg.bench.detect = Some(DetectorSettings {
+            false_alarm_per_firing: f64::NAN,
+            cusum_k: f64::NAN,
+            cusum_h: f64::NAN,
+            end_z: f64::NAN,
+        });
+    }
     // Every number through its row of the table: checked, then set on the typed config.
     for p in PARAMS {
-        let v = p.raw(&raw);
+        let Some(v) = p.raw(&raw) else { continue };
         let x = *v.get_ref();
         if let Some(message) = p.refuses(x) {
             return Err(ctx.err(p.key, Some(&v.span()), message));
         }
         p.set(&mut cfg, x);
+    }
+    if let (Some(noise), None) = (&cfg.bench.noise, &cfg.bench.detect) {
+        // A noise model without thresholds gets those of the default false-alarm rate.
+        cfg.bench.detect = Some(DetectorSettings::derive(noise, DEFAULT_FALSE_ALARM_PER_FIRING));
     }
     if cfg.bus.binding(crate::protocol::map::Role::LauncherState).is_none() {
         // Without a state signal there is no state to release on (the README says so).
@@ -144,6 +172,12 @@ impl BenchConfig {
         for &(key, value) in changes {
             let bad = |message: String| self.change_error(key, value, message);
             let p = param(key).ok_or_else(|| bad("not a numeric key of a bench config".into()))?;
+            if !p.present(&c) {
+                let table = p.table.unwrap_or_default();
+                return Err(bad(format!(
+                    "the config has no [{table}] table to change (`identify --write` writes one)"
+                )));
+            }
             if let Some(message) = p.refuses(value) {
                 return Err(bad(message));
             }
@@ -230,6 +264,31 @@ fn blank_bench(release_detection: ReleaseDetection) -> BenchSettings {
         pre_release: Default::default(),
         noise: None,
         detect: None,
+    }
+}
+
+/// A noise model before the table sets its numbers (NaN, like [`blank_launcher`]).
+fn blank_noise() -> NoiseModel {
+    let nan = f64::NAN;
+    let channel = ChannelNoise {
+        bias: nan,
+        sigma: nan,
+        rho1: nan,
+        n_eff: nan,
+    };
+    let figure = FigureNoise {
+        bias: nan,
+        sigma: nan,
+        firings: 0,
+    };
+    NoiseModel {
+        velocity: channel,
+        acceleration: channel,
+        pressure: channel,
+        mechanical: channel,
+        uav_accel: channel,
+        launch_velocity: figure,
+        peak_acceleration: figure,
     }
 }
 

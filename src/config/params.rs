@@ -111,7 +111,11 @@ pub struct Param {
     pub kind: Kind,
     /// What it is, in a few words.
     pub meaning: &'static str,
-    raw: fn(&RawConfig) -> &Num,
+    /// The optional table the key lives in (`noise`, `detect`); None: a table every config has.
+    pub table: Option<&'static str>,
+    /// A whole number (a count, a number of firings).
+    pub whole: bool,
+    raw: fn(&RawConfig) -> Option<&Num>,
     get: fn(&BenchConfig) -> f64,
     set: fn(&mut BenchConfig, f64),
 }
@@ -123,23 +127,21 @@ impl fmt::Debug for Param {
             .field("unit", &self.unit)
             .field("range", &self.range)
             .field("kind", &self.kind)
+            .field("table", &self.table)
             .finish()
     }
 }
 
 impl Param {
-    /// The value in a typed config, in the key's own unit (degrees for the launch angle).
+    /// The value in a typed config, in the key's own unit (degrees for the launch angle); NaN
+    /// for a key of an optional table the config does not have.
     pub fn get(&self, cfg: &BenchConfig) -> f64 {
         (self.get)(cfg)
     }
 
     /// The range with its unit, as messages say it: `(0, 1000] kg`.
     pub fn allowed(&self) -> String {
-        let whole = if self.kind == Kind::Count {
-            " (a whole number)"
-        } else {
-            ""
-        };
+        let whole = if self.whole { " (a whole number)" } else { "" };
         let allowed = super::Allowed {
             range: self.range,
             unit: self.unit,
@@ -147,16 +149,26 @@ impl Param {
         format!("{allowed}{whole}")
     }
 
+    /// Whether `cfg` has the key (a key of an optional table only when it has that table).
+    pub fn present(&self, cfg: &BenchConfig) -> bool {
+        match self.table {
+            None => true,
+            Some("noise") => cfg.bench.noise.is_some(),
+            Some(_) => cfg.bench.detect.is_some(),
+        }
+    }
+
     /// Why `v` is not allowed here, if it is not.
     pub fn refuses(&self, v: f64) -> Option<String> {
-        if !self.range.contains(v) || (self.kind == Kind::Count && v.fract() != 0.0) {
+        if !self.range.contains(v) || (self.whole && v.fract() != 0.0) {
             Some(format!("{v} is out of range: allowed is {}", self.allowed()))
         } else {
             None
         }
     }
 
-    pub(super) fn raw<'r>(&self, raw: &'r RawConfig) -> &'r Num {
+    /// The file's value (None: the key's optional table is absent).
+    pub(super) fn raw<'r>(&self, raw: &'r RawConfig) -> Option<&'r Num> {
         (self.raw)(raw)
     }
 
@@ -181,7 +193,9 @@ macro_rules! row {
             range: $range,
             kind: Kind::$kind,
             meaning: $meaning,
-            raw: |r| &r.$($r).+,
+            table: None,
+            whole: false,
+            raw: |r| Some(&r.$($r).+),
             get: |c| c.$($t).+,
             set: |c, v| c.$($t).+ = v,
         }
@@ -194,9 +208,74 @@ macro_rules! row {
             range: $range,
             kind: Kind::Count,
             meaning: $meaning,
-            raw: |r| &r.$($r).+,
+            table: None,
+            whole: true,
+            raw: |r| Some(&r.$($r).+),
             get: |c| f64::from(c.$($t).+),
             set: |c, v| c.$($t).+ = v as u32,
+        }
+    };
+}
+
+/// A row of the optional `[noise]` table: the file's `noise.<raw>`, the typed
+/// `bench.noise.<typed>` (NaN when the config has no noise model; set only on one that has).
+macro_rules! noise_row {
+    ($key:literal, $unit:literal, $range:expr, $meaning:literal, raw: $r:ident, typed: $($t:ident).+) => {
+        Param {
+            key: $key,
+            unit: $unit,
+            range: $range,
+            kind: Kind::Setting,
+            meaning: $meaning,
+            table: Some("noise"),
+            whole: false,
+            raw: |r| r.noise.as_ref().map(|n| &n.get_ref().$r),
+            get: |c| c.bench.noise.as_ref().map_or(f64::NAN, |n| n.$($t).+),
+            set: |c, v| {
+                if let Some(n) = c.bench.noise.as_mut() {
+                    n.$($t).+ = v;
+                }
+            },
+        }
+    };
+    ($key:literal, firings, $meaning:literal, raw: $r:ident, typed: $($t:ident).+) => {
+        Param {
+            key: $key,
+            unit: "",
+            range: FIRINGS,
+            kind: Kind::Setting,
+            meaning: $meaning,
+            table: Some("noise"),
+            whole: true,
+            raw: |r| r.noise.as_ref().map(|n| &n.get_ref().$r),
+            get: |c| c.bench.noise.as_ref().map_or(f64::NAN, |n| f64::from(n.$($t).+)),
+            set: |c, v| {
+                if let Some(n) = c.bench.noise.as_mut() {
+                    n.$($t).+ = v as u32;
+                }
+            },
+        }
+    };
+}
+
+/// A row of the optional `[detect]` table (the typed `bench.detect.<field>`).
+macro_rules! detect_row {
+    ($key:literal, $unit:literal, $range:expr, $meaning:literal, $f:ident) => {
+        Param {
+            key: $key,
+            unit: $unit,
+            range: $range,
+            kind: Kind::Setting,
+            meaning: $meaning,
+            table: Some("detect"),
+            whole: false,
+            raw: |r| r.detect.as_ref().map(|d| &d.get_ref().$f),
+            get: |c| c.bench.detect.as_ref().map_or(f64::NAN, |d| d.$f),
+            set: |c, v| {
+                if let Some(d) = c.bench.detect.as_mut() {
+                    d.$f = v;
+                }
+            },
         }
     };
 }
@@ -206,6 +285,13 @@ const STIFFNESS: Range = Range::open_lo(0.0, 1.0e10);
 const DAMPING: Range = Range::closed(0.0, 1.0e7);
 const REL: Range = Range::closed(0.0, 1.0);
 const TUBE_ABS: Range = Range::closed(0.0, 1.0e7);
+// The noise model: a bias of either sign, a σ of 0 (a channel not compared) upwards, an
+// autocorrelation inside (−1, 1), and at least zero effective samples.
+const BIAS: Range = Range::closed(-1.0e9, 1.0e9);
+const SIGMA: Range = Range::closed(0.0, 1.0e9);
+const RHO: Range = Range::open_both(-1.0, 1.0);
+const N_EFF: Range = Range::closed(0.0, 1.0e9);
+const FIRINGS: Range = Range::closed(0.0, 1.0e6);
 
 /// Every numeric key of a bench config, in the file's order.
 pub static PARAMS: &[Param] = &[
@@ -237,7 +323,9 @@ pub static PARAMS: &[Param] = &[
         range: Range::open_both(-1.0, 90.0),
         kind: Kind::Launcher,
         meaning: "launch angle α (rail above the horizontal)",
-        raw: |r| &r.environment.launch_angle_deg,
+        table: None,
+        whole: false,
+        raw: |r| Some(&r.environment.launch_angle_deg),
         get: |c| c.launcher.launch_angle_rad.to_degrees(),
         set: |c, v| c.launcher.launch_angle_rad = v.max(0.0).to_radians(),
     },
@@ -309,4 +397,85 @@ pub static PARAMS: &[Param] = &[
          raw: monitor.persistence_s, typed: bench.monitor.persistence_s),
     row!("monitor.abort_factor", "", Range::closed(1.0, 100.0), Setting, "tube factor for an abort",
          raw: monitor.abort_factor, typed: bench.monitor.abort_factor),
+    // The optional tables: the unit's noise model and the detectors' thresholds derived from it.
+    noise_row!("noise.velocity_bias_mps", "m/s", BIAS, "velocity residual: mean on nominal firings",
+               raw: velocity_bias_mps, typed: velocity.bias),
+    noise_row!("noise.velocity_sigma_mps", "m/s", SIGMA, "velocity residual: σ about its bias",
+               raw: velocity_sigma_mps, typed: velocity.sigma),
+    noise_row!("noise.velocity_rho1", "", RHO, "velocity residual: lag-1 autocorrelation",
+               raw: velocity_rho1, typed: velocity.rho1),
+    noise_row!("noise.velocity_n_eff", "", N_EFF, "velocity residual: effective independent samples per firing",
+               raw: velocity_n_eff, typed: velocity.n_eff),
+    noise_row!("noise.acceleration_bias_mps2", "m/s²", BIAS, "acceleration residual: mean on nominal firings",
+               raw: acceleration_bias_mps2, typed: acceleration.bias),
+    noise_row!("noise.acceleration_sigma_mps2", "m/s²", SIGMA, "acceleration residual: σ about its bias",
+               raw: acceleration_sigma_mps2, typed: acceleration.sigma),
+    noise_row!("noise.acceleration_rho1", "", RHO, "acceleration residual: lag-1 autocorrelation",
+               raw: acceleration_rho1, typed: acceleration.rho1),
+    noise_row!("noise.acceleration_n_eff", "", N_EFF, "acceleration residual: effective independent samples per firing",
+               raw: acceleration_n_eff, typed: acceleration.n_eff),
+    noise_row!("noise.pressure_bias_pa", "Pa", BIAS, "pressure residual: mean on nominal firings",
+               raw: pressure_bias_pa, typed: pressure.bias),
+    noise_row!("noise.pressure_sigma_pa", "Pa", SIGMA, "pressure residual: σ about its bias",
+               raw: pressure_sigma_pa, typed: pressure.sigma),
+    noise_row!("noise.pressure_rho1", "", RHO, "pressure residual: lag-1 autocorrelation",
+               raw: pressure_rho1, typed: pressure.rho1),
+    noise_row!("noise.pressure_n_eff", "", N_EFF, "pressure residual: effective independent samples per firing",
+               raw: pressure_n_eff, typed: pressure.n_eff),
+    noise_row!("noise.mechanical_bias_mps", "m/s", BIAS, "mechanical (pressure-fed twin) velocity residual: mean on nominal firings",
+               raw: mechanical_bias_mps, typed: mechanical.bias),
+    noise_row!("noise.mechanical_sigma_mps", "m/s", SIGMA, "mechanical (pressure-fed twin) velocity residual: σ about its bias",
+               raw: mechanical_sigma_mps, typed: mechanical.sigma),
+    noise_row!("noise.mechanical_rho1", "", RHO, "mechanical (pressure-fed twin) velocity residual: lag-1 autocorrelation",
+               raw: mechanical_rho1, typed: mechanical.rho1),
+    noise_row!("noise.mechanical_n_eff", "", N_EFF, "mechanical (pressure-fed twin) velocity residual: effective independent samples per firing",
+               raw: mechanical_n_eff, typed: mechanical.n_eff),
+    noise_row!("noise.uav_accel_bias_mps2", "m/s²", BIAS, "UAV accelerometer residual: mean on nominal firings",
+               raw: uav_accel_bias_mps2, typed: uav_accel.bias),
+    noise_row!("noise.uav_accel_sigma_mps2", "m/s²", SIGMA, "UAV accelerometer residual: σ about its bias",
+               raw: uav_accel_sigma_mps2, typed: uav_accel.sigma),
+    noise_row!("noise.uav_accel_rho1", "", RHO, "UAV accelerometer residual: lag-1 autocorrelation",
+               raw: uav_accel_rho1, typed: uav_accel.rho1),
+    noise_row!("noise.uav_accel_n_eff", "", N_EFF, "UAV accelerometer residual: effective independent samples per firing",
+               raw: uav_accel_n_eff, typed: uav_accel.n_eff),
+    noise_row!("noise.launch_velocity_bias_mps", "m/s", BIAS, "launch velocity, measured − twin: mean over the firings",
+               raw: launch_velocity_bias_mps, typed: launch_velocity.bias),
+    noise_row!("noise.launch_velocity_sigma_mps", "m/s", SIGMA, "launch velocity, measured − twin: σ (bounded, see docs/noise-model.md)",
+               raw: launch_velocity_sigma_mps, typed: launch_velocity.sigma),
+    noise_row!("noise.launch_velocity_firings", firings, "launch velocity: firings its bias and σ come from",
+               raw: launch_velocity_firings, typed: launch_velocity.firings),
+    noise_row!("noise.peak_acceleration_bias_mps2", "m/s²", BIAS, "peak acceleration, measured − twin: mean over the firings",
+               raw: peak_acceleration_bias_mps2, typed: peak_acceleration.bias),
+    noise_row!("noise.peak_acceleration_sigma_mps2", "m/s²", SIGMA, "peak acceleration, measured − twin: σ (bounded, see docs/noise-model.md)",
+               raw: peak_acceleration_sigma_mps2, typed: peak_acceleration.sigma),
+    noise_row!("noise.peak_acceleration_firings", firings, "peak acceleration: firings its bias and σ come from",
+               raw: peak_acceleration_firings, typed: peak_acceleration.firings),
+    detect_row!(
+        "detect.false_alarm_per_firing",
+        "",
+        Range::open_both(0.0, 0.5),
+        "false flags per nominal firing the thresholds are for",
+        false_alarm_per_firing
+    ),
+    detect_row!(
+        "detect.cusum_k",
+        "",
+        Range::closed(0.0, 100.0),
+        "CUSUM reference value k (σ of an effective sample)",
+        cusum_k
+    ),
+    detect_row!(
+        "detect.cusum_h",
+        "",
+        Range::open_lo(0.0, 1.0e6),
+        "CUSUM decision threshold h (same units)",
+        cusum_h
+    ),
+    detect_row!(
+        "detect.end_z",
+        "",
+        Range::open_lo(0.0, 100.0),
+        "end-of-firing tests: |z| above this flags a figure",
+        end_z
+    ),
 ];

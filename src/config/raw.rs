@@ -27,6 +27,10 @@ pub(super) struct RawConfig {
     pub(super) signals: Option<super::bus::RawSignals>,
     #[serde(default)]
     pub(super) outputs: Option<super::bus::RawOutputs>,
+    #[serde(default)]
+    pub(super) noise: Option<Spanned<RawNoise>>,
+    #[serde(default)]
+    pub(super) detect: Option<Spanned<RawDetect>>,
 }
 
 #[derive(Deserialize)]
@@ -133,4 +137,46 @@ pub(super) struct RawSolver {
     pub(super) twin_step_s: Num,
     pub(super) plant_step_s: Num,
     pub(super) max_time_s: Num,
+}
+
+/// `[noise]`: the unit's noise model (every key required; the rows in `params.rs` say what).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawNoise {
+    pub(super) velocity_bias_mps: Num,
+    pub(super) velocity_sigma_mps: Num,
+    pub(super) velocity_rho1: Num,
+    pub(super) velocity_n_eff: Num,
+    pub(super) acceleration_bias_mps2: Num,
+    pub(super) acceleration_sigma_mps2: Num,
+    pub(super) acceleration_rho1: Num,
+    pub(super) acceleration_n_eff: Num,
+    pub(super) pressure_bias_pa: Num,
+    pub(super) pressure_sigma_pa: Num,
+    pub(super) pressure_rho1: Num,
+    pub(super) pressure_n_eff: Num,
+    pub(super) mechanical_bias_mps: Num,
+    pub(super) mechanical_sigma_mps: Num,
+    pub(super) mechanical_rho1: Num,
+    pub(super) mechanical_n_eff: Num,
+    pub(super) uav_accel_bias_mps2: Num,
+    pub(super) uav_accel_sigma_mps2: Num,
+    pub(super) uav_accel_rho1: Num,
+    pub(super) uav_accel_n_eff: Num,
+    pub(super) launch_velocity_bias_mps: Num,
+    pub(super) launch_velocity_sigma_mps: Num,
+    pub(super) launch_velocity_firings: Num,
+    pub(super) peak_acceleration_bias_mps2: Num,
+    pub(super) peak_acceleration_sigma_mps2: Num,
+    pub(super) peak_acceleration_firings: Num,
+}
+
+/// `[detect]`: the detectors' thresholds.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawDetect {
+    pub(super) false_alarm_per_firing: Num,
+    pub(super) cusum_k: Num,
+    pub(super) cusum_h: Num,
+    pub(super) end_z: Num,
 }

@@ -3,7 +3,7 @@
 //! `calibrate --write` and `optimize --write` all write through it; the shell validates the
 //! written file with the same loader that reads it.
 
-use super::{param, BenchConfig, ConfigError, Kind, Location};
+use super::{param, BenchConfig, ConfigError, Location, Param, PARAMS};
 
 /// What to write from the typed config into its text.
 #[derive(Debug, Clone, Default)]
@@ -17,6 +17,14 @@ pub struct Written<'a> {
     pub digits: i32,
     /// Comment lines (without `#`) put on top.
     pub note: &'a [String],
+}
+
+/// The comment lines (without `#`) above the written `[noise]` and `[detect]` tables: where the
+/// numbers came from and how the thresholds follow from them.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TableNotes<'a> {
+    pub noise: &'a [String],
+    pub detect: &'a [String],
 }
 
 /// Rounds to `digits` significant digits.
@@ -43,6 +51,16 @@ fn error(cfg: &BenchConfig, field: &str, message: impl Into<String>) -> ConfigEr
 
 /// `cfg.text` with the values of `what` written from `cfg`.
 pub fn write_text(cfg: &BenchConfig, what: &Written<'_>) -> Result<String, ConfigError> {
+    write_text_and_tables(cfg, what, None)
+}
+
+/// [`write_text`], and with `tables` the `[noise]` and `[detect]` tables of `cfg` (it must have
+/// both), each written afresh under its comment: in an earlier table's place, else at the end.
+pub fn write_text_and_tables(
+    cfg: &BenchConfig,
+    what: &Written<'_>,
+    tables: Option<&TableNotes<'_>>,
+) -> Result<String, ConfigError> {
     let mut doc: toml_edit::DocumentMut = cfg
         .text
         .parse()
@@ -51,12 +69,7 @@ pub fn write_text(cfg: &BenchConfig, what: &Written<'_>) -> Result<String, Confi
     for &key in what.keys {
         let p = param(key).ok_or_else(|| error(cfg, key, "not a numeric key of a bench config"))?;
         let v = p.get(cfg);
-        let value = if p.kind == Kind::Count {
-            toml_edit::Value::from(v as i64)
-        } else {
-            toml_edit::Value::from(round(v, what.digits))
-        };
-        values.push((p.key, value));
+        values.push((p.key, number(p, v, what.digits)));
     }
     if what.wedge {
         let array = |vals: &[f64], digits: i32| {
@@ -82,6 +95,32 @@ pub fn write_text(cfg: &BenchConfig, what: &Written<'_>) -> Result<String, Confi
         }
         *item = toml_edit::Item::Value(v);
     }
+    if let Some(notes) = tables {
+        if cfg.bench.noise.is_none() || cfg.bench.detect.is_none() {
+            return Err(error(cfg, "noise", "no noise model and thresholds to write"));
+        }
+        for (name, note) in [("noise", notes.noise), ("detect", notes.detect)] {
+            // A table written afresh (an earlier one replaced whole): its comment must say where
+            // these numbers came from, not the earlier ones.
+            let mut table = toml_edit::Table::new();
+            for p in PARAMS.iter().filter(|p| p.table == Some(name)) {
+                let key = p.key.rsplit('.').next().unwrap_or(p.key);
+                table.insert(key, toml_edit::Item::Value(number(p, p.get(cfg), what.digits)));
+            }
+            let mut prefix = String::from("\n");
+            for l in note.iter().flat_map(|l| l.lines()) {
+                prefix.push_str("# ");
+                prefix.push_str(l);
+                prefix.push('\n');
+            }
+            table.decor_mut().set_prefix(prefix);
+            let position = doc.get(name).and_then(|t| t.as_table()).and_then(|t| t.position());
+            if let Some(pos) = position {
+                table.set_position(Some(pos));
+            }
+            doc.insert(name, toml_edit::Item::Table(table));
+        }
+    }
     let mut out = String::new();
     for line in what.note {
         // A note line is one comment line, whatever it holds.
@@ -93,6 +132,15 @@ pub fn write_text(cfg: &BenchConfig, what: &Written<'_>) -> Result<String, Confi
     }
     out.push_str(&doc.to_string());
     Ok(out)
+}
+
+/// A key's value as the file writes it: a whole number as an integer, any other rounded.
+fn number(p: &Param, v: f64, digits: i32) -> toml_edit::Value {
+    if p.whole {
+        toml_edit::Value::from(v as i64)
+    } else {
+        toml_edit::Value::from(round(v, digits))
+    }
 }
 
 /// `text` with `[bus] dbc` set to `path` (a written config in another directory must still find
@@ -190,7 +238,136 @@ mod tests {
         );
     }
 
+    /// The reference with a `[noise]` and a `[detect]` table (every key: 1, ρ₁ 0.5, 3 firings,
+    /// a false-alarm rate of 1e-3).
+    fn with_tables() -> BenchConfig {
+        let mut text = config::REFERENCE_TOML.to_string();
+        for name in ["noise", "detect"] {
+            text.push_str(&format!("\n[{name}]\n"));
+            for p in PARAMS.iter().filter(|p| p.table == Some(name)) {
+                let v = if p.key.ends_with("rho1") {
+                    "0.5"
+                } else if p.whole {
+                    "3"
+                } else if p.key.ends_with("false_alarm_per_firing") {
+                    "1e-3"
+                } else {
+                    "1.0"
+                };
+                text.push_str(&format!("{} = {v}\n", p.key.rsplit('.').next().unwrap()));
+            }
+        }
+        config::parse("tables.toml", &text, &[]).unwrap()
+    }
+
+    #[test]
+    fn the_optional_tables_parse_and_a_detect_table_alone_is_refused() {
+        let base = config::reference();
+        assert!(base.bench.noise.is_none() && base.bench.detect.is_none());
+        let c = with_tables();
+        let n = c.bench.noise.unwrap();
+        assert_eq!(
+            (n.velocity.sigma, n.velocity.rho1, n.launch_velocity.firings),
+            (1.0, 0.5, 3)
+        );
+        assert_eq!(c.bench.detect.unwrap().false_alarm_per_firing, 1e-3);
+        // [noise] without [detect]: the default rate's thresholds.
+        let start = c.text.find("\n[detect]").unwrap();
+        let noise_only = config::parse("n.toml", &c.text[..start], &[]).unwrap();
+        let derived =
+            crate::bench::detect::DetectorSettings::derive(&n, crate::bench::detect::DEFAULT_FALSE_ALARM_PER_FIRING);
+        assert_eq!(noise_only.bench.detect, Some(derived));
+        // [detect] without [noise]: refused at its line.
+        let (a, b) = (c.text.find("\n[noise]").unwrap(), start);
+        let detect_only = format!("{}{}", &c.text[..a], &c.text[b..]);
+        let e = config::parse("d.toml", &detect_only, &[]).unwrap_err();
+        assert_eq!(e.field(), Some("detect"), "{e}");
+        let line = detect_only.lines().position(|l| l == "[detect]").unwrap() + 1;
+        assert!(e.to_string().starts_with(&format!("d.toml:{line}: detect: ")), "{e}");
+        assert!(e.to_string().contains("[noise]"), "{e}");
+        // A [noise] table missing a key names it; a bad value names its line and range.
+        let e = config::parse("m.toml", &c.text.replace("velocity_rho1 = 0.5\n", ""), &[]).unwrap_err();
+        assert_eq!(e.field(), Some("noise.velocity_rho1"), "{e}");
+        let bad = c.text.replace("pressure_sigma_pa = 1.0", "pressure_sigma_pa = -1.0");
+        let e = config::parse("b.toml", &bad, &[]).unwrap_err().to_string();
+        assert!(
+            e.contains("noise.pressure_sigma_pa: -1 is out of range: allowed is [0, 1000000000] Pa"),
+            "{e}"
+        );
+        // `with` changes a key of a table the config has, and refuses one it has not.
+        assert_eq!(
+            c.with(&[("noise.velocity_sigma_mps", 0.02)])
+                .unwrap()
+                .bench
+                .noise
+                .unwrap()
+                .velocity
+                .sigma,
+            0.02
+        );
+        let e = base
+            .with(&[("noise.velocity_sigma_mps", 0.02)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no [noise] table"), "{e}");
+    }
+
+    #[test]
+    fn written_tables_replace_earlier_ones_with_their_comment() {
+        let c = with_tables().with(&[("noise.velocity_sigma_mps", 0.0123)]).unwrap();
+        let notes = TableNotes {
+            noise: &["from the fitted trials".to_string()],
+            detect: &["for 1e-3 per firing".to_string()],
+        };
+        let what = Written {
+            digits: 6,
+            ..Written::default()
+        };
+        let text = write_text_and_tables(&c, &what, Some(&notes)).unwrap();
+        assert_eq!(text.matches("[noise]").count(), 1, "{text}");
+        assert!(text.contains("# from the fitted trials\n[noise]\n"), "{text}");
+        assert!(text.contains("# for 1e-3 per firing\n[detect]\n"), "{text}");
+        assert!(
+            text.contains("velocity_n_eff = 1.0") && text.contains("launch_velocity_firings = 3\n"),
+            "{text}"
+        );
+        let back = config::parse("w", &text, &[]).unwrap();
+        assert_eq!(back.bench.noise, c.bench.noise);
+        // Without a noise model there is nothing to write.
+        assert!(write_text_and_tables(&config::reference(), &what, Some(&notes)).is_err());
+    }
+
     proptest! {
+        /// The optional tables: any values through `with`, written (afresh into a config without
+        /// them, and over earlier ones), parse back to the same typed config.
+        #[test]
+        fn noise_and_detect_round_trip_through_with_and_the_writer(u in proptest::collection::vec(0.0..=1.0f64, 30)) {
+            let rows: Vec<&Param> = PARAMS.iter().filter(|p| p.table.is_some()).collect();
+            prop_assert_eq!(rows.len(), u.len());
+            let changes: Vec<(&str, f64)> = rows.iter().zip(&u).map(|(p, &u)| {
+                let (lo, hi) = p.range.search_bounds();
+                let hi = hi.min(lo.abs().max(1.0) * 1e6);
+                let v = lo + u * (hi - lo);
+                (p.key, if p.whole { v.round() } else { v })
+            }).collect();
+            let changed = with_tables().with(&changes).unwrap();
+            for (p, (_, v)) in rows.iter().zip(&changes) {
+                prop_assert_eq!(p.get(&changed), *v, "{}", p.key);
+            }
+            let mut fresh = config::reference();
+            fresh.bench.noise = changed.bench.noise;
+            fresh.bench.detect = changed.bench.detect;
+            let notes = TableNotes { noise: &["n".to_string()], detect: &["d".to_string()] };
+            let what = Written { digits: 17, ..Written::default() };
+            for cfg in [&changed, &fresh] {
+                let text = write_text_and_tables(cfg, &what, Some(&notes)).unwrap();
+                let back = config::parse("written", &text, &[]).unwrap();
+                prop_assert_eq!(back.bench.noise, changed.bench.noise);
+                prop_assert_eq!(back.bench.detect, changed.bench.detect);
+                prop_assert_eq!(&back.launcher, &changed.launcher);
+            }
+        }
+
         /// Every key of the table: a value anywhere in its range goes through `with` to the
         /// typed config and back, and through the writer to a file that parses to it.
         #[test]
@@ -200,10 +377,10 @@ mod tests {
             // Keep clear of a range's huge ends, which no launcher has (1e10 N/m).
             let hi = hi.min(lo.abs().max(1.0) * 1e6);
             let mut v = lo + u * (hi - lo);
-            if p.kind == Kind::Count {
+            if p.whole {
                 v = v.round();
             }
-            let base = config::reference();
+            let base = with_tables();
             let changed = base.with(&[(p.key, v)]).unwrap();
             // The twin reads a rail below the horizontal as level.
             let expect = if p.key == "environment.launch_angle_deg" { v.max(0.0) } else { v };
@@ -221,7 +398,7 @@ mod tests {
         #[test]
         fn a_value_outside_its_range_is_refused_by_with(index in 0..PARAMS.len(), far in 1.0e3..1.0e12f64) {
             let p = &PARAMS[index];
-            let base = config::reference();
+            let base = with_tables();
             for v in [p.range.hi + far.max(p.range.hi.abs()), p.range.lo - far, f64::NAN, f64::INFINITY] {
                 let e = base.with(&[(p.key, v)]).unwrap_err();
                 prop_assert_eq!(e.field(), Some(p.key));
@@ -234,6 +411,8 @@ mod tests {
     fn no_typed_number_is_left_unset_by_the_table() {
         // The parser starts from NaN: a field that no row sets would show here.
         let shown = format!("{:?}", config::reference());
+        assert!(!shown.contains("NaN"), "{shown}");
+        let shown = format!("{:?}", with_tables());
         assert!(!shown.contains("NaN"), "{shown}");
     }
 }
