@@ -6,7 +6,8 @@
 //!
 //! The trials (`trials.rs`) and which of them a fit uses (`select.rs`), the free parameters and their bounds (`params.rs`), the fit
 //! (`fit.rs`, with `lm.rs` and `stats.rs`) and the written config (`write.rs`); this file is
-//! the errors and the public paths.
+//! the errors and the public paths. After the fit, `noise.rs` estimates the unit's noise model on
+//! the fitted trials replayed with the fitted config.
 //!
 //! **Solver** ([`fit`]): Levenberg–Marquardt within the bounds, the trials evaluated in parallel,
 //! inside an iteratively reweighted loop with a Cauchy weight per trial, so that one bad firing
@@ -14,6 +15,7 @@
 
 pub mod fit;
 mod lm;
+pub mod noise;
 mod params;
 mod select;
 mod stats;
@@ -24,6 +26,7 @@ use crate::config::ConfigError;
 use crate::model::ModelError;
 
 pub use fit::{identify, Fit, FitOptions, FittedParam, Inseparable, Separator, TrialFit};
+pub use noise::{noise_model, residuals_from_session, NoiseEstimate, TrialResiduals};
 pub use params::{config_with, free_params, FreeParam, DEFAULT_FREE, WEDGE_SCALE, WEDGE_SCALE_BOUNDS};
 pub use select::{select, Selection};
 pub use trials::{
