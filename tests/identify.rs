@@ -264,7 +264,7 @@ fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
 
     // Replayed with the written config, the held-out firing raises no flag; with the config as
     // it was, it does.
-    let text = identify::write_config(&f, &["identified by a test".into()]).unwrap();
+    let text = identify::write_config(&f, &["identified by a test".into()], None).unwrap();
     let written = config::parse("written.toml", &text, &[]).unwrap();
     let before = replayed_trial(&session, cfg.clone(), 4);
     let after = replayed_trial(&session, written, 4);
@@ -329,7 +329,7 @@ fn the_same_from_a_candump_log_of_the_campaign() {
     );
     assert!(f.trials[3].outlier, "{:?}", f.trials[3]);
     assert_eq!(f.trials.iter().filter(|t| t.outlier).count(), 1);
-    let text = identify::write_config(&f, &[]).unwrap();
+    let text = identify::write_config(&f, &[], None).unwrap();
     let written = config::parse("written.toml", &text, &[]).unwrap();
     assert!(!replayed_trial(&session, cfg.clone(), 4).flags.is_empty());
     let after = replayed_trial(&session, written, 4);
@@ -434,7 +434,10 @@ fn the_command_fits_names_the_outlier_writes_the_config_and_never_overwrites() {
     assert!(stdout.contains("cannot be told apart"), "{stdout}");
     assert!(stdout.contains("identified in "), "{stdout}");
     let html = std::fs::read_to_string(report.join("identify.html")).unwrap();
-    assert_eq!(html.matches("<svg").count(), 5, "a plot per trial");
+    // Per trial its v(x)/p(x) and its residuals along x.
+    assert_eq!(html.matches("<svg").count(), 10, "two plots per trial");
+    assert!(html.contains("Velocity residual, measured − twin") && html.contains("bias ± σ"));
+    assert!(html.contains("<h2>Noise model</h2>"), "the noise model's table");
     assert!(html.contains("Trial 4 (held out)") && html.contains("(outlier)"));
 }
 
@@ -478,4 +481,118 @@ fn refusals_name_the_problem() {
     ]);
     assert_eq!(code, 2);
     assert!(stderr.contains("2 trial(s) to fit but 3 free parameter(s)"), "{stderr}");
+}
+
+/// The noise model of the unit (efficiency 0.82, rail friction 4×) from its three nominal
+/// firings, written with thresholds into the config; the written file loads with both tables.
+#[test]
+fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
+    let files = campaign();
+    let dir = files.mcap.parent().unwrap();
+    let written = dir.join("noise.toml");
+    let _ = std::fs::remove_file(&written);
+    let reference = reference_path();
+    let mcap = files.mcap.to_str().unwrap();
+    let args = [
+        "identify",
+        "--config",
+        &reference,
+        "--trials",
+        "1-3",
+        "--false-alarm",
+        "1e-4",
+        "--write",
+        written.to_str().unwrap(),
+        "--json",
+        mcap,
+    ];
+    let (code, stdout, stderr) = launchbench(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["noise"]["trials"], serde_json::json!([1, 2, 3]));
+    let text = std::fs::read_to_string(&written).unwrap();
+    eprintln!("{}", &text[text.find("# The unit's noise model").unwrap()..]);
+    let cfg = config::parse("noise.toml", &text, &[]).unwrap();
+    let (noise, detect) = (cfg.bench.noise.unwrap(), cfg.bench.detect.unwrap());
+    assert_eq!(detect.false_alarm_per_firing, 1e-4);
+    assert_eq!(
+        detect,
+        launchbench::bench::detect::DetectorSettings::derive(&noise, 1e-4),
+        "the written thresholds are the derivation's from the written noise model"
+    );
+    // The fitted twin leaves residuals of the sensors' noise and its filtering, far inside the
+    // hand-set tube's 0.5 m/s.
+    let sigma = noise.velocity.sigma;
+    assert!(sigma > 0.0 && sigma < 0.05, "velocity σ {sigma} m/s");
+    assert!(
+        noise.velocity.n_eff >= 1.0 && noise.velocity.rho1 > 0.0,
+        "{:?}",
+        noise.velocity
+    );
+    assert!(
+        noise.pressure.sigma > 0.0 && noise.pressure.sigma < 10e3,
+        "{:?}",
+        noise.pressure
+    );
+    assert_eq!(noise.launch_velocity.firings, 3);
+    assert!(
+        noise.launch_velocity.sigma > 0.0 && noise.launch_velocity.sigma < 0.5,
+        "{:?}",
+        noise.launch_velocity
+    );
+    // The comments say where it came from.
+    assert!(text.contains("trial(s) 1, 2, 3 of campaign.mcap"), "{text}");
+    assert!(text.contains("for 0.0001 false flags per nominal firing"), "{text}");
+    // Written again over itself (--force), the tables are replaced, not repeated.
+    let again = dir.join("noise-again.toml");
+    let (code, _, stderr) = launchbench(&[
+        "identify",
+        "--config",
+        written.to_str().unwrap(),
+        "--trials",
+        "1-3",
+        "--write",
+        again.to_str().unwrap(),
+        "--force",
+        mcap,
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let text2 = std::fs::read_to_string(&again).unwrap();
+    assert_eq!(text2.matches("\n[noise]").count(), 1, "{text2}");
+    assert_eq!(text2.matches("\n[detect]").count(), 1, "{text2}");
+    let cfg2 = config::parse("again.toml", &text2, &[]).unwrap();
+    assert_eq!(
+        cfg2.bench.detect.unwrap().false_alarm_per_firing,
+        launchbench::bench::detect::DEFAULT_FALSE_ALARM_PER_FIRING
+    );
+    // A config without the tables has no noise model, as before.
+    let plain = config::parse("reference.toml", config::REFERENCE_TOML, &[]).unwrap();
+    assert!(plain.bench.noise.is_none() && plain.bench.detect.is_none());
+    // The text output shows the model per channel and the thresholds.
+    let (code, stdout, stderr) = launchbench(&["identify", "--config", &reference, "--trials", "1-3", mcap]);
+    assert_eq!(code, 0, "{stderr}");
+    eprintln!("{stdout}");
+    assert!(stdout.contains("noise model (residual = measured − twin"), "{stdout}");
+    assert!(
+        stdout.contains("UAV acceleration") && stdout.contains("n_eff/firing"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("detectors for 0.001 false flags per firing"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn a_false_alarm_rate_outside_its_range_is_refused() {
+    let reference = reference_path();
+    for p in ["0", "0.5", "-1e-3", "NaN", "2"] {
+        let arg = format!("--false-alarm={p}");
+        let (code, _, stderr) = launchbench(&["identify", "--config", &reference, &arg, "x.mcap"]);
+        assert_eq!(code, 2, "{p}");
+        assert!(
+            stderr.contains("--false-alarm") && stderr.contains("(0, 0.5)"),
+            "{p}: {stderr}"
+        );
+    }
 }

@@ -32,7 +32,7 @@ pub use select::{select, Selection};
 pub use trials::{
     parse_list, trials_from_session, TrialData, MIN_MOTION_MPS, MIN_PRESSURE_NOISE_PA, MIN_VELOCITY_NOISE_MPS,
 };
-pub use write::write_config;
+pub use write::{write_config, NoiseWrite};
 
 /// A recording a fit read: where, its SHA-256 (the evidence's identity) and its trials.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]

@@ -1,10 +1,12 @@
 //! `identify --report`: identify.html, the fitted and held-out trials' measured v(x) and p(x)
 //! against the twin before and after the fit, and the recordings they came from.
 
-use super::plot::{identify_trial_svg, twin_curve};
+use super::plot::{identify_residual_svg, identify_trial_svg, twin_curve, ResidualPanel};
 use super::report::{esc, ReportError};
+use crate::bench::detect::DetectorSettings;
+use crate::bench::monitor::Quantity;
 use crate::config::BenchConfig;
-use crate::identify::{Fit, Recording, TrialData};
+use crate::identify::{Fit, NoiseEstimate, Recording, TrialData, TrialResiduals};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -22,8 +24,20 @@ pub fn pct(x: f64) -> String {
     format!("{:+.3} %", x * 100.0)
 }
 
-/// Writes identify.html into `dir` (created): the fit's parameters and trials, and per trial the
-/// measured v(x) and p(x) against the twin before and after.
+/// The noise model and each trial's replayed residuals, for the report.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ResidualView<'a> {
+    pub noise: Option<&'a NoiseEstimate>,
+    pub detect: Option<&'a DetectorSettings>,
+    /// Per trial (the fitted, then the held out, as given to the report): its residuals
+    /// replayed with the config as given and with the fitted one.
+    pub before: &'a [Option<&'a TrialResiduals>],
+    pub after: &'a [Option<&'a TrialResiduals>],
+}
+
+/// Writes identify.html into `dir` (created): the fit's parameters and trials, the noise model,
+/// and per trial the measured v(x) and p(x) against the twin before and after, and the
+/// residuals along x with the noise model's band.
 pub fn write_identify_report(
     dir: &Path,
     cfg: &BenchConfig,
@@ -31,6 +45,7 @@ pub fn write_identify_report(
     fit_trials: &[TrialData],
     held_trials: &[TrialData],
     inputs: &[Recording],
+    residuals: &ResidualView<'_>,
 ) -> Result<PathBuf, ReportError> {
     let io = |path: &Path| {
         let path = path.display().to_string();
@@ -104,26 +119,140 @@ pub fn write_identify_report(
         );
     }
     h += "</table>\n";
-    for (t, held) in fit_trials
+    if let Some(n) = residuals.noise {
+        h += &noise_table(n, residuals.detect);
+    }
+    let none: Vec<(f64, f64)> = Vec::new();
+    for (i, (t, held)) in fit_trials
         .iter()
         .map(|t| (t, false))
         .chain(held_trials.iter().map(|t| (t, true)))
+        .enumerate()
     {
         let before = twin_curve(t, cfg);
         let after = twin_curve(t, &fit.fitted);
+        let (rb, ra) = (
+            residuals.before.get(i).copied().flatten(),
+            residuals.after.get(i).copied().flatten(),
+        );
+        let residual_svg = if rb.is_some() || ra.is_some() {
+            fn series<'r>(r: Option<&'r TrialResiduals>, none: &'r [(f64, f64)], q: Quantity) -> &'r [(f64, f64)] {
+                r.map_or(none, |r| r.channel(q))
+            }
+            let panel = |title, unit, scale, q: Quantity| ResidualPanel {
+                title,
+                unit,
+                scale,
+                before: series(rb, &none, q),
+                after: series(ra, &none, q),
+                noise: residuals.noise.map(|n| n.model.channel(q)),
+            };
+            identify_residual_svg(&[
+                panel(
+                    "Velocity residual, measured − twin",
+                    "Δv [m/s]",
+                    1.0,
+                    Quantity::Velocity,
+                ),
+                panel(
+                    "Pressure residual, measured − twin",
+                    "Δp [kPa]",
+                    1e-3,
+                    Quantity::Pressure,
+                ),
+                panel(
+                    "Acceleration residual (after the settle time)",
+                    "Δa [m/s²]",
+                    1.0,
+                    Quantity::Acceleration,
+                ),
+            ])?
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             h,
-            "<section id=\"trial-{}\"><h2>Trial {}{}: {:.0} kPa, {:.2} kg</h2><div>{}</div></section>",
+            "<section id=\"trial-{}\"><h2>Trial {}{}: {:.0} kPa, {:.2} kg</h2><div>{}</div><div>{}</div></section>",
             t.number,
             t.number,
             if held { " (held out)" } else { "" },
             t.inflation_pressure_pa / 1e3,
             t.uav_mass_kg,
-            identify_trial_svg(t, &before, &after)?
+            identify_trial_svg(t, &before, &after)?,
+            residual_svg
         );
     }
     h += "</body></html>\n";
     let path = dir.join(REPORT_FILE);
     std::fs::write(&path, h).map_err(io(&path))?;
     Ok(path)
+}
+
+/// The noise model as a table, with the thresholds derived from it.
+fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
+    let mut h = String::new();
+    let trials: Vec<String> = n.trials.iter().map(usize::to_string).collect();
+    let _ = writeln!(
+        h,
+        "<h2>Noise model</h2><p>Residuals (measured − twin) of trial(s) {} replayed through the bench with the fitted config, \
+         on the samples the monitor compares (the powered phase; accelerations after the settle time).</p>",
+        trials.join(", ")
+    );
+    h += "<table><tr><th>channel</th><th>bias ± s.e.</th><th>σ</th><th>ρ₁</th><th>n_eff per firing</th><th>samples</th></tr>\n";
+    for q in Quantity::ALL {
+        let c = n.model.channel(q);
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{:+.4e} ± {:.1e} {u}</td><td>{:.4e} {u}</td><td>{:.3}</td><td>{:.1}</td><td>{}</td></tr>",
+            channel_name(q),
+            c.bias,
+            n.bias_standard_error[q as usize],
+            c.sigma,
+            c.rho1,
+            c.n_eff,
+            n.samples[q as usize],
+            u = q.unit()
+        );
+    }
+    for (name, unit, f, b) in [
+        (
+            "launch velocity",
+            "m/s",
+            n.model.launch_velocity,
+            n.launch_velocity_bound,
+        ),
+        (
+            "peak acceleration",
+            "m/s²",
+            n.model.peak_acceleration,
+            n.peak_acceleration_bound,
+        ),
+    ] {
+        let _ = writeln!(
+            h,
+            "<tr><td>{name}</td><td>{:+.4e} {unit}</td><td>{:.4e} {unit}</td><td colspan=\"3\">{} firing(s); set by the {}: \
+             firings' s {:.2e}, × t/z {:.2e}; floor {:.2e} (within {:.2e}, twin's prediction {:.2e})</td></tr>",
+            f.bias, f.sigma, f.firings, b.set_by, b.sample_sigma, b.sample_sigma_t, b.floor, b.within_sigma, b.prediction_sigma
+        );
+    }
+    h += "</table>\n";
+    if let Some(d) = detect {
+        let _ = writeln!(
+            h,
+            "<p>Detectors for {:e} false flags per firing: CUSUM k = {}, h = {}; end-of-firing tests |z| &gt; {}.</p>",
+            d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z
+        );
+    }
+    h
+}
+
+/// A channel's name in tables.
+pub fn channel_name(q: Quantity) -> &'static str {
+    match q {
+        Quantity::Velocity => "velocity",
+        Quantity::Acceleration => "acceleration",
+        Quantity::Pressure => "pressure",
+        Quantity::Mechanical => "mechanical",
+        Quantity::UavAccel => "UAV acceleration",
+    }
 }

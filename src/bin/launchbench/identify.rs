@@ -4,9 +4,16 @@
 use crate::common::ConfigArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use launchbench::bench::detect::{DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
+use launchbench::bench::monitor::Quantity;
 use launchbench::config::BenchConfig;
-use launchbench::identify::{self, Fit, FitOptions, Recording, Selection, TrialData, TrialFit};
-use launchbench::shell::identify_report::{file_name, pct, write_identify_report, REPORT_FILE};
+use launchbench::identify::{
+    self, Fit, FitOptions, NoiseEstimate, NoiseWrite, Recording, Selection, TrialData, TrialFit, TrialResiduals,
+};
+use launchbench::replay::Session;
+use launchbench::shell::identify_report::{
+    channel_name, file_name, pct, write_identify_report, ResidualView, REPORT_FILE,
+};
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -28,6 +35,13 @@ use std::process::ExitCode;
 /// bound. --write writes the config with the fitted values (comments kept, a comment naming the
 /// recordings with their SHA-256 and the date; a `[bus] dbc` path rewritten to be found from the
 /// written file's directory); it never overwrites a file without --force.
+///
+/// Then the unit's noise model: the fitted trials (outliers left out) replayed through the bench
+/// with the fitted config, each compared channel's residual (velocity, acceleration, pressure,
+/// mechanical, UAV acceleration) with its bias, σ, lag-1 autocorrelation ρ₁ and effective
+/// samples per firing, and the launch figures' bias and σ (docs/noise-model.md). --write writes
+/// it as `[noise]`, and the detectors' thresholds derived from it for --false-alarm false flags
+/// per nominal firing as `[detect]`, each under a comment saying how.
 ///
 /// Keys: any numeric key the config's table declares a launcher unknown that the twin uses (e.g.
 /// cylinder.efficiency, friction.slider_rail, friction.pulley_bearing, cylinder.volume_m3; a trial's
@@ -67,6 +81,9 @@ pub struct IdentifyArgs {
     /// Write identify.html (measured vs twin before and after, per trial) into this directory.
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
+    /// False flags per nominal firing the written [detect] thresholds are derived for, in (0, 0.5).
+    #[arg(long, value_name = "P", default_value_t = DEFAULT_FALSE_ALARM_PER_FIRING)]
+    false_alarm: f64,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -96,6 +113,8 @@ struct Output<'a> {
     outliers: Vec<usize>,
     on_bound: Vec<&'a str>,
     residual_autocorrelation: f64,
+    noise: Option<&'a NoiseEstimate>,
+    detect: Option<DetectorSettings>,
     twin_launches: u64,
     iterations: usize,
     reweightings: usize,
@@ -106,6 +125,12 @@ struct Output<'a> {
 
 pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let started = std::time::Instant::now();
+    if !(a.false_alarm > 0.0 && a.false_alarm < 0.5) {
+        bail!(
+            "--false-alarm {}: the false-alarm probability per firing must lie in (0, 0.5) (e.g. 1e-3, one false flag in a thousand nominal firings)",
+            a.false_alarm
+        );
+    }
     let cfg = a.config.load()?;
     let mut inputs: Vec<Recording> = Vec::new();
     if let Some(dir) = &a.report {
@@ -114,6 +139,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         crate::common::Force { force: a.force }.check(&dir.join(REPORT_FILE), &recordings)?;
     }
     let mut all: Vec<TrialData> = Vec::new();
+    let mut sessions: Vec<Session> = Vec::new();
     for path in &a.recordings {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         let session = launchbench::shell::reader::read(path)?;
@@ -124,6 +150,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
             trials: trials.len(),
         });
         all.extend(trials);
+        sessions.push(session);
     }
     Recording::check_distinct(&inputs)?;
     if !all.iter().any(TrialData::has_motion) {
@@ -135,19 +162,53 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let params = identify::free_params(&cfg, &a.free)?;
     let fit = identify::identify(&cfg, &params, &fit_trials, &held_trials, &FitOptions::default())?;
 
+    // The noise model: the fitted trials as the bench compares them with the fitted config.
+    let after = replay_all(&sessions, &fit.fitted);
+    let fitted_after = find(&after, &fit_trials);
+    let noise = identify::noise_model(&cfg, &params, &fit, &fit_trials, &fitted_after);
+    let detect = noise
+        .as_ref()
+        .map(|n| DetectorSettings::derive(&n.model, a.false_alarm));
+
     let written = match &a.write {
-        Some(path) => Some(write_config(&a, &cfg, &fit, &inputs, &sel.fitted, path)?),
+        Some(path) => {
+            let tables = noise.as_ref().zip(detect).map(|(estimate, detect)| NoiseWrite {
+                estimate,
+                detect,
+                recordings: &inputs,
+            });
+            Some(write_config(
+                &a,
+                &cfg,
+                &fit,
+                &inputs,
+                &sel.fitted,
+                tables.as_ref(),
+                path,
+            )?)
+        }
         None => None,
     };
     let report = match &a.report {
-        Some(dir) => Some(write_identify_report(
-            dir,
-            &cfg,
-            &fit,
-            &fit_trials,
-            &held_trials,
-            &inputs,
-        )?),
+        Some(dir) => {
+            let before = replay_all(&sessions, &cfg);
+            let shown: Vec<TrialData> = fit_trials.iter().chain(&held_trials).cloned().collect();
+            let view = ResidualView {
+                noise: noise.as_ref(),
+                detect: detect.as_ref(),
+                before: &find(&before, &shown),
+                after: &find(&after, &shown),
+            };
+            Some(write_identify_report(
+                dir,
+                &cfg,
+                &fit,
+                &fit_trials,
+                &held_trials,
+                &inputs,
+                &view,
+            )?)
+        }
         None => None,
     };
     let elapsed_s = started.elapsed().as_secs_f64();
@@ -170,6 +231,8 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 .map(|p| p.name.as_str())
                 .collect(),
             residual_autocorrelation: fit.residual_autocorrelation,
+            noise: noise.as_ref(),
+            detect,
             twin_launches: fit.evaluations,
             iterations: fit.iterations,
             reweightings: fit.reweightings,
@@ -180,6 +243,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         crate::common::print_json(&v)?;
     } else {
         print_text(&mut out, &fit, &inputs, &sel)?;
+        print_noise(&mut out, noise.as_ref(), detect.as_ref())?;
         if let Some(p) = &written {
             writeln!(out, "wrote {}", p.display())?;
         }
@@ -339,12 +403,105 @@ fn print_text(out: &mut impl Write, fit: &Fit, inputs: &[Recording], sel: &Selec
     Ok(())
 }
 
+/// Each session replayed with `cfg`: its source and its trials' residuals.
+fn replay_all<'s>(sessions: &'s [Session], cfg: &BenchConfig) -> Vec<(&'s str, Vec<TrialResiduals>)> {
+    sessions
+        .iter()
+        .map(|s| (s.source.as_str(), identify::residuals_from_session(s, cfg)))
+        .collect()
+}
+
+/// Each trial's replayed residuals (by its source and its trial number there), if found.
+fn find<'r>(replayed: &'r [(&str, Vec<TrialResiduals>)], trials: &[TrialData]) -> Vec<Option<&'r TrialResiduals>> {
+    trials
+        .iter()
+        .map(|t| {
+            replayed
+                .iter()
+                .filter(|(source, _)| *source == t.source)
+                .flat_map(|(_, r)| r)
+                .find(|r| r.source_trial == t.source_trial)
+        })
+        .collect()
+}
+
+fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Option<&DetectorSettings>) -> Result<()> {
+    let Some(n) = noise else {
+        writeln!(
+            out,
+            "\nno noise model: no fitted trial (outliers left out) was found replaying the recordings"
+        )?;
+        return Ok(());
+    };
+    let trials: Vec<String> = n.trials.iter().map(usize::to_string).collect();
+    writeln!(
+        out,
+        "\nnoise model (residual = measured − twin; trial(s) {} replayed with the fitted config):",
+        trials.join(", ")
+    )?;
+    writeln!(
+        out,
+        "  {:<18} {:>28} {:>14} {:>7} {:>13} {:>8}",
+        "channel", "bias ± s.e.", "σ", "ρ₁", "n_eff/firing", "samples"
+    )?;
+    for q in Quantity::ALL {
+        let c = n.model.channel(q);
+        let u = q.unit();
+        writeln!(
+            out,
+            "  {:<18} {:>28} {:>14} {:>7.3} {:>13.1} {:>8}",
+            channel_name(q),
+            format!("{:+.3e} ± {:.1e} {u}", c.bias, n.bias_standard_error[q as usize]),
+            format!("{:.3e} {u}", c.sigma),
+            c.rho1,
+            c.n_eff,
+            n.samples[q as usize]
+        )?;
+    }
+    for (name, unit, f, b) in [
+        (
+            "launch velocity",
+            "m/s",
+            n.model.launch_velocity,
+            n.launch_velocity_bound,
+        ),
+        (
+            "peak acceleration",
+            "m/s²",
+            n.model.peak_acceleration,
+            n.peak_acceleration_bound,
+        ),
+    ] {
+        writeln!(
+            out,
+            "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {:.2e}, × t/z {:.2e}; floor {:.2e})",
+            name,
+            format!("{:+.3e} {unit}", f.bias),
+            format!("{:.3e} {unit}", f.sigma),
+            f.firings,
+            b.set_by,
+            b.sample_sigma,
+            b.sample_sigma_t,
+            b.floor
+        )?;
+    }
+    if let Some(d) = detect {
+        writeln!(
+            out,
+            "detectors for {} false flags per firing: CUSUM k {}, h {}; end-of-firing |z| > {}",
+            d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z
+        )?;
+    }
+    Ok(())
+}
+
 fn write_config(
     a: &IdentifyArgs,
     cfg: &BenchConfig,
     fit: &Fit,
     inputs: &[Recording],
     fit_numbers: &[usize],
+    noise: Option<&NoiseWrite<'_>>,
     path: &Path,
 ) -> Result<PathBuf> {
     // Writing the fitted values back into the config itself is allowed, with --force (like
@@ -381,7 +538,7 @@ fn write_config(
         ));
     }
     note.push(format!("starting from {}", cfg.origin));
-    let text = identify::write_config(fit, &note)?;
+    let text = identify::write_config(fit, &note, noise)?;
     // The written file must load as it stands, where it stands (its DBC found from there).
     let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;
