@@ -436,7 +436,7 @@ fn the_command_fits_names_the_outlier_writes_the_config_and_never_overwrites() {
     let html = std::fs::read_to_string(report.join("identify.html")).unwrap();
     // Per trial its v(x)/p(x) and its residuals along x.
     assert_eq!(html.matches("<svg").count(), 10, "two plots per trial");
-    assert!(html.contains("Velocity residual, measured − twin") && html.contains("bias ± σ"));
+    assert!(html.contains("Velocity residual, fitted") && html.contains("bias ± σ"));
     assert!(html.contains("<h2>Noise model</h2>"), "the noise model's table");
     assert!(html.contains("Trial 4 (held out)") && html.contains("(outlier)"));
 }

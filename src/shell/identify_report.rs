@@ -148,20 +148,10 @@ pub fn write_identify_report(
                 noise: residuals.noise.map(|n| n.model.channel(q)),
             };
             identify_residual_svg(&[
+                panel("Velocity residual", "Δv [m/s]", 1.0, Quantity::Velocity),
+                panel("Pressure residual", "Δp [kPa]", 1e-3, Quantity::Pressure),
                 panel(
-                    "Velocity residual, measured − twin",
-                    "Δv [m/s]",
-                    1.0,
-                    Quantity::Velocity,
-                ),
-                panel(
-                    "Pressure residual, measured − twin",
-                    "Δp [kPa]",
-                    1e-3,
-                    Quantity::Pressure,
-                ),
-                panel(
-                    "Acceleration residual (after the settle time)",
+                    "Acceleration residual (after settling)",
                     "Δa [m/s²]",
                     1.0,
                     Quantity::Acceleration,

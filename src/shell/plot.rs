@@ -657,20 +657,18 @@ pub struct ResidualPanel<'a> {
     pub noise: Option<crate::bench::noise::ChannelNoise>,
 }
 
-/// A trial's residuals (measured − twin) along x, before and after the fit, with the noise
-/// model's bias ± σ band: where v(x) and p(x) lie on each other, the residuals still show how
-/// far apart they are and whether what is left is noise.
+/// A trial's residuals (measured − twin) along x, with the config as given (left) and the
+/// fitted one (right, each on its own scale: the fitted residuals are a hundredth of the
+/// others), with the noise model's bias ± σ band: where v(x) and p(x) lie on each other, the
+/// residuals still show how far apart they are and whether what is left is noise.
 pub fn identify_residual_svg(panels: &[ResidualPanel<'_>]) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
-        let height = 260 * panels.len().max(1) as u32;
-        let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
+        let height = 240 * panels.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (1000, height)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let areas = root.split_evenly((panels.len().max(1), 1));
-        for (area, p) in areas.iter().zip(panels) {
-            let scaled =
-                |pts: &[(f64, f64)]| -> Vec<(f64, f64)> { pts.iter().map(|&(x, r)| (x, r * p.scale)).collect() };
-            let (before, after) = (scaled(p.before), scaled(p.after));
+        let areas = root.split_evenly((panels.len().max(1), 2));
+        for (pair, p) in areas.chunks(2).zip(panels) {
             let band = p.noise.filter(|n| n.sigma > 0.0).map(|n| {
                 (
                     (n.bias - n.sigma) * p.scale,
@@ -678,65 +676,66 @@ pub fn identify_residual_svg(panels: &[ResidualPanel<'_>]) -> Result<String, Plo
                     (n.bias + n.sigma) * p.scale,
                 )
             });
-            let all = before.iter().chain(&after);
-            let (x1, mut lo, mut hi) = all
-                .fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
-                    (x.max(px), l.min(py), h.max(py))
-                });
-            if let Some((l, _, h)) = band {
-                (lo, hi) = (lo.min(l), hi.max(h));
-            }
-            if !lo.is_finite() {
-                (lo, hi) = (-1.0, 1.0);
-            }
-            let mut chart = ChartBuilder::on(area)
-                .caption(p.title, ("sans-serif", 16))
-                .margin(8)
-                .x_label_area_size(32)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..x1, padded_axis(lo, hi))
-                .map_err(err)?;
-            chart
-                .configure_mesh()
-                .x_desc("x since release [m]")
-                .y_desc(p.unit)
-                .draw()
-                .map_err(err)?;
-            if let Some((l, m, h)) = band {
-                let fill = RGBColor(120, 170, 230).mix(0.25);
-                chart
-                    .draw_series(std::iter::once(Rectangle::new([(0.0, l), (x1, h)], fill.filled())))
-                    .map_err(err)?
-                    .label("noise model: bias ± σ")
-                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill.filled()));
-                chart
-                    .draw_series(LineSeries::new(
-                        [(0.0, m), (x1, m)],
-                        RGBColor(120, 170, 230).stroke_width(1),
-                    ))
-                    .map_err(err)?;
-            }
-            chart
-                .draw_series(LineSeries::new([(0.0, 0.0), (x1, 0.0)], BLACK.mix(0.4).stroke_width(1)))
-                .map_err(err)?;
-            let series = [
-                (&before, RGBColor(150, 150, 150), "config as given"),
-                (&after, BLUE, "fitted"),
+            let sides = [
+                (p.before, RGBColor(150, 150, 150), "config as given"),
+                (p.after, BLUE, "fitted"),
             ];
-            for (pts, colour, label) in series {
+            for (area, (pts, colour, label)) in pair.iter().zip(sides) {
+                let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, r)| (x, r * p.scale)).collect();
+                let (x1, mut lo, mut hi) = pts
+                    .iter()
+                    .fold((1e-3_f64, f64::INFINITY, f64::NEG_INFINITY), |(x, l, h), &(px, py)| {
+                        (x.max(px), l.min(py), h.max(py))
+                    });
+                if let Some((l, _, h)) = band {
+                    (lo, hi) = (lo.min(l), hi.max(h));
+                }
+                if !lo.is_finite() {
+                    (lo, hi) = (-1.0, 1.0);
+                }
+                let mut chart = ChartBuilder::on(area)
+                    .caption(format!("{}, {label}", p.title), ("sans-serif", 15))
+                    .margin(8)
+                    .x_label_area_size(32)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(0.0..x1, padded_axis(lo, hi))
+                    .map_err(err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("x since release [m]")
+                    .y_desc(p.unit)
+                    .draw()
+                    .map_err(err)?;
+                if let Some((l, m, h)) = band {
+                    let fill = RGBColor(120, 170, 230).mix(0.3);
+                    chart
+                        .draw_series(std::iter::once(Rectangle::new([(0.0, l), (x1, h)], fill.filled())))
+                        .map_err(err)?
+                        .label("noise model: bias ± σ")
+                        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], fill.filled()));
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(0.0, m), (x1, m)],
+                            RGBColor(120, 170, 230).stroke_width(1),
+                        ))
+                        .map_err(err)?;
+                }
+                chart
+                    .draw_series(LineSeries::new([(0.0, 0.0), (x1, 0.0)], BLACK.mix(0.4).stroke_width(1)))
+                    .map_err(err)?;
                 chart
                     .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(1)))
                     .map_err(err)?
-                    .label(label)
+                    .label("measured − twin")
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(err)?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(err)?;
         }
         root.present().map_err(err)?;
     }
