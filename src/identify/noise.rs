@@ -12,7 +12,7 @@
 //!
 //! **Launch figures** (launch velocity, peak acceleration; measured − twin per firing). Their
 //! scatter from three firings alone has two degrees of freedom (a 95 % interval on σ spans a
-//! factor of 14), so σ is bounded from two sides and the larger taken:
+//! factor of 12), so σ is bounded from two sides and the larger taken:
 //! * a floor from what is known well: the within-firing residual level `σ_ch/√n_eff` of the
 //!   channel the figure is read from, and the twin's prediction uncertainty, the fit's parameter
 //!   covariance propagated to the figure (`gᵀ C g`, `g` its gradient by central differences);
