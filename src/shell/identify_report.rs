@@ -193,11 +193,11 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
         let c = n.model.channel(q);
         let _ = writeln!(
             h,
-            "<tr><td>{}</td><td>{:+.4e} ± {:.1e} {u}</td><td>{:.4e} {u}</td><td>{:.3}</td><td>{:.1}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{} ± {} {u}</td><td>{} {u}</td><td>{:.3}</td><td>{:.1}</td><td>{}</td></tr>",
             channel_name(q),
-            c.bias,
-            n.bias_standard_error[q as usize],
-            c.sigma,
+            sig(c.bias, 3),
+            sig(n.bias_standard_error[q as usize], 2),
+            sig(c.sigma, 3),
             c.rho1,
             c.n_eff,
             n.samples[q as usize],
@@ -220,9 +220,17 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
     ] {
         let _ = writeln!(
             h,
-            "<tr><td>{name}</td><td>{:+.4e} {unit}</td><td>{:.4e} {unit}</td><td colspan=\"3\">{} firing(s); set by the {}: \
-             firings' s {:.2e}, × t/z {:.2e}; floor {:.2e} (within {:.2e}, twin's prediction {:.2e})</td></tr>",
-            f.bias, f.sigma, f.firings, b.set_by, b.sample_sigma, b.sample_sigma_t, b.floor, b.within_sigma, b.prediction_sigma
+            "<tr><td>{name}</td><td>{} {unit}</td><td>{} {unit}</td><td colspan=\"3\">{} firing(s); set by the {}: \
+             firings' s {}, × t/z {}; floor {} (within {}, twin's prediction {})</td></tr>",
+            sig(f.bias, 3),
+            sig(f.sigma, 3),
+            f.firings,
+            b.set_by,
+            sig(b.sample_sigma, 2),
+            sig(b.sample_sigma_t, 2),
+            sig(b.floor, 2),
+            sig(b.within_sigma, 2),
+            sig(b.prediction_sigma, 2)
         );
     }
     h += "</table>\n";
@@ -236,6 +244,25 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
     h
 }
 
+/// `v` to `digits` significant digits, in plain decimals where that is readable (1e-4 to 1e6),
+/// else in exponent form.
+pub fn sig(v: f64, digits: usize) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    let a = v.abs();
+    if a == 0.0 || (1e-4..1e6).contains(&a) {
+        let decimals = if a == 0.0 {
+            digits.saturating_sub(1)
+        } else {
+            (digits as i32 - 1 - a.log10().floor() as i32).max(0) as usize
+        };
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v:.prec$e}", prec = digits.saturating_sub(1))
+    }
+}
+
 /// A channel's name in tables.
 pub fn channel_name(q: Quantity) -> &'static str {
     match q {
@@ -244,5 +271,20 @@ pub fn channel_name(q: Quantity) -> &'static str {
         Quantity::Pressure => "pressure",
         Quantity::Mechanical => "mechanical",
         Quantity::UavAccel => "UAV acceleration",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sig;
+
+    #[test]
+    fn significant_digits() {
+        assert_eq!(sig(0.0236351, 3), "0.0236");
+        assert_eq!(sig(-0.00365504, 3), "-0.00366");
+        assert_eq!(sig(1826.95, 3), "1827");
+        assert_eq!(sig(4.34729, 3), "4.35");
+        assert_eq!(sig(3.2e-6, 2), "3.2e-6");
+        assert_eq!(sig(f64::NAN, 2), "—");
     }
 }

@@ -12,7 +12,7 @@ use launchbench::identify::{
 };
 use launchbench::replay::Session;
 use launchbench::shell::identify_report::{
-    channel_name, file_name, pct, write_identify_report, ResidualView, REPORT_FILE,
+    channel_name, file_name, pct, sig, write_identify_report, ResidualView, REPORT_FILE,
 };
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
@@ -451,8 +451,8 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
             out,
             "  {:<18} {:>28} {:>14} {:>7.3} {:>13.1} {:>8}",
             channel_name(q),
-            format!("{:+.3e} ± {:.1e} {u}", c.bias, n.bias_standard_error[q as usize]),
-            format!("{:.3e} {u}", c.sigma),
+            format!("{} ± {} {u}", sig(c.bias, 3), sig(n.bias_standard_error[q as usize], 2)),
+            format!("{} {u}", sig(c.sigma, 3)),
             c.rho1,
             c.n_eff,
             n.samples[q as usize]
@@ -474,15 +474,15 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
     ] {
         writeln!(
             out,
-            "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {:.2e}, × t/z {:.2e}; floor {:.2e})",
+            "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {}, × t/z {}; floor {})",
             name,
-            format!("{:+.3e} {unit}", f.bias),
-            format!("{:.3e} {unit}", f.sigma),
+            format!("{} {unit}", sig(f.bias, 3)),
+            format!("{} {unit}", sig(f.sigma, 3)),
             f.firings,
             b.set_by,
-            b.sample_sigma,
-            b.sample_sigma_t,
-            b.floor
+            sig(b.sample_sigma, 2),
+            sig(b.sample_sigma_t, 2),
+            sig(b.floor, 2)
         )?;
     }
     if let Some(d) = detect {
