@@ -540,6 +540,36 @@ fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
         "{:?}",
         noise.launch_velocity
     );
+    // The library's path gives the same model; with the config as given the same replay's
+    // residuals are far larger (the replay is with the fitted config, as the written file judges).
+    let reference_cfg = config::reference();
+    let (session, trials) = trials_of(&files.mcap, &reference_cfg);
+    let params = identify::free_params(&reference_cfg, &DEFAULT_FREE.map(String::from)).unwrap();
+    let f = fit(&reference_cfg, &trials, &[1, 2, 3], &[]);
+    let rms = |cfg: &BenchConfig| {
+        let r = identify::residuals_from_session(&session, cfg);
+        assert_eq!(r.len(), 5, "every trial replayed");
+        let v: Vec<f64> = r[..3]
+            .iter()
+            .flat_map(|t| {
+                t.channel(launchbench::bench::monitor::Quantity::Velocity)
+                    .iter()
+                    .map(|p| p.1)
+            })
+            .collect();
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let (before, after) = (rms(&reference_cfg), rms(&f.fitted));
+    eprintln!("velocity residual RMS replayed: config as given {before:.4} m/s, fitted {after:.4} m/s");
+    assert!(before > 10.0 * after, "{before} vs {after}");
+    let replayed = identify::residuals_from_session(&session, &f.fitted);
+    let found: Vec<Option<&identify::TrialResiduals>> = replayed[..3].iter().map(Some).collect();
+    let lib = identify::noise_model(&reference_cfg, &params, &f, &pick(&trials, &[1, 2, 3]), &found).unwrap();
+    assert_eq!(config::round(lib.model.velocity.sigma, 6), noise.velocity.sigma);
+    assert_eq!(
+        config::round(lib.model.launch_velocity.sigma, 6),
+        noise.launch_velocity.sigma
+    );
     // The comments say where it came from.
     assert!(text.contains("trial(s) 1, 2, 3 of campaign.mcap"), "{text}");
     assert!(text.contains("for 0.0001 false flags per nominal firing"), "{text}");
