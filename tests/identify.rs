@@ -510,6 +510,13 @@ fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
     assert_eq!(code, 0, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(v["noise"]["trials"], serde_json::json!([1, 2, 3]));
+    assert!(
+        v["noise"]["samples"]["velocity"].as_u64().unwrap() > 100,
+        "{}",
+        v["noise"]
+    );
+    assert!(v["noise"]["model"]["velocity"]["sigma"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["detect"]["false_alarm_per_firing"], 1e-4);
     let text = std::fs::read_to_string(&written).unwrap();
     eprintln!("{}", &text[text.find("# The unit's noise model").unwrap()..]);
     let cfg = config::parse("noise.toml", &text, &[]).unwrap();

@@ -253,12 +253,25 @@ pub struct NoiseEstimate {
     /// The trials (numbers across the recordings) it was estimated on: the fitted trials that are
     /// not outliers and that the replay found.
     pub trials: Vec<usize>,
-    /// Compared samples per channel, over all those trials (`Quantity::ALL`'s order).
+    /// Compared samples per channel, over all those trials (`Quantity::ALL`'s order; in JSON
+    /// by the channel's name).
+    #[serde(serialize_with = "per_channel")]
     pub samples: [usize; 5],
     /// Standard error of each channel's bias, `σ/√(n_eff · firings)`.
+    #[serde(serialize_with = "per_channel")]
     pub bias_standard_error: [f64; 5],
     pub launch_velocity_bound: FigureBound,
     pub peak_acceleration_bound: FigureBound,
+}
+
+/// A per-channel array as a map by the channel's name (as `NoiseModel` names its fields).
+fn per_channel<T: serde::Serialize, S: serde::Serializer>(v: &[T; 5], s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(5))?;
+    for (q, x) in Quantity::ALL.iter().zip(v) {
+        m.serialize_entry(q, x)?;
+    }
+    m.end()
 }
 
 /// The twin's figure prediction σ for `t` at the fit's optimum: `gᵀ C g`, with `C` the fit's
