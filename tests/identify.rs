@@ -522,10 +522,15 @@ fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
     let cfg = config::parse("noise.toml", &text, &[]).unwrap();
     let (noise, detect) = (cfg.bench.noise.unwrap(), cfg.bench.detect.unwrap());
     assert_eq!(detect.false_alarm_per_firing, 1e-4);
-    assert_eq!(
-        detect,
-        launchbench::bench::detect::DetectorSettings::derive(&noise, 1e-4),
-        "the written thresholds are the derivation's from the written noise model"
+    // The written thresholds are the derivation's from the noise model (as written: to six
+    // significant digits, both).
+    let derived = launchbench::bench::detect::DetectorSettings::derive(&noise, 1e-4);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * a.abs().max(b.abs());
+    assert!(
+        close(detect.cusum_k, derived.cusum_k)
+            && close(detect.cusum_h, derived.cusum_h)
+            && close(detect.end_z, derived.end_z),
+        "{detect:?} vs {derived:?}"
     );
     // The fitted twin leaves residuals of the sensors' noise and its filtering, far inside the
     // hand-set tube's 0.5 m/s.

@@ -123,37 +123,45 @@ pub fn parse_with(
     // The optional tables: present in the typed config when the file has them (their numbers
     // set below like every other); a `[detect]` alone is refused, as its thresholds are in units
     // of the noise model's σ.
+    if let (Some(d), None) = (&raw.detect, &raw.noise) {
+        return Err(ctx.err(
+            "detect",
+            Some(&d.span()),
+            "a [detect] table needs the [noise] table it was derived from: the detectors normalise each residual \
+             by the unit's noise (write both with `identify --write`, or remove [detect])",
+        ));
+    }
     if raw.noise.is_some() {
         cfg.bench.noise = Some(blank_noise());
     }
-    if let Some(d) = &raw.detect {
-        if raw.noise.is_none() {
-            return Err(ctx.err(
-                "detect",
-                Some(&d.span()),
-                "a [detect] table needs the [noise] table it was derived from: the detectors normalise each residual \
-                 by the unit's noise (write both with `identify --write`, or remove [detect])",
-            ));
+    // Every number through its row of the table: checked, then set on the typed config. The
+    // `[detect]` rows last, over the thresholds derived from the noise model just read: a noise
+    // model without `[detect]` keeps those of the default false-alarm rate (or the file's rate,
+    // for any setting the table does not write).
+    let set = |cfg: &mut BenchConfig, p: &Param| -> Result<(), ConfigError> {
+        if let Some(v) = p.raw(&raw) {
+            let x = *v.get_ref();
+            if let Some(message) = p.refuses(x) {
+                return Err(ctx.err(p.key, Some(&v.span()), message));
+            }
+            p.set(cfg, x);
         }
-        cfg.bench.detect = Some(DetectorSettings {
-            false_alarm_per_firing: f64::NAN,
-            cusum_k: f64::NAN,
-            cusum_h: f64::NAN,
-            end_z: f64::NAN,
-        });
+        Ok(())
+    };
+    for p in PARAMS.iter().filter(|p| p.table != Some("detect")) {
+        set(&mut cfg, p)?;
     }
-    // Every number through its row of the table: checked, then set on the typed config.
-    for p in PARAMS {
-        let Some(v) = p.raw(&raw) else { continue };
-        let x = *v.get_ref();
-        if let Some(message) = p.refuses(x) {
-            return Err(ctx.err(p.key, Some(&v.span()), message));
-        }
-        p.set(&mut cfg, x);
+    if let Some(noise) = &cfg.bench.noise {
+        let rate = raw
+            .detect
+            .as_ref()
+            .map(|d| *d.get_ref().false_alarm_per_firing.get_ref())
+            .filter(|p| *p > 0.0 && *p < 0.5)
+            .unwrap_or(DEFAULT_FALSE_ALARM_PER_FIRING);
+        cfg.bench.detect = Some(DetectorSettings::derive(noise, rate));
     }
-    if let (Some(noise), None) = (&cfg.bench.noise, &cfg.bench.detect) {
-        // A noise model without thresholds gets those of the default false-alarm rate.
-        cfg.bench.detect = Some(DetectorSettings::derive(noise, DEFAULT_FALSE_ALARM_PER_FIRING));
+    for p in PARAMS.iter().filter(|p| p.table == Some("detect")) {
+        set(&mut cfg, p)?;
     }
     if cfg.bus.binding(crate::protocol::map::Role::LauncherState).is_none() {
         // Without a state signal there is no state to release on (the README says so).

@@ -270,7 +270,12 @@ mod tests {
             (n.velocity.sigma, n.velocity.rho1, n.launch_velocity.firings),
             (1.0, 0.5, 3)
         );
-        assert_eq!(c.bench.detect.unwrap().false_alarm_per_firing, 1e-3);
+        // The file's thresholds, not a derivation's.
+        let d = c.bench.detect.unwrap();
+        assert_eq!(
+            (d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z),
+            (1e-3, 1.0, 1.0, 1.0)
+        );
         // [noise] without [detect]: the default rate's thresholds.
         let start = c.text.find("\n[detect]").unwrap();
         let noise_only = config::parse("n.toml", &c.text[..start], &[]).unwrap();
