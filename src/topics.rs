@@ -8,7 +8,7 @@ use crate::can::{Codec, FrameKind, TimedFrame};
 use serde_json::json;
 
 /// Every topic a [`Record`] becomes ([`message`]); the DBC's messages add `/can/<MESSAGE>`.
-pub const TOPICS: [&str; 16] = [
+pub const TOPICS: [&str; 17] = [
     "/can/raw",
     "/can/sent",
     "/estimate/upper",
@@ -25,6 +25,7 @@ pub const TOPICS: [&str; 16] = [
     "/bench/bus",
     "/launcher/stall",
     "/bench/latency",
+    "/bench/detectors",
 ];
 
 /// The JSON Schema of a topic's messages (Foxglove plots every numeric field).
@@ -61,6 +62,13 @@ pub fn schema(topic: &str) -> serde_json::Value {
                 "tick_lateness": pct,
                 "frame_to_sent": pct
             })
+        }
+        "/bench/detectors" => {
+            let reading = json!({"type": "object", "properties": {
+                "detector": {"type": "string"}, "channel": {"type": "string"}, "phase": {"type": "string"},
+                "statistic": num, "threshold": num, "ratio": num
+            }});
+            json!({"t_ns": num, "trial": num, "readings": {"type": "array", "items": reading}})
         }
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
@@ -166,6 +174,18 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
             s.to_ns,
             json!({"start_ns": s.from_ns, "duration_ns": s.duration_ns(), "duration_ms": s.duration_ns() as f64 * 1e-6}),
         ),
+        Record::Detectors { t_ns, trial, readings } => {
+            // Each reading also as statistic/threshold, one scale for every detector's plot.
+            let readings: Vec<serde_json::Value> = readings
+                .iter()
+                .map(|r| {
+                    let mut v = serde_json::to_value(r).expect("reading");
+                    v["ratio"] = json!(r.statistic / r.threshold);
+                    v
+                })
+                .collect();
+            ("/bench/detectors", *t_ns, json!({"t_ns": t_ns, "trial": trial, "readings": readings}))
+        }
         Record::Latency(l) => ("/bench/latency", l.t_ns, serde_json::to_value(l).expect("latency")),
     }
 }

@@ -3,7 +3,7 @@
 //! tests of the launch figures against the twin's prediction and its scatter. Their
 //! thresholds come from the unit's noise model for a stated false-alarm rate per firing.
 
-use super::noise::NoiseModel;
+use super::noise::{ChannelNoise, FigureNoise, NoiseModel};
 
 /// False flags per nominal firing a config gets unless it says otherwise.
 pub const DEFAULT_FALSE_ALARM_PER_FIRING: f64 = 1e-3;
@@ -51,7 +51,7 @@ pub enum Phase {
 
 /// A detector's largest statistic in one trial, against its threshold (for `power`'s ROC and
 /// for the record: the statistic may be below the threshold).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DetectorReading {
     pub detector: Detector,
     /// The residual channel it watched, for per-channel detectors.
@@ -62,18 +62,202 @@ pub struct DetectorReading {
     pub threshold: f64,
 }
 
-impl DetectorSettings {
-    /// The thresholds for `false_alarm_per_firing` on a unit with this noise model.
-    pub fn derive(noise: &NoiseModel, false_alarm_per_firing: f64) -> Self {
-        // Placeholder to be replaced with the derivation from the noise model.
-        let _ = noise;
-        DetectorSettings {
-            false_alarm_per_firing,
-            cusum_k: 0.5,
-            cusum_h: 5.0,
-            end_z: 4.0,
+/// The detectors that share the false-alarm probability per firing (Bonferroni): one CUSUM per
+/// compared channel (five) and the two end-of-firing tests. The tubes and the pre-release checks
+/// keep their own budgets (hand-set; [`super::prerelease::PRE_RELEASE_FALSE_ALARM`]).
+pub const DETECTORS_SHARING_THE_FALSE_ALARM: u32 = 7;
+
+/// Siegmund's correction of the CUSUM's threshold for the overshoot of a discrete random walk
+/// (ρ₊ − ρ₋ ≈ 2 × 0.583 for Gaussian steps).
+const SIEGMUND_OVERSHOOT: f64 = 1.166;
+
+/// Siegmund's approximation of a one-sided CUSUM's average run length in control: steps of mean
+/// 0 and variance 1, reference `k`, threshold `h` (Siegmund 1985; Basseville & Nikiforov §5.2):
+/// `ARL₀ = (e^{2kb} − 2kb − 1)/(2k²)`, `b = h + 1.166`.
+pub fn siegmund_arl0(k: f64, h: f64) -> f64 {
+    let b = h + SIEGMUND_OVERSHOOT;
+    let u = 2.0 * k * b;
+    if k.abs() < 1e-9 {
+        // The limit for k → 0: b².
+        return b * b;
+    }
+    (u.exp() - u - 1.0) / (2.0 * k * k)
+}
+
+/// The threshold `h` for which a two-sided CUSUM over `n` independent steps raises a false alarm
+/// with probability `alpha` (per firing): `P ≈ 2n/ARL₀(k, h)`. The alarm time of a CUSUM in
+/// control is close to geometric with mean ARL₀, so n steps alarm with probability ≈ n/ARL₀ per
+/// side; a CUSUM starting at zero alarms later than that, so the bound is conservative.
+pub fn cusum_threshold(k: f64, n: f64, alpha: f64) -> f64 {
+    let target = 2.0 * n.max(1.0) / alpha.clamp(1e-15, 1.0);
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while siegmund_arl0(k, hi) < target && hi < 1e6 {
+        hi *= 2.0;
+    }
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if siegmund_arl0(k, mid) < target {
+            lo = mid;
+        } else {
+            hi = mid;
         }
     }
+    hi
+}
+
+/// The CUSUM's false-alarm share per channel and the end tests' per figure, for
+/// `false_alarm_per_firing` ([`DETECTORS_SHARING_THE_FALSE_ALARM`] equal shares).
+pub fn false_alarm_share(false_alarm_per_firing: f64) -> f64 {
+    false_alarm_per_firing / f64::from(DETECTORS_SHARING_THE_FALSE_ALARM)
+}
+
+impl DetectorSettings {
+    /// The thresholds for `false_alarm_per_firing` on a unit with this noise model (derived in
+    /// docs/detection.md):
+    ///
+    /// - **Split.** Seven detectors share the probability equally (Bonferroni): α = P/7 each.
+    /// - **CUSUM.** It runs on block means of the normalised residual, a block being the
+    ///   `(1+ρ)/(1−ρ)` samples an AR(1) residual needs for one independent sample, so a firing
+    ///   gives `N = n_eff` steps of variance ≤ 1 (the largest of the channels' `n_eff`, which
+    ///   only raises `h`). `h(k)` from Siegmund's ARL₀ so that `2N/ARL₀ = α`; `k` minimises the
+    ///   smallest shift held over the whole firing that crosses `h`, `δ = k + h(k)/N`: with few
+    ///   steps a firing cannot be caught late, and this is the shift the test is best at.
+    /// - **End tests.** Two-sided on `(measured − twin − bias)/σ`, σ estimated from `n` firings:
+    ///   a prediction interval, `t(α/2, n−1)·√(1+1/n)`.
+    pub fn derive(noise: &NoiseModel, false_alarm_per_firing: f64) -> Self {
+        let alpha = false_alarm_share(false_alarm_per_firing);
+        let n = super::monitor::Quantity::ALL
+            .iter()
+            .map(|&q| noise.channel(q).n_eff)
+            .filter(|n| n.is_finite())
+            .fold(1.0f64, f64::max);
+        let (mut best_k, mut best_h, mut best_delta) = (0.5, cusum_threshold(0.5, n, alpha), f64::INFINITY);
+        for i in 1..=60 {
+            let k = 0.05 * f64::from(i);
+            let h = cusum_threshold(k, n, alpha);
+            let delta = k + h / n;
+            if delta < best_delta {
+                (best_k, best_h, best_delta) = (k, h, delta);
+            }
+        }
+        let firings = noise
+            .launch_velocity
+            .firings
+            .min(noise.peak_acceleration.firings)
+            .max(2);
+        let nf = f64::from(firings);
+        let end_z = super::stats::t_upper_quantile(alpha / 2.0, nf - 1.0) * (1.0 + 1.0 / nf).sqrt();
+        DetectorSettings {
+            false_alarm_per_firing,
+            cusum_k: best_k,
+            cusum_h: best_h,
+            end_z,
+        }
+    }
+}
+
+/// A two-sided CUSUM on one channel's normalised residual `z = (r − bias)/σ`, stepped on block
+/// means of `B = (1+ρ)/(1−ρ)` samples (scaled by `√(B/f)`, `f` the same inflation, so that a
+/// step has variance ≤ 1 whatever rounding `B` had): an AR(1) residual's block means are close to
+/// independent, which the threshold's derivation assumes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cusum {
+    k: f64,
+    h: f64,
+    bias: f64,
+    sigma: f64,
+    block: u32,
+    scale: f64,
+    sum: f64,
+    count: u32,
+    /// S⁺ and S⁻.
+    pub up: f64,
+    pub down: f64,
+    /// The largest of S⁺, S⁻ so far.
+    pub peak: f64,
+    /// Whether it has crossed h (it keeps running, for the peak).
+    pub alarmed: bool,
+    /// Block steps taken.
+    pub steps: u32,
+}
+
+/// The most samples a block takes (ρ ≥ 0.999 is a residual that does not decorrelate within a
+/// firing: one block is then its mean).
+const MAX_BLOCK: f64 = 2_000.0;
+
+impl Cusum {
+    pub fn new(k: f64, h: f64, noise: ChannelNoise) -> Self {
+        let rho = if noise.rho1.is_finite() { noise.rho1.clamp(0.0, 0.999) } else { 0.999 };
+        let f = ((1.0 + rho) / (1.0 - rho)).min(MAX_BLOCK);
+        let block = f.ceil().max(1.0);
+        Cusum {
+            k,
+            h,
+            bias: noise.bias,
+            sigma: if noise.sigma > 0.0 { noise.sigma } else { f64::MIN_POSITIVE },
+            block: block as u32,
+            scale: (block / f).sqrt(),
+            sum: 0.0,
+            count: 0,
+            up: 0.0,
+            down: 0.0,
+            peak: 0.0,
+            alarmed: false,
+            steps: 0,
+        }
+    }
+
+    pub fn threshold(&self) -> f64 {
+        self.h
+    }
+
+    /// The samples in a block.
+    pub fn block(&self) -> u32 {
+        self.block
+    }
+
+    /// One residual sample; true when this sample made it cross `h` for the first time.
+    pub fn push(&mut self, r: f64) -> bool {
+        if !r.is_finite() {
+            return false;
+        }
+        self.sum += (r - self.bias) / self.sigma;
+        self.count += 1;
+        if self.count < self.block {
+            return false;
+        }
+        let y = self.sum / f64::from(self.count) * self.scale;
+        self.sum = 0.0;
+        self.count = 0;
+        self.step(y)
+    }
+
+    /// One step of unit variance in control.
+    pub fn step(&mut self, y: f64) -> bool {
+        self.steps += 1;
+        self.up = (self.up + y - self.k).max(0.0);
+        self.down = (self.down - y - self.k).max(0.0);
+        self.peak = self.peak.max(self.up).max(self.down);
+        if !self.alarmed && self.up.max(self.down) > self.h {
+            self.alarmed = true;
+            return true;
+        }
+        false
+    }
+
+    /// The side that crossed or leads: +1 for a residual above the twin, −1 below.
+    pub fn direction(&self) -> f64 {
+        if self.up >= self.down {
+            1.0
+        } else {
+            -1.0
+        }
+    }
+}
+
+/// An end-of-firing test: `z = (measured − twin − bias)/σ`.
+pub fn end_z(measured: f64, twin: f64, noise: FigureNoise) -> f64 {
+    (measured - twin - noise.bias) / noise.sigma.max(f64::MIN_POSITIVE)
 }
 
 /// A fault the bench can name, ranked by how well its signature fits what was seen.
@@ -93,4 +277,60 @@ pub enum Cause {
 pub struct RankedCause {
     pub cause: Cause,
     pub score: f64,
+}
+
+/// The detectors of one trial: a CUSUM per compared channel, and the residual sequences the
+/// isolation fits signatures to.
+#[derive(Debug, Clone)]
+pub struct TrialDetectors {
+    pub settings: DetectorSettings,
+    pub noise: NoiseModel,
+    /// In [`super::monitor::Quantity`] order.
+    pub cusum: [Cusum; 5],
+    pub motion: Vec<super::isolation::MotionSample>,
+    pub pressure: Vec<super::isolation::PressureSample>,
+    /// Computed at the first need (a flag), then kept: `Some(None)` where they cannot be.
+    pub signatures: Option<Option<super::isolation::Signatures>>,
+}
+
+/// Samples kept for the isolation (a launch at 1 kHz takes a few hundred; beyond this, the
+/// latest are not kept).
+const MAX_SEQUENCE: usize = 4_096;
+
+impl TrialDetectors {
+    pub fn new(settings: DetectorSettings, noise: NoiseModel) -> Self {
+        let c = |q| Cusum::new(settings.cusum_k, settings.cusum_h, noise.channel(q));
+        use super::monitor::Quantity as Q;
+        TrialDetectors {
+            settings,
+            noise,
+            cusum: [c(Q::Velocity), c(Q::Acceleration), c(Q::Pressure), c(Q::Mechanical), c(Q::UavAccel)],
+            motion: Vec::with_capacity(1_024),
+            pressure: Vec::with_capacity(1_024),
+            signatures: None,
+        }
+    }
+
+    pub fn push_motion(&mut self, s: super::isolation::MotionSample) {
+        if self.motion.len() < MAX_SEQUENCE {
+            self.motion.push(s);
+        }
+    }
+
+    pub fn push_pressure(&mut self, s: super::isolation::PressureSample) {
+        if self.pressure.len() < MAX_SEQUENCE {
+            self.pressure.push(s);
+        }
+    }
+
+    /// The CUSUMs' readings so far (their largest statistic against the threshold).
+    pub fn cusum_readings(&self) -> impl Iterator<Item = DetectorReading> + '_ {
+        super::monitor::Quantity::ALL.iter().map(|&q| DetectorReading {
+            detector: Detector::Cusum,
+            channel: Some(q),
+            phase: Phase::Launch,
+            statistic: self.cusum[q as usize].peak,
+            threshold: self.cusum[q as usize].threshold(),
+        })
+    }
 }

@@ -1,6 +1,8 @@
 //! What is flagged beyond the trial's own checks: the monitor's deviations, with their likely
 //! cause (an abort withdraws the permit at once), and a measurement the sensors cannot support.
 
+use super::detect::{end_z as end_z_of, Detector, DetectorReading, Phase, RankedCause};
+use super::isolation::{rank, Evidence, Signatures};
 use super::monitor::{Deviation, Quantity, Severity};
 use super::record::{Flag, FlagKind, Record, Residuals};
 use super::Bench;
@@ -99,6 +101,8 @@ impl Bench {
                 ),
                 cause,
                 deviation: Some(d.clone()),
+                statistic: self.settings.noise.map(|_| d.residual.abs()),
+                threshold: self.settings.noise.map(|_| d.tube),
             };
             self.raise(f, records);
             if d.severity == Severity::Abort {
@@ -122,5 +126,186 @@ impl Bench {
         // The bus carries warn; the trial's own verdict becomes `Invalid` at its end.
         let f = tr.warning(FlagKind::MeasurementInvalid, t, detail, cause);
         self.raise(f, records);
+    }
+}
+
+/// A residual channel's name in a flag's words.
+fn channel_name(q: Quantity) -> &'static str {
+    match q {
+        Quantity::Velocity => "velocity",
+        Quantity::Acceleration => "acceleration",
+        Quantity::Pressure => "pressure",
+        Quantity::Mechanical => "velocity vs the pressure-fed twin",
+        Quantity::UavAccel => "UAV acceleration vs the encoders",
+    }
+}
+
+impl Bench {
+    /// One residual sample of `q` for its CUSUM (with a noise model): a `drift` flag at its
+    /// first crossing, on a trial whose measurement is valid.
+    pub(super) fn detect_sample(&mut self, q: Quantity, ts: u64, r: f64, records: &mut Vec<Record>) {
+        let Some(tr) = self.trial.as_mut() else { return };
+        let invalid = tr.is_invalid();
+        let Some(det) = tr.det.as_mut() else { return };
+        if !det.cusum[q as usize].push(r) || invalid {
+            return;
+        }
+        let c = det.cusum[q as usize];
+        let n = det.noise.channel(q);
+        let k = det.settings.cusum_k;
+        let ranked = self.rank_causes();
+        let Some(tr) = self.trial.as_ref() else { return };
+        let detail = format!(
+            "{} residual drifts {} the twin's: CUSUM {:.2} > h = {:.2} (k = {k:.2}, on means of {} samples of (r − {:+.4} {u})/{:.4} {u}), after {} blocks, {:.1} ms after release",
+            channel_name(q),
+            if c.direction() > 0.0 { "above" } else { "below" },
+            c.peak,
+            c.threshold(),
+            c.block(),
+            n.bias,
+            n.sigma,
+            c.steps,
+            ts.saturating_sub(tr.release_ns) as f64 * 1e-6,
+            u = q.unit()
+        );
+        let mut f = tr.warning(FlagKind::Drift, ts, detail, cause_text(&ranked));
+        f.statistic = Some(c.peak);
+        f.threshold = Some(c.threshold());
+        self.raise(f, records);
+    }
+
+    /// The causes ranked by their signatures' fit to the trial's residuals so far (the
+    /// signatures computed at the first need), with what the trial's other flags say.
+    pub(super) fn rank_causes(&mut self) -> Vec<RankedCause> {
+        let solver = self.solver;
+        let Some(tr) = self.trial.as_mut() else { return Vec::new() };
+        let has = |k: FlagKind| tr.flags().iter().any(|f| f.kind == k);
+        let ev = Evidence {
+            leak_armed: has(FlagKind::LeakArmed),
+            bias_at_rest: has(FlagKind::PressureBiasAtRest),
+            encoder_flagged: has(FlagKind::SensorStuck),
+            uav_accel_flagged: has(FlagKind::UavAccel)
+                || tr
+                    .det
+                    .as_ref()
+                    .is_some_and(|d| d.cusum[Quantity::UavAccel as usize].alarmed),
+        };
+        let launcher = &tr.inflation_launcher;
+        let prediction = tr.prediction.as_ref();
+        let Some(det) = tr.det.as_mut() else { return Vec::new() };
+        if det.signatures.is_none() {
+            det.signatures = Some(prediction.and_then(|p| Signatures::new(launcher, &solver, p)));
+        }
+        rank(
+            det.signatures.as_ref().and_then(|s| s.as_ref()),
+            &det.noise,
+            &det.motion,
+            &det.pressure,
+            ev,
+        )
+    }
+
+    /// The end-of-firing tests (with a noise model, on a valid trial): the launch velocity and
+    /// the peak acceleration against the twin's. Returns every detector's reading for the
+    /// trial's summary, and the causes ranked where anything was flagged.
+    pub(super) fn end_tests(&mut self, t: u64, records: &mut Vec<Record>) -> (Vec<DetectorReading>, Vec<RankedCause>) {
+        let Some(tr) = self.trial.as_ref() else { return (Vec::new(), Vec::new()) };
+        let Some(det) = tr.det.as_ref() else { return (Vec::new(), Vec::new()) };
+        if tr.is_invalid() {
+            return (Vec::new(), Vec::new());
+        }
+        let end_z = det.settings.end_z;
+        let mut readings: Vec<DetectorReading> = Quantity::ALL
+            .iter()
+            .map(|&q| DetectorReading {
+                detector: Detector::Tube,
+                channel: Some(q),
+                phase: Phase::Launch,
+                statistic: self.monitor.peak_ratio(q),
+                threshold: 1.0,
+            })
+            .collect();
+        readings.extend(det.cusum_readings());
+        let mut due = Vec::new();
+        if let Some(m) = tr.prediction.as_ref().map(|p| p.metrics) {
+            for (detector, kind, name, unit, measured, twin, noise) in [
+                (
+                    Detector::EndLaunchVelocity,
+                    FlagKind::EndLaunchVelocity,
+                    "launch velocity",
+                    "m/s",
+                    tr.peak_v,
+                    m.launch_velocity_mps,
+                    det.noise.launch_velocity,
+                ),
+                (
+                    Detector::EndPeakAcceleration,
+                    FlagKind::EndPeakAcceleration,
+                    "peak acceleration",
+                    "m/s²",
+                    tr.peak_a,
+                    m.max_acceleration_mps2,
+                    det.noise.peak_acceleration,
+                ),
+            ] {
+                let z = end_z_of(measured, twin, noise);
+                readings.push(DetectorReading {
+                    detector,
+                    channel: None,
+                    phase: Phase::End,
+                    statistic: z.abs(),
+                    threshold: end_z,
+                });
+                if z.abs() > end_z {
+                    due.push((kind, z, format!(
+                        "{name} {measured:.3} {unit} vs twin {twin:.3} {unit}: z = ({measured:.3} − {twin:.3} − {:+.3})/{:.4} = {z:+.2}, beyond ±{end_z:.2} (σ from {} nominal firings)",
+                        noise.bias, noise.sigma, noise.firings
+                    )));
+                }
+            }
+        }
+        for (detector, peak) in [
+            (Detector::LeakArmed, self.prerelease.leak_peak),
+            (Detector::PressureBias, self.prerelease.bias_peak),
+        ] {
+            if let Some(p) = peak {
+                readings.push(DetectorReading {
+                    detector,
+                    channel: None,
+                    phase: Phase::BeforeRelease,
+                    statistic: p,
+                    threshold: 1.0,
+                });
+            }
+        }
+        let flagged_end = !due.is_empty();
+        let ranked = if flagged_end || tr.flags().iter().any(|f| f.kind.is_deviation()) {
+            self.rank_causes()
+        } else {
+            Vec::new()
+        };
+        for (kind, z, detail) in due {
+            let Some(tr) = self.trial.as_ref() else { break };
+            let mut f = tr.warning(kind, t, detail, cause_text(&ranked));
+            f.statistic = Some(z.abs());
+            f.threshold = Some(end_z);
+            self.raise(f, records);
+        }
+        (readings, ranked)
+    }
+}
+
+/// A flag's cause: the best-fitting fault, and the runner-up's score for comparison.
+fn cause_text(ranked: &[RankedCause]) -> String {
+    match ranked {
+        [] => "no cause could be fitted".into(),
+        [top] => format!("{} (signature fit {:.2})", top.cause.describe(), top.score),
+        [top, next, ..] => format!(
+            "{} (signature fit {:.2}; next {:?} {:.2})",
+            top.cause.describe(),
+            top.score,
+            next.cause,
+            next.score
+        ),
     }
 }

@@ -25,6 +25,7 @@ impl Bench {
         let ts = sample.unwrap_or(t);
         let same_instant_ns = 2 * self.imu_clock.period_ns().max(self.upper.clock.period_ns());
         let settle = self.settings.acceleration_settle_s;
+        let mut detect = None;
         if let Some(tr) = self.trial.as_mut() {
             let e = self.upper.estimate();
             let x = e.x_m - tr.x0_m;
@@ -43,7 +44,11 @@ impl Bench {
                     },
                     &mut self.deviations,
                 );
+                detect = Some(a_imu - e.a_mps2);
             }
+        }
+        if let Some(r) = detect {
+            self.detect_sample(Quantity::UavAccel, ts, r, records);
         }
     }
 }

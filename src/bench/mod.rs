@@ -10,11 +10,13 @@
 pub mod clock;
 pub mod detect;
 pub mod estimator;
+pub mod isolation;
 pub mod monitor;
 pub mod noise;
 pub mod prerelease;
 pub mod record;
 pub mod settings;
+pub mod stats;
 pub mod twin;
 
 mod ambient;
@@ -206,7 +208,30 @@ impl Bench {
             pressure_pa: self.pressure.back().map_or(f64::NAN, |x| x.1),
             upper: self.upper.estimate(),
             residuals: self.trial.as_ref().map_or(Residuals::default(), |t| t.last),
+            detector: self
+                .detector_readings()
+                .into_iter()
+                .max_by(|a, b| (a.statistic / a.threshold).total_cmp(&(b.statistic / b.threshold))),
         }
+    }
+
+    /// The trial under way's detectors so far (the tubes as |r|/width against 1, the CUSUMs),
+    /// with a noise model; empty otherwise.
+    pub fn detector_readings(&self) -> Vec<self::detect::DetectorReading> {
+        let Some(det) = self.trial.as_ref().and_then(|t| t.det.as_ref()) else {
+            return Vec::new();
+        };
+        self::monitor::Quantity::ALL
+            .iter()
+            .map(|&q| self::detect::DetectorReading {
+                detector: self::detect::Detector::Tube,
+                channel: Some(q),
+                phase: self::detect::Phase::Launch,
+                statistic: self.monitor.peak_ratio(q),
+                threshold: 1.0,
+            })
+            .chain(det.cusum_readings())
+            .collect()
     }
 
     /// One received frame. `records` and `send` are appended to (the caller drains them).

@@ -43,6 +43,17 @@ impl Quantity {
         }
     }
 
+    /// Its name in records and status lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            Quantity::Velocity => "velocity",
+            Quantity::Acceleration => "acceleration",
+            Quantity::Pressure => "pressure",
+            Quantity::Mechanical => "mechanical",
+            Quantity::UavAccel => "uav_accel",
+        }
+    }
+
     pub fn unit(self) -> &'static str {
         match self {
             Quantity::Velocity | Quantity::Mechanical => "m/s",
@@ -71,6 +82,10 @@ pub mod flag_bits {
     pub const LEAK_ARMED: u16 = 1 << 12;
     /// The gauge pressure is not zero at rest.
     pub const PRESSURE_BIAS: u16 = 1 << 13;
+    /// A CUSUM crossed its threshold (a small persistent deviation).
+    pub const DRIFT: u16 = 1 << 14;
+    /// A launch figure off the twin's beyond its scatter (end-of-firing test).
+    pub const END_FIGURE: u16 = 1 << 15;
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
@@ -150,6 +165,8 @@ struct Track {
     beyond_abort_since: Option<u64>,
     raised: [bool; 2],
     peak_abs: f64,
+    /// Largest |residual| / tube width.
+    peak_ratio: f64,
 }
 
 /// One measured value against its reference (the twin, the pressure-fed twin or the encoders), at
@@ -190,6 +207,11 @@ impl Monitor {
         self.tracks[q as usize].peak_abs
     }
 
+    /// Largest |residual| over its warn tube's width per quantity this trial.
+    pub fn peak_ratio(&self, q: Quantity) -> f64 {
+        self.tracks[q as usize].peak_ratio
+    }
+
     /// One residual sample of `q`; the deviations it raises go to `out`.
     pub fn check(&mut self, q: Quantity, c: Comparison, out: &mut Vec<Deviation>) {
         let Comparison {
@@ -205,6 +227,9 @@ impl Monitor {
         let persistence = self.persistence_ns;
         let tr = &mut self.tracks[q as usize];
         tr.peak_abs = tr.peak_abs.max(residual.abs());
+        if tube > 0.0 {
+            tr.peak_ratio = tr.peak_ratio.max(residual.abs() / tube);
+        }
         let outside = residual.abs() > tube;
         let beyond = residual.abs() > abort_factor * tube;
         tr.outside_since = if outside { tr.outside_since.or(Some(t_ns)) } else { None };

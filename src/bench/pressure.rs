@@ -30,12 +30,19 @@ impl Bench {
         {
             self.pressure.pop_front();
         }
+        let mut detect = None;
         if let Some(tr) = self.trial.as_mut() {
             tr.fed.on_pressure(ts, p);
             let x = self.upper.estimate().x_m - tr.x0_m;
             if tr.powered {
                 if let Some(pred) = tr.prediction.as_ref().and_then(|pr| pr.at(x)) {
                     tr.last.pressure_pa = p - pred.pressure_pa;
+                    if let Some(det) = tr.det.as_mut() {
+                        det.push_pressure(super::isolation::PressureSample {
+                            x_m: x,
+                            pressure: p - pred.pressure_pa,
+                        });
+                    }
                     self.monitor.check(
                         Quantity::Pressure,
                         Comparison {
@@ -47,8 +54,12 @@ impl Bench {
                         },
                         &mut self.deviations,
                     );
+                    detect = Some(p - pred.pressure_pa);
                 }
             }
+        }
+        if let Some(r) = detect {
+            self.detect_sample(Quantity::Pressure, ts, r, records);
         }
     }
 }

@@ -32,6 +32,13 @@ pub enum FlagKind {
     LeakArmed,
     /// The gauge pressure is not zero at rest, the cylinder vented (a sensor bias).
     PressureBiasAtRest,
+    /// A small persistent deviation of a channel's normalised residual during the launch (the
+    /// CUSUM crossed its threshold; bench/detect.rs).
+    Drift,
+    /// The launch velocity off the twin's prediction beyond its scatter (end of firing).
+    EndLaunchVelocity,
+    /// The peak acceleration off the twin's prediction beyond its scatter (end of firing).
+    EndPeakAcceleration,
 }
 
 impl FlagKind {
@@ -49,6 +56,9 @@ impl FlagKind {
             FlagKind::BusDown => "bus_down",
             FlagKind::LeakArmed => "leak_armed",
             FlagKind::PressureBiasAtRest => "pressure_bias_at_rest",
+            FlagKind::Drift => "drift",
+            FlagKind::EndLaunchVelocity => "end_launch_velocity",
+            FlagKind::EndPeakAcceleration => "end_peak_acceleration",
         }
     }
 
@@ -66,12 +76,33 @@ impl FlagKind {
             FlagKind::BusDown => flag_bits::BUS_ERROR,
             FlagKind::LeakArmed => flag_bits::LEAK_ARMED,
             FlagKind::PressureBiasAtRest => flag_bits::PRESSURE_BIAS,
+            FlagKind::Drift => flag_bits::DRIFT,
+            FlagKind::EndLaunchVelocity | FlagKind::EndPeakAcceleration => flag_bits::END_FIGURE,
         }
     }
 
     /// The trial it is raised on is not judged: the sensors could not support its figures.
     pub(super) fn invalidates(self) -> bool {
         matches!(self, FlagKind::MeasurementInvalid | FlagKind::BusDown)
+    }
+
+    /// A deviation of the launcher from its twin (a tube, a drift, an end-of-firing figure, a
+    /// pre-release check): what the causes are ranked for.
+    pub fn is_deviation(self) -> bool {
+        matches!(
+            self,
+            FlagKind::Velocity
+                | FlagKind::Acceleration
+                | FlagKind::Pressure
+                | FlagKind::Mechanical
+                | FlagKind::UavAccel
+                | FlagKind::Drift
+                | FlagKind::EndLaunchVelocity
+                | FlagKind::EndPeakAcceleration
+                | FlagKind::LeakArmed
+                | FlagKind::PressureBiasAtRest
+                | FlagKind::SensorStuck
+        )
     }
 
     /// A sensor fault rather than a deviation of the launcher.
@@ -153,6 +184,9 @@ pub struct LiveStatus {
     pub pressure_pa: f64,
     pub upper: Estimate,
     pub residuals: Residuals,
+    /// The detector nearest its threshold in the trial under way (largest statistic over
+    /// threshold), with a noise model; None otherwise.
+    pub detector: Option<super::detect::DetectorReading>,
 }
 
 /// A flag as reported: what deviated, by how much, when, and the likely cause.
@@ -167,6 +201,14 @@ pub struct Flag {
     pub cause: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub deviation: Option<Deviation>,
+    /// The test statistic that raised it and the threshold it crossed, in the detector's units
+    /// (a tube: |residual| and the tube's width). Set by the detectors, and on the tubes' and
+    /// pre-release checks' flags where a noise model is configured (without one, flags stay as
+    /// they were recorded before).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub statistic: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub threshold: Option<f64>,
 }
 
 /// One trial's summary.
@@ -271,6 +313,13 @@ pub enum Record {
     Trial(Box<TrialSummary>),
     /// A frame the bench sent.
     Sent(TimedFrame),
+    /// Each detector's statistic so far against its threshold, every status period during a
+    /// trial (with a noise model only): `/bench/detectors`.
+    Detectors {
+        t_ns: u64,
+        trial: u32,
+        readings: Vec<super::detect::DetectorReading>,
+    },
     /// The core's clock: every [`Bench::tick`](super::Bench::tick). With the raw frames, these are all of the core's
     /// inputs, in the order it saw them, so a replay reproduces the session exactly.
     Tick(u64),

@@ -46,6 +46,13 @@ impl Bench {
             flags: bits,
             permit: self.permit,
         });
+        if let Some(tr) = self.trial.as_ref().filter(|t| t.det.is_some()) {
+            records.push(Record::Detectors {
+                t_ns: now_ns,
+                trial: tr.id,
+                readings: self.detector_readings(),
+            });
+        }
     }
 
     /// Withdraws the permit at once (an abort), not at the next status period: a permit frame

@@ -44,6 +44,8 @@ pub(super) struct Trial {
     pub(super) upper_samples: u32,
     /// What the launcher's physics allows the upper slider ([`physics_bounds`]).
     pub(super) bounds: PhysicsBounds,
+    /// The detectors beyond the tubes, with a noise model (bench/detect.rs).
+    pub(super) det: Option<Box<super::detect::TrialDetectors>>,
 }
 
 impl Trial {
@@ -58,6 +60,8 @@ impl Trial {
             detail,
             cause,
             deviation: None,
+            statistic: None,
+            threshold: None,
         }
     }
 
@@ -325,6 +329,24 @@ impl Bench {
             self.monitor
                 .check(Quantity::Acceleration, at(e.a_mps2, pred.a_mps2), &mut self.deviations);
         }
+        let detecting = tr.det.as_mut().map(|det| {
+            det.push_motion(super::isolation::MotionSample {
+                x_m: x,
+                velocity: e.v_mps - pred.v_mps,
+                acceleration: if since > settle { e.a_mps2 - pred.a_mps2 } else { f64::NAN },
+                mechanical: e.v_mps - fed_v,
+            })
+        });
+        if detecting.is_some() {
+            self.detect_sample(Quantity::Velocity, ts, e.v_mps - pred.v_mps, records);
+            if fed.is_some() {
+                self.detect_sample(Quantity::Mechanical, ts, e.v_mps - fed_v, records);
+            }
+            if since > settle {
+                self.detect_sample(Quantity::Acceleration, ts, e.a_mps2 - pred.a_mps2, records);
+            }
+        }
+        let Some(tr) = self.trial.as_mut() else { return };
         // A stuck encoder: the same count again and again while the twin says it moves fast.
         if self.upper.repeated_positions >= 5 && pred.v_mps > 1.0 && !tr.stuck_reported {
             tr.stuck_reported = true;
@@ -470,6 +492,10 @@ impl Bench {
             invalid: None,
             upper_samples: 0,
             bounds,
+            det: match (self.settings.noise, self.settings.detect) {
+                (Some(noise), Some(d)) => Some(Box::new(super::detect::TrialDetectors::new(d, noise))),
+                _ => None,
+            },
         });
         self.prerelease_to_trial(t, records);
         // What made the stretch before the release invalid, or a twin with nothing to compare.
@@ -542,6 +568,7 @@ impl Bench {
                 records,
             );
         }
+        let (readings, causes) = self.end_tests(t, records);
         let Some(tr) = self.trial.take() else { return };
         self.rested_since_trial = false;
         let pred = tr.prediction.as_ref().map(|p| p.metrics);
@@ -572,8 +599,8 @@ impl Bench {
                 mechanical_mps: self.monitor.peak(Quantity::Mechanical),
                 uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
             },
-            detectors: Vec::new(),
-            causes: Vec::new(),
+            detectors: readings,
+            causes,
         };
         if let Some(why) = tr.invalid {
             // Absent, not numbers: what the sensors could not support is not reported.

@@ -440,6 +440,8 @@ mod tests {
             detail: "upper encoder silent for 3.0 ms".into(),
             cause: "upper encoder dropout".into(),
             deviation: None,
+            statistic: None,
+            threshold: None,
         });
         let stall = LauncherStall {
             from_ns: 1_001_000_000,

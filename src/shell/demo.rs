@@ -314,6 +314,8 @@ mod tests {
             detail: String::new(),
             cause: String::new(),
             deviation: None,
+            statistic: None,
+            threshold: None,
         }
     }
 

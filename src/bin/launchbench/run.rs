@@ -172,6 +172,7 @@ fn live_line(b: &Bench) {
         pressure_pa: p,
         upper: e,
         residuals: r,
+        detector,
     } = b.live();
     let mut out = std::io::stdout();
     let _ = write!(
@@ -186,6 +187,17 @@ fn live_line(b: &Bench) {
         r.pressure_pa,
         b.verdict()
     );
+    // With a noise model: the detector nearest its threshold in the trial under way.
+    if let Some(d) = detector {
+        let _ = write!(
+            out,
+            " {}{} {:.2}/{:.2} ",
+            serde_json::to_value(d.detector).map_or_else(|_| "?".into(), |v| v.as_str().unwrap_or("?").to_string()),
+            d.channel.map_or(String::new(), |q| format!(":{}", q.name())),
+            d.statistic,
+            d.threshold
+        );
+    }
     if b.bus_is_down() {
         let _ = write!(out, " BUS DOWN ");
     }
