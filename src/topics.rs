@@ -184,7 +184,11 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
                     v
                 })
                 .collect();
-            ("/bench/detectors", *t_ns, json!({"t_ns": t_ns, "trial": trial, "readings": readings}))
+            (
+                "/bench/detectors",
+                *t_ns,
+                json!({"t_ns": t_ns, "trial": trial, "readings": readings}),
+            )
         }
         Record::Latency(l) => ("/bench/latency", l.t_ns, serde_json::to_value(l).expect("latency")),
     }

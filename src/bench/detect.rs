@@ -187,14 +187,22 @@ const MAX_BLOCK: f64 = 2_000.0;
 
 impl Cusum {
     pub fn new(k: f64, h: f64, noise: ChannelNoise) -> Self {
-        let rho = if noise.rho1.is_finite() { noise.rho1.clamp(0.0, 0.999) } else { 0.999 };
+        let rho = if noise.rho1.is_finite() {
+            noise.rho1.clamp(0.0, 0.999)
+        } else {
+            0.999
+        };
         let f = ((1.0 + rho) / (1.0 - rho)).min(MAX_BLOCK);
         let block = f.ceil().max(1.0);
         Cusum {
             k,
             h,
             bias: noise.bias,
-            sigma: if noise.sigma > 0.0 { noise.sigma } else { f64::MIN_POSITIVE },
+            sigma: if noise.sigma > 0.0 {
+                noise.sigma
+            } else {
+                f64::MIN_POSITIVE
+            },
             block: block as u32,
             scale: (block / f).sqrt(),
             sum: 0.0,
@@ -304,22 +312,45 @@ impl TrialDetectors {
         TrialDetectors {
             settings,
             noise,
-            cusum: [c(Q::Velocity), c(Q::Acceleration), c(Q::Pressure), c(Q::Mechanical), c(Q::UavAccel)],
+            cusum: [
+                c(Q::Velocity),
+                c(Q::Acceleration),
+                c(Q::Pressure),
+                c(Q::Mechanical),
+                c(Q::UavAccel),
+            ],
             motion: Vec::with_capacity(1_024),
             pressure: Vec::with_capacity(1_024),
             signatures: None,
         }
     }
 
+    /// Residual `r` of `q` at travel `x_m` less the noise model's mean profile there, if it has
+    /// one (what the CUSUM and the isolation see).
+    pub fn corrected(&self, q: super::monitor::Quantity, x_m: f64, r: f64) -> f64 {
+        self.noise.profile.map_or(r, |p| r - p.at(q, x_m))
+    }
+
+    /// One compared motion sample (raw residuals; corrected here).
     pub fn push_motion(&mut self, s: super::isolation::MotionSample) {
+        use super::monitor::Quantity as Q;
         if self.motion.len() < MAX_SEQUENCE {
-            self.motion.push(s);
+            let x = s.x_m;
+            self.motion.push(super::isolation::MotionSample {
+                x_m: x,
+                velocity: self.corrected(Q::Velocity, x, s.velocity),
+                acceleration: self.corrected(Q::Acceleration, x, s.acceleration),
+                mechanical: self.corrected(Q::Mechanical, x, s.mechanical),
+            });
         }
     }
 
+    /// One compared pressure sample (raw residual; corrected here).
     pub fn push_pressure(&mut self, s: super::isolation::PressureSample) {
         if self.pressure.len() < MAX_SEQUENCE {
-            self.pressure.push(s);
+            let pressure = self.corrected(super::monitor::Quantity::Pressure, s.x_m, s.pressure);
+            self.pressure
+                .push(super::isolation::PressureSample { x_m: s.x_m, pressure });
         }
     }
 

@@ -143,10 +143,11 @@ fn channel_name(q: Quantity) -> &'static str {
 impl Bench {
     /// One residual sample of `q` for its CUSUM (with a noise model): a `drift` flag at its
     /// first crossing, on a trial whose measurement is valid.
-    pub(super) fn detect_sample(&mut self, q: Quantity, ts: u64, r: f64, records: &mut Vec<Record>) {
+    pub(super) fn detect_sample(&mut self, q: Quantity, ts: u64, x_m: f64, r: f64, records: &mut Vec<Record>) {
         let Some(tr) = self.trial.as_mut() else { return };
         let invalid = tr.is_invalid();
         let Some(det) = tr.det.as_mut() else { return };
+        let r = det.corrected(q, x_m, r);
         if !det.cusum[q as usize].push(r) || invalid {
             return;
         }
@@ -178,7 +179,9 @@ impl Bench {
     /// signatures computed at the first need), with what the trial's other flags say.
     pub(super) fn rank_causes(&mut self) -> Vec<RankedCause> {
         let solver = self.solver;
-        let Some(tr) = self.trial.as_mut() else { return Vec::new() };
+        let Some(tr) = self.trial.as_mut() else {
+            return Vec::new();
+        };
         let has = |k: FlagKind| tr.flags().iter().any(|f| f.kind == k);
         let ev = Evidence {
             leak_armed: has(FlagKind::LeakArmed),
@@ -209,8 +212,12 @@ impl Bench {
     /// the peak acceleration against the twin's. Returns every detector's reading for the
     /// trial's summary, and the causes ranked where anything was flagged.
     pub(super) fn end_tests(&mut self, t: u64, records: &mut Vec<Record>) -> (Vec<DetectorReading>, Vec<RankedCause>) {
-        let Some(tr) = self.trial.as_ref() else { return (Vec::new(), Vec::new()) };
-        let Some(det) = tr.det.as_ref() else { return (Vec::new(), Vec::new()) };
+        let Some(tr) = self.trial.as_ref() else {
+            return (Vec::new(), Vec::new());
+        };
+        let Some(det) = tr.det.as_ref() else {
+            return (Vec::new(), Vec::new());
+        };
         if tr.is_invalid() {
             return (Vec::new(), Vec::new());
         }

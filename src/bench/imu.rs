@@ -44,11 +44,11 @@ impl Bench {
                     },
                     &mut self.deviations,
                 );
-                detect = Some(a_imu - e.a_mps2);
+                detect = Some((x, a_imu - e.a_mps2));
             }
         }
-        if let Some(r) = detect {
-            self.detect_sample(Quantity::UavAccel, ts, r, records);
+        if let Some((x, r)) = detect {
+            self.detect_sample(Quantity::UavAccel, ts, x, r, records);
         }
     }
 }

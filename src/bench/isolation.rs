@@ -96,7 +96,11 @@ pub struct Evidence {
 
 /// The twin's velocity, acceleration and pressure on `x` (NaN past its end).
 fn sample(p: &Prediction, x: &[f64]) -> [Vec<f64>; 3] {
-    let mut out = [Vec::with_capacity(x.len()), Vec::with_capacity(x.len()), Vec::with_capacity(x.len())];
+    let mut out = [
+        Vec::with_capacity(x.len()),
+        Vec::with_capacity(x.len()),
+        Vec::with_capacity(x.len()),
+    ];
     for &xi in x {
         let at = p.at(xi);
         out[0].push(at.map_or(f64::NAN, |a| a.v_mps));
@@ -106,8 +110,34 @@ fn sample(p: &Prediction, x: &[f64]) -> [Vec<f64>; 3] {
     out
 }
 
+/// The velocity change along `x` of an acceleration change `da` on a motion of velocity `v`:
+/// `v Δv = ∫ Δa dx` (v dv/dx = a, linearised), trapezoids from rest at x = 0.
+fn integrate_along(x: &[f64], da: &[f64], v: &[f64]) -> Vec<f64> {
+    let (mut e, mut xk, mut ak) = (0.0, 0.0, da.first().copied().unwrap_or(0.0));
+    x.iter()
+        .zip(da)
+        .zip(v)
+        .map(|((&xi, &ai), &vi)| {
+            e += 0.5 * (ai + ak) * (xi - xk);
+            (xk, ak) = (xi, ai);
+            e / vi.max(1e-3)
+        })
+        .collect()
+}
+
+/// `(a − b)/per`; 0 where either is not known (past a twin's end).
 fn diff(a: &[f64], b: &[f64], per: f64) -> Vec<f64> {
-    a.iter().zip(b).map(|(a, b)| (a - b) / per).collect()
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| {
+            let d = (a - b) / per;
+            if d.is_finite() {
+                d
+            } else {
+                0.0
+            }
+        })
+        .collect()
 }
 
 impl Signatures {
@@ -118,9 +148,13 @@ impl Signatures {
         if end.is_nan() || end <= 0.0 {
             return None;
         }
-        let x: Vec<f64> = (1..=GRID).map(|i| end * i as f64 / GRID as f64).collect();
+        // Short of the end: a perturbed twin may release the UAV a little earlier.
+        let x: Vec<f64> = (1..=GRID).map(|i| 0.98 * end * i as f64 / GRID as f64).collect();
         let [v0, a0, p0] = sample(nominal, &x);
         let run = |l: &Launcher| Prediction::new(l, solver).ok().map(|p| sample(&p, &x));
+        if v0.iter().chain(&a0).chain(&p0).any(|v| !v.is_finite()) {
+            return None;
+        }
 
         const D_EFF: f64 = 0.01;
         let mut l = launcher.clone();
@@ -129,46 +163,37 @@ impl Signatures {
         let eff_v = diff(&ve, &v0, D_EFF);
         let efficiency = [eff_v.clone(), diff(&ae, &a0, D_EFF), diff(&pe, &p0, D_EFF), eff_v];
 
-        const D_FORCE_N: f64 = 50.0;
-        let mut base = launcher.clone();
-        base.twin_friction = true;
-        let normal_n = (launcher.uav_mass_kg + launcher.upper_slider_mass_kg)
-            * launcher.gravity_mps2
-            * launcher.launch_angle_rad.cos().abs().max(1e-3);
-        let mut raised = base.clone();
-        raised.friction.slider_rail += D_FORCE_N / normal_n;
-        let [vb, ab, pb] = run(&base)?;
-        let [vf, af, pf] = run(&raised)?;
-        let fr_v = diff(&vf, &vb, D_FORCE_N);
-        let friction = [fr_v.clone(), diff(&af, &ab, D_FORCE_N), diff(&pf, &pb, D_FORCE_N), fr_v];
+        // Extra friction on the upper slider, per newton: the twin's equation linearised, the
+        // acceleration short by 1/(η_link m_eff), m_eff = m₂(1+s²) + m₁/η_link at the wedge's
+        // slope s (bench/twin.rs's right-hand side); the velocity by its integral along x.
+        let eta_link = if launcher.twin_friction {
+            launcher.link_efficiency()
+        } else {
+            1.0
+        };
+        let m1 = launcher.uav_mass_kg + launcher.upper_slider_mass_kg;
+        let m2 = launcher.lower_slider_mass_kg;
+        let fr_a: Vec<f64> = x
+            .iter()
+            .map(|&xi| {
+                let s = launcher.wedge.at(xi).slope;
+                -1.0 / (eta_link * (m2 * (1.0 + s * s) + m1 / eta_link))
+            })
+            .collect();
+        let fr_v = integrate_along(&x, &fr_a, &v0);
+        let friction = [fr_v.clone(), fr_a, vec![0.0; GRID], fr_v];
 
         const D_PA: f64 = 1_000.0;
         let mut l = launcher.clone();
         l.cylinder.inflation_pressure_pa += D_PA;
         let [vi, ai, pi] = run(&l)?;
         let (dv, da, dp) = (diff(&vi, &v0, D_PA), diff(&ai, &a0, D_PA), diff(&pi, &p0, D_PA));
-        // Per pascal of gauge pressure at each point: the acceleration's change, and the
-        // kinetic-energy gain per step of the rail (v·Δv per Pa, differenced).
+        // Per pascal of gauge pressure at each point, the acceleration's change (the gas force
+        // is linear in the pressure); the velocity's follows along x.
         let a_per_pa: Vec<f64> = da.iter().zip(&dp).map(|(a, p)| a / p.max(1e-6)).collect();
-        let mut energy_per_pa = Vec::with_capacity(GRID);
-        let mut prev = 0.0;
-        for i in 0..GRID {
-            let k = v0[i] * dv[i];
-            let dpm = if i == 0 { dp[0] } else { 0.5 * (dp[i] + dp[i - 1]) };
-            energy_per_pa.push((k - prev) / dpm.max(1e-6));
-            prev = k;
-        }
-        // The motion's residual for a pressure deficit q along the grid.
         let motion_for = |q: &[f64]| {
-            let mut e = 0.0;
-            let mut v = Vec::with_capacity(GRID);
-            let mut a = Vec::with_capacity(GRID);
-            for i in 0..GRID {
-                e += energy_per_pa[i] * q[i];
-                v.push(e / v0[i].max(1e-3));
-                a.push(a_per_pa[i] * q[i]);
-            }
-            (v, a)
+            let a: Vec<f64> = a_per_pa.iter().zip(q).map(|(a, q)| a * q).collect();
+            (integrate_along(&x, &a, &v0), a)
         };
         let ones = vec![1.0; GRID];
         let (v_const, _) = motion_for(&ones);
@@ -211,7 +236,7 @@ impl Signatures {
         let table = vec![efficiency, friction, bias, leak, slip];
         let finite = table
             .iter()
-            .all(|ch| ch.iter().all(|s| s.iter().take(GRID - 1).all(|v| v.is_finite())));
+            .all(|ch| ch.iter().all(|s| s.iter().all(|v| v.is_finite())));
         finite.then_some(Signatures { x, table })
     }
 
@@ -242,7 +267,11 @@ impl Signatures {
 
 /// A channel's weight in the fit: `1/(σ² f)`; 0 without a usable σ.
 fn weight(n: ChannelNoise) -> f64 {
-    let rho = if n.rho1.is_finite() { n.rho1.clamp(0.0, 0.999) } else { 0.999 };
+    let rho = if n.rho1.is_finite() {
+        n.rho1.clamp(0.0, 0.999)
+    } else {
+        0.999
+    };
     let f = (1.0 + rho) / (1.0 - rho);
     if n.sigma > 0.0 && n.sigma.is_finite() {
         1.0 / (n.sigma * n.sigma * f)
@@ -345,6 +374,34 @@ impl Cause {
             Cause::CableSlip => "drive cable slipping: the pressure below the twin's at the position, the motion as that pressure gives",
             Cause::PressureBias => "pressure sensor bias: the pressure offset from the twin's, the twins given a biased pressure",
             Cause::EncoderFault => "encoder or IMU fault: an estimate the physics does not allow, a stuck count, or the UAV accelerometer disagrees",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config;
+
+    #[test]
+    fn signatures_have_the_faults_shapes() {
+        let c = config::reference();
+        let nominal = Prediction::new(&c.launcher, &c.solver).unwrap();
+        let s = Signatures::new(&c.launcher, &c.solver, &nominal).expect("signatures");
+        for (i, cause) in FITTED.iter().enumerate() {
+            let at = |ch, f: f64| s.at(i, ch, f * nominal.end_m());
+            eprintln!(
+                "{cause:?}: v {:.3e} {:.3e} {:.3e}  a {:.3e} {:.3e}  p {:.3e} {:.3e}  m {:.3e} {:.3e}",
+                at(V, 0.1),
+                at(V, 0.5),
+                at(V, 0.99),
+                at(A, 0.1),
+                at(A, 0.9),
+                at(P, 0.1),
+                at(P, 0.9),
+                at(M, 0.1),
+                at(M, 0.9)
+            );
         }
     }
 }

@@ -99,6 +99,9 @@ pub struct Bench {
     encoder_gaps: std::collections::VecDeque<(u64, u64)>,
     /// The leak check while armed and the bias check at rest (`prerelease`).
     prerelease: self::prerelease::PreRelease,
+    /// The end-of-firing tests' bit, raised as the trial ends: BENCH_STATUS carries it until the
+    /// next release (the trial's own bits end with it).
+    end_bits: u16,
 }
 
 impl Bench {
@@ -157,6 +160,7 @@ impl Bench {
             newest_ns: 0,
             encoder_gaps: std::collections::VecDeque::new(),
             prerelease: self::prerelease::PreRelease::new(),
+            end_bits: 0,
         }
     }
 

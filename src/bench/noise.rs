@@ -40,6 +40,42 @@ pub struct NoiseModel {
     pub launch_velocity: FigureNoise,
     /// Peak acceleration of the upper slider (m/s²).
     pub peak_acceleration: FigureNoise,
+    /// The mean residual along the rail, where the twin's mismatch with the unit repeats from
+    /// firing to firing (the channels' bias and σ are then about it); None: a constant bias.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<ResidualProfile>,
+}
+
+/// Bins of a [`ResidualProfile`] along the rail.
+pub const PROFILE_BINS: usize = 32;
+
+/// Each channel's mean residual on nominal firings in `PROFILE_BINS` equal bins of the upper
+/// slider's travel from rest to `end_m`, in the channel's SI unit (beyond `end_m`: the last bin).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ResidualProfile {
+    pub end_m: f64,
+    /// In [`Quantity`] order.
+    pub mean: [[f64; PROFILE_BINS]; 5],
+}
+
+impl ResidualProfile {
+    /// The bin of travel `x_m`.
+    pub fn bin(&self, x_m: f64) -> usize {
+        if !(x_m.is_finite() && self.end_m > 0.0) || x_m <= 0.0 {
+            return 0;
+        }
+        ((x_m / self.end_m * PROFILE_BINS as f64) as usize).min(PROFILE_BINS - 1)
+    }
+
+    /// Channel `q`'s mean residual at travel `x_m`.
+    pub fn at(&self, q: Quantity, x_m: f64) -> f64 {
+        let v = self.mean[q as usize][self.bin(x_m)];
+        if v.is_finite() {
+            v
+        } else {
+            0.0
+        }
+    }
 }
 
 impl NoiseModel {

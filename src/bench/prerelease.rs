@@ -21,8 +21,8 @@
 //!   Only where the reading is gauge, or absolute with an ambient measured on the bus: against a
 //!   configured ambient the weather would be a bias.
 
-pub use super::stats::{normal_upper_quantile, t_upper_quantile};
 use super::record::{EventKind, Flag, FlagKind, Record};
+pub use super::stats::{normal_upper_quantile, t_upper_quantile};
 use super::Bench;
 use crate::bench::monitor::Severity;
 use crate::can::Frame;

@@ -54,12 +54,12 @@ impl Bench {
                         },
                         &mut self.deviations,
                     );
-                    detect = Some(p - pred.pressure_pa);
+                    detect = Some((x, p - pred.pressure_pa));
                 }
             }
         }
-        if let Some(r) = detect {
-            self.detect_sample(Quantity::Pressure, ts, r, records);
+        if let Some((x, r)) = detect {
+            self.detect_sample(Quantity::Pressure, ts, x, r, records);
         }
     }
 }

@@ -22,7 +22,8 @@ impl Bench {
         } else {
             self.next_status_ns + STATUS_PERIOD_NS
         };
-        let bits = self.session_bits | self.prerelease.bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
+        let bits =
+            self.session_bits | self.prerelease.bits | self.end_bits | self.trial.as_ref().map_or(0, |t| t.flag_bits());
         let r = self.trial.as_ref().map_or(Residuals::default(), |t| t.last);
         self.status_counter = (self.status_counter + 1) % 16;
         let status = BenchStatus {

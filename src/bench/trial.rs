@@ -333,17 +333,21 @@ impl Bench {
             det.push_motion(super::isolation::MotionSample {
                 x_m: x,
                 velocity: e.v_mps - pred.v_mps,
-                acceleration: if since > settle { e.a_mps2 - pred.a_mps2 } else { f64::NAN },
+                acceleration: if since > settle {
+                    e.a_mps2 - pred.a_mps2
+                } else {
+                    f64::NAN
+                },
                 mechanical: e.v_mps - fed_v,
             })
         });
         if detecting.is_some() {
-            self.detect_sample(Quantity::Velocity, ts, e.v_mps - pred.v_mps, records);
+            self.detect_sample(Quantity::Velocity, ts, x, e.v_mps - pred.v_mps, records);
             if fed.is_some() {
-                self.detect_sample(Quantity::Mechanical, ts, e.v_mps - fed_v, records);
+                self.detect_sample(Quantity::Mechanical, ts, x, e.v_mps - fed_v, records);
             }
             if since > settle {
-                self.detect_sample(Quantity::Acceleration, ts, e.a_mps2 - pred.a_mps2, records);
+                self.detect_sample(Quantity::Acceleration, ts, x, e.a_mps2 - pred.a_mps2, records);
             }
         }
         let Some(tr) = self.trial.as_mut() else { return };
@@ -452,6 +456,7 @@ impl Bench {
             self.lower.reset_at(x0_lower);
         }
         self.monitor.reset();
+        self.end_bits = 0;
         let id = self.next_trial;
         self.next_trial += 1;
         records.push(Record::Event {
@@ -570,6 +575,7 @@ impl Bench {
         }
         let (readings, causes) = self.end_tests(t, records);
         let Some(tr) = self.trial.take() else { return };
+        self.end_bits = tr.flag_bits() & super::monitor::flag_bits::END_FIGURE;
         self.rested_since_trial = false;
         let pred = tr.prediction.as_ref().map(|p| p.metrics);
         let mut summary = TrialSummary {
