@@ -365,3 +365,148 @@ impl TrialDetectors {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic Gaussian source.
+    struct Gauss(u64);
+    impl Gauss {
+        fn next(&mut self) -> f64 {
+            let mut u = || {
+                self.0 ^= self.0 << 13;
+                self.0 ^= self.0 >> 7;
+                self.0 ^= self.0 << 17;
+                ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        }
+    }
+
+    fn white(sigma: f64) -> ChannelNoise {
+        ChannelNoise {
+            bias: 0.0,
+            sigma,
+            rho1: 0.0,
+            n_eff: 100.0,
+        }
+    }
+
+    #[test]
+    fn siegmund_matches_the_tabulated_run_lengths() {
+        // Two-sided tables (Montgomery, Table 9.3, k = 0.5): h = 4 → ARL₀ 168, h = 5 → 465;
+        // one-sided is twice that. Siegmund's approximation is within a few per cent there.
+        for (h, two_sided) in [(4.0, 168.0), (5.0, 465.0)] {
+            let arl = siegmund_arl0(0.5, h) / 2.0;
+            assert!((arl / two_sided - 1.0).abs() < 0.05, "h {h}: {arl} vs {two_sided}");
+        }
+        let h = cusum_threshold(0.5, 10.0, 1e-3);
+        assert!((2.0 * 10.0 / siegmund_arl0(0.5, h) - 1e-3).abs() < 1e-9);
+    }
+
+    /// A shift of 1σ from step 0 crosses after Siegmund's run length out of control,
+    /// `(e^{−2Δb} + 2Δb − 1)/(2Δ²)`, `Δ = δ − k`, `b = h + 1.166` (10.3 steps for k = 0.5,
+    /// h = 5; the tables say 10.4).
+    #[test]
+    fn a_known_shift_is_detected_after_the_expected_delay() {
+        let (k, h) = (0.5, 5.0);
+        let mut g = Gauss(7);
+        let mut delays = Vec::new();
+        for _ in 0..2_000 {
+            let mut c = Cusum::new(k, h, white(1.0));
+            let mut n = 0;
+            while !c.push(1.0 + g.next()) {
+                n += 1;
+                assert!(n < 1_000);
+            }
+            delays.push(f64::from(n + 1));
+        }
+        let mean = delays.iter().sum::<f64>() / delays.len() as f64;
+        let (d, b) = (1.0 - k, h + SIEGMUND_OVERSHOOT);
+        let expected = ((-2.0 * d * b).exp() + 2.0 * d * b - 1.0) / (2.0 * d * d);
+        assert!((expected - 10.4).abs() < 0.2, "{expected}");
+        assert!((mean / expected - 1.0).abs() < 0.05, "mean delay {mean} vs {expected}");
+        // A shift below: the lower side.
+        let mut c = Cusum::new(k, h, white(2.0));
+        let mut n = 0;
+        while !c.push(-2.0 + 2.0 * g.next()) {
+            n += 1;
+        }
+        assert!(c.direction() < 0.0 && n < 40);
+    }
+
+    /// Zero-mean AR(1) noise (ρ = 0.9, as an estimator's residual is) rarely crosses a threshold
+    /// derived for 1e-3 per firing of 400 samples: the blocks of (1+ρ)/(1−ρ) make the steps close to
+    /// independent. Without the blocks, it would cross in most firings.
+    #[test]
+    fn autocorrelated_noise_rarely_crosses() {
+        let (rho, n, p) = (0.9, 400, 1e-3);
+        let noise = ChannelNoise {
+            bias: 0.0,
+            sigma: 1.0,
+            rho1: rho,
+            n_eff: n as f64 * (1.0 - rho) / (1.0 + rho),
+        };
+        let k = 0.5;
+        let h = cusum_threshold(k, noise.n_eff, p);
+        let mut g = Gauss(11);
+        let innovation = (1.0f64 - rho * rho).sqrt();
+        let (mut crossed, mut crossed_white, firings) = (0, 0, 5_000);
+        for _ in 0..firings {
+            let mut c = Cusum::new(k, h, noise);
+            let mut w = Cusum::new(k, h, white(1.0));
+            let mut e = g.next();
+            let (mut a, mut b) = (false, false);
+            for _ in 0..n {
+                e = rho * e + innovation * g.next();
+                a |= c.push(e);
+                b |= w.push(e);
+            }
+            crossed += u32::from(a);
+            crossed_white += u32::from(b);
+        }
+        // 5 expected at 1e-3; the bound is conservative, allow a few more.
+        assert!(crossed <= 15, "{crossed} of {firings} crossed (h = {h:.2})");
+        assert!(
+            crossed_white > firings / 10,
+            "without blocks {crossed_white} of {firings}"
+        );
+    }
+
+    #[test]
+    fn derived_thresholds_grow_with_the_effective_samples_and_shrink_with_the_rate() {
+        let ch = |n_eff| ChannelNoise {
+            bias: 0.0,
+            sigma: 1.0,
+            rho1: 0.5,
+            n_eff,
+        };
+        let fig = FigureNoise {
+            bias: 0.0,
+            sigma: 0.01,
+            firings: 20,
+        };
+        let model = |n| NoiseModel {
+            velocity: ch(n),
+            acceleration: ch(n),
+            pressure: ch(n),
+            mechanical: ch(n),
+            uav_accel: ch(n),
+            launch_velocity: fig,
+            peak_acceleration: fig,
+            profile: None,
+        };
+        let a = DetectorSettings::derive(&model(10.0), 1e-3);
+        let b = DetectorSettings::derive(&model(100.0), 1e-3);
+        let c = DetectorSettings::derive(&model(10.0), 1e-5);
+        assert!(b.cusum_h > a.cusum_h && c.cusum_h > a.cusum_h, "{a:?} {b:?} {c:?}");
+        assert!(c.end_z > a.end_z);
+        // The end test's threshold: t(1e-3/14, 19)·√(1 + 1/20), above the normal's 3.8.
+        assert!(a.end_z > 4.0 && a.end_z < 6.0, "{a:?}");
+        // The share: each of the 7 detectors α = P/7, two-sided CUSUM 2N/ARL₀ = α.
+        let arl = siegmund_arl0(a.cusum_k, a.cusum_h);
+        assert!((2.0 * 10.0 / arl - 1e-3 / 7.0).abs() < 1e-9);
+    }
+}

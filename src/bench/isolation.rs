@@ -383,25 +383,33 @@ mod tests {
     use super::*;
     use crate::config;
 
+    /// Each fault's signature has its shape: efficiency's acceleration deficit follows the gas
+    /// force (large early, small late), friction's is constant; neither moves the pressure at a
+    /// position; a leak's pressure deficit grows along the launch and the pressure-fed twin
+    /// follows it; a bias reads the pressure high.
     #[test]
     fn signatures_have_the_faults_shapes() {
         let c = config::reference();
         let nominal = Prediction::new(&c.launcher, &c.solver).unwrap();
         let s = Signatures::new(&c.launcher, &c.solver, &nominal).expect("signatures");
-        for (i, cause) in FITTED.iter().enumerate() {
-            let at = |ch, f: f64| s.at(i, ch, f * nominal.end_m());
-            eprintln!(
-                "{cause:?}: v {:.3e} {:.3e} {:.3e}  a {:.3e} {:.3e}  p {:.3e} {:.3e}  m {:.3e} {:.3e}",
-                at(V, 0.1),
-                at(V, 0.5),
-                at(V, 0.99),
-                at(A, 0.1),
-                at(A, 0.9),
-                at(P, 0.1),
-                at(P, 0.9),
-                at(M, 0.1),
-                at(M, 0.9)
-            );
+        let end = nominal.end_m();
+        let at = |cause: Cause, ch, f: f64| s.at(FITTED.iter().position(|&k| k == cause).unwrap(), ch, f * end);
+        let (e1, e9) = (at(Cause::Efficiency, A, 0.1), at(Cause::Efficiency, A, 0.9));
+        assert!(e1 < 0.0 && e9 < 0.0 && e1 < 3.0 * e9, "efficiency a: {e1} {e9}");
+        let (f1, f9) = (at(Cause::Friction, A, 0.1), at(Cause::Friction, A, 0.9));
+        assert!(f1 < 0.0 && (f1 / f9 - 1.0).abs() < 0.2, "friction a: {f1} {f9}");
+        // 31 N cost about 0.5 % of the 27 m/s near the end, as the plant shows.
+        let fv = 31.0 * at(Cause::Friction, V, 0.97);
+        assert!((-0.2..-0.08).contains(&fv), "friction v: {fv}");
+        for cause in [Cause::Efficiency, Cause::Friction] {
+            let p = at(cause, P, 0.5);
+            assert!(p.abs() * 1e-4 < 1.0, "{cause:?} p: {p} Pa per unit");
         }
+        let (l1, l9) = (at(Cause::Leak, P, 0.1), at(Cause::Leak, P, 0.9));
+        assert!(
+            l9 < l1 && l1 < 0.0 && at(Cause::Leak, M, 0.5) == 0.0,
+            "leak p: {l1} {l9}"
+        );
+        assert!(at(Cause::PressureBias, P, 0.5) > 0.0 && at(Cause::PressureBias, V, 0.5) < 0.0);
     }
 }
