@@ -68,7 +68,14 @@ pub fn schema(topic: &str) -> serde_json::Value {
                 "detector": {"type": "string"}, "channel": {"type": "string"}, "phase": {"type": "string"},
                 "statistic": num, "threshold": num, "ratio": num
             }});
-            json!({"t_ns": num, "trial": num, "readings": {"type": "array", "items": reading}})
+            let mut props = json!({"t_ns": num, "trial": num, "readings": {"type": "array", "items": reading}});
+            // And flat, for a plot: `<detector>_<channel>` = statistic/threshold (alarm at 1).
+            for d in ["tube", "cusum"] {
+                for q in crate::bench::monitor::Quantity::ALL {
+                    props[format!("{d}_{}", q.name())] = num.clone();
+                }
+            }
+            props
         }
         "/session" => {
             json!({"frames_received": num, "frames_dropped": num, "recorder_dropped": num, "messages_written": num})
@@ -176,19 +183,20 @@ fn message_with_nulls(r: &Record) -> (&'static str, u64, serde_json::Value) {
         ),
         Record::Detectors { t_ns, trial, readings } => {
             // Each reading also as statistic/threshold, one scale for every detector's plot.
-            let readings: Vec<serde_json::Value> = readings
-                .iter()
-                .map(|r| {
-                    let mut v = serde_json::to_value(r).expect("reading");
-                    v["ratio"] = json!(r.statistic / r.threshold);
-                    v
-                })
-                .collect();
-            (
-                "/bench/detectors",
-                *t_ns,
-                json!({"t_ns": t_ns, "trial": trial, "readings": readings}),
-            )
+            let mut m = json!({"t_ns": t_ns, "trial": trial});
+            let mut list = Vec::with_capacity(readings.len());
+            for r in readings {
+                let ratio = r.statistic / r.threshold;
+                let mut v = serde_json::to_value(r).expect("reading");
+                v["ratio"] = json!(ratio);
+                // And flat, for a plot: `<detector>_<channel>` = statistic/threshold.
+                if let (Some(d), Some(q)) = (v["detector"].as_str(), r.channel) {
+                    m[format!("{d}_{}", q.name())] = json!(ratio);
+                }
+                list.push(v);
+            }
+            m["readings"] = serde_json::Value::Array(list);
+            ("/bench/detectors", *t_ns, m)
         }
         Record::Latency(l) => ("/bench/latency", l.t_ns, serde_json::to_value(l).expect("latency")),
     }
