@@ -5,7 +5,7 @@
 //! velocity are caught on their first firing and named. Today's tubes alone (no noise model)
 //! pass both faults: the contrast is the point.
 
-use launchbench::bench::detect::{Cause, DetectorSettings};
+use launchbench::bench::detect::{Cause, Detector, DetectorSettings};
 use launchbench::bench::monitor::Quantity;
 use launchbench::bench::noise::{ChannelNoise, FigureNoise, NoiseModel, ResidualProfile, PROFILE_BINS};
 use launchbench::bench::{FlagKind, Record, TrialSummary};
@@ -310,4 +310,70 @@ fn the_flags_carry_their_statistic_and_threshold() {
         })
         .count();
     assert!(live > 10, "{live} /bench/detectors messages");
+}
+
+/// A commanded firing on `cfg`: idle until 0.3 s (the bias check at rest), charged (0.5 s), armed
+/// until the fire command at 1.8 s (the leak check), run to 3.5 s.
+fn commanded(cfg: &BenchConfig, seed: u64, faults: &[&str]) -> Lockstep {
+    use launchbench::protocol::FireCommand;
+    let opts = LauncherOptions {
+        seed,
+        faults: faults.iter().map(|f| f.parse().unwrap()).collect(),
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(cfg, opts);
+    s.run_until(300 * MS);
+    s.command(FireCommand::charge(cfg.launcher.cylinder.inflation_pressure_pa, cfg.launcher.uav_mass_kg).to_frame());
+    s.run_until(1_800 * MS);
+    s.command(FireCommand::fire().to_frame());
+    s.run_until(3_500 * MS);
+    s
+}
+
+/// What the pre-release checks saw names the cause: a leak of 1 %/s seen armed on Kestrel
+/// (whose PLC fires without a permit; its own noise model, from its own nominal firings) ranks
+/// the leak first; a 2 kPa bias seen at rest on the reference ranks the bias first.
+#[test]
+fn a_leak_seen_armed_and_a_bias_seen_at_rest_are_named() {
+    let kestrel = launchbench::shell::files::load_config(
+        std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/bench-configs/kestrel/kestrel.toml"
+        )),
+        &[],
+    )
+    .unwrap();
+    let noise = noise_model(&kestrel, 20, true);
+    let mut kestrel = kestrel.clone();
+    kestrel.bench.noise = Some(noise);
+    kestrel.bench.detect = Some(DetectorSettings::derive(&noise, P_FA));
+    let (reference, _, _) = with_detectors();
+    for (cfg, fault, kind, cause, reading) in [
+        (
+            &kestrel,
+            "leak:rate=0.01",
+            FlagKind::LeakArmed,
+            Cause::Leak,
+            Detector::LeakArmed,
+        ),
+        (
+            &reference,
+            "pressure-bias:pa=2000",
+            FlagKind::PressureBiasAtRest,
+            Cause::PressureBias,
+            Detector::PressureBias,
+        ),
+    ] {
+        let s = commanded(cfg, 5, &[fault]);
+        let t = &s.bench.trials()[0];
+        let causes: Vec<_> = t.causes.iter().map(|c| (c.cause, c.score)).collect();
+        eprintln!(
+            "{fault}: flags {:?}, causes {causes:?}",
+            t.flags.iter().map(|f| f.kind).collect::<Vec<_>>()
+        );
+        assert!(t.flags.iter().any(|f| f.kind == kind), "{fault}: {:#?}", t.flags);
+        assert_eq!(t.causes.first().map(|c| c.cause), Some(cause), "{fault}: {causes:?}");
+        let r = t.detectors.iter().find(|r| r.detector == reading).expect("its reading");
+        assert!(r.statistic > r.threshold, "{r:?}");
+    }
 }

@@ -154,8 +154,25 @@ impl PlainStatus {
                 Some(why) => format!("launch velocity not judged: {why}"),
                 None => format!("launch velocity {:.3} m/s", t.launch_velocity_mps),
             };
+            // With a noise model: the detector that came nearest its threshold, and the cause.
+            let nearest = t
+                .detectors
+                .iter()
+                .max_by(|a, b| (a.statistic / a.threshold).total_cmp(&(b.statistic / b.threshold)))
+                .map_or(String::new(), |d| {
+                    format!(
+                        ", nearest detector {:?}{} at {:.2} of its threshold",
+                        d.detector,
+                        d.channel.map_or(String::new(), |q| format!(" ({})", q.name())),
+                        d.statistic / d.threshold
+                    )
+                });
+            let cause = t
+                .causes
+                .first()
+                .map_or(String::new(), |c| format!(", likely {:?}", c.cause));
             eprintln!(
-                "trial {}: {:?}, {v} (twin {:.3}), {} flag(s)",
+                "trial {}: {:?}, {v} (twin {:.3}), {} flag(s){nearest}{cause}",
                 t.trial,
                 t.verdict,
                 t.twin_launch_velocity_mps,
