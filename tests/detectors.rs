@@ -209,10 +209,15 @@ fn caught_and_named(cfg: &BenchConfig, tubes: &BenchConfig, fault: &str, cause: 
         if !deviation_flags(&t).is_empty() {
             detected += 1;
         }
+        let top: Vec<String> = t
+            .causes
+            .iter()
+            .take(3)
+            .map(|c| format!("{:?} {:.2}", c.cause, c.score))
+            .collect();
+        eprintln!("{fault}, seed {seed}: {top:?}");
         if t.causes.first().is_some_and(|c| c.cause == cause) {
             named += 1;
-        } else {
-            eprintln!("{fault}, seed {seed}: causes {:?}", t.causes);
         }
         // Today's tubes alone: blind to it.
         let (t, _) = firing(tubes, seed, &[fault]);
@@ -375,5 +380,26 @@ fn a_leak_seen_armed_and_a_bias_seen_at_rest_are_named() {
         assert_eq!(t.causes.first().map(|c| c.cause), Some(cause), "{fault}: {causes:?}");
         let r = t.detectors.iter().find(|r| r.detector == reading).expect("its reading");
         assert!(r.statistic > r.threshold, "{r:?}");
+    }
+}
+
+/// With the detectors, a gross fault still trips its tube, and the tube's flag names the cause
+/// by the faults' signatures, not by which tube tripped first.
+#[test]
+fn a_tube_flag_names_the_cause_by_signature() {
+    let (cfg, _, _) = with_detectors();
+    for (fault, cause) in [
+        ("friction:n=600,start=0.6", Cause::Friction),
+        ("efficiency:factor=0.8,start=0.6", Cause::Efficiency),
+    ] {
+        let (t, _) = firing(&cfg, 2, &[fault]);
+        let tube = t
+            .flags
+            .iter()
+            .find(|f| f.deviation.is_some())
+            .unwrap_or_else(|| panic!("{fault}: a tube flag in {:#?}", t.flags));
+        assert!(tube.cause.starts_with(cause.describe()), "{fault}: {}", tube.cause);
+        assert_eq!(t.causes[0].cause, cause, "{fault}: {:?}", t.causes);
+        assert!(tube.statistic.unwrap() > tube.threshold.unwrap(), "{tube:#?}");
     }
 }

@@ -71,7 +71,12 @@ impl Bench {
         }
         let devs = std::mem::take(&mut self.deviations);
         for d in devs {
-            let cause = self.cause(&d);
+            // With the detectors, the faults' signatures name the cause, not which tube tripped.
+            let cause = if self.trial.as_ref().is_some_and(|t| t.det.is_some() && !t.is_invalid()) {
+                cause_text(&self.rank_causes())
+            } else {
+                self.cause(&d)
+            };
             let Some(tr) = self.trial.as_ref() else { continue };
             if tr.is_invalid() {
                 // Figures from a stretch the sensors cannot support are not evidence of a

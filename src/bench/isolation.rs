@@ -161,7 +161,34 @@ impl Signatures {
         l.cylinder.efficiency *= 1.0 - D_EFF;
         let [ve, ae, pe] = run(&l)?;
         let eff_v = diff(&ve, &v0, D_EFF);
-        let efficiency = [eff_v.clone(), diff(&ae, &a0, D_EFF), diff(&pe, &p0, D_EFF), eff_v];
+        // The rigid twin's pressure at a position does not move with the efficiency; the unit's
+        // does: its drive cable, stretched by the piston's force T = μ p S by T/k, lets the
+        // piston run ahead of the wedge. A force lower by θ brings the piston back by θ μ p S/k,
+        // and the gas is that much less expanded: the pressure higher by |dp/dd| θ μ p S/k.
+        let c = &launcher.cylinder;
+        let pa = c.atmospheric_pressure_pa;
+        let (gamma, p_abs0) = (c.adiabatic_exponent, c.inflation_pressure_pa + pa);
+        // Adiabatic: p_abs (V + S d)^γ constant, so |dp/dd| = γ p_abs S/(V + S d), with
+        // V + S d = V (p_abs0/p_abs)^(1/γ).
+        let dp_dd = |p_gauge: f64| {
+            let p_abs = (p_gauge + pa).max(1.0);
+            let vol = c.volume_m3 * (p_abs0 / p_abs).powf(1.0 / gamma);
+            gamma * p_abs * c.piston_area_m2 / vol.max(1e-12)
+        };
+        let k_drive = launcher.cable.drive_stiffness_n_per_m;
+        let eff_p: Vec<f64> = diff(&pe, &p0, D_EFF)
+            .iter()
+            .zip(&p0)
+            .map(|(d, &p)| {
+                let stretch = if k_drive > 0.0 && k_drive.is_finite() {
+                    c.efficiency * p.max(0.0) * c.piston_area_m2 / k_drive
+                } else {
+                    0.0
+                };
+                d + dp_dd(p) * stretch
+            })
+            .collect();
+        let efficiency = [eff_v.clone(), diff(&ae, &a0, D_EFF), eff_p, eff_v];
 
         // Extra friction on the upper slider, per newton: the twin's equation linearised, the
         // acceleration short by 1/(η_link m_eff), m_eff = m₂(1+s²) + m₁/η_link at the wedge's
@@ -213,23 +240,11 @@ impl Signatures {
             t.push(tk);
             (xk, vk) = (x[i], vi);
         }
-        let c = &launcher.cylinder;
-        let pa = c.atmospheric_pressure_pa;
         let q_leak: Vec<f64> = (0..GRID).map(|i| -(p0[i] + pa) * t[i]).collect();
         let (lv, la) = motion_for(&q_leak);
         let leak = [lv, la, q_leak, vec![0.0; GRID]];
 
-        // Adiabatic: p_abs (V + S d)^γ constant, so dp/dd = −γ p_abs S/(V + S d), with
-        // V + S d = V (p_abs0/p_abs)^(1/γ).
-        let gamma = c.adiabatic_exponent;
-        let p_abs0 = c.inflation_pressure_pa + pa;
-        let q_slip: Vec<f64> = (0..GRID)
-            .map(|i| {
-                let p_abs = (p0[i] + pa).max(1.0);
-                let vol = c.volume_m3 * (p_abs0 / p_abs).powf(1.0 / gamma);
-                -gamma * p_abs * c.piston_area_m2 / vol.max(1e-12) * t[i]
-            })
-            .collect();
+        let q_slip: Vec<f64> = (0..GRID).map(|i| -dp_dd(p0[i]) * t[i]).collect();
         let (sv, sa) = motion_for(&q_slip);
         let slip = [sv, sa, q_slip, vec![0.0; GRID]];
 
