@@ -13,8 +13,8 @@ pub const DEFAULT_FALSE_ALARM_PER_FIRING: f64 = 1e-3;
 pub struct DetectorSettings {
     /// The false-alarm probability per nominal firing the thresholds were derived for.
     pub false_alarm_per_firing: f64,
-    /// CUSUM reference value k: the smallest persistent shift looked for, in σ of the
-    /// residual's mean over an effective sample (half the shift to detect).
+    /// CUSUM reference value k, in σ of the residual's mean over an effective sample (the
+    /// test is best at shifts near 2k; `derive` picks it for the smallest shift a firing shows).
     pub cusum_k: f64,
     /// CUSUM decision threshold h, in the same units.
     pub cusum_h: f64,
@@ -198,11 +198,7 @@ impl Cusum {
             k,
             h,
             bias: noise.bias,
-            sigma: if noise.sigma > 0.0 {
-                noise.sigma
-            } else {
-                f64::MIN_POSITIVE
-            },
+            sigma: noise.sigma,
             block: block as u32,
             scale: (block / f).sqrt(),
             sum: 0.0,
@@ -226,7 +222,9 @@ impl Cusum {
 
     /// One residual sample; true when this sample made it cross `h` for the first time.
     pub fn push(&mut self, r: f64) -> bool {
-        if !r.is_finite() {
+        // A channel the noise model has no scatter for (not compared on the unit's firings) is
+        // not judged by it.
+        if !(r.is_finite() && self.sigma > 0.0 && self.sigma.is_finite() && self.bias.is_finite()) {
             return false;
         }
         self.sum += (r - self.bias) / self.sigma;
@@ -263,9 +261,11 @@ impl Cusum {
     }
 }
 
-/// An end-of-firing test: `z = (measured − twin − bias)/σ`.
-pub fn end_z(measured: f64, twin: f64, noise: FigureNoise) -> f64 {
-    (measured - twin - noise.bias) / noise.sigma.max(f64::MIN_POSITIVE)
+/// An end-of-firing test: `z = (measured − twin − bias)/σ`; None without a usable σ (the
+/// figure is then not tested).
+pub fn end_z(measured: f64, twin: f64, noise: FigureNoise) -> Option<f64> {
+    let z = (measured - twin - noise.bias) / noise.sigma;
+    (noise.sigma > 0.0 && z.is_finite()).then_some(z)
 }
 
 /// A fault the bench can name, ranked by how well its signature fits what was seen.
@@ -473,6 +473,22 @@ mod tests {
             crossed_white > firings / 10,
             "without blocks {crossed_white} of {firings}"
         );
+    }
+
+    /// A channel without a usable σ (not compared on the unit's firings) never alarms, and an
+    /// end figure without one is not tested: no flag from a noise model that cannot say.
+    #[test]
+    fn a_channel_without_scatter_is_not_judged() {
+        for sigma in [0.0, f64::NAN, -1.0] {
+            let mut c = Cusum::new(0.5, 5.0, white(sigma));
+            assert!((0..1_000).all(|_| !c.push(10.0)) && c.peak == 0.0);
+            let fig = FigureNoise {
+                bias: 0.0,
+                sigma,
+                firings: 3,
+            };
+            assert_eq!(end_z(27.0, 26.0, fig), None);
+        }
     }
 
     #[test]

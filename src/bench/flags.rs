@@ -260,7 +260,9 @@ impl Bench {
                     det.noise.peak_acceleration,
                 ),
             ] {
-                let z = end_z_of(measured, twin, noise);
+                let Some(z) = end_z_of(measured, twin, noise) else {
+                    continue;
+                };
                 readings.push(DetectorReading {
                     detector,
                     channel: None,
