@@ -154,8 +154,25 @@ impl PlainStatus {
                 Some(why) => format!("launch velocity not judged: {why}"),
                 None => format!("launch velocity {:.3} m/s", t.launch_velocity_mps),
             };
+            // With a noise model: the detector that came nearest its threshold, and the cause.
+            let nearest = t
+                .detectors
+                .iter()
+                .max_by(|a, b| (a.statistic / a.threshold).total_cmp(&(b.statistic / b.threshold)))
+                .map_or(String::new(), |d| {
+                    format!(
+                        ", nearest detector {:?}{} at {:.2} of its threshold",
+                        d.detector,
+                        d.channel.map_or(String::new(), |q| format!(" ({})", q.name())),
+                        d.statistic / d.threshold
+                    )
+                });
+            let cause = t
+                .causes
+                .first()
+                .map_or(String::new(), |c| format!(", likely {:?}", c.cause));
             eprintln!(
-                "trial {}: {:?}, {v} (twin {:.3}), {} flag(s)",
+                "trial {}: {:?}, {v} (twin {:.3}), {} flag(s){nearest}{cause}",
                 t.trial,
                 t.verdict,
                 t.twin_launch_velocity_mps,
@@ -172,6 +189,7 @@ fn live_line(b: &Bench) {
         pressure_pa: p,
         upper: e,
         residuals: r,
+        detector,
     } = b.live();
     let mut out = std::io::stdout();
     let _ = write!(
@@ -186,6 +204,17 @@ fn live_line(b: &Bench) {
         r.pressure_pa,
         b.verdict()
     );
+    // With a noise model: the detector nearest its threshold in the trial under way.
+    if let Some(d) = detector {
+        let _ = write!(
+            out,
+            " {}{} {:.2}/{:.2} ",
+            serde_json::to_value(d.detector).map_or_else(|_| "?".into(), |v| v.as_str().unwrap_or("?").to_string()),
+            d.channel.map_or(String::new(), |q| format!(":{}", q.name())),
+            d.statistic,
+            d.threshold
+        );
+    }
     if b.bus_is_down() {
         let _ = write!(out, " BUS DOWN ");
     }
