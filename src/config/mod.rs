@@ -24,7 +24,7 @@ pub(crate) use raw::Num;
 
 use crate::bench::detect::{DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
 use crate::bench::monitor::{MonitorSettings, Tube};
-use crate::bench::noise::{ChannelNoise, FigureNoise, NoiseModel};
+use crate::bench::noise::{ChannelNoise, FigureNoise, NoiseModel, ResidualProfile, PROFILE_BINS};
 use crate::bench::settings::{BenchSettings, ReleaseDetection};
 use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgeProfile};
 use overrides::apply_overrides;
@@ -150,6 +150,9 @@ pub fn parse_with(
     };
     for p in PARAMS.iter().filter(|p| p.table != Some("detect")) {
         set(&mut cfg, p)?;
+    }
+    if let (Some(noise), Some(p)) = (cfg.bench.noise.as_mut(), raw.noise.as_ref().and_then(|n| n.get_ref().profile.as_ref())) {
+        noise.profile = Some(profile(&ctx, p.get_ref())?);
     }
     if let Some(noise) = &cfg.bench.noise {
         let rate = raw
@@ -297,7 +300,44 @@ fn blank_noise() -> NoiseModel {
         uav_accel: channel,
         launch_velocity: figure,
         peak_acceleration: figure,
+        profile: None,
     }
+}
+
+/// `[noise.profile]` checked: `end_m` positive, every array `PROFILE_BINS` finite numbers.
+fn profile(ctx: &Ctx<'_>, p: &raw::RawProfile) -> Result<ResidualProfile, ConfigError> {
+    let end_m = *p.end_m.get_ref();
+    if !(end_m.is_finite() && end_m > 0.0) {
+        return Err(ctx.err(
+            "noise.profile.end_m",
+            Some(&p.end_m.span()),
+            format!("{end_m} m: the profile's travel must be a positive length"),
+        ));
+    }
+    let mut mean = [[0.0; PROFILE_BINS]; 5];
+    let arrays = [
+        ("velocity_mps", &p.velocity_mps),
+        ("acceleration_mps2", &p.acceleration_mps2),
+        ("pressure_pa", &p.pressure_pa),
+        ("mechanical_mps", &p.mechanical_mps),
+        ("uav_accel_mps2", &p.uav_accel_mps2),
+    ];
+    for (k, (name, a)) in arrays.into_iter().enumerate() {
+        let field = format!("noise.profile.{name}");
+        let v = a.get_ref();
+        if v.len() != PROFILE_BINS {
+            return Err(ctx.err(
+                &field,
+                Some(&a.span()),
+                format!("{} values: a profile has {PROFILE_BINS} bins", v.len()),
+            ));
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(ctx.err(&format!("{field}[{i}]"), Some(&a.span()), "not a finite number"));
+        }
+        mean[k].copy_from_slice(v);
+    }
+    Ok(ResidualProfile { end_m, mean })
 }
 
 fn wedge(ctx: &Ctx<'_>, raw: &RawConfig) -> Result<WedgeProfile, ConfigError> {

@@ -169,6 +169,22 @@ pub(super) struct RawNoise {
     pub(super) peak_acceleration_bias_mps2: Num,
     pub(super) peak_acceleration_sigma_mps2: Num,
     pub(super) peak_acceleration_firings: Num,
+    /// `[noise.profile]`: each channel's mean residual along the rail (optional).
+    #[serde(default)]
+    pub(super) profile: Option<Spanned<RawProfile>>,
+}
+
+/// `[noise.profile]`: `end_m` and one array of `PROFILE_BINS` mean residuals per channel, in
+/// the channel's SI unit (bench/noise.rs says what).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawProfile {
+    pub(super) end_m: Num,
+    pub(super) velocity_mps: Spanned<Vec<f64>>,
+    pub(super) acceleration_mps2: Spanned<Vec<f64>>,
+    pub(super) pressure_pa: Spanned<Vec<f64>>,
+    pub(super) mechanical_mps: Spanned<Vec<f64>>,
+    pub(super) uav_accel_mps2: Spanned<Vec<f64>>,
 }
 
 /// `[detect]`: the detectors' thresholds.

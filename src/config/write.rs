@@ -107,6 +107,9 @@ pub fn write_text_and_tables(
                 let key = p.key.rsplit('.').next().unwrap_or(p.key);
                 table.insert(key, toml_edit::Item::Value(number(p, p.get(cfg), what.digits)));
             }
+            if let Some(profile) = cfg.bench.noise.as_ref().and_then(|n| n.profile.as_ref()).filter(|_| name == "noise") {
+                table.insert("profile", toml_edit::Item::Table(profile_table(profile, what.digits)));
+            }
             let mut prefix = String::from("\n");
             for l in note.iter().flat_map(|l| l.lines()) {
                 prefix.push_str("# ");
@@ -132,6 +135,21 @@ pub fn write_text_and_tables(
     }
     out.push_str(&doc.to_string());
     Ok(out)
+}
+
+/// `[noise.profile]`: its travel and each channel's bins (names as `config::raw` reads them).
+fn profile_table(p: &crate::bench::noise::ResidualProfile, digits: i32) -> toml_edit::Table {
+    let mut t = toml_edit::Table::new();
+    t.insert("end_m", toml_edit::value(round(p.end_m, digits)));
+    let names = ["velocity_mps", "acceleration_mps2", "pressure_pa", "mechanical_mps", "uav_accel_mps2"];
+    for (name, bins) in names.iter().zip(&p.mean) {
+        let mut a = toml_edit::Array::new();
+        for &v in bins {
+            a.push(round(v, digits.min(6)));
+        }
+        t.insert(name, toml_edit::value(a));
+    }
+    t
 }
 
 /// A key's value as the file writes it: a whole number as an integer, any other rounded.
@@ -419,5 +437,38 @@ mod tests {
         assert!(!shown.contains("NaN"), "{shown}");
         let shown = format!("{:?}", with_tables());
         assert!(!shown.contains("NaN"), "{shown}");
+    }
+
+    #[test]
+    fn a_residual_profile_round_trips_and_a_bad_one_is_refused_at_its_line() {
+        use crate::bench::noise::{ResidualProfile, PROFILE_BINS};
+        let mut c = with_tables();
+        let mut mean = [[0.0; PROFILE_BINS]; 5];
+        for (k, ch) in mean.iter_mut().enumerate() {
+            for (b, v) in ch.iter_mut().enumerate() {
+                *v = (k as f64 + 1.0) * (b as f64 - 10.5) * 0.001;
+            }
+        }
+        let profile = ResidualProfile { end_m: 1.25, mean };
+        c.bench.noise.as_mut().unwrap().profile = Some(profile);
+        let notes = TableNotes { noise: &["n".into()], detect: &["d".into()] };
+        let what = Written { keys: &[], wedge: false, digits: 17, note: &[] };
+        let text = write_text_and_tables(&c, &what, Some(&notes)).unwrap();
+        assert!(text.contains("[noise.profile]"), "{text}");
+        let back = config::parse("p.toml", &text, &[]).unwrap().bench.noise.unwrap().profile.unwrap();
+        assert_eq!(back.end_m, profile.end_m);
+        // Bins written to six significant digits.
+        for (a, b) in back.mean.iter().flatten().zip(profile.mean.iter().flatten()) {
+            assert!((a - b).abs() <= 1e-6 * b.abs(), "{a} vs {b}");
+        }
+        // Without it: None, as before.
+        assert_eq!(with_tables().bench.noise.unwrap().profile, None);
+        // A profile with a bin short names the array and its line.
+        let short = text.replacen("velocity_mps = [", "velocity_mps = [0.5, ", 1);
+        let e = config::parse("s.toml", &short, &[]).unwrap_err();
+        assert_eq!(e.field(), Some("noise.profile.velocity_mps"), "{e}");
+        assert!(e.to_string().contains("33 values"), "{e}");
+        let line = short.lines().position(|l| l.starts_with("velocity_mps = [")).unwrap() + 1;
+        assert!(e.to_string().starts_with(&format!("s.toml:{line}: ")), "{e}");
     }
 }

@@ -10,21 +10,28 @@
 //! series, `n_eff = n̄ · (1 − ρ₁)/(1 + ρ₁)`: the variance of a firing's mean residual is
 //! `σ²/n_eff`, which is what a sequential test accumulating the residual has to beat.
 //!
+//! **Profile.** With two firings or more, each channel's mean residual along the rail (32
+//! bins of travel, `residual_profile`) is the mismatch that repeats from firing to firing; the
+//! statistics above are of the residuals about it, σ scaled by `√((m + 1)/(m − 1))` for a new
+//! firing judged against a profile estimated from `m`. Lag-1 misses what persists through a
+//! whole firing (its inflation moves its residual as one): ρ₁ is the larger of the lag-1
+//! estimate and `(f − 1)/(f + 1)`, `f = n̄·Var(firing means)/σ²` the variance inflation the
+//! firings' means show.
+//!
 //! **Launch figures** (launch velocity, peak acceleration; measured − twin per firing). Their
-//! scatter from three firings alone has two degrees of freedom (a 95 % interval on σ spans a
-//! factor of 12), so σ is bounded from two sides and the larger taken:
+//! scatter from three firings alone has two degrees of freedom, so σ is the larger of:
 //! * a floor from what is known well: the within-firing residual level `σ_ch/√n_eff` of the
 //!   channel the figure is read from, and the twin's prediction uncertainty, the fit's parameter
 //!   covariance propagated to the figure (`gᵀ C g`, `g` its gradient by central differences);
-//! * the firings' own sample σ `s`, widened to the Student-t of `n − 1` degrees of freedom:
-//!   `s · t₀.₉₇₅(n−1)/z₀.₉₇₅` (the σ whose Gaussian 95 % interval is the t interval of `s`);
+//! * the firings' own sample σ `s`;
 //!
-//! and the result times `√(1 + 1/n)`, as a new firing is judged against a bias itself estimated
-//! from `n` firings.
+//! and the number of firings is written beside it: the end test's threshold (bench/detect.rs)
+//! carries the Student-t of `n − 1` degrees of freedom and the `√(1 + 1/n)` of a new firing
+//! judged against a bias from `n`.
 
 use super::{config_with, Fit, FreeParam, TrialData};
 use crate::bench::monitor::Quantity;
-use crate::bench::noise::{ChannelNoise, FigureNoise, NoiseModel};
+use crate::bench::noise::{ChannelNoise, FigureNoise, NoiseModel, ResidualProfile, PROFILE_BINS};
 use crate::bench::record::{Record, Residuals};
 use crate::bench::Bench;
 use crate::config::BenchConfig;
@@ -151,6 +158,21 @@ pub fn channel_noise(firings: &[&[f64]]) -> ChannelNoise {
     };
     let counted = firings.iter().filter(|f| !f.is_empty()).count().max(1);
     let per_firing = n as f64 / counted as f64;
+    // Lag-1 misses what persists through a whole firing (its inflation pressure moves its
+    // residual as one): the variance inflation the firings' means show, `n̄·Var(mean)/σ²`, taken
+    // as the AR(1) coefficient that gives it, `(f − 1)/(f + 1)`, when that is the larger.
+    let means: Vec<f64> = firings
+        .iter()
+        .filter(|f| !f.is_empty())
+        .map(|f| f.iter().sum::<f64>() / f.len() as f64)
+        .collect();
+    let rho1 = if means.len() >= 2 && sigma > 0.0 {
+        let var_means = means.iter().map(|m| (m - bias).powi(2)).sum::<f64>() / (means.len() - 1) as f64;
+        let f = (per_firing * var_means / (sigma * sigma)).max(1.0);
+        rho1.max(((f - 1.0) / (f + 1.0)).min(MAX_RHO1))
+    } else {
+        rho1
+    };
     ChannelNoise {
         bias,
         sigma,
@@ -193,8 +215,6 @@ pub const Z_975: f64 = 1.959_964;
 pub struct FigureBound {
     /// The firings' sample σ (n − 1 degrees of freedom; NaN below two firings).
     pub sample_sigma: f64,
-    /// `sample_sigma · t₀.₉₇₅(n−1)/z₀.₉₇₅`.
-    pub sample_sigma_t: f64,
     /// The within-firing residual level, `σ_ch/√n_eff`.
     pub within_sigma: f64,
     /// The twin's prediction σ from the fit's parameter covariance.
@@ -213,7 +233,6 @@ pub fn figure_noise(diffs: &[f64], within_sigma: f64, prediction_sigma: f64) -> 
     let floor = (within_sigma.powi(2) + prediction_sigma.powi(2)).sqrt();
     let mut bound = FigureBound {
         sample_sigma: f64::NAN,
-        sample_sigma_t: f64::NAN,
         within_sigma,
         prediction_sigma,
         floor,
@@ -232,15 +251,16 @@ pub fn figure_noise(diffs: &[f64], within_sigma: f64, prediction_sigma: f64) -> 
     if n >= 2 {
         let s = (d.iter().map(|x| (x - bias).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
         bound.sample_sigma = s;
-        bound.sample_sigma_t = s * student_t_975(n - 1) / Z_975;
-        if bound.sample_sigma_t > floor {
-            sigma = bound.sample_sigma_t;
+        if s > floor {
+            sigma = s;
             bound.set_by = "firings";
         }
     }
+    // The estimate's own uncertainty (n − 1 degrees of freedom, a bias from n firings) is in the
+    // end test's threshold, `t(α/2, n−1)·√(1 + 1/n)` (bench/detect.rs), not here.
     let figure = FigureNoise {
         bias,
-        sigma: sigma * (1.0 + 1.0 / n as f64).sqrt(),
+        sigma,
         firings: n as u32,
     };
     (figure, bound)
@@ -317,6 +337,43 @@ fn prediction_sigma(
     Some(var.max(0.0).sqrt())
 }
 
+/// Each channel's mean residual along the rail over the firings, in [`PROFILE_BINS`] bins of
+/// the upper slider's travel up to the farthest compared position: the part of the twin's
+/// mismatch with the unit that repeats from firing to firing, which the detectors take out
+/// before they judge (a bias that is a constant would leave it in σ and blind them). None
+/// below two firings (a profile from one firing is that firing's noise).
+pub fn residual_profile(firings: &[&TrialResiduals]) -> Option<ResidualProfile> {
+    if firings.len() < 2 {
+        return None;
+    }
+    let end_m = firings
+        .iter()
+        .flat_map(|r| r.channels.iter().flatten())
+        .map(|&(x, _)| x)
+        .filter(|x| x.is_finite())
+        .fold(0.0f64, f64::max);
+    if end_m <= 0.0 {
+        return None;
+    }
+    let mut p = ResidualProfile {
+        end_m,
+        mean: [[0.0; PROFILE_BINS]; 5],
+    };
+    for q in Quantity::ALL {
+        let (mut sum, mut n) = ([0.0; PROFILE_BINS], [0u32; PROFILE_BINS]);
+        for &(x, v) in firings.iter().flat_map(|r| r.channel(q)) {
+            let b = p.bin(x);
+            sum[b] += v;
+            n[b] += 1;
+        }
+        for b in 0..PROFILE_BINS {
+            // A bin no sample fell in: no mismatch known there.
+            p.mean[q as usize][b] = if n[b] > 0 { sum[b] / f64::from(n[b]) } else { 0.0 };
+        }
+    }
+    Some(p)
+}
+
 /// The noise model from the fitted trials' replayed residuals.
 ///
 /// `fitted` are the fit's trials (as fitted, in the fit's order), `replayed` each one's residuals
@@ -348,13 +405,26 @@ pub fn noise_model(
     }; 5];
     let mut samples = [0; 5];
     let mut bias_se = [f64::NAN; 5];
+    let residuals: Vec<&TrialResiduals> = used.iter().map(|(_, r)| *r).collect();
+    let profile = residual_profile(&residuals);
+    // Residuals about a profile estimated from the same m firings have variance σ²(1 − 1/m); a
+    // new firing's about it has σ²(1 + 1/m) (the profile's own error is in it): σ is scaled by
+    // √((m + 1)/(m − 1)) to be the new firing's.
+    let m = residuals.len() as f64;
+    let profile_scale = if profile.is_some() { ((m + 1.0) / (m - 1.0)).sqrt() } else { 1.0 };
     for q in Quantity::ALL {
         let series: Vec<Vec<f64>> = used
             .iter()
-            .map(|(_, r)| r.channel(q).iter().map(|&(_, v)| v).collect())
+            .map(|(_, r)| {
+                r.channel(q)
+                    .iter()
+                    .map(|&(x, v)| v - profile.as_ref().map_or(0.0, |p| p.at(q, x)))
+                    .collect()
+            })
             .collect();
         let slices: Vec<&[f64]> = series.iter().map(Vec::as_slice).collect();
-        let c = channel_noise(&slices);
+        let mut c = channel_noise(&slices);
+        c.sigma *= profile_scale;
         let firings = slices.iter().filter(|s| !s.is_empty()).count();
         samples[q as usize] = slices.iter().map(|s| s.len()).sum();
         bias_se[q as usize] = if c.n_eff > 0.0 {
@@ -403,6 +473,7 @@ pub fn noise_model(
             uav_accel: ch(Quantity::UavAccel),
             launch_velocity,
             peak_acceleration,
+            profile,
         },
         trials: used.iter().map(|(t, _)| t.number).collect(),
         samples,
@@ -461,14 +532,29 @@ mod tests {
     }
 
     #[test]
-    fn white_noise_has_no_autocorrelation_and_every_sample_counts() {
-        let firings: Vec<Vec<f64>> = (0..2).map(|k| ar1(5000, 0.0, 1.5e3, -200.0, 3 + k)).collect();
+    fn white_noise_has_no_autocorrelation_and_nearly_every_sample_counts() {
+        // Forty firings: the firings' means scatter as χ²₃₉/39 about σ²/n̄, which may raise ρ₁
+        // a little above the lag-1 estimate (at its 99.9 % quantile, f = 1.8: ρ₁ = 0.29).
+        let firings: Vec<Vec<f64>> = (0..40).map(|k| ar1(250, 0.0, 1.5e3, -200.0, 3 + k)).collect();
         let slices: Vec<&[f64]> = firings.iter().map(Vec::as_slice).collect();
         let c = channel_noise(&slices);
-        assert!(c.rho1.abs() < 4.0 / (1e4f64).sqrt(), "{c:?}");
+        assert!(c.rho1 > -4.0 / (1e4f64).sqrt() && c.rho1 < 0.29, "{c:?}");
         assert!((c.sigma - 1.5e3).abs() < 4.0 * 1.5e3 / (2e4f64).sqrt(), "{c:?}");
         assert!((c.bias + 200.0).abs() < 4.0 * 1.5e3 / 1e2, "{c:?}");
-        assert!(c.n_eff > 0.95 * 5000.0 && c.n_eff <= 5000.0, "{c:?}");
+        assert!(c.n_eff > 0.55 * 250.0 && c.n_eff <= 250.0, "{c:?}");
+    }
+
+    #[test]
+    fn a_firing_that_sits_off_the_others_is_counted_as_correlation() {
+        // White within each firing, but each firing's mean 0.5 σ off the next: lag-1 sees
+        // nothing, the firings' means say f = n̄·Var(mean)/σ² ≫ 1.
+        let firings: Vec<Vec<f64>> = (0..4)
+            .map(|k| ar1(400, 0.0, 1.0, if k % 2 == 0 { 0.5 } else { -0.5 }, 11 + k))
+            .collect();
+        let slices: Vec<&[f64]> = firings.iter().map(Vec::as_slice).collect();
+        let c = channel_noise(&slices);
+        assert!(c.rho1 > 0.9, "{c:?}");
+        assert!(c.n_eff < 20.0, "{c:?}");
     }
 
     #[test]
@@ -505,23 +591,23 @@ mod tests {
     }
 
     #[test]
-    fn a_figure_from_three_firings_is_bounded_by_the_t_and_the_floor() {
-        // Three firings 0.01 m/s apart: s = 0.01, widened by t(2)/z = 2.195, and √(4/3).
+    fn a_figure_from_three_firings_is_the_larger_of_their_scatter_and_the_floor() {
+        // Three firings 0.01 m/s apart: s = 0.01 (the t and the new firing's √(1 + 1/n) are in
+        // the end test's threshold, not here).
         let (f, b) = figure_noise(&[0.02, 0.03, 0.04], 0.001, 0.002);
         assert!((f.bias - 0.03).abs() < 1e-12);
         assert_eq!(f.firings, 3);
         assert!((b.sample_sigma - 0.01).abs() < 1e-12);
-        let expect = 0.01 * 4.303 / Z_975 * (4.0f64 / 3.0).sqrt();
-        assert!((f.sigma - expect).abs() < 1e-9, "{} vs {expect}", f.sigma);
+        assert!((f.sigma - 0.01).abs() < 1e-12, "{}", f.sigma);
         assert_eq!(b.set_by, "firings");
         // Firings that agree by chance cannot bring σ under what is known from within them.
         let (f, b) = figure_noise(&[0.03, 0.03, 0.0300001], 0.003, 0.004);
-        assert!((f.sigma - 0.005 * (4.0f64 / 3.0).sqrt()).abs() < 1e-9, "{}", f.sigma);
+        assert!((f.sigma - 0.005).abs() < 1e-9, "{}", f.sigma);
         assert_eq!(b.set_by, "floor");
-        // One firing: the floor, √2; none: nothing; a trial not judged does not count.
+        // One firing: the floor; none: nothing; a trial not judged does not count.
         let (f, _) = figure_noise(&[0.1, f64::NAN], 0.003, 0.004);
         assert_eq!(f.firings, 1);
-        assert!((f.sigma - 0.005 * 2f64.sqrt()).abs() < 1e-12);
+        assert!((f.sigma - 0.005).abs() < 1e-12);
         assert_eq!(figure_noise(&[], 1.0, 1.0).0.firings, 0);
     }
 }

@@ -221,13 +221,12 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
         let _ = writeln!(
             h,
             "<tr><td>{name}</td><td>{} {unit}</td><td>{} {unit}</td><td colspan=\"3\">{} firing(s); set by the {}: \
-             firings' s {}, × t/z {}; floor {} (within {}, twin's prediction {})</td></tr>",
+             firings' s {}; floor {} (within {}, twin's prediction {})</td></tr>",
             sig(f.bias, 3),
             sig(f.sigma, 3),
             f.firings,
             b.set_by,
             sig(b.sample_sigma, 2),
-            sig(b.sample_sigma_t, 2),
             sig(b.floor, 2),
             sig(b.within_sigma, 2),
             sig(b.prediction_sigma, 2)

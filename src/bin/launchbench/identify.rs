@@ -474,14 +474,13 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
     ] {
         writeln!(
             out,
-            "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {}, × t/z {}; floor {})",
+            "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {}; floor {})",
             name,
             format!("{} {unit}", sig(f.bias, 3)),
             format!("{} {unit}", sig(f.sigma, 3)),
             f.firings,
             b.set_by,
             sig(b.sample_sigma, 2),
-            sig(b.sample_sigma_t, 2),
             sig(b.floor, 2)
         )?;
     }
