@@ -45,6 +45,7 @@ pub mod identify;
 pub mod launcher;
 pub mod lockstep;
 pub mod model;
+pub mod power;
 pub mod protocol;
 pub mod replay;
 pub mod shell;

@@ -10,6 +10,9 @@ use crate::launcher::{LauncherOptions, VirtualLauncher};
 /// See [`Lockstep::bus`].
 pub type BusFilter = Box<dyn FnMut(u64, &mut Vec<Frame>)>;
 
+/// See [`Lockstep::keep`].
+pub type RecordFilter = Box<dyn FnMut(&Record) -> bool>;
+
 /// A session in lock step, without a clock: the virtual launcher and the bench exchange frames
 /// every millisecond of simulated time. Deterministic; the fault tests and benchmarks use it.
 pub struct Lockstep {
@@ -25,6 +28,10 @@ pub struct Lockstep {
     /// What the bus does to the launcher's frames on their way to the bench, every millisecond
     /// (the time, that tick's frames): a test may drop, duplicate, hold back or reorder them.
     pub bus: Option<BusFilter>,
+    /// Which records to keep, asked of each at the end of its millisecond (None: all). A caller
+    /// that needs only a few (a Monte-Carlo run: the flags and the trial) keeps the rest out of
+    /// memory; the filter may also read what it drops.
+    pub keep: Option<RecordFilter>,
     t_ns: u64,
     pending: Vec<Frame>,
     out: Vec<Frame>,
@@ -33,13 +40,21 @@ pub struct Lockstep {
 
 impl Lockstep {
     pub fn new(cfg: &BenchConfig, opts: LauncherOptions) -> Self {
+        Self::with_plant(cfg, cfg, opts)
+    }
+
+    /// The bench judges with `cfg`'s twin while the virtual launcher's plant is `plant`'s
+    /// launcher: a unit that is not exactly its twin (other efficiency, friction, masses). The
+    /// bus and the solver are `cfg`'s.
+    pub fn with_plant(cfg: &BenchConfig, plant: &BenchConfig, opts: LauncherOptions) -> Self {
         Lockstep {
-            launcher: VirtualLauncher::new(&cfg.launcher, cfg.solver.plant_step_s, &cfg.bus, opts),
+            launcher: VirtualLauncher::new(&plant.launcher, cfg.solver.plant_step_s, &cfg.bus, opts),
             bench: Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None),
             records: Vec::new(),
             launcher_frames: 0,
             launcher_stalls: Vec::new(),
             bus: None,
+            keep: None,
             t_ns: 0,
             pending: Vec::new(),
             out: Vec::new(),
@@ -103,6 +118,9 @@ impl Lockstep {
                     self.launcher.handle(t, &f);
                 }
                 self.records.push(Record::Sent(TimedFrame { t_ns: t, frame: f }));
+            }
+            if let Some(keep) = self.keep.as_mut() {
+                self.records.retain(|r| keep(r));
             }
             if !go_on {
                 return true;

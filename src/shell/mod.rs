@@ -9,6 +9,7 @@ pub mod live;
 pub mod liveview;
 pub mod memory;
 pub mod plot;
+pub mod power;
 pub mod reader;
 pub mod recorder;
 pub mod replayed;

@@ -5,6 +5,7 @@ mod accept;
 mod common;
 mod decode;
 mod identify;
+mod power;
 mod replay;
 mod run;
 mod sim_launcher;
@@ -42,6 +43,7 @@ enum Command {
     Decode(decode::DecodeArgs),
     SimLauncher(sim_launcher::SimLauncherArgs),
     Survey(survey::SurveyArgs),
+    Power(power::PowerArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +62,7 @@ fn main() -> ExitCode {
         Command::Decode(a) => decode::decode(a),
         Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
         Command::Survey(a) => survey::survey(a),
+        Command::Power(a) => power::power(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,120 @@
+//! `launchbench power`: the bench's detection power for a config, by Monte-Carlo lock-step
+//! firings (parse, run, print).
+
+use crate::common::{print_json, ConfigArgs, Force};
+use anyhow::{Context, Result};
+use clap::Args;
+use launchbench::bench::detect::{DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
+use launchbench::power::{self, PowerPlan, Timeline, Variation};
+use launchbench::shell::power as shell_power;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Measure what the bench would catch, and how often it raises a false flag: nominal firings of
+/// the virtual launcher over varied conditions (inflation pressure, UAV mass, a plant a little
+/// off its twin, sensor noise, the launcher's stalls), then each fault over a grid of
+/// magnitudes, all in lock step, in parallel, judged by the config's bench. Prints P_D against
+/// magnitude (with its 95 % interval and the launch-velocity deficit each magnitude causes),
+/// the minimum detectable magnitudes, false flags per 1 000 nominal firings with a 95 % upper
+/// bound, an ROC per detector, and the same for the hand-set tubes alone from the same firings.
+///
+/// Examples:
+///   launchbench power --config bench-configs/reference.toml
+///   launchbench power --config unit7.toml --faults efficiency,friction --firings 400 --report power/
+///   launchbench power --config unit7.toml --magnitudes friction=0:20:40:80 --json
+#[derive(Args)]
+#[command(verbatim_doc_comment)]
+pub struct PowerArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Faults to sweep, comma-separated (leak, efficiency, friction, cable-slip, pressure-bias,
+    /// encoder-stuck, encoder-dropout); default all.
+    #[arg(long, value_name = "LIST", default_value = "all")]
+    faults: String,
+    /// Firings at each magnitude of each fault.
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    firings: u32,
+    /// Nominal firings (the false flags).
+    #[arg(long, value_name = "N", default_value_t = 1000)]
+    nominal: u32,
+    /// False-alarm probability per nominal firing the detectors' thresholds are derived for,
+    /// with the config's noise model (without one, the tubes judge and this changes nothing).
+    #[arg(long, value_name = "P", default_value_t = DEFAULT_FALSE_ALARM_PER_FIRING)]
+    false_alarm: f64,
+    /// Seed of the run: each firing is drawn from (seed, its index).
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    seed: u64,
+    /// A fault's grid instead of its default, FAMILY=M1:M2:… (repeatable), e.g. friction=0:50:100.
+    #[arg(long, value_name = "FAMILY=M1:M2:…")]
+    magnitudes: Vec<String>,
+    /// Write power.json and power.html into this directory.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    #[command(flatten)]
+    force: Force,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn power(a: PowerArgs) -> Result<ExitCode> {
+    let mut cfg = a.config.load()?;
+    if !(a.false_alarm > 0.0 && a.false_alarm < 1.0) {
+        anyhow::bail!("--false-alarm {}: a probability in (0, 1)", a.false_alarm);
+    }
+    if a.firings == 0 || a.nominal == 0 {
+        anyhow::bail!(power::PowerError::NoFirings(a.firings.min(a.nominal)));
+    }
+    let families = power::parse_families(&a.faults)?;
+    let mut faults: Vec<_> = families.iter().map(|f| (*f, f.default_grid())).collect();
+    for spec in &a.magnitudes {
+        let (family, grid) = power::parse_grid(spec)?;
+        match faults.iter_mut().find(|(f, _)| *f == family) {
+            Some(slot) => slot.1 = grid,
+            None => faults.push((family, grid)),
+        }
+    }
+    if let Some(dir) = &a.report {
+        // An earlier report is evidence: checked before the run, replaced only with --force.
+        for name in [shell_power::POWER_JSON, shell_power::POWER_HTML] {
+            a.force.check(&dir.join(name), &[&a.config.config])?;
+        }
+    }
+    let detectors = match cfg.bench.noise {
+        Some(noise) => {
+            cfg.bench.detect = Some(DetectorSettings::derive(&noise, a.false_alarm));
+            format!(
+                "the tubes and the detectors, thresholds from the config's noise model for {} false flags per firing",
+                a.false_alarm
+            )
+        }
+        None => "the hand-set tubes and the pre-release checks (the config has no [noise] model)".to_string(),
+    };
+    let plan = PowerPlan {
+        seed: a.seed,
+        nominal_firings: a.nominal,
+        firings_per_point: a.firings,
+        faults,
+        variation: Variation::around(&cfg),
+        timeline: Timeline::default(),
+    };
+    eprintln!(
+        "power: {} firings ({} nominal, {} per magnitude) on {} threads…",
+        plan.jobs().len(),
+        plan.nominal_firings,
+        plan.firings_per_point,
+        rayon::current_num_threads()
+    );
+    let report = shell_power::run(&cfg, &plan, &detectors);
+    if let Some(dir) = &a.report {
+        shell_power::write_report(dir, &report)
+            .with_context(|| format!("writing the report into {}", dir.display()))?;
+        eprintln!("report: {}", dir.join(shell_power::POWER_HTML).display());
+    }
+    if a.json {
+        print_json(&report)?;
+    } else {
+        print!("{}", shell_power::text(&report));
+    }
+    Ok(ExitCode::SUCCESS)
+}
