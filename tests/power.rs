@@ -51,7 +51,11 @@ fn a_run_is_reproduced_by_its_seed() {
 #[test]
 fn zero_size_is_detected_as_often_as_nothing_and_a_gross_fault_always() {
     let grid = vec![1.0, 0.97, 0.9, 0.8, 0.7];
-    let r = run(&plan(3, 40, 20, vec![(FaultFamily::Efficiency, grid)]));
+    // Without the launcher's stalls: a stall can leave a trial not judged (no deviation flag on
+    // it), which would make "always" a matter of the seed.
+    let mut p = plan(3, 40, 20, vec![(FaultFamily::Efficiency, grid)]);
+    p.variation.stalls_per_firing = (0, 0);
+    let r = run(&p);
     let f = family(&r, FaultFamily::Efficiency);
     let zero = &f.points[0];
     assert_eq!(zero.magnitude, 1.0);

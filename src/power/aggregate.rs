@@ -68,6 +68,11 @@ pub struct PointReport {
     pub velocity_deficit: f64,
     pub firings: u64,
     pub fired: u64,
+    /// Trials whose figures the bench did not judge (the sensors could not support them): no
+    /// deviation flag is raised on them, so a fault there goes undetected by the deviations.
+    pub not_judged: u64,
+    /// Firings with a flag about the sensors' stream.
+    pub sensor_flags: u64,
     pub detected: u64,
     pub p_d: f64,
     pub p_d_low95: f64,
@@ -234,6 +239,8 @@ pub fn aggregate(
                 velocity_deficit: deficits[p],
                 firings: k,
                 fired: count(v, &|o| o.fired),
+                not_judged: count(v, &|o| o.trial && !o.judged),
+                sensor_flags: count(v, &|o| o.sensor_flag),
                 detected: d,
                 p_d: d as f64 / k.max(1) as f64,
                 p_d_low95: lo,

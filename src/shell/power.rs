@@ -154,13 +154,22 @@ pub fn text(r: &PowerReport) -> String {
         let _ = writeln!(s, "\n{} ({}), cause expected: {:?}", f.fault.name(), f.unit, f.cause);
         let _ = writeln!(
             s,
-            "  {:>10} {:>9} {:>6} {:>22} {:>22} {:>7} {:>7} {:>7} {:>7}",
-            "magnitude", "deficit", "n", "P_D [95 %]", "P_D tubes [95 %]", "before", "launch", "end", "cause"
+            "  {:>10} {:>9} {:>6} {:>22} {:>22} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            "magnitude",
+            "deficit",
+            "n",
+            "P_D [95 %]",
+            "P_D tubes [95 %]",
+            "before",
+            "launch",
+            "end",
+            "cause",
+            "unjudged"
         );
         for p in &f.points {
             let _ = writeln!(
                 s,
-                "  {:>10} {:>9} {:>6} {:>22} {:>22} {:>7} {:>7} {:>7} {:>7}",
+                "  {:>10} {:>9} {:>6} {:>22} {:>22} {:>7} {:>7} {:>7} {:>7} {:>7}",
                 num(p.magnitude),
                 if f.fault.is_sensor() {
                     "sensor".into()
@@ -177,6 +186,7 @@ pub fn text(r: &PowerReport) -> String {
                 p.during_launch,
                 p.at_end,
                 pct(p.correct_cause_rate),
+                p.not_judged,
             );
         }
         let _ = writeln!(
