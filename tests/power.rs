@@ -3,6 +3,8 @@
 //! detectable magnitude inside the grid; the tubes' recorded statistic says what their flags
 //! say; the ROC is monotone; a leak is caught before the release and the launcher not fired.
 
+mod common;
+
 use launchbench::config;
 use launchbench::power::aggregate::FamilyReport;
 use launchbench::power::stats::{clopper_pearson_upper, interval95, Detectable};
@@ -154,4 +156,56 @@ fn the_false_flag_bound_is_clopper_pearson() {
         launchbench::power::stats::minimum_detectable(&[(0.0, 0.0, 0.0)], 0.95),
         Detectable::NotReached { .. }
     ));
+}
+
+#[test]
+fn the_cli_writes_a_report_refuses_to_replace_it_and_accept_states_it_for_its_config_only() {
+    let dir = common::scratch("power").join("report");
+    let _ = std::fs::remove_dir_all(&dir);
+    let cli = |force: bool| {
+        let mut c = common::bin();
+        c.args(["power", "--config"])
+            .arg(common::reference())
+            .args([
+                "--faults",
+                "leak",
+                "--magnitudes",
+                "leak=0.05",
+                "--firings",
+                "3",
+                "--nominal",
+                "3",
+                "--report",
+            ])
+            .arg(&dir);
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    let out = cli(false);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("minimum detectable"));
+    let html = std::fs::read_to_string(dir.join(power::POWER_HTML)).unwrap();
+    assert!(html.contains("<svg") && html.contains("P_D against magnitude"));
+    let again = cli(false);
+    assert_eq!(
+        again.status.code(),
+        Some(2),
+        "an earlier report is not replaced without --force"
+    );
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    assert!(cli(true).status.success());
+
+    let file = dir.join(power::POWER_JSON);
+    let cfg = launchbench::shell::files::load_config(&common::reference(), &[]).unwrap();
+    let line = power::power_statement(&file, &cfg).unwrap();
+    assert!(
+        line.contains("false flags 0 of 3") && line.contains("leak ≤ 0.05 1/s"),
+        "{line}"
+    );
+    let mut other = cfg.clone();
+    other.text.push_str("\n# another unit\n");
+    let e = power::power_statement(&file, &other).unwrap_err();
+    assert!(matches!(e, power::PowerFileError::OtherConfig { .. }), "{e}");
 }

@@ -364,3 +364,73 @@ pub fn write_report(dir: &Path, r: &PowerReport) -> std::io::Result<()> {
     std::fs::write(dir.join(POWER_JSON), json + "\n")?;
     std::fs::write(dir.join(POWER_HTML), html(r))
 }
+
+/// What an acceptance report's header says without `accept --power`.
+pub const POWER_NOT_STATED: &str = "detection power not stated: run `launchbench power --config CONFIG --report DIR` and give `accept --power DIR/power.json`";
+
+/// Why a power file cannot be stated in a report.
+#[derive(Debug, thiserror::Error)]
+pub enum PowerFileError {
+    #[error("{path}: cannot read the power report: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: not a power report of `launchbench power --report` ({why})")]
+    Format { path: String, why: String },
+    #[error("{path} was computed for another config (SHA-256 {theirs}, this config's is {ours}): run `power` on this config")]
+    OtherConfig { path: String, theirs: String, ours: String },
+}
+
+/// The header line stating the power in `path` (a `power.json`), refused unless it was
+/// computed for `cfg` (its text's SHA-256).
+pub fn power_statement(path: &Path, cfg: &BenchConfig) -> Result<String, PowerFileError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| PowerFileError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let format = |why: &str| PowerFileError::Format {
+        path: p.clone(),
+        why: why.into(),
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| format(&e.to_string()))?;
+    let theirs = v["config_sha256"].as_str().ok_or_else(|| format("no config_sha256"))?;
+    let ours = super::recorder::sha256_hex(cfg.text.as_bytes());
+    if theirs != ours {
+        return Err(PowerFileError::OtherConfig {
+            path: p,
+            theirs: theirs.into(),
+            ours,
+        });
+    }
+    let ff = &v["nominal"]["false_flags"];
+    let (count, firings, upper) = (
+        ff["count"].as_u64().ok_or_else(|| format("no nominal false flags"))?,
+        ff["firings"].as_u64().unwrap_or(0),
+        ff["upper95_per_1000"].as_f64().unwrap_or(f64::NAN),
+    );
+    let mut minima = Vec::new();
+    for f in v["faults"].as_array().into_iter().flatten() {
+        let name = f["fault"].as_str().unwrap_or("?");
+        let unit = f["unit"].as_str().unwrap_or("");
+        let m = &f["minimum_detectable"];
+        let deficit = m["velocity_deficit"]
+            .as_f64()
+            .filter(|d| *d > 0.0)
+            .map(|d| format!(" ({:.2} % of launch velocity)", 100.0 * d))
+            .unwrap_or_default();
+        let at = match (m["status"].as_str(), m["magnitude"].as_f64()) {
+            (Some("interpolated"), Some(x)) => format!("{} {unit}{deficit}", num(x)),
+            (Some("at_or_below"), Some(x)) => format!("≤ {} {unit}{deficit}", num(x)),
+            _ => format!(
+                "not reached up to {} {unit}",
+                num(m["largest"].as_f64().unwrap_or(f64::NAN))
+            ),
+        };
+        minima.push(format!("{name} {at}"));
+    }
+    Ok(format!(
+        "detection power ({}, seed {}): false flags {count} of {firings} nominal firings (95 % upper bound {upper:.1} per 1 000); minimum detectable at P_D ≥ 0.95: {}",
+        path.display(),
+        v["seed"].as_u64().unwrap_or(0),
+        if minima.is_empty() { "no fault swept".to_string() } else { minima.join(", ") }
+    ))
+}

@@ -48,6 +48,8 @@ pub struct Traceability {
     pub generated_at: u64,
     /// "accept" or "replay".
     pub source: String,
+    /// The detection power of the config it judged with (`accept --power`), or how to state it.
+    pub power: String,
 }
 
 impl Traceability {
@@ -183,6 +185,7 @@ pub fn traceability(
             .map(|d| d.as_secs())
             .unwrap_or(0),
         source: source.to_string(),
+        power: crate::shell::power::POWER_NOT_STATED.to_string(),
     }
 }
 
@@ -435,6 +438,7 @@ impl CampaignReport {
                 .map(|s| format!(" — {}", esc(s)))
                 .unwrap_or_default()
         );
+        let _ = writeln!(h, "<p class=\"power\">{}</p>", esc(&self.trace.power));
         let _ = writeln!(
             h,
             "<p>Twin vs measured launch velocity over {} trials: mean error {:.3} %, maximum {:.3} % (the paper's Fig. 8: 0.578 %, 1.981 %).</p>",

@@ -71,6 +71,10 @@ pub struct AcceptArgs {
     json: bool,
     #[command(flatten)]
     out: crate::common::Force,
+    /// The config's detection power (`power --report DIR` wrote DIR/power.json), stated in the
+    /// report's header; refused if it was computed for another config.
+    #[arg(long, value_name = "FILE")]
+    power: Option<PathBuf>,
 }
 
 /// Asks at the terminal, on a thread of its own, so the bench keeps running meanwhile.
@@ -130,6 +134,11 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     }
     // An earlier campaign's recording and reports are evidence: checked before anything opens.
     a.out.check_report_dir(&a.report, &[&a.cfg.config, &a.plan])?;
+    let power = a
+        .power
+        .as_deref()
+        .map(|p| launchbench::shell::power::power_statement(p, &cfg))
+        .transpose()?;
     let recording = a.report.join("campaign.mcap");
     let info = RecordingInfo {
         notes: format!("acceptance campaign: {}", plan.name),
@@ -189,7 +198,10 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         None => Vec::new(),
     };
     crate::common::finish_recording(rec, &mut summary)?;
-    let report = CampaignReport::of_campaign(&cfg, campaign, &summary, &recording, &a.iface, stalls)?;
+    let mut report = CampaignReport::of_campaign(&cfg, campaign, &summary, &recording, &a.iface, stalls)?;
+    if let Some(line) = power {
+        report.trace.power = line;
+    }
     let files = report.write(&a.report)?;
     print_report(&report, a.json, &files)?;
     if let Some(note) = stalls_note(&report.launcher_stalls) {
