@@ -191,9 +191,16 @@ fn launcher_options(s: &Scenario) -> LauncherOptions {
     }
 }
 
-/// Runs firing `s` against `cfg`'s bench and reads its outcome.
+/// Runs firing `s` against `cfg`'s bench, on `cfg`'s own launcher as the plant (perturbed as
+/// the scenario says), and reads its outcome.
 pub fn run_firing(cfg: &BenchConfig, s: &Scenario) -> Outcome {
-    let plant = s.plant(cfg);
+    run_firing_on(cfg, cfg, s)
+}
+
+/// The same on the launcher of `plant` (a unit that differs from the config's twin, perturbed
+/// as the scenario says); the bench judges with `cfg`.
+pub fn run_firing_on(cfg: &BenchConfig, plant: &BenchConfig, s: &Scenario) -> Outcome {
+    let plant = s.plant(plant);
     let mut ls = Lockstep::with_plant(cfg, &plant, launcher_options(s));
     ls.launcher_stalls = s.stalls.clone();
     let fold = Rc::new(RefCell::new(TubeFold::new(cfg.bench.monitor.clone())));
@@ -324,8 +331,8 @@ fn earlier(a: Phase, b: Phase) -> Phase {
     }
 }
 
-/// The launch velocity a fault costs, as a fraction of the fault-free launch: the config's own
-/// plant, no noise, no stalls, on `timeline` (permits sent as a clean bench would), with and
+/// The launch velocity a fault costs, as a fraction of the fault-free launch: `cfg`'s launcher
+/// as the plant (pass the plant's config where it differs from the twin), no noise, no stalls, on `timeline` (permits sent as a clean bench would), with and
 /// without `family` at `magnitude`. 0 for a sensor's fault; NaN if either did not launch.
 pub fn velocity_deficit(cfg: &BenchConfig, family: FaultFamily, magnitude: f64, timeline: &Timeline) -> f64 {
     if family.is_sensor() {

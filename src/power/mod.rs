@@ -12,7 +12,7 @@ pub mod scenario;
 pub mod stats;
 
 pub use aggregate::{aggregate, PowerReport};
-pub use firing::{run_firing, velocity_deficit, Outcome};
+pub use firing::{run_firing, run_firing_on, velocity_deficit, Outcome};
 pub use scenario::{Scenario, Timeline, Variation};
 
 use crate::bench::detect::Cause;

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use crate::config::BenchConfig;
 use crate::power::aggregate::{FamilyReport, Minimum, Rate, Timing};
 use crate::power::stats::Detectable;
-use crate::power::{aggregate, run_firing, velocity_deficit, Outcome, PowerPlan, PowerReport, Scenario};
+use crate::power::{aggregate, run_firing_on, velocity_deficit, Outcome, PowerPlan, PowerReport, Scenario};
 
 /// The file `power --report DIR` writes for `accept --power`.
 pub const POWER_JSON: &str = "power.json";
@@ -20,6 +20,12 @@ pub const POWER_HTML: &str = "power.html";
 /// Runs every firing of `plan` against `cfg` and reports them (`detectors`: what judges, said
 /// in the report).
 pub fn run(cfg: &BenchConfig, plan: &PowerPlan, detectors: &str) -> PowerReport {
+    run_on(cfg, cfg, plan, detectors)
+}
+
+/// The same with `plant`'s launcher as the virtual launcher's plant (a unit that differs from
+/// `cfg`'s twin), each firing perturbing it further as the plan's variation says.
+pub fn run_on(cfg: &BenchConfig, plant: &BenchConfig, plan: &PowerPlan, detectors: &str) -> PowerReport {
     let t0 = Instant::now();
     let points = plan.points();
     let jobs = plan.jobs();
@@ -34,7 +40,7 @@ pub fn run(cfg: &BenchConfig, plan: &PowerPlan, detectors: &str) -> PowerReport 
                 plan.timeline,
                 pt.family.map(|f| (f, pt.magnitude)),
             );
-            run_firing(cfg, &s)
+            run_firing_on(cfg, plant, &s)
         })
         .collect();
     let elapsed = t0.elapsed().as_secs_f64();
@@ -42,7 +48,7 @@ pub fn run(cfg: &BenchConfig, plan: &PowerPlan, detectors: &str) -> PowerReport 
         .par_iter()
         .map(|pt| {
             pt.family
-                .map_or(0.0, |f| velocity_deficit(cfg, f, pt.magnitude, &plan.timeline))
+                .map_or(0.0, |f| velocity_deficit(plant, f, pt.magnitude, &plan.timeline))
         })
         .collect();
     let mut report = aggregate(

@@ -47,6 +47,11 @@ pub struct PowerArgs {
     /// A fault's grid instead of its default, FAMILY=M1:M2:… (repeatable), e.g. friction=0:50:100.
     #[arg(long, value_name = "FAMILY=M1:M2:…")]
     magnitudes: Vec<String>,
+    /// The virtual launcher's plant differs from the config's twin by this (repeatable, like
+    /// --set), e.g. --plant-set cylinder.efficiency=0.82: a unit that is not its twin. The
+    /// nominal variation perturbs it further.
+    #[arg(long = "plant-set", value_name = "KEY=VALUE")]
+    plant_set: Vec<launchbench::config::Override>,
     /// Write power.json and power.html into this directory.
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
@@ -59,6 +64,10 @@ pub struct PowerArgs {
 
 pub fn power(a: PowerArgs) -> Result<ExitCode> {
     let mut cfg = a.config.load()?;
+    let mut plant_overrides = a.config.set.clone();
+    plant_overrides.extend(a.plant_set.iter().cloned());
+    let plant = launchbench::shell::files::load_config(&a.config.config, &plant_overrides)
+        .context("the plant's config (--plant-set)")?;
     if !(a.false_alarm > 0.0 && a.false_alarm < 1.0) {
         anyhow::bail!("--false-alarm {}: a probability in (0, 1)", a.false_alarm);
     }
@@ -105,7 +114,13 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
         plan.firings_per_point,
         rayon::current_num_threads()
     );
-    let report = shell_power::run(&cfg, &plan, &detectors);
+    let detectors = if a.plant_set.is_empty() {
+        detectors
+    } else {
+        let set: Vec<String> = a.plant_set.iter().map(|o| o.to_string()).collect();
+        format!("{detectors}; the plant differs from the twin by {}", set.join(", "))
+    };
+    let report = shell_power::run_on(&cfg, &plant, &plan, &detectors);
     if let Some(dir) = &a.report {
         shell_power::write_report(dir, &report)
             .with_context(|| format!("writing the report into {}", dir.display()))?;
