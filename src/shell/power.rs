@@ -237,7 +237,7 @@ const COLOURS: [&str; 8] = [
 
 /// A small line plot: `series` of (label, points) on [x0, x1] × [0, 1].
 fn svg(title: &str, xlabel: &str, (x0, x1): (f64, f64), series: &[(String, Vec<(f64, f64)>)]) -> String {
-    let (w, h, ml, mb, mt, mr) = (520.0, 300.0, 50.0, 40.0, 24.0, 150.0);
+    let (w, h, ml, mb, mt, mr) = (640.0, 300.0, 50.0, 40.0, 24.0, 230.0);
     let pw = w - ml - mr;
     let ph = h - mt - mb;
     let span = if x1 > x0 { x1 - x0 } else { 1.0 };
