@@ -10,7 +10,9 @@ use launchbench::shell::power as shell_power;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Measure what the bench would catch, and how often it raises a false flag: nominal firings of
+/// The bench's detection power: what it catches and how often it flags falsely.
+///
+/// Nominal firings of
 /// the virtual launcher over varied conditions (inflation pressure, UAV mass, a plant a little
 /// off its twin, sensor noise, the launcher's stalls), then each fault over a grid of
 /// magnitudes, all in lock step, in parallel, judged by the config's bench. Prints P_D against
