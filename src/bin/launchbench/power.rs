@@ -12,13 +12,13 @@ use std::process::ExitCode;
 
 /// The bench's detection power: what it catches and how often it flags falsely.
 ///
-/// Nominal firings of
-/// the virtual launcher over varied conditions (inflation pressure, UAV mass, a plant a little
-/// off its twin, sensor noise, the launcher's stalls), then each fault over a grid of
-/// magnitudes, all in lock step, in parallel, judged by the config's bench. Prints P_D against
-/// magnitude (with its 95 % interval and the launch-velocity deficit each magnitude causes),
-/// the minimum detectable magnitudes, false flags per 1 000 nominal firings with a 95 % upper
-/// bound, an ROC per detector, and the same for the hand-set tubes alone from the same firings.
+/// Nominal firings of the virtual launcher over varied conditions (inflation pressure, UAV
+/// mass, a plant a little off its twin, sensor noise, the launcher's stalls), then each fault
+/// over a grid of magnitudes, all in lock step, in parallel, judged by the config's bench.
+/// Prints P_D against magnitude (with its 95 % interval and the launch-velocity deficit each
+/// magnitude causes), the minimum detectable magnitudes, false flags per 1 000 nominal firings
+/// with a 95 % upper bound, an ROC per detector, and the same for the hand-set tubes alone from
+/// the same firings.
 ///
 /// Examples:
 ///   launchbench power --config bench-configs/reference.toml
