@@ -527,9 +527,10 @@ fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
     let derived = launchbench::bench::detect::DetectorSettings::derive(&noise, 1e-4);
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * a.abs().max(b.abs());
     assert!(
-        close(detect.cusum_k, derived.cusum_k)
-            && close(detect.cusum_h, derived.cusum_h)
-            && close(detect.end_z, derived.end_z),
+        launchbench::bench::monitor::Quantity::ALL.iter().all(|&q| {
+            let (a, b) = (detect.cusum(q), derived.cusum(q));
+            close(a.k, b.k) && close(a.h, b.h)
+        }) && close(detect.end_z, derived.end_z),
         "{detect:?} vs {derived:?}"
     );
     // The fitted twin leaves residuals of the sensors' noise and its filtering, far inside the

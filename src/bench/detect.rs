@@ -8,18 +8,55 @@ use super::noise::{ChannelNoise, FigureNoise, NoiseModel};
 /// False flags per nominal firing a config gets unless it says otherwise.
 pub const DEFAULT_FALSE_ALARM_PER_FIRING: f64 = 1e-3;
 
+/// One channel's CUSUM limits, in σ of the channel's normalised residual over an effective
+/// sample: reference value k (the test is best at shifts near 2k; `derive` picks it for the
+/// smallest shift that channel's firing can show) and decision threshold h.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct CusumLimits {
+    pub k: f64,
+    pub h: f64,
+}
+
 /// The detectors' settings (written by `identify --write` into `[detect]`, or by hand).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct DetectorSettings {
     /// The false-alarm probability per nominal firing the thresholds were derived for.
     pub false_alarm_per_firing: f64,
-    /// CUSUM reference value k, in σ of the residual's mean over an effective sample (the
-    /// test is best at shifts near 2k; `derive` picks it for the smallest shift a firing shows).
-    pub cusum_k: f64,
-    /// CUSUM decision threshold h, in the same units.
-    pub cusum_h: f64,
+    /// Each channel's CUSUM limits (a channel's steps per firing are its own `n_eff`, so its
+    /// threshold is its own).
+    pub cusum_velocity: CusumLimits,
+    pub cusum_acceleration: CusumLimits,
+    pub cusum_pressure: CusumLimits,
+    pub cusum_mechanical: CusumLimits,
+    pub cusum_uav_accel: CusumLimits,
     /// End-of-firing tests: |measured − twin − bias| / σ above this flags the figure.
     pub end_z: f64,
+}
+
+impl DetectorSettings {
+    /// The CUSUMs' limits, one `channel k/h` per channel, for a summary line.
+    pub fn cusum_summary(&self) -> String {
+        super::monitor::Quantity::ALL
+            .iter()
+            .map(|&q| {
+                let l = self.cusum(q);
+                format!("{} {:.2}/{:.3}", q.name(), l.k, l.h)
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// Channel `q`'s CUSUM limits.
+    pub fn cusum(&self, q: super::monitor::Quantity) -> CusumLimits {
+        use super::monitor::Quantity as Q;
+        match q {
+            Q::Velocity => self.cusum_velocity,
+            Q::Acceleration => self.cusum_acceleration,
+            Q::Pressure => self.cusum_pressure,
+            Q::Mechanical => self.cusum_mechanical,
+            Q::UavAccel => self.cusum_uav_accel,
+        }
+    }
 }
 
 /// Which detector.
@@ -118,28 +155,14 @@ impl DetectorSettings {
     /// - **Split.** Seven detectors share the probability equally (Bonferroni): α = P/7 each.
     /// - **CUSUM.** It runs on block means of the normalised residual, a block being the
     ///   `(1+ρ)/(1−ρ)` samples an AR(1) residual needs for one independent sample, so a firing
-    ///   gives `N = n_eff` steps of variance ≤ 1 (the largest of the channels' `n_eff`, which
-    ///   only raises `h`). `h(k)` from Siegmund's ARL₀ so that `2N/ARL₀ = α`; `k` minimises the
+    ///   gives `N = n_eff` steps of variance ≤ 1, each channel its own (`cusum_limits`). `h(k)` from Siegmund's ARL₀ so that `2N/ARL₀ = α`; `k` minimises the
     ///   smallest shift held over the whole firing that crosses `h`, `δ = k + h(k)/N`: with few
     ///   steps a firing cannot be caught late, and this is the shift the test is best at.
     /// - **End tests.** Two-sided on `(measured − twin − bias)/σ`, σ estimated from `n` firings:
     ///   a prediction interval, `t(α/2, n−1)·√(1+1/n)`.
     pub fn derive(noise: &NoiseModel, false_alarm_per_firing: f64) -> Self {
         let alpha = false_alarm_share(false_alarm_per_firing);
-        let n = super::monitor::Quantity::ALL
-            .iter()
-            .map(|&q| noise.channel(q).n_eff)
-            .filter(|n| n.is_finite())
-            .fold(1.0f64, f64::max);
-        let (mut best_k, mut best_h, mut best_delta) = (0.5, cusum_threshold(0.5, n, alpha), f64::INFINITY);
-        for i in 1..=60 {
-            let k = 0.05 * f64::from(i);
-            let h = cusum_threshold(k, n, alpha);
-            let delta = k + h / n;
-            if delta < best_delta {
-                (best_k, best_h, best_delta) = (k, h, delta);
-            }
-        }
+        let limits = |q| cusum_limits(noise.channel(q).n_eff, alpha);
         let firings = noise
             .launch_velocity
             .firings
@@ -147,13 +170,40 @@ impl DetectorSettings {
             .max(2);
         let nf = f64::from(firings);
         let end_z = super::stats::t_upper_quantile(alpha / 2.0, nf - 1.0) * (1.0 + 1.0 / nf).sqrt();
+        use super::monitor::Quantity as Q;
         DetectorSettings {
             false_alarm_per_firing,
-            cusum_k: best_k,
-            cusum_h: best_h,
+            cusum_velocity: limits(Q::Velocity),
+            cusum_acceleration: limits(Q::Acceleration),
+            cusum_pressure: limits(Q::Pressure),
+            cusum_mechanical: limits(Q::Mechanical),
+            cusum_uav_accel: limits(Q::UavAccel),
             end_z,
         }
     }
+}
+
+/// A channel's CUSUM limits for false-alarm share `alpha` over a firing of `n_eff` steps:
+/// `h(k)` from Siegmund's ARL₀ so that `2N/ARL₀ = α`, `k` the one that minimises the smallest
+/// shift held over the whole firing that crosses, `δ = k + h(k)/N`.
+pub fn cusum_limits(n_eff: f64, alpha: f64) -> CusumLimits {
+    let n = if n_eff.is_finite() { n_eff.max(1.0) } else { 1.0 };
+    let (mut best, mut best_delta) = (
+        CusumLimits {
+            k: 0.5,
+            h: cusum_threshold(0.5, n, alpha),
+        },
+        f64::INFINITY,
+    );
+    for i in 1..=60 {
+        let k = 0.05 * f64::from(i);
+        let h = cusum_threshold(k, n, alpha);
+        let delta = k + h / n;
+        if delta < best_delta {
+            (best, best_delta) = (CusumLimits { k, h }, delta);
+        }
+    }
+    best
 }
 
 /// A two-sided CUSUM on one channel's normalised residual `z = (r − bias)/σ`, stepped on block
@@ -307,7 +357,10 @@ const MAX_SEQUENCE: usize = 4_096;
 
 impl TrialDetectors {
     pub fn new(settings: DetectorSettings, noise: NoiseModel) -> Self {
-        let c = |q| Cusum::new(settings.cusum_k, settings.cusum_h, noise.channel(q));
+        let c = |q| {
+            let l = settings.cusum(q);
+            Cusum::new(l.k, l.h, noise.channel(q))
+        };
         use super::monitor::Quantity as Q;
         TrialDetectors {
             settings,
@@ -517,12 +570,21 @@ mod tests {
         let a = DetectorSettings::derive(&model(10.0), 1e-3);
         let b = DetectorSettings::derive(&model(100.0), 1e-3);
         let c = DetectorSettings::derive(&model(10.0), 1e-5);
-        assert!(b.cusum_h > a.cusum_h && c.cusum_h > a.cusum_h, "{a:?} {b:?} {c:?}");
+        use crate::bench::monitor::Quantity;
+        let h = |d: &DetectorSettings| d.cusum(Quantity::Velocity).h;
+        assert!(h(&b) > h(&a) && h(&c) > h(&a), "{a:?} {b:?} {c:?}");
         assert!(c.end_z > a.end_z);
         // The end test's threshold: t(1e-3/14, 19)·√(1 + 1/20), above the normal's 3.8.
         assert!(a.end_z > 4.0 && a.end_z < 6.0, "{a:?}");
         // The share: each of the 7 detectors α = P/7, two-sided CUSUM 2N/ARL₀ = α.
-        let arl = siegmund_arl0(a.cusum_k, a.cusum_h);
+        let l = a.cusum(Quantity::Velocity);
+        let arl = siegmund_arl0(l.k, l.h);
         assert!((2.0 * 10.0 / arl - 1e-3 / 7.0).abs() < 1e-9);
+        // Each channel its own: one with fewer effective samples gets a lower threshold.
+        let mut mixed = model(100.0);
+        mixed.velocity = ch(10.0);
+        let m = DetectorSettings::derive(&mixed, 1e-3);
+        assert_eq!(m.cusum(Quantity::Velocity), a.cusum(Quantity::Velocity));
+        assert_eq!(m.cusum(Quantity::Pressure), b.cusum(Quantity::Pressure));
     }
 }

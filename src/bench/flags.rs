@@ -158,7 +158,7 @@ impl Bench {
         }
         let c = det.cusum[q as usize];
         let n = det.noise.channel(q);
-        let k = det.settings.cusum_k;
+        let k = det.settings.cusum(q).k;
         let ranked = self.rank_causes();
         let Some(tr) = self.trial.as_ref() else { return };
         let detail = format!(

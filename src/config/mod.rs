@@ -151,7 +151,10 @@ pub fn parse_with(
     for p in PARAMS.iter().filter(|p| p.table != Some("detect")) {
         set(&mut cfg, p)?;
     }
-    if let (Some(noise), Some(p)) = (cfg.bench.noise.as_mut(), raw.noise.as_ref().and_then(|n| n.get_ref().profile.as_ref())) {
+    if let (Some(noise), Some(p)) = (
+        cfg.bench.noise.as_mut(),
+        raw.noise.as_ref().and_then(|n| n.get_ref().profile.as_ref()),
+    ) {
         noise.profile = Some(profile(&ctx, p.get_ref())?);
     }
     if let Some(noise) = &cfg.bench.noise {

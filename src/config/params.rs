@@ -260,7 +260,7 @@ macro_rules! noise_row {
 
 /// A row of the optional `[detect]` table (the typed `bench.detect.<field>`).
 macro_rules! detect_row {
-    ($key:literal, $unit:literal, $range:expr, $meaning:literal, $f:ident) => {
+    ($key:literal, $unit:literal, $range:expr, $meaning:literal, raw: $r:ident, typed: $($t:ident).+) => {
         Param {
             key: $key,
             unit: $unit,
@@ -269,11 +269,11 @@ macro_rules! detect_row {
             meaning: $meaning,
             table: Some("detect"),
             whole: false,
-            raw: |r| r.detect.as_ref().map(|d| &d.get_ref().$f),
-            get: |c| c.bench.detect.as_ref().map_or(f64::NAN, |d| d.$f),
+            raw: |r| r.detect.as_ref().map(|d| &d.get_ref().$r),
+            get: |c| c.bench.detect.as_ref().map_or(f64::NAN, |d| d.$($t).+),
             set: |c, v| {
                 if let Some(d) = c.bench.detect.as_mut() {
-                    d.$f = v;
+                    d.$($t).+ = v;
                 }
             },
         }
@@ -281,6 +281,8 @@ macro_rules! detect_row {
 }
 
 const MASS: Range = Range::open_lo(0.0, 1000.0);
+const CUSUM_K: Range = Range::closed(0.0, 100.0);
+const CUSUM_H: Range = Range::open_lo(0.0, 1.0e6);
 const STIFFNESS: Range = Range::open_lo(0.0, 1.0e10);
 const DAMPING: Range = Range::closed(0.0, 1.0e7);
 const REL: Range = Range::closed(0.0, 1.0);
@@ -455,27 +457,33 @@ pub static PARAMS: &[Param] = &[
         "",
         Range::open_both(0.0, 0.5),
         "false flags per nominal firing the thresholds are for",
-        false_alarm_per_firing
+        raw: false_alarm_per_firing, typed: false_alarm_per_firing
     ),
-    detect_row!(
-        "detect.cusum_k",
-        "",
-        Range::closed(0.0, 100.0),
-        "CUSUM reference value k (σ of an effective sample)",
-        cusum_k
-    ),
-    detect_row!(
-        "detect.cusum_h",
-        "",
-        Range::open_lo(0.0, 1.0e6),
-        "CUSUM decision threshold h (same units)",
-        cusum_h
-    ),
+    detect_row!("detect.velocity_cusum_k", "", CUSUM_K, "velocity CUSUM: reference value k (σ of an effective sample)",
+                raw: velocity_cusum_k, typed: cusum_velocity.k),
+    detect_row!("detect.velocity_cusum_h", "", CUSUM_H, "velocity CUSUM: decision threshold h (same units)",
+                raw: velocity_cusum_h, typed: cusum_velocity.h),
+    detect_row!("detect.acceleration_cusum_k", "", CUSUM_K, "acceleration CUSUM: reference value k (σ of an effective sample)",
+                raw: acceleration_cusum_k, typed: cusum_acceleration.k),
+    detect_row!("detect.acceleration_cusum_h", "", CUSUM_H, "acceleration CUSUM: decision threshold h (same units)",
+                raw: acceleration_cusum_h, typed: cusum_acceleration.h),
+    detect_row!("detect.pressure_cusum_k", "", CUSUM_K, "pressure CUSUM: reference value k (σ of an effective sample)",
+                raw: pressure_cusum_k, typed: cusum_pressure.k),
+    detect_row!("detect.pressure_cusum_h", "", CUSUM_H, "pressure CUSUM: decision threshold h (same units)",
+                raw: pressure_cusum_h, typed: cusum_pressure.h),
+    detect_row!("detect.mechanical_cusum_k", "", CUSUM_K, "mechanical CUSUM: reference value k (σ of an effective sample)",
+                raw: mechanical_cusum_k, typed: cusum_mechanical.k),
+    detect_row!("detect.mechanical_cusum_h", "", CUSUM_H, "mechanical CUSUM: decision threshold h (same units)",
+                raw: mechanical_cusum_h, typed: cusum_mechanical.h),
+    detect_row!("detect.uav_accel_cusum_k", "", CUSUM_K, "UAV accelerometer CUSUM: reference value k (σ of an effective sample)",
+                raw: uav_accel_cusum_k, typed: cusum_uav_accel.k),
+    detect_row!("detect.uav_accel_cusum_h", "", CUSUM_H, "UAV accelerometer CUSUM: decision threshold h (same units)",
+                raw: uav_accel_cusum_h, typed: cusum_uav_accel.h),
     detect_row!(
         "detect.end_z",
         "",
         Range::open_lo(0.0, 100.0),
         "end-of-firing tests: |z| above this flags a figure",
-        end_z
+        raw: end_z, typed: end_z
     ),
 ];

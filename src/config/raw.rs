@@ -192,7 +192,15 @@ pub(super) struct RawProfile {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawDetect {
     pub(super) false_alarm_per_firing: Num,
-    pub(super) cusum_k: Num,
-    pub(super) cusum_h: Num,
+    pub(super) velocity_cusum_k: Num,
+    pub(super) velocity_cusum_h: Num,
+    pub(super) acceleration_cusum_k: Num,
+    pub(super) acceleration_cusum_h: Num,
+    pub(super) pressure_cusum_k: Num,
+    pub(super) pressure_cusum_h: Num,
+    pub(super) mechanical_cusum_k: Num,
+    pub(super) mechanical_cusum_h: Num,
+    pub(super) uav_accel_cusum_k: Num,
+    pub(super) uav_accel_cusum_h: Num,
     pub(super) end_z: Num,
 }

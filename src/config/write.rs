@@ -107,7 +107,13 @@ pub fn write_text_and_tables(
                 let key = p.key.rsplit('.').next().unwrap_or(p.key);
                 table.insert(key, toml_edit::Item::Value(number(p, p.get(cfg), what.digits)));
             }
-            if let Some(profile) = cfg.bench.noise.as_ref().and_then(|n| n.profile.as_ref()).filter(|_| name == "noise") {
+            if let Some(profile) = cfg
+                .bench
+                .noise
+                .as_ref()
+                .and_then(|n| n.profile.as_ref())
+                .filter(|_| name == "noise")
+            {
                 table.insert("profile", toml_edit::Item::Table(profile_table(profile, what.digits)));
             }
             let mut prefix = String::from("\n");
@@ -141,7 +147,13 @@ pub fn write_text_and_tables(
 fn profile_table(p: &crate::bench::noise::ResidualProfile, digits: i32) -> toml_edit::Table {
     let mut t = toml_edit::Table::new();
     t.insert("end_m", toml_edit::value(round(p.end_m, digits)));
-    let names = ["velocity_mps", "acceleration_mps2", "pressure_pa", "mechanical_mps", "uav_accel_mps2"];
+    let names = [
+        "velocity_mps",
+        "acceleration_mps2",
+        "pressure_pa",
+        "mechanical_mps",
+        "uav_accel_mps2",
+    ];
     for (name, bins) in names.iter().zip(&p.mean) {
         let mut a = toml_edit::Array::new();
         for &v in bins {
@@ -291,7 +303,12 @@ mod tests {
         // The file's thresholds, not a derivation's.
         let d = c.bench.detect.unwrap();
         assert_eq!(
-            (d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z),
+            (
+                d.false_alarm_per_firing,
+                d.cusum_velocity.k,
+                d.cusum_uav_accel.h,
+                d.end_z
+            ),
             (1e-3, 1.0, 1.0, 1.0)
         );
         // [noise] without [detect]: the default rate's thresholds.
@@ -364,7 +381,7 @@ mod tests {
         /// The optional tables: any values through `with`, written (afresh into a config without
         /// them, and over earlier ones), parse back to the same typed config.
         #[test]
-        fn noise_and_detect_round_trip_through_with_and_the_writer(u in proptest::collection::vec(0.0..=1.0f64, 30)) {
+        fn noise_and_detect_round_trip_through_with_and_the_writer(u in proptest::collection::vec(0.0..=1.0f64, 38)) {
             let rows: Vec<&Param> = PARAMS.iter().filter(|p| p.table.is_some()).collect();
             prop_assert_eq!(rows.len(), u.len());
             let changes: Vec<(&str, f64)> = rows.iter().zip(&u).map(|(p, &u)| {
@@ -451,11 +468,25 @@ mod tests {
         }
         let profile = ResidualProfile { end_m: 1.25, mean };
         c.bench.noise.as_mut().unwrap().profile = Some(profile);
-        let notes = TableNotes { noise: &["n".into()], detect: &["d".into()] };
-        let what = Written { keys: &[], wedge: false, digits: 17, note: &[] };
+        let notes = TableNotes {
+            noise: &["n".into()],
+            detect: &["d".into()],
+        };
+        let what = Written {
+            keys: &[],
+            wedge: false,
+            digits: 17,
+            note: &[],
+        };
         let text = write_text_and_tables(&c, &what, Some(&notes)).unwrap();
         assert!(text.contains("[noise.profile]"), "{text}");
-        let back = config::parse("p.toml", &text, &[]).unwrap().bench.noise.unwrap().profile.unwrap();
+        let back = config::parse("p.toml", &text, &[])
+            .unwrap()
+            .bench
+            .noise
+            .unwrap()
+            .profile
+            .unwrap();
         assert_eq!(back.end_m, profile.end_m);
         // Bins written to six significant digits.
         for (a, b) in back.mean.iter().flatten().zip(profile.mean.iter().flatten()) {

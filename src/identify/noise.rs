@@ -411,7 +411,11 @@ pub fn noise_model(
     // new firing's about it has σ²(1 + 1/m) (the profile's own error is in it): σ is scaled by
     // √((m + 1)/(m − 1)) to be the new firing's.
     let m = residuals.len() as f64;
-    let profile_scale = if profile.is_some() { ((m + 1.0) / (m - 1.0)).sqrt() } else { 1.0 };
+    let profile_scale = if profile.is_some() {
+        ((m + 1.0) / (m - 1.0)).sqrt()
+    } else {
+        1.0
+    };
     for q in Quantity::ALL {
         let series: Vec<Vec<f64>> = used
             .iter()

@@ -91,7 +91,7 @@ fn table_notes(n: &NoiseWrite<'_>) -> (Vec<String>, Vec<String>) {
             "The detectors' thresholds, derived from [noise] for {} false flags per nominal firing",
             d.false_alarm_per_firing
         ),
-        "(identify --false-alarm; DetectorSettings::derive): cusum_k and cusum_h in σ of a channel's".to_string(),
+        "(identify --false-alarm; DetectorSettings::derive): each channel's CUSUM k and h in σ of its".to_string(),
         "normalised residual over an effective sample, end_z in σ of a launch figure. Hand-set tubes".to_string(),
         "([monitor]) stay as they are. See docs/noise-model.md.".to_string(),
     ];

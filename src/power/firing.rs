@@ -395,6 +395,8 @@ mod tests {
             detail: String::new(),
             cause: cause.into(),
             deviation: None,
+            statistic: None,
+            threshold: None,
         }
     }
 

@@ -30,9 +30,11 @@ pub struct Variation {
 }
 
 impl Variation {
-    /// Around `cfg`'s values: inflation ±5 %, mass ±10 %, the plant's efficiency ±1 % and its
-    /// friction ±20 % (a unit a little off its twin, within what `identify` leaves), the virtual
-    /// launcher's own sensor noise, 0–3 stalls of 2–60 ms.
+    /// Around `cfg`'s values: inflation ±5 %, mass ±10 %, the virtual launcher's own sensor
+    /// noise, 0–3 stalls of 2–60 ms. The plant stays the same from firing to firing, as a unit's
+    /// does (a piston efficiency 1 % lower on one firing is the fault looked for, not noise):
+    /// it differs from the twin by the multi-body dynamics the twin leaves out, and by
+    /// `--plant-set` (a unit judged with its identified config).
     pub fn around(cfg: &BenchConfig) -> Self {
         let p = cfg.launcher.cylinder.inflation_pressure_pa;
         let m = cfg.launcher.uav_mass_kg;
@@ -40,8 +42,8 @@ impl Variation {
         Variation {
             inflation_pa: (0.95 * p, 1.05 * p),
             uav_mass_kg: (0.9 * m, 1.1 * m),
-            plant_efficiency_factor: (0.99, 1.01),
-            plant_friction_factor: (0.8, 1.2),
+            plant_efficiency_factor: (1.0, 1.0),
+            plant_friction_factor: (1.0, 1.0),
             pressure_noise_pa: noise.pressure_pa,
             encoder_noise_m: noise.encoder_m,
             accel_noise_mps2: noise.accel_mps2,

@@ -236,8 +236,10 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
     if let Some(d) = detect {
         let _ = writeln!(
             h,
-            "<p>Detectors for {:e} false flags per firing: CUSUM k = {}, h = {}; end-of-firing tests |z| &gt; {}.</p>",
-            d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z
+            "<p>Detectors for {:e} false flags per firing: CUSUM k/h {}; end-of-firing tests |z| &gt; {:.3}.</p>",
+            d.false_alarm_per_firing,
+            d.cusum_summary(),
+            d.end_z
         );
     }
     h

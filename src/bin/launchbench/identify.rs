@@ -487,8 +487,10 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
     if let Some(d) = detect {
         writeln!(
             out,
-            "detectors for {} false flags per firing: CUSUM k {}, h {}; end-of-firing |z| > {}",
-            d.false_alarm_per_firing, d.cusum_k, d.cusum_h, d.end_z
+            "detectors for {} false flags per firing: CUSUM k/h {}; end-of-firing |z| > {:.3}",
+            d.false_alarm_per_firing,
+            d.cusum_summary(),
+            d.end_z
         )?;
     }
     Ok(())
