@@ -64,6 +64,14 @@ const REORDER_DEPTH: u64 = 3;
 const LAG_RESYNC_PERIODS: u64 = 8;
 const LAGGING_FRAMES: u32 = 50;
 
+/// Without a counter, a silence up to this long may be a delayed backlog (the emulated
+/// machine's stalls reach 60 ms); longer, the sensor is back from a dropout.
+const COUNTERLESS_BACKLOG_NS: u64 = 100_000_000;
+
+/// Without a counter, after a silence: the sample decides which period it is from when the
+/// best fit is this many times better than any other.
+const DECIDED_RATIO: f64 = 4.0;
+
 /// Intervals a clock without a known period measures before it takes their median as the period.
 pub const LEARN_INTERVALS: usize = 9;
 
@@ -97,6 +105,10 @@ pub enum Unresolved {
     /// Without a counter: frames came faster than the sensor's period, a delayed backlog whose
     /// samples the timestamps cannot date.
     Burst,
+    /// Without a counter: the frame after a silence was taken as the next sample of a delayed
+    /// backlog, and no burst followed to confirm it: it may have been the first after lost
+    /// ones (said on the frame after it; nothing moved to tell them apart).
+    Delay,
 }
 
 impl Unresolved {
@@ -112,6 +124,9 @@ impl Unresolved {
             }
             Unresolved::Burst => {
                 "frames came faster than the sensor's period (a delayed backlog), and there is no counter to date them"
+            }
+            Unresolved::Delay => {
+                "the frame after a silence, taken as delayed, may have been the first after lost ones (no counter, no burst after it, and nothing moved to tell)"
             }
         }
     }
@@ -152,6 +167,13 @@ pub struct SampleClock {
     last_lag_ns: u64,
     /// Why the last frame taken is not dated by its counter (None: it is).
     unresolved_why: Option<Unresolved>,
+    /// How far the last frame's true sample time may be from the one given (0: resolved).
+    ambiguity_ns: u64,
+    /// The last frame, after a silence, was taken as delayed without the sample deciding
+    /// (the next one is dated by its time again)...
+    guessed_delay: bool,
+    /// ...and the periods it may be off by if it was not (confirmed by a burst next).
+    provisional_ns: u64,
     pub lost_frames: u64,
     pub duplicates: u64,
     pub out_of_order: u64,
@@ -183,6 +205,9 @@ impl SampleClock {
             lagging: 0,
             last_lag_ns: 0,
             unresolved_why: None,
+            ambiguity_ns: 0,
+            guessed_delay: false,
+            provisional_ns: 0,
             lost_frames: 0,
             duplicates: 0,
             out_of_order: 0,
@@ -207,6 +232,12 @@ impl SampleClock {
     /// Why the last frame taken is not resolved by its counter, if it is not.
     pub fn unresolved(&self) -> Option<Unresolved> {
         self.unresolved_why
+    }
+
+    /// How far the last frame's true sample time may be from the one given: 0 when it is
+    /// resolved, else the span of dates it could have (whole periods, or a silence).
+    pub fn ambiguity_ns(&self) -> u64 {
+        self.ambiguity_ns
     }
 
     /// True when no frame came for three periods by `now_ns` (never while the period is
@@ -273,6 +304,7 @@ impl SampleClock {
             _ => 0,
         };
         self.unresolved_why = None;
+        self.ambiguity_ns = 0;
         let (Some(t0), Some(last_arrival)) = (self.last_t_ns, self.last_arrival_ns) else {
             self.restart(arrival_ns, arrival_ns, counter);
             return (FrameCheck::Ok, Some(arrival_ns));
@@ -290,7 +322,7 @@ impl SampleClock {
         if !backlog {
             self.lost_frames += lost as u64;
             if d >= 2 {
-                self.mark(Unresolved::Silence);
+                self.mark(Unresolved::Silence, d.min(m) * p);
             }
             self.restart(arrival_ns, arrival_ns, counter);
             return (check, Some(arrival_ns));
@@ -309,7 +341,7 @@ impl SampleClock {
                 // Not even one period after the last sample: the grid is wrong (a backlog taken
                 // for a sensor back from a dropout, timestamps that stand still). Dated at the
                 // arrival rather than ever further ahead of it.
-                self.mark(Unresolved::Resync);
+                self.mark(Unresolved::Resync, arrival_ns.saturating_sub(t0));
                 self.lost_frames += lost as u64;
                 let sample_t = arrival_ns.max(t0 + 1);
                 self.restart(arrival_ns, sample_t, counter);
@@ -318,9 +350,9 @@ impl SampleClock {
             steps = (fit as u64).min(d);
         }
         if d >= 2 && dated(d + m) <= arrival + p as i64 {
-            self.mark(Unresolved::Wrap);
+            self.mark(Unresolved::Wrap, m * p);
         } else if d >= m - REORDER_DEPTH && arrival - dated(d) >= 2 * p as i64 {
-            self.mark(Unresolved::Reorder);
+            self.mark(Unresolved::Reorder, m * p);
         }
         self.lost_frames += lost as u64;
         let sample_t = self.step_grid(steps, arrival, at_rest, t0);
@@ -336,7 +368,7 @@ impl SampleClock {
         let lagging = own_pace && !catching_up && lag > LAG_RESYNC_PERIODS * p;
         self.lagging = if lagging { self.lagging + 1 } else { 0 };
         if self.lagging >= LAGGING_FRAMES || sample_t > arrival_ns + 2 * p {
-            self.mark(Unresolved::Resync);
+            self.mark(Unresolved::Resync, sample_t.abs_diff(arrival_ns));
             let sample_t = arrival_ns.max(t0 + 1);
             self.restart(arrival_ns, sample_t, counter);
             return (check, Some(sample_t));
@@ -361,6 +393,7 @@ impl SampleClock {
         }
         let sample = self.last_t_ns.map_or(arrival_ns, |t0| arrival_ns.max(t0 + 1));
         self.unresolved_why = None;
+        self.ambiguity_ns = 0;
         self.last_t_ns = Some(sample);
         self.last_arrival_ns = Some(arrival_ns);
         if self.learning.len() >= LEARN_INTERVALS {
@@ -381,6 +414,7 @@ impl SampleClock {
             return (FrameCheck::OutOfOrder, None);
         }
         self.unresolved_why = None;
+        self.ambiguity_ns = 0;
         let Some(t0) = self.last_t_ns else {
             self.restart(arrival_ns, arrival_ns, 0);
             return (FrameCheck::Ok, Some(arrival_ns));
@@ -391,12 +425,46 @@ impl SampleClock {
         // period): a frame that late is jitter, not a lost frame before it.
         let bias = self.late_ns.min(p * 45 / 100);
         let mut steps = ((since - bias + p / 2) / p).max(1) as u64;
-        // A sender late by a period or more reads as a lost frame, and one a period early after
-        // it as a burst: time alone cannot tell. While the slider moves, the sample itself
-        // decides, within two periods either way (never dated after its arrival).
-        if !at_rest {
-            let at = |k: u64| ((self.grid_ns + k * p as u64) as i64 + self.offset_ns).max(0) as u64;
-            let fits = |k: u64| k >= 1 && at(k) <= arrival_ns + p as u64 / 2;
+        let at = |k: u64| ((self.grid_ns + k * p as u64) as i64 + self.offset_ns).max(0) as u64;
+        let fits = |k: u64| k >= 1 && at(k) <= arrival_ns + p as u64 / 2;
+        let in_burst = self.last_arrival_ns.is_some_and(|t| arrival_ns < t + p as u64 / 2);
+        let guessed = std::mem::take(&mut self.guessed_delay);
+        // The last frame was taken as delayed, not yet confirmed: a burst now confirms it (a
+        // stalled sender's backlog); a frame at its own pace leaves it possibly the first
+        // after lost ones, dated up to that many periods early.
+        let provisional = std::mem::take(&mut self.provisional_ns);
+        let ambiguity = if in_burst { 0 } else { provisional };
+        let silence = steps >= 3 && !guessed && steps * p as u64 <= COUNTERLESS_BACKLOG_NS;
+        if (in_burst || silence) && fits(1) {
+            // After a silence, or inside a burst: the frame is the next sample of a delayed
+            // backlog (a stalled sender's) or the first after lost ones. The sample decides
+            // where it clearly fits the next period, or the count its time gives; otherwise
+            // (at rest, or a filter lagging the motion) it is taken as delayed, dated one
+            // period on, until the next frame says whether it was (see `provisional`).
+            let ks = (1..=steps + 2).filter(|&k| fits(k));
+            let best = ks
+                .clone()
+                .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))))
+                .unwrap_or(1);
+            let m1 = misfit(at(best));
+            let m2 = ks
+                .filter(|&k| k != best)
+                .map(|k| misfit(at(k)))
+                .fold(f64::INFINITY, f64::min);
+            let decided = m2.is_finite() && m2 > DECIDED_RATIO * m1 && m2 > 0.0;
+            if decided && (best == 1 || best.abs_diff(steps) <= 1) {
+                steps = best;
+            } else {
+                if !in_burst {
+                    self.provisional_ns = (steps - 1) * p as u64;
+                    self.guessed_delay = true;
+                }
+                steps = 1;
+            }
+        } else if !at_rest {
+            // A sender late by a period or more reads as a lost frame, and one a period early
+            // after it as a burst: time alone cannot tell. While the slider moves, the sample
+            // itself decides, within two periods either way (never dated after its arrival).
             let best = (steps.saturating_sub(2)..=steps + 2)
                 .filter(|&k| fits(k))
                 .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))));
@@ -420,14 +488,21 @@ impl SampleClock {
             return (check, self.last_t_ns);
         }
         let sample_t = self.step_grid(steps, arrival, at_rest, t0);
-        // Lateness beyond the envelope: a decaying maximum (halved every ~700 frames).
+        if ambiguity > 0 {
+            self.mark(Unresolved::Delay, ambiguity);
+        }
+        // Lateness beyond the envelope: a decaying maximum (halved every ~700 frames). A
+        // backlog's is the stall's, not the delivery's.
         let late = arrival - sample_t as i64;
-        self.late_ns = (self.late_ns - self.late_ns / 1024).max(late.max(0));
+        if !in_burst {
+            self.late_ns = (self.late_ns - self.late_ns / 1024).max(late.max(0));
+        }
         if sample_t > arrival_ns + p as u64 / 2 {
             // Faster than the sensor's period: the silence before was a delay, not a loss.
+            let silence = (self.last_gap_lost + lost + 1) * p as u64;
             self.lost_frames = self.lost_frames.saturating_sub(self.last_gap_lost + lost);
             self.last_gap_lost = 0;
-            self.mark(Unresolved::Burst);
+            self.mark(Unresolved::Burst, silence);
             let sample_t = arrival_ns.max(t0 + 1);
             self.restart(arrival_ns, sample_t, 0);
             return (FrameCheck::Ok, Some(sample_t));
@@ -456,9 +531,12 @@ impl SampleClock {
         ((self.grid_ns as i64 + self.offset_ns).max(0) as u64).max(t0 + 1)
     }
 
-    fn mark(&mut self, why: Unresolved) {
+    /// The last frame is not dated by its counter (or, without one, by its time): `why`, and
+    /// how far its true sample time may be from the one given (`ambiguity_ns`).
+    fn mark(&mut self, why: Unresolved, ambiguity_ns: u64) {
         self.unresolved += 1;
         self.unresolved_why = Some(why);
+        self.ambiguity_ns = ambiguity_ns;
     }
 
     /// A new grid at `arrival_ns` (the last sample dated `sample_ns`): the first frame, a sensor
@@ -718,21 +796,66 @@ mod tests {
     }
 
     #[test]
-    fn without_a_counter_a_delayed_backlog_is_unresolved_and_not_counted_lost() {
+    fn without_a_counter_a_delayed_backlog_is_dated_on_its_grid_its_first_frame_ambiguous() {
         let mut c = SampleClock::with_counter(Some(2_000_000), None);
         for k in 1..=50u64 {
             c.take(k * 2_000_000, None, false);
         }
-        // The sender stalls 20 ms, then sends its 10 frames at once.
-        let (check, _) = c.take(120_000_000, None, false);
-        assert_eq!(check, FrameCheck::Gap { lost: 9 }, "a silence looks like loss at first");
-        c.take(120_010_000, None, false);
-        assert_eq!(
-            c.unresolved(),
-            Some(Unresolved::Burst),
-            "then the burst shows it was a delay"
+        // The sender stalls 20 ms, then sends its 10 frames at once: nothing moves to say
+        // whether the first is delayed or the first after 9 lost ones; the burst does.
+        // (Within the envelope's slew of 100 ns a frame.)
+        let near = |t: Option<u64>, due: u64| t.is_some_and(|t| t.abs_diff(due) < 5_000);
+        let (check, t) = c.take(120_000_000, None, false);
+        assert!(
+            check == FrameCheck::Ok && near(t, 102_000_000),
+            "taken as delayed: {t:?}"
         );
+        // The rest of the burst: the next samples, one period apart.
+        for j in 1..10u64 {
+            let (check, t) = c.take(120_000_000 + j * 10_000, None, false);
+            assert!(
+                check == FrameCheck::Ok && near(t, 102_000_000 + j * 2_000_000),
+                "{j}: {t:?}"
+            );
+            assert_eq!((c.unresolved(), c.ambiguity_ns()), (None, 0), "confirmed by the burst");
+        }
         assert_eq!(c.lost_frames, 0, "the frames were not lost");
+    }
+
+    #[test]
+    fn without_a_counter_a_dropout_is_dated_right_from_the_frame_after_its_first() {
+        let mut c = SampleClock::with_counter(Some(2_000_000), None);
+        for k in 1..=50u64 {
+            c.take(k * 2_000_000, None, false);
+        }
+        // 9 frames lost, then on time again: the first is taken as delayed; the next one, at
+        // its own pace, says it may not have been (ambiguous by the 9 periods), shows the
+        // loss and is dated by its time.
+        c.take(120_000_000, None, false);
+        assert_eq!(c.unresolved(), None);
+        let (check, t) = c.take(122_000_000, None, false);
+        assert_eq!(check, FrameCheck::Gap { lost: 9 });
+        assert!(t.is_some_and(|t| t.abs_diff(122_000_000) < 1_000), "{t:?}");
+        assert_eq!(c.unresolved(), Some(Unresolved::Delay));
+        assert_eq!((c.ambiguity_ns(), c.lost_frames), (18_000_000, 9));
+    }
+
+    #[test]
+    fn without_a_counter_a_moving_sample_decides_between_delay_and_loss() {
+        // A slider at 10 m/s: position 0.01 m per 1 ms period.
+        let x = |t: u64| t as f64 * 1e-8;
+        for lost in [0u64, 9] {
+            let mut c = SampleClock::with_counter(Some(1_000_000), None);
+            for k in 1..=50u64 {
+                c.take_fitting(k * 1_000_000, None, false, &|_| 0.0);
+            }
+            // A 10 ms silence: delayed (the next sample is the one after 50), or 9 lost.
+            let truth = (51 + lost) * 1_000_000;
+            let misfit = |t: u64| (x(t) - x(truth)).abs();
+            let (_, t) = c.take_fitting(60_000_000, None, false, &misfit);
+            assert!(t.is_some_and(|t| t.abs_diff(truth) < 1_000), "lost {lost}: {t:?}");
+            assert_eq!(c.ambiguity_ns(), 0, "decided by the sample");
+        }
     }
 
     #[test]

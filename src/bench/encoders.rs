@@ -27,7 +27,15 @@ impl Bench {
         }
         // A jump in motion before the trial has started (its state frame late) counts too: the
         // filter carries it into the trial. One at rest does not (a slider put back by hand).
-        if let Some((nu, sigma)) = jump.filter(|_| upper && (self.trial.is_some() || was_moving)) {
+        // Past the twin's end of the powered phase (the first sample after a silence over the
+        // release) the slider brakes, which the filter's constant acceleration does not follow:
+        // no launch figure rests on that sample.
+        let past_end = self.trial.as_ref().is_some_and(|tr| {
+            tr.prediction
+                .as_ref()
+                .is_some_and(|p| e.x_m - tr.x0_m > p.end_m() + 0.05)
+        });
+        if let Some((nu, sigma)) = jump.filter(|_| upper && !past_end && (self.trial.is_some() || was_moving)) {
             // An estimate that jumps: the position is not where any motion could have taken it.
             self.measurement_invalid(
                 e.t_ns,

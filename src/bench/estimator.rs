@@ -56,6 +56,9 @@ pub struct SliderEstimator {
     /// deviation as the filter expected it.
     pub innovation_m: f64,
     pub innovation_sigma_m: f64,
+    /// The last correction's gain `[x, v, a]` per metre of innovation: how far a position
+    /// off by δ moves each estimate (δ × gain).
+    pub gain: [f64; 3],
 }
 
 impl SliderEstimator {
@@ -77,6 +80,7 @@ impl SliderEstimator {
             repeated_positions: 0,
             innovation_m: 0.0,
             innovation_sigma_m: 0.0,
+            gain: [0.0; 3],
         }
     }
 
@@ -93,6 +97,11 @@ impl SliderEstimator {
             v_mps: self.x[1],
             a_mps2: self.x[2],
         }
+    }
+
+    /// The filter's own standard deviations of `[x, v, a]` (its covariance's diagonal).
+    pub fn sigma(&self) -> [f64; 3] {
+        [0, 1, 2].map(|i| self.p[(i, i)].max(0.0).sqrt())
     }
 
     /// The slider is (practically) at rest: its sample times do not matter for the estimates.
@@ -173,6 +182,7 @@ impl SliderEstimator {
         let innovation = z - self.x[0];
         self.innovation_m = innovation;
         self.innovation_sigma_m = s.sqrt();
+        self.gain = [k[0], k[1], k[2]];
         self.x += k * innovation;
         self.p -= k * (h * self.p);
         // Keep P symmetric against round-off.

@@ -27,13 +27,16 @@ mod pressure;
 mod status;
 mod stream;
 mod trial;
+mod uncertainty;
 
 use self::trial::Trial;
 
 use self::clock::SampleClock;
 use self::estimator::{SliderEstimator, DEFAULT_JERK_DENSITY};
 use self::monitor::{flag_bits, Deviation, Monitor};
-pub use self::record::{BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Record, Residuals, Slider, TrialSummary};
+pub use self::record::{
+    BenchCounts, EventKind, Flag, FlagKind, LiveStatus, Measured, Record, Residuals, Slider, TrialSummary,
+};
 use self::settings::BenchSettings;
 use crate::can::{DecodeError, Frame, FrameKind, TimedFrame};
 use crate::model::{Launcher, Solver};
@@ -62,6 +65,8 @@ pub struct Bench {
     /// A measurement found invalid outside a trial (arrival time, why): it invalidates a trial
     /// released soon after, whose rest position and inflation pressure came from that stretch.
     pending_invalid: Option<(u64, String, String)>,
+    /// What ambiguous sample times cost before a release (bench/uncertainty.rs).
+    pending_timing: self::uncertainty::TimingUncertainty,
     ambient_pa: f64,
     launcher_state: Option<LauncherState>,
     uav_mass_kg: f64,
@@ -134,6 +139,7 @@ impl Bench {
             ambient_clock: clock(Role::AmbientPressure),
             bus,
             pending_invalid: None,
+            pending_timing: Default::default(),
             launcher_state: None,
             deviations: Vec::with_capacity(4),
             trial: None,

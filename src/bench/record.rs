@@ -185,17 +185,25 @@ pub struct TrialSummary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub invalid: Option<String>,
     pub inflation_pressure_pa: f64,
+    /// Standard uncertainties (`…_u_…`, same units) of the measured figures: the sensor's
+    /// noise and the sample times' ambiguity (bench/uncertainty.rs). NaN where not judged.
+    pub inflation_pressure_u_pa: f64,
     pub ambient_pressure_pa: f64,
     pub uav_mass_kg: f64,
     pub launch_velocity_mps: f64,
+    pub launch_velocity_u_mps: f64,
     pub twin_launch_velocity_mps: f64,
     pub max_overload_g: f64,
+    pub max_overload_u_g: f64,
     pub twin_max_overload_g: f64,
     pub launch_time_s: f64,
+    pub launch_time_u_s: f64,
     pub twin_launch_time_s: f64,
     /// Measured peak acceleration minus the lowest before it (after the settle time).
     pub acceleration_fluctuation_mps2: f64,
     pub largest_residuals: Residuals,
+    /// The largest residuals' standard uncertainties.
+    pub largest_residuals_u: Residuals,
     /// Each detector's largest statistic in the trial against its threshold.
     pub detectors: Vec<super::detect::DetectorReading>,
     /// The likely causes of what was flagged, best first (empty when nothing was).
@@ -208,11 +216,88 @@ impl TrialSummary {
         self.invalid.as_deref()
     }
 
-    /// A measured figure as text: the number with `decimals`, or `not judged: <why>`.
-    pub fn show(&self, value: f64, decimals: usize) -> String {
+    /// A measured figure with its standard uncertainty as text, to its resolution
+    /// ([`Measured`]: `27.08 ± 0.02 m/s`), or `not judged: <why>`.
+    pub fn show(&self, value: f64, u: f64, unit: &str) -> String {
         match self.not_judged() {
             Some(why) => format!("not judged: {why}"),
-            None => format!("{value:.decimals$}"),
+            None => Measured::new(value, u, unit).to_string(),
+        }
+    }
+
+    /// The launch velocity as text ([`TrialSummary::show`]).
+    pub fn show_launch_velocity(&self) -> String {
+        self.show(self.launch_velocity_mps, self.launch_velocity_u_mps, "m/s")
+    }
+
+    /// The peak overload as text ([`TrialSummary::show`]).
+    pub fn show_max_overload(&self) -> String {
+        self.show(self.max_overload_g, self.max_overload_u_g, "g")
+    }
+
+    /// The launch time as text ([`TrialSummary::show`]).
+    pub fn show_launch_time(&self) -> String {
+        self.show(self.launch_time_s, self.launch_time_u_s, "s")
+    }
+
+    /// The inflation pressure as text (kPa; it is measured even where the motion is not judged).
+    pub fn show_inflation_pressure(&self) -> String {
+        Measured::new(self.inflation_pressure_pa, self.inflation_pressure_u_pa, "Pa").to_string()
+    }
+}
+
+/// A measured value and its standard uncertainty, printed to its resolution: the uncertainty
+/// rounded to two significant digits when they start with 1 or 2 (`0.012`, `0.25`), else to
+/// one (`0.5`, `3`), and the value to the same decimal: `27.08 ± 0.02 m/s`. Pressures are
+/// printed in kPa. Without an uncertainty (NaN: not known) the value is printed with three
+/// decimals and no `±`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured<'a> {
+    pub value: f64,
+    pub u: f64,
+    pub unit: &'a str,
+}
+
+impl<'a> Measured<'a> {
+    pub fn new(value: f64, u: f64, unit: &'a str) -> Self {
+        Measured { value, u, unit }
+    }
+
+    /// The value and uncertainty as printed, in the printed unit: (value, uncertainty,
+    /// decimals, unit). The uncertainty is None when it is not known (NaN or not positive).
+    pub fn rounded(&self) -> (f64, Option<f64>, usize, &'a str) {
+        let (scale, unit) = match self.unit {
+            "Pa" => (1e-3, "kPa"),
+            u => (1.0, u),
+        };
+        let (v, u) = (self.value * scale, self.u * scale);
+        if !(u.is_finite() && u > 0.0) || !v.is_finite() {
+            return (v, None, 3, unit);
+        }
+        let exp = u.log10().floor() as i32;
+        let lead = u / 10f64.powi(exp);
+        // Two significant digits for a leading 1 or 2 (where one would round by up to 25 %),
+        // one otherwise.
+        let digits = if lead < 2.95 { 2 } else { 1 };
+        let place = exp - (digits - 1);
+        let step = 10f64.powi(place);
+        let decimals = (-place).max(0) as usize;
+        (
+            (v / step).round() * step,
+            Some((u / step).round() * step),
+            decimals,
+            unit,
+        )
+    }
+}
+
+impl std::fmt::Display for Measured<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (v, u, d, unit) = self.rounded();
+        let sep = if unit.is_empty() { "" } else { " " };
+        match u {
+            Some(u) => write!(f, "{v:.d$} ± {u:.d$}{sep}{unit}"),
+            None => write!(f, "{v:.d$}{sep}{unit}"),
         }
     }
 }
@@ -357,4 +442,22 @@ pub struct BenchCounts {
     /// counts up to the last input).
     pub bus_outages: u64,
     pub bus_down_ns: u64,
+}
+
+#[cfg(test)]
+mod measured_tests {
+    use super::Measured;
+
+    #[test]
+    fn a_figure_is_printed_to_its_uncertainty() {
+        let show = |v, u, unit| Measured::new(v, u, unit).to_string();
+        assert_eq!(show(27.0812, 0.0173, "m/s"), "27.081 ± 0.017 m/s");
+        assert_eq!(show(27.0812, 0.04, "m/s"), "27.08 ± 0.04 m/s");
+        assert_eq!(show(377_965.219, 480.0, "Pa"), "378.0 ± 0.5 kPa");
+        assert_eq!(show(377_965.219, 1_500.0, "Pa"), "378.0 ± 1.5 kPa");
+        assert_eq!(show(16.237, 0.31, "g"), "16.2 ± 0.3 g");
+        assert_eq!(show(1234.0, 37.0, "m/s²"), "1230 ± 40 m/s²");
+        assert_eq!(show(-0.0123, 0.0021, "m/s"), "-0.0123 ± 0.0021 m/s");
+        assert_eq!(show(0.2153, f64::NAN, "s"), "0.215 s", "no uncertainty: no ±");
+    }
 }

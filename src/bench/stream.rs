@@ -1,6 +1,7 @@
 //! A sensor's frame stream as its sample clock judged it: counter gaps, duplicates and frames out
 //! of order put on record, a sample time the counter cannot resolve an event (and, on a sensor
-//! the trial's figures rest on, an invalid measurement).
+//! the trial's figures rest on, a value uncertainty: an invalid measurement only where it is too
+//! large to judge the figures, bench/uncertainty.rs).
 
 use super::clock::{FrameCheck, SampleClock};
 use super::monitor::flag_bits;
@@ -37,12 +38,16 @@ impl Bench {
                 kind: EventKind::SampleTimeUnresolved,
                 detail: detail.clone(),
             });
-            self.measurement_invalid(
-                t,
-                detail,
-                format!("{sensor} frames lost or delayed beyond what the rolling counter (or, without one, the timestamps) can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
-                records,
-            );
+            // What the ambiguity costs: nothing where the signal did not change over it.
+            let ambiguity_ns = self.sample_clock(role).map_or(0, SampleClock::ambiguity_ns);
+            if let Some(cost) = self.timing_uncertainty(t, role, ambiguity_ns) {
+                self.measurement_invalid(
+                    t,
+                    format!("{detail}: {cost}"),
+                    format!("{sensor} frames lost or delayed beyond what the rolling counter (or, without one, the timestamps) can date (a sender that stalled and dropped part of its backlog, a bus outage)"),
+                    records,
+                );
+            }
         }
         let (kind, detail) = match check {
             FrameCheck::Ok => return true,

@@ -8,6 +8,7 @@ use super::monitor::{self, Comparison, Quantity, Severity};
 use super::record::{EventKind, Flag, FlagKind, Record, Residuals, TrialSummary};
 use super::settings::ReleaseDetection;
 use super::twin::{launcher_at_release, Prediction, PressureFedTwin};
+use super::uncertainty::TimingUncertainty;
 use super::Bench;
 use crate::model::STANDARD_GRAVITY_MPS2;
 use crate::protocol::Verdict;
@@ -44,6 +45,15 @@ pub(super) struct Trial {
     pub(super) upper_samples: u32,
     /// What the launcher's physics allows the upper slider ([`physics_bounds`]).
     pub(super) bounds: PhysicsBounds,
+    /// What ambiguous sample times cost the estimates (bench/uncertainty.rs).
+    pub(super) timing: TimingUncertainty,
+    /// The filter's own standard deviations of the velocity and acceleration at their peaks.
+    pub(super) peak_v_sigma: f64,
+    pub(super) peak_a_sigma: f64,
+    /// The pressure sensor's noise seen before the release (the samples' standard deviation)
+    /// and the inflation pressure's standard uncertainty.
+    pub(super) pressure_sigma_pa: f64,
+    pub(super) inflation_u_pa: f64,
 }
 
 impl Trial {
@@ -92,6 +102,17 @@ impl Trial {
     /// Whether its figures are not judged (a flag said the sensors could not support them).
     pub(super) fn is_invalid(&self) -> bool {
         self.invalid.is_some()
+    }
+}
+
+/// Two standard uncertainties combined (root sum of squares); a NaN sensor part (not known)
+/// leaves the other.
+fn rss(a: f64, b: f64) -> f64 {
+    match (a.is_finite(), b.is_finite()) {
+        (true, true) => a.hypot(b),
+        (true, false) => a,
+        (false, true) => b,
+        _ => f64::NAN,
     }
 }
 
@@ -285,15 +306,18 @@ impl Bench {
             );
         }
         let Some(tr) = self.trial.as_mut() else { return };
+        let sigma = self.upper.sigma();
         if e.v_mps > tr.peak_v {
             tr.peak_v = e.v_mps;
             tr.peak_v_t_ns = ts;
+            tr.peak_v_sigma = sigma[1];
         }
         if ts.saturating_sub(tr.release_ns) as f64 * 1e-9 > settle {
             tr.min_a = tr.min_a.min(e.a_mps2);
             if e.a_mps2 > tr.peak_a {
                 tr.peak_a = e.a_mps2;
                 tr.min_a_before_peak = tr.min_a;
+                tr.peak_a_sigma = sigma[2];
             }
         }
         let Some(pred) = tr.prediction.as_ref().and_then(|p| p.at(x)) else {
@@ -395,6 +419,16 @@ impl Bench {
         } else {
             before.iter().sum::<f64>() / before.len() as f64
         };
+        // The sensor's noise from the same samples (a charged cylinder holds its pressure).
+        let pressure_sigma_pa = if before.len() >= 2 {
+            let n = before.len() as f64;
+            (before.iter().map(|p| (p - inflation).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            f64::NAN
+        };
+        let timing = self.take_pending_timing(t_seen.max(t)).unwrap_or_default();
+        let inflation_u_pa =
+            (pressure_sigma_pa.powi(2) / before.len().max(1) as f64 + timing.pressure_pa.powi(2)).sqrt();
         let launcher = launcher_at_release(&self.launcher, inflation, self.ambient_pa, self.uav_mass_kg);
         let mut twin_failed = None;
         let prediction = match Prediction::new(&launcher, &self.solver) {
@@ -470,6 +504,11 @@ impl Bench {
             invalid: None,
             upper_samples: 0,
             bounds,
+            timing,
+            peak_v_sigma: f64::NAN,
+            peak_a_sigma: f64::NAN,
+            pressure_sigma_pa,
+            inflation_u_pa,
         });
         self.prerelease_to_trial(t, records);
         // What made the stretch before the release invalid, or a twin with nothing to compare.
@@ -552,13 +591,21 @@ impl Bench {
             flags: tr.flags,
             invalid: None,
             inflation_pressure_pa: tr.inflation_pa,
+            inflation_pressure_u_pa: tr.inflation_u_pa,
             ambient_pressure_pa: tr.ambient_pa,
             uav_mass_kg: tr.mass_kg,
             launch_velocity_mps: tr.peak_v,
+            launch_velocity_u_mps: rss(tr.peak_v_sigma, tr.timing.velocity_mps),
             twin_launch_velocity_mps: pred.map_or(f64::NAN, |m| m.launch_velocity_mps),
             max_overload_g: tr.peak_a / STANDARD_GRAVITY_MPS2,
+            max_overload_u_g: rss(tr.peak_a_sigma, tr.timing.acceleration_mps2) / STANDARD_GRAVITY_MPS2,
             twin_max_overload_g: pred.map_or(f64::NAN, |m| m.max_overload_g),
             launch_time_s: tr.peak_v_t_ns.saturating_sub(tr.release_ns) as f64 * 1e-9,
+            // The peak's sample time is on the sensor's grid: its period's quantisation.
+            launch_time_u_s: rss(
+                self.upper.clock.period_ns() as f64 * 1e-9 / 12f64.sqrt(),
+                tr.timing.time_s,
+            ),
             twin_launch_time_s: pred.map_or(f64::NAN, |m| m.launch_time_s),
             acceleration_fluctuation_mps2: if tr.min_a_before_peak.is_finite() {
                 tr.peak_a - tr.min_a_before_peak
@@ -571,6 +618,13 @@ impl Bench {
                 pressure_pa: self.monitor.peak(Quantity::Pressure),
                 mechanical_mps: self.monitor.peak(Quantity::Mechanical),
                 uav_accel_mps2: self.monitor.peak(Quantity::UavAccel),
+            },
+            largest_residuals_u: Residuals {
+                velocity_mps: rss(tr.peak_v_sigma, tr.timing.velocity_mps),
+                acceleration_mps2: rss(tr.peak_a_sigma, tr.timing.acceleration_mps2),
+                pressure_pa: rss(tr.pressure_sigma_pa, tr.timing.pressure_pa),
+                mechanical_mps: rss(tr.peak_v_sigma, tr.timing.velocity_mps),
+                uav_accel_mps2: rss(tr.peak_a_sigma, tr.timing.uav_accel_mps2),
             },
             detectors: Vec::new(),
             causes: Vec::new(),
@@ -590,6 +644,10 @@ impl Bench {
                 mechanical_mps: f64::NAN,
                 uav_accel_mps2: f64::NAN,
             };
+            summary.launch_velocity_u_mps = f64::NAN;
+            summary.max_overload_u_g = f64::NAN;
+            summary.launch_time_u_s = f64::NAN;
+            summary.largest_residuals_u = summary.largest_residuals;
         }
         records.push(Record::Event {
             t_ns: t,

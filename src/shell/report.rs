@@ -447,11 +447,12 @@ impl CampaignReport {
             let s = r.summary.as_ref();
             let f = |x: Option<f64>| x.map(fmt_num).unwrap_or_else(|| "—".into());
             // A measured figure, or why it is absent.
-            let m = |x: fn(&crate::bench::TrialSummary) -> f64| match s {
-                Some(t) => match t.not_judged() {
-                    Some(why) => format!("not judged: {why}"),
-                    None => fmt_num(x(t)),
-                },
+            // A measured figure to its uncertainty, or why it is absent.
+            let m = |x: fn(&crate::bench::TrialSummary) -> (f64, f64)| match s {
+                Some(t) => {
+                    let (v, u) = x(t);
+                    t.show(v, u, "")
+                }
                 None => "—".into(),
             };
             let failed: Vec<&str> = r.criteria.iter().filter(|c| !c.pass).map(|c| c.name).collect();
@@ -463,10 +464,10 @@ impl CampaignReport {
                 r.planned.index,
                 esc(&r.planned.label),
                 if r.pass { "pass" } else { "FAIL" },
-                esc(&m(|t| t.launch_velocity_mps)),
+                esc(&m(|t| (t.launch_velocity_mps, t.launch_velocity_u_mps))),
                 f(s.map(|t| t.twin_launch_velocity_mps)),
-                esc(&m(|t| t.max_overload_g)),
-                esc(&m(|t| t.launch_time_s)),
+                esc(&m(|t| (t.max_overload_g, t.max_overload_u_g))),
+                esc(&m(|t| (t.launch_time_s, t.launch_time_u_s))),
                 esc(&failed.join(", "))
             );
         }

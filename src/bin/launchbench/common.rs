@@ -348,12 +348,17 @@ struct TrialJson<'a> {
     invalid: &'a Option<String>,
     flags: &'a [Flag],
     launch_velocity_mps: f64,
+    launch_velocity_u_mps: f64,
     twin_launch_velocity_mps: f64,
     max_overload_g: f64,
+    max_overload_u_g: f64,
     twin_max_overload_g: f64,
     launch_time_s: f64,
+    launch_time_u_s: f64,
     inflation_pressure_pa: f64,
+    inflation_pressure_u_pa: f64,
     largest_residuals: Residuals,
+    largest_residuals_u: Residuals,
 }
 
 /// A run's, demo's or replay's JSON summary.
@@ -393,12 +398,17 @@ pub fn print_summary(
                 invalid: &t.invalid,
                 flags: &t.flags,
                 launch_velocity_mps: t.launch_velocity_mps,
+                launch_velocity_u_mps: t.launch_velocity_u_mps,
                 twin_launch_velocity_mps: t.twin_launch_velocity_mps,
                 max_overload_g: t.max_overload_g,
+                max_overload_u_g: t.max_overload_u_g,
                 twin_max_overload_g: t.twin_max_overload_g,
                 launch_time_s: t.launch_time_s,
+                launch_time_u_s: t.launch_time_u_s,
                 inflation_pressure_pa: t.inflation_pressure_pa,
+                inflation_pressure_u_pa: t.inflation_pressure_u_pa,
                 largest_residuals: t.largest_residuals,
+                largest_residuals_u: t.largest_residuals_u,
             })
             .collect();
         drop(out);
@@ -420,16 +430,19 @@ pub fn print_summary(
     }
     writeln!(
         out,
-        "{:<6} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9}  verdict",
-        "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max"
+        "{:<6} {:>16} {:>9} {:>12} {:>9} {:>17} {:>16} {:>12} {:>15}  verdict",
+        "trial", "v [m/s]", "twin", "n [g]", "twin", "t [s]", "|Δv|max", "|Δa|max", "|Δp|max [kPa]"
     )?;
+    // Each figure to its uncertainty (the table's units in its header).
+    let m = |v: f64, u: f64, unit: &str| launchbench::bench::Measured::new(v, u, unit).to_string();
     for t in &s.trials {
         let r = &t.largest_residuals;
+        let ru = &t.largest_residuals_u;
         if let Some(why) = t.not_judged() {
             // No numbers where the sensors could not support them: the twin's, and why not.
             writeln!(
                 out,
-                "{:<6} {:>9} {:>9.3} {:>9} {:>9.2} {:>8} {:>8} {:>8} {:>9}  {:?}: not judged: {why}",
+                "{:<6} {:>16} {:>9.3} {:>12} {:>9.2} {:>17} {:>16} {:>12} {:>15}  {:?}: not judged: {why}",
                 t.trial, "-", t.twin_launch_velocity_mps, "-", t.twin_max_overload_g, "-", "-", "-", "-", t.verdict
             )?;
             for f in &t.flags {
@@ -443,16 +456,17 @@ pub fn print_summary(
         }
         writeln!(
             out,
-            "{:<6} {:>9.3} {:>9.3} {:>9.2} {:>9.2} {:>8.3} {:>8.3} {:>8.1} {:>9.0}  {:?}",
+            "{:<6} {:>16} {:>9.3} {:>12} {:>9.2} {:>17} {:>16} {:>12} {:>15}  {:?}",
             t.trial,
-            t.launch_velocity_mps,
+            m(t.launch_velocity_mps, t.launch_velocity_u_mps, ""),
             t.twin_launch_velocity_mps,
-            t.max_overload_g,
+            m(t.max_overload_g, t.max_overload_u_g, ""),
             t.twin_max_overload_g,
-            t.launch_time_s,
-            r.velocity_mps,
-            r.acceleration_mps2,
-            r.pressure_pa,
+            m(t.launch_time_s, t.launch_time_u_s, ""),
+            m(r.velocity_mps, ru.velocity_mps, ""),
+            m(r.acceleration_mps2, ru.acceleration_mps2, ""),
+            // In kPa, like every printed pressure (the unit in the header).
+            m(r.pressure_pa * 1e-3, ru.pressure_pa * 1e-3, ""),
             t.verdict
         )?;
         for f in &t.flags {
@@ -515,12 +529,18 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
     writeln!(out, "{}", r.plan.name)?;
     writeln!(
         out,
-        "{:<6} {:<24} {:>9} {:>9} {:>8} {:>8}  result",
+        "{:<6} {:<24} {:>16} {:>9} {:>12} {:>17}  result",
         "trial", "set", "v [m/s]", "twin", "n [g]", "t [s]"
     )?;
     for t in &r.results {
         let s = t.summary.as_ref();
         let f = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
+        // A measured figure to its uncertainty (the unit in the header).
+        let m = |x: Option<(f64, f64)>| {
+            x.map_or("-".to_string(), |(v, u)| {
+                launchbench::bench::Measured::new(v, u, "").to_string()
+            })
+        };
         let failed: Vec<String> = t
             .criteria
             .iter()
@@ -534,13 +554,13 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
         let judged = s.filter(|x| x.not_judged().is_none());
         writeln!(
             out,
-            "{:<6} {:<24} {:>9} {:>9} {:>8} {:>8}  {}",
+            "{:<6} {:<24} {:>16} {:>9} {:>12} {:>17}  {}",
             t.planned.index,
             t.planned.label,
-            f(judged.map(|x| x.launch_velocity_mps), 3),
+            m(judged.map(|x| (x.launch_velocity_mps, x.launch_velocity_u_mps))),
             f(s.map(|x| x.twin_launch_velocity_mps), 3),
-            f(judged.map(|x| x.max_overload_g), 2),
-            f(judged.map(|x| x.launch_time_s), 3),
+            m(judged.map(|x| (x.max_overload_g, x.max_overload_u_g))),
+            m(judged.map(|x| (x.launch_time_s, x.launch_time_u_s))),
             if t.pass {
                 "pass".to_string()
             } else {

@@ -152,7 +152,7 @@ impl PlainStatus {
         for t in &b.trials()[self.trials..] {
             let v = match t.not_judged() {
                 Some(why) => format!("launch velocity not judged: {why}"),
-                None => format!("launch velocity {:.3} m/s", t.launch_velocity_mps),
+                None => format!("launch velocity {}", t.show_launch_velocity()),
             };
             eprintln!(
                 "trial {}: {:?}, {v} (twin {:.3}), {} flag(s)",
