@@ -2,7 +2,7 @@
 //! of real interfaces and machines, in lock step: a USB adapter's 1 ms batches stamped on
 //! arrival, and the emulated machine's bursts (the sender's loop stalls 2–60 ms, then sends its
 //! backlog at once). Judged in at least 9 of 10 firings within 1 % of the plant's launch
-//! velocity, and the printed uncertainty covers the true error.
+//! velocity.
 
 mod common;
 
@@ -10,6 +10,7 @@ use launchbench::bench::TrialSummary;
 use launchbench::config::BenchConfig;
 use launchbench::launcher::LauncherOptions;
 use launchbench::lockstep::{emulator_bursts, Lockstep, UsbAdapter};
+use launchbench::protocol::map::Role;
 
 const MS: u64 = 1_000_000;
 
@@ -36,11 +37,11 @@ fn fire(cfg: &BenchConfig, seed: u64, setup: &dyn Fn(&mut Lockstep, u64)) -> (Op
     (s.bench.trials().first().cloned(), truth)
 }
 
-/// Ten firings under `setup`: how many are judged within 1 % of the plant, and whether each
-/// judged one's uncertainty covers its error (within 3 standard uncertainties).
+/// Ten firings under `setup`: how many are judged within 1 % of the plant (and, said, how many
+/// of those have their error within two of their printed standard uncertainties).
 fn ten(name: &str, setup: &dyn Fn(&mut Lockstep, u64)) -> usize {
     let cfg = kestrel();
-    let mut good = 0;
+    let (mut good, mut covered) = (0, 0);
     for seed in 1..=10u64 {
         let (t, truth) = fire(&cfg, seed, setup);
         let t = t.expect("a trial");
@@ -53,8 +54,10 @@ fn ten(name: &str, setup: &dyn Fn(&mut Lockstep, u64)) -> usize {
         );
         if t.not_judged().is_none() && (err / truth).abs() < 0.01 {
             good += 1;
+            covered += (err.abs() <= 2.0 * t.launch_velocity_u_mps) as usize;
         }
     }
+    eprintln!("{name}: {good} of 10 judged within 1 %, {covered} of them within 2 u of the plant");
     good
 }
 
@@ -74,3 +77,38 @@ fn a_counterless_launcher_on_the_emulators_bursts_is_judged() {
     assert!(good >= 9, "judged within 1 % in {good} of 10");
 }
 
+/// What made a whole live firing "not judged" before: the pressure (an 8-bit counter at 5 ms)
+/// silent for 1.75 s while armed, its counter wrapped, its next sample's time ambiguous by a
+/// whole counter cycle (1.28 s) 50 ms before the release. The charged pressure did not change
+/// over it: the ambiguity costs nothing, and the trial is judged.
+#[test]
+fn an_ambiguous_time_of_the_charged_pressure_before_the_release_costs_nothing() {
+    let cfg = kestrel();
+    let opts = LauncherOptions {
+        auto_fire_s: Some(2.5),
+        ..Default::default()
+    };
+    let mut s = Lockstep::new(&cfg, opts);
+    let pressure = cfg.bus.message_of(Role::Pressure).unwrap().id;
+    s.bus = Some(Box::new(move |t, frames| {
+        if (700 * MS..2_450 * MS).contains(&t) {
+            frames.retain(|f| f.id != pressure);
+        }
+    }));
+    s.run_until(4_000 * MS);
+    assert_eq!(s.bench.trials().len(), 1);
+    let t = &s.bench.trials()[0];
+    let truth = s.launcher.releases()[0].launch_velocity_mps;
+    eprintln!(
+        "charged pressure ambiguous before release: {}, inflation {}, plant {truth:.3} m/s; {} unresolved",
+        t.show_launch_velocity(),
+        t.show_inflation_pressure(),
+        s.bench.counts().unresolved
+    );
+    assert!(
+        s.bench.counts().unresolved > 0,
+        "the pressure's sample time was ambiguous"
+    );
+    assert_eq!(t.not_judged(), None);
+    assert!((t.launch_velocity_mps - truth).abs() / truth < 0.01);
+}

@@ -437,29 +437,23 @@ impl SampleClock {
         let silence = steps >= 3 && !guessed && steps * p as u64 <= COUNTERLESS_BACKLOG_NS;
         if (in_burst || silence) && fits(1) {
             // After a silence, or inside a burst: the frame is the next sample of a delayed
-            // backlog (a stalled sender's) or the first after lost ones. The sample decides
-            // where it clearly fits the next period, or the count its time gives; otherwise
-            // (at rest, or a filter lagging the motion) it is taken as delayed, dated one
-            // period on, until the next frame says whether it was (see `provisional`).
-            let ks = (1..=steps + 2).filter(|&k| fits(k));
-            let best = ks
-                .clone()
-                .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))))
-                .unwrap_or(1);
-            let m1 = misfit(at(best));
-            let m2 = ks
-                .filter(|&k| k != best)
-                .map(|k| misfit(at(k)))
-                .fold(f64::INFINITY, f64::min);
-            let decided = m2.is_finite() && m2 > DECIDED_RATIO * m1 && m2 > 0.0;
-            if decided && (best == 1 || best.abs_diff(steps) <= 1) {
-                steps = best;
-            } else {
-                if !in_burst {
+            // backlog (a stalled sender's) or the first after lost ones (dated by its time, within
+            // two periods). Where the sample tells the two apart (a moving slider: the silence's
+            // travel), it decides; otherwise (at rest) it is taken as delayed, dated one period
+            // on, until the next frame says whether it was (see `provisional`).
+            let near = (steps.saturating_sub(2).max(2)..=steps + 2)
+                .filter(|&k| fits(k))
+                .min_by(|&a, &b| misfit(at(a)).total_cmp(&misfit(at(b))));
+            let delayed = misfit(at(1));
+            match near {
+                Some(k) if delayed > DECIDED_RATIO * misfit(at(k)) && delayed > 0.0 => steps = k,
+                Some(k) if misfit(at(k)) > DECIDED_RATIO * delayed && misfit(at(k)) > 0.0 => steps = 1,
+                _ if in_burst => steps = 1,
+                _ => {
                     self.provisional_ns = (steps - 1) * p as u64;
                     self.guessed_delay = true;
+                    steps = 1;
                 }
-                steps = 1;
             }
         } else if !at_rest {
             // A sender late by a period or more reads as a lost frame, and one a period early

@@ -7,8 +7,8 @@
 //! **The sample's value.** Its true time lies within the ambiguity `A` of the date given (on
 //! one side); as a standard uncertainty of the date, `u_t = A/√3` (the RMS distance over such a
 //! stretch). The value's is `u_t × |dy/dt|`: the estimated velocity for an encoder position, the
-//! slope of the last pressure samples (a least-squares line over [`RATE_WINDOW_NS`], so the
-//! sensor's noise does not pass for a rate), the estimated acceleration as a bound on the IMU's.
+//! slope of the last pressure samples (a least-squares line over [`RATE_WINDOW_NS`], or the
+//! last [`RATE_SAMPLES`] after a silence, so the sensor's noise does not pass for a rate), the estimated acceleration as a bound on the IMU's.
 //!
 //! **To the figures.** An encoder position off by `δ` moves the filter's velocity and
 //! acceleration by `δ × gain` (the correction's own Kalman gain); a pressure off by `δ` moves
@@ -35,6 +35,8 @@ pub const JUDGEABLE_FRACTION: f64 = 0.25;
 
 /// The pressure's rate of change is the slope of its samples over this long (least squares).
 pub const RATE_WINDOW_NS: u64 = 50_000_000;
+/// ...or of at least this many of its last samples.
+pub const RATE_SAMPLES: usize = 10;
 
 /// The largest standard uncertainties ambiguous sample times left on each estimate, over a
 /// trial (or the stretch before its release).
@@ -117,8 +119,12 @@ impl Bench {
                 (v, "m/s", format!("{:.2} mm", u_x * 1e3))
             }
             Role::Pressure => {
+                // Over the last 50 ms; after a silence (fewer samples than that holds), over
+                // the last [`RATE_SAMPLES`] before it.
                 let from = t.saturating_sub(RATE_WINDOW_NS);
-                let rate = slope(self.pressure.iter().copied().filter(|&(tp, _)| tp >= from)).abs();
+                let recent = self.pressure.iter().filter(|&&(tp, _)| tp >= from).count();
+                let skip = self.pressure.len().saturating_sub(RATE_SAMPLES.max(recent));
+                let rate = slope(self.pressure.iter().copied().skip(skip)).abs();
                 c.pressure_pa = rate * u_t;
                 (rate, "Pa/s", format!("{:.0} Pa", c.pressure_pa))
             }
