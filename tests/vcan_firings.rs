@@ -286,6 +286,11 @@ fn ten_kestrel_firings_over_vcan_are_judged_within_one_percent() {
     let (mut judged, mut worst) = (0, 0.0f64);
     for k in 1..=10 {
         let (t, truth, log) = kestrel_firing(&iface, &[], None, &format!("ten-{k}"));
+        // A firing not judged keeps its candump log where the runner collects results
+        // (scripts/vcan-test), to be replayed where it can be looked into.
+        if let Some(dir) = std::env::var_os("LAUNCHBENCH_VCAN_KEEP").filter(|_| t["invalid"].is_string()) {
+            let _ = std::fs::copy(&log, std::path::Path::new(&dir).join(format!("kestrel-ten-{k}.log")));
+        }
         let _ = std::fs::remove_file(&log);
         match t["launch_velocity_mps"].as_f64() {
             Some(v) => {

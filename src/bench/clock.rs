@@ -282,11 +282,26 @@ impl SampleClock {
         at_rest: bool,
         misfit: &dyn Fn(u64) -> f64,
     ) -> (FrameCheck, Option<u64>) {
+        self.take_judged(arrival_ns, counter, at_rest, misfit, &|_| false)
+    }
+
+    /// [`SampleClock::take_fitting`], where `jumps` says whether the sample dated at a time
+    /// would be a jump from the estimate (no motion could have put it there): after a silence
+    /// without a counter, a delayed backlog that would make it one is not taken (a slider
+    /// released during the silence has moved further than one period allows).
+    pub fn take_judged(
+        &mut self,
+        arrival_ns: u64,
+        counter: Option<u32>,
+        at_rest: bool,
+        misfit: &dyn Fn(u64) -> f64,
+        jumps: &dyn Fn(u64) -> bool,
+    ) -> (FrameCheck, Option<u64>) {
         if self.period_ns == 0 {
             return self.learn(arrival_ns);
         }
         let (Some(m), Some(counter)) = (self.modulus, counter) else {
-            return self.take_timed(arrival_ns, at_rest, misfit);
+            return self.take_timed(arrival_ns, at_rest, misfit, jumps);
         };
         let p = self.period_ns;
         // Kept in range so the step arithmetic cannot underflow.
@@ -407,7 +422,13 @@ impl SampleClock {
 
     /// A frame of a sensor without a counter: its steps from the time since the last sample
     /// (see the module's docs).
-    fn take_timed(&mut self, arrival_ns: u64, at_rest: bool, misfit: &dyn Fn(u64) -> f64) -> (FrameCheck, Option<u64>) {
+    fn take_timed(
+        &mut self,
+        arrival_ns: u64,
+        at_rest: bool,
+        misfit: &dyn Fn(u64) -> f64,
+        jumps: &dyn Fn(u64) -> bool,
+    ) -> (FrameCheck, Option<u64>) {
         let p = self.period_ns as i64;
         if self.last_arrival_ns.is_some_and(|t| arrival_ns < t) {
             self.out_of_order += 1;
@@ -435,7 +456,10 @@ impl SampleClock {
         let provisional = std::mem::take(&mut self.provisional_ns);
         let ambiguity = if in_burst { 0 } else { provisional };
         let silence = steps >= 3 && !guessed && steps * p as u64 <= COUNTERLESS_BACKLOG_NS;
-        if (in_burst || silence) && fits(1) {
+        // A silence up to COUNTERLESS_BACKLOG_NS keeps the grid's phase (the sender's own),
+        // whichever way it is read: a frame after it delivered late is not dated late.
+        let on_grid = (in_burst || silence) && fits(1);
+        if on_grid {
             // After a silence, or inside a burst: the frame is the next sample of a delayed
             // backlog (a stalled sender's) or the first after lost ones (dated by its time, within
             // two periods). Where the sample tells the two apart (a moving slider: the silence's
@@ -449,6 +473,9 @@ impl SampleClock {
                 Some(k) if delayed > DECIDED_RATIO * misfit(at(k)) && delayed > 0.0 => steps = k,
                 Some(k) if misfit(at(k)) > DECIDED_RATIO * delayed && misfit(at(k)) > 0.0 => steps = 1,
                 _ if in_burst => steps = 1,
+                // Dated one period on it would be a jump: it was not delayed (the sender lost
+                // them), and its time dates it, as any frame after lost ones.
+                Some(k) if jumps(at(1)) => steps = if jumps(at(steps)) { k } else { steps },
                 _ => {
                     self.provisional_ns = (steps - 1) * p as u64;
                     self.guessed_delay = true;
@@ -475,7 +502,7 @@ impl SampleClock {
             }
         };
         self.lost_frames += lost;
-        if steps > RESYNC_PERIODS {
+        if steps > RESYNC_PERIODS && !on_grid {
             // A sensor back after a silence: its first frame is dated by its arrival.
             self.last_gap_lost = lost;
             self.restart(arrival_ns, arrival_ns.max(t0 + 1), 0);

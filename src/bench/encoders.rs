@@ -35,7 +35,25 @@ impl Bench {
                 .as_ref()
                 .is_some_and(|p| e.x_m - tr.x0_m > p.end_m() + 0.05)
         });
-        if let Some((nu, sigma)) = jump.filter(|_| upper && !past_end && (self.trial.is_some() || was_moving)) {
+        // Nor the first motion of a trial whose slider was released during a silence: the
+        // filter, at rest, could not see it coming; the release is dated back from it.
+        let first_motion = !was_moving && self.trial.as_ref().is_some_and(|tr| !tr.release_dated);
+        if let (true, true, Some(tr)) = (upper && first_motion, jump.is_some(), self.trial.as_ref()) {
+            // Restart the filter as the launch has it: uniform acceleration from the release
+            // (the twin's at its start), over the travel from rest.
+            let dx = (e.x_m - tr.x0_m).max(0.0);
+            let a0 = tr
+                .prediction
+                .as_ref()
+                .and_then(|p| p.at(0.0))
+                .map_or(e.a_mps2, |p| p.a_mps2)
+                .max(1.0);
+            self.upper.reset_moving(e.x_m, (2.0 * a0 * dx).sqrt(), a0);
+        }
+        let e = self.upper_or(upper, e);
+        if let Some((nu, sigma)) =
+            jump.filter(|_| upper && !past_end && !first_motion && (self.trial.is_some() || was_moving))
+        {
             // An estimate that jumps: the position is not where any motion could have taken it.
             self.measurement_invalid(
                 e.t_ns,
@@ -56,6 +74,15 @@ impl Bench {
         });
         if upper {
             self.on_upper(t, e, records);
+        }
+    }
+
+    /// The upper slider's estimate now if `upper` (after a restart), else `e`.
+    fn upper_or(&self, upper: bool, e: super::estimator::Estimate) -> super::estimator::Estimate {
+        if upper {
+            self.upper.estimate()
+        } else {
+            e
         }
     }
 

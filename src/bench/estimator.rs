@@ -59,6 +59,9 @@ pub struct SliderEstimator {
     /// The last correction's gain `[x, v, a]` per metre of innovation: how far a position
     /// off by δ moves each estimate (δ × gain).
     pub gain: [f64; 3],
+    /// The velocity before the last update (a sample found misdated a frame late was taken at
+    /// about that rate).
+    pub v_before_mps: f64,
 }
 
 impl SliderEstimator {
@@ -81,7 +84,20 @@ impl SliderEstimator {
             innovation_m: 0.0,
             innovation_sigma_m: 0.0,
             gain: [0.0; 3],
+            v_before_mps: 0.0,
         }
+    }
+
+    /// Restarts the filter moving: at `x_m` with `v_mps` and `a_mps2` (a slider released during
+    /// a silence, its first sample far from the rest the filter held), each as uncertain as a
+    /// fresh start.
+    pub fn reset_moving(&mut self, x_m: f64, v_mps: f64, a_mps2: f64) {
+        self.x = Vector3::new(x_m, v_mps, a_mps2);
+        self.p = Matrix3::from_diagonal(&Vector3::new(
+            self.r,
+            1e-2 + (0.1 * v_mps).powi(2),
+            1e2 + (0.3 * a_mps2).powi(2),
+        ));
     }
 
     /// Restarts the filter at rest at `x_m` (a new trial).
@@ -129,6 +145,7 @@ impl SliderEstimator {
     /// the frame's sample time (unless the frame is dropped).
     pub fn update(&mut self, t_ns: u64, position_m: f64, counter: Option<u32>) -> FrameCheck {
         let previous = self.clock.last_t_ns();
+        self.v_before_mps = self.x[1];
         self.innovation_m = 0.0;
         // Where the time alone cannot tell which period a sample is from, its position can.
         let (x, t0) = (self.x, previous.unwrap_or(0));
@@ -136,7 +153,16 @@ impl SliderEstimator {
             let dt = t.saturating_sub(t0) as f64 * 1e-9;
             (x[0] + x[1] * dt + 0.5 * x[2] * dt * dt - position_m).abs()
         };
-        let (check, sample) = self.clock.take_fitting(t_ns, counter, self.at_rest(), &misfit);
+        // Dated at `t`, would the sample be a jump ([`SliderEstimator::jumped`])?
+        let (p, r) = (self.p, self.r);
+        let jumps = |t: u64| {
+            let dt = t.saturating_sub(t0) as f64 * 1e-9;
+            let f = Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
+            let q = self.q * dt.powi(5) / 20.0;
+            let sigma = ((f * p * f.transpose())[(0, 0)] + q + r).max(0.0).sqrt();
+            misfit(t) > JUMP_MIN_M.max(JUMP_SIGMAS * sigma)
+        };
+        let (check, sample) = self.clock.take_judged(t_ns, counter, self.at_rest(), &misfit, &jumps);
         let Some(t) = sample else { return check };
         if self.last_position == Some(position_m) {
             self.repeated_positions += 1;

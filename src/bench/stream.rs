@@ -40,7 +40,7 @@ impl Bench {
             });
             // What the ambiguity costs: nothing where the signal did not change over it.
             let ambiguity_ns = self.sample_clock(role).map_or(0, SampleClock::ambiguity_ns);
-            if let Some(cost) = self.timing_uncertainty(t, role, ambiguity_ns) {
+            if let Some(cost) = self.timing_uncertainty(t, role, why, ambiguity_ns) {
                 self.measurement_invalid(
                     t,
                     format!("{detail}: {cost}"),

@@ -24,6 +24,7 @@
 //!
 //! [`SampleClock::ambiguity_ns`]: super::clock::SampleClock::ambiguity_ns
 
+use super::clock::Unresolved;
 use super::monitor::Quantity;
 use super::Bench;
 use crate::protocol::map::Role;
@@ -98,7 +99,13 @@ impl Bench {
     /// A frame of `role` whose sample time is ambiguous by `ambiguity_ns`: its value
     /// uncertainty, added to the trial's (or the stretch before a release); `Some(why)` when a
     /// figure it bears on can no longer be judged (the numbers said).
-    pub(super) fn timing_uncertainty(&mut self, t: u64, role: Role, ambiguity_ns: u64) -> Option<String> {
+    pub(super) fn timing_uncertainty(
+        &mut self,
+        t: u64,
+        role: Role,
+        why: Unresolved,
+        ambiguity_ns: u64,
+    ) -> Option<String> {
         let u_t = date_u_s(ambiguity_ns);
         let mut c = TimingUncertainty {
             last_ns: t.max(1),
@@ -106,7 +113,11 @@ impl Bench {
         };
         let (rate, unit, value_u) = match role {
             Role::UpperPosition => {
-                let v = self.upper.estimate().v_mps.abs();
+                // A delay found not confirmed is the sample before this one's: at its rate.
+                let v = match why {
+                    Unresolved::Delay => self.upper.v_before_mps.abs(),
+                    _ => self.upper.estimate().v_mps.abs(),
+                };
                 let u_x = v * u_t;
                 // At rest before a release the filter starts afresh at the release: only the
                 // rest position keeps the sample (by `u_x`, a fraction of a millimetre).
