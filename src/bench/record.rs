@@ -271,7 +271,7 @@ impl<'a> Measured<'a> {
             u => (1.0, u),
         };
         let (v, u) = (self.value * scale, self.u * scale);
-        if !(u.is_finite() && u > 0.0) || !v.is_finite() {
+        if !(u.is_finite() && u > 0.0 && v.is_finite()) {
             return (v, None, 3, unit);
         }
         let exp = u.log10().floor() as i32;
