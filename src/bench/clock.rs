@@ -31,10 +31,15 @@
 //! **Without a counter** (a bought sensor often has none) the steps come from the time alone:
 //! the periods between the grid and the arrival, less the envelope's offset, rounded, at least
 //! one (a sensor sends one frame per period). Delivery jitter below half a period is filtered as
-//! above; a longer silence is a gap of that many lost frames, detected by time. Frames coming
-//! faster than the period (dated ahead of their arrival) are a delayed backlog that time alone
-//! cannot date: the clock restarts at the arrival, [`Unresolved::Burst`], and the frames the
-//! silence before it was counted as losing are taken back.
+//! above. After a silence of three periods or more (up to 100 ms) the frame
+//! is the next sample of a delayed backlog or the first after lost ones: where the sample tells
+//! them apart (the estimator's `misfit`, or a date that would make it a jump), it decides;
+//! otherwise it is taken as delayed, and a burst after it confirms that, while a frame at its
+//! own pace leaves it [`Unresolved::Delay`], ambiguous by the silence. Frames coming faster than
+//! the period where the grid is already at their arrival cannot be dated by time alone: the
+//! clock restarts at the arrival, [`Unresolved::Burst`], and the frames the silence before was
+//! counted as losing are taken back. Each unresolved frame says how far its date may be off
+//! ([`SampleClock::ambiguity_ns`]); the bench makes a value uncertainty of it.
 //!
 //! **Period.** The map's `period_s`, else the DBC's cycle time; with neither, the clock dates
 //! frames by arrival until it has seen [`LEARN_INTERVALS`] intervals and takes their median.
