@@ -291,8 +291,7 @@ fn read_outcome(
     let phase = deviations
         .first()
         .map(|f| phase_of(f))
-        .map(|p| reading_phase.map_or(p, |r| earlier(p, r)))
-        .or(reading_phase);
+        .map(|p| reading_phase.map_or(p, |r| earlier(p, r)));
     let cause = summary
         .and_then(|t| t.causes.first().map(|c| c.cause))
         .or_else(|| deviations.iter().find_map(|f| cause_of(f)))
@@ -302,7 +301,9 @@ fn read_outcome(
         fired,
         trial: summary.is_some(),
         judged,
-        detected: !deviations.is_empty() || reading_phase.is_some(),
+        // What the bench said, its flags: a reading above its threshold without one (a tube's
+        // |r| beyond its width for less than the persistence time) is not a detection.
+        detected: !deviations.is_empty(),
         detected_tubes: !tubes.is_empty(),
         abort: deviations.iter().any(|f| f.severity == Severity::Abort),
         sensor_flag: flags.iter().any(|f| is_stream(f.kind)),
