@@ -224,7 +224,23 @@ impl Bench {
             return (Vec::new(), Vec::new());
         };
         if tr.is_invalid() {
-            return (Vec::new(), Vec::new());
+            // No figure is judged, so no deviation competes: what was flagged is the sensors'
+            // stream (an encoder silent, stuck, or dated beyond what its physics allows).
+            let stream = tr.flags().iter().any(|f| {
+                matches!(
+                    f.kind,
+                    FlagKind::SensorStale | FlagKind::SensorStuck | FlagKind::MeasurementInvalid
+                )
+            });
+            let causes = if stream {
+                vec![RankedCause {
+                    cause: super::detect::Cause::EncoderFault,
+                    score: 1.0,
+                }]
+            } else {
+                Vec::new()
+            };
+            return (Vec::new(), causes);
         }
         let end_z = det.settings.end_z;
         let mut readings: Vec<DetectorReading> = Quantity::ALL

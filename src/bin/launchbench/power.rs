@@ -54,6 +54,10 @@ pub struct PowerArgs {
     /// nominal variation perturbs it further.
     #[arg(long = "plant-set", value_name = "KEY=VALUE")]
     plant_set: Vec<launchbench::config::Override>,
+    /// Seconds each firing waits armed before the fire command (the procedure judged: the
+    /// leak check's power grows with the wait; a 1 %/s leak needs about 0.26 s at 1 kHz).
+    #[arg(long, value_name = "S", default_value_t = Timeline::default().armed_s)]
+    armed: f64,
     /// Write power.json and power.html into this directory.
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
@@ -72,6 +76,9 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
         .context("the plant's config (--plant-set)")?;
     if !(a.false_alarm > 0.0 && a.false_alarm < 1.0) {
         anyhow::bail!("--false-alarm {}: a probability in (0, 1)", a.false_alarm);
+    }
+    if !(a.armed > 0.0 && a.armed <= 10.0) {
+        anyhow::bail!("--armed {}: seconds armed before the fire command, in (0, 10]", a.armed);
     }
     if a.firings == 0 || a.nominal == 0 {
         anyhow::bail!(power::PowerError::NoFirings(a.firings.min(a.nominal)));
@@ -107,7 +114,10 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
         firings_per_point: a.firings,
         faults,
         variation: Variation::around(&cfg),
-        timeline: Timeline::default(),
+        timeline: Timeline {
+            armed_s: a.armed,
+            ..Timeline::default()
+        },
     };
     eprintln!(
         "power: {} firings ({} nominal, {} per magnitude) on {} threads…",
