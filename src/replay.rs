@@ -277,6 +277,34 @@ pub fn attached_config(s: &Session, overrides: &[config::Override]) -> Result<Be
     })
 }
 
+/// One of a session's inputs into `bench`, as the live loop gave it; returns the input's time.
+pub fn feed(bench: &mut Bench, input: &Input, records: &mut Vec<Record>, send: &mut Vec<Frame>) -> u64 {
+    match input {
+        Input::Frame(f) => {
+            bench.on_frame(f, records, send);
+            f.t_ns
+        }
+        Input::Tick(t) => {
+            bench.tick(*t, records, send);
+            *t
+        }
+        Input::UavMass { t_ns, kg } => {
+            // The first one is the mass the bench started with; record it like the bench did.
+            bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
+            *t_ns
+        }
+        // An outage as the live core saw it.
+        Input::Bus { t_ns, up, detail } => {
+            if *up {
+                bench.bus_up(*t_ns, detail, records);
+            } else {
+                bench.bus_down(*t_ns, detail, records);
+            }
+            *t_ns
+        }
+    }
+}
+
 /// Runs the core on the session's inputs. Pure: no clock, no I/O.
 pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
     let mut bench = Bench::new(&cfg.launcher, &cfg.solver, &cfg.bench, cfg.bus.clone(), None);
@@ -288,30 +316,10 @@ pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
     let mut lost_at_last_trial = 0;
     let mut gaps_after_ns = 0u64;
     for input in &s.inputs {
-        let t = match input {
-            Input::Frame(f) => {
-                bench.on_frame(f, &mut records, &mut send);
-                out.frames += 1;
-                f.t_ns
-            }
-            Input::Tick(t) => {
-                bench.tick(*t, &mut records, &mut send);
-                *t
-            }
-            Input::UavMass { t_ns, kg } => {
-                // The first one is the mass the bench started with; record it like the bench did.
-                bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
-                *t_ns
-            }
-            Input::Bus { t_ns, up, detail } => {
-                if *up {
-                    bench.bus_up(*t_ns, detail, &mut records);
-                } else {
-                    bench.bus_down(*t_ns, detail, &mut records);
-                }
-                *t_ns
-            }
-        };
+        let t = feed(&mut bench, input, &mut records, &mut send);
+        if matches!(input, Input::Frame(_)) {
+            out.frames += 1;
+        }
         first.get_or_insert(t);
         last = last.max(t);
         if bench.trials().len() > out.lost_frames_per_trial.len() {

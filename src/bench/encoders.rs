@@ -42,12 +42,7 @@ impl Bench {
             // Restart the filter as the launch has it: uniform acceleration from the release
             // (the twin's at its start), over the travel from rest.
             let dx = (e.x_m - tr.x0_m).max(0.0);
-            let a0 = tr
-                .prediction
-                .as_ref()
-                .and_then(|p| p.at(0.0))
-                .map_or(e.a_mps2, |p| p.a_mps2)
-                .max(1.0);
+            let a0 = tr.start_acceleration_mps2(e.a_mps2);
             self.upper.reset_moving(e.x_m, (2.0 * a0 * dx).sqrt(), a0);
         }
         let e = self.upper_or(upper, e);

@@ -94,6 +94,16 @@ impl Trial {
         self.raise(f)
     }
 
+    /// The acceleration the launch starts with: the twin's at its start (else `estimated`), at
+    /// least 1 m/s² (what dates a release from its first motion, and restarts a filter there).
+    pub(super) fn start_acceleration_mps2(&self, estimated: f64) -> f64 {
+        self.prediction
+            .as_ref()
+            .and_then(|p| p.at(0.0))
+            .map_or(estimated, |p| p.a_mps2)
+            .max(1.0)
+    }
+
     /// The status flag bits its flags have set.
     pub(super) fn flag_bits(&self) -> u16 {
         self.flag_bits
@@ -245,12 +255,7 @@ impl Bench {
             // The first motion dates the release on the sensor's own clock: the state frame
             // may have come late (the launcher stalled after firing and then sent its backlog).
             tr.release_dated = true;
-            let a0 = tr
-                .prediction
-                .as_ref()
-                .and_then(|p| p.at(0.0))
-                .map_or(e.a_mps2, |p| p.a_mps2)
-                .max(1.0);
+            let a0 = tr.start_acceleration_mps2(e.a_mps2);
             let from_motion = ts.saturating_sub(((2.0 * x / a0).sqrt() * 1e9) as u64);
             if from_motion + 1_000_000 < tr.release_ns {
                 let shift_ms = (tr.release_ns - from_motion) as f64 * 1e-6;

@@ -36,7 +36,7 @@ use crate::bench::record::{Record, Residuals};
 use crate::bench::Bench;
 use crate::config::BenchConfig;
 use crate::model::STANDARD_GRAVITY_MPS2;
-use crate::replay::{Input, Session};
+use crate::replay::{feed, Session};
 
 /// Highest |ρ₁| an estimate is allowed (a residual that is a smooth curve would give 1 and no
 /// effective samples at all; one in a thousand samples independent is where it stops).
@@ -88,17 +88,7 @@ pub fn residuals_from_session(session: &Session, cfg: &BenchConfig) -> Vec<Trial
     let mut last = Residuals::default();
     let mut x_m = 0.0;
     for input in &session.inputs {
-        match input {
-            Input::Frame(f) => bench.on_frame(f, &mut records, &mut send),
-            Input::Tick(t) => bench.tick(*t, &mut records, &mut send),
-            Input::UavMass { t_ns, kg } => bench.set_uav_mass(*t_ns, *kg, &mut Vec::new()),
-            Input::Bus { t_ns, up: true, detail } => bench.bus_up(*t_ns, detail, &mut records),
-            Input::Bus {
-                t_ns,
-                up: false,
-                detail,
-            } => bench.bus_down(*t_ns, detail, &mut records),
-        }
+        feed(&mut bench, input, &mut records, &mut send);
         send.clear();
         for r in records.drain(..) {
             match r {
@@ -282,6 +272,26 @@ pub struct NoiseEstimate {
     pub bias_standard_error: [f64; 5],
     pub launch_velocity_bound: FigureBound,
     pub peak_acceleration_bound: FigureBound,
+}
+
+impl NoiseEstimate {
+    /// The launch figures as reports list them: name, unit, noise, and how its σ was bounded.
+    pub fn figures(&self) -> [(&'static str, &'static str, FigureNoise, FigureBound); 2] {
+        [
+            (
+                "launch velocity",
+                "m/s",
+                self.model.launch_velocity,
+                self.launch_velocity_bound,
+            ),
+            (
+                "peak acceleration",
+                "m/s²",
+                self.model.peak_acceleration,
+                self.peak_acceleration_bound,
+            ),
+        ]
+    }
 }
 
 /// A per-channel array as a map by the channel's name (as `NoiseModel` names its fields).

@@ -15,7 +15,7 @@ use crate::bench::{Bench, EventKind, Record, Slider, TrialSummary};
 use crate::config::BenchConfig;
 use crate::model::ModelError;
 use crate::protocol::map::{BusMap, Role};
-use crate::replay::{Input, Session};
+use crate::replay::{feed, Session};
 use std::collections::VecDeque;
 
 /// Velocity noise below this is not believed (a noiseless simulation): 1 mm/s.
@@ -275,18 +275,7 @@ pub fn trials_from_session(session: &Session, cfg: &BenchConfig, first_number: u
     };
     let (mut records, mut send) = (Vec::with_capacity(64), Vec::with_capacity(8));
     for input in &session.inputs {
-        match input {
-            Input::Frame(f) => bench.on_frame(f, &mut records, &mut send),
-            Input::Tick(t) => bench.tick(*t, &mut records, &mut send),
-            Input::UavMass { t_ns, kg } => bench.set_uav_mass(*t_ns, *kg, &mut Vec::new()),
-            // An outage as the live core saw it.
-            Input::Bus { t_ns, up: true, detail } => bench.bus_up(*t_ns, detail, &mut records),
-            Input::Bus {
-                t_ns,
-                up: false,
-                detail,
-            } => bench.bus_down(*t_ns, detail, &mut records),
-        }
+        feed(&mut bench, input, &mut records, &mut send);
         send.clear();
         for r in records.drain(..) {
             c.on_record(&r);

@@ -204,20 +204,7 @@ fn noise_table(n: &NoiseEstimate, detect: Option<&DetectorSettings>) -> String {
             u = q.unit()
         );
     }
-    for (name, unit, f, b) in [
-        (
-            "launch velocity",
-            "m/s",
-            n.model.launch_velocity,
-            n.launch_velocity_bound,
-        ),
-        (
-            "peak acceleration",
-            "m/s²",
-            n.model.peak_acceleration,
-            n.peak_acceleration_bound,
-        ),
-    ] {
+    for (name, unit, f, b) in n.figures() {
         let _ = writeln!(
             h,
             "<tr><td>{name}</td><td>{} {unit}</td><td>{} {unit}</td><td colspan=\"3\">{} firing(s); set by the {}: \

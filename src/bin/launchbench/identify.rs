@@ -458,20 +458,7 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
             n.samples[q as usize]
         )?;
     }
-    for (name, unit, f, b) in [
-        (
-            "launch velocity",
-            "m/s",
-            n.model.launch_velocity,
-            n.launch_velocity_bound,
-        ),
-        (
-            "peak acceleration",
-            "m/s²",
-            n.model.peak_acceleration,
-            n.peak_acceleration_bound,
-        ),
-    ] {
+    for (name, unit, f, b) in n.figures() {
         writeln!(
             out,
             "  {:<18} {:>28} {:>14}   {} firing(s), σ set by the {} (firings' s {}; floor {})",
