@@ -22,6 +22,7 @@
 //!   field.
 //! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
 //! - [`identify`]: the twin fitted to a launcher's own recorded firings.
+//! - [`excerpt`]: foreign text (a file's, a bus's) escaped and cut short before it is printed.
 //! - [`survey`]: a launcher's bus surveyed for onboarding: rates, counters, candidate signals.
 //! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
 //!   messages.
@@ -41,6 +42,7 @@ pub mod campaign;
 pub mod can;
 pub mod config;
 pub mod design;
+pub mod excerpt;
 pub mod identify;
 pub mod launcher;
 pub mod lockstep;
