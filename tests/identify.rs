@@ -3,8 +3,9 @@
 //! and the bench run in lock step on simulated time (exact, independent of machine load); the
 //! campaign is recorded to MCAP (as `accept` records) and to a candump log.
 //!
-//! Firings: 400, 460 and 531 kPa (fitted), 490 kPa (held out), and a fifth at 450 kPa with a
-//! cylinder leak (the outlier), all with the config's 20 kg UAV (so that the candump log, which
+//! Firings: 400, 460 and 531 kPa (fitted), 490 kPa (held out), and a fifth at 450 kPa with
+//! 400 N of extra friction (the outlier: a leak would now be caught before the release, the
+//! permit withheld, the firing never made), all with the config's 20 kg UAV (so that the candump log, which
 //! carries no mass, is the same campaign).
 
 use launchbench::bench::{Record, TrialSummary};
@@ -47,7 +48,7 @@ inflation_pressure_pa = 490000.0
 [[trial]]
 uav_mass_kg = 20.0
 inflation_pressure_pa = 450000.0
-label = "leak"
+label = "extra friction"
 
 [criteria]
 # The campaign only drives the firings; identify judges nothing. A plan needs a criterion.
@@ -87,7 +88,7 @@ fn campaign() -> &'static Files {
         let plan = campaign::parse_plan("identify-plan.toml", PLAN).unwrap();
         let opts = LauncherOptions {
             charge_time_s: plan.charge_time_s,
-            faults: vec!["leak:rate=0.3,firing=5".parse().unwrap()],
+            faults: vec!["friction:n=400,firing=5".parse().unwrap()],
             ..LauncherOptions::default()
         };
         let mut ls = Lockstep::new(&cfg, opts.clone());
@@ -284,24 +285,24 @@ fn recovers_the_changed_plant_and_predicts_the_held_out_firing() {
 }
 
 #[test]
-fn a_leak_firing_is_named_and_does_not_move_the_fit() {
+fn a_faulty_firing_is_named_and_does_not_move_the_fit() {
     let files = campaign();
     let cfg = config::reference();
     let (_, trials) = trials_of(&files.mcap, &cfg);
     let clean = fit(&cfg, &trials, &[1, 2, 3], &[]);
-    let with_leak = fit(&cfg, &trials, &[1, 2, 3, 5], &[]);
+    let with_fault = fit(&cfg, &trials, &[1, 2, 3, 5], &[]);
     eprintln!("fit on 1, 2, 3:");
     describe(&clean);
-    eprintln!("fit on 1, 2, 3, 5 (leak):");
-    describe(&with_leak);
-    let leak = with_leak.trials.iter().find(|t| t.trial == 5).unwrap();
-    assert!(leak.outlier, "{leak:?}");
-    assert!(with_leak.trials.iter().filter(|t| t.outlier).count() == 1);
-    for (a, b) in clean.params.iter().zip(&with_leak.params) {
+    eprintln!("fit on 1, 2, 3, 5 (extra friction):");
+    describe(&with_fault);
+    let faulty = with_fault.trials.iter().find(|t| t.trial == 5).unwrap();
+    assert!(faulty.outlier, "{faulty:?}");
+    assert!(with_fault.trials.iter().filter(|t| t.outlier).count() == 1);
+    for (a, b) in clean.params.iter().zip(&with_fault.params) {
         let se = a.standard_error.min(b.standard_error);
         assert!(
             (a.value - b.value).abs() < se,
-            "{}: {} without the leak, {} with it, standard error {se}",
+            "{}: {} without the faulty firing, {} with it, standard error {se}",
             a.name,
             a.value,
             b.value

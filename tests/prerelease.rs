@@ -412,3 +412,57 @@ fn the_pre_release_flags_name_the_cause_of_the_launchs_deviations() {
         assert!(f.cause.contains("bias"), "{}: {}", f.kind, f.cause);
     }
 }
+
+/// The twin's charge is the armed charge: a firing armed for less than the pre-release window
+/// (20 ms of 50) does not average the charge's ramp into it, and a state frame that comes late
+/// in a backlog (the launcher stalled across the fire command) leaves the whole window.
+#[test]
+fn the_twins_charge_is_the_armed_charge_however_short_the_wait_or_late_the_state_frame() {
+    let cfg = config::reference();
+    let target_pa = 450_000.0;
+    let summary = |s: &Lockstep| {
+        let t = s.bench.trials().first().cloned().expect("a trial");
+        (t.inflation_pressure_pa, t.inflation_pressure_u_pa)
+    };
+    for seed in 1..=3 {
+        let f = |fire_ms| Firing {
+            pressure_pa: target_pa,
+            charge_ms: 100,
+            fire_ms,
+            end_ms: fire_ms + 600,
+            seed,
+            faults: vec![],
+        };
+        // Armed 0.5 s after the charge command, fired 20 ms later.
+        let short = run(&cfg, &f(620));
+        assert!(armed_at(&short) < 620 * MS);
+        let (p, u) = summary(&short);
+        assert!(u > 50.0 && u < 300.0, "u {u} Pa: from the 20 armed samples' scatter");
+        assert!(
+            (p - target_pa).abs() < 4.0 * u,
+            "seed {seed}: armed 20 ms: {p} Pa ± {u}"
+        );
+        // Stalled from 20 ms before the fire command (its permit still valid) to 35 ms after.
+        let opts = LauncherOptions {
+            seed,
+            ..Default::default()
+        };
+        let mut s = Lockstep::new(&cfg, opts);
+        s.launcher_stalls = vec![(880 * MS, 935 * MS)];
+        s.run_until(100 * MS);
+        s.command(FireCommand::charge(target_pa, cfg.launcher.uav_mass_kg).to_frame());
+        s.run_until(900 * MS);
+        s.command(FireCommand::fire().to_frame());
+        s.run_until(1500 * MS);
+        let (p, u) = summary(&s);
+        let (_, u_punctual) = summary(&run(&cfg, &f(900)));
+        assert!(
+            u < 1.2 * u_punctual,
+            "seed {seed}: the whole window: u {u} vs {u_punctual} Pa"
+        );
+        assert!(
+            (p - target_pa).abs() < 4.0 * u,
+            "seed {seed}: stalled across the fire: {p} Pa ± {u}"
+        );
+    }
+}

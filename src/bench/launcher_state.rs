@@ -15,6 +15,11 @@ impl Bench {
         if state != previous {
             self.outage_inhibit_on_state(state);
             self.prerelease_on_state(previous, state);
+            match state {
+                Some(LauncherState::Armed) => self.prerelease.armed_since_ns = Some(t),
+                Some(LauncherState::Firing) => {}
+                _ => self.prerelease.armed_since_ns = None,
+            }
             records.push(Record::Event {
                 t_ns: t,
                 kind: EventKind::State,

@@ -379,6 +379,9 @@ pub(super) struct PreRelease {
     /// the latest idle phase's (bias), for the trial's detector readings; None before a look.
     pub(super) leak_peak: Option<f64>,
     pub(super) bias_peak: Option<f64>,
+    /// When the launcher said it was armed (kept through the firing that follows): the charge's
+    /// ramp before it is not the charge the twin starts from.
+    pub(super) armed_since_ns: Option<u64>,
 }
 
 impl PreRelease {
@@ -396,6 +399,7 @@ impl PreRelease {
             bias_pa: None,
             leak_peak: None,
             bias_peak: None,
+            armed_since_ns: None,
         }
     }
 }

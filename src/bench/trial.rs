@@ -439,10 +439,24 @@ impl Bench {
             _ => t_seen,
         };
         let window = (self.settings.pre_release_window_s * 1e9) as u64;
+        // The window ends at the newest sample dated before the release, not at the frame that
+        // said so: a state frame that came late in a backlog would otherwise leave only the
+        // window's first part, and the twin's charge as noisy as that part. It starts no earlier
+        // than the launcher said it was armed: a firing armed for less than the window would
+        // otherwise average the charge's ramp into the twin's charge (biased low, by 0.4 kPa
+        // for 10 ms of ramp in 50).
+        let end = self
+            .pressure
+            .iter()
+            .rev()
+            .map(|&(tp, _)| tp)
+            .find(|&tp| tp <= t)
+            .unwrap_or(t);
+        let armed_ns = self.prerelease.armed_since_ns.unwrap_or(0);
         let before: Vec<f64> = self
             .pressure
             .iter()
-            .filter(|&&(tp, _)| tp <= t && t - tp <= window)
+            .filter(|&&(tp, _)| tp <= end && end - tp <= window && tp >= armed_ns)
             .map(|&(_, p)| p)
             .collect();
         let inflation = if before.is_empty() {

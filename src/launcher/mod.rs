@@ -128,6 +128,8 @@ pub struct VirtualLauncher {
     /// State and released flag before the last change: what a LAUNCHER_STATE frame due before
     /// it says, when a late tick sends it.
     before: (LauncherState, bool),
+    /// When the state before the last change began (a late tick's pressure samples due then).
+    before_since_ns: u64,
     /// When the state last changed, until the tick that sends the frame saying so.
     state_change_ns: Option<u64>,
     pressure_pa: f64,
@@ -199,6 +201,7 @@ impl VirtualLauncher {
             state: LauncherState::Idle,
             state_since_ns: 0,
             before: (LauncherState::Idle, false),
+            before_since_ns: 0,
             state_change_ns: None,
             pressure_pa: 0.0,
             firing: None,
@@ -232,6 +235,7 @@ impl VirtualLauncher {
     fn set_state(&mut self, s: LauncherState, t_ns: u64) {
         if s != self.state {
             self.before = (self.state, self.released);
+            self.before_since_ns = self.state_since_ns;
             self.state = s;
             self.state_since_ns = t_ns;
             // LAUNCHER_STATE goes out on every change too (see `tick`).
@@ -363,17 +367,13 @@ impl VirtualLauncher {
         let since = (t_ns - self.state_since_ns) as f64 * 1e-9;
         match self.state {
             LauncherState::Charging => {
-                let rate = self.target_pa / self.opts.charge_time_s.max(1e-3);
-                self.pressure_pa = (rate * since).min(self.target_pa);
+                self.pressure_pa = self.state_pressure_pa(LauncherState::Charging, self.state_since_ns, t_ns);
                 if self.pressure_pa >= self.target_pa {
                     self.set_state(LauncherState::Armed, t_ns);
                 }
             }
             LauncherState::Armed => {
-                // A leak drains the armed cylinder too.
-                self.pressure_pa = (self.target_pa + self.launcher.cylinder.atmospheric_pressure_pa)
-                    * self.disturbance(t_s).charge_fraction
-                    - self.launcher.cylinder.atmospheric_pressure_pa;
+                self.pressure_pa = self.state_pressure_pa(LauncherState::Armed, self.state_since_ns, t_ns);
                 if self.opts.auto_fire_s.is_some_and(|a| t_s >= a) && self.releases.is_empty() {
                     self.fire(t_ns);
                 }
@@ -392,6 +392,34 @@ impl VirtualLauncher {
         }
     }
 
+    /// The cylinder's gauge pressure at `t_ns` in `state` (entered at `since_ns`) outside a
+    /// firing: vented at rest, the charge's ramp, the armed charge (a leak drains it too); after
+    /// a firing what it left. One formula for the tick and for samples a late tick owes.
+    pub(super) fn state_pressure_pa(&self, state: LauncherState, since_ns: u64, t_ns: u64) -> f64 {
+        match state {
+            LauncherState::Idle => 0.0,
+            LauncherState::Charging => {
+                let rate = self.target_pa / self.opts.charge_time_s.max(1e-3);
+                (rate * t_ns.saturating_sub(since_ns) as f64 * 1e-9).min(self.target_pa)
+            }
+            LauncherState::Armed => {
+                let atm = self.launcher.cylinder.atmospheric_pressure_pa;
+                (self.target_pa + atm) * self.disturbance(t_ns as f64 * 1e-9).charge_fraction - atm
+            }
+            LauncherState::Firing | LauncherState::Stopped | LauncherState::Fault => self.pressure_pa,
+        }
+    }
+
+    /// The pressure outside a firing at `due_ns`, in whichever state the launcher was in then
+    /// (the current one or the one before it).
+    pub(super) fn pressure_at(&self, due_ns: u64) -> f64 {
+        if due_ns >= self.state_since_ns {
+            self.state_pressure_pa(self.state, self.state_since_ns, due_ns)
+        } else {
+            self.state_pressure_pa(self.before.0, self.before_since_ns, due_ns)
+        }
+    }
+
     /// Firing: the plant integrated up to `t_ns` (its steps kept for the sensors' due times),
     /// the release when the UAV leaves, dated at the release itself.
     fn integrate_firing(&mut self, t_ns: u64, t_s: f64) {
@@ -400,6 +428,11 @@ impl VirtualLauncher {
         let mut ended = None;
         if self.prev_sample.0 != 0 {
             self.trace.push(self.prev_sample);
+        } else if let Some(fr) = self.firing.as_ref().filter(|fr| fr.t_s == 0.0) {
+            // The firing's first tick: the pinned launcher at the fire command starts the
+            // trace, so samples a late tick owes from before its first step carry that, not
+            // this tick's (a stall across the fire command would date the motion early).
+            self.trace.push((fr.start_ns, self.sample));
         }
         if let Some(fr) = self.firing.as_mut() {
             fr.plant.set_disturbance(d);
@@ -527,7 +560,6 @@ mod tests {
         };
         let (_, punctual) = run(opts(), 1.0);
         let c = config::reference();
-        let codec = crate::protocol::codec().clone();
         let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &c.bus, opts());
         let (mut late, mut out) = (Vec::new(), Vec::new());
         for ms in (0..=1000u64).filter(|ms| !(790..830).contains(ms)) {
@@ -535,25 +567,84 @@ mod tests {
             late.append(&mut out);
         }
         let punctual: Vec<Frame> = punctual.into_iter().map(|(_, f)| f).collect();
-        // The same frames, in the same order: the state frame saying the firing is over comes
-        // between the encoder samples before and after the release, not before the whole burst.
+        // The state frame saying the firing is over comes between the encoder samples before
+        // and after the release, not before the whole burst.
+        assert_same_frames(&late, &punctual, "a stall across the release");
+    }
+
+    /// The frames of a launcher charged at 0.1 s, permitted at 0.5 s and fired at 0.6 s by
+    /// commands read as they come, ticked every ms except in `stalled` (ms): a loop that does
+    /// not run then and sends its backlog at its next tick. No noise (a late tick draws its noise
+    /// in another order).
+    fn commanded(stalled: std::ops::Range<u64>) -> Vec<Frame> {
+        let c = config::reference();
+        let opts = LauncherOptions {
+            // Armed at 0.3 s, well before the fire command.
+            charge_time_s: 0.2,
+            noise: SensorNoise {
+                pressure_pa: 0.0,
+                encoder_m: 0.0,
+                accel_mps2: 0.0,
+            },
+            ..Default::default()
+        };
+        let mut vl = VirtualLauncher::new(&c.launcher, c.solver.plant_step_s, &c.bus, opts);
+        let mut charge = [0u8; 8];
+        charge[0] = 1;
+        charge[1..5].copy_from_slice(&(450_000f32).to_le_bytes());
+        let (mut frames, mut out) = (Vec::new(), Vec::new());
+        for ms in 0..=1000u64 {
+            let t = ms * 1_000_000;
+            match ms {
+                100 => vl.handle(t, &Frame::data(ids::FIRE_COMMAND, &charge).unwrap()),
+                500 => vl.handle(t, &crate::protocol::permit::permit_frame(true, 1)),
+                600 => vl.handle(t, &Frame::data(ids::FIRE_COMMAND, &[2, 0, 0, 0, 0, 0, 0, 0]).unwrap()),
+                _ => {}
+            }
+            if !stalled.contains(&ms) {
+                vl.tick(t, &mut out);
+                frames.append(&mut out);
+            }
+        }
+        frames
+    }
+
+    /// `late` carries the frames of `punctual` in the same order with the same values: the
+    /// state frames exactly, the encoder and pressure samples within an encoder count (0.01 mm)
+    /// or 1 Pa (the punctual run samples between the plant's steps, the late one from them).
+    fn assert_same_frames(late: &[Frame], punctual: &[Frame], what: &str) {
+        let codec = crate::protocol::codec().clone();
         let ids = |v: &[Frame]| v.iter().map(|f| f.id).collect::<Vec<_>>();
-        assert_eq!(ids(&late), ids(&punctual), "the same frames in the same order");
+        assert_eq!(ids(late), ids(punctual), "{what}: the same frames in the same order");
         let first = |f: &Frame| {
             let mut v = [0.0; 8];
             codec.message(f.id).unwrap().decode_into(f.payload(), &mut v).unwrap();
             v[0]
         };
-        for (k, (a, b)) in late.iter().zip(&punctual).enumerate() {
+        for (k, (a, b)) in late.iter().zip(punctual).enumerate() {
             if a.id == 0x110 || a.id == 0x101 {
                 let (va, vb) = (first(a), first(b));
-                // Sampled from the plant's steps: within an encoder count (0.01 mm) or 1 Pa
-                // (the punctual run samples between steps, the late one from them).
                 let tol = if a.id == 0x110 { 1.5e-5 } else { 1.0 };
-                assert!((va - vb).abs() <= tol, "0x{:X} #{k}: {va} vs {vb}", a.id);
+                assert!((va - vb).abs() <= tol, "{what}: 0x{:X} #{k}: {va} vs {vb}", a.id);
             } else if a.id == 0x100 {
-                assert_eq!(a.data, b.data, "state frames");
+                assert_eq!(a.data, b.data, "{what}: state frames");
             }
+        }
+    }
+
+    /// A stall across a command: the samples owed from before it carry what the sensors
+    /// measured then (vented before the charge command, the pinned sliders before the fire
+    /// command), not what the late tick found.
+    #[test]
+    fn a_stall_across_a_command_sends_each_sample_as_it_was_then() {
+        let punctual = commanded(0..0);
+        for (stall, what) in [
+            (90..130, "a stall across the charge command"),
+            (480..520, "a stall across the permit"),
+            (590..640, "a stall across the fire command"),
+            (598..603, "a short stall across the fire command"),
+        ] {
+            assert_same_frames(&commanded(stall), &punctual, what);
         }
     }
 

@@ -101,6 +101,12 @@ impl VirtualLauncher {
     fn sample_at(&self, due_ns: u64, t_ns: u64) -> Sample {
         let s1 = self.sample;
         let i = self.trace.partition_point(|&(t, _)| t < due_ns);
+        if i == 0 && due_ns < t_ns {
+            // Before the trace's first point (the fire command): the launcher pinned there.
+            if let Some(&(_, s0)) = self.trace.first() {
+                return s0;
+            }
+        }
         if due_ns >= t_ns || i == 0 || i >= self.trace.len() {
             return s1;
         }
@@ -189,7 +195,11 @@ impl VirtualLauncher {
                             }
                         })
                         .sum();
-                    let p = if firing { s.pressure_pa } else { self.pressure_pa };
+                    let p = if firing {
+                        s.pressure_pa
+                    } else {
+                        self.pressure_at(due_ns)
+                    };
                     let p = p + bias + self.opts.noise.pressure_pa * self.gauss();
                     let absolute = self.bus.binding(role).is_some_and(|b| b.absolute);
                     if absolute {
