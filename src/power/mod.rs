@@ -15,7 +15,8 @@ pub use aggregate::{aggregate, PowerReport};
 pub use firing::{run_firing, run_firing_on, velocity_deficit, Outcome};
 pub use scenario::{Scenario, Timeline, Variation};
 
-use crate::bench::detect::Cause;
+use crate::bench::detect::{Cause, DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
+use crate::bench::noise::NoiseModel;
 use crate::launcher::{Fault, FaultKind};
 
 /// A fault the power run sweeps, by its one magnitude.
@@ -242,6 +243,39 @@ pub enum PowerError {
 }
 
 /// The families named in `list` (comma-separated; "all" or empty: every one).
+/// What judges a power run's firings, and the words for it: thresholds derived for
+/// `false_alarm` when one is asked for, else the config's own `[detect]` (what its trials are
+/// judged with), else derived for the default rate; without a noise model the tubes and the
+/// pre-release checks alone (`detect` is then what the config had).
+pub fn judged_by(
+    noise: Option<&NoiseModel>,
+    detect: Option<DetectorSettings>,
+    false_alarm: Option<f64>,
+) -> (Option<DetectorSettings>, String) {
+    let Some(noise) = noise else {
+        return (
+            detect,
+            "the hand-set tubes and the pre-release checks (the config has no [noise] model)".to_string(),
+        );
+    };
+    match (false_alarm, detect) {
+        (None, Some(d)) => (
+            Some(d),
+            format!(
+                "the tubes and the detectors, the config's [detect] thresholds (derived for {} false flags per firing)",
+                d.false_alarm_per_firing
+            ),
+        ),
+        (p, _) => {
+            let p = p.unwrap_or(DEFAULT_FALSE_ALARM_PER_FIRING);
+            (
+                Some(DetectorSettings::derive(noise, p)),
+                format!("the tubes and the detectors, thresholds from the config's noise model for {p} false flags per firing"),
+            )
+        }
+    }
+}
+
 pub fn parse_families(list: &str) -> Result<Vec<FaultFamily>, PowerError> {
     let list = list.trim();
     if list.is_empty() || list == "all" {
@@ -288,6 +322,46 @@ pub fn parse_grid(spec: &str) -> Result<(FaultFamily, Vec<f64>), PowerError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The config's own [detect] judges unless a rate is asked for; without a noise model,
+    /// the tubes judge whatever is asked.
+    #[test]
+    fn a_power_run_is_judged_by_the_configs_thresholds_unless_a_rate_is_asked_for() {
+        use crate::bench::noise::{ChannelNoise, FigureNoise};
+        let ch = ChannelNoise {
+            bias: 0.0,
+            sigma: 1.0,
+            rho1: 0.5,
+            n_eff: 20.0,
+        };
+        let fig = FigureNoise {
+            bias: 0.0,
+            sigma: 0.01,
+            firings: 5,
+        };
+        let noise = NoiseModel {
+            velocity: ch,
+            acceleration: ch,
+            pressure: ch,
+            mechanical: ch,
+            uav_accel: ch,
+            launch_velocity: fig,
+            peak_acceleration: fig,
+            profile: None,
+        };
+        let configured = DetectorSettings::derive(&noise, 1e-4);
+        let (d, said) = judged_by(Some(&noise), Some(configured.clone()), None);
+        assert_eq!(d, Some(configured.clone()));
+        assert!(said.contains("the config's [detect]") && said.contains("0.0001"), "{said}");
+        let (d, said) = judged_by(Some(&noise), Some(configured.clone()), Some(1e-2));
+        assert_eq!(d, Some(DetectorSettings::derive(&noise, 1e-2)));
+        assert!(said.contains("0.01 false flags"), "{said}");
+        let (d, _) = judged_by(Some(&noise), None, None);
+        assert_eq!(d, Some(DetectorSettings::derive(&noise, DEFAULT_FALSE_ALARM_PER_FIRING)));
+        let (d, said) = judged_by(None, None, Some(1e-2));
+        assert_eq!(d, None);
+        assert!(said.contains("no [noise]"), "{said}");
+    }
 
     #[test]
     fn families_and_grids_parse_and_refuse_nonsense() {

@@ -4,7 +4,6 @@
 use crate::common::{print_json, ConfigArgs, Force};
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::bench::detect::{DetectorSettings, DEFAULT_FALSE_ALARM_PER_FIRING};
 use launchbench::power::{self, PowerPlan, Timeline, Variation};
 use launchbench::shell::power as shell_power;
 use std::path::PathBuf;
@@ -39,10 +38,12 @@ pub struct PowerArgs {
     /// Nominal firings (the false flags).
     #[arg(long, value_name = "N", default_value_t = 1000)]
     nominal: u32,
-    /// False-alarm probability per nominal firing the detectors' thresholds are derived for,
-    /// with the config's noise model (without one, the tubes judge and this changes nothing).
-    #[arg(long, value_name = "P", default_value_t = DEFAULT_FALSE_ALARM_PER_FIRING)]
-    false_alarm: f64,
+    /// Derive the detectors' thresholds from the config's noise model for this false-alarm
+    /// probability per nominal firing, instead of the config's own [detect] table (the
+    /// thresholds a trial is judged with). Without [detect], the default is 0.001; without a
+    /// noise model, the tubes judge and this changes nothing.
+    #[arg(long, value_name = "P")]
+    false_alarm: Option<f64>,
     /// Seed of the run: each firing is drawn from (seed, its index).
     #[arg(long, value_name = "S", default_value_t = 1)]
     seed: u64,
@@ -74,8 +75,8 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
     plant_overrides.extend(a.plant_set.iter().cloned());
     let plant = launchbench::shell::files::load_config(&a.config.config, &plant_overrides)
         .context("the plant's config (--plant-set)")?;
-    if !(a.false_alarm > 0.0 && a.false_alarm < 1.0) {
-        anyhow::bail!("--false-alarm {}: a probability in (0, 1)", a.false_alarm);
+    if let Some(p) = a.false_alarm.filter(|p| !(*p > 0.0 && *p < 1.0)) {
+        anyhow::bail!("--false-alarm {p}: a probability in (0, 1)");
     }
     if !(a.armed > 0.0 && a.armed <= 10.0) {
         anyhow::bail!("--armed {}: seconds armed before the fire command, in (0, 10]", a.armed);
@@ -98,16 +99,8 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
             a.force.check(&dir.join(name), &[&a.config.config])?;
         }
     }
-    let detectors = match cfg.bench.noise {
-        Some(noise) => {
-            cfg.bench.detect = Some(DetectorSettings::derive(&noise, a.false_alarm));
-            format!(
-                "the tubes and the detectors, thresholds from the config's noise model for {} false flags per firing",
-                a.false_alarm
-            )
-        }
-        None => "the hand-set tubes and the pre-release checks (the config has no [noise] model)".to_string(),
-    };
+    let (detect, detectors) = power::judged_by(cfg.bench.noise.as_ref(), cfg.bench.detect.clone(), a.false_alarm);
+    cfg.bench.detect = detect;
     let plan = PowerPlan {
         seed: a.seed,
         nominal_firings: a.nominal,
