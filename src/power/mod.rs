@@ -352,12 +352,18 @@ mod tests {
         let configured = DetectorSettings::derive(&noise, 1e-4);
         let (d, said) = judged_by(Some(&noise), Some(configured.clone()), None);
         assert_eq!(d, Some(configured.clone()));
-        assert!(said.contains("the config's [detect]") && said.contains("0.0001"), "{said}");
+        assert!(
+            said.contains("the config's [detect]") && said.contains("0.0001"),
+            "{said}"
+        );
         let (d, said) = judged_by(Some(&noise), Some(configured.clone()), Some(1e-2));
         assert_eq!(d, Some(DetectorSettings::derive(&noise, 1e-2)));
         assert!(said.contains("0.01 false flags"), "{said}");
         let (d, _) = judged_by(Some(&noise), None, None);
-        assert_eq!(d, Some(DetectorSettings::derive(&noise, DEFAULT_FALSE_ALARM_PER_FIRING)));
+        assert_eq!(
+            d,
+            Some(DetectorSettings::derive(&noise, DEFAULT_FALSE_ALARM_PER_FIRING))
+        );
         let (d, said) = judged_by(None, None, Some(1e-2));
         assert_eq!(d, None);
         assert!(said.contains("no [noise]"), "{said}");

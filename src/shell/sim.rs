@@ -14,8 +14,10 @@ pub struct LauncherRun {
     pub frames_received: u64,
     pub send_errors: u64,
     pub late_ticks: u64,
-    /// Where its 1 ms loop did not run for [`STALL_NS`] or more (this machine's scheduling):
-    /// the sensors really were silent then. The first [`MAX_STALLS`] are kept.
+    /// Where it sent nothing of what it owed for [`STALL_NS`] or more: its 1 ms loop did not run
+    /// (this machine's scheduling), a send blocked, or the send queue refused its frames. The
+    /// sensors really were silent then. The first [`MAX_STALLS`] are kept; a growing one is
+    /// reported again, longer.
     pub stalls: Vec<Stall>,
     /// Where the bus went away (launcher time, ns since its start) and how it came back; it
     /// kept running meanwhile (its plant does not wait for a cable).
@@ -57,7 +59,7 @@ pub struct DriveOptions {
     pub stall_offset_ns: u64,
 }
 
-/// A loop gap this long is a stall (the bench calls an encoder stale after 3 ms).
+/// A gap in sending this long is a stall (the bench calls an encoder stale after 3 ms).
 pub const STALL_NS: u64 = 2_000_000;
 pub const MAX_STALLS: usize = 10_000;
 
@@ -78,7 +80,7 @@ pub async fn drive<S: FrameSource + FrameSink>(
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut due = start;
     let mut out = Vec::with_capacity(64);
-    let mut last_ns = 0u64;
+    let (mut on_time_ns, mut reported_ns) = (0u64, 0u64);
     // While the bus is away: when to try again, and the backoff.
     let mut away: Option<(Instant, Backoff)> = None;
     tokio::pin!(stop);
@@ -105,9 +107,16 @@ pub async fn drive<S: FrameSource + FrameSink>(
             break;
         }
         let t_ns = elapsed.as_nanos() as u64;
-        if t_ns.saturating_sub(last_ns) >= STALL_NS && run.stalls.len() < MAX_STALLS {
+        // A stall: since the end of the last tick that sent everything it owed (a loop that did
+        // not run, a send that blocked, frames refused by a full send queue), reported again as
+        // it grows, before the frames after it go out.
+        if t_ns.saturating_sub(on_time_ns) >= STALL_NS
+            && t_ns.saturating_sub(reported_ns) >= STALL_NS
+            && run.stalls.len() < MAX_STALLS
+        {
+            reported_ns = t_ns;
             let stall = Stall {
-                from_ns: last_ns,
+                from_ns: on_time_ns,
                 to_ns: t_ns,
             };
             run.stalls.push(stall);
@@ -118,7 +127,6 @@ pub async fn drive<S: FrameSource + FrameSink>(
                 });
             }
         }
-        last_ns = t_ns;
         if let Some((at, backoff)) = away.as_mut() {
             if Instant::now() >= *at {
                 match sock.reopen() {
@@ -158,6 +166,7 @@ pub async fn drive<S: FrameSource + FrameSink>(
         if out.len() > 20 {
             run.late_ticks += 1;
         }
+        let mut refused = false;
         for f in out.drain(..) {
             if away.is_some() || failed.is_some() {
                 run.frames_lost_in_outages += 1;
@@ -165,12 +174,19 @@ pub async fn drive<S: FrameSource + FrameSink>(
             }
             match sock.send(&f).await {
                 Ok(()) => run.frames_sent += 1,
-                Err(TransportError::SendBufferFull { .. }) => run.send_errors += 1,
+                Err(TransportError::SendBufferFull { .. }) => {
+                    run.send_errors += 1;
+                    refused = true;
+                }
                 Err(e) => {
                     run.frames_lost_in_outages += 1;
                     failed = Some(e);
                 }
             }
+        }
+        if !refused {
+            // Owed nothing it could not send (a bus away is an outage, not a stall).
+            on_time_ns = start.elapsed().as_nanos() as u64;
         }
         if let Some(e) = failed {
             if !e.is_bus_gone() {
@@ -263,6 +279,82 @@ mod tests {
         let heard = std::iter::from_fn(|| listener.try_recv().ok().flatten()).count() as u64;
         assert_eq!(heard, run.frames_sent);
         assert!(run.frames_sent > 1000, "{run:?}");
+    }
+
+    /// A socket whose send queue refuses every frame from 100 to 130 ms after it is made.
+    struct Refusing {
+        inner: crate::shell::memory::MemorySocket,
+        made: std::time::Instant,
+    }
+
+    impl FrameSource for Refusing {
+        async fn recv(&mut self) -> Result<Option<crate::can::TimedFrame>, TransportError> {
+            self.inner.recv().await
+        }
+        fn try_recv(&mut self) -> Result<Option<crate::can::TimedFrame>, TransportError> {
+            self.inner.try_recv()
+        }
+        fn stats(&self) -> crate::shell::transport::SourceStats {
+            self.inner.stats()
+        }
+    }
+
+    impl FrameSink for Refusing {
+        async fn send(&mut self, frame: &crate::can::Frame) -> Result<(), TransportError> {
+            let ms = self.made.elapsed().as_millis();
+            if (100..130).contains(&ms) {
+                return Err(TransportError::SendBufferFull {
+                    iface: "test".into(),
+                    attempts: 1,
+                    waited_ms: 0,
+                });
+            }
+            self.inner.send(frame).await
+        }
+        fn sink_stats(&self) -> crate::shell::transport::SinkStats {
+            self.inner.sink_stats()
+        }
+    }
+
+    /// Frames the send queue refused are a silence the launcher made, whatever its loop did:
+    /// a stall covers them, told before the frames after it.
+    #[tokio::test(flavor = "current_thread")]
+    async fn frames_refused_by_a_full_send_queue_are_a_stall() {
+        let cfg = crate::config::reference();
+        let bus = MemoryBus::new();
+        let made = std::time::Instant::now();
+        let mut sock = Refusing {
+            inner: bus.socket(4096),
+            made,
+        };
+        let _listener = bus.socket(1 << 16);
+        let mut vl = VirtualLauncher::new(
+            &cfg.launcher,
+            cfg.solver.plant_step_s,
+            &cfg.bus,
+            LauncherOptions::default(),
+        );
+        let run = drive(
+            &mut vl,
+            &mut sock,
+            Some(Duration::from_millis(250)),
+            std::future::pending(),
+            DriveOptions {
+                pacing: Pacing::Spin { spin: DEFAULT_SPIN },
+                ..Default::default()
+            },
+        )
+        .await
+        .unwrap();
+        assert!(run.send_errors > 20, "{run:?}");
+        // On the launcher's clock (from its start, a little after `made`): the refusals from
+        // 100 to 130 ms lie inside one reported stall.
+        let (from, to) = (105_000_000u64, 125_000_000u64);
+        assert!(
+            run.stalls.iter().any(|s| s.from_ns <= from && s.to_ns >= to),
+            "{:?}",
+            run.stalls
+        );
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
