@@ -31,6 +31,9 @@ pub struct DetectorSettings {
     pub cusum_uav_accel: CusumLimits,
     /// End-of-firing tests: |measured − twin − bias| / σ above this flags the figure.
     pub end_z: f64,
+    /// Signature tests: a fault's fitted amplitude over its standard error above this (in the
+    /// fault's direction; either way for a pressure bias) flags the fault.
+    pub signature_z: f64,
 }
 
 impl DetectorSettings {
@@ -75,6 +78,8 @@ pub enum Detector {
     LeakArmed,
     /// The pressure sensor's reading at rest before charging.
     PressureBias,
+    /// A fault's signature fitted to the whole launch's residuals (a matched filter).
+    Signature,
 }
 
 /// When in a firing a detector looks.
@@ -94,15 +99,22 @@ pub struct DetectorReading {
     /// The residual channel it watched, for per-channel detectors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub channel: Option<super::monitor::Quantity>,
+    /// The fault it looks for, for the signature tests.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cause: Option<Cause>,
     pub phase: Phase,
     pub statistic: f64,
     pub threshold: f64,
 }
 
 /// The detectors that share the false-alarm probability per firing (Bonferroni): one CUSUM per
-/// compared channel (five) and the two end-of-firing tests. The tubes and the pre-release checks
-/// keep their own budgets (hand-set; [`super::prerelease::PRE_RELEASE_FALSE_ALARM`]).
-pub const DETECTORS_SHARING_THE_FALSE_ALARM: u32 = 7;
+/// compared channel (five), the two end-of-firing tests, and the signature tests (one share,
+/// split again over the faults they test, [`SIGNATURE_TESTS`]). The tubes and the pre-release
+/// checks keep their own budgets (hand-set; [`super::prerelease::PRE_RELEASE_FALSE_ALARM`]).
+pub const DETECTORS_SHARING_THE_FALSE_ALARM: u32 = 8;
+
+/// The faults with a smooth signature, each tested at the end of the launch.
+pub const SIGNATURE_TESTS: u32 = 5;
 
 /// Siegmund's correction of the CUSUM's threshold for the overshoot of a discrete random walk
 /// (ρ₊ − ρ₋ ≈ 2 × 0.583 for Gaussian steps).
@@ -152,7 +164,7 @@ impl DetectorSettings {
     /// The thresholds for `false_alarm_per_firing` on a unit with this noise model (derived in
     /// docs/detection.md):
     ///
-    /// - **Split.** Seven detectors share the probability equally (Bonferroni): α = P/7 each.
+    /// - **Split.** Eight detectors share the probability equally (Bonferroni): α = P/8 each.
     /// - **CUSUM.** It runs on block means of the normalised residual, a block being the
     ///   `(1+ρ)/(1−ρ)` samples an AR(1) residual needs for one independent sample, so a firing
     ///   gives `N = n_eff` steps of variance ≤ 1, each channel its own (`cusum_limits`). `h(k)` from Siegmund's ARL₀ so that `2N/ARL₀ = α`; `k` minimises the
@@ -160,6 +172,9 @@ impl DetectorSettings {
     ///   steps a firing cannot be caught late, and this is the shift the test is best at.
     /// - **End tests.** Two-sided on `(measured − twin − bias)/σ`, σ estimated from `n` firings:
     ///   a prediction interval, `t(α/2, n−1)·√(1+1/n)`.
+    /// - **Signature tests.** Each fault's amplitude fitted to the launch's residuals, over its
+    ///   standard error (`isolation::signature_z`, standard normal without the fault): the normal
+    ///   quantile of `α/5/2`.
     pub fn derive(noise: &NoiseModel, false_alarm_per_firing: f64) -> Self {
         let alpha = false_alarm_share(false_alarm_per_firing);
         let limits = |q| cusum_limits(noise.channel(q).n_eff, alpha);
@@ -170,6 +185,9 @@ impl DetectorSettings {
             .max(2);
         let nf = f64::from(firings);
         let end_z = super::stats::t_upper_quantile(alpha / 2.0, nf - 1.0) * (1.0 + 1.0 / nf).sqrt();
+        // Each fault's share of the signature tests' α, two-sided (a bias has either sign; the
+        // one-sided tests of the others are then conservative by half).
+        let signature_z = super::stats::normal_upper_quantile(alpha / f64::from(SIGNATURE_TESTS) / 2.0);
         use super::monitor::Quantity as Q;
         DetectorSettings {
             false_alarm_per_firing,
@@ -179,6 +197,7 @@ impl DetectorSettings {
             cusum_mechanical: limits(Q::Mechanical),
             cusum_uav_accel: limits(Q::UavAccel),
             end_z,
+            signature_z,
         }
     }
 }
@@ -330,6 +349,20 @@ pub enum Cause {
     EncoderFault,
 }
 
+impl Cause {
+    /// Its name in recordings and reports (as serialised).
+    pub fn name(self) -> &'static str {
+        match self {
+            Cause::Leak => "leak",
+            Cause::Efficiency => "efficiency",
+            Cause::Friction => "friction",
+            Cause::CableSlip => "cable_slip",
+            Cause::PressureBias => "pressure_bias",
+            Cause::EncoderFault => "encoder_fault",
+        }
+    }
+}
+
 /// One candidate cause and its score (higher fits better; the ranking's order is the answer).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct RankedCause {
@@ -412,6 +445,7 @@ impl TrialDetectors {
         super::monitor::Quantity::ALL.iter().map(|&q| DetectorReading {
             detector: Detector::Cusum,
             channel: Some(q),
+            cause: None,
             phase: Phase::Launch,
             statistic: self.cusum[q as usize].peak,
             threshold: self.cusum[q as usize].threshold(),
@@ -574,12 +608,14 @@ mod tests {
         let h = |d: &DetectorSettings| d.cusum(Quantity::Velocity).h;
         assert!(h(&b) > h(&a) && h(&c) > h(&a), "{a:?} {b:?} {c:?}");
         assert!(c.end_z > a.end_z);
-        // The end test's threshold: t(1e-3/14, 19)·√(1 + 1/20), above the normal's 3.8.
+        // The end test's threshold: t(1e-3/16, 19)·√(1 + 1/20), above the normal's 3.8.
         assert!(a.end_z > 4.0 && a.end_z < 6.0, "{a:?}");
-        // The share: each of the 7 detectors α = P/7, two-sided CUSUM 2N/ARL₀ = α.
+        // The share: each of the 8 detectors α = P/8, two-sided CUSUM 2N/ARL₀ = α.
         let l = a.cusum(Quantity::Velocity);
         let arl = siegmund_arl0(l.k, l.h);
-        assert!((2.0 * 10.0 / arl - 1e-3 / 7.0).abs() < 1e-9);
+        assert!((2.0 * 10.0 / arl - 1e-3 / 8.0).abs() < 1e-9);
+        // The signature tests: the normal quantile of α/5/2 = 1.25e-5 (4.21).
+        assert!((a.signature_z - 4.214).abs() < 0.01, "{a:?}");
         // Each channel its own: one with fewer effective samples gets a lower threshold.
         let mut mixed = model(100.0);
         mixed.velocity = ch(10.0);

@@ -1,8 +1,8 @@
 //! What is flagged beyond the trial's own checks: the monitor's deviations, with their likely
 //! cause (an abort withdraws the permit at once), and a measurement the sensors cannot support.
 
-use super::detect::{end_z as end_z_of, Detector, DetectorReading, Phase, RankedCause};
-use super::isolation::{rank, Evidence, Signatures};
+use super::detect::{end_z as end_z_of, Cause, Detector, DetectorReading, Phase, RankedCause};
+use super::isolation::{rank, signature_z, Evidence, Signatures};
 use super::monitor::{Deviation, Quantity, Severity};
 use super::record::{Flag, FlagKind, Record, Residuals};
 use super::Bench;
@@ -213,6 +213,25 @@ impl Bench {
         )
     }
 
+    /// Each fault's signature test on the launch's residuals (the signatures computed at the
+    /// first need); empty where the twin could give none.
+    fn signature_tests(&mut self) -> Vec<(Cause, f64)> {
+        let solver = self.solver;
+        let Some(tr) = self.trial.as_mut() else {
+            return Vec::new();
+        };
+        let launcher = &tr.inflation_launcher;
+        let prediction = tr.prediction.as_ref();
+        let Some(det) = tr.det.as_mut() else { return Vec::new() };
+        if det.signatures.is_none() {
+            det.signatures = Some(prediction.and_then(|p| Signatures::new(launcher, &solver, p)));
+        }
+        match det.signatures.as_ref().and_then(|s| s.as_ref()) {
+            Some(sig) => signature_z(sig, &det.noise, &det.motion, &det.pressure),
+            None => Vec::new(),
+        }
+    }
+
     /// The end-of-firing tests (with a noise model, on a valid trial): the launch velocity and
     /// the peak acceleration against the twin's. Returns every detector's reading for the
     /// trial's summary, and the causes ranked where anything was flagged.
@@ -248,6 +267,7 @@ impl Bench {
             .map(|&q| DetectorReading {
                 detector: Detector::Tube,
                 channel: Some(q),
+                cause: None,
                 phase: Phase::Launch,
                 statistic: self.monitor.peak_ratio(q),
                 threshold: 1.0,
@@ -282,6 +302,7 @@ impl Bench {
                 readings.push(DetectorReading {
                     detector,
                     channel: None,
+                    cause: None,
                     phase: Phase::End,
                     statistic: z.abs(),
                     threshold: end_z,
@@ -302,23 +323,67 @@ impl Bench {
                 readings.push(DetectorReading {
                     detector,
                     channel: None,
+                    cause: None,
                     phase: Phase::BeforeRelease,
                     statistic: p,
                     threshold: 1.0,
                 });
             }
         }
-        let flagged_end = !due.is_empty();
-        let ranked = if flagged_end || tr.flags().iter().any(|f| f.kind.is_deviation()) {
-            self.rank_causes()
-        } else {
-            Vec::new()
+        let signature_z = det.settings.signature_z;
+        let mut due_signature = Vec::new();
+        for (cause, z) in self.signature_tests() {
+            // A fault has a direction (a friction that speeds the launch is none); a bias
+            // has either sign.
+            let beyond = if cause == Cause::PressureBias { z.abs() } else { z };
+            readings.push(DetectorReading {
+                detector: Detector::Signature,
+                channel: None,
+                cause: Some(cause),
+                phase: Phase::End,
+                statistic: beyond,
+                threshold: signature_z,
+            });
+            if beyond > signature_z {
+                due_signature.push((cause, z));
+            }
+        }
+        let flagged_end = !due.is_empty() || !due_signature.is_empty();
+        let ranked = match self.trial.as_ref() {
+            Some(tr) if flagged_end || tr.flags().iter().any(|f| f.kind.is_deviation()) => self.rank_causes(),
+            _ => Vec::new(),
         };
         for (kind, z, detail) in due {
             let Some(tr) = self.trial.as_ref() else { break };
             let mut f = tr.warning(kind, t, detail, cause_text(&ranked));
             f.statistic = Some(z.abs());
             f.threshold = Some(end_z);
+            self.raise(f, records);
+        }
+        // The fault whose signature fits best speaks for the rest (their signatures overlap:
+        // a launch short of the twin fits both efficiency and friction).
+        let best = due_signature
+            .iter()
+            .copied()
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+        if let (Some((cause, z)), Some(tr)) = (best, self.trial.as_ref()) {
+            let others: Vec<String> = due_signature
+                .iter()
+                .filter(|(c, _)| *c != cause)
+                .map(|(c, z)| format!("{} z = {z:+.1}", c.name()))
+                .collect();
+            let detail = format!(
+                "the launch's residuals carry the signature of {}: fitted amplitude {z:+.1} of its standard error, beyond {signature_z:.2}{}",
+                cause.describe(),
+                if others.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (also beyond: {})", others.join(", "))
+                }
+            );
+            let mut f = tr.warning(FlagKind::Signature, t, detail, cause_text(&ranked));
+            f.statistic = Some(z.abs());
+            f.threshold = Some(signature_z);
             self.raise(f, records);
         }
         (readings, ranked)

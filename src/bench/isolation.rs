@@ -295,14 +295,15 @@ fn weight(n: ChannelNoise) -> f64 {
     }
 }
 
-/// The causes ranked by how well their signatures fit the trial's residual sequences, best first.
-pub fn rank(
-    sig: Option<&Signatures>,
-    noise: &NoiseModel,
-    motion: &[MotionSample],
-    pressure: &[PressureSample],
-    ev: Evidence,
-) -> Vec<RankedCause> {
+/// The weighted least-squares fit of every signature to a trial's residual sequences:
+/// per fault `Σ w r s` and `Σ w s²`, and the residuals' `Σ w r²` (bias removed).
+struct Fit {
+    num: [f64; FITTED.len()],
+    den: [f64; FITTED.len()],
+    total: f64,
+}
+
+fn fit(sig: Option<&Signatures>, noise: &NoiseModel, motion: &[MotionSample], pressure: &[PressureSample]) -> Fit {
     let w = [
         weight(noise.velocity),
         weight(noise.acceleration),
@@ -315,20 +316,22 @@ pub fn rank(
         noise.pressure.bias,
         noise.mechanical.bias,
     ];
-    let mut num = [0.0f64; FITTED.len()];
-    let mut den = [0.0f64; FITTED.len()];
-    let mut total = 0.0;
+    let mut f = Fit {
+        num: [0.0; FITTED.len()],
+        den: [0.0; FITTED.len()],
+        total: 0.0,
+    };
     let mut add = |ch: usize, x: f64, r: f64| {
         if !r.is_finite() || w[ch] == 0.0 {
             return;
         }
         let r = r - bias[ch];
-        total += w[ch] * r * r;
+        f.total += w[ch] * r * r;
         if let Some(s) = sig {
             for c in 0..FITTED.len() {
                 let sv = s.at(c, ch, x);
-                num[c] += w[ch] * r * sv;
-                den[c] += w[ch] * sv * sv;
+                f.num[c] += w[ch] * r * sv;
+                f.den[c] += w[ch] * sv * sv;
             }
         }
     };
@@ -340,6 +343,45 @@ pub fn rank(
     for p in pressure {
         add(P, p.x_m, p.pressure);
     }
+    f
+}
+
+/// Each fault's signature test: its fitted amplitude over the amplitude's standard error,
+/// `z = Σ w r s / √(Σ w s²)` (positive in the fault's direction). With the weights `1/(σ² f)`
+/// (σ and ρ of the noise model), a residual of that noise gives `Var(Σ w r s) ≈ Σ w² s² σ² f =
+/// Σ w s²`: z is standard normal without the fault, the generalised likelihood ratio of a change
+/// along the fault's direction (a matched filter over the whole launch). NaN where the trial
+/// gave it nothing to fit.
+pub fn signature_z(
+    sig: &Signatures,
+    noise: &NoiseModel,
+    motion: &[MotionSample],
+    pressure: &[PressureSample],
+) -> Vec<(Cause, f64)> {
+    let f = fit(Some(sig), noise, motion, pressure);
+    FITTED
+        .iter()
+        .enumerate()
+        .map(|(c, &cause)| {
+            let z = if f.den[c] > 0.0 {
+                f.num[c] / f.den[c].sqrt()
+            } else {
+                f64::NAN
+            };
+            (cause, z)
+        })
+        .collect()
+}
+
+/// The causes ranked by how well their signatures fit the trial's residual sequences, best first.
+pub fn rank(
+    sig: Option<&Signatures>,
+    noise: &NoiseModel,
+    motion: &[MotionSample],
+    pressure: &[PressureSample],
+    ev: Evidence,
+) -> Vec<RankedCause> {
+    let Fit { num, den, total } = fit(sig, noise, motion, pressure);
     let mut out: Vec<RankedCause> = FITTED
         .iter()
         .enumerate()
@@ -426,5 +468,79 @@ mod tests {
             "leak p: {l1} {l9}"
         );
         assert!(at(Cause::PressureBias, P, 0.5) > 0.0 && at(Cause::PressureBias, V, 0.5) < 0.0);
+    }
+
+    /// Without a fault, white residuals of the noise model's σ give z about N(0, 1) (ρ = 0:
+    /// the weights' inflation is 1); with the efficiency signature added at amplitude θ, the
+    /// efficiency test reads θ over its standard error, `θ·√(Σ w s²)`.
+    #[test]
+    fn signature_tests_are_standard_normal_without_the_fault_and_find_it_with() {
+        let c = config::reference();
+        let nominal = Prediction::new(&c.launcher, &c.solver).unwrap();
+        let sig = Signatures::new(&c.launcher, &c.solver, &nominal).unwrap();
+        let ch = |sigma| ChannelNoise {
+            bias: 0.0,
+            sigma,
+            rho1: 0.0,
+            n_eff: 200.0,
+        };
+        let fig = crate::bench::noise::FigureNoise {
+            bias: 0.0,
+            sigma: 0.01,
+            firings: 5,
+        };
+        let noise = NoiseModel {
+            velocity: ch(0.02),
+            acceleration: ch(4.0),
+            pressure: ch(700.0),
+            mechanical: ch(0.02),
+            uav_accel: ch(4.0),
+            launch_velocity: fig,
+            peak_acceleration: fig,
+            profile: None,
+        };
+        let end = nominal.end_m();
+        let xs: Vec<f64> = (1..=250).map(|i| 0.97 * end * f64::from(i) / 250.0).collect();
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut gauss = move || {
+            let mut u = || {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                ((rng >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        let eff = FITTED.iter().position(|&k| k == Cause::Efficiency).unwrap();
+        let mut trial = |theta: f64| {
+            let motion: Vec<MotionSample> = xs
+                .iter()
+                .map(|&x| MotionSample {
+                    x_m: x,
+                    velocity: theta * sig.at(eff, V, x) + 0.02 * gauss(),
+                    acceleration: theta * sig.at(eff, A, x) + 4.0 * gauss(),
+                    mechanical: theta * sig.at(eff, M, x) + 0.02 * gauss(),
+                })
+                .collect();
+            let pressure: Vec<PressureSample> = xs
+                .iter()
+                .map(|&x| PressureSample {
+                    x_m: x,
+                    pressure: theta * sig.at(eff, P, x) + 700.0 * gauss(),
+                })
+                .collect();
+            signature_z(&sig, &noise, &motion, &pressure)
+        };
+        let zs: Vec<f64> = (0..400).map(|_| trial(0.0)[eff].1).collect();
+        let mean = zs.iter().sum::<f64>() / zs.len() as f64;
+        let sd = (zs.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / (zs.len() - 1) as f64).sqrt();
+        assert!(
+            mean.abs() < 0.2 && (sd - 1.0).abs() < 0.12,
+            "z without the fault: mean {mean}, sd {sd}"
+        );
+        // 0.3 % of efficiency lost: several standard errors, in the fault's direction.
+        let z = trial(0.003)[eff].1;
+        assert!(z > 4.0, "z with 0.3 % efficiency lost: {z}");
     }
 }

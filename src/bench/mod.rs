@@ -236,6 +236,7 @@ impl Bench {
             .map(|&q| self::detect::DetectorReading {
                 detector: self::detect::Detector::Tube,
                 channel: Some(q),
+                cause: None,
                 phase: self::detect::Phase::Launch,
                 statistic: self.monitor.peak_ratio(q),
                 threshold: 1.0,

@@ -39,6 +39,9 @@ pub enum FlagKind {
     EndLaunchVelocity,
     /// The peak acceleration off the twin's prediction beyond its scatter (end of firing).
     EndPeakAcceleration,
+    /// A fault's signature found in the whole launch's residuals (end of firing; the detail
+    /// names the fault).
+    Signature,
 }
 
 impl FlagKind {
@@ -59,6 +62,7 @@ impl FlagKind {
             FlagKind::Drift => "drift",
             FlagKind::EndLaunchVelocity => "end_launch_velocity",
             FlagKind::EndPeakAcceleration => "end_peak_acceleration",
+            FlagKind::Signature => "signature",
         }
     }
 
@@ -77,7 +81,7 @@ impl FlagKind {
             FlagKind::LeakArmed => flag_bits::LEAK_ARMED,
             FlagKind::PressureBiasAtRest => flag_bits::PRESSURE_BIAS,
             FlagKind::Drift => flag_bits::DRIFT,
-            FlagKind::EndLaunchVelocity | FlagKind::EndPeakAcceleration => flag_bits::END_FIGURE,
+            FlagKind::EndLaunchVelocity | FlagKind::EndPeakAcceleration | FlagKind::Signature => flag_bits::END_FIGURE,
         }
     }
 
@@ -99,6 +103,7 @@ impl FlagKind {
                 | FlagKind::Drift
                 | FlagKind::EndLaunchVelocity
                 | FlagKind::EndPeakAcceleration
+                | FlagKind::Signature
                 | FlagKind::LeakArmed
                 | FlagKind::PressureBiasAtRest
                 | FlagKind::SensorStuck

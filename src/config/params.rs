@@ -486,4 +486,20 @@ pub static PARAMS: &[Param] = &[
         "end-of-firing tests: |z| above this flags a figure",
         raw: end_z, typed: end_z
     ),
+    Param {
+        key: "detect.signature_z",
+        unit: "",
+        range: Range::open_lo(0.0, 100.0),
+        kind: Kind::Setting,
+        meaning: "signature tests: a fault's fitted amplitude beyond this many standard errors flags it",
+        table: Some("detect"),
+        whole: false,
+        raw: |r| r.detect.as_ref().and_then(|d| d.get_ref().signature_z.as_ref()),
+        get: |c| c.bench.detect.as_ref().map_or(f64::NAN, |d| d.signature_z),
+        set: |c, v| {
+            if let Some(d) = c.bench.detect.as_mut() {
+                d.signature_z = v;
+            }
+        },
+    },
 ];

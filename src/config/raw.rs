@@ -203,4 +203,7 @@ pub(super) struct RawDetect {
     pub(super) uav_accel_cusum_k: Num,
     pub(super) uav_accel_cusum_h: Num,
     pub(super) end_z: Num,
+    /// Absent from tables written before the signature tests: derived then.
+    #[serde(default)]
+    pub(super) signature_z: Option<Num>,
 }

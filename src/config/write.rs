@@ -381,7 +381,7 @@ mod tests {
         /// The optional tables: any values through `with`, written (afresh into a config without
         /// them, and over earlier ones), parse back to the same typed config.
         #[test]
-        fn noise_and_detect_round_trip_through_with_and_the_writer(u in proptest::collection::vec(0.0..=1.0f64, 38)) {
+        fn noise_and_detect_round_trip_through_with_and_the_writer(u in proptest::collection::vec(0.0..=1.0f64, 39)) {
             let rows: Vec<&Param> = PARAMS.iter().filter(|p| p.table.is_some()).collect();
             prop_assert_eq!(rows.len(), u.len());
             let changes: Vec<(&str, f64)> = rows.iter().zip(&u).map(|(p, &u)| {

@@ -174,9 +174,10 @@ fn detector_name(r: &crate::bench::detect::DetectorReading) -> String {
         .ok()
         .and_then(|v| v.as_str().map(String::from))
         .unwrap_or_default();
-    match r.channel {
-        Some(q) => format!("{d}/{}", FlagKind::from(q).as_str()),
-        None => d,
+    match (r.channel, r.cause) {
+        (Some(q), _) => format!("{d}/{}", FlagKind::from(q).as_str()),
+        (None, Some(c)) => format!("{d}/{}", c.name()),
+        (None, None) => d,
     }
 }
 
