@@ -350,13 +350,13 @@ mod tests {
             profile: None,
         };
         let configured = DetectorSettings::derive(&noise, 1e-4);
-        let (d, said) = judged_by(Some(&noise), Some(configured.clone()), None);
-        assert_eq!(d, Some(configured.clone()));
+        let (d, said) = judged_by(Some(&noise), Some(configured), None);
+        assert_eq!(d, Some(configured));
         assert!(
             said.contains("the config's [detect]") && said.contains("0.0001"),
             "{said}"
         );
-        let (d, said) = judged_by(Some(&noise), Some(configured.clone()), Some(1e-2));
+        let (d, said) = judged_by(Some(&noise), Some(configured), Some(1e-2));
         assert_eq!(d, Some(DetectorSettings::derive(&noise, 1e-2)));
         assert!(said.contains("0.01 false flags"), "{said}");
         let (d, _) = judged_by(Some(&noise), None, None);

@@ -99,7 +99,7 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
             a.force.check(&dir.join(name), &[&a.config.config])?;
         }
     }
-    let (detect, detectors) = power::judged_by(cfg.bench.noise.as_ref(), cfg.bench.detect.clone(), a.false_alarm);
+    let (detect, detectors) = power::judged_by(cfg.bench.noise.as_ref(), cfg.bench.detect, a.false_alarm);
     cfg.bench.detect = detect;
     let plan = PowerPlan {
         seed: a.seed,
