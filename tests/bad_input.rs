@@ -219,3 +219,145 @@ fn files_that_are_not_what_they_claim_are_refused_or_counted() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Outputs: whole or absent, each its own file, never through a link, and a failed start
+/// leaves nothing in the way of a rerun.
+mod outputs {
+    use super::{refused, run, stderr};
+    use crate::common::{self, reference};
+    use std::path::Path;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn the_same_path_twice_a_link_or_a_file_for_a_directory_is_refused_before_the_work() {
+        let dir = common::scratch("outputs-refused");
+        let cfg = reference();
+        let c = cfg.to_str().unwrap();
+        let x = dir.join("x");
+        let x = x.to_str().unwrap();
+        refused(
+            &run(&[
+                "simulate", "--config", c, "--model", "twin", "--csv", x, "--plot", x, "--force",
+            ]),
+            "given twice",
+        );
+        // The same file by another name is the same file.
+        let again = format!("{}/./x", dir.display());
+        refused(
+            &run(&[
+                "simulate", "--config", c, "--model", "twin", "--csv", x, "--plot", &again,
+            ]),
+            "given twice",
+        );
+        // A dangling link is not followed: its target is not created, even with --force.
+        let link = dir.join("dangling.csv");
+        std::os::unix::fs::symlink(dir.join("target.csv"), &link).unwrap();
+        refused(
+            &run(&[
+                "simulate",
+                "--config",
+                c,
+                "--model",
+                "twin",
+                "--csv",
+                link.to_str().unwrap(),
+                "--force",
+            ]),
+            "symbolic link",
+        );
+        assert!(!dir.join("target.csv").exists());
+        // A file where the output's directory must be: said before anything runs.
+        let file = dir.join("plain");
+        std::fs::write(&file, b"").unwrap();
+        let o = run(&[
+            "simulate",
+            "--config",
+            c,
+            "--model",
+            "twin",
+            "--csv",
+            &format!("{}/x.csv", file.display()),
+        ]);
+        refused(&o, "not a directory");
+        assert!(
+            o.stdout.is_empty(),
+            "refused before the run: {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+        assert_eq!(names(&dir), ["dangling.csv", "plain"]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_session_that_fails_to_start_leaves_no_recording_and_a_rerun_is_not_blocked() {
+        let dir = common::scratch("outputs-failed-start");
+        let cfg = reference();
+        let rec = dir.join("trial.mcap");
+        let args = [
+            "run",
+            "--iface",
+            "lo",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--record-file",
+            rec.to_str().unwrap(),
+            "--duration",
+            "1",
+        ];
+        // `lo` exists but is not CAN: the socket cannot be opened.
+        let first = run(&args);
+        assert_eq!(first.status.code(), Some(2), "{}", stderr(&first));
+        assert!(names(&dir).is_empty(), "left behind: {:?}", names(&dir));
+        // The rerun fails for the same reason, not because of a recording of the first.
+        let second = run(&args);
+        assert_eq!(second.status.code(), Some(2));
+        assert!(!stderr(&second).contains("exists"), "{}", stderr(&second));
+        assert!(names(&dir).is_empty(), "left behind: {:?}", names(&dir));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_second_identify_report_or_power_report_is_not_written_over_without_force() {
+        let dir = common::scratch("outputs-reports");
+        let report = dir.join("r");
+        std::fs::create_dir_all(&report).unwrap();
+        std::fs::write(report.join("power.json"), b"earlier").unwrap();
+        let cfg = reference();
+        refused(
+            &run(&[
+                "power",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--report",
+                report.to_str().unwrap(),
+            ]),
+            "exists",
+        );
+        assert_eq!(std::fs::read(report.join("power.json")).unwrap(), b"earlier");
+        assert!(!report.join("power.html").exists());
+        std::fs::write(report.join("identify.html"), b"earlier").unwrap();
+        let log = dir.join("x.log");
+        std::fs::write(&log, "(1.000000) vcan0 110#0000000000000000\n").unwrap();
+        refused(
+            &run(&[
+                "identify",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--report",
+                report.to_str().unwrap(),
+                log.to_str().unwrap(),
+            ]),
+            "exists",
+        );
+        assert_eq!(std::fs::read(report.join("identify.html")).unwrap(), b"earlier");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -37,7 +37,9 @@ pub struct ResidualView<'a> {
 
 /// Writes identify.html into `dir` (created): the fit's parameters and trials, the noise model,
 /// and per trial the measured v(x) and p(x) against the twin before and after, and the
-/// residuals along x with the noise model's band.
+/// residuals along x with the noise model's band. Written whole; `replace`: an earlier
+/// identify.html may be replaced.
+#[allow(clippy::too_many_arguments)]
 pub fn write_identify_report(
     dir: &Path,
     cfg: &BenchConfig,
@@ -46,12 +48,8 @@ pub fn write_identify_report(
     held_trials: &[TrialData],
     inputs: &[Recording],
     residuals: &ResidualView<'_>,
+    replace: bool,
 ) -> Result<PathBuf, ReportError> {
-    let io = |path: &Path| {
-        let path = path.display().to_string();
-        move |source| ReportError::Io { path, source }
-    };
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
     let mut h = String::new();
     h += "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>identify</title>\n<style>\
           body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
@@ -174,8 +172,7 @@ pub fn write_identify_report(
     }
     h += "</body></html>\n";
     let path = dir.join(REPORT_FILE);
-    std::fs::write(&path, h).map_err(io(&path))?;
-    Ok(path)
+    Ok(crate::shell::output::write_whole(&path, h.as_bytes(), replace)?)
 }
 
 /// The noise model as a table, with the thresholds derived from it.

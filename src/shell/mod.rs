@@ -8,6 +8,7 @@ pub mod latency;
 pub mod live;
 pub mod liveview;
 pub mod memory;
+pub mod output;
 pub mod plot;
 pub mod power;
 pub mod reader;

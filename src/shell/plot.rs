@@ -8,7 +8,6 @@ use crate::identify::TrialData;
 use crate::model::{Curves, ModelKind};
 use crate::shell::report::TrialCurves;
 use plotters::prelude::*;
-use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 #[error("plot: {0}")]
@@ -39,9 +38,16 @@ fn err<E: std::fmt::Display>(e: E) -> PlotError {
     PlotError(e.to_string())
 }
 
-/// Draws velocity and acceleration over time for each run.
-pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), PlotError> {
-    let root = SVGBackend::new(path, (1000, 800)).into_drawing_area();
+/// Draws velocity and acceleration over time for each run, as an SVG document (written by
+/// the caller through the output layer, whole or not at all).
+pub fn launch_svg(runs: &[(ModelKind, &Curves)]) -> Result<String, PlotError> {
+    let mut text = String::new();
+    draw_launch(&mut text, runs)?;
+    Ok(text)
+}
+
+fn draw_launch(text: &mut String, runs: &[(ModelKind, &Curves)]) -> Result<(), PlotError> {
+    let root = SVGBackend::with_string(text, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((2, 1));
     let t_max = runs
@@ -131,8 +137,14 @@ pub fn launch_svg(path: &Path, runs: &[(ModelKind, &Curves)]) -> Result<(), Plot
 /// Draws a sweep: one axis as maximum overload and launch velocity over the variable, one axis
 /// with curves as a(t) per value (the paper's Fig. 10), two axes as a heat map of the maximum
 /// overload (Fig. 9) with a colour scale.
-pub fn sweep_svg(path: &Path, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
-    let root = SVGBackend::new(path, (1000, 800)).into_drawing_area();
+pub fn sweep_svg(sw: &crate::design::study::Sweep) -> Result<String, PlotError> {
+    let mut text = String::new();
+    draw_sweep(&mut text, sw)?;
+    Ok(text)
+}
+
+fn draw_sweep(text: &mut String, sw: &crate::design::study::Sweep) -> Result<(), PlotError> {
+    let root = SVGBackend::with_string(text, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     match sw.axes.len() {
         1 if sw.points.iter().any(|p| p.curves.is_some()) => sweep_curves(&root, sw)?,

@@ -362,13 +362,14 @@ pub fn html(r: &PowerReport) -> String {
     s
 }
 
-/// Writes `power.json` and `power.html` into `dir` (made if missing). The caller has checked
-/// that it may replace them.
-pub fn write_report(dir: &Path, r: &PowerReport) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(r).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join(POWER_JSON), json + "\n")?;
-    std::fs::write(dir.join(POWER_HTML), html(r))
+/// Writes `power.json` and `power.html` into `dir` (made if missing), both or neither, each
+/// whole; `replace`: earlier ones may be replaced (the caller has checked that).
+pub fn write_report(dir: &Path, r: &PowerReport, replace: bool) -> Result<(), crate::shell::output::OutputError> {
+    let json = serde_json::to_string_pretty(r).expect("a power report serialises");
+    let mut out = crate::shell::output::Outputs::new(replace);
+    out.write(&dir.join(POWER_JSON), (json + "\n").as_bytes())?;
+    out.write(&dir.join(POWER_HTML), html(r).as_bytes())?;
+    out.commit().map(drop)
 }
 
 /// What an acceptance report's header says without `accept --power`.

@@ -24,6 +24,7 @@
 
 use crate::bench::Record;
 use crate::can::codec::Codec;
+use crate::shell::output;
 use crate::topics::{decoded, message, schema};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
@@ -136,10 +137,16 @@ pub struct Recorder {
     unwritten: Arc<AtomicU64>,
     handle: Option<std::thread::JoinHandle<Result<u64, RecorderError>>>,
     path: PathBuf,
+    /// Until the recording is put in place: its temporary name beside `path`, and whether a file
+    /// already at `path` may be replaced then.
+    pending: std::sync::Mutex<Option<(PathBuf, bool)>>,
 }
 
 impl Recorder {
     /// Creates `path` and starts the writer; `queue` records may wait, flushes every `flush`.
+    /// The file streams under a temporary name beside `path` until [`Recorder::publish`] (or
+    /// [`Recorder::finish`]) puts it in place, replacing a file there; a recorder dropped before
+    /// that removes it, so a session that failed to start leaves no recording.
     pub fn create(
         path: &Path,
         info: RecordingInfo,
@@ -147,18 +154,53 @@ impl Recorder {
         queue: usize,
         flush: Duration,
     ) -> Result<Self, RecorderError> {
+        Self::create_output(path, info, codec, queue, flush, true)
+    }
+
+    /// [`Recorder::create`], replacing a file at `path` when it is put in place only if `replace`
+    /// (`--force`): without it, not even a file that appeared meanwhile is overwritten.
+    pub fn create_output(
+        path: &Path,
+        info: RecordingInfo,
+        codec: Codec,
+        queue: usize,
+        flush: Duration,
+        replace: bool,
+    ) -> Result<Self, RecorderError> {
         let p = path.display().to_string();
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
-                path: dir.display().to_string(),
-                source,
-            })?;
-        }
-        let file = File::create(path).map_err(|source| RecorderError::Io {
+        let dir = output::dir_of(path);
+        std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let (file, tmp) = output::create_temp(path).map_err(|source| RecorderError::Io {
             path: p.clone(),
             source,
         })?;
-        Self::with_sink(Box::new(BufWriter::new(file)), path, info, codec, queue, flush)
+        match Self::with_sink(Box::new(BufWriter::new(file)), path, info, codec, queue, flush) {
+            Ok(r) => {
+                *r.pending.lock().unwrap_or_else(|e| e.into_inner()) = Some((tmp, replace));
+                Ok(r)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                Err(e)
+            }
+        }
+    }
+
+    /// Puts the recording in place under its name, once its session has started (from then on a
+    /// crash leaves it there, readable up to its last chunk). A second call does nothing.
+    pub fn publish(&self) -> Result<(), RecorderError> {
+        let mut pending = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((tmp, replace)) = pending.as_ref() {
+            output::publish(tmp, &self.path, *replace).map_err(|e| RecorderError::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            *pending = None;
+        }
+        Ok(())
     }
 
     /// The same onto any sink (`path` names it in messages): tests give one that fails.
@@ -228,6 +270,7 @@ impl Recorder {
             unwritten,
             handle: Some(handle),
             path: path.to_path_buf(),
+            pending: std::sync::Mutex::new(None),
         })
     }
 
@@ -262,15 +305,42 @@ impl Recorder {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Writes the end of the file; returns the number of messages written.
+    /// Writes the end of the file and puts it in place if it is not yet; returns the number of
+    /// messages written.
     pub fn finish(mut self, final_stats: SessionStats) -> Result<u64, RecorderError> {
         self.stats(final_stats);
         drop(self.tx.take());
-        self.handle
-            .take()
-            .expect("joined once")
-            .join()
-            .map_err(|_| RecorderError::Panicked)?
+        let written = match self.handle.take() {
+            Some(h) => h.join().map_err(|_| RecorderError::Panicked)?,
+            None => Err(RecorderError::Panicked),
+        };
+        // A recording that stopped early (a full disk) is still evidence up to its last chunk.
+        if let Err(e) = self.publish() {
+            // Whole but not placeable (a file took its name meanwhile): kept, and said where.
+            let kept = self.pending.get_mut().unwrap_or_else(|e| e.into_inner()).take();
+            return Err(RecorderError::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!(
+                    "{e}; the recording is kept as {}",
+                    kept.map_or(String::new(), |(t, _)| t.display().to_string())
+                )),
+            });
+        }
+        written
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Not finished (an error path): let the writer end, and remove a recording never put
+        // in place (its session did not start).
+        drop(self.tx.take());
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+        if let Some((tmp, _)) = self.pending.get_mut().unwrap_or_else(|e| e.into_inner()).take() {
+            let _ = std::fs::remove_file(tmp);
+        }
     }
 }
 
@@ -349,7 +419,9 @@ impl Writer {
             RecorderError::Mcap { source, .. } => source.to_string(),
             other => other.to_string(),
         };
-        eprintln!(
+        // Said, never at the cost of a panic (a closed stderr loses only the words).
+        let _ = writeln!(
+            std::io::stderr(),
             "launchbench: recording {} stopped: {cause}; {}, {cut_messages} messages after it lost; what follows is counted, not written",
             self.path,
             match cut {

@@ -10,6 +10,7 @@ use crate::campaign::{twin_agreement, Campaign, Criteria, Plan, TrialResult, Twi
 use crate::config::BenchConfig;
 use crate::replay::{Outcome, Session};
 use crate::shell::live::RunSummary;
+use crate::shell::output::Outputs;
 use crate::shell::recorder::sha256_hex;
 use crate::shell::sim::Stall;
 use std::fmt::Write as _;
@@ -23,6 +24,8 @@ pub enum ReportError {
     Recording { path: String, message: String },
     #[error("plot: {0}")]
     Plot(String),
+    #[error(transparent)]
+    Output(#[from] crate::shell::output::OutputError),
 }
 
 /// Where the evidence came from.
@@ -340,12 +343,9 @@ impl CampaignReport {
         serde_json::to_value(r).expect("a report serialises")
     }
 
-    /// Writes report.json, report.html and junit.xml into `dir`; returns their paths.
-    pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-        std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
-            path: dir.display().to_string(),
-            source,
-        })?;
+    /// Writes report.json, report.html and junit.xml into `dir` (made if missing), all three
+    /// or none, each whole; `replace`: earlier ones may be replaced. Returns their paths.
+    pub fn write(&self, dir: &Path, replace: bool) -> Result<Vec<PathBuf>, ReportError> {
         let files = [
             (
                 "report.json",
@@ -354,16 +354,11 @@ impl CampaignReport {
             ("report.html", self.html()?),
             ("junit.xml", self.junit()),
         ];
-        let mut paths = Vec::new();
+        let mut out = Outputs::new(replace);
         for (name, text) in files {
-            let p = dir.join(name);
-            std::fs::write(&p, text).map_err(|source| ReportError::Io {
-                path: p.display().to_string(),
-                source,
-            })?;
-            paths.push(p);
+            out.write(&dir.join(name), text.as_bytes())?;
         }
-        Ok(paths)
+        Ok(out.commit()?)
     }
 
     /// JUnit XML: one test suite, one test case per trial × criterion.

@@ -145,7 +145,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         attachments: vec![("plan.toml".into(), plan.text.clone())],
         ..crate::common::recording_info(&cfg, &a.iface)
     };
-    let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100))?;
+    let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100), a.out.force)?;
     let mut campaign = Campaign::new(plan, operator);
     let bus = if virtual_launcher {
         BusChoice::Virtual {
@@ -175,7 +175,9 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                 controller: Some(&mut campaign),
                 ..SessionOptions::new(&cfg, bus)
             })?;
-            if virtual_launcher {
+            // The bus is open: the recording goes in place (a failed start leaves none).
+            rec.publish()?;
+            let outcome = if virtual_launcher {
                 session.run(std::future::pending(), |_| {}).await
             } else {
                 session
@@ -186,7 +188,8 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
                         |_| {},
                     )
                     .await
-            }
+            };
+            anyhow::Ok(outcome?)
         })
         .context("campaign")?;
     let mut summary = outcome.summary;
@@ -202,7 +205,7 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     if let Some(line) = power {
         report.trace.power = line;
     }
-    let files = report.write(&a.report)?;
+    let files = report.write(&a.report, a.out.force)?;
     print_report(&report, a.json, &files)?;
     if let Some(note) = stalls_note(&report.launcher_stalls) {
         eprintln!("{note}");

@@ -1,12 +1,13 @@
 //! Options several commands share.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use launchbench::bench::record::LatencyReport;
 use launchbench::bench::{BenchCounts, Flag, Residuals, Verdict};
 use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
 use launchbench::shell::liveview::{LiveView, LiveViewStats};
+use launchbench::shell::output::{self, Outputs};
 use launchbench::shell::recorder::{Recorder, RecordingInfo};
 use launchbench::shell::report::CampaignReport;
 use launchbench::shell::transport::Outage;
@@ -43,24 +44,20 @@ pub struct Force {
 }
 
 impl Force {
-    /// Checks an output path before anything is opened or run: never one of `inputs`, and not
-    /// an existing file unless --force.
+    /// Checks an output path before anything is opened or run (`shell::output::check`): never
+    /// one of `inputs`, no link, not an existing file unless --force, its directory usable.
     pub fn check(&self, output: &Path, inputs: &[&Path]) -> Result<()> {
-        for input in inputs {
-            if same_file(output, input) {
-                anyhow::bail!(
-                    "{}: that is an input of this command; give the output another name",
-                    output.display()
-                );
-            }
+        Ok(output::check(output, self.force, inputs)?)
+    }
+
+    /// The outputs of one command, checked together (also: no path given twice); written with
+    /// [`Outputs::write`] and put in place all at once by [`Outputs::commit`].
+    pub fn outputs(&self, paths: &[&Path], inputs: &[&Path]) -> Result<Outputs> {
+        let mut o = Outputs::new(self.force);
+        for p in paths {
+            o.claim(p, inputs)?;
         }
-        if output.exists() && !self.force {
-            anyhow::bail!(
-                "{} exists (an earlier output?); give another name, or --force to replace it",
-                output.display()
-            );
-        }
-        Ok(())
+        Ok(o)
     }
 
     /// The same for the files a report directory gets.
@@ -74,10 +71,6 @@ impl Force {
 
 /// What `accept` and `replay --report` write into a report directory.
 pub const REPORT_FILES: [&str; 4] = ["campaign.mcap", "report.json", "report.html", "junit.xml"];
-
-fn same_file(a: &Path, b: &Path) -> bool {
-    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
-}
 
 /// `path`, or where it exists already, the first free `stem-N.ext` beside it (said on stderr).
 pub fn free_name(path: &Path) -> PathBuf {
@@ -123,11 +116,6 @@ pub fn check_interface(iface: &str) -> Result<()> {
         anyhow::bail!("{iface}: no such network interface (`ip link show` lists them)");
     }
     Ok(())
-}
-
-/// Writes `text` to `path`, naming the file in any error (a full disk included).
-pub fn write_file(path: &Path, text: &[u8]) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// A number of seconds from the command line: finite, not negative, at most a day (a NaN, a
@@ -241,15 +229,23 @@ pub fn outage_lines(outages: &[Outage], end_ns: u64) -> Vec<String> {
         .collect()
 }
 
-/// Creates the recording at `path` for a session on `cfg`'s bus, and warns on stderr where its
-/// disk has little room left (a recording that fills it stops early: said, exit 3).
-pub fn create_recorder(path: &Path, info: RecordingInfo, cfg: &BenchConfig, flush: Duration) -> Result<Recorder> {
-    let rec = Recorder::create(
+/// Creates the recording for `path` for a session on `cfg`'s bus (under a temporary name until
+/// `Recorder::publish` once the session has started; `replace`: --force), and warns on stderr
+/// where its disk has little room left (a recording that fills it stops early: said, exit 3).
+pub fn create_recorder(
+    path: &Path,
+    info: RecordingInfo,
+    cfg: &BenchConfig,
+    flush: Duration,
+    replace: bool,
+) -> Result<Recorder> {
+    let rec = Recorder::create_output(
         path,
         info,
         cfg.bus.recording_codec(),
         launchbench::shell::session::RECORDER_QUEUE,
         flush,
+        replace,
     )?;
     if let Some((dir, free)) = launchbench::shell::files::low_free_space(path) {
         eprintln!(

@@ -133,11 +133,20 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     }
     let cfg = a.config.load()?;
     let mut inputs: Vec<Recording> = Vec::new();
-    if let Some(dir) = &a.report {
-        // An earlier report is evidence: checked before the fit, replaced only with --force.
-        let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
-        crate::common::Force { force: a.force }.check(&dir.join(REPORT_FILE), &recordings)?;
+    // The outputs, checked before the fit: an earlier report or config is evidence, replaced
+    // only with --force; the recordings are never one, nor is one path both.
+    let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+    if let Some(path) = &a.write {
+        check_not_input_config(&a, path)?;
     }
+    let outputs: Vec<PathBuf> = a
+        .write
+        .iter()
+        .cloned()
+        .chain(a.report.iter().map(|d| d.join(REPORT_FILE)))
+        .collect();
+    crate::common::Force { force: a.force }
+        .outputs(&outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &recordings)?;
     let mut all: Vec<TrialData> = Vec::new();
     let mut sessions: Vec<Session> = Vec::new();
     for path in &a.recordings {
@@ -207,6 +216,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 &held_trials,
                 &inputs,
                 &view,
+                a.force,
             )?)
         }
         None => None,
@@ -483,6 +493,18 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
     Ok(())
 }
 
+/// The input config as --write's target only with --force.
+fn check_not_input_config(a: &IdentifyArgs, path: &Path) -> Result<()> {
+    let same_as_input = matches!((path.canonicalize(), a.config.config.canonicalize()), (Ok(p), Ok(c)) if p == c);
+    if same_as_input && !a.force {
+        bail!(
+            "--write {} is the input config: give --force to overwrite it",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 fn write_config(
     a: &IdentifyArgs,
     cfg: &BenchConfig,
@@ -495,13 +517,7 @@ fn write_config(
     // Writing the fitted values back into the config itself is allowed, with --force (like
     // calibrate --write); the recordings are never an output.
     let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
-    let same_as_input = matches!((path.canonicalize(), a.config.config.canonicalize()), (Ok(p), Ok(c)) if p == c);
-    if same_as_input && !a.force {
-        bail!(
-            "--write {} is the input config: give --force to overwrite it",
-            path.display()
-        );
-    }
+    check_not_input_config(a, path)?;
     crate::common::Force { force: a.force }.check(path, &recordings)?;
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -530,16 +546,6 @@ fn write_config(
     // The written file must load as it stands, where it stands (its DBC found from there).
     let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;
-    let mut opts = std::fs::OpenOptions::new();
-    opts.write(true);
-    if a.force {
-        opts.create(true).truncate(true);
-    } else {
-        // Not even a file created meanwhile is overwritten.
-        opts.create_new(true);
-    }
-    let mut f = opts.open(path).with_context(|| format!("writing {}", path.display()))?;
-    f.write_all(text.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(path.to_path_buf())
+    // Whole or not at all; without --force not even a file created meanwhile is overwritten.
+    Ok(launchbench::shell::output::write_whole(path, text.as_bytes(), a.force)?)
 }

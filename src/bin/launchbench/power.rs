@@ -134,7 +134,7 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
     };
     let report = shell_power::run_on(&cfg, &plant, &plan, &detectors);
     if let Some(dir) = &a.report {
-        shell_power::write_report(dir, &report)
+        shell_power::write_report(dir, &report, a.force.force)
             .with_context(|| format!("writing the report into {}", dir.display()))?;
         eprintln!("report: {}", dir.join(shell_power::POWER_HTML).display());
     }

@@ -198,7 +198,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         };
         let report = CampaignReport::of_replay(&used_cfg, plan, &session, &outcome, &summary, &a.file)?;
         report_pass = Some(report.pass());
-        let files = report.write(dir)?;
+        let files = report.write(dir, a.out.force)?;
         if !a.json {
             print_report(&report, false, &files)?;
         }

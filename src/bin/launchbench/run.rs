@@ -264,6 +264,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             recording_info(&cfg, &a.iface),
             &cfg,
             Duration::from_millis(a.flush_ms.max(1)),
+            a.out.force,
         )?),
         None => None,
     };
@@ -301,6 +302,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     };
     let outcome = rt.block_on(async {
         let session = Session::open(opts)?;
+        // The socket is bound: the recording goes in place (a failed start leaves none).
+        if let Some(r) = &rec {
+            r.publish()?;
+        }
         // From here on nothing on the bus is missed: said, so that whoever starts the traffic
         // (an operator, a script) knows when.
         eprintln!(
@@ -410,7 +415,9 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         recording_info(&cfg, "memory (demo)"),
         &cfg,
         Duration::from_millis(100),
+        a.out.force,
     )?;
+    rec.publish()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

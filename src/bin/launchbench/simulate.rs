@@ -6,7 +6,7 @@ use clap::{Args, ValueEnum};
 use launchbench::design::paper;
 use launchbench::model::{self, Curves, LaunchMetrics, ModelKind};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -60,9 +60,9 @@ fn kinds(choice: ModelChoice) -> Vec<ModelKind> {
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
-    for p in a.csv.iter().chain(&a.plot) {
-        a.out.check(p, &[&a.cfg.config])?;
-    }
+    // Checked together before the run (the same path twice refused), written all or none.
+    let paths: Vec<&Path> = a.csv.iter().chain(&a.plot).map(PathBuf::as_path).collect();
+    let mut files = a.out.outputs(&paths, &[&a.cfg.config])?;
     let cfg = a.cfg.load()?;
     let mut runs: Vec<(ModelKind, LaunchMetrics, Curves)> = Vec::new();
     for kind in kinds(a.model) {
@@ -114,12 +114,15 @@ pub fn simulate(a: SimulateArgs) -> Result<ExitCode> {
                 )?;
             }
         }
-        crate::common::write_file(path, &w)?;
+        files.write(path, &w)?;
     }
     if let Some(path) = &a.plot {
         let series: Vec<(ModelKind, &Curves)> = runs.iter().map(|(k, _, c)| (*k, c)).collect();
-        launchbench::shell::plot::launch_svg(path, &series).with_context(|| format!("drawing {}", path.display()))?;
+        let svg =
+            launchbench::shell::plot::launch_svg(&series).with_context(|| format!("drawing {}", path.display()))?;
+        files.write(path, svg.as_bytes())?;
     }
+    files.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -209,10 +212,10 @@ pub struct CalibrateArgs {
 }
 
 pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
-    if let Some(p) = &a.write {
-        // Writing the calibration back into its own config is what --write is for.
-        a.out.check(p, &[])?;
-    }
+    // Writing the calibration back into its own config is what --write is for.
+    let mut files = a
+        .out
+        .outputs(&a.write.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &[])?;
     let cfg = launchbench::shell::files::load_config(&a.config, &[])?;
     let started = std::time::Instant::now();
     let cal = launchbench::design::calibrate::calibrate(&cfg.launcher, &cfg.solver)?;
@@ -233,7 +236,8 @@ pub fn calibrate(a: CalibrateArgs) -> Result<ExitCode> {
         let text = launchbench::design::calibrate::write_config(&cfg, &cal.launcher)?;
         let text = launchbench::shell::files::relocate_config(&text, &a.config, path)
             .context("the calibrated config does not validate")?;
-        crate::common::write_file(path, text.as_bytes())?;
+        files.write(path, text.as_bytes())?;
+        files.commit()?;
         writeln!(out, "wrote {}", path.display())?;
     }
     Ok(ExitCode::SUCCESS)

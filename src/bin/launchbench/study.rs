@@ -7,7 +7,7 @@ use launchbench::design::study::{self, Axis, Design, OptimizeSpec, Sweep, Variab
 use launchbench::model::{LaunchMetrics, ModelKind};
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Sweep design variables over a grid and tabulate the launch figures.
@@ -59,9 +59,9 @@ const METRIC_COLUMNS: &str =
     "launch_velocity_mps,max_acceleration_mps2,max_overload_g,launch_distance_m,launch_time_s,acceleration_fluctuation_mps2";
 
 pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
-    for p in a.csv.iter().chain(&a.plot) {
-        a.out.check(p, &[&a.cfg.config])?;
-    }
+    // Checked together before the sweep (the same path twice refused), written all or none.
+    let paths: Vec<&Path> = a.csv.iter().chain(&a.plot).map(PathBuf::as_path).collect();
+    let mut files = a.out.outputs(&paths, &[&a.cfg.config])?;
     if a.curves && a.vary.len() != 1 {
         bail!("--curves draws a(t) per value of one variable: give exactly one --vary");
     }
@@ -107,11 +107,13 @@ pub fn sweep(a: SweepArgs) -> Result<ExitCode> {
                 Err(e) => writeln!(w, "{},,,,,,,\"{e}\"", vals.join(","))?,
             }
         }
-        crate::common::write_file(path, &w)?;
+        files.write(path, &w)?;
     }
     if let Some(path) = &a.plot {
-        launchbench::shell::plot::sweep_svg(path, &sw).with_context(|| format!("drawing {}", path.display()))?;
+        let svg = launchbench::shell::plot::sweep_svg(&sw).with_context(|| format!("drawing {}", path.display()))?;
+        files.write(path, svg.as_bytes())?;
     }
+    files.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -313,9 +315,10 @@ pub struct OptimizeArgs {
 }
 
 pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
-    if let Some(p) = &a.write {
-        a.out.check(p, &[&a.cfg.config])?;
-    }
+    let mut files = a.out.outputs(
+        &a.write.iter().map(PathBuf::as_path).collect::<Vec<_>>(),
+        &[&a.cfg.config],
+    )?;
     let variables = if a.vary.len() == 1 && a.vary[0] == "none" {
         Vec::new()
     } else {
@@ -442,7 +445,8 @@ pub fn optimize(a: OptimizeArgs) -> Result<ExitCode> {
         let text = study::config_text(&opt.after, a.wedge)?;
         let text = launchbench::shell::files::relocate_config(&text, &a.cfg.config, path)
             .context("the optimised config does not validate")?;
-        crate::common::write_file(path, text.as_bytes())?;
+        files.write(path, text.as_bytes())?;
+        files.commit()?;
         if !a.json {
             writeln!(out, "wrote {}", path.display())?;
         }
