@@ -361,3 +361,97 @@ mod outputs {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// Numbers that would have been allocations, and pipes closed by the reader: a clear error or
+/// a quiet end, never a panic or an abort.
+mod no_panics {
+    use super::{refused, run};
+    use crate::common::{self, bin, reference};
+    use std::process::Stdio;
+
+    #[test]
+    fn huge_trial_ranges_and_firing_counts_are_refused_by_name() {
+        let dir = common::scratch("no-panics");
+        let log = dir.join("x.log");
+        std::fs::write(&log, "(1.000000) vcan0 110#0000000000000000\n").unwrap();
+        let (cfg, log) = (reference(), log.to_str().unwrap().to_string());
+        let cfg = cfg.to_str().unwrap();
+        for (list, needle) in [
+            ("1-18446744073709551615", "more than 10000 trials"),
+            ("1-99999999999", "more than 10000 trials"),
+            ("99", "trial 99: the recordings hold 0 trial(s)"),
+        ] {
+            refused(&run(&["identify", "--config", cfg, "--trials", list, &log]), needle);
+            refused(&run(&["identify", "--config", cfg, "--validate", list, &log]), needle);
+        }
+        refused(
+            &run(&["power", "--config", cfg, "--firings", "4294967295"]),
+            "at most 1000000",
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The command with its stderr (or stdout) a pipe nobody reads any more.
+    fn closed(args: &[&str], stderr: bool) -> Option<i32> {
+        let mut c = bin();
+        c.args(args).stdin(Stdio::null());
+        if stderr {
+            c.stderr(Stdio::piped()).stdout(Stdio::null());
+        } else {
+            c.stdout(Stdio::piped()).stderr(Stdio::null());
+        }
+        let mut child = c.spawn().unwrap();
+        // The reading end closed before the child writes a word.
+        drop(child.stderr.take());
+        drop(child.stdout.take());
+        child.wait().unwrap().code()
+    }
+
+    #[test]
+    fn a_closed_stderr_or_stdout_pipe_does_not_panic_the_printer() {
+        let cfg = reference();
+        let cfg = cfg.to_str().unwrap();
+        // An error said to a closed stderr: still exit 2 (a panic is 101).
+        assert_eq!(closed(&["simulate", "--config", "/nonexistent.toml"], true), Some(2));
+        // Warnings and progress on a closed stderr, the result on stdout.
+        assert_eq!(
+            closed(
+                &[
+                    "power",
+                    "--config",
+                    cfg,
+                    "--nominal",
+                    "2",
+                    "--firings",
+                    "1",
+                    "--faults",
+                    "leak"
+                ],
+                true
+            ),
+            Some(0)
+        );
+        // A table to a closed stdout: the reader's choice, not an error.
+        assert_eq!(
+            closed(&["simulate", "--config", cfg, "--model", "twin"], false),
+            Some(0)
+        );
+        assert_eq!(
+            closed(
+                &[
+                    "power",
+                    "--config",
+                    cfg,
+                    "--nominal",
+                    "2",
+                    "--firings",
+                    "1",
+                    "--faults",
+                    "leak"
+                ],
+                false
+            ),
+            Some(0)
+        );
+    }
+}

@@ -132,6 +132,9 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         );
     }
     let cfg = a.config.load()?;
+    // The lists are read before the recordings (each is bounded in length), and held to the
+    // recordings' count once it is known.
+    let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
     let mut inputs: Vec<Recording> = Vec::new();
     // The outputs, checked before the fit: an earlier report or config is evidence, replaced
     // only with --force; the recordings are never one, nor is one path both.
@@ -162,10 +165,14 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         sessions.push(session);
     }
     Recording::check_distinct(&inputs)?;
+    for (what, l) in [("trials", &trials), ("validate", &validate)] {
+        if let Some(n) = l.iter().flatten().copied().find(|&n| n > all.len()) {
+            bail!("--{what}: trial {n}: the recordings hold {} trial(s)", all.len());
+        }
+    }
     if !all.iter().any(TrialData::has_motion) {
         return Err(identify::IdentifyError::NoMotion.into());
     }
-    let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
     let sel = identify::select(&all, trials.as_deref(), validate.as_deref())?;
     let (fit_trials, held_trials) = (Selection::pick(&all, &sel.fitted), Selection::pick(&all, &sel.held_out));
     let params = identify::free_params(&cfg, &a.free)?;

@@ -1,6 +1,33 @@
 //! The `launchbench` command line: a thin shell over the library. Arguments are parsed here,
 //! validated into typed settings by the library, and every error ends as exit code 2.
 
+// What the commands say on stderr and stdout never panics: a closed pipe (`2>&1 | head -0`)
+// loses the words, not the exit code. These shadow std's macros in every module below.
+macro_rules! eprintln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+macro_rules! eprint {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stderr(), $($t)*);
+    }};
+}
+macro_rules! print {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout(), $($t)*);
+    }};
+}
+macro_rules! println {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 mod accept;
 mod common;
 mod decode;

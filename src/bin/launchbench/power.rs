@@ -68,6 +68,9 @@ pub struct PowerArgs {
     json: bool,
 }
 
+/// The most firings one `power` run makes.
+const MAX_FIRINGS: u64 = 1_000_000;
+
 pub fn power(a: PowerArgs) -> Result<ExitCode> {
     let mut cfg = a.config.load()?;
     let mut plant_overrides = a.config.set.clone();
@@ -119,6 +122,14 @@ pub fn power(a: PowerArgs) -> Result<ExitCode> {
             ..Timeline::default()
         },
     };
+    // Counted before the run's list of firings is made: a count from the command line must not
+    // become an allocation the machine cannot make.
+    let total: u64 = plan.points().iter().map(|p| p.firings as u64).sum();
+    if total > MAX_FIRINGS {
+        anyhow::bail!(
+            "{total} firings asked for (--nominal, --firings, the grids); at most {MAX_FIRINGS} in one run (about 30 min on 2 cores)"
+        );
+    }
     eprintln!(
         "power: {} firings ({} nominal, {} per magnitude) on {} threads…",
         plan.jobs().len(),
