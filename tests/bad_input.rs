@@ -455,3 +455,42 @@ mod no_panics {
         );
     }
 }
+
+/// The live view beyond this machine only when asked for, and said.
+mod exposure {
+    use super::{refused, run, stderr};
+    use crate::common::reference;
+
+    #[test]
+    fn a_live_view_on_the_network_needs_live_public_and_says_what_it_exposes() {
+        let cfg = reference();
+        let c = cfg.to_str().unwrap();
+        for addr in ["0.0.0.0:0", "[::]:0", "192.0.2.1:8765"] {
+            refused(&run(&["demo", "--live", addr, "--live-wait", "0"]), "--live-public");
+            refused(
+                &run(&["run", "--iface", "lo", "--config", c, "--no-record", "--live", addr]),
+                "--live-public",
+            );
+        }
+        refused(&run(&["demo", "--live-public"]), "give --live ADDR too");
+        // Given: said at start, before the session (here one that cannot open its bus).
+        let o = run(&[
+            "run",
+            "--iface",
+            "lo",
+            "--config",
+            c,
+            "--no-record",
+            "--live",
+            "0.0.0.0:0",
+            "--live-public",
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("on every interface") && e.contains("without authentication"),
+            "{e}"
+        );
+        assert!(e.contains("at most 8 viewers"), "{e}");
+    }
+}

@@ -451,3 +451,130 @@ fn the_foxglove_layout_plots_channels_and_fields_that_exist() {
     }
     assert!(checked >= 15, "{checked} plotted paths");
 }
+
+/// This process's resident memory now, in bytes (Linux).
+fn rss_bytes() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap();
+    kb * 1024
+}
+
+/// `clients` viewers try to connect; those let in subscribe to every channel and never read
+/// again, while the view is fed frames as fast as it takes them. Returns the viewers let in,
+/// those turned away (with the reason given), the view's account and the growth of this
+/// process's resident memory while they were stuck.
+fn stuck_viewers(
+    clients: usize,
+    capacity: Capacity,
+) -> (usize, Vec<String>, launchbench::shell::liveview::LiveViewStats, u64) {
+    let codec = launchbench::protocol::codec().clone();
+    let view = LiveView::start("127.0.0.1:0".parse().unwrap(), codec.clone(), capacity).unwrap();
+    let port = view.port();
+    let rt = runtime();
+    let before = rss_bytes();
+    let outcomes = rt.block_on(async move {
+        let tries = (0..clients).map(|_| async move {
+            let mut ws = match connect(port, "foxglove.sdk.v1").await {
+                Ok(ws) => ws,
+                Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                    let body = String::from_utf8(resp.body().clone().unwrap_or_default()).unwrap();
+                    return Err(format!("{} {body}", resp.status().as_u16()));
+                }
+                Err(e) => return Err(e.to_string()),
+            };
+            while let Some(Ok(m)) = ws.next().await {
+                if let Message::Text(t) = m {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if v["op"] == "advertise" {
+                        let subs: Vec<_> = v["channels"]
+                            .as_array()
+                            .unwrap()
+                            .iter()
+                            .enumerate()
+                            .map(|(i, c)| serde_json::json!({"id": i, "channelId": c["id"]}))
+                            .collect();
+                        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+                        // Subscribed to everything, and never reads again.
+                        return Ok(ws);
+                    }
+                }
+            }
+            Err("closed before the channels were advertised".into())
+        });
+        futures_util::future::join_all(tries).await
+    });
+    let mut held = Vec::new();
+    let mut refused = Vec::new();
+    for o in outcomes {
+        match o {
+            Ok(ws) => held.push(ws),
+            Err(why) => refused.push(why),
+        }
+    }
+    // Let the subscriptions arrive.
+    std::thread::sleep(Duration::from_millis(300));
+    let encoder = codec.message_by_name("UPPER_ENCODER").map_or(0x110, |m| m.id);
+    let pushed = 400_000u64;
+    for i in 0..pushed {
+        let frame = launchbench::can::Frame::data(encoder, &i.to_le_bytes()).unwrap();
+        view.push(&launchbench::bench::Record::Raw(launchbench::can::TimedFrame {
+            t_ns: i * 250_000,
+            frame,
+        }));
+        if i % 4096 == 0 {
+            // No faster than the feeder: the view's own queue is not what is measured here.
+            while view.stats().messages < i {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+    }
+    // Until the feeder has turned every record into its messages (raw and decoded).
+    let mut last = u64::MAX;
+    while view.stats().messages != last {
+        last = view.stats().messages;
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let grown = rss_bytes().saturating_sub(before);
+    let stats = view.stats();
+    drop(held);
+    let _ = view.finish();
+    (stats.viewers.len(), refused, stats, grown)
+}
+
+#[test]
+fn three_hundred_viewers_that_never_read_are_bounded_in_number_and_memory() {
+    // Alone: the memory measured is this test's.
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let capacity = Capacity::default();
+    let (admitted, refused, stats, grown) = stuck_viewers(300, capacity);
+    eprintln!(
+        "300 stuck viewers: {admitted} served, {} turned away; memory grew {:.1} MB; {} messages, {} lost by the viewers",
+        refused.len(),
+        grown as f64 / 1e6,
+        stats.messages,
+        stats.viewers_lost()
+    );
+    assert_eq!(admitted, launchbench::shell::liveview::DEFAULT_MAX_VIEWERS);
+    assert_eq!(refused.len(), 300 - admitted);
+    assert!(
+        refused
+            .iter()
+            .all(|r| r.starts_with("503") && r.contains("8 viewers are connected")),
+        "{:?}",
+        refused.first()
+    );
+    // Each stuck viewer lost what its outbox could not hold, counted; the view kept no more
+    // than its bound (8 × 4 MiB) and its own few MB.
+    assert_eq!(stats.queue_dropped, 0);
+    for v in &stats.viewers {
+        assert!(v.lost > 0, "{v:?}");
+        assert_eq!(v.offered, v.sent + v.lost + v.queued, "{v:?}");
+    }
+    let bound = (admitted * capacity.viewer_bytes) as u64 + (64 << 20);
+    assert!(grown < bound, "memory grew {grown} bytes, bound {bound}");
+}

@@ -6,7 +6,7 @@ use launchbench::bench::record::LatencyReport;
 use launchbench::bench::{BenchCounts, Flag, Residuals, Verdict};
 use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
-use launchbench::shell::liveview::{LiveView, LiveViewStats};
+use launchbench::shell::liveview::{self, LiveView, LiveViewStats};
 use launchbench::shell::output::{self, Outputs};
 use launchbench::shell::recorder::{Recorder, RecordingInfo};
 use launchbench::shell::report::CampaignReport;
@@ -282,21 +282,41 @@ pub fn finish_recording(rec: Recorder, summary: &mut RunSummary) -> Result<()> {
 /// Exit code 3: the session ran and was judged, but its recording is incomplete.
 pub const EXIT_RECORDING_INCOMPLETE: u8 = 3;
 
-/// Starts the live view if asked for, and says where.
-pub fn start_view(addr: Option<std::net::SocketAddr>, cfg: &BenchConfig) -> Result<Option<LiveView>> {
-    let Some(addr) = addr else { return Ok(None) };
-    let v = LiveView::start(
-        addr,
-        cfg.bus.recording_codec(),
-        launchbench::shell::liveview::Capacity {
-            queue: launchbench::shell::session::RECORDER_QUEUE,
-            ..Default::default()
-        },
-    )?;
+/// Starts the live view if asked for, and says where and to whom. An address that is not
+/// loopback serves the network: only with `public` (`--live-public`), and said at start.
+pub fn start_view(addr: Option<std::net::SocketAddr>, public: bool, cfg: &BenchConfig) -> Result<Option<LiveView>> {
+    let Some(addr) = addr else {
+        if public {
+            anyhow::bail!("--live-public: give --live ADDR too (the address to serve on)");
+        }
+        return Ok(None);
+    };
+    if liveview::is_public(&addr) && !public {
+        anyhow::bail!(
+            "--live {addr}: not a loopback address, so anyone who can reach this machine could watch; \
+             give --live-public to serve it there, or --live 127.0.0.1:PORT to keep it on this machine"
+        );
+    }
+    let capacity = liveview::Capacity {
+        queue: launchbench::shell::session::RECORDER_QUEUE,
+        ..Default::default()
+    };
+    let v = LiveView::start(addr, cfg.bus.recording_codec(), capacity)?;
     eprintln!(
-        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
-        v.addr()
+        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json); at most {} viewers",
+        v.addr(),
+        capacity.max_viewers
     );
+    if liveview::is_public(&addr) {
+        eprintln!(
+            "live view: serving {} beyond this machine, without authentication or encryption: whoever reaches it sees every frame on the bus decoded, the bench's estimates, residuals, flags, verdicts and trials",
+            if addr.ip().is_unspecified() {
+                "on every interface,".to_string()
+            } else {
+                format!("on {},", addr.ip())
+            }
+        );
+    }
     Ok(Some(v))
 }
 

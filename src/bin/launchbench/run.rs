@@ -100,12 +100,16 @@ pub struct RunArgs {
     #[arg(long, value_name = "MS", default_value_t = 100)]
     flush_ms: u64,
     /// Serve the channels live to Foxglove (WebSocket) on ADDR, by default 127.0.0.1:8765
-    /// (loopback; any other address must be given). In Foxglove: Open connection → Foxglove
+    /// (loopback; any other needs --live-public). At most 8 viewers at once. In Foxglove: Open connection → Foxglove
     /// WebSocket → ws://ADDR; bench-configs/foxglove-layout.json has the plots. A viewer that
     /// reads too slowly loses messages (counted per viewer, told so in Foxglove, listed at the
     /// end); the bench and the recording lose nothing.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
+    /// Let --live serve an address that is not loopback (e.g. 0.0.0.0:8765: every interface),
+    /// unauthenticated and unencrypted; said at start. At most 8 viewers at once.
+    #[arg(long)]
+    live_public: bool,
     /// Real time: the loop thread under SCHED_FIFO at PRIO (1-99; 50 if not given), memory
     /// locked (mlockall). Needs root, CAP_SYS_NICE or an rtprio limit; refused with a clear
     /// error otherwise. Give it as --rt=PRIO, or as --rt PRIO before another option.
@@ -268,7 +272,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         )?),
         None => None,
     };
-    let view = start_view(a.live, &cfg)?;
+    let view = start_view(a.live, a.live_public, &cfg)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     // The recorder and the live view have their threads (normal priority, any CPU): from here
     // on this thread is the loop's.
@@ -387,6 +391,9 @@ pub struct DemoArgs {
     /// waits --live-wait seconds before firing, so a viewer can connect.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
+    /// Let --live serve an address that is not loopback (unauthenticated; said at start).
+    #[arg(long)]
+    live_public: bool,
     /// With --live: seconds to wait for a viewer before the first firing.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = crate::common::seconds)]
     live_wait: f64,
@@ -409,7 +416,7 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
         }
         None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
     };
-    let view = start_view(a.live, &cfg)?;
+    let view = start_view(a.live, a.live_public, &cfg)?;
     let rec = crate::common::create_recorder(
         &record_file,
         recording_info(&cfg, "memory (demo)"),

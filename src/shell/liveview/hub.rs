@@ -8,7 +8,7 @@ use crate::topics;
 use serde_json::json;
 use std::collections::{HashMap, VecDeque};
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
@@ -33,18 +33,51 @@ pub(super) struct Hub {
     /// Channel id = index + 1.
     channels: Mutex<Vec<Channel>>,
     pub(super) viewers: Mutex<Vec<Arc<Viewer>>>,
-    backlog: usize,
+    backlog: Backlog,
     pub(super) messages: AtomicU64,
+    /// Viewers connected (or being greeted) now, and the most there may be.
+    active: AtomicUsize,
+    max_viewers: usize,
+}
+
+/// How much one viewer's outbox holds before its oldest message goes: a count, and bytes (so
+/// that large messages cannot make the count's worth a lot of memory).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Backlog {
+    pub(super) messages: usize,
+    pub(super) bytes: usize,
 }
 
 impl Hub {
-    pub(super) fn new(backlog: usize) -> Self {
+    pub(super) fn new(backlog: Backlog, max_viewers: usize) -> Self {
         Hub {
             channels: Mutex::new(Vec::new()),
             viewers: Mutex::new(Vec::new()),
-            backlog: backlog.max(1),
+            backlog: Backlog {
+                messages: backlog.messages.max(1),
+                bytes: backlog.bytes.max(1),
+            },
             messages: AtomicU64::new(0),
+            active: AtomicUsize::new(0),
+            max_viewers,
         }
+    }
+
+    /// A place for one more viewer, if there is one (given back with [`Hub::exit`]).
+    pub(super) fn enter(&self) -> bool {
+        self.active
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < self.max_viewers).then_some(n + 1)
+            })
+            .is_ok()
+    }
+
+    pub(super) fn exit(&self) {
+        self.active.fetch_sub(1, Ordering::AcqRel);
+    }
+
+    pub(super) fn max_viewers(&self) -> usize {
+        self.max_viewers
     }
 
     /// The id of `topic`'s channel, created and advertised to every viewer if new.
@@ -102,7 +135,11 @@ impl Hub {
             "name": "launchbench",
             "capabilities": [],
             "supportedEncodings": [],
-            "metadata": {"version": env!("CARGO_PKG_VERSION"), "viewerBacklog": self.backlog.to_string()},
+            "metadata": {
+                "version": env!("CARGO_PKG_VERSION"),
+                "viewerBacklog": self.backlog.messages.to_string(),
+                "viewerBacklogBytes": self.backlog.bytes.to_string(),
+            },
             "sessionId": format!("{}", std::process::id()),
         });
         viewer.control(Message::text(info.to_string()));
@@ -135,13 +172,19 @@ pub(super) struct Viewer {
 struct Outbox {
     /// Protocol messages (greeting, advertisements, replies): never dropped, and few.
     control: VecDeque<Message>,
-    /// Message data, bounded: the oldest goes first.
+    /// Message data, bounded in count and bytes: the oldest goes first.
     data: VecDeque<Message>,
+    /// The bytes of `data`.
+    bytes: usize,
     /// Losses the viewer has not been told of yet, and when it was last told.
     untold: u64,
     told_at: Option<Instant>,
     gone: bool,
 }
+
+/// Replies (status messages) a viewer may have waiting: one that keeps sending requests and
+/// never reads gets no more until it reads (its requests are still applied).
+const MAX_REPLIES: usize = 256;
 
 /// How often a viewer that keeps losing messages is told so.
 const LOSS_STATUS_EVERY: Duration = Duration::from_secs(1);
@@ -169,17 +212,28 @@ impl Viewer {
         }
     }
 
-    fn data(&self, m: Message, backlog: usize) {
+    /// A reply to the viewer's request: queued unless it already has many waiting.
+    fn reply(&self, m: Message) {
+        if lock(&self.outbox).control.len() < MAX_REPLIES {
+            self.control(m);
+        }
+    }
+
+    fn data(&self, m: Message, backlog: Backlog) {
         let mut o = lock(&self.outbox);
         if o.gone {
             return;
         }
         self.offered.fetch_add(1, Ordering::Relaxed);
-        if o.data.len() >= backlog {
-            o.data.pop_front();
+        let len = m.len();
+        while !o.data.is_empty() && (o.data.len() >= backlog.messages || o.bytes + len > backlog.bytes) {
+            if let Some(old) = o.data.pop_front() {
+                o.bytes -= old.len();
+            }
             o.untold += 1;
             self.lost.fetch_add(1, Ordering::Relaxed);
         }
+        o.bytes += len;
         o.data.push_back(m);
         drop(o);
         self.wake.notify_one();
@@ -201,6 +255,7 @@ impl Viewer {
             )), false));
         }
         let m = o.data.pop_front()?;
+        o.bytes -= m.len();
         self.in_flight.store(1, Ordering::Relaxed);
         Some((m, true))
     }
@@ -219,6 +274,7 @@ impl Viewer {
         let undelivered = o.data.len() as u64 + self.in_flight.swap(0, Ordering::Relaxed);
         self.lost.fetch_add(undelivered, Ordering::Relaxed);
         o.data.clear();
+        o.bytes = 0;
         o.control.clear();
     }
 
@@ -237,25 +293,36 @@ impl Viewer {
     pub(super) fn on_text(&self, hub: &Hub, text: &str) {
         let v: serde_json::Value = match serde_json::from_str(text) {
             Ok(v) => v,
-            Err(e) => return self.control(status(2, &format!("launchbench: not JSON: {e}"))),
+            Err(e) => {
+                return self.reply(status(
+                    2,
+                    &format!("launchbench: not JSON: {}", crate::excerpt::excerpt(&e.to_string())),
+                ))
+            }
         };
         let ids = |key: &str| -> Vec<serde_json::Value> { v[key].as_array().cloned().unwrap_or_default() };
         match v["op"].as_str() {
             Some("subscribe") => {
                 for s in ids("subscriptions") {
                     let (Some(id), Some(channel)) = (s["id"].as_u64(), s["channelId"].as_u64()) else {
-                        self.control(status(1, &format!("launchbench: bad subscription {s}")));
+                        self.reply(status(
+                            1,
+                            &format!(
+                                "launchbench: bad subscription {}",
+                                crate::excerpt::excerpt(&s.to_string())
+                            ),
+                        ));
                         continue;
                     };
                     let (id, channel) = (id as u32, channel as u32);
                     if !hub.channel_exists(channel) {
-                        self.control(status(1, &format!("launchbench: no channel {channel}")));
+                        self.reply(status(1, &format!("launchbench: no channel {channel}")));
                         continue;
                     }
                     let mut subs = lock(&self.subscriptions);
                     if subs.values().any(|&s| s == id) {
                         drop(subs);
-                        self.control(status(1, &format!("launchbench: subscription {id} already in use")));
+                        self.reply(status(1, &format!("launchbench: subscription {id} already in use")));
                     } else {
                         subs.insert(channel, id);
                     }
@@ -265,11 +332,14 @@ impl Viewer {
                 let gone: Vec<u64> = ids("subscriptionIds").iter().filter_map(|i| i.as_u64()).collect();
                 lock(&self.subscriptions).retain(|_, id| !gone.contains(&(*id as u64)));
             }
-            Some(op) => self.control(status(
+            Some(op) => self.reply(status(
                 1,
-                &format!("launchbench: '{op}' is not supported (a read-only live view)"),
+                &format!(
+                    "launchbench: '{}' is not supported (a read-only live view)",
+                    crate::excerpt::excerpt(op)
+                ),
             )),
-            None => self.control(status(2, "launchbench: a message without \"op\"")),
+            None => self.reply(status(2, "launchbench: a message without \"op\"")),
         }
     }
 }
@@ -284,7 +354,13 @@ mod tests {
     use super::*;
 
     fn hub(backlog: usize) -> Hub {
-        Hub::new(backlog)
+        Hub::new(
+            Backlog {
+                messages: backlog,
+                bytes: 1 << 20,
+            },
+            8,
+        )
     }
 
     fn texts(v: &Viewer) -> Vec<serde_json::Value> {
@@ -380,6 +456,41 @@ mod tests {
         v.leave();
         let s = v.stats();
         assert_eq!((s.offered, s.sent, s.lost, s.queued), (12, 3, 9, 0));
+    }
+
+    #[test]
+    fn an_outbox_is_bounded_in_bytes_and_replies_too() {
+        let h = Hub::new(
+            Backlog {
+                messages: 1000,
+                bytes: 1000,
+            },
+            1,
+        );
+        assert!(h.enter() && !h.enter(), "one viewer at most");
+        h.exit();
+        assert!(h.enter());
+        let twin = h.channel("/twin");
+        let v = Arc::new(Viewer::new("127.0.0.1:1".parse().unwrap()));
+        h.join(v.clone());
+        v.on_text(
+            &h,
+            &json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": twin}]}).to_string(),
+        );
+        texts(&v);
+        let big = json!({"x": "y".repeat(300)});
+        for i in 0..10u64 {
+            h.publish("/twin", i, &big);
+        }
+        let s = v.stats();
+        // About 320 bytes each: three fit in 1000.
+        assert_eq!((s.offered, s.queued, s.lost), (10, 3, 7), "{s:?}");
+        assert!(lock(&v.outbox).bytes <= 1000);
+        // A viewer that sends nonsense and never reads gets a bounded number of replies.
+        for _ in 0..10 * MAX_REPLIES {
+            v.on_text(&h, "{}");
+        }
+        assert_eq!(lock(&v.outbox).control.len(), MAX_REPLIES);
     }
 
     #[test]

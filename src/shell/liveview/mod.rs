@@ -28,7 +28,7 @@ mod server;
 use crate::bench::Record;
 use crate::can::Codec;
 use crate::topics;
-use hub::{lock, Hub};
+use hub::{lock, Backlog, Hub};
 use server::serve;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -38,6 +38,17 @@ use std::time::Duration;
 
 /// The default address: loopback only. Any other must be named on the command line.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+
+/// Viewers served at once by default.
+pub const DEFAULT_MAX_VIEWERS: usize = 8;
+
+/// Bytes of messages one viewer may have waiting by default.
+pub const DEFAULT_VIEWER_BYTES: usize = 4 << 20;
+
+/// Whether serving on `addr` reaches beyond this machine (anything but a loopback address).
+pub fn is_public(addr: &SocketAddr) -> bool {
+    !addr.ip().is_loopback()
+}
 
 /// The WebSocket subprotocols spoken, preferred first (Foxglove offers both; they are the same
 /// for what is used here: channels advertised with inline schemas).
@@ -51,6 +62,12 @@ pub struct Capacity {
     /// Messages kept per viewer before its oldest is dropped. The default is about 1 s of the
     /// bench's traffic: a viewer that stalls longer misses messages, and the bench does not notice.
     pub viewer_backlog: usize,
+    /// Bytes kept per viewer, whatever the count: the bound on what a viewer that never reads
+    /// costs (the default 4 MiB is a few seconds of the bench's traffic).
+    pub viewer_bytes: usize,
+    /// Viewers served at once; one more is turned away (HTTP 503, saying why) until one leaves.
+    /// With [`Capacity::viewer_bytes`] this bounds the view's memory (default: 8 × 4 MiB).
+    pub max_viewers: usize,
     /// How long [`LiveView::finish`] lets viewers catch up before it closes them.
     pub drain: Duration,
 }
@@ -60,6 +77,8 @@ impl Default for Capacity {
         Capacity {
             queue: 1 << 18,
             viewer_backlog: 16_384,
+            viewer_bytes: DEFAULT_VIEWER_BYTES,
+            max_viewers: DEFAULT_MAX_VIEWERS,
             drain: Duration::from_secs(1),
         }
     }
@@ -122,7 +141,13 @@ impl LiveView {
         let listener = std::net::TcpListener::bind(addr).map_err(err)?;
         listener.set_nonblocking(true).map_err(err)?;
         let local = listener.local_addr().map_err(err)?;
-        let hub = Arc::new(Hub::new(capacity.viewer_backlog));
+        let hub = Arc::new(Hub::new(
+            Backlog {
+                messages: capacity.viewer_backlog,
+                bytes: capacity.viewer_bytes,
+            },
+            capacity.max_viewers,
+        ));
         // Every topic the bench can produce is advertised from the start, so a viewer connected
         // before a firing can follow one-off channels such as /trials; anything else is added
         // (and advertised) with its first message.

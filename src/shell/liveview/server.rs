@@ -32,7 +32,14 @@ pub(super) async fn serve(
                     Ok((stream, addr)) => {
                         let _ = stream.set_nodelay(true);
                         limit_send_buffer(&stream);
-                        tasks.spawn(connection(stream, addr, hub.clone(), for_viewers.clone()));
+                        let admitted = hub.enter();
+                        let (hub, closing) = (hub.clone(), for_viewers.clone());
+                        tasks.spawn(async move {
+                            connection(stream, addr, &hub, closing, admitted).await;
+                            if admitted {
+                                hub.exit();
+                            }
+                        });
                     }
                     // Out of descriptors, say: try again shortly rather than spin.
                     Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
@@ -61,14 +68,24 @@ fn limit_send_buffer(stream: &tokio::net::TcpStream) {
     let _ = socket2::SockRef::from(stream).set_send_buffer_size(SEND_BUFFER_BYTES);
 }
 
-/// One viewer's connection: the handshake, then its reader and writer until either ends.
+/// One viewer's connection: the handshake, then its reader and writer until either ends. One
+/// not `admitted` (the view has its most viewers) is turned away in the handshake, told why.
 async fn connection(
     stream: tokio::net::TcpStream,
     addr: SocketAddr,
-    hub: Arc<Hub>,
+    hub: &Arc<Hub>,
     mut closing: tokio::sync::watch::Receiver<bool>,
+    admitted: bool,
 ) {
+    let max_viewers = hub.max_viewers();
     let negotiate = |req: &Request, mut res: Response| -> Result<Response, ErrorResponse> {
+        if !admitted {
+            let mut e = ErrorResponse::new(Some(format!(
+                "launchbench live view: {max_viewers} viewers are connected, the most it serves; try again when one has left"
+            )));
+            *e.status_mut() = tokio_tungstenite::tungstenite::http::StatusCode::SERVICE_UNAVAILABLE;
+            return Err(e);
+        }
         let offered: Vec<String> = req
             .headers()
             .get_all("sec-websocket-protocol")
@@ -104,7 +121,7 @@ async fn connection(
     let reader = async {
         while let Some(Ok(m)) = stream.next().await {
             match m {
-                Message::Text(t) => viewer.on_text(&hub, &t),
+                Message::Text(t) => viewer.on_text(hub, &t),
                 Message::Close(_) => break,
                 _ => {}
             }
