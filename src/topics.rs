@@ -60,7 +60,9 @@ pub fn schema(topic: &str) -> serde_json::Value {
                 "window_ns": num,
                 "frame_to_processed": pct,
                 "tick_lateness": pct,
-                "frame_to_sent": pct
+                "frame_to_sent": pct,
+                "sent_while_silent": num,
+                "longest_silence_us": num
             })
         }
         "/bench/detectors" => {

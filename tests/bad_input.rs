@@ -494,3 +494,91 @@ mod exposure {
         assert!(e.contains("at most 8 viewers"), "{e}");
     }
 }
+
+/// Messages that say what is so: a file another program wrote is named as such, and foreign
+/// text reaches the terminal escaped.
+mod honest_messages {
+    use super::{refused, run, stderr};
+    use crate::common::{self, reference, repo};
+    use std::path::Path;
+
+    /// A whole MCAP file as another program writes one: its own channels, a footer.
+    fn foreign_mcap(path: &Path, topic: &str) {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .library("other-tool 1.0")
+            .create(file)
+            .unwrap();
+        let schema = w.add_schema("Pose", "jsonschema", b"{}").unwrap();
+        let ch = w
+            .add_channel(schema, topic, "json", &std::collections::BTreeMap::new())
+            .unwrap();
+        for i in 0..10u32 {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i,
+                log_time: u64::from(i) * 1_000_000,
+                publish_time: u64::from(i) * 1_000_000,
+            };
+            w.write_to_known_channel(&header, br#"{"x":1}"#).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn a_whole_mcap_of_another_program_is_not_called_cut_short_nor_replayed_as_identical() {
+        let dir = common::scratch("honest-foreign");
+        let file = dir.join("other.mcap");
+        foreign_mcap(&file, "/pose");
+        let f = file.to_str().unwrap();
+        let o = run(&["inspect", f]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(!out.contains("cut short"), "{out}");
+        assert!(
+            out.contains("not a launchbench recording")
+                && out.contains("/can/raw, /bench/clock, /session")
+                && out.contains("other-tool 1.0")
+                && out.contains("/pose"),
+            "{out}"
+        );
+        let cfg = reference();
+        let o = run(&["replay", f, "--config", cfg.to_str().unwrap()]);
+        refused(&o, "not a launchbench recording");
+        assert!(!String::from_utf8_lossy(&o.stdout).contains("identical"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn control_characters_of_a_dbc_or_a_recording_never_reach_the_terminal_raw() {
+        let dir = common::scratch("honest-control");
+        // A unit with a terminal escape (clear screen) in a DBC.
+        let dbc = std::fs::read_to_string(repo("dbc/launcher.dbc")).unwrap();
+        assert!(dbc.contains("\"m\""));
+        let dbc = dbc.replacen("\"m\"", "\"m\u{1b}[2J\"", 1);
+        let dbc_path = dir.join("esc.dbc");
+        std::fs::write(&dbc_path, dbc).unwrap();
+        let log = dir.join("x.log");
+        std::fs::write(&log, "(1.000000) vcan0 110#0100000000000000\n").unwrap();
+        let o = run(&["decode", "--dbc", dbc_path.to_str().unwrap(), log.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        assert!(!o.stdout.contains(&0x1b), "{:?}", String::from_utf8_lossy(&o.stdout));
+        assert!(String::from_utf8_lossy(&o.stdout).contains("m\\u{1b}[2J"));
+        // A recording's channel names.
+        let file = dir.join("esc.mcap");
+        foreign_mcap(&file, "/x\u{1b}]0;owned\u{7}");
+        let o = run(&["inspect", file.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        assert!(
+            !o.stdout.iter().any(|&b| b == 0x1b || b == 0x07),
+            "{:?}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+        assert!(String::from_utf8_lossy(&o.stdout).contains("/x\\u{1b}]0;owned\\u{7}"));
+        // And an error that quotes a path or a file.
+        let o = run(&["inspect", &format!("{}/no\u{1b}[2Jsuch.mcap", dir.display())]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(!o.stderr.contains(&0x1b), "{}", stderr(&o));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -465,8 +465,14 @@ pub struct LatencyReport {
     pub frame_to_processed: Percentiles,
     /// A 1 ms tick's due time → it ran.
     pub tick_lateness: Percentiles,
-    /// The freshest frame the core had (kernel timestamp) → a BENCH_STATUS or BENCH_PERMIT sent.
+    /// The freshest frame the core had (kernel timestamp) → a BENCH_STATUS or BENCH_PERMIT sent,
+    /// over those sent with a frame new since the one before (while frames arrive).
     pub frame_to_sent: Percentiles,
+    /// BENCH_STATUS/BENCH_PERMIT frames sent with no frame new since the one before: the bus
+    /// was silent, which is not latency.
+    pub sent_while_silent: u64,
+    /// The longest silence those saw: from the newest frame to such a send, in µs (0: none).
+    pub longest_silence_us: f64,
 }
 
 /// Counters over the whole session.

@@ -20,6 +20,9 @@ pub struct Inspection {
     pub metadata: BTreeMap<String, String>,
     /// Set when the file ends early (a crash): where reading stopped and why.
     pub truncated: Option<String>,
+    /// Set for a whole MCAP file that launchbench did not write: which of its channels are
+    /// missing, and what wrote it.
+    pub not_launchbench: Option<String>,
     /// From a sensor frame's kernel timestamp to the first BENCH_STATUS sent after the core took
     /// it (records are in the order the core saw them), over the session.
     pub status_latency: Option<LatencySummary>,
@@ -30,6 +33,36 @@ pub struct Inspection {
     pub bench_latency: Option<LatencyReport>,
     /// The virtual launcher's own reported stalls (`/launcher/stall`).
     pub launcher_stalls: Vec<LauncherStall>,
+}
+
+/// The channels every whole launchbench recording has: the core's inputs and the counters.
+pub const LAUNCHBENCH_CHANNELS: [&str; 3] = ["/can/raw", "/bench/clock", "/session"];
+
+/// Why a whole MCAP file (footer read, nothing cut) is not a launchbench recording, if it is
+/// not: it lacks the clock and the counters every one has. `library` is what its header says
+/// wrote it. A file cut short is never called foreign: it may have stopped before them.
+pub fn not_launchbench<'a>(channels: impl IntoIterator<Item = &'a str>, library: &str) -> Option<String> {
+    let channels: Vec<&str> = channels.into_iter().collect();
+    let missing: Vec<&str> = LAUNCHBENCH_CHANNELS
+        .iter()
+        .copied()
+        .filter(|c| !channels.contains(c))
+        .collect();
+    if !(missing.contains(&"/bench/clock") && missing.contains(&"/session")) {
+        return None;
+    }
+    let shown: Vec<String> = channels.iter().take(8).map(|c| crate::excerpt::excerpt(c)).collect();
+    Some(format!(
+        "not a launchbench recording: a whole MCAP file without the {} channel(s) launchbench records (written by {}; its channels: {}{})",
+        missing.join(", "),
+        if library.is_empty() {
+            "a program that does not say".to_string()
+        } else {
+            crate::excerpt::excerpt(library)
+        },
+        if shown.is_empty() { "none".to_string() } else { shown.join(", ") },
+        if channels.len() > shown.len() { ", …" } else { "" }
+    ))
 }
 
 /// A `/bench/latency` message read back.
@@ -48,6 +81,9 @@ fn latency_from_json(v: &serde_json::Value) -> Option<LatencyReport> {
         frame_to_processed: pct(&v["frame_to_processed"]),
         tick_lateness: pct(&v["tick_lateness"]),
         frame_to_sent: pct(&v["frame_to_sent"]),
+        // Recordings from before these were counted have neither.
+        sent_while_silent: v["sent_while_silent"].as_u64().unwrap_or(0),
+        longest_silence_us: v["longest_silence_us"].as_f64().unwrap_or(0.0),
     })
 }
 
@@ -174,18 +210,24 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             _ => {}
         }
     }
+    let mut library = String::new();
     // Metadata records, scanned linearly (works on a cut file too).
     if let Ok(reader) = mcap::read::LinearReader::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()) {
         // Stop at the first damaged record: the reader would report it again and again.
         for rec in reader.map_while(Result::ok) {
-            if let mcap::records::Record::Metadata(md) = rec {
-                out.metadata.extend(md.metadata.clone());
+            match rec {
+                mcap::records::Record::Metadata(md) => out.metadata.extend(md.metadata.clone()),
+                mcap::records::Record::Header(h) => library = h.library,
+                _ => {}
             }
         }
     }
     out.status_latency = LatencySummary::of(latencies);
     if out.truncated.is_none() && !buf.ends_with(mcap::MAGIC) {
         out.truncated = Some("no footer: the file was not finished (crash or still being written)".into());
+    }
+    if out.truncated.is_none() {
+        out.not_launchbench = not_launchbench(out.channels.keys().map(String::as_str), &library);
     }
     Ok(out)
 }

@@ -122,12 +122,15 @@ impl Histogram {
     }
 }
 
-/// The three latencies of the live loop.
+/// The three latencies of the live loop, and the sends that saw a silent bus.
 #[derive(Debug, Clone, Default)]
 pub struct Latencies {
     pub frame_to_processed: Histogram,
     pub tick_lateness: Histogram,
     pub frame_to_sent: Histogram,
+    /// Sends with no frame new since the one before, and the longest silence one saw (ns).
+    pub sent_while_silent: u64,
+    pub longest_silence_ns: u64,
 }
 
 impl Latencies {
@@ -135,6 +138,13 @@ impl Latencies {
         self.frame_to_processed.clear();
         self.tick_lateness.clear();
         self.frame_to_sent.clear();
+        self.sent_while_silent = 0;
+        self.longest_silence_ns = 0;
+    }
+
+    fn silent(&mut self, silence_ns: u64) {
+        self.sent_while_silent += 1;
+        self.longest_silence_ns = self.longest_silence_ns.max(silence_ns);
     }
 
     pub fn report(&self, t_ns: u64, window_ns: u64, whole_session: bool) -> LatencyReport {
@@ -145,6 +155,8 @@ impl Latencies {
             frame_to_processed: self.frame_to_processed.percentiles(),
             tick_lateness: self.tick_lateness.percentiles(),
             frame_to_sent: self.frame_to_sent.percentiles(),
+            sent_while_silent: self.sent_while_silent,
+            longest_silence_us: self.longest_silence_ns as f64 / 1e3,
         }
     }
 }
@@ -159,6 +171,10 @@ pub struct Meter {
     first_ns: Option<u64>,
     /// The newest kernel timestamp of a frame the core has taken.
     newest_frame_ns: Option<u64>,
+    /// The newest frame when a BENCH_STATUS, and a BENCH_PERMIT, was last sent: a send of one
+    /// that finds no newer frame saw a silent bus, and the age of its freshest frame is that
+    /// silence, not a latency.
+    measured_frame_ns: [Option<u64>; 2],
 }
 
 /// How often the meter reports the window behind it.
@@ -181,14 +197,21 @@ impl Meter {
         self.start(now_ns);
     }
 
-    /// A BENCH_STATUS or BENCH_PERMIT went out at `sent_ns`: the age of the freshest frame
-    /// the core had then.
-    pub fn status_sent(&mut self, sent_ns: u64) {
-        if let Some(f) = self.newest_frame_ns {
-            let d = sent_ns.saturating_sub(f);
-            self.window.frame_to_sent.record(d);
-            self.total.frame_to_sent.record(d);
+    /// A BENCH_STATUS (or with `permit`, a BENCH_PERMIT) went out at `sent_ns`: the age of the
+    /// freshest frame the core had then, if a frame came since that message's last send; else
+    /// the bus was silent meanwhile, and that is counted apart.
+    pub fn status_sent(&mut self, permit: bool, sent_ns: u64) {
+        let Some(f) = self.newest_frame_ns else { return };
+        let d = sent_ns.saturating_sub(f);
+        let measured = &mut self.measured_frame_ns[permit as usize];
+        if measured.is_some_and(|m| m >= f) {
+            self.window.silent(d);
+            self.total.silent(d);
+            return;
         }
+        *measured = Some(f);
+        self.window.frame_to_sent.record(d);
+        self.total.frame_to_sent.record(d);
     }
 
     fn start(&mut self, now_ns: u64) {
@@ -261,7 +284,7 @@ mod tests {
         // The window starts with the first measurement.
         m.tick_late(20_000, 10 * s);
         m.frame_processed(10 * s, 10 * s + 50_000);
-        m.status_sent(10 * s + 400_000);
+        m.status_sent(false, 10 * s + 400_000);
         assert!(m.due(10 * s + s / 2).is_none());
         let r = m.due(11 * s).expect("a second has passed");
         assert!(!r.whole_session && r.window_ns == s);
@@ -274,5 +297,33 @@ mod tests {
         assert!(t.whole_session);
         assert_eq!(t.frame_to_processed.count, 2);
         assert!((t.frame_to_processed.max_us - 70.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_silent_bus_is_counted_apart_not_as_latency() {
+        let mut m = Meter::default();
+        let ms = 1_000_000u64;
+        // Frames every ms, a status every 10 ms: each status sees a fresh frame.
+        for t in 0..100u64 {
+            m.frame_processed(t * ms, t * ms + 50_000);
+            if t % 10 == 9 {
+                // A status and a permit in the same tick: both see the fresh frame.
+                m.status_sent(false, t * ms + 200_000);
+                m.status_sent(true, t * ms + 201_000);
+            }
+        }
+        // Then the launcher stops sending, and the statuses go on for 900 ms.
+        for k in 1..=90u64 {
+            m.status_sent(false, 99 * ms + k * 10 * ms);
+        }
+        let t = m.total(1_000 * ms);
+        assert_eq!(t.frame_to_sent.count, 20);
+        assert!((t.frame_to_sent.max_us - 201.0).abs() < 1e-9, "{t:?}");
+        assert_eq!(t.sent_while_silent, 90);
+        assert!((t.longest_silence_us - 900_000.0).abs() < 1e-9, "{t:?}");
+        // A frame again: measured again.
+        m.frame_processed(1_000 * ms, 1_000 * ms + 10_000);
+        m.status_sent(false, 1_000 * ms + 300_000);
+        assert_eq!(m.total(1_001 * ms).frame_to_sent.count, 21);
     }
 }

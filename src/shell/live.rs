@@ -394,7 +394,7 @@ pub async fn run_bench<S: FrameSource + FrameSink>(
                 Ok(()) => {
                     let t_ns = clock();
                     if f.id == ids::BENCH_STATUS || f.id == ids::BENCH_PERMIT {
-                        core.meter.status_sent(t_ns);
+                        core.meter.status_sent(f.id == ids::BENCH_PERMIT, t_ns);
                     }
                     core.records.push(Record::Sent(TimedFrame { t_ns, frame: f }));
                 }

@@ -74,6 +74,8 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
     let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
         .map_err(|e| read_err(path, format!("MCAP: {e}")))?;
     let mut has_clock = false;
+    // Every channel seen, in order: a whole file without launchbench's is not one of its recordings.
+    let mut channels: Vec<String> = Vec::new();
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -83,6 +85,9 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             }
         };
         let topic = m.channel.topic.as_str();
+        if !channels.iter().any(|c| c == topic) {
+            channels.push(topic.to_string());
+        }
         match topic {
             "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
                 let v: serde_json::Value = serde_json::from_slice(&m.data)
@@ -130,9 +135,11 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             _ => {}
         }
     }
+    let mut library = String::new();
     if let Ok(reader) = mcap::read::LinearReader::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into()) {
         for rec in reader.map_while(Result::ok) {
             match rec {
+                mcap::records::Record::Header(h) => library = h.library,
                 mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata.clone()),
                 mcap::records::Record::Attachment { header, data, .. } => {
                     let text = String::from_utf8_lossy(&data).into_owned();
@@ -145,6 +152,12 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                 }
                 _ => {}
             }
+        }
+    }
+    if s.truncated.is_none() && buf.ends_with(mcap::MAGIC) {
+        if let Some(why) = crate::shell::inspect::not_launchbench(channels.iter().map(String::as_str), &library) {
+            // Replaying it would compare nothing and call that identical.
+            return Err(read_err(path, why));
         }
     }
     if !has_clock {

@@ -172,6 +172,17 @@ pub fn percentiles_line(p: &launchbench::bench::record::Percentiles) -> String {
     )
 }
 
+/// The sends that saw a silent bus (not in "frame → status sent"), if there were any.
+pub fn silence_line(l: &LatencyReport) -> Option<String> {
+    (l.sent_while_silent > 0).then(|| {
+        format!(
+            "bus silent: {} status/permit frames sent with no frame new since the one before (a silent bus, or sensors slower than the status; not counted as latency), the longest silence {:.0} ms",
+            l.sent_while_silent,
+            l.longest_silence_us / 1e3
+        )
+    })
+}
+
 /// A finite value that is not negative.
 pub fn non_negative(s: &str) -> Result<f64, String> {
     bounded(s, 0.0, f64::MAX, "")
@@ -525,6 +536,9 @@ pub fn print_summary(
             ("frame → status sent", &l.frame_to_sent),
         ] {
             writeln!(out, "  {name:<20} {}", percentiles_line(p))?;
+        }
+        if let Some(line) = silence_line(l) {
+            writeln!(out, "  {line}")?;
         }
     }
     if let Some(p) = path {

@@ -151,11 +151,11 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
             text.text(&mut buf, tf.t_ns, m, &values);
         }
         if buf.len() >= 1 << 16 {
-            out.write_all(&buf)?;
+            write_text(&mut out, &buf, a.json)?;
             buf.clear();
         }
     }
-    out.write_all(&buf)?;
+    write_text(&mut out, &buf, a.json)?;
     out.flush()?;
     eprintln!(
         "decode: {} frames decoded; {} unknown id, {} wrong length, {} error frames, {} remote frames, {} unreadable lines",
@@ -165,4 +165,19 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
         eprintln!("decode: first problem: {p}");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Decoded lines onto the terminal: a DBC's names and units are foreign text, so any control
+/// character in them is escaped (the JSON is escaped by its encoder already).
+fn write_text(out: &mut impl Write, buf: &[u8], json: bool) -> std::io::Result<()> {
+    let control =
+        |w: &[u8]| (w[0] < 0x20 && w[0] != b'\n') || w[0] == 0x7f || (w[0] == 0xc2 && (0x80..0xa0).contains(&w[1]));
+    if json || !buf.windows(2).any(control) && !buf.last().is_some_and(|&b| b < 0x20 && b != b'\n') {
+        return out.write_all(buf);
+    }
+    for line in String::from_utf8_lossy(buf).split_inclusive('\n') {
+        let (text, end) = line.strip_suffix('\n').map_or((line, ""), |t| (t, "\n"));
+        write!(out, "{}{end}", launchbench::excerpt::escape(text))?;
+    }
+    Ok(())
 }

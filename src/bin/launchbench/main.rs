@@ -101,7 +101,8 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("launchbench: error: {}", chain(&e));
+            // One line, whatever a file or the bus put into it: control characters escaped.
+            eprintln!("launchbench: error: {}", launchbench::excerpt::escape(&chain(&e)));
             ExitCode::from(2)
         }
     }

@@ -497,15 +497,23 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
         writeln!(out, "{}", serde_json::to_string_pretty(&i)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    writeln!(out, "{}", a.file.display())?;
+    // A recording's names and metadata are foreign text: escaped, and a long value (not a
+    // digest or a path) cut to an excerpt.
+    let esc = launchbench::excerpt::escape;
+    writeln!(out, "{}", esc(&a.file.display().to_string()))?;
     for (k, v) in &i.metadata {
-        writeln!(out, "  {k}: {v}")?;
+        let v = if v.chars().count() > 256 {
+            launchbench::excerpt::excerpt(v)
+        } else {
+            esc(v)
+        };
+        writeln!(out, "  {}: {v}", launchbench::excerpt::excerpt(k))?;
     }
     if let (Some(s), Some(e)) = (i.start_ns, i.end_ns) {
         writeln!(out, "  span: {:.3} s ({} messages)", (e - s) as f64 * 1e-9, i.messages)?;
     }
     for (topic, n) in &i.channels {
-        writeln!(out, "  {topic:<24} {n}")?;
+        writeln!(out, "  {:<24} {n}", esc(topic))?;
     }
     for t in &i.trials {
         let v = match t["invalid"].as_str() {
@@ -527,6 +535,7 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             "  frames received {}, dropped by the kernel {}, dropped by the recorder {}",
             s.frames_received, s.frames_dropped, s.recorder_dropped
         )?,
+        None if i.not_launchbench.is_some() => {}
         None => writeln!(out, "  no session counters (the file was cut short)")?,
     }
     if let Some(l) = &i.bench_latency {
@@ -545,6 +554,9 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             ("frame → status sent", &l.frame_to_sent),
         ] {
             writeln!(out, "    {name:<20} {}", crate::common::percentiles_line(p))?;
+        }
+        if let Some(line) = crate::common::silence_line(l) {
+            writeln!(out, "    {line}")?;
         }
     }
     if !i.launcher_stalls.is_empty() {
@@ -570,13 +582,16 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
                 "  bus away for {:.1} ms from {:.3} s: {}",
                 (to - o.from_ns) as f64 * 1e-6,
                 o.from_ns.saturating_sub(i.start_ns.unwrap_or(o.from_ns)) as f64 * 1e-9,
-                o.why
+                esc(&o.why)
             )?,
-            None => writeln!(out, "  bus away to the end of the recording: {}", o.why)?,
+            None => writeln!(out, "  bus away to the end of the recording: {}", esc(&o.why))?,
         }
     }
     if let Some(t) = &i.truncated {
-        writeln!(out, "  truncated: {t}")?;
+        writeln!(out, "  truncated: {}", launchbench::excerpt::escape(t))?;
+    }
+    if let Some(why) = &i.not_launchbench {
+        writeln!(out, "  {why}")?;
     }
     Ok(ExitCode::SUCCESS)
 }
