@@ -107,7 +107,9 @@ pub fn load_plan(path: &Path) -> Result<Plan, ConfigError> {
 /// `path`, or where it exists already, the first free `stem-N.ext` beside it (an earlier output
 /// is evidence, never overwritten).
 pub fn free_name(path: &Path) -> PathBuf {
-    if !path.exists() {
+    // A name is taken by anything there, a dangling link too (it is not written through).
+    let taken = |p: &Path| std::fs::symlink_metadata(p).is_ok();
+    if !taken(path) {
         return path.to_path_buf();
     }
     let stem = path
@@ -119,7 +121,7 @@ pub fn free_name(path: &Path) -> PathBuf {
         .unwrap_or_default();
     (2u64..)
         .map(|n| path.with_file_name(format!("{stem}-{n}{ext}")))
-        .find(|p| !p.exists())
+        .find(|p| !taken(p))
         .unwrap_or_else(|| path.to_path_buf())
 }
 

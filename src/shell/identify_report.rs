@@ -8,7 +8,7 @@ use crate::bench::monitor::Quantity;
 use crate::config::BenchConfig;
 use crate::identify::{Fit, NoiseEstimate, Recording, TrialData, TrialResiduals};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The report's file in its directory.
 pub const REPORT_FILE: &str = "identify.html";
@@ -35,21 +35,18 @@ pub struct ResidualView<'a> {
     pub after: &'a [Option<&'a TrialResiduals>],
 }
 
-/// Writes identify.html into `dir` (created): the fit's parameters and trials, the noise model,
-/// and per trial the measured v(x) and p(x) against the twin before and after, and the
-/// residuals along x with the noise model's band. Written whole; `replace`: an earlier
-/// identify.html may be replaced.
-#[allow(clippy::too_many_arguments)]
-pub fn write_identify_report(
-    dir: &Path,
+/// identify.html (written by the caller through the output layer, into a report directory as
+/// [`REPORT_FILE`]): the fit's parameters and trials, the noise model, and per trial the
+/// measured v(x) and p(x) against the twin before and after, and the residuals along x with
+/// the noise model's band.
+pub fn identify_report(
     cfg: &BenchConfig,
     fit: &Fit,
     fit_trials: &[TrialData],
     held_trials: &[TrialData],
     inputs: &[Recording],
     residuals: &ResidualView<'_>,
-    replace: bool,
-) -> Result<PathBuf, ReportError> {
+) -> Result<String, ReportError> {
     let mut h = String::new();
     h += "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>identify</title>\n<style>\
           body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
@@ -171,8 +168,7 @@ pub fn write_identify_report(
         );
     }
     h += "</body></html>\n";
-    let path = dir.join(REPORT_FILE);
-    Ok(crate::shell::output::write_whole(&path, h.as_bytes(), replace)?)
+    Ok(h)
 }
 
 /// The noise model as a table, with the thresholds derived from it.

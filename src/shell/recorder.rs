@@ -63,6 +63,12 @@ pub trait Sink: Write + Seek + Send {
     /// Cuts the output back to its first `len` bytes, dropping what is still buffered: after a
     /// failed write, so that it ends where the last whole chunk did.
     fn cut(self: Box<Self>, len: u64) -> std::io::Result<()>;
+
+    /// Makes what was written durable (after the footer: the recording is whole on disk before
+    /// it is called finished).
+    fn sync(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Sink for BufWriter<File> {
@@ -71,6 +77,10 @@ impl Sink for BufWriter<File> {
         let (file, _unwritten) = self.into_parts();
         // Shrinking needs no space, so this works on a full disk too.
         file.set_len(len)
+    }
+
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.get_ref().sync_all()
     }
 }
 
@@ -542,7 +552,7 @@ impl Writer {
         // The footer is in the buffer still: flushed here, so that a full disk is told (a
         // buffer dropped unflushed says nothing).
         let mut out = self.mcap.take().expect("finished once").into_inner();
-        match out.flush() {
+        match out.flush().and_then(|()| out.inner.sync()) {
             Ok(()) => Ok(()),
             Err(source) => {
                 self.spent = Some(out);

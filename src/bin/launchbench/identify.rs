@@ -12,7 +12,7 @@ use launchbench::identify::{
 };
 use launchbench::replay::Session;
 use launchbench::shell::identify_report::{
-    channel_name, file_name, pct, sig, write_identify_report, ResidualView, REPORT_FILE,
+    channel_name, file_name, identify_report, pct, sig, ResidualView, REPORT_FILE,
 };
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
@@ -148,7 +148,8 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         .cloned()
         .chain(a.report.iter().map(|d| d.join(REPORT_FILE)))
         .collect();
-    crate::common::Force { force: a.force }
+    // Written together at the end, both or neither.
+    let mut files = crate::common::Force { force: a.force }
         .outputs(&outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &recordings)?;
     let mut all: Vec<TrialData> = Vec::new();
     let mut sessions: Vec<Session> = Vec::new();
@@ -193,15 +194,9 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 detect,
                 recordings: &inputs,
             });
-            Some(write_config(
-                &a,
-                &cfg,
-                &fit,
-                &inputs,
-                &sel.fitted,
-                tables.as_ref(),
-                path,
-            )?)
+            let text = config_text(&a, &cfg, &fit, &inputs, &sel.fitted, tables.as_ref(), path)?;
+            files.write(path, text.as_bytes())?;
+            Some(path.clone())
         }
         None => None,
     };
@@ -215,19 +210,14 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 before: &find(&before, &shown),
                 after: &find(&after, &shown),
             };
-            Some(write_identify_report(
-                dir,
-                &cfg,
-                &fit,
-                &fit_trials,
-                &held_trials,
-                &inputs,
-                &view,
-                a.force,
-            )?)
+            let html = identify_report(&cfg, &fit, &fit_trials, &held_trials, &inputs, &view)?;
+            let path = dir.join(REPORT_FILE);
+            files.write(&path, html.as_bytes())?;
+            Some(path)
         }
         None => None,
     };
+    files.commit()?;
     let elapsed_s = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -512,7 +502,8 @@ fn check_not_input_config(a: &IdentifyArgs, path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn write_config(
+/// The config with the fitted values (and the noise model), as it will be written at `path`.
+fn config_text(
     a: &IdentifyArgs,
     cfg: &BenchConfig,
     fit: &Fit,
@@ -520,7 +511,7 @@ fn write_config(
     fit_numbers: &[usize],
     noise: Option<&NoiseWrite<'_>>,
     path: &Path,
-) -> Result<PathBuf> {
+) -> Result<String> {
     // Writing the fitted values back into the config itself is allowed, with --force (like
     // calibrate --write); the recordings are never an output.
     let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
@@ -553,6 +544,5 @@ fn write_config(
     // The written file must load as it stands, where it stands (its DBC found from there).
     let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;
-    // Whole or not at all; without --force not even a file created meanwhile is overwritten.
-    Ok(launchbench::shell::output::write_whole(path, text.as_bytes(), a.force)?)
+    Ok(text)
 }

@@ -257,9 +257,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 .duration_since(std::time::UNIX_EPOCH)?
                 .as_secs();
             let dir = dir.clone().unwrap_or_else(|| PathBuf::from("recordings"));
-            Some(crate::common::free_name(
-                &dir.join(launchbench::shell::files::start_time_name(now)),
-            ))
+            let p = crate::common::free_name(&dir.join(launchbench::shell::files::start_time_name(now)));
+            // Its directory, checked now: a recording that cannot go there is said before the bus opens.
+            crate::common::Force::default().check(&p, &[&a.cfg.config])?;
+            Some(p)
         }
     };
     let rec = match &path {
@@ -414,7 +415,11 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                 .check(f, &a.config.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
             f.clone()
         }
-        None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
+        None => {
+            let p = crate::common::free_name(std::path::Path::new("recordings/demo.mcap"));
+            crate::common::Force::default().check(&p, &[])?;
+            p
+        }
     };
     let view = start_view(a.live, a.live_public, &cfg)?;
     let rec = crate::common::create_recorder(
