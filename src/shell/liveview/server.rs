@@ -13,6 +13,10 @@ use tokio_tungstenite::tungstenite::http::HeaderValue;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 use tokio_tungstenite::tungstenite::Message;
 
+/// Connections beyond the viewer limit that may be in their handshake at once (each is told
+/// why it is turned away); more are closed without a word, so a flood costs bounded memory.
+const MAX_TURNING_AWAY: usize = 1024;
+
 /// Accepts viewers until closing; then lets them drain for up to `drain` and closes them.
 pub(super) async fn serve(
     listener: std::net::TcpListener,
@@ -30,9 +34,15 @@ pub(super) async fn serve(
             accepted = listener.accept() => {
                 match accepted {
                     Ok((stream, addr)) => {
+                        // Connections that have ended are let go of (a long run sees many).
+                        while tasks.try_join_next().is_some() {}
+                        let admitted = hub.enter();
+                        if !admitted && tasks.len() >= hub.max_viewers() + MAX_TURNING_AWAY {
+                            // Enough are being told already: this one is closed unanswered.
+                            continue;
+                        }
                         let _ = stream.set_nodelay(true);
                         limit_send_buffer(&stream);
-                        let admitted = hub.enter();
                         let (hub, closing) = (hub.clone(), for_viewers.clone());
                         tasks.spawn(async move {
                             connection(stream, addr, &hub, closing, admitted).await;
