@@ -90,7 +90,7 @@ pub fn say_bus(cfg: &BenchConfig) {
     if bus.dbc_origin != launchbench::protocol::DBC_PATH {
         eprintln!(
             "bus: {} ({} messages){}",
-            bus.dbc_origin,
+            launchbench::excerpt::escape(&bus.dbc_origin),
             bus.codec().messages().len(),
             if bus.fd { ", CAN FD" } else { "" }
         );

@@ -162,7 +162,7 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
         n.decoded, n.unknown_id, n.wrong_length, n.error_frames, n.remote, n.bad_lines
     );
     if let Some(p) = n.first_problem {
-        eprintln!("decode: first problem: {p}");
+        eprintln!("decode: first problem: {}", launchbench::excerpt::escape(&p));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -137,7 +137,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             outcome.frames as f64 / elapsed_s * 1e-6
         )?;
         if let Some(t) = &session.truncated {
-            writeln!(out, "the recording is cut short ({t}): replayed up to there")?;
+            writeln!(
+                out,
+                "the recording is cut short ({}): replayed up to there",
+                launchbench::excerpt::escape(t)
+            )?;
         }
         if session.recorder_dropped > 0 {
             writeln!(
