@@ -607,6 +607,50 @@ mod tests {
     }
 
     #[test]
+    fn a_recording_is_in_place_only_once_its_session_started_and_never_left_half_named() {
+        let dir = std::env::temp_dir().join(format!("rec-publish-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("r.mcap");
+        let names = || {
+            let mut v: Vec<String> = std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            v.sort();
+            v
+        };
+        let create = || {
+            Recorder::create_output(
+                &path,
+                RecordingInfo::default(),
+                crate::protocol::codec().clone(),
+                64,
+                Duration::from_millis(10),
+                false,
+            )
+            .unwrap()
+        };
+        // A start that failed: dropped before it was put in place, it leaves nothing.
+        let rec = create();
+        assert!(!path.exists() && names().len() == 1, "streaming under a temporary name");
+        drop(rec);
+        assert!(names().is_empty(), "{:?}", names());
+        // Started: in place while it streams, whole at the end.
+        let rec = create();
+        rec.publish().unwrap();
+        assert_eq!(names(), ["r.mcap"]);
+        rec.finish(SessionStats::default()).unwrap();
+        assert!(std::fs::read(&path).unwrap().ends_with(mcap::MAGIC));
+        // Without replacing, a name taken meanwhile is not overwritten; the new one is dropped.
+        let rec = create();
+        assert!(rec.publish().is_err());
+        drop(rec);
+        assert_eq!(names(), ["r.mcap"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_full_disk_stops_the_recording_at_its_last_whole_chunk_and_counts_the_rest() {
         let path = std::env::temp_dir().join(format!("full-{}.mcap", std::process::id()));
         let sink = Full {
