@@ -24,6 +24,7 @@
 
 use crate::bench::Record;
 use crate::can::codec::Codec;
+use crate::shell::output;
 use crate::topics::{decoded, message, schema};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
@@ -62,6 +63,12 @@ pub trait Sink: Write + Seek + Send {
     /// Cuts the output back to its first `len` bytes, dropping what is still buffered: after a
     /// failed write, so that it ends where the last whole chunk did.
     fn cut(self: Box<Self>, len: u64) -> std::io::Result<()>;
+
+    /// Makes what was written durable (after the footer: the recording is whole on disk before
+    /// it is called finished).
+    fn sync(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Sink for BufWriter<File> {
@@ -70,6 +77,10 @@ impl Sink for BufWriter<File> {
         let (file, _unwritten) = self.into_parts();
         // Shrinking needs no space, so this works on a full disk too.
         file.set_len(len)
+    }
+
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.get_ref().sync_all()
     }
 }
 
@@ -136,10 +147,16 @@ pub struct Recorder {
     unwritten: Arc<AtomicU64>,
     handle: Option<std::thread::JoinHandle<Result<u64, RecorderError>>>,
     path: PathBuf,
+    /// Until the recording is put in place: its temporary name beside `path`, and whether a file
+    /// already at `path` may be replaced then.
+    pending: std::sync::Mutex<Option<(PathBuf, bool)>>,
 }
 
 impl Recorder {
     /// Creates `path` and starts the writer; `queue` records may wait, flushes every `flush`.
+    /// The file streams under a temporary name beside `path` until [`Recorder::publish`] (or
+    /// [`Recorder::finish`]) puts it in place, replacing a file there; a recorder dropped before
+    /// that removes it, so a session that failed to start leaves no recording.
     pub fn create(
         path: &Path,
         info: RecordingInfo,
@@ -147,18 +164,53 @@ impl Recorder {
         queue: usize,
         flush: Duration,
     ) -> Result<Self, RecorderError> {
+        Self::create_output(path, info, codec, queue, flush, true)
+    }
+
+    /// [`Recorder::create`], replacing a file at `path` when it is put in place only if `replace`
+    /// (`--force`): without it, not even a file that appeared meanwhile is overwritten.
+    pub fn create_output(
+        path: &Path,
+        info: RecordingInfo,
+        codec: Codec,
+        queue: usize,
+        flush: Duration,
+        replace: bool,
+    ) -> Result<Self, RecorderError> {
         let p = path.display().to_string();
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
-                path: dir.display().to_string(),
-                source,
-            })?;
-        }
-        let file = File::create(path).map_err(|source| RecorderError::Io {
+        let dir = output::dir_of(path);
+        std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        let (file, tmp) = output::create_temp(path).map_err(|source| RecorderError::Io {
             path: p.clone(),
             source,
         })?;
-        Self::with_sink(Box::new(BufWriter::new(file)), path, info, codec, queue, flush)
+        match Self::with_sink(Box::new(BufWriter::new(file)), path, info, codec, queue, flush) {
+            Ok(r) => {
+                *r.pending.lock().unwrap_or_else(|e| e.into_inner()) = Some((tmp, replace));
+                Ok(r)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                Err(e)
+            }
+        }
+    }
+
+    /// Puts the recording in place under its name, once its session has started (from then on a
+    /// crash leaves it there, readable up to its last chunk). A second call does nothing.
+    pub fn publish(&self) -> Result<(), RecorderError> {
+        let mut pending = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((tmp, replace)) = pending.as_ref() {
+            output::publish(tmp, &self.path, *replace).map_err(|e| RecorderError::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+            *pending = None;
+        }
+        Ok(())
     }
 
     /// The same onto any sink (`path` names it in messages): tests give one that fails.
@@ -228,6 +280,7 @@ impl Recorder {
             unwritten,
             handle: Some(handle),
             path: path.to_path_buf(),
+            pending: std::sync::Mutex::new(None),
         })
     }
 
@@ -262,15 +315,42 @@ impl Recorder {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Writes the end of the file; returns the number of messages written.
+    /// Writes the end of the file and puts it in place if it is not yet; returns the number of
+    /// messages written.
     pub fn finish(mut self, final_stats: SessionStats) -> Result<u64, RecorderError> {
         self.stats(final_stats);
         drop(self.tx.take());
-        self.handle
-            .take()
-            .expect("joined once")
-            .join()
-            .map_err(|_| RecorderError::Panicked)?
+        let written = match self.handle.take() {
+            Some(h) => h.join().map_err(|_| RecorderError::Panicked)?,
+            None => Err(RecorderError::Panicked),
+        };
+        // A recording that stopped early (a full disk) is still evidence up to its last chunk.
+        if let Err(e) = self.publish() {
+            // Whole but not placeable (a file took its name meanwhile): kept, and said where.
+            let kept = self.pending.get_mut().unwrap_or_else(|e| e.into_inner()).take();
+            return Err(RecorderError::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!(
+                    "{e}; the recording is kept as {}",
+                    kept.map_or(String::new(), |(t, _)| t.display().to_string())
+                )),
+            });
+        }
+        written
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        // Not finished (an error path): let the writer end, and remove a recording never put
+        // in place (its session did not start).
+        drop(self.tx.take());
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+        if let Some((tmp, _)) = self.pending.get_mut().unwrap_or_else(|e| e.into_inner()).take() {
+            let _ = std::fs::remove_file(tmp);
+        }
     }
 }
 
@@ -349,7 +429,9 @@ impl Writer {
             RecorderError::Mcap { source, .. } => source.to_string(),
             other => other.to_string(),
         };
-        eprintln!(
+        // Said, never at the cost of a panic (a closed stderr loses only the words).
+        let _ = writeln!(
+            std::io::stderr(),
             "launchbench: recording {} stopped: {cause}; {}, {cut_messages} messages after it lost; what follows is counted, not written",
             self.path,
             match cut {
@@ -470,7 +552,7 @@ impl Writer {
         // The footer is in the buffer still: flushed here, so that a full disk is told (a
         // buffer dropped unflushed says nothing).
         let mut out = self.mcap.take().expect("finished once").into_inner();
-        match out.flush() {
+        match out.flush().and_then(|()| out.inner.sync()) {
             Ok(()) => Ok(()),
             Err(source) => {
                 self.spent = Some(out);
@@ -522,6 +604,50 @@ mod tests {
         fn cut(self: Box<Self>, len: u64) -> std::io::Result<()> {
             self.file.set_len(len)
         }
+    }
+
+    #[test]
+    fn a_recording_is_in_place_only_once_its_session_started_and_never_left_half_named() {
+        let dir = std::env::temp_dir().join(format!("rec-publish-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("r.mcap");
+        let names = || {
+            let mut v: Vec<String> = std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            v.sort();
+            v
+        };
+        let create = || {
+            Recorder::create_output(
+                &path,
+                RecordingInfo::default(),
+                crate::protocol::codec().clone(),
+                64,
+                Duration::from_millis(10),
+                false,
+            )
+            .unwrap()
+        };
+        // A start that failed: dropped before it was put in place, it leaves nothing.
+        let rec = create();
+        assert!(!path.exists() && names().len() == 1, "streaming under a temporary name");
+        drop(rec);
+        assert!(names().is_empty(), "{:?}", names());
+        // Started: in place while it streams, whole at the end.
+        let rec = create();
+        rec.publish().unwrap();
+        assert_eq!(names(), ["r.mcap"]);
+        rec.finish(SessionStats::default()).unwrap();
+        assert!(std::fs::read(&path).unwrap().ends_with(mcap::MAGIC));
+        // Without replacing, a name taken meanwhile is not overwritten; the new one is dropped.
+        let rec = create();
+        assert!(rec.publish().is_err());
+        drop(rec);
+        assert_eq!(names(), ["r.mcap"]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -1,12 +1,13 @@
 //! Options several commands share.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use launchbench::bench::record::LatencyReport;
 use launchbench::bench::{BenchCounts, Flag, Residuals, Verdict};
 use launchbench::config::{BenchConfig, ConfigError, Override};
 use launchbench::shell::live::RunSummary;
-use launchbench::shell::liveview::{LiveView, LiveViewStats};
+use launchbench::shell::liveview::{self, LiveView, LiveViewStats};
+use launchbench::shell::output::{self, Outputs};
 use launchbench::shell::recorder::{Recorder, RecordingInfo};
 use launchbench::shell::report::CampaignReport;
 use launchbench::shell::transport::Outage;
@@ -43,24 +44,20 @@ pub struct Force {
 }
 
 impl Force {
-    /// Checks an output path before anything is opened or run: never one of `inputs`, and not
-    /// an existing file unless --force.
+    /// Checks an output path before anything is opened or run (`shell::output::check`): never
+    /// one of `inputs`, no link, not an existing file unless --force, its directory usable.
     pub fn check(&self, output: &Path, inputs: &[&Path]) -> Result<()> {
-        for input in inputs {
-            if same_file(output, input) {
-                anyhow::bail!(
-                    "{}: that is an input of this command; give the output another name",
-                    output.display()
-                );
-            }
+        Ok(output::check(output, self.force, inputs)?)
+    }
+
+    /// The outputs of one command, checked together (also: no path given twice); written with
+    /// [`Outputs::write`] and put in place all at once by [`Outputs::commit`].
+    pub fn outputs(&self, paths: &[&Path], inputs: &[&Path]) -> Result<Outputs> {
+        let mut o = Outputs::new(self.force);
+        for p in paths {
+            o.claim(p, inputs)?;
         }
-        if output.exists() && !self.force {
-            anyhow::bail!(
-                "{} exists (an earlier output?); give another name, or --force to replace it",
-                output.display()
-            );
-        }
-        Ok(())
+        Ok(o)
     }
 
     /// The same for the files a report directory gets.
@@ -74,10 +71,6 @@ impl Force {
 
 /// What `accept` and `replay --report` write into a report directory.
 pub const REPORT_FILES: [&str; 4] = ["campaign.mcap", "report.json", "report.html", "junit.xml"];
-
-fn same_file(a: &Path, b: &Path) -> bool {
-    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
-}
 
 /// `path`, or where it exists already, the first free `stem-N.ext` beside it (said on stderr).
 pub fn free_name(path: &Path) -> PathBuf {
@@ -97,7 +90,7 @@ pub fn say_bus(cfg: &BenchConfig) {
     if bus.dbc_origin != launchbench::protocol::DBC_PATH {
         eprintln!(
             "bus: {} ({} messages){}",
-            bus.dbc_origin,
+            launchbench::excerpt::escape(&bus.dbc_origin),
             bus.codec().messages().len(),
             if bus.fd { ", CAN FD" } else { "" }
         );
@@ -123,11 +116,6 @@ pub fn check_interface(iface: &str) -> Result<()> {
         anyhow::bail!("{iface}: no such network interface (`ip link show` lists them)");
     }
     Ok(())
-}
-
-/// Writes `text` to `path`, naming the file in any error (a full disk included).
-pub fn write_file(path: &Path, text: &[u8]) -> Result<()> {
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// A number of seconds from the command line: finite, not negative, at most a day (a NaN, a
@@ -182,6 +170,17 @@ pub fn percentiles_line(p: &launchbench::bench::record::Percentiles) -> String {
         "p50 {:.0}  p99 {:.0}  p99.9 {:.0}  max {:.0}  ({} values)",
         p.p50_us, p.p99_us, p.p999_us, p.max_us, p.count
     )
+}
+
+/// The sends that saw a silent bus (not in "frame → status sent"), if there were any.
+pub fn silence_line(l: &LatencyReport) -> Option<String> {
+    (l.sent_while_silent > 0).then(|| {
+        format!(
+            "bus silent: {} status/permit frames sent with no frame new since the one before (a silent bus, or sensors slower than the status; not counted as latency), the longest silence {:.0} ms",
+            l.sent_while_silent,
+            l.longest_silence_us / 1e3
+        )
+    })
 }
 
 /// A finite value that is not negative.
@@ -241,15 +240,23 @@ pub fn outage_lines(outages: &[Outage], end_ns: u64) -> Vec<String> {
         .collect()
 }
 
-/// Creates the recording at `path` for a session on `cfg`'s bus, and warns on stderr where its
-/// disk has little room left (a recording that fills it stops early: said, exit 3).
-pub fn create_recorder(path: &Path, info: RecordingInfo, cfg: &BenchConfig, flush: Duration) -> Result<Recorder> {
-    let rec = Recorder::create(
+/// Creates the recording for `path` for a session on `cfg`'s bus (under a temporary name until
+/// `Recorder::publish` once the session has started; `replace`: --force), and warns on stderr
+/// where its disk has little room left (a recording that fills it stops early: said, exit 3).
+pub fn create_recorder(
+    path: &Path,
+    info: RecordingInfo,
+    cfg: &BenchConfig,
+    flush: Duration,
+    replace: bool,
+) -> Result<Recorder> {
+    let rec = Recorder::create_output(
         path,
         info,
         cfg.bus.recording_codec(),
         launchbench::shell::session::RECORDER_QUEUE,
         flush,
+        replace,
     )?;
     if let Some((dir, free)) = launchbench::shell::files::low_free_space(path) {
         eprintln!(
@@ -286,21 +293,41 @@ pub fn finish_recording(rec: Recorder, summary: &mut RunSummary) -> Result<()> {
 /// Exit code 3: the session ran and was judged, but its recording is incomplete.
 pub const EXIT_RECORDING_INCOMPLETE: u8 = 3;
 
-/// Starts the live view if asked for, and says where.
-pub fn start_view(addr: Option<std::net::SocketAddr>, cfg: &BenchConfig) -> Result<Option<LiveView>> {
-    let Some(addr) = addr else { return Ok(None) };
-    let v = LiveView::start(
-        addr,
-        cfg.bus.recording_codec(),
-        launchbench::shell::liveview::Capacity {
-            queue: launchbench::shell::session::RECORDER_QUEUE,
-            ..Default::default()
-        },
-    )?;
+/// Starts the live view if asked for, and says where and to whom. An address that is not
+/// loopback serves the network: only with `public` (`--live-public`), and said at start.
+pub fn start_view(addr: Option<std::net::SocketAddr>, public: bool, cfg: &BenchConfig) -> Result<Option<LiveView>> {
+    let Some(addr) = addr else {
+        if public {
+            anyhow::bail!("--live-public: give --live ADDR too (the address to serve on)");
+        }
+        return Ok(None);
+    };
+    if liveview::is_public(&addr) && !public {
+        anyhow::bail!(
+            "--live {addr}: not a loopback address, so anyone who can reach this machine could watch; \
+             give --live-public to serve it there, or --live 127.0.0.1:PORT to keep it on this machine"
+        );
+    }
+    let capacity = liveview::Capacity {
+        queue: launchbench::shell::session::RECORDER_QUEUE,
+        ..Default::default()
+    };
+    let v = LiveView::start(addr, cfg.bus.recording_codec(), capacity)?;
     eprintln!(
-        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json)",
-        v.addr()
+        "live view: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout bench-configs/foxglove-layout.json); at most {} viewers",
+        v.addr(),
+        capacity.max_viewers
     );
+    if liveview::is_public(&addr) {
+        eprintln!(
+            "live view: serving {} beyond this machine, without authentication or encryption: whoever reaches it sees every frame on the bus decoded, the bench's estimates, residuals, flags, verdicts and trials",
+            if addr.ip().is_unspecified() {
+                "on every interface,".to_string()
+            } else {
+                format!("on {},", addr.ip())
+            }
+        );
+    }
     Ok(Some(v))
 }
 
@@ -509,6 +536,9 @@ pub fn print_summary(
             ("frame → status sent", &l.frame_to_sent),
         ] {
             writeln!(out, "  {name:<20} {}", percentiles_line(p))?;
+        }
+        if let Some(line) = silence_line(l) {
+            writeln!(out, "  {line}")?;
         }
     }
     if let Some(p) = path {

@@ -12,7 +12,7 @@ use launchbench::identify::{
 };
 use launchbench::replay::Session;
 use launchbench::shell::identify_report::{
-    channel_name, file_name, pct, sig, write_identify_report, ResidualView, REPORT_FILE,
+    channel_name, file_name, identify_report, pct, sig, ResidualView, REPORT_FILE,
 };
 use launchbench::shell::recorder::sha256_hex;
 use std::io::Write;
@@ -132,12 +132,25 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         );
     }
     let cfg = a.config.load()?;
+    // The lists are read before the recordings (each is bounded in length), and held to the
+    // recordings' count once it is known.
+    let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
     let mut inputs: Vec<Recording> = Vec::new();
-    if let Some(dir) = &a.report {
-        // An earlier report is evidence: checked before the fit, replaced only with --force.
-        let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
-        crate::common::Force { force: a.force }.check(&dir.join(REPORT_FILE), &recordings)?;
+    // The outputs, checked before the fit: an earlier report or config is evidence, replaced
+    // only with --force; the recordings are never one, nor is one path both.
+    let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+    if let Some(path) = &a.write {
+        check_not_input_config(&a, path)?;
     }
+    let outputs: Vec<PathBuf> = a
+        .write
+        .iter()
+        .cloned()
+        .chain(a.report.iter().map(|d| d.join(REPORT_FILE)))
+        .collect();
+    // Written together at the end, both or neither.
+    let mut files = crate::common::Force { force: a.force }
+        .outputs(&outputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &recordings)?;
     let mut all: Vec<TrialData> = Vec::new();
     let mut sessions: Vec<Session> = Vec::new();
     for path in &a.recordings {
@@ -153,10 +166,14 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         sessions.push(session);
     }
     Recording::check_distinct(&inputs)?;
+    for (what, l) in [("trials", &trials), ("validate", &validate)] {
+        if let Some(n) = l.iter().flatten().copied().find(|&n| n > all.len()) {
+            bail!("--{what}: trial {n}: the recordings hold {} trial(s)", all.len());
+        }
+    }
     if !all.iter().any(TrialData::has_motion) {
         return Err(identify::IdentifyError::NoMotion.into());
     }
-    let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
     let sel = identify::select(&all, trials.as_deref(), validate.as_deref())?;
     let (fit_trials, held_trials) = (Selection::pick(&all, &sel.fitted), Selection::pick(&all, &sel.held_out));
     let params = identify::free_params(&cfg, &a.free)?;
@@ -177,15 +194,9 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 detect,
                 recordings: &inputs,
             });
-            Some(write_config(
-                &a,
-                &cfg,
-                &fit,
-                &inputs,
-                &sel.fitted,
-                tables.as_ref(),
-                path,
-            )?)
+            let text = config_text(&a, &cfg, &fit, &inputs, &sel.fitted, tables.as_ref(), path)?;
+            files.write(path, text.as_bytes())?;
+            Some(path.clone())
         }
         None => None,
     };
@@ -199,18 +210,14 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
                 before: &find(&before, &shown),
                 after: &find(&after, &shown),
             };
-            Some(write_identify_report(
-                dir,
-                &cfg,
-                &fit,
-                &fit_trials,
-                &held_trials,
-                &inputs,
-                &view,
-            )?)
+            let html = identify_report(&cfg, &fit, &fit_trials, &held_trials, &inputs, &view)?;
+            let path = dir.join(REPORT_FILE);
+            files.write(&path, html.as_bytes())?;
+            Some(path)
         }
         None => None,
     };
+    files.commit()?;
     let elapsed_s = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -483,18 +490,8 @@ fn print_noise(out: &mut impl Write, noise: Option<&NoiseEstimate>, detect: Opti
     Ok(())
 }
 
-fn write_config(
-    a: &IdentifyArgs,
-    cfg: &BenchConfig,
-    fit: &Fit,
-    inputs: &[Recording],
-    fit_numbers: &[usize],
-    noise: Option<&NoiseWrite<'_>>,
-    path: &Path,
-) -> Result<PathBuf> {
-    // Writing the fitted values back into the config itself is allowed, with --force (like
-    // calibrate --write); the recordings are never an output.
-    let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+/// The input config as --write's target only with --force.
+fn check_not_input_config(a: &IdentifyArgs, path: &Path) -> Result<()> {
     let same_as_input = matches!((path.canonicalize(), a.config.config.canonicalize()), (Ok(p), Ok(c)) if p == c);
     if same_as_input && !a.force {
         bail!(
@@ -502,6 +499,23 @@ fn write_config(
             path.display()
         );
     }
+    Ok(())
+}
+
+/// The config with the fitted values (and the noise model), as it will be written at `path`.
+fn config_text(
+    a: &IdentifyArgs,
+    cfg: &BenchConfig,
+    fit: &Fit,
+    inputs: &[Recording],
+    fit_numbers: &[usize],
+    noise: Option<&NoiseWrite<'_>>,
+    path: &Path,
+) -> Result<String> {
+    // Writing the fitted values back into the config itself is allowed, with --force (like
+    // calibrate --write); the recordings are never an output.
+    let recordings: Vec<&Path> = a.recordings.iter().map(PathBuf::as_path).collect();
+    check_not_input_config(a, path)?;
     crate::common::Force { force: a.force }.check(path, &recordings)?;
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -530,16 +544,5 @@ fn write_config(
     // The written file must load as it stands, where it stands (its DBC found from there).
     let text = launchbench::shell::files::relocate_config(&text, &a.config.config, path)
         .context("the written config does not validate")?;
-    let mut opts = std::fs::OpenOptions::new();
-    opts.write(true);
-    if a.force {
-        opts.create(true).truncate(true);
-    } else {
-        // Not even a file created meanwhile is overwritten.
-        opts.create_new(true);
-    }
-    let mut f = opts.open(path).with_context(|| format!("writing {}", path.display()))?;
-    f.write_all(text.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(path.to_path_buf())
+    Ok(text)
 }

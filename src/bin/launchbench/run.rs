@@ -100,12 +100,16 @@ pub struct RunArgs {
     #[arg(long, value_name = "MS", default_value_t = 100)]
     flush_ms: u64,
     /// Serve the channels live to Foxglove (WebSocket) on ADDR, by default 127.0.0.1:8765
-    /// (loopback; any other address must be given). In Foxglove: Open connection → Foxglove
+    /// (loopback; any other needs --live-public). At most 8 viewers at once. In Foxglove: Open connection → Foxglove
     /// WebSocket → ws://ADDR; bench-configs/foxglove-layout.json has the plots. A viewer that
     /// reads too slowly loses messages (counted per viewer, told so in Foxglove, listed at the
     /// end); the bench and the recording lose nothing.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
+    /// Let --live serve an address that is not loopback (e.g. 0.0.0.0:8765: every interface),
+    /// unauthenticated and unencrypted; said at start. At most 8 viewers at once.
+    #[arg(long)]
+    live_public: bool,
     /// Real time: the loop thread under SCHED_FIFO at PRIO (1-99; 50 if not given), memory
     /// locked (mlockall). Needs root, CAP_SYS_NICE or an rtprio limit; refused with a clear
     /// error otherwise. Give it as --rt=PRIO, or as --rt PRIO before another option.
@@ -253,9 +257,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 .duration_since(std::time::UNIX_EPOCH)?
                 .as_secs();
             let dir = dir.clone().unwrap_or_else(|| PathBuf::from("recordings"));
-            Some(crate::common::free_name(
-                &dir.join(launchbench::shell::files::start_time_name(now)),
-            ))
+            let p = crate::common::free_name(&dir.join(launchbench::shell::files::start_time_name(now)));
+            // Its directory, checked now: a recording that cannot go there is said before the bus opens.
+            crate::common::Force::default().check(&p, &[&a.cfg.config])?;
+            Some(p)
         }
     };
     let rec = match &path {
@@ -264,10 +269,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             recording_info(&cfg, &a.iface),
             &cfg,
             Duration::from_millis(a.flush_ms.max(1)),
+            a.out.force,
         )?),
         None => None,
     };
-    let view = start_view(a.live, &cfg)?;
+    let view = start_view(a.live, a.live_public, &cfg)?;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     // The recorder and the live view have their threads (normal priority, any CPU): from here
     // on this thread is the loop's.
@@ -301,6 +307,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     };
     let outcome = rt.block_on(async {
         let session = Session::open(opts)?;
+        // The socket is bound: the recording goes in place (a failed start leaves none).
+        if let Some(r) = &rec {
+            r.publish()?;
+        }
         // From here on nothing on the bus is missed: said, so that whoever starts the traffic
         // (an operator, a script) knows when.
         eprintln!(
@@ -382,6 +392,9 @@ pub struct DemoArgs {
     /// waits --live-wait seconds before firing, so a viewer can connect.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = liveview::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
+    /// Let --live serve an address that is not loopback (unauthenticated; said at start).
+    #[arg(long)]
+    live_public: bool,
     /// With --live: seconds to wait for a viewer before the first firing.
     #[arg(long, value_name = "SECONDS", default_value_t = 5.0, value_parser = crate::common::seconds)]
     live_wait: f64,
@@ -402,15 +415,21 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
                 .check(f, &a.config.iter().map(PathBuf::as_path).collect::<Vec<_>>())?;
             f.clone()
         }
-        None => crate::common::free_name(std::path::Path::new("recordings/demo.mcap")),
+        None => {
+            let p = crate::common::free_name(std::path::Path::new("recordings/demo.mcap"));
+            crate::common::Force::default().check(&p, &[])?;
+            p
+        }
     };
-    let view = start_view(a.live, &cfg)?;
+    let view = start_view(a.live, a.live_public, &cfg)?;
     let rec = crate::common::create_recorder(
         &record_file,
         recording_info(&cfg, "memory (demo)"),
         &cfg,
         Duration::from_millis(100),
+        a.out.force,
     )?;
+    rec.publish()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -483,15 +502,23 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
         writeln!(out, "{}", serde_json::to_string_pretty(&i)?)?;
         return Ok(ExitCode::SUCCESS);
     }
-    writeln!(out, "{}", a.file.display())?;
+    // A recording's names and metadata are foreign text: escaped, and a long value (not a
+    // digest or a path) cut to an excerpt.
+    let esc = launchbench::excerpt::escape;
+    writeln!(out, "{}", esc(&a.file.display().to_string()))?;
     for (k, v) in &i.metadata {
-        writeln!(out, "  {k}: {v}")?;
+        let v = if v.chars().count() > 256 {
+            launchbench::excerpt::excerpt(v)
+        } else {
+            esc(v)
+        };
+        writeln!(out, "  {}: {v}", launchbench::excerpt::excerpt(k))?;
     }
     if let (Some(s), Some(e)) = (i.start_ns, i.end_ns) {
         writeln!(out, "  span: {:.3} s ({} messages)", (e - s) as f64 * 1e-9, i.messages)?;
     }
     for (topic, n) in &i.channels {
-        writeln!(out, "  {topic:<24} {n}")?;
+        writeln!(out, "  {:<24} {n}", esc(topic))?;
     }
     for t in &i.trials {
         let v = match t["invalid"].as_str() {
@@ -513,6 +540,7 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             "  frames received {}, dropped by the kernel {}, dropped by the recorder {}",
             s.frames_received, s.frames_dropped, s.recorder_dropped
         )?,
+        None if i.not_launchbench.is_some() => {}
         None => writeln!(out, "  no session counters (the file was cut short)")?,
     }
     if let Some(l) = &i.bench_latency {
@@ -531,6 +559,9 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
             ("frame → status sent", &l.frame_to_sent),
         ] {
             writeln!(out, "    {name:<20} {}", crate::common::percentiles_line(p))?;
+        }
+        if let Some(line) = crate::common::silence_line(l) {
+            writeln!(out, "    {line}")?;
         }
     }
     if !i.launcher_stalls.is_empty() {
@@ -556,13 +587,16 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
                 "  bus away for {:.1} ms from {:.3} s: {}",
                 (to - o.from_ns) as f64 * 1e-6,
                 o.from_ns.saturating_sub(i.start_ns.unwrap_or(o.from_ns)) as f64 * 1e-9,
-                o.why
+                esc(&o.why)
             )?,
-            None => writeln!(out, "  bus away to the end of the recording: {}", o.why)?,
+            None => writeln!(out, "  bus away to the end of the recording: {}", esc(&o.why))?,
         }
     }
     if let Some(t) = &i.truncated {
-        writeln!(out, "  truncated: {t}")?;
+        writeln!(out, "  truncated: {}", launchbench::excerpt::escape(t))?;
+    }
+    if let Some(why) = &i.not_launchbench {
+        writeln!(out, "  {why}")?;
     }
     Ok(ExitCode::SUCCESS)
 }
