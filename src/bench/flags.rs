@@ -90,19 +90,18 @@ impl Bench {
                 t_ns: d.t_ns,
                 since_release_s: d.since_release_s,
                 detail: format!(
-                    "{} {:.3} {u} vs twin {:.3} {u}: residual {:+.3} {u} outside ±{:.3} {u} at x = {:.3} m, {:.1} ms after release",
+                    "{} {} vs twin {}: residual {} outside ±{} at x = {:.3} m, {:.1} ms after release",
                     match d.quantity {
                         Quantity::Mechanical => "velocity (vs pressure-fed twin)",
                         Quantity::UavAccel => "UAV acceleration (vs encoders)",
                         _ => "measured",
                     },
-                    d.measured,
-                    d.reference,
-                    d.residual,
-                    d.tube,
+                    d.quantity.show(d.measured, false),
+                    d.quantity.show(d.reference, false),
+                    d.quantity.show(d.residual, true),
+                    d.quantity.show(d.tube, false),
                     d.position_m,
                     d.since_release_s * 1e3,
-                    u = d.unit
                 ),
                 cause,
                 deviation: Some(d.clone()),
@@ -162,17 +161,16 @@ impl Bench {
         let ranked = self.rank_causes();
         let Some(tr) = self.trial.as_ref() else { return };
         let detail = format!(
-            "{} residual drifts {} the twin's: CUSUM {:.2} > h = {:.2} (k = {k:.2}, on means of {} samples of (r − {:+.4} {u})/{:.4} {u}), after {} blocks, {:.1} ms after release",
+            "{} residual drifts {} the twin's: CUSUM {:.2} > h = {:.2} (k = {k:.2}, on means of {} samples of (r − {})/{}), after {} blocks, {:.1} ms after release",
             channel_name(q),
             if c.direction() > 0.0 { "above" } else { "below" },
             c.peak,
             c.threshold(),
             c.block(),
-            n.bias,
-            n.sigma,
+            q.show(n.bias, true),
+            q.show(n.sigma, false),
             c.steps,
-            ts.saturating_sub(tr.release_ns) as f64 * 1e-6,
-            u = q.unit()
+            ts.saturating_sub(tr.release_ns) as f64 * 1e-6
         );
         let mut f = tr.warning(FlagKind::Drift, ts, detail, cause_text(&ranked));
         f.statistic = Some(c.peak);

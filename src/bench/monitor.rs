@@ -61,6 +61,22 @@ impl Quantity {
             Quantity::Pressure => "Pa",
         }
     }
+
+    /// A value of this quantity (SI) as text for people, to a resolution its sensors can give:
+    /// velocities to 1 mm/s, accelerations to 0.01 m/s², pressures in kPa to 10 Pa (a gauge of
+    /// about 1 kPa noise; `377965.219 Pa` claimed a resolution nobody has). `signed` shows `+`.
+    pub fn show(self, value: f64, signed: bool) -> String {
+        let (v, decimals, unit) = match self {
+            Quantity::Velocity | Quantity::Mechanical => (value, 3, "m/s"),
+            Quantity::Acceleration | Quantity::UavAccel => (value, 2, "m/s²"),
+            Quantity::Pressure => (value * 1e-3, 2, "kPa"),
+        };
+        if signed {
+            format!("{v:+.decimals$} {unit}")
+        } else {
+            format!("{v:.decimals$} {unit}")
+        }
+    }
 }
 
 /// BENCH_STATUS.Flags bits.
@@ -272,6 +288,15 @@ impl Monitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn values_are_shown_to_their_sensors_resolution() {
+        assert_eq!(Quantity::Pressure.show(377_965.219, false), "377.97 kPa");
+        assert_eq!(Quantity::Pressure.show(-1_234.5, true), "-1.23 kPa");
+        assert_eq!(Quantity::Velocity.show(27.0731, false), "27.073 m/s");
+        assert_eq!(Quantity::Mechanical.show(0.0004, true), "+0.000 m/s");
+        assert_eq!(Quantity::UavAccel.show(178.612, true), "+178.61 m/s²");
+    }
 
     fn settings() -> MonitorSettings {
         let t = Tube { abs: 1.0, rel: 0.1 };
