@@ -25,7 +25,13 @@ fn accept(plan: &str, faults: &[&str], dir: &Path) -> (Option<i32>, serde_json::
         c.args(["--fault", f]);
     }
     let out = c.output().unwrap();
-    eprintln!("{}", String::from_utf8_lossy(&out.stdout));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{stdout}");
+    // The text summary states the detection power, or how to state it.
+    assert!(
+        stdout.contains("detection power not stated: run `launchbench power"),
+        "{stdout}"
+    );
     let report = std::fs::read(dir.join("report.json"))
         .unwrap_or_else(|e| panic!("no report.json ({e}): {}", String::from_utf8_lossy(&out.stderr)));
     (out.status.code(), serde_json::from_slice(&report).unwrap())

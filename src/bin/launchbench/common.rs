@@ -619,6 +619,9 @@ pub fn print_report(r: &CampaignReport, json: bool, files: &[PathBuf]) -> Result
         a.max_abs_error_rel * 100.0,
         a.trials
     )?;
+    // What the bench could have caught and how often it is wrong (or how to say so): a
+    // verdict without its detection power is half a verdict.
+    writeln!(out, "{}", r.trace.power)?;
     if let Some(s) = &r.stopped {
         writeln!(out, "stopped: {s}")?;
     }
