@@ -118,7 +118,8 @@ fn each_pure_layer_imports_only_the_layers_below_it() {
                     .chars()
                     .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
                     .collect();
-                if name != layer && !allowed.contains(&name.as_str()) {
+                // `excerpt` is a leaf every layer may use to quote foreign text safely.
+                if name != layer && name != "excerpt" && !allowed.contains(&name.as_str()) {
                     bad.push(format!("{}: crate::{name}", p.strip_prefix(&src).unwrap().display()));
                 }
             }

@@ -7,7 +7,12 @@
 //! a length FD allows. Unreadable lines are errors with their line number, never a panic.
 
 use super::frame::{is_fd_len, Frame, FrameKind, TimedFrame, CLASSIC_MAX_DATA, MAX_DATA};
+use crate::excerpt::excerpt as ex;
 use std::io::{self, BufRead, Write};
+
+/// The longest line read as a log line (a CAN FD line with 64 bytes dotted is under 260): a
+/// longer one is a bad line, skipped without being held in memory.
+pub const MAX_LINE: usize = 4096;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("line {line}: {message}")]
@@ -23,14 +28,14 @@ pub fn parse_line(line: &str) -> Result<(TimedFrame, &str), String> {
     let ts = ts
         .strip_prefix('(')
         .and_then(|t| t.strip_suffix(')'))
-        .ok_or_else(|| format!("`{ts}` is not a (seconds.micros) timestamp"))?;
+        .ok_or_else(|| format!("`{}` is not a (seconds.micros) timestamp", ex(ts)))?;
     let (sec, frac) = ts.split_once('.').unwrap_or((ts, "0"));
-    let sec = digits(sec).ok_or_else(|| format!("bad timestamp seconds `{sec}`"))?;
+    let sec = digits(sec).ok_or_else(|| format!("bad timestamp seconds `{}`", ex(sec)))?;
     if frac.is_empty() || frac.len() > 9 {
-        return Err(format!("bad timestamp fraction `{frac}`"));
+        return Err(format!("bad timestamp fraction `{}`", ex(frac)));
     }
-    let frac_ns =
-        digits(frac).ok_or_else(|| format!("bad timestamp fraction `{frac}`"))? * 10u64.pow(9 - frac.len() as u32);
+    let frac_ns = digits(frac).ok_or_else(|| format!("bad timestamp fraction `{}`", ex(frac)))?
+        * 10u64.pow(9 - frac.len() as u32);
     let iface = parts.next().ok_or("missing interface")?;
     let body = parts.next().ok_or("missing frame")?;
     let frame = parse_frame(body)?;
@@ -53,11 +58,13 @@ fn digits(s: &str) -> Option<u64> {
 /// Parses candump's compact frame form: `ID#DATA`, `ID#R`, CAN FD `ID##FDATA` (`F` one hex
 /// nibble of flags: bit 0 BRS, bit 1 ESI; bit 2, FDF, as newer kernels report it, is implied).
 pub fn parse_frame(body: &str) -> Result<Frame, String> {
-    let (id_hex, data) = body.split_once('#').ok_or_else(|| format!("`{body}` is not ID#DATA"))?;
+    let (id_hex, data) = body
+        .split_once('#')
+        .ok_or_else(|| format!("`{}` is not ID#DATA", ex(body)))?;
     if id_hex.is_empty() || id_hex.len() > 8 {
-        return Err(format!("bad id `{id_hex}`"));
+        return Err(format!("bad id `{}`", ex(id_hex)));
     }
-    let raw = u32::from_str_radix(id_hex, 16).map_err(|_| format!("bad id `{id_hex}`"))?;
+    let raw = u32::from_str_radix(id_hex, 16).map_err(|_| format!("bad id `{}`", ex(id_hex)))?;
     let extended = id_hex.len() > 3;
     let error = extended && raw & 0x2000_0000 != 0;
     let id = if extended { raw & 0x1FFF_FFFF } else { raw };
@@ -70,9 +77,9 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
             let flags = c
                 .next()
                 .and_then(|f| f.to_digit(16))
-                .ok_or_else(|| format!("CAN FD frame `{body}`: no flags nibble after `##`"))?;
+                .ok_or_else(|| format!("CAN FD frame `{}`: no flags nibble after `##`", ex(body)))?;
             if error {
-                return Err(format!("`{body}`: an error frame is not a CAN FD frame"));
+                return Err(format!("`{}`: an error frame is not a CAN FD frame", ex(body)));
             }
             (true, flags as u8, c.as_str())
         }
@@ -83,7 +90,8 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
             let len = if rest.is_empty() {
                 0
             } else {
-                rest.parse::<u8>().map_err(|_| format!("bad remote length `{rest}`"))?
+                rest.parse::<u8>()
+                    .map_err(|_| format!("bad remote length `{}`", ex(rest)))?
             };
             return Ok(Frame {
                 id,
@@ -97,7 +105,7 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
     // Hex digits, optionally separated by dots (`candump -a`), without allocating: decode runs
     // this for every line of logs of millions.
     let max = if fd { MAX_DATA } else { CLASSIC_MAX_DATA };
-    let bad = || format!("bad data `{data}` (up to {max} bytes of hex)");
+    let bad = || format!("bad data `{}` (up to {max} bytes of hex)", ex(data));
     // Written into the frame in place: a frame is 76 bytes, and this runs per line.
     let mut f = Frame {
         id: if error { id & !0x2000_0000 } else { id },
@@ -133,29 +141,159 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
 /// Frames of a log with the interface each was logged on.
 pub type LoggedFrames = Vec<(TimedFrame, String)>;
 
-/// Reads a whole log: good frames, and the errors of the lines that were not.
-pub fn read_log(r: impl BufRead) -> io::Result<(LoggedFrames, Vec<LogError>)> {
-    let mut frames = Vec::new();
-    let mut errors = Vec::new();
-    for (i, line) in r.split(b'\n').enumerate() {
-        let line = line?;
-        // A line that is not text is a bad line like any other, not the end of the log.
-        let Ok(line) = std::str::from_utf8(&line) else {
-            errors.push(LogError {
-                line: i + 1,
-                message: "not UTF-8 text".into(),
-            });
-            continue;
-        };
-        if line.trim().is_empty() {
-            continue;
-        }
-        match parse_line(line) {
-            Ok((f, iface)) => frames.push((f, iface.to_string())),
-            Err(message) => errors.push(LogError { line: i + 1, message }),
+/// The lines of a log that were not frames: how many, and the first (memory does not grow
+/// with a log of bad lines).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BadLines {
+    pub count: usize,
+    pub first: Option<LogError>,
+}
+
+impl BadLines {
+    pub fn push(&mut self, e: LogError) {
+        self.count += 1;
+        self.first.get_or_insert(e);
+    }
+    pub fn len(&self) -> usize {
+        self.count
+    }
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+    pub fn first(&self) -> Option<&LogError> {
+        self.first.as_ref()
+    }
+}
+
+/// One line of a log as [`LineReader`] gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogLine<'a> {
+    /// The line's bytes, without its newline.
+    Text(&'a [u8]),
+    /// A line longer than the bound, of this many bytes, skipped.
+    TooLong(u64),
+}
+
+/// Lines of at most `max` bytes: a longer one is given as its length, its bytes never held,
+/// so a log of one 1 GB line costs no more memory than one of short ones.
+pub struct LineReader<R> {
+    r: R,
+    max: usize,
+    buf: Vec<u8>,
+    number: usize,
+}
+
+impl<R: BufRead> LineReader<R> {
+    pub fn new(r: R, max: usize) -> Self {
+        LineReader {
+            r,
+            max,
+            buf: Vec::with_capacity(256),
+            number: 0,
         }
     }
-    Ok((frames, errors))
+
+    /// The number (from 1) of the line last given.
+    pub fn number(&self) -> usize {
+        self.number
+    }
+
+    pub fn next_line(&mut self) -> io::Result<Option<LogLine<'_>>> {
+        self.buf.clear();
+        let (mut len, mut too_long, mut any) = (0u64, false, false);
+        loop {
+            let avail = match self.r.fill_buf() {
+                Ok(b) => b,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            if avail.is_empty() {
+                if !any {
+                    return Ok(None);
+                }
+                break;
+            }
+            any = true;
+            let (chunk, used, done) = match avail.iter().position(|&b| b == b'\n') {
+                Some(i) => (&avail[..i], i + 1, true),
+                None => (avail, avail.len(), false),
+            };
+            len += chunk.len() as u64;
+            if !too_long {
+                if self.buf.len() + chunk.len() > self.max {
+                    too_long = true;
+                    self.buf.clear();
+                } else {
+                    self.buf.extend_from_slice(chunk);
+                }
+            }
+            self.r.consume(used);
+            if done {
+                break;
+            }
+        }
+        self.number += 1;
+        Ok(Some(if too_long {
+            LogLine::TooLong(len)
+        } else {
+            LogLine::Text(&self.buf)
+        }))
+    }
+}
+
+/// Why a line of a log is not a frame, or None for one that is (or is blank): the frame.
+pub fn read_line(line: LogLine<'_>, max: usize) -> Result<Option<(TimedFrame, &str)>, String> {
+    let bytes = match line {
+        LogLine::TooLong(n) => return Err(format!("{n} bytes long: a log line is at most {max}")),
+        LogLine::Text(b) => b,
+    };
+    // A line that is not text is a bad line like any other, not the end of the log.
+    let line = std::str::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())?;
+    if line.trim().is_empty() {
+        return Ok(None);
+    }
+    parse_line(line).map(Some)
+}
+
+/// Whether a log's first line that is not blank starts like a candump line (`(` of its
+/// timestamp): a file that does not is not a candump log, and none of it is quoted.
+pub fn starts_like_log(head: &[u8]) -> bool {
+    head.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'(')
+}
+
+/// Reads a whole log: good frames, and the lines that were not ([`MAX_LINE`] bytes at most).
+pub fn read_log(r: impl BufRead) -> io::Result<(LoggedFrames, BadLines)> {
+    read_log_inner(r, false).map(|l| l.unwrap_or_default())
+}
+
+/// [`read_log`] of what should be a log file: None if its first line that is not blank does
+/// not start like a candump line ([`starts_like_log`]; nothing more of it is read).
+pub fn read_log_checked(r: impl BufRead) -> io::Result<Option<(LoggedFrames, BadLines)>> {
+    read_log_inner(r, true)
+}
+
+fn read_log_inner(r: impl BufRead, checked: bool) -> io::Result<Option<(LoggedFrames, BadLines)>> {
+    let mut frames = Vec::new();
+    let mut errors = BadLines::default();
+    let mut lines = LineReader::new(r, MAX_LINE);
+    let mut first = checked;
+    loop {
+        let n = lines.number + 1;
+        let Some(line) = lines.next_line()? else { break };
+        if first {
+            match line {
+                LogLine::Text(t) if t.iter().all(u8::is_ascii_whitespace) => {}
+                LogLine::Text(t) if starts_like_log(t) => first = false,
+                _ => return Ok(None),
+            }
+        }
+        match read_line(line, MAX_LINE) {
+            Ok(Some((f, iface))) => frames.push((f, iface.to_string())),
+            Ok(None) => {}
+            Err(message) => errors.push(LogError { line: n, message }),
+        }
+    }
+    Ok(Some((frames, errors)))
 }
 
 /// A candump log sink.
@@ -310,6 +448,31 @@ mod tests {
         let (back, errors) = read_log(&buf[..]).unwrap();
         assert!(errors.is_empty());
         assert_eq!(back.iter().map(|(f, _)| *f).collect::<Vec<_>>(), frames);
+    }
+
+    #[test]
+    fn a_long_line_is_skipped_unheld_and_bad_lines_are_counted_not_kept() {
+        let mut log = b"(1.0) can0 123#00\n".to_vec();
+        log.extend(std::iter::repeat_n(0u8, 3 * MAX_LINE));
+        log.extend_from_slice(b"\n\nx\ny\n(2.0) can0 124#01");
+        let mut r = LineReader::new(&log[..], MAX_LINE);
+        assert!(matches!(r.next_line().unwrap(), Some(LogLine::Text(_))));
+        assert_eq!(r.next_line().unwrap(), Some(LogLine::TooLong(3 * MAX_LINE as u64)));
+        assert_eq!(r.number(), 2);
+        let (frames, bad) = read_log(&log[..]).unwrap();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(bad.len(), 3);
+        let first = bad.first().unwrap();
+        assert_eq!(first.line, 2);
+        assert_eq!(
+            first.message,
+            format!("{} bytes long: a log line is at most {MAX_LINE}", 3 * MAX_LINE)
+        );
+        // What a bad line quotes is escaped and short.
+        let e = parse_line(&format!("(1.0) can0 1\u{1b}[2J{}#00", "A".repeat(500))).unwrap_err();
+        assert!(!e.contains('\u{1b}') && e.len() < 200, "{e}");
+        assert!(starts_like_log(b"\n  (1.0) can0 1#"));
+        assert!(!starts_like_log(b"VERSION") && !starts_like_log(b""));
     }
 
     /// The FD lengths, for the strategies.

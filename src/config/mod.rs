@@ -49,8 +49,13 @@ pub struct BenchConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{path}: cannot read the bench config: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// A file that could not be read as the `what` it should be (a bench config, a plan).
+    #[error("{path}: cannot read the {what}: {source}")]
+    Io {
+        path: String,
+        what: &'static str,
+        source: std::io::Error,
+    },
     #[error("{location}: {field}: {message}")]
     Invalid {
         location: Location,

@@ -4,16 +4,22 @@
 
 use crate::campaign::{self, Plan};
 use crate::config::{self, BenchConfig, ConfigError, Location, Override};
+use crate::shell::input;
 use std::path::{Component, Path, PathBuf};
 
 /// Reads and validates a bench config file.
 pub fn load_config(path: &Path, overrides: &[Override]) -> Result<BenchConfig, ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: origin.clone(),
-        source,
-    })?;
+    let text = read_text(path, &input::CONFIG)?;
     parse_config_at(path, &text, overrides)
+}
+
+/// A TOML file of `kind` through the input layer; an error names the file and the kind.
+fn read_text(path: &Path, kind: &input::Kind) -> Result<String, ConfigError> {
+    input::read_text(path, kind).map_err(|source| ConfigError::Io {
+        path: path.display().to_string(),
+        what: kind.name,
+        source,
+    })
 }
 
 /// Validates config text as the file at `path` would be read: `[bus] dbc` relative to its
@@ -24,7 +30,7 @@ pub fn parse_config_at(path: &Path, text: &str, overrides: &[Override]) -> Resul
     let loader = move |rel: &str| -> Result<(String, String), String> {
         let p = dir.join(rel);
         let shown = p.display().to_string();
-        std::fs::read_to_string(&p)
+        input::read_text(&p, &input::DBC)
             .map(|t| (shown.clone(), t))
             .map_err(|e| format!("cannot read the DBC {shown}: {e}"))
     };
@@ -96,12 +102,8 @@ fn relative_to(target: &Path, base: &Path) -> Option<PathBuf> {
 
 /// Reads and validates a plan file.
 pub fn load_plan(path: &Path) -> Result<Plan, ConfigError> {
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-        path: origin.clone(),
-        source,
-    })?;
-    campaign::parse_plan(&origin, &text)
+    let text = read_text(path, &input::PLAN)?;
+    campaign::parse_plan(&path.display().to_string(), &text)
 }
 
 /// `path`, or where it exists already, the first free `stem-N.ext` beside it (an earlier output

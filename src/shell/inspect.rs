@@ -2,6 +2,7 @@
 //! outages, also of a file cut short by a crash (up to its last whole chunk); what is not an
 //! MCAP recording is refused.
 
+use super::input;
 use super::recorder::{RecorderError, SessionStats};
 use crate::bench::record::{LatencyReport, LauncherStall, Percentiles};
 use crate::protocol::ids;
@@ -79,13 +80,20 @@ impl LatencySummary {
 /// Reads a recording, finished or cut short.
 pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     let p = path.display().to_string();
-    let buf = std::fs::read(path).map_err(|source| RecorderError::Io {
+    let io = |source| RecorderError::Io {
         path: p.clone(),
         source,
-    })?;
+    };
     // A file that does not start with MCAP's magic (or has no message at all) is not a
-    // recording, however it is named: say so, rather than list an empty one.
+    // recording, however it is named: say so, rather than list an empty one (or read a huge
+    // file whole to find that out).
     const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let head = input::head(path, MAGIC.len()).map_err(io)?;
+    let buf = if head.starts_with(MAGIC) {
+        input::read_bytes(path, &input::RECORDING).map_err(io)?
+    } else {
+        head
+    };
     if !buf.starts_with(MAGIC) {
         let why = if buf.is_empty() {
             "the file is empty".to_string()

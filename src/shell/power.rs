@@ -389,7 +389,7 @@ pub enum PowerFileError {
 /// computed for `cfg` (its text's SHA-256).
 pub fn power_statement(path: &Path, cfg: &BenchConfig) -> Result<String, PowerFileError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| PowerFileError::Io {
+    let text = super::input::read_text(path, &super::input::POWER).map_err(|source| PowerFileError::Io {
         path: p.clone(),
         source,
     })?;

@@ -5,7 +5,7 @@
 use crate::can::frame::{is_fd_len, CLASSIC_MAX_DATA, MAX_DATA};
 use crate::can::{candump, Frame, FrameKind, TimedFrame};
 use crate::replay::{with_synthetic_clock, Input, ReplayError, Session, COMPARED_TOPICS};
-use crate::shell::recorder;
+use crate::shell::{input, recorder};
 use std::path::Path;
 
 fn read_err(path: &Path, message: impl Into<String>) -> ReplayError {
@@ -55,13 +55,16 @@ fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
     })
 }
 
-/// Reads a recording (MCAP, by its magic) or a candump log.
+/// Reads a recording (MCAP, by its magic) or a candump log: an MCAP recording whole (memory
+/// its size, within [`input::RECORDING`]'s bound), a candump log streamed line by line.
 pub fn read(path: &Path) -> Result<Session, ReplayError> {
-    let buf = std::fs::read(path).map_err(|e| read_err(path, e.to_string()))?;
-    if buf.starts_with(mcap::MAGIC) {
+    let io_err = |e: std::io::Error| read_err(path, format!("cannot read it: {e}"));
+    let head = input::head(path, mcap::MAGIC.len()).map_err(io_err)?;
+    if head.starts_with(mcap::MAGIC) {
+        let buf = input::read_bytes(path, &input::RECORDING).map_err(io_err)?;
         read_mcap(path, &buf)
     } else {
-        read_candump(path, &buf)
+        read_candump(path, input::reader(Some(path), &input::CANDUMP).map_err(io_err)?)
     }
 }
 
@@ -154,8 +157,16 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
     Ok(s)
 }
 
-fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
-    let (frames, errors) = candump::read_log(buf).map_err(|e| read_err(path, e.to_string()))?;
+fn read_candump(path: &Path, log: impl std::io::BufRead) -> Result<Session, ReplayError> {
+    let not_a_log = || {
+        read_err(
+            path,
+            "neither an MCAP recording nor a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line",
+        )
+    };
+    let (frames, errors) = candump::read_log_checked(log)
+        .map_err(|e| read_err(path, e.to_string()))?
+        .ok_or_else(not_a_log)?;
     if frames.is_empty() {
         let why = errors.first().map_or("no frames".to_string(), |e| e.to_string());
         return Err(read_err(

@@ -227,7 +227,7 @@ pub fn build_report(
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, ReportError> {
-    std::fs::read(path).map_err(|source| ReportError::Io {
+    crate::shell::input::read_bytes(path, &crate::shell::input::RECORDING).map_err(|source| ReportError::Io {
         path: path.display().to_string(),
         source,
     })

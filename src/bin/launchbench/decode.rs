@@ -5,7 +5,8 @@ use clap::Args;
 use launchbench::can::candump;
 use launchbench::can::text::FrameText;
 use launchbench::can::{Codec, DecodeError, FrameKind};
-use std::io::{BufRead, Write};
+use launchbench::shell::input;
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -64,58 +65,43 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
     let codec = match (&a.dbc, &a.config) {
         (Some(dbc), _) => {
             let dbc_path = dbc.display().to_string();
-            let text = std::fs::read_to_string(dbc).with_context(|| format!("reading {dbc_path}"))?;
+            let text =
+                input::read_text(dbc, &input::DBC).with_context(|| format!("{dbc_path}: cannot read the DBC"))?;
             Codec::from_dbc(&dbc_path, &text)?
         }
         (None, Some(cfg)) => launchbench::shell::files::load_config(cfg, &[])?.bus.recording_codec(),
         (None, None) => unreachable!("clap requires --dbc or --config"),
     };
-    let input: Box<dyn BufRead> = match &a.log {
-        None => Box::new(std::io::stdin().lock()),
-        Some(p) if p.as_os_str() == "-" => Box::new(std::io::stdin().lock()),
-        Some(p) => Box::new(std::io::BufReader::new(
-            std::fs::File::open(p).with_context(|| format!("opening {}", p.display()))?,
-        )),
-    };
+    let source = a
+        .log
+        .as_ref()
+        .map_or("standard input".to_string(), |p| p.display().to_string());
+    let kind = input::CANDUMP;
+    let log =
+        input::reader(a.log.as_deref(), &kind).with_context(|| format!("{source}: cannot read the {}", kind.name))?;
+    let max_line = kind.max_line.unwrap_or(usize::MAX);
     let mut out = std::io::stdout().lock();
     let text = FrameText::new(&codec);
     // Lines are formatted into this buffer and written 64 kB at a time.
     let mut buf: Vec<u8> = Vec::with_capacity(1 << 17);
     let mut n = Counts::default();
     let mut values = Vec::new();
-    let source = a
-        .log
-        .as_ref()
-        .map_or("standard input".to_string(), |p| p.display().to_string());
-    // Lines as bytes: one line that is not text is a bad line, counted, not the end of the run.
-    let mut input = input;
-    let mut raw_line: Vec<u8> = Vec::with_capacity(256);
-    let mut line_no = 0usize;
+    // Lines bounded in length: one that is not text, or too long, is a bad line, counted, not
+    // the end of the run.
+    let mut lines = candump::LineReader::new(log, max_line);
     loop {
-        raw_line.clear();
-        if input
-            .read_until(b'\n', &mut raw_line)
-            .with_context(|| format!("reading {source}"))?
-            == 0
-        {
+        let line_no = lines.number() + 1;
+        let Some(line) = lines.next_line().with_context(|| format!("reading {source}"))? else {
             break;
-        }
-        line_no += 1;
+        };
         let problem = |n: &mut Counts, what: String| {
             if n.first_problem.is_none() {
                 n.first_problem = Some(format!("{source}: line {line_no}: {what}"));
             }
         };
-        let Ok(line) = std::str::from_utf8(&raw_line) else {
-            n.bad_lines += 1;
-            problem(&mut n, "not UTF-8 text".to_string());
-            continue;
-        };
-        if line.trim().is_empty() {
-            continue;
-        }
-        let (tf, _iface) = match candump::parse_line(line) {
-            Ok(x) => x,
+        let (tf, _iface) = match candump::read_line(line, max_line) {
+            Ok(Some(x)) => x,
+            Ok(None) => continue,
             Err(e) => {
                 n.bad_lines += 1;
                 problem(&mut n, e);

@@ -141,7 +141,8 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let mut all: Vec<TrialData> = Vec::new();
     let mut sessions: Vec<Session> = Vec::new();
     for path in &a.recordings {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let bytes = launchbench::shell::input::read_bytes(path, &launchbench::shell::input::RECORDING)
+            .with_context(|| format!("{}: cannot read the recording", path.display()))?;
         let session = launchbench::shell::reader::read(path)?;
         let trials = identify::trials_from_session(&session, &cfg, all.len() + 1);
         inputs.push(Recording {

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use launchbench::can::{candump, Codec, TimedFrame};
+use launchbench::shell::input;
 use launchbench::shell::transport::FrameSource;
 use launchbench::survey::{MappedSignal, Survey};
 use serde::Serialize;
@@ -60,16 +61,22 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
     let codec = match &a.dbc {
         _ if cfg.is_some() => cfg.as_ref().map(|c| c.bus.codec().clone()).expect("a config"),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text =
+                input::read_text(p, &input::DBC).with_context(|| format!("{}: cannot read the DBC", p.display()))?;
             Codec::from_dbc(&p.display().to_string(), &text)?
         }
         None => launchbench::protocol::codec().clone(),
     };
     let (frames, bad_lines) = match (&a.log, &a.iface) {
         (Some(p), _) => {
-            let f = std::fs::File::open(p).with_context(|| format!("opening {}", p.display()))?;
-            let (frames, errors) =
-                candump::read_log(std::io::BufReader::new(f)).with_context(|| format!("reading {}", p.display()))?;
+            let cannot = || format!("{}: cannot read the candump log", p.display());
+            let log = input::reader(Some(p), &input::CANDUMP).with_context(cannot)?;
+            let (frames, errors) = candump::read_log_checked(log).with_context(cannot)?.with_context(|| {
+                format!(
+                    "{}: not a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line",
+                    p.display()
+                )
+            })?;
             if let Some(e) = errors.first() {
                 eprintln!(
                     "survey: {} unreadable lines, the first: {}: {e}",
