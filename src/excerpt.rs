@@ -21,8 +21,14 @@ pub fn escape(text: &str) -> String {
 
 /// At most [`EXCERPT_CHARS`] characters of `text`, escaped, with `…` where it was cut.
 pub fn excerpt(text: &str) -> String {
+    excerpt_n(text, EXCERPT_CHARS)
+}
+
+/// [`excerpt`] with another cap: for a message that quotes a few short pieces (a parser's
+/// "expected one of …").
+pub fn excerpt_n(text: &str, max_chars: usize) -> String {
     let mut chars = text.chars();
-    let head: String = chars.by_ref().take(EXCERPT_CHARS).collect();
+    let head: String = chars.by_ref().take(max_chars).collect();
     let cut = chars.next().is_some();
     let mut out = escape(&head);
     if cut {

@@ -157,10 +157,7 @@ pub fn parse_plan(origin: &str, text: &str) -> Result<Plan, ConfigError> {
         text,
         overrides: &[],
     };
-    let raw: RawPlan = toml::from_str(text).map_err(|e| {
-        let field = crate::config::error_field(text, e.span(), e.message());
-        ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
-    })?;
+    let raw: RawPlan = toml::from_str(text).map_err(|e| crate::config::toml_error(&ctx, "campaign plan", &e))?;
     let c = &raw.campaign;
     let opt = |v: &Option<Num>, key: &PlanKey, default: f64| match v {
         Some(n) => ctx.num(n, key.key, key.allowed()),

@@ -13,6 +13,8 @@ use can_dbc::{
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DbcError {
+    #[error("{path}: not a DBC: {why}")]
+    NotADbc { path: String, why: &'static str },
     #[error("{path}: cannot parse the DBC: {message}")]
     Parse { path: String, message: String },
     #[error("message {message}: signals {a} and {b} overlap")]
@@ -42,7 +44,7 @@ fn parse_message(e: &can_dbc::DbcError) -> String {
             format!(
                 "line {line}, column {col}: {} (`{}`)",
                 p.variant.message(),
-                p.line().trim_end()
+                crate::excerpt::excerpt(p.line().trim_end())
             )
         }
         other => other.to_string(),
@@ -74,9 +76,30 @@ fn frame_format(dbc: &Dbc, id: can_dbc::MessageId) -> Option<String> {
     names?.get(index).cloned()
 }
 
+/// Why `text` does not start like a DBC, if it does not: its first word must be one of the
+/// format's keywords (`VERSION`, `NS_`, `BU_`, `BO_`, …). Nothing of it is quoted, so a path
+/// to another file does not print that file.
+fn not_a_dbc(text: &str) -> Option<&'static str> {
+    let Some(word) = text
+        .split(|c: char| c.is_whitespace() || c == ':')
+        .find(|w| !w.is_empty())
+    else {
+        return Some("the file is empty");
+    };
+    let keyword = word == "VERSION"
+        || (word.len() > 1 && word.ends_with('_') && word.bytes().all(|b| b.is_ascii_uppercase() || b == b'_'));
+    (!keyword).then_some("it does not start with VERSION or another DBC keyword")
+}
+
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
+        if let Some(why) = not_a_dbc(text) {
+            return Err(DbcError::NotADbc {
+                path: path.to_string(),
+                why,
+            });
+        }
         let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
             path: path.to_string(),
             message: parse_message(&e),
@@ -228,6 +251,34 @@ mod tests {
                 "{sg}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn what_does_not_start_like_a_dbc_is_named_not_quoted() {
+        for (text, why) in [
+            ("", "the file is empty"),
+            ("  \n\t", "the file is empty"),
+            ("root:$6$SECRET:19000::\n", "it does not start with VERSION"),
+            ("SECRET_TOKEN=abc\n", "it does not start with VERSION"),
+            ("\u{1b}[2J", "it does not start with VERSION"),
+        ] {
+            let e = Codec::from_dbc("x.dbc", text).unwrap_err().to_string();
+            assert!(e.starts_with("x.dbc: not a DBC: ") && e.contains(why), "{text:?}: {e}");
+            assert!(!e.contains("SECRET") && !e.contains('\u{1b}'), "{e}");
+        }
+        // A syntax error further in quotes its line, escaped and cut short.
+        let text = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ \u{1b}{} : 0|8@1+ (1,0) [0|0] \"\" A\n",
+            "x".repeat(500)
+        );
+        let e = Codec::from_dbc("x.dbc", &text).unwrap_err().to_string();
+        assert!(
+            e.contains("line 10, column 6") && !e.contains('\u{1b}') && e.len() < 300,
+            "{e}"
+        );
+        assert_eq!(not_a_dbc("NS_ :\n"), None);
+        assert_eq!(not_a_dbc("\nBO_ 1 X: 8 A"), None);
+        assert!(Codec::from_dbc("x.dbc", HEADER).is_ok());
     }
 
     #[test]

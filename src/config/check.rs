@@ -6,6 +6,7 @@ use super::overrides::Override;
 use super::params::Range as Interval;
 use super::raw::Num;
 use super::ConfigError;
+use crate::excerpt::{excerpt, excerpt_n};
 use std::fmt;
 use std::ops::Range;
 use toml::Spanned;
@@ -115,22 +116,36 @@ impl Ctx<'_> {
     }
 }
 
+/// The name inside a table header line (`[bus]`, `[bus]  # the launcher's`), if it is one.
+fn table_header(line: &str) -> Option<&str> {
+    let t = line.trim();
+    let rest = t.strip_prefix('[')?;
+    // A comment after the header: from the first `#` outside a quoted key.
+    let mut quote = None;
+    let end = rest
+        .char_indices()
+        .find(|&(_, c)| {
+            match (quote, c) {
+                (None, '"' | '\'') => quote = Some(c),
+                (Some(q), c) if c == q => quote = None,
+                (None, '#') => return true,
+                _ => {}
+            }
+            false
+        })
+        .map_or(rest.len(), |(i, _)| i);
+    rest[..end].trim_end().strip_suffix(']').map(str::trim)
+}
+
 /// Field path (`section.key`) of the key on the error's line, for serde errors.
 pub(crate) fn field_at(text: &str, span: &Range<usize>) -> String {
     let start = span.start.min(text.len());
     let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
     let line = text[line_start..].lines().next().unwrap_or("");
-    let section = text[..line_start]
-        .lines()
-        .rev()
-        .find_map(|l| {
-            let t = l.trim();
-            t.strip_prefix('[').and_then(|r| r.strip_suffix(']')).map(str::trim)
-        })
-        .unwrap_or("");
+    let section = text[..line_start].lines().rev().find_map(table_header).unwrap_or("");
     let t = line.trim();
-    if let Some(h) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
-        return h.trim().to_string();
+    if let Some(h) = table_header(t) {
+        return h.to_string();
     }
     // A comment or blank line (serde points at the document's start for a missing table) is no
     // key: the field is the section's.
@@ -155,5 +170,55 @@ pub(crate) fn error_field(text: &str, span: Option<Range<usize>>, message: &str)
         (Some(m), true) => m.to_string(),
         (Some(m), false) => format!("{at}.{m}"),
         (None, _) => at,
+    }
+}
+
+/// A TOML syntax error in a file that should be a `kind`: located, no field (the line is not
+/// read for one), nothing of the file quoted. On its first line that is not blank or a comment
+/// the file is "not a {kind}"; further in, a syntax error of one.
+pub(crate) fn syntax_error(ctx: &Ctx<'_>, kind: &str, span: Option<Range<usize>>, message: &str) -> ConfigError {
+    let at = span.as_ref().map_or(0, |s| s.start.min(ctx.text.len()));
+    let line_start = ctx.text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let before_first = ctx.text[..line_start]
+        .lines()
+        .all(|l| l.trim().is_empty() || l.trim_start().starts_with('#'));
+    let message = excerpt_n(message.trim(), MESSAGE_CHARS);
+    let message = if before_first {
+        format!("not a {kind} (TOML): {message}")
+    } else {
+        format!("TOML syntax: {message}")
+    };
+    ctx.err("", span.as_ref(), message)
+}
+
+/// The longest parser message an error repeats (it may quote the file's keys and values).
+const MESSAGE_CHARS: usize = 300;
+
+/// The error of a file that did not deserialise as a `kind`: a syntax error as
+/// [`syntax_error`]; otherwise the field it is about and the message, escaped and bounded.
+pub(crate) fn toml_error(ctx: &Ctx<'_>, kind: &str, e: &toml::de::Error) -> ConfigError {
+    if let Err(syntax) = ctx.text.parse::<toml::Table>() {
+        return syntax_error(ctx, kind, syntax.span(), syntax.message());
+    }
+    let field = excerpt(&error_field(ctx.text, e.span(), e.message()));
+    ctx.err(&field, e.span().as_ref(), excerpt_n(e.message().trim(), MESSAGE_CHARS))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_field_is_named_in_its_table_also_after_a_commented_header() {
+        let text = "[signals.state]   # the launcher's\nmessage = \"X\"\ninvert = true\n";
+        let at = text.find("invert").unwrap();
+        assert_eq!(field_at(text, &(at..at + 6)), "signals.state.invert");
+        let text = "[bus] # the bus\n[\"a#b\"]\nk = 1\n[[trial]] # one\nx = 2\n";
+        let at = text.find("k =").unwrap();
+        assert_eq!(field_at(text, &(at..at + 1)), "\"a#b\".k");
+        let at = text.find("x =").unwrap();
+        assert_eq!(field_at(text, &(at..at + 1)), "[trial].x");
+        assert_eq!(table_header("  [bus]#c"), Some("bus"));
+        assert_eq!(table_header("key = [1]"), None);
     }
 }

@@ -18,7 +18,7 @@ mod write;
 
 pub use bus::DbcLoader;
 pub use check::Location;
-pub(crate) use check::{error_field, Allowed, Ctx};
+pub(crate) use check::{toml_error, Allowed, Ctx};
 pub use overrides::Override;
 pub(crate) use raw::Num;
 
@@ -56,7 +56,7 @@ pub enum ConfigError {
         what: &'static str,
         source: std::io::Error,
     },
-    #[error("{location}: {field}: {message}")]
+    #[error("{location}: {}{message}", if field.is_empty() { String::new() } else { format!("{field}: ") })]
     Invalid {
         location: Location,
         field: String,
@@ -99,10 +99,7 @@ pub fn parse_with(
         text: &text,
         overrides,
     };
-    let raw: RawConfig = toml::from_str(&text).map_err(|e| {
-        let field = check::error_field(&text, e.span(), e.message());
-        ctx.err(&field, e.span().as_ref(), e.message().trim().to_string())
-    })?;
+    let raw: RawConfig = toml::from_str(&text).map_err(|e| check::toml_error(&ctx, "bench config", &e))?;
     let mut cfg = BenchConfig {
         launcher: Launcher {
             wedge: wedge(&ctx, &raw)?,

@@ -38,10 +38,13 @@ pub(super) fn apply_overrides(origin: &str, text: &str, overrides: &[Override]) 
     if overrides.is_empty() {
         return Ok(text.to_string());
     }
-    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| ConfigError::Invalid {
-        location: Location::File(origin.into()),
-        field: String::new(),
-        message: e.to_string(),
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| {
+        let ctx = super::Ctx {
+            origin,
+            text,
+            overrides: &[],
+        };
+        super::check::syntax_error(&ctx, "bench config", e.span(), e.message())
     })?;
     for o in overrides {
         let bad = |message: String| ConfigError::Invalid {

@@ -88,12 +88,20 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
         let topic = m.channel.topic.as_str();
         match topic {
             "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data)
-                    .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
+                let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| {
+                    read_err(
+                        path,
+                        format!("{} message {}: {e}", crate::excerpt::excerpt(topic), m.sequence),
+                    )
+                })?;
                 let bad = || {
                     read_err(
                         path,
-                        format!("{topic} message {} is not a launchbench record", m.sequence),
+                        format!(
+                            "{} message {} is not a launchbench record",
+                            crate::excerpt::excerpt(topic),
+                            m.sequence
+                        ),
                     )
                 };
                 s.inputs.push(match topic {
