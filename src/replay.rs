@@ -15,6 +15,7 @@ use crate::bench::{Bench, BenchCounts, Record, TrialSummary};
 use crate::can::{Frame, TimedFrame};
 use crate::config::{self, BenchConfig, ConfigError};
 use crate::topics;
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 /// One input of the core.
@@ -22,6 +23,12 @@ use std::collections::BTreeMap;
 pub enum Input {
     Frame(TimedFrame),
     Tick(u64),
+    /// `count` ticks, one every millisecond from `first_ns`: the synthetic clock's, held as one
+    /// input so that a session's memory follows its log's size, not its time span.
+    Ticks {
+        first_ns: u64,
+        count: u64,
+    },
     UavMass {
         t_ns: u64,
         kg: f64,
@@ -113,6 +120,34 @@ pub const MAX_TICKED_GAP_NS: u64 = 5_000_000_000;
 /// clock set back): left out and counted.
 pub const MAX_REORDER_NS: u64 = 1_000_000_000;
 
+/// The synthetic clock's period.
+const TICK_NS: u64 = 1_000_000;
+
+/// Every input of `inputs` one by one, [`Input::Ticks`] given as its single ticks: what the
+/// core is fed.
+pub fn each(inputs: &[Input]) -> impl Iterator<Item = Cow<'_, Input>> + '_ {
+    inputs.iter().flat_map(|i| {
+        let (run, one) = match i {
+            Input::Ticks { first_ns, count } => (Some((*first_ns, *count)), None),
+            other => (None, Some(Cow::Borrowed(other))),
+        };
+        let ticks = run
+            .into_iter()
+            .flat_map(|(first, count)| (0..count).map(move |k| Cow::Owned(Input::Tick(first + k * TICK_NS))));
+        one.into_iter().chain(ticks)
+    })
+}
+
+/// Ticks from `from` to `to` (inclusive) every millisecond, as one input; returns the tick after.
+fn push_ticks(out: &mut Vec<Input>, from: u64, to: u64) -> u64 {
+    if from > to {
+        return from;
+    }
+    let count = (to - from) / TICK_NS + 1;
+    out.push(Input::Ticks { first_ns: from, count });
+    from + count * TICK_NS
+}
+
 /// Inserts a tick at every millisecond of frame time, before the first frame at or after it,
 /// for at most [`MAX_TICKED_GAP_NS`] after a frame; frames from far back in time
 /// ([`MAX_REORDER_NS`]) are left out. Both are counted.
@@ -137,18 +172,12 @@ pub fn with_synthetic_clock(inputs: Vec<Input>) -> (Vec<Input>, ClockAnomalies) 
             if let Some(l) = last_frame {
                 if t - l > MAX_TICKED_GAP_NS {
                     // Tick through the first stretch of the gap, then resume on the new grid.
-                    while k <= l + MAX_TICKED_GAP_NS {
-                        out.push(Input::Tick(k));
-                        k += 1_000_000;
-                    }
+                    push_ticks(&mut out, k, l + MAX_TICKED_GAP_NS);
                     anomalies.forward_jumps += 1;
                     k = t;
                 }
             }
-            while k <= t {
-                out.push(Input::Tick(k));
-                k += 1_000_000;
-            }
+            k = push_ticks(&mut out, k, t);
             next_tick = Some(k);
             last_frame = Some(t);
         }
@@ -178,6 +207,28 @@ mod clock_tests {
     }
 
     #[test]
+    fn ticks_between_frames_are_held_as_runs() {
+        // 12 h of frames 4.9 s apart: each gap ticked through, one input per gap.
+        let gap = 4_900_000_000;
+        let n = 12 * 3600 * 1_000_000_000 / gap;
+        let (out, a) = with_synthetic_clock((0..n).map(|k| frame(1 + k * gap)).collect());
+        assert_eq!(a.forward_jumps, 0);
+        assert!(out.len() as u64 <= 2 * n, "{} inputs for {n} frames", out.len());
+        let ticks = each(&out).filter(|i| matches!(**i, Input::Tick(_))).count() as u64;
+        assert_eq!(ticks, (n - 1) * 4900 + 1);
+        // Run out, each tick at its millisecond before the frame it precedes.
+        let small = with_synthetic_clock(vec![frame(1), frame(3_500_001)]).0;
+        let times: Vec<u64> = each(&small)
+            .map(|i| match *i {
+                Input::Tick(t) => t,
+                Input::Frame(f) => f.t_ns + 10,
+                _ => 0,
+            })
+            .collect();
+        assert_eq!(times, [1, 11, 1_000_001, 2_000_001, 3_000_001, 3_500_011]);
+    }
+
+    #[test]
     fn frames_going_back_in_time_are_left_out_and_counted() {
         let s = 1_000_000_000;
         let (out, a) = with_synthetic_clock(vec![frame(5 * s), frame(3 * s), frame(6 * s)]);
@@ -199,8 +250,8 @@ mod clock_tests {
             let (out, a) = with_synthetic_clock(ts.into_iter().map(frame).collect());
             let (mut last_tick, mut newest) = (0u64, 0u64);
             let mut frames = 0;
-            for i in &out {
-                match i {
+            for i in each(&out) {
+                match &*i {
                     Input::Tick(t) => {
                         prop_assert!(*t >= last_tick, "the clock went back: {} after {}", t, last_tick);
                         last_tick = *t;
@@ -210,7 +261,7 @@ mod clock_tests {
                         prop_assert!(f.t_ns + MAX_REORDER_NS >= newest, "a frame from far back was kept");
                         newest = newest.max(f.t_ns);
                     }
-                    Input::UavMass { .. } | Input::Bus { .. } => {}
+                    Input::UavMass { .. } | Input::Bus { .. } | Input::Ticks { .. } => {}
                 }
             }
             prop_assert_eq!(frames + a.backward_frames, n);
@@ -232,6 +283,26 @@ pub fn set_uav_mass(s: &mut Session, kg: f64) -> usize {
     n
 }
 
+/// One channel's produced messages: how many, and the first that differs from the recording's
+/// message at its index (or that the recording lacks).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Produced {
+    pub count: usize,
+    pub first_difference: Option<usize>,
+}
+
+impl Produced {
+    fn push(&mut self, recorded: Option<&Vec<Vec<u8>>>, bytes: &[u8]) {
+        if self.first_difference.is_none() {
+            match recorded.and_then(|r| r.get(self.count)) {
+                Some(x) if x == bytes || same_but_for_nulls(x, bytes) => {}
+                _ => self.first_difference = Some(self.count),
+            }
+        }
+        self.count += 1;
+    }
+}
+
 /// What a replay produced.
 #[derive(Debug, Clone, Default)]
 pub struct Outcome {
@@ -240,8 +311,9 @@ pub struct Outcome {
     pub frames: u64,
     /// First and last input time.
     pub span_ns: (u64, u64),
-    /// The produced messages of [`COMPARED_TOPICS`].
-    pub produced: BTreeMap<String, Vec<Vec<u8>>>,
+    /// The produced messages of [`COMPARED_TOPICS`], compared with the recorded ones as they
+    /// came (not kept: a replay's memory follows its input, not the bench's periodic output).
+    pub produced: BTreeMap<String, Produced>,
     /// Encoder frames lost (counter gaps) since the previous trial ended, per trial.
     pub lost_frames_per_trial: Vec<u64>,
     /// The encoder gaps (arrival, frames lost) of the same stretches, per trial.
@@ -288,6 +360,14 @@ pub fn feed(bench: &mut Bench, input: &Input, records: &mut Vec<Record>, send: &
             bench.tick(*t, records, send);
             *t
         }
+        Input::Ticks { first_ns, count } => {
+            let mut t = *first_ns;
+            for k in 0..*count {
+                t = first_ns + k * TICK_NS;
+                bench.tick(t, records, send);
+            }
+            t
+        }
         Input::UavMass { t_ns, kg } => {
             // The first one is the mass the bench started with; record it like the bench did.
             bench.set_uav_mass(*t_ns, *kg, &mut Vec::new());
@@ -315,9 +395,9 @@ pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
     let mut last = 0;
     let mut lost_at_last_trial = 0;
     let mut gaps_after_ns = 0u64;
-    for input in &s.inputs {
-        let t = feed(&mut bench, input, &mut records, &mut send);
-        if matches!(input, Input::Frame(_)) {
+    for input in each(&s.inputs) {
+        let t = feed(&mut bench, &input, &mut records, &mut send);
+        if matches!(*input, Input::Frame(_)) {
             out.frames += 1;
         }
         first.get_or_insert(t);
@@ -335,7 +415,11 @@ pub fn replay(s: &Session, cfg: BenchConfig) -> Outcome {
             let (topic, _, value) = topics::message(&r);
             if COMPARED_TOPICS.contains(&topic) {
                 let bytes = serde_json::to_vec(&value).expect("JSON serialises");
-                out.produced.entry(topic.to_string()).or_default().push(bytes);
+                let recorded = s.recorded.get(topic);
+                out.produced
+                    .entry(topic.to_string())
+                    .or_default()
+                    .push(recorded, &bytes);
             }
         }
     }
@@ -376,16 +460,14 @@ pub fn compare(s: &Session, o: &Outcome) -> Vec<Comparison> {
         .iter()
         .map(|&topic| {
             let a = s.recorded.get(topic).unwrap_or(&empty);
-            let b = o.produced.get(topic).unwrap_or(&empty);
-            let first_difference = a
-                .iter()
-                .zip(b)
-                .position(|(x, y)| x != y && !same_but_for_nulls(x, y))
-                .or((a.len() != b.len()).then_some(a.len().min(b.len())));
+            let b = o.produced.get(topic).copied().unwrap_or_default();
+            let first_difference = b
+                .first_difference
+                .or((a.len() != b.count).then_some(a.len().min(b.count)));
             Comparison {
                 topic: topic.to_string(),
                 recorded: a.len(),
-                replayed: b.len(),
+                replayed: b.count,
                 identical: first_difference.is_none(),
                 first_difference,
             }

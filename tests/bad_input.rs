@@ -219,3 +219,229 @@ fn files_that_are_not_what_they_claim_are_refused_or_counted() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Reading: one input layer (regular files, bounds per kind), errors that quote no file,
+// definitions validated.
+// ---------------------------------------------------------------------------------------------
+mod reading {
+    use super::common::{self, reference, repo};
+    use super::{refused, run, stderr};
+    use std::path::Path;
+
+    const SECRET: &str = "SECRET_TOKEN=hunter2-do-not-print";
+
+    /// Refused (exit 2, `needle` said) and nothing of the secret printed.
+    fn refused_unquoted(args: &[&str], needle: &str) {
+        let o = run(args);
+        refused(&o, needle);
+        let all = format!("{}{}", stderr(&o), String::from_utf8_lossy(&o.stdout));
+        assert!(!all.contains("hunter2"), "{args:?} printed the file: {all}");
+        assert!(!all.contains("SECRET_TOKEN"), "{args:?} printed the file: {all}");
+    }
+
+    fn s(p: &Path) -> &str {
+        p.to_str().unwrap()
+    }
+
+    #[test]
+    fn only_regular_files_are_read_and_errors_say_what_the_path_is() {
+        let dir = common::scratch("reading-kinds");
+        let fifo = dir.join("fifo");
+        let _ = std::fs::remove_file(&fifo);
+        assert!(std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let dbc = repo("dbc/launcher.dbc");
+        let cfg = reference();
+        let log = dir.join("one.log");
+        std::fs::write(&log, "(1.000000) vcan0 110#0000000000000000\n").unwrap();
+        for (args, needle) in [
+            (
+                vec!["decode", "--dbc", "/proc/self/environ", "/dev/null"],
+                "not a regular file but a kernel file",
+            ),
+            (
+                vec!["decode", "--dbc", "/dev/zero", "/dev/null"],
+                "not a regular file but a device",
+            ),
+            (
+                vec!["decode", "--dbc", s(&fifo), "/dev/null"],
+                "not a regular file but a FIFO",
+            ),
+            (
+                vec!["decode", "--dbc", s(&dir), "/dev/null"],
+                "not a regular file but a directory",
+            ),
+            (
+                vec!["decode", "--dbc", s(&dbc), "/dev/zero"],
+                "cannot read the candump log",
+            ),
+            (vec!["survey", "/dev/zero"], "not a regular file but a device"),
+            (vec!["survey", s(&fifo)], "not a regular file but a FIFO"),
+            (vec!["replay", "/dev/zero"], "not a regular file but a device"),
+            (
+                vec!["replay", "/proc/self/environ"],
+                "not a regular file but a kernel file",
+            ),
+            (vec!["inspect", "/dev/zero"], "not a regular file but a device"),
+            (vec!["identify", "--config", s(&cfg), "/dev/zero"], "not a regular file"),
+            (
+                vec!["decode", "--config", "/dev/zero", "/dev/null"],
+                "cannot read the bench config",
+            ),
+            (
+                vec!["replay", s(&log), "--config", s(&cfg), "--plan", s(&dir)],
+                "cannot read the campaign plan: not a regular file but a directory",
+            ),
+        ] {
+            let o = run(&args);
+            refused(&o, needle);
+            assert!(!stderr(&o).contains("hunter2"));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_file_of_another_kind_is_named_as_such_and_never_quoted() {
+        let dir = common::scratch("reading-secrets");
+        let secret = dir.join("secret.txt");
+        std::fs::write(&secret, format!("{SECRET}\nsecond line hunter2\n")).unwrap();
+        let shadowish = dir.join("shadow");
+        std::fs::write(&shadowish, "root:$6$hunter2:19000:0:99999:7:::\n").unwrap();
+        let esc = dir.join("esc.txt");
+        std::fs::write(&esc, "\u{1b}[2J\u{1b}]0;hunter2\u{7}\n").unwrap();
+        // A bench config whose DBC is the secret, by `[bus] dbc` and by `--set bus.dbc=`.
+        let cfg_text = std::fs::read_to_string(reference()).unwrap();
+        let via_config = dir.join("via.toml");
+        std::fs::write(
+            &via_config,
+            cfg_text.replace("[bus]", &format!("[bus]\ndbc = {:?}", s(&secret))),
+        )
+        .unwrap();
+        assert!(std::fs::read_to_string(&via_config).unwrap().contains("secret.txt"));
+        let set = format!("bus.dbc={}", s(&secret));
+        let cfg = reference();
+        let log = dir.join("one.log");
+        std::fs::write(&log, "(1.000000) vcan0 110#0000000000000000\n").unwrap();
+        for f in [&secret, &shadowish, &esc] {
+            refused_unquoted(&["decode", "--dbc", s(f), "/dev/null"], "not a DBC");
+            refused_unquoted(&["survey", s(&log), "--dbc", s(f)], "not a DBC");
+            refused_unquoted(&["decode", "--config", s(f), "/dev/null"], "not a bench config (TOML)");
+            refused_unquoted(&["replay", s(f)], "neither an MCAP recording nor a candump log");
+            refused_unquoted(&["survey", s(f)], "not a candump log");
+            refused_unquoted(&["inspect", s(f)], "not an MCAP recording");
+            refused_unquoted(
+                &["replay", s(&log), "--config", s(&cfg), "--plan", s(f)],
+                "not a campaign plan (TOML)",
+            );
+        }
+        refused_unquoted(&["decode", "--config", s(&via_config), "/dev/null"], "not a DBC");
+        let own_dbc = dir.join("own.toml");
+        let real = repo("dbc/launcher.dbc");
+        std::fs::write(
+            &own_dbc,
+            cfg_text.replace("[bus]", &format!("[bus]\ndbc = {:?}", s(&real))),
+        )
+        .unwrap();
+        refused_unquoted(
+            &["replay", s(&log), "--config", s(&own_dbc), "--set", &set],
+            "not a DBC",
+        );
+        // Control characters of a bad log line are escaped, its text cut short.
+        let ctl = dir.join("ctl.log");
+        std::fs::write(
+            &ctl,
+            format!(
+                "(1.0) vcan0 1\u{1b}[2J{}#00\n(1.0) vcan0 {}\n(1.000000) vcan0 110#0000000000000000\n",
+                "A".repeat(500),
+                "B".repeat(5000)
+            ),
+        )
+        .unwrap();
+        let o = run(&["decode", "--dbc", s(&repo("dbc/launcher.dbc")), s(&ctl)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(!e.contains('\u{1b}') && e.len() < 1000, "{e}");
+        assert!(
+            e.contains("2 unreadable lines") && e.contains("line 1: bad id `1\\u{1b}[2JAAA"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn huge_and_sparse_logs_cost_bounded_memory_and_echo_nothing() {
+        let dir = common::scratch("reading-huge");
+        // One 100 MB line, then a frame: the line is a bad line (its length said), not echoed.
+        let long = dir.join("long.log");
+        {
+            use std::io::Write;
+            let mut f = std::io::BufWriter::new(std::fs::File::create(&long).unwrap());
+            f.write_all(b"(1.0) vcan0 ").unwrap();
+            let chunk = vec![b'A'; 1 << 20];
+            for _ in 0..100 {
+                f.write_all(&chunk).unwrap();
+            }
+            f.write_all(b"\n(2.000000) vcan0 110#0000000000000000\n").unwrap();
+        }
+        let dbc = repo("dbc/launcher.dbc");
+        let o = limited(&["decode", "--dbc", s(&dbc), s(&long)], 256);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.len() < 1000 && e.contains("104857612 bytes long"),
+            "{}",
+            &e[..e.len().min(2000)]
+        );
+        // A 1 GB sparse log (all NULs): not a candump log, said at once, within 256 MB.
+        let sparse = dir.join("sparse.log");
+        std::fs::File::create(&sparse).unwrap().set_len(1 << 30).unwrap();
+        for args in [vec!["replay", s(&sparse)], vec!["survey", s(&sparse)]] {
+            let o = limited(&args, 256);
+            refused(&o, "candump log: it does not start with");
+            assert!(stderr(&o).len() < 500, "{}", stderr(&o).len());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The command run with its address space limited to `mb` MB (an allocation beyond fails,
+    /// and the command with it).
+    fn limited(args: &[&str], mb: u64) -> std::process::Output {
+        let bin = env!("CARGO_BIN_EXE_launchbench");
+        std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!("ulimit -v {}; exec \"$0\" \"$@\"", mb * 1024))
+            .arg(bin)
+            .args(args)
+            .output()
+            .unwrap()
+    }
+
+    /// 6 h of frames 4.9 s apart (200 kB): each gap is ticked through; memory follows the log's
+    /// size, not its time span (it took 2 GB before the synthetic clock's ticks were held as
+    /// runs and the replayed channels compared as they came).
+    #[test]
+    fn a_long_sparse_log_replays_in_memory_of_its_size() {
+        let dir = common::scratch("reading-span");
+        let log = dir.join("sparse-6h.log");
+        let gap_us = 4_900_000u64;
+        let text: String = (0..6 * 3600 * 1_000_000 / gap_us)
+            .map(|k| {
+                let t = 1_700_000_000_000_000 + k * gap_us;
+                format!("({}.{:06}) vcan0 110#{k:016X}\n", t / 1_000_000, t % 1_000_000)
+            })
+            .collect();
+        std::fs::write(&log, &text).unwrap();
+        assert!(text.len() < 250_000);
+        let cfg = reference();
+        let o = limited(&["replay", s(&log), "--config", s(&cfg), "--json"], 512);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["frames"], 4408, "{}", v["frames"]);
+        assert_eq!(v["clock_anomalies"]["forward_jumps"], 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

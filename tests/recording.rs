@@ -315,7 +315,7 @@ fn fd_frames_are_recorded_read_back_and_replayed_byte_for_byte() {
             replay::Input::Frame(f) => bench.on_frame(f, &mut records, &mut send),
             replay::Input::Tick(t) => bench.tick(*t, &mut records, &mut send),
             replay::Input::UavMass { t_ns, kg } => bench.set_uav_mass(*t_ns, *kg, &mut records),
-            replay::Input::Bus { .. } => unreachable!(),
+            replay::Input::Bus { .. } | replay::Input::Ticks { .. } => unreachable!(),
         }
         send.clear();
         records.drain(..).for_each(|r| rec.push(r));

@@ -173,22 +173,11 @@ pub(crate) fn error_field(text: &str, span: Option<Range<usize>>, message: &str)
     }
 }
 
-/// A TOML syntax error in a file that should be a `kind`: located, no field (the line is not
-/// read for one), nothing of the file quoted. On its first line that is not blank or a comment
-/// the file is "not a {kind}"; further in, a syntax error of one.
+/// A TOML syntax error in a file that should be a `kind`: "not a {kind}", located, with no
+/// field (the line is not read for one) and nothing of the file quoted.
 pub(crate) fn syntax_error(ctx: &Ctx<'_>, kind: &str, span: Option<Range<usize>>, message: &str) -> ConfigError {
-    let at = span.as_ref().map_or(0, |s| s.start.min(ctx.text.len()));
-    let line_start = ctx.text[..at].rfind('\n').map_or(0, |i| i + 1);
-    let before_first = ctx.text[..line_start]
-        .lines()
-        .all(|l| l.trim().is_empty() || l.trim_start().starts_with('#'));
     let message = excerpt_n(message.trim(), MESSAGE_CHARS);
-    let message = if before_first {
-        format!("not a {kind} (TOML): {message}")
-    } else {
-        format!("TOML syntax: {message}")
-    };
-    ctx.err("", span.as_ref(), message)
+    ctx.err("", span.as_ref(), format!("not a {kind} (TOML): {message}"))
 }
 
 /// The longest parser message an error repeats (it may quote the file's keys and values).

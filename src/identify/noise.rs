@@ -87,8 +87,8 @@ pub fn residuals_from_session(session: &Session, cfg: &BenchConfig) -> Vec<Trial
     let mut current = TrialResiduals::default();
     let mut last = Residuals::default();
     let mut x_m = 0.0;
-    for input in &session.inputs {
-        feed(&mut bench, input, &mut records, &mut send);
+    for input in crate::replay::each(&session.inputs) {
+        feed(&mut bench, &input, &mut records, &mut send);
         send.clear();
         for r in records.drain(..) {
             match r {

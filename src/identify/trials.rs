@@ -274,8 +274,8 @@ pub fn trials_from_session(session: &Session, cfg: &BenchConfig, first_number: u
         trials: Vec::new(),
     };
     let (mut records, mut send) = (Vec::with_capacity(64), Vec::with_capacity(8));
-    for input in &session.inputs {
-        feed(&mut bench, input, &mut records, &mut send);
+    for input in crate::replay::each(&session.inputs) {
+        feed(&mut bench, &input, &mut records, &mut send);
         send.clear();
         for r in records.drain(..) {
             c.on_record(&r);
