@@ -31,6 +31,23 @@ pub enum DbcError {
     Length { message: String, len: u64 },
     #[error("message id 0x{id:X} is defined twice ({a}, {b})")]
     DuplicateId { id: u32, a: String, b: String },
+    #[error("{path}:{line}: message {message}: id {raw}: {why}")]
+    IdRange {
+        path: String,
+        line: usize,
+        message: String,
+        raw: u64,
+        why: &'static str,
+    },
+    #[error("{path}: {what} {name} is defined twice")]
+    DuplicateName { path: String, what: String, name: String },
+    #[error("{path}: message {message}: two multiplexer switches ({a}, {b}): a message has at most one")]
+    TwoSwitches {
+        path: String,
+        message: String,
+        a: String,
+        b: String,
+    },
 }
 
 /// A DBC syntax error as a person reads it: line, column, what was expected, the line's text.
@@ -91,6 +108,96 @@ fn not_a_dbc(text: &str) -> Option<&'static str> {
     (!keyword).then_some("it does not start with VERSION or another DBC keyword")
 }
 
+/// The identifiers of the text's `BO_` lines as written, with their line numbers, by message
+/// name: the parser masks an identifier to its format's width, which would make `BO_ 65808`
+/// the standard 0x110, so the range is checked on the number itself.
+fn written_ids(text: &str) -> Vec<(&str, u64, usize)> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let Some(rest) = line.trim_start().strip_prefix("BO_") else {
+            continue;
+        };
+        if !rest.starts_with(|c: char| c.is_whitespace()) {
+            continue;
+        }
+        let mut words = rest.split_whitespace();
+        let (Some(id), Some(name)) = (words.next(), words.next()) else {
+            continue;
+        };
+        if let Ok(raw) = id.parse::<u64>() {
+            let name = name.split(':').next().unwrap_or(name);
+            out.push((name, raw, i + 1));
+        }
+    }
+    out
+}
+
+/// Why a `BO_` identifier is out of range for its format: standard up to 0x7FF, extended (bit
+/// 31 set) up to 29 bits.
+fn id_out_of_range(raw: u64) -> Option<&'static str> {
+    const EXTENDED: u64 = 1 << 31;
+    if raw & EXTENDED != 0 {
+        (raw & !EXTENDED > 0x1FFF_FFFF)
+            .then_some("an extended id (bit 31 set) has 29 bits: at most 0x9FFFFFFF as written")
+    } else {
+        (raw > 0x7FF).then_some("a standard id is at most 0x7FF (2047); an extended one is written with bit 31 set")
+    }
+}
+
+/// The pseudo-message Vector's tools hold signals of no message in (id 0xC0000000): not a frame.
+const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
+
+/// Definitions that would load but be misread: ids out of their format's range, names defined
+/// twice, two multiplexer switches in one message.
+fn check_definitions(path: &str, text: &str, dbc: &Dbc) -> Result<(), DbcError> {
+    for (name, raw, line) in written_ids(text) {
+        if name == INDEPENDENT_SIGNALS {
+            continue;
+        }
+        if let Some(why) = id_out_of_range(raw) {
+            return Err(DbcError::IdRange {
+                path: path.to_string(),
+                line,
+                message: name.to_string(),
+                raw,
+                why,
+            });
+        }
+    }
+    let twice = |what: String, name: &str| DbcError::DuplicateName {
+        path: path.to_string(),
+        what,
+        name: name.to_string(),
+    };
+    let mut seen = std::collections::HashSet::new();
+    for m in &dbc.messages {
+        if !seen.insert(m.name.as_str()) {
+            return Err(twice("message".into(), &m.name));
+        }
+        let mut signals = std::collections::HashSet::new();
+        for sg in &m.signals {
+            if !signals.insert(sg.name.as_str()) {
+                return Err(twice(format!("message {}: signal", m.name), &sg.name));
+            }
+        }
+        let mut switches = m.signals.iter().filter(|sg| {
+            matches!(
+                sg.multiplexer_indicator,
+                MultiplexIndicator::Multiplexor | MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
+            )
+        });
+        if let (Some(a), Some(b)) = (switches.next(), switches.next()) {
+            return Err(DbcError::TwoSwitches {
+                path: path.to_string(),
+                message: m.name.clone(),
+                a: a.name.clone(),
+                b: b.name.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
@@ -104,6 +211,7 @@ impl Codec {
             path: path.to_string(),
             message: parse_message(&e),
         })?;
+        check_definitions(path, text, &dbc)?;
         let cycle = |id: can_dbc::MessageId| {
             dbc.attribute_values_message
                 .iter()
@@ -279,6 +387,48 @@ mod tests {
         assert_eq!(not_a_dbc("NS_ :\n"), None);
         assert_eq!(not_a_dbc("\nBO_ 1 X: 8 A"), None);
         assert!(Codec::from_dbc("x.dbc", HEADER).is_ok());
+    }
+
+    #[test]
+    fn ids_out_of_their_formats_range_names_twice_and_two_switches_are_refused() {
+        let one = |id: &str| format!("{HEADER}BO_ {id} M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\n");
+        // 65808 = 0x10110: masked to 16 bits it would be the standard 0x110.
+        for (id, why) in [
+            ("65808", "a standard id is at most 0x7FF"),
+            ("2048", "a standard id is at most 0x7FF"),
+            ("3221225472", "an extended id (bit 31 set) has 29 bits"),
+            ("4294967295", "an extended id (bit 31 set) has 29 bits"),
+        ] {
+            let e = Codec::from_dbc("x.dbc", &one(id)).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("x.dbc:9: message M: id {id}: ")) && e.contains(why),
+                "{id}: {e}"
+            );
+        }
+        for id in ["2047", "0", "2147483648", "2684354559"] {
+            Codec::from_dbc("x.dbc", &one(id)).unwrap_or_else(|e| panic!("{id}: {e}"));
+        }
+        let twice = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\nBO_ 17 M: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &twice).unwrap_err().to_string(),
+            "x.dbc: message M is defined twice"
+        );
+        let twice = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ X : 8|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &twice).unwrap_err().to_string(),
+            "x.dbc: message M: signal X is defined twice"
+        );
+        let switches = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ S1 M : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ S2 M : 8|8@1+ (1,0) [0|0] \"\" A\n SG_ V m1 : 16|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &switches).unwrap_err().to_string(),
+            "x.dbc: message M: two multiplexer switches (S1, S2): a message has at most one"
+        );
     }
 
     #[test]

@@ -15,7 +15,7 @@
 
 use super::units::{to_si, Dimension};
 use super::LauncherState;
-use crate::can::codec::{Codec, MessageLayout, SignalLayout};
+use crate::can::codec::{Codec, MessageLayout, RawKind, SignalLayout};
 
 /// A quantity the bench reads off the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -272,6 +272,20 @@ impl BusMap {
             let period_ns = at.period_ns()?;
             let absolute = at.absolute()?;
             if *role == Role::LauncherState {
+                // A state is read by its listed values: a sign or a zero would change nothing
+                // the bench uses, so either one given is a mistake, said.
+                if s.invert {
+                    return Err(err(
+                        at.field("invert"),
+                        "the state signal is read by its values: no invert",
+                    ));
+                }
+                if s.offset != 0.0 {
+                    return Err(err(
+                        at.field("offset"),
+                        "the state signal is read by its values: no offset",
+                    ));
+                }
                 states = at.launcher_states()?;
             } else if let Some((key, _)) = s.states.first() {
                 return Err(err(at.field(key), "state lists belong to signals.launcher_state"));
@@ -298,6 +312,7 @@ impl BusMap {
             }
         }
         check_fd(&codec, spec.fd)?;
+        check_bench_messages(&codec, dbc_origin)?;
         check_outputs(&codec, dbc_origin, spec.outputs)?;
         let mut carried = vec![0u8; codec.messages().len()];
         for b in bindings.iter().flatten() {
@@ -505,9 +520,12 @@ impl<'a> Located<'a> {
     /// The sample period: the map's, else the DBC's cycle time; None: learned from the stream.
     fn period_ns(&self) -> Result<Option<u64>, MapError> {
         match self.spec.period_s {
-            Some(p) if !(p.is_finite() && p > 0.0 && p <= 10.0) => {
-                Err(err(self.field("period_s"), format!("{p} s: must be in (0, 10] s")))
-            }
+            // Not faster than a CAN frame can come (100 µs at 1 Mbit/s): a shorter period is
+            // a mistake, and one that rounds to 0 ns breaks every judgement on time.
+            Some(p) if !(p.is_finite() && (MIN_PERIOD_S..=10.0).contains(&p)) => Err(err(
+                self.field("period_s"),
+                format!("{p} s: must be in [{MIN_PERIOD_S}, 10] s"),
+            )),
             Some(p) => Ok(Some((p * 1e9).round() as u64)),
             None => Ok(self
                 .m
@@ -575,6 +593,22 @@ impl<'a> Located<'a> {
                             )
                         })?,
                 };
+                if !fits(sl, raw) {
+                    return Err(err(
+                        self.field(key),
+                        format!(
+                            "value {raw} does not fit {}.{} ({} bits, {}): the launcher cannot send it",
+                            m.name,
+                            self.spec.signal,
+                            sl.size,
+                            if sl.kind == RawKind::Signed {
+                                "signed"
+                            } else {
+                                "unsigned"
+                            }
+                        ),
+                    ));
+                }
                 let physical = raw as f64 * sl.factor + sl.offset;
                 if let Some((_, other)) = states.iter().find(|(p, _)| *p == physical) {
                     return Err(err(
@@ -590,6 +624,57 @@ impl<'a> Located<'a> {
         }
         Ok(states)
     }
+}
+
+/// The shortest sample period a map may give (a CAN frame takes about 100 µs at 1 Mbit/s).
+pub const MIN_PERIOD_S: f64 = 1e-4;
+
+/// Whether a raw value fits a signal's bits (any value does, for a float signal).
+fn fits(sl: &SignalLayout, raw: i64) -> bool {
+    let bits = sl.size.min(64);
+    match sl.kind {
+        RawKind::Float32 | RawKind::Float64 => true,
+        RawKind::Unsigned => raw >= 0 && (bits >= 63 || raw < 1i64 << bits),
+        RawKind::Signed => bits >= 64 || (-(1i64 << (bits - 1))..1i64 << (bits - 1)).contains(&raw),
+    }
+}
+
+/// A launcher DBC may carry the bench's own messages (FIRE_COMMAND, BENCH_STATUS,
+/// BENCH_PERMIT), but only as the contract defines them: a recording decodes the bench's
+/// frames with the bus's definition, and a different one would misread them.
+fn check_bench_messages(codec: &Codec, dbc_origin: &str) -> Result<(), MapError> {
+    let contract = super::codec();
+    for id in [
+        super::ids::FIRE_COMMAND,
+        super::ids::BENCH_STATUS,
+        super::ids::BENCH_PERMIT,
+    ] {
+        let ours = contract.message_of(id, false).expect("contract message");
+        let Some(theirs) = codec.message_by_name(&ours.name) else {
+            continue;
+        };
+        let same_signals = theirs.signals.len() == ours.signals.len()
+            && theirs.signals.iter().zip(&ours.signals).all(|(a, b)| {
+                (a.name.as_str(), a.start_bit, a.size, a.big_endian, a.kind, a.mux)
+                    == (b.name.as_str(), b.start_bit, b.size, b.big_endian, b.kind, b.mux)
+                    && a.factor == b.factor
+                    && a.offset == b.offset
+            });
+        if (theirs.id, theirs.extended, theirs.len) != (ours.id, ours.extended, ours.len) || !same_signals {
+            return Err(err(
+                "bus.dbc",
+                format!(
+                    "{dbc_origin} defines the bench's own {} otherwise than the contract ({}, 0x{:X}, {} bytes): \
+                     define it as dbc/launcher.dbc does, or leave it out",
+                    ours.name,
+                    crate::protocol::DBC_PATH,
+                    ours.id,
+                    ours.len
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A bus not said to be FD has no message longer than 8 bytes.
@@ -668,6 +753,14 @@ mod tests {
             (Role::UpperPosition, sig("UPPER_ENCODER", "Position")),
             (Role::Pressure, sig("CYL_PRESSURE", "PressureGauge")),
         ]
+    }
+
+    /// The launcher state mapped with firing = 3 (and 15, the largest 4-bit value), edited.
+    fn state_with(edit: impl Fn(&mut SignalSpec)) -> SignalSpec {
+        let mut st = sig("LAUNCHER_STATE", "State");
+        st.states = vec![("firing".into(), vec![StateValue::Number(3), StateValue::Number(15)])];
+        edit(&mut st);
+        st
     }
 
     fn resolve(s: Vec<(Role, SignalSpec)>) -> Result<BusMap, MapError> {
@@ -767,12 +860,83 @@ mod tests {
                 Box::new(|s| s.push((Role::LauncherState, sig("LAUNCHER_STATE", "State")))),
                 "signals.launcher_state.firing",
             ),
+            // 1e-12 s would round to 0 ns.
+            (
+                Box::new(|s| s[0].1.period_s = Some(1e-12)),
+                "signals.upper_position.period_s",
+            ),
+            (
+                Box::new(|s| s.push((Role::LauncherState, state_with(|st| st.invert = true)))),
+                "signals.launcher_state.invert",
+            ),
+            (
+                Box::new(|s| s.push((Role::LauncherState, state_with(|st| st.offset = 1.0)))),
+                "signals.launcher_state.offset",
+            ),
+            // State is 4 bits unsigned: 16 and -1 cannot be sent.
+            (
+                Box::new(|s| {
+                    s.push((
+                        Role::LauncherState,
+                        state_with(|st| st.states.push(("fault".into(), vec![StateValue::Number(16)]))),
+                    ))
+                }),
+                "signals.launcher_state.fault",
+            ),
+            (
+                Box::new(|s| {
+                    s.push((
+                        Role::LauncherState,
+                        state_with(|st| st.states.push(("idle".into(), vec![StateValue::Number(-1)]))),
+                    ))
+                }),
+                "signals.launcher_state.idle",
+            ),
         ];
+        let ok = resolve(vec![
+            minimal().remove(0),
+            minimal().remove(1),
+            (Role::LauncherState, state_with(|st| st.period_s = Some(MIN_PERIOD_S))),
+        ]);
+        assert!(ok.is_ok(), "{ok:?}");
         for (i, (edit, field)) in cases.iter().enumerate() {
             let mut s = minimal();
             edit(&mut s);
             let e = resolve(s).expect_err(field);
             assert_eq!(e.field, *field, "case {i}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_launcher_dbc_may_carry_the_bench_messages_only_as_the_contract_does() {
+        let head = "VERSION \"\"\nNS_ :\nBS_:\nBU_: A B\n\
+                    BO_ 272 POS: 8 A\n SG_ X : 0|32@1- (1e-05,0) [0|0] \"m\" B\n\
+                    BO_ 257 PRESS: 8 A\n SG_ P : 0|32@1+ (1,0) [0|0] \"Pa\" B\n";
+        let spec = spec(vec![
+            (Role::UpperPosition, sig("POS", "X")),
+            (Role::Pressure, sig("PRESS", "P")),
+        ]);
+        let with = |extra: &str| {
+            let codec = Codec::from_dbc("own.dbc", &format!("{head}{extra}")).unwrap();
+            BusMap::resolve(codec, "own.dbc", &spec)
+        };
+        with("").unwrap();
+        // The contract's own definition, copied: accepted.
+        let contract = crate::protocol::DBC;
+        let start = contract.find("BO_ 512 BENCH_STATUS").unwrap();
+        let end = start + contract[start..].find("\n\n").unwrap();
+        with(&contract[start..end]).unwrap();
+        // Another layout, or another id, of the same name: refused at the DBC.
+        for other in [
+            "BO_ 512 BENCH_STATUS: 8 B\n SG_ Verdict : 0|8@1+ (1,0) [0|3] \"\" A\n",
+            &contract[start..end].replace("BO_ 512 ", "BO_ 513 "),
+        ] {
+            let e = with(other).unwrap_err();
+            assert_eq!(e.field, "bus.dbc", "{e}");
+            assert!(
+                e.message.contains("defines the bench's own BENCH_STATUS otherwise"),
+                "{e}"
+            );
         }
     }
 
