@@ -444,4 +444,118 @@ mod reading {
         assert_eq!(v["clock_anomalies"]["forward_jumps"], 0);
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    /// A copy of the reference config in `dir` as `name`, `edit`ed, its DBC `dbc` if given.
+    fn config_with(dir: &Path, name: &str, dbc: Option<&Path>, edit: impl Fn(String) -> String) -> std::path::PathBuf {
+        let mut text = std::fs::read_to_string(reference()).unwrap();
+        if let Some(d) = dbc {
+            text = text.replace("# dbc = \"my-launcher.dbc\"", &format!("dbc = {:?}", s(d)));
+        }
+        let text = edit(text);
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn definitions_that_would_be_misread_are_refused_with_file_line_and_field() {
+        let dir = common::scratch("reading-definitions");
+        let contract = std::fs::read_to_string(repo("dbc/launcher.dbc")).unwrap();
+        let dbc = |name: &str, text: String| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        // An id beyond its format: 65808 (0x10110) would have decoded frames of 0x110.
+        let first_bo = contract.find("\nBO_ ").unwrap() + 1;
+        let line = contract[..first_bo].lines().count() + 1;
+        let wide = dbc("wide.dbc", {
+            let mut t = contract.clone();
+            t.insert_str(
+                first_bo,
+                "BO_ 65808 WIDE: 8 BENCH\n SG_ W : 0|8@1+ (1,0) [0|0] \"\" BENCH\n\n",
+            );
+            t
+        });
+        super::refused(
+            &run(&["decode", "--dbc", s(&wide), "/dev/null"]),
+            &format!("wide.dbc:{line}: message WIDE: id 65808: a standard id is at most 0x7FF"),
+        );
+        // Names twice; the bench's own message redefined; the same through a config's `[bus] dbc`.
+        let twice = dbc(
+            "twice.dbc",
+            contract.replacen("BO_ 512 BENCH_STATUS:", "BO_ 1000 BENCH_STATUS:", 1)
+                + "\nBO_ 514 BENCH_STATUS: 8 BENCH\n",
+        );
+        super::refused(
+            &run(&["decode", "--dbc", s(&twice), "/dev/null"]),
+            "message BENCH_STATUS is defined twice",
+        );
+        let moved = dbc(
+            "moved.dbc",
+            contract.replacen("BO_ 512 BENCH_STATUS:", "BO_ 1000 BENCH_STATUS:", 1),
+        );
+        let cfg = config_with(&dir, "moved.toml", Some(&moved), |t| t);
+        super::refused(&run(&["decode", "--config", s(&cfg), "/dev/null"]), "bus.dbc: ");
+        super::refused(
+            &run(&["decode", "--config", s(&cfg), "/dev/null"]),
+            "defines the bench's own BENCH_STATUS otherwise than the contract",
+        );
+        // An FD-only message on a classic bus.
+        let kestrel = repo("bench-configs/kestrel/kestrel.toml");
+        let fd_dbc = repo("bench-configs/kestrel/kestrel-fd.dbc");
+        let k = std::fs::read_to_string(&kestrel)
+            .unwrap()
+            .replace("dbc = \"kestrel.dbc\"", &format!("dbc = {:?}", s(&fd_dbc)));
+        let kfd = dir.join("kestrel-classic.toml");
+        std::fs::write(&kfd, &k).unwrap();
+        super::refused(
+            &run(&["decode", "--config", s(&kfd), "/dev/null"]),
+            "bus.fd: message ENC_CARRIAGE has 16 bytes: a CAN FD bus (`fd = true`)",
+        );
+        // A period that rounds to 0 ns; state values the signal cannot carry; invert on the
+        // state. Each named in its table, also where the table's header has a comment.
+        for (edit, field, says) in [
+            (
+                (
+                    "counter = \"Counter\"                # unit and period",
+                    "period_s = 1e-12\ncounter = \"Counter\" # unit and period",
+                ),
+                "signals.upper_position.period_s",
+                "must be in [0.0001, 10] s",
+            ),
+            (
+                ("fault = [\"fault\"]", "fault = [\"fault\", 99]"),
+                "signals.launcher_state.fault",
+                "does not fit",
+            ),
+            (
+                ("fault = [\"fault\"]", "fault = [\"fault\"]\ninvert = true"),
+                "signals.launcher_state.invert",
+                "no invert",
+            ),
+            (
+                ("fault = [\"fault\"]", "fault = [\"fault\"]\noffset = 2.0"),
+                "signals.launcher_state.offset",
+                "no offset",
+            ),
+            (
+                ("message = \"UPPER_ENCODER\"", "message = \"UPPER_ENCODER\"\ninvert = 3"),
+                "signals.upper_position.invert",
+                "invalid type",
+            ),
+        ] {
+            let cfg = config_with(&dir, "edited.toml", None, |t| {
+                assert!(t.contains(edit.0), "{}", edit.0);
+                t.replacen(edit.0, edit.1, 1)
+            });
+            let text = std::fs::read_to_string(&cfg).unwrap();
+            let key = edit.1.lines().find(|l| !edit.0.contains(l.trim())).unwrap_or(edit.1);
+            let line = text.lines().position(|l| l == key).map_or(0, |i| i + 1);
+            let o = run(&["decode", "--config", s(&cfg), "/dev/null"]);
+            super::refused(&o, &format!("edited.toml:{line}: {field}: "));
+            assert!(stderr(&o).contains(says), "{}", stderr(&o));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
