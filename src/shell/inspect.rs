@@ -94,10 +94,17 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     } else {
         head
     };
+    inspect_bytes(&p, &buf)
+}
+
+/// [`inspect`] of a recording's bytes; `p` names it in errors.
+pub fn inspect_bytes(p: &str, buf: &[u8]) -> Result<Inspection, RecorderError> {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    let p = p.to_string();
     if !buf.starts_with(MAGIC) {
         let why = if buf.is_empty() {
             "the file is empty".to_string()
-        } else if buf.len() < MAGIC.len() && MAGIC.starts_with(&buf) {
+        } else if buf.len() < MAGIC.len() && MAGIC.starts_with(buf) {
             format!("only {} bytes of its header", buf.len())
         } else {
             "its first bytes are not MCAP's magic".to_string()
@@ -106,33 +113,19 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
     }
     let mut out = Inspection::default();
     let (mut pending, mut latencies): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
-    let stream =
-        mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()).map_err(|source| {
-            RecorderError::Mcap {
-                path: p.clone(),
-                source,
-            }
-        })?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                out.truncated = Some(format!("reading stopped: {e}"));
-                break;
-            }
-        };
+    let walked = super::mcap_in::messages(buf, |m| {
         out.messages += 1;
-        *out.channels.entry(m.channel.topic.clone()).or_insert(0) += 1;
-        if m.channel.topic != "/session" {
+        *out.channels.entry(m.topic.to_string()).or_insert(0) += 1;
+        if m.topic != "/session" {
             out.start_ns = Some(out.start_ns.map_or(m.log_time, |s: u64| s.min(m.log_time)));
             out.end_ns = Some(out.end_ns.map_or(m.log_time, |s: u64| s.max(m.log_time)));
         }
-        match m.channel.topic.as_str() {
+        match m.topic {
             "/can/raw" | "/can/sent" => {
-                let id = serde_json::from_slice::<serde_json::Value>(&m.data)
+                let id = serde_json::from_slice::<serde_json::Value>(m.data)
                     .ok()
                     .and_then(|v| v["id"].as_u64());
-                match (m.channel.topic.as_str(), id) {
+                match (m.topic, id) {
                     ("/can/raw", Some(id)) if ids::CLOCKED_SENSORS.iter().any(|&s| s as u64 == id) => {
                         pending.push(m.log_time)
                     }
@@ -144,10 +137,10 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             }
             "/trials" => out
                 .trials
-                .push(serde_json::from_slice(&m.data).unwrap_or(serde_json::Value::Null)),
-            "/session" => out.session = serde_json::from_slice(&m.data).ok(),
+                .push(serde_json::from_slice(m.data).unwrap_or(serde_json::Value::Null)),
+            "/session" => out.session = serde_json::from_slice(m.data).ok(),
             "/bench/latency" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let v: serde_json::Value = serde_json::from_slice(m.data).unwrap_or_default();
                 if let Some(l) = latency_from_json(&v) {
                     // The whole session's, once there; until then the latest second's.
                     if l.whole_session || !out.bench_latency.is_some_and(|b| b.whole_session) {
@@ -156,7 +149,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                 }
             }
             "/launcher/stall" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let v: serde_json::Value = serde_json::from_slice(m.data).unwrap_or_default();
                 if let (Some(from), Some(d)) = (v["start_ns"].as_u64(), v["duration_ns"].as_u64()) {
                     out.launcher_stalls.push(LauncherStall {
                         from_ns: from,
@@ -165,7 +158,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
                 }
             }
             "/bench/bus" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let v: serde_json::Value = serde_json::from_slice(m.data).unwrap_or_default();
                 let t = v["t_ns"].as_u64().unwrap_or(m.log_time);
                 match (v["up"].as_bool(), out.bus_outages.last_mut()) {
                     (Some(true), Some(o)) if o.to_ns.is_none() => o.to_ns = Some(t),
@@ -181,14 +174,14 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecorderError> {
             }
             _ => {}
         }
+    });
+    if let Err(e) = walked {
+        out.truncated = Some(format!("reading stopped: {e}"));
     }
-    // Metadata records, scanned linearly (works on a cut file too).
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        // Stop at the first damaged record: the reader would report it again and again.
-        for rec in reader.map_while(Result::ok) {
-            if let mcap::records::Record::Metadata(md) = rec {
-                out.metadata.extend(md.metadata.clone());
-            }
+    // Metadata records, scanned linearly (works on a cut file too), up to the first damaged one.
+    for rec in super::mcap_in::Records::new(buf, true).map_while(Result::ok) {
+        if let mcap::records::Record::Metadata(md) = rec {
+            out.metadata.extend(md.metadata);
         }
     }
     out.status_latency = LatencySummary::of(latencies);

@@ -8,6 +8,7 @@ pub mod inspect;
 pub mod latency;
 pub mod live;
 pub mod liveview;
+pub mod mcap_in;
 pub mod memory;
 pub mod plot;
 pub mod power;

@@ -68,27 +68,28 @@ pub fn read(path: &Path) -> Result<Session, ReplayError> {
     }
 }
 
+/// A recording (MCAP) or candump log from its bytes, as [`read`] reads a file; `path` names it.
+pub fn read_bytes(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
+    if buf.starts_with(mcap::MAGIC) {
+        read_mcap(path, buf)
+    } else {
+        read_candump(path, buf)
+    }
+}
+
 fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
     let mut s = Session {
         source: path.display().to_string(),
         format: "mcap",
         ..Default::default()
     };
-    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| read_err(path, format!("MCAP: {e}")))?;
     let mut has_clock = false;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                s.truncated = Some(format!("reading stopped: {e}"));
-                break;
-            }
-        };
-        let topic = m.channel.topic.as_str();
+    let mut failed: Option<ReplayError> = None;
+    let mut one = |m: super::mcap_in::Message<'_>| -> Result<(), ReplayError> {
+        let topic = m.topic;
         match topic {
             "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| {
+                let v: serde_json::Value = serde_json::from_slice(m.data).map_err(|e| {
                     read_err(
                         path,
                         format!("{} message {}: {e}", crate::excerpt::excerpt(topic), m.sequence),
@@ -122,7 +123,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                 });
             }
             "/launcher/stall" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let v: serde_json::Value = serde_json::from_slice(m.data).unwrap_or_default();
                 if let (Some(from), Some(d)) = (v["start_ns"].as_u64(), v["duration_ns"].as_u64()) {
                     s.launcher_stalls.push(crate::bench::record::LauncherStall {
                         from_ns: from,
@@ -131,7 +132,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                 }
             }
             "/session" => {
-                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(&m.data) {
+                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(m.data) {
                     s.recorder_dropped = s.recorder_dropped.max(st.recorder_dropped);
                 }
             }
@@ -140,11 +141,23 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             }
             _ => {}
         }
+        Ok(())
+    };
+    let walked = super::mcap_in::messages(buf, |m| {
+        if failed.is_none() {
+            failed = one(m).err();
+        }
+    });
+    if let Some(e) = failed {
+        return Err(e);
     }
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        for rec in reader.map_while(Result::ok) {
+    if let Err(e) = walked {
+        s.truncated = Some(format!("reading stopped: {e}"));
+    }
+    {
+        for rec in super::mcap_in::Records::new(buf, true).map_while(Result::ok) {
             match rec {
-                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata.clone()),
+                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata),
                 mcap::records::Record::Attachment { header, data, .. } => {
                     let text = String::from_utf8_lossy(&data).into_owned();
                     match header.name.as_str() {
