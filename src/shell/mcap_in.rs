@@ -17,10 +17,91 @@ pub struct Records<'a> {
     buf: &'a [u8],
     reader: LinearReader,
     failed: bool,
+    /// Cut before a chunk that cannot be read: an error once the rest is.
+    cut: bool,
+}
+
+/// `buf` up to the first chunk stored uncompressed whose records run past the chunk's end (the
+/// reader would count its remaining bytes below zero), and whether it was cut there.
+fn before_bad_chunk(buf: &[u8]) -> (&[u8], bool) {
+    const CHUNK: u8 = 0x06;
+    let u64_at = |b: &[u8], i: usize| {
+        b.get(i..i + 8)
+            .map(|x| u64::from_le_bytes(x.try_into().unwrap_or([0; 8])))
+    };
+    let mut at = mcap::MAGIC.len();
+    while let (Some(&op), Some(len)) = (buf.get(at), u64_at(buf, at + 1)) {
+        let start = at + 9;
+        // A record cut short by the file's end is checked on what there is.
+        let end = usize::try_from(len).ok().and_then(|l| start.checked_add(l));
+        let have = end.map_or(buf.len(), |e| e.min(buf.len()));
+        if op == CHUNK && !uncompressed_records_fit(&buf[start.min(have)..have]) {
+            return (&buf[..at], true);
+        }
+        match end {
+            Some(e) if e <= buf.len() => at = e,
+            _ => break,
+        }
+    }
+    (buf, false)
+}
+
+/// Whether a chunk record's body, if stored uncompressed, holds whole records only (a chunk
+/// that is compressed, or whose header does not parse, is left to the reader to judge).
+fn uncompressed_records_fit(chunk: &[u8]) -> bool {
+    // start, end, uncompressed size (u64 each), CRC (u32), compression (u32 length + name).
+    let Some(name_len) = chunk
+        .get(28..32)
+        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    else {
+        return true;
+    };
+    if name_len != 0 {
+        return true;
+    }
+    let Some(records_len) = chunk
+        .get(32..40)
+        .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+    else {
+        return true;
+    };
+    let records = chunk.get(40..).unwrap_or_default();
+    let Some(mut left) = usize::try_from(records_len)
+        .ok()
+        .filter(|&l| l <= chunk.len().saturating_sub(40))
+    else {
+        return false;
+    };
+    let mut at = 0usize;
+    while left > 0 {
+        if left < 9 {
+            return false;
+        }
+        // Bytes the file does not have: the reader stops there itself.
+        let Some(len) = records
+            .get(at + 1..at + 9)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+        else {
+            return true;
+        };
+        match usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(9))
+            .filter(|&n| n <= left)
+        {
+            Some(n) => {
+                left -= n;
+                at += n;
+            }
+            None => return false,
+        }
+    }
+    true
 }
 
 impl<'a> Records<'a> {
     pub fn new(buf: &'a [u8], emit_chunks: bool) -> Self {
+        let (buf, cut) = before_bad_chunk(buf);
         let options = LinearReaderOptions::default()
             .with_record_length_limit(buf.len().max(RECORD_LIMIT))
             .with_skip_end_magic(true)
@@ -29,6 +110,7 @@ impl<'a> Records<'a> {
             buf,
             reader: LinearReader::new_with_options(options),
             failed: false,
+            cut,
         }
     }
 }
@@ -58,7 +140,9 @@ impl Iterator for Records<'_> {
             self.failed = out.is_err();
             return Some(out);
         }
-        None
+        self.failed = true;
+        // A chunk's records that run past its end: the chunk ends unexpectedly.
+        self.cut.then_some(Err(McapError::UnexpectedEoc))
     }
 }
 
