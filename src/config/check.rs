@@ -173,11 +173,24 @@ pub(crate) fn error_field(text: &str, span: Option<Range<usize>>, message: &str)
     }
 }
 
-/// A TOML syntax error in a file that should be a `kind`: "not a {kind}", located, with no
-/// field (the line is not read for one) and nothing of the file quoted.
+/// A TOML syntax error in a file that should be a `kind`, located. Inside a table (a `[header]`
+/// above it) it names the table and key, when they are plain words; otherwise the file is "not
+/// a {kind}", with no field and nothing of the file quoted.
 pub(crate) fn syntax_error(ctx: &Ctx<'_>, kind: &str, span: Option<Range<usize>>, message: &str) -> ConfigError {
     let message = excerpt_n(message.trim(), MESSAGE_CHARS);
-    ctx.err("", span.as_ref(), format!("not a {kind} (TOML): {message}"))
+    let at = span.as_ref().map_or(0, |s| s.start.min(ctx.text.len()));
+    let line_start = ctx.text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let in_table = ctx.text[..line_start].lines().any(|l| table_header(l).is_some());
+    let field = span.as_ref().map(|s| field_at(ctx.text, s)).unwrap_or_default();
+    let plain = !field.is_empty()
+        && field
+            .split('.')
+            .all(|w| !w.is_empty() && w.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-'));
+    if in_table && plain {
+        ctx.err(&field, span.as_ref(), format!("TOML syntax: {message}"))
+    } else {
+        ctx.err("", span.as_ref(), format!("not a {kind} (TOML): {message}"))
+    }
 }
 
 /// The longest parser message an error repeats (it may quote the file's keys and values).
