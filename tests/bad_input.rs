@@ -501,6 +501,12 @@ mod reading {
             &run(&["decode", "--config", s(&cfg), "/dev/null"]),
             "defines the bench's own BENCH_STATUS otherwise than the contract",
         );
+        // A control character in a value name (decode prints them): refused, escaped.
+        let ctl = dbc("ctl.dbc", contract.replacen("\"armed\"", "\"armed\u{1b}]0;x\u{7}\"", 1));
+        assert!(std::fs::read_to_string(&ctl).unwrap().contains('\u{1b}'));
+        let o = run(&["decode", "--dbc", s(&ctl), "/dev/null"]);
+        super::refused(&o, "its value name has a control character");
+        assert!(!stderr(&o).contains('\u{1b}'), "{}", stderr(&o));
         // An FD-only message on a classic bus.
         let kestrel = repo("bench-configs/kestrel/kestrel.toml");
         let fd_dbc = repo("bench-configs/kestrel/kestrel-fd.dbc");

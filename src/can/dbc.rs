@@ -41,6 +41,14 @@ pub enum DbcError {
     },
     #[error("{path}: {what} {name} is defined twice")]
     DuplicateName { path: String, what: String, name: String },
+    #[error("{path}: message {message}: signal {signal}: its {what} has a control character (`{shown}`): printed, it would drive the terminal")]
+    ControlCharacter {
+        path: String,
+        message: String,
+        signal: String,
+        what: &'static str,
+        shown: String,
+    },
     #[error("{path}: message {message}: two multiplexer switches ({a}, {b}): a message has at most one")]
     TwoSwitches {
         path: String,
@@ -178,6 +186,25 @@ fn check_definitions(path: &str, text: &str, dbc: &Dbc) -> Result<(), DbcError> 
         for sg in &m.signals {
             if !signals.insert(sg.name.as_str()) {
                 return Err(twice(format!("message {}: signal", m.name), &sg.name));
+            }
+        }
+        // Units and value names are printed by `decode` and the reports.
+        for sg in &m.signals {
+            let names = dbc
+                .value_descriptions_for_signal(m.id, &sg.name)
+                .into_iter()
+                .flatten()
+                .map(|v| ("value name", v.description.as_str()));
+            for (what, text) in std::iter::once(("unit", sg.unit.as_str())).chain(names) {
+                if text.chars().any(char::is_control) {
+                    return Err(DbcError::ControlCharacter {
+                        path: path.to_string(),
+                        message: m.name.clone(),
+                        signal: sg.name.clone(),
+                        what,
+                        shown: crate::excerpt::excerpt(text),
+                    });
+                }
             }
         }
         let mut switches = m.signals.iter().filter(|sg| {
@@ -429,6 +456,20 @@ mod tests {
             Codec::from_dbc("x.dbc", &switches).unwrap_err().to_string(),
             "x.dbc: message M: two multiplexer switches (S1, S2): a message has at most one"
         );
+    }
+
+    #[test]
+    fn control_characters_in_units_and_value_names_are_refused_escaped() {
+        for (unit, val) in [("m\u{1b}[2J", "ok"), ("m", "armed\u{7}")] {
+            let text =
+                format!("{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"{unit}\" A\n\nVAL_ 16 X 1 \"{val}\" ;\n");
+            let e = Codec::from_dbc("x.dbc", &text).unwrap_err().to_string();
+            assert!(e.starts_with("x.dbc: message M: signal X: its "), "{e}");
+            assert!(
+                e.contains("has a control character") && !e.chars().any(char::is_control),
+                "{e}"
+            );
+        }
     }
 
     #[test]
