@@ -13,6 +13,8 @@ use can_dbc::{
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DbcError {
+    #[error("{path}: not a DBC: {why}")]
+    NotADbc { path: String, why: &'static str },
     #[error("{path}: cannot parse the DBC: {message}")]
     Parse { path: String, message: String },
     #[error("message {message}: signals {a} and {b} overlap")]
@@ -29,6 +31,31 @@ pub enum DbcError {
     Length { message: String, len: u64 },
     #[error("message id 0x{id:X} is defined twice ({a}, {b})")]
     DuplicateId { id: u32, a: String, b: String },
+    #[error("{path}:{line}: message {message}: id {raw}: {why}")]
+    IdRange {
+        path: String,
+        line: usize,
+        message: String,
+        raw: u64,
+        why: &'static str,
+    },
+    #[error("{path}: {what} {name} is defined twice")]
+    DuplicateName { path: String, what: String, name: String },
+    #[error("{path}: message {message}: signal {signal}: its {what} has a control character (`{shown}`): printed, it would drive the terminal")]
+    ControlCharacter {
+        path: String,
+        message: String,
+        signal: String,
+        what: &'static str,
+        shown: String,
+    },
+    #[error("{path}: message {message}: two multiplexer switches ({a}, {b}): a message has at most one")]
+    TwoSwitches {
+        path: String,
+        message: String,
+        a: String,
+        b: String,
+    },
 }
 
 /// A DBC syntax error as a person reads it: line, column, what was expected, the line's text.
@@ -42,7 +69,7 @@ fn parse_message(e: &can_dbc::DbcError) -> String {
             format!(
                 "line {line}, column {col}: {} (`{}`)",
                 p.variant.message(),
-                p.line().trim_end()
+                crate::excerpt::excerpt(p.line().trim_end())
             )
         }
         other => other.to_string(),
@@ -74,13 +101,144 @@ fn frame_format(dbc: &Dbc, id: can_dbc::MessageId) -> Option<String> {
     names?.get(index).cloned()
 }
 
+/// Why `text` does not start like a DBC, if it does not: its first word must be one of the
+/// format's keywords (`VERSION`, `NS_`, `BU_`, `BO_`, …). Nothing of it is quoted, so a path
+/// to another file does not print that file.
+fn not_a_dbc(text: &str) -> Option<&'static str> {
+    let Some(word) = text
+        .split(|c: char| c.is_whitespace() || c == ':')
+        .find(|w| !w.is_empty())
+    else {
+        return Some("the file is empty");
+    };
+    let keyword = word == "VERSION"
+        || (word.len() > 1 && word.ends_with('_') && word.bytes().all(|b| b.is_ascii_uppercase() || b == b'_'));
+    (!keyword).then_some("it does not start with VERSION or another DBC keyword")
+}
+
+/// The identifiers of the text's `BO_` lines as written, with their line numbers, by message
+/// name: the parser masks an identifier to its format's width, which would make `BO_ 65808`
+/// the standard 0x110, so the range is checked on the number itself.
+fn written_ids(text: &str) -> Vec<(&str, u64, usize)> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let Some(rest) = line.trim_start().strip_prefix("BO_") else {
+            continue;
+        };
+        if !rest.starts_with(|c: char| c.is_whitespace()) {
+            continue;
+        }
+        let mut words = rest.split_whitespace();
+        let (Some(id), Some(name)) = (words.next(), words.next()) else {
+            continue;
+        };
+        if let Ok(raw) = id.parse::<u64>() {
+            let name = name.split(':').next().unwrap_or(name);
+            out.push((name, raw, i + 1));
+        }
+    }
+    out
+}
+
+/// Why a `BO_` identifier is out of range for its format: standard up to 0x7FF, extended (bit
+/// 31 set) up to 29 bits.
+fn id_out_of_range(raw: u64) -> Option<&'static str> {
+    const EXTENDED: u64 = 1 << 31;
+    if raw & EXTENDED != 0 {
+        (raw & !EXTENDED > 0x1FFF_FFFF)
+            .then_some("an extended id (bit 31 set) has 29 bits: at most 0x9FFFFFFF as written")
+    } else {
+        (raw > 0x7FF).then_some("a standard id is at most 0x7FF (2047); an extended one is written with bit 31 set")
+    }
+}
+
+/// The pseudo-message Vector's tools hold signals of no message in (id 0xC0000000): not a frame.
+const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
+
+/// Definitions that would load but be misread: ids out of their format's range, names defined
+/// twice, two multiplexer switches in one message.
+fn check_definitions(path: &str, text: &str, dbc: &Dbc) -> Result<(), DbcError> {
+    for (name, raw, line) in written_ids(text) {
+        if name == INDEPENDENT_SIGNALS {
+            continue;
+        }
+        if let Some(why) = id_out_of_range(raw) {
+            return Err(DbcError::IdRange {
+                path: path.to_string(),
+                line,
+                message: name.to_string(),
+                raw,
+                why,
+            });
+        }
+    }
+    let twice = |what: String, name: &str| DbcError::DuplicateName {
+        path: path.to_string(),
+        what,
+        name: name.to_string(),
+    };
+    let mut seen = std::collections::HashSet::new();
+    for m in &dbc.messages {
+        if !seen.insert(m.name.as_str()) {
+            return Err(twice("message".into(), &m.name));
+        }
+        let mut signals = std::collections::HashSet::new();
+        for sg in &m.signals {
+            if !signals.insert(sg.name.as_str()) {
+                return Err(twice(format!("message {}: signal", m.name), &sg.name));
+            }
+        }
+        // Units and value names are printed by `decode` and the reports.
+        for sg in &m.signals {
+            let names = dbc
+                .value_descriptions_for_signal(m.id, &sg.name)
+                .into_iter()
+                .flatten()
+                .map(|v| ("value name", v.description.as_str()));
+            for (what, text) in std::iter::once(("unit", sg.unit.as_str())).chain(names) {
+                if text.chars().any(char::is_control) {
+                    return Err(DbcError::ControlCharacter {
+                        path: path.to_string(),
+                        message: m.name.clone(),
+                        signal: sg.name.clone(),
+                        what,
+                        shown: crate::excerpt::excerpt(text),
+                    });
+                }
+            }
+        }
+        let mut switches = m.signals.iter().filter(|sg| {
+            matches!(
+                sg.multiplexer_indicator,
+                MultiplexIndicator::Multiplexor | MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
+            )
+        });
+        if let (Some(a), Some(b)) = (switches.next(), switches.next()) {
+            return Err(DbcError::TwoSwitches {
+                path: path.to_string(),
+                message: m.name.clone(),
+                a: a.name.clone(),
+                b: b.name.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
 impl Codec {
     /// Parses and compiles DBC text; `path` names it in errors.
     pub fn from_dbc(path: &str, text: &str) -> Result<Self, DbcError> {
+        if let Some(why) = not_a_dbc(text) {
+            return Err(DbcError::NotADbc {
+                path: path.to_string(),
+                why,
+            });
+        }
         let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
             path: path.to_string(),
             message: parse_message(&e),
         })?;
+        check_definitions(path, text, &dbc)?;
         let cycle = |id: can_dbc::MessageId| {
             dbc.attribute_values_message
                 .iter()
@@ -226,6 +384,90 @@ mod tests {
                     }
                 ),
                 "{sg}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn what_does_not_start_like_a_dbc_is_named_not_quoted() {
+        for (text, why) in [
+            ("", "the file is empty"),
+            ("  \n\t", "the file is empty"),
+            ("root:$6$SECRET:19000::\n", "it does not start with VERSION"),
+            ("SECRET_TOKEN=abc\n", "it does not start with VERSION"),
+            ("\u{1b}[2J", "it does not start with VERSION"),
+        ] {
+            let e = Codec::from_dbc("x.dbc", text).unwrap_err().to_string();
+            assert!(e.starts_with("x.dbc: not a DBC: ") && e.contains(why), "{text:?}: {e}");
+            assert!(!e.contains("SECRET") && !e.contains('\u{1b}'), "{e}");
+        }
+        // A syntax error further in quotes its line, escaped and cut short.
+        let text = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ \u{1b}{} : 0|8@1+ (1,0) [0|0] \"\" A\n",
+            "x".repeat(500)
+        );
+        let e = Codec::from_dbc("x.dbc", &text).unwrap_err().to_string();
+        assert!(
+            e.contains("line 10, column 6") && !e.contains('\u{1b}') && e.len() < 300,
+            "{e}"
+        );
+        assert_eq!(not_a_dbc("NS_ :\n"), None);
+        assert_eq!(not_a_dbc("\nBO_ 1 X: 8 A"), None);
+        assert!(Codec::from_dbc("x.dbc", HEADER).is_ok());
+    }
+
+    #[test]
+    fn ids_out_of_their_formats_range_names_twice_and_two_switches_are_refused() {
+        let one = |id: &str| format!("{HEADER}BO_ {id} M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\n");
+        // 65808 = 0x10110: masked to 16 bits it would be the standard 0x110.
+        for (id, why) in [
+            ("65808", "a standard id is at most 0x7FF"),
+            ("2048", "a standard id is at most 0x7FF"),
+            ("3221225472", "an extended id (bit 31 set) has 29 bits"),
+            ("4294967295", "an extended id (bit 31 set) has 29 bits"),
+        ] {
+            let e = Codec::from_dbc("x.dbc", &one(id)).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("x.dbc:9: message M: id {id}: ")) && e.contains(why),
+                "{id}: {e}"
+            );
+        }
+        for id in ["2047", "0", "2147483648", "2684354559"] {
+            Codec::from_dbc("x.dbc", &one(id)).unwrap_or_else(|e| panic!("{id}: {e}"));
+        }
+        let twice = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n\nBO_ 17 M: 8 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &twice).unwrap_err().to_string(),
+            "x.dbc: message M is defined twice"
+        );
+        let twice = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ X : 8|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &twice).unwrap_err().to_string(),
+            "x.dbc: message M: signal X is defined twice"
+        );
+        let switches = format!(
+            "{HEADER}BO_ 16 M: 8 A\n SG_ S1 M : 0|8@1+ (1,0) [0|0] \"\" A\n SG_ S2 M : 8|8@1+ (1,0) [0|0] \"\" A\n SG_ V m1 : 16|8@1+ (1,0) [0|0] \"\" A\n\n"
+        );
+        assert_eq!(
+            Codec::from_dbc("x.dbc", &switches).unwrap_err().to_string(),
+            "x.dbc: message M: two multiplexer switches (S1, S2): a message has at most one"
+        );
+    }
+
+    #[test]
+    fn control_characters_in_units_and_value_names_are_refused_escaped() {
+        for (unit, val) in [("m\u{1b}[2J", "ok"), ("m", "armed\u{7}")] {
+            let text =
+                format!("{HEADER}BO_ 16 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"{unit}\" A\n\nVAL_ 16 X 1 \"{val}\" ;\n");
+            let e = Codec::from_dbc("x.dbc", &text).unwrap_err().to_string();
+            assert!(e.starts_with("x.dbc: message M: signal X: its "), "{e}");
+            assert!(
+                e.contains("has a control character") && !e.chars().any(char::is_control),
+                "{e}"
             );
         }
     }

@@ -3,10 +3,12 @@
 pub mod demo;
 pub mod files;
 pub mod identify_report;
+pub mod input;
 pub mod inspect;
 pub mod latency;
 pub mod live;
 pub mod liveview;
+pub mod mcap_in;
 pub mod memory;
 pub mod output;
 pub mod plot;

@@ -5,7 +5,7 @@
 use crate::can::frame::{is_fd_len, CLASSIC_MAX_DATA, MAX_DATA};
 use crate::can::{candump, Frame, FrameKind, TimedFrame};
 use crate::replay::{with_synthetic_clock, Input, ReplayError, Session, COMPARED_TOPICS};
-use crate::shell::recorder;
+use crate::shell::{input, recorder};
 use std::path::Path;
 
 fn read_err(path: &Path, message: impl Into<String>) -> ReplayError {
@@ -55,13 +55,25 @@ fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
     })
 }
 
-/// Reads a recording (MCAP, by its magic) or a candump log.
+/// Reads a recording (MCAP, by its magic) or a candump log: an MCAP recording whole (memory
+/// its size, within [`input::RECORDING`]'s bound), a candump log streamed line by line.
 pub fn read(path: &Path) -> Result<Session, ReplayError> {
-    let buf = std::fs::read(path).map_err(|e| read_err(path, e.to_string()))?;
-    if buf.starts_with(mcap::MAGIC) {
+    let io_err = |e: std::io::Error| read_err(path, format!("cannot read it: {e}"));
+    let head = input::head(path, mcap::MAGIC.len()).map_err(io_err)?;
+    if head.starts_with(mcap::MAGIC) {
+        let buf = input::read_bytes(path, &input::RECORDING).map_err(io_err)?;
         read_mcap(path, &buf)
     } else {
-        read_candump(path, &buf)
+        read_candump(path, input::reader(Some(path), &input::CANDUMP).map_err(io_err)?)
+    }
+}
+
+/// A recording (MCAP) or candump log from its bytes, as [`read`] reads a file; `path` names it.
+pub fn read_bytes(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
+    if buf.starts_with(mcap::MAGIC) {
+        read_mcap(path, buf)
+    } else {
+        read_candump(path, buf)
     }
 }
 
@@ -71,31 +83,31 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
         format: "mcap",
         ..Default::default()
     };
-    let stream = mcap::MessageStream::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| read_err(path, format!("MCAP: {e}")))?;
     let mut has_clock = false;
     // Every channel seen, in order: a whole file without launchbench's is not one of its recordings.
     let mut channels: Vec<String> = Vec::new();
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                s.truncated = Some(format!("reading stopped: {e}"));
-                break;
-            }
-        };
-        let topic = m.channel.topic.as_str();
+    let mut failed: Option<ReplayError> = None;
+    let mut one = |m: super::mcap_in::Message<'_>| -> Result<(), ReplayError> {
+        let topic = m.topic;
         if !channels.iter().any(|c| c == topic) {
             channels.push(topic.to_string());
         }
         match topic {
             "/can/raw" | "/bench/clock" | "/bench/uav_mass" | "/bench/bus" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data)
-                    .map_err(|e| read_err(path, format!("{topic} message {}: {e}", m.sequence)))?;
+                let v: serde_json::Value = serde_json::from_slice(m.data).map_err(|e| {
+                    read_err(
+                        path,
+                        format!("{} message {}: {e}", crate::excerpt::excerpt(topic), m.sequence),
+                    )
+                })?;
                 let bad = || {
                     read_err(
                         path,
-                        format!("{topic} message {} is not a launchbench record", m.sequence),
+                        format!(
+                            "{} message {} is not a launchbench record",
+                            crate::excerpt::excerpt(topic),
+                            m.sequence
+                        ),
                     )
                 };
                 s.inputs.push(match topic {
@@ -116,7 +128,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                 });
             }
             "/launcher/stall" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                let v: serde_json::Value = serde_json::from_slice(m.data).unwrap_or_default();
                 if let (Some(from), Some(d)) = (v["start_ns"].as_u64(), v["duration_ns"].as_u64()) {
                     s.launcher_stalls.push(crate::bench::record::LauncherStall {
                         from_ns: from,
@@ -125,7 +137,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
                 }
             }
             "/session" => {
-                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(&m.data) {
+                if let Ok(st) = serde_json::from_slice::<recorder::SessionStats>(m.data) {
                     s.recorder_dropped = s.recorder_dropped.max(st.recorder_dropped);
                 }
             }
@@ -134,13 +146,25 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             }
             _ => {}
         }
+        Ok(())
+    };
+    let walked = super::mcap_in::messages(buf, |m| {
+        if failed.is_none() {
+            failed = one(m).err();
+        }
+    });
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    if let Err(e) = walked {
+        s.truncated = Some(format!("reading stopped: {e}"));
     }
     let mut library = String::new();
-    if let Ok(reader) = mcap::read::LinearReader::new_with_options(buf, mcap::read::Options::IgnoreEndMagic.into()) {
-        for rec in reader.map_while(Result::ok) {
+    {
+        for rec in super::mcap_in::Records::new(buf, true).map_while(Result::ok) {
             match rec {
                 mcap::records::Record::Header(h) => library = h.library,
-                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata.clone()),
+                mcap::records::Record::Metadata(md) => s.metadata.extend(md.metadata),
                 mcap::records::Record::Attachment { header, data, .. } => {
                     let text = String::from_utf8_lossy(&data).into_owned();
                     match header.name.as_str() {
@@ -167,8 +191,16 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
     Ok(s)
 }
 
-fn read_candump(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
-    let (frames, errors) = candump::read_log(buf).map_err(|e| read_err(path, e.to_string()))?;
+fn read_candump(path: &Path, log: impl std::io::BufRead) -> Result<Session, ReplayError> {
+    let not_a_log = || {
+        read_err(
+            path,
+            "neither an MCAP recording nor a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line",
+        )
+    };
+    let (frames, errors) = candump::read_log_checked(log)
+        .map_err(|e| read_err(path, e.to_string()))?
+        .ok_or_else(not_a_log)?;
     if frames.is_empty() {
         let why = errors.first().map_or("no frames".to_string(), |e| e.to_string());
         return Err(read_err(
