@@ -560,10 +560,11 @@ mod honest_messages {
         std::fs::write(&dbc_path, dbc).unwrap();
         let log = dir.join("x.log");
         std::fs::write(&log, "(1.000000) vcan0 110#0100000000000000\n").unwrap();
+        // Refused as a definition (a unit that would drive the terminal), quoted escaped.
         let o = run(&["decode", "--dbc", dbc_path.to_str().unwrap(), log.to_str().unwrap()]);
-        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-        assert!(!o.stdout.contains(&0x1b), "{:?}", String::from_utf8_lossy(&o.stdout));
-        assert!(String::from_utf8_lossy(&o.stdout).contains("m\\u{1b}[2J"));
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(!o.stderr.contains(&0x1b) && !o.stdout.contains(&0x1b), "{}", stderr(&o));
+        assert!(stderr(&o).contains("m\\u{1b}[2J"), "{}", stderr(&o));
         // A recording's channel names.
         let file = dir.join("esc.mcap");
         foreign_mcap(&file, "/x\u{1b}]0;owned\u{7}");
