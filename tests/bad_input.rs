@@ -413,46 +413,26 @@ mod no_panics {
         let cfg = cfg.to_str().unwrap();
         // An error said to a closed stderr: still exit 2 (a panic is 101).
         assert_eq!(closed(&["simulate", "--config", "/nonexistent.toml"], true), Some(2));
-        // Warnings and progress on a closed stderr, the result on stdout.
-        assert_eq!(
-            closed(
-                &[
-                    "power",
-                    "--config",
-                    cfg,
-                    "--nominal",
-                    "2",
-                    "--firings",
-                    "1",
-                    "--faults",
-                    "leak"
-                ],
-                true
-            ),
-            Some(0)
-        );
         // A table to a closed stdout: the reader's choice, not an error.
         assert_eq!(
             closed(&["simulate", "--config", cfg, "--model", "twin"], false),
             Some(0)
         );
-        assert_eq!(
-            closed(
-                &[
-                    "power",
-                    "--config",
-                    cfg,
-                    "--nominal",
-                    "2",
-                    "--firings",
-                    "1",
-                    "--faults",
-                    "leak"
-                ],
-                false
-            ),
-            Some(0)
-        );
+        // Warnings and progress on a closed stderr, or the result on a closed stdout.
+        let power = [
+            "power",
+            "--config",
+            cfg,
+            "--nominal",
+            "2",
+            "--firings",
+            "1",
+            "--faults",
+            "leak",
+        ];
+        for stderr_closed in [true, false] {
+            assert_eq!(closed(&power, stderr_closed), Some(0), "stderr closed: {stderr_closed}");
+        }
     }
 }
 

@@ -42,6 +42,19 @@ async fn connect(port: u16, offer: &str) -> Result<Ws, tokio_tungstenite::tungst
     Ok(ws)
 }
 
+/// A subscription to every channel an `advertise` message offers.
+fn subscribe_all(advertise: &serde_json::Value) -> Message {
+    let subs: Vec<_> = advertise["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(i, c)| serde_json::json!({"id": i, "channelId": c["id"]}))
+        .collect();
+    let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+    Message::Text(m.to_string().into())
+}
+
 fn local_addr(ws: &Ws) -> SocketAddr {
     match ws.get_ref() {
         tokio_tungstenite::MaybeTlsStream::Plain(s) => s.local_addr().unwrap(),
@@ -308,15 +321,7 @@ fn viewers_that_come_and_go_or_misbehave_cost_nothing() {
                 match m {
                     Message::Text(t) if t.contains("\"advertise\"") => {
                         let v: serde_json::Value = serde_json::from_str(&t).unwrap();
-                        let subs: Vec<_> = v["channels"]
-                            .as_array()
-                            .unwrap()
-                            .iter()
-                            .enumerate()
-                            .map(|(i, c)| serde_json::json!({"id": i, "channelId": c["id"]}))
-                            .collect();
-                        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
-                        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+                        ws.send(subscribe_all(&v)).await.unwrap();
                     }
                     Message::Binary(_) => {
                         data += 1;
@@ -490,15 +495,7 @@ fn stuck_viewers(
                 if let Message::Text(t) = m {
                     let v: serde_json::Value = serde_json::from_str(&t).unwrap();
                     if v["op"] == "advertise" {
-                        let subs: Vec<_> = v["channels"]
-                            .as_array()
-                            .unwrap()
-                            .iter()
-                            .enumerate()
-                            .map(|(i, c)| serde_json::json!({"id": i, "channelId": c["id"]}))
-                            .collect();
-                        let m = serde_json::json!({"op": "subscribe", "subscriptions": subs});
-                        ws.send(Message::Text(m.to_string().into())).await.unwrap();
+                        ws.send(subscribe_all(&v)).await.unwrap();
                         // Subscribed to everything, and never reads again.
                         return Ok(ws);
                     }

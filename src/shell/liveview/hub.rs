@@ -363,6 +363,19 @@ mod tests {
         )
     }
 
+    /// A viewer that joined `h` and subscribed to `/twin` (subscription 1), its greeting read.
+    fn subscribed_to_twin(h: &Hub) -> Arc<Viewer> {
+        let twin = h.channel("/twin");
+        let v = Arc::new(Viewer::new("127.0.0.1:1".parse().unwrap()));
+        h.join(v.clone());
+        v.on_text(
+            h,
+            &json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": twin}]}).to_string(),
+        );
+        texts(&v);
+        v
+    }
+
     fn texts(v: &Viewer) -> Vec<serde_json::Value> {
         let mut out = Vec::new();
         while let Some((m, false)) = v.next() {
@@ -420,14 +433,7 @@ mod tests {
     #[test]
     fn a_full_outbox_drops_the_oldest_counts_and_tells_the_viewer() {
         let h = hub(3);
-        let twin = h.channel("/twin");
-        let v = Arc::new(Viewer::new("127.0.0.1:1".parse().unwrap()));
-        h.join(v.clone());
-        v.on_text(
-            &h,
-            &json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": twin}]}).to_string(),
-        );
-        texts(&v);
+        let v = subscribed_to_twin(&h);
         for i in 0..10u64 {
             h.publish("/twin", i, &json!({}));
         }
@@ -470,14 +476,7 @@ mod tests {
         assert!(h.enter() && !h.enter(), "one viewer at most");
         h.exit();
         assert!(h.enter());
-        let twin = h.channel("/twin");
-        let v = Arc::new(Viewer::new("127.0.0.1:1".parse().unwrap()));
-        h.join(v.clone());
-        v.on_text(
-            &h,
-            &json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": twin}]}).to_string(),
-        );
-        texts(&v);
+        let v = subscribed_to_twin(&h);
         let big = json!({"x": "y".repeat(300)});
         for i in 0..10u64 {
             h.publish("/twin", i, &big);
