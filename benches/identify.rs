@@ -12,7 +12,8 @@ use launchbench::launcher::{LauncherOptions, VirtualLauncher};
 use launchbench::lockstep::Lockstep;
 use launchbench::replay::{Input, Session};
 
-/// Six firings at 20 kg: 400, 430, 460, 490 and 531 kPa, and a sixth at 450 kPa with a leak.
+/// Six firings at 20 kg: 400, 430, 460, 490 and 531 kPa, and a sixth at 450 kPa with 400 N of
+/// extra friction (the outlier; a leak would be caught before its release and never fired).
 fn session() -> Session {
     let mut plan = String::from("[campaign]\nname = \"bench\"\ncharge_time_s = 0.2\npause_s = 0.2\n");
     for p in [400e3, 430e3, 460e3, 490e3, 531e3, 450e3] {
@@ -30,7 +31,7 @@ fn session() -> Session {
     .unwrap();
     let opts = LauncherOptions {
         charge_time_s: plan.charge_time_s,
-        faults: vec!["leak:rate=0.3,firing=6".parse().unwrap()],
+        faults: vec!["friction:n=400,firing=6".parse().unwrap()],
         ..LauncherOptions::default()
     };
     let mut ls = Lockstep::new(&cfg, opts.clone());
@@ -62,7 +63,7 @@ fn fits(c: &mut Criterion) {
     assert_eq!(trials.len(), 6);
     let params = identify::free_params(&cfg, &DEFAULT_FREE.map(String::from)).unwrap();
     let pick = |ns: &[usize]| -> Vec<TrialData> { ns.iter().map(|&n| trials[n - 1].clone()).collect() };
-    let (clean, with_leak) = (pick(&[1, 2, 3, 4, 5]), pick(&[1, 2, 3, 5, 6]));
+    let (clean, with_outlier) = (pick(&[1, 2, 3, 4, 5]), pick(&[1, 2, 3, 5, 6]));
     let mut g = c.benchmark_group("identify");
     g.sample_size(10);
     g.bench_function("read_6_trials", |b| {
@@ -71,8 +72,8 @@ fn fits(c: &mut Criterion) {
     g.bench_function("5_trials_2_params", |b| {
         b.iter(|| identify::identify(&cfg, &params, &clean, &[], &FitOptions::default()).unwrap())
     });
-    g.bench_function("5_trials_2_params_one_leak", |b| {
-        b.iter(|| identify::identify(&cfg, &params, &with_leak, &[], &FitOptions::default()).unwrap())
+    g.bench_function("5_trials_2_params_one_outlier", |b| {
+        b.iter(|| identify::identify(&cfg, &params, &with_outlier, &[], &FitOptions::default()).unwrap())
     });
     g.finish();
 }
