@@ -45,6 +45,7 @@ pub mod design;
 pub mod excerpt;
 pub mod identify;
 pub mod launcher;
+pub mod ledger;
 pub mod lockstep;
 pub mod model;
 pub mod power;

@@ -73,7 +73,7 @@ fn pure_modules_import_no_shell_and_do_no_io() {
 
 /// What each pure layer may import of the crate (beyond itself). The bench knows nothing of
 /// the emulator, the config file or the campaign; the codec knows nothing of our contract.
-const LAYERS: [(&str, &[&str]); 14] = [
+const LAYERS: [(&str, &[&str]); 15] = [
     ("model", &[]),
     ("can", &[]),
     ("protocol", &["can"]),
@@ -90,6 +90,9 @@ const LAYERS: [(&str, &[&str]); 14] = [
     ("replay", &["bench", "can", "config", "topics"]),
     ("identify", &["bench", "can", "config", "model", "protocol", "replay"]),
     ("survey", &["can", "protocol"]),
+    // The ledger's rows come from judged campaigns; its statistics use the bench's quantiles
+    // and the power run's binomial intervals.
+    ("ledger", &["bench", "campaign", "config", "power"]),
     (
         "power",
         &[

@@ -8,6 +8,8 @@
 //! permit withheld, the firing never made), all with the config's 20 kg UAV (so that the candump log, which
 //! carries no mass, is the same campaign).
 
+mod common;
+
 use launchbench::bench::{Record, TrialSummary};
 use launchbench::campaign::{self, Campaign, Unattended};
 use launchbench::can::candump;
@@ -91,65 +93,21 @@ fn campaign() -> &'static Files {
             faults: vec!["friction:n=400,firing=5".parse().unwrap()],
             ..LauncherOptions::default()
         };
-        let mut ls = Lockstep::new(&cfg, opts.clone());
-        ls.launcher = VirtualLauncher::new(&plant.launcher, plant.solver.plant_step_s, &plant.bus, opts);
         let dir = std::env::temp_dir().join(format!("launchbench-identify-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let mcap = dir.join("campaign.mcap");
         let info = RecordingInfo {
             config_name: "reference".into(),
             config_text: cfg.text.clone(),
-            dbc_text: String::new(),
             interface: "lockstep".into(),
-            notes: String::new(),
-            attachments: Vec::new(),
+            ..RecordingInfo::default()
         };
-        let rec = Recorder::create(
-            &mcap,
-            info,
-            launchbench::protocol::codec().clone(),
-            1 << 18,
-            Duration::from_millis(100),
-        )
-        .unwrap();
         let candump_path = dir.join("campaign.log");
-        let mut log = candump::LogWriter::new(
-            std::io::BufWriter::new(std::fs::File::create(&candump_path).unwrap()),
-            "can0",
-        );
-        let n = plan.trials.len();
-        let mut campaign = Campaign::new(plan, Box::new(Unattended));
-        let mut frames = 0u64;
-        let mut until = 0;
-        loop {
-            // In slices, so the recorder's queue keeps up.
-            until += 20_000_000;
-            let done = ls.run_controlled(&mut campaign, until);
-            for r in ls.records.drain(..) {
-                if let Record::Raw(f) = &r {
-                    log.write(f).unwrap();
-                    frames += 1;
-                }
-                rec.push(r);
-            }
-            std::thread::yield_now();
-            if done || until > (n as u64 + 1) * 20_000_000_000 {
-                break;
-            }
-        }
-        assert!(campaign.done(), "the campaign finished");
-        assert_eq!(rec.dropped(), 0, "the recorder kept up");
-        rec.finish(SessionStats {
-            frames_received: frames,
-            ..Default::default()
-        })
-        .unwrap();
-        log.flush().unwrap();
-        assert_eq!(ls.launcher.releases().len(), n);
+        let recorded = common::campaign::record(&cfg, &plant, plan, opts, &mcap, info, Some(&candump_path));
         Files {
             mcap,
             candump: candump_path,
-            plant_velocities: ls.launcher.releases().iter().map(|r| r.launch_velocity_mps).collect(),
+            plant_velocities: recorded.plant_velocities,
         }
     })
 }

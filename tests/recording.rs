@@ -24,6 +24,7 @@ fn demo_recording_holds_every_frame_and_reads_back_whole_or_cut() {
         interface: "memory".into(),
         notes: String::new(),
         attachments: Vec::new(),
+        metadata: Vec::new(),
     };
     let rec = Recorder::create(
         &path,

@@ -63,11 +63,52 @@ pub struct TrialCounters {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct CriterionResult {
     pub name: &'static str,
+    /// What it measures: two criteria may judge one figure (`launch_velocity_min` and `_max`
+    /// both `launch_velocity`), which the ledger keeps as one measurement with both limits.
+    pub quantity: &'static str,
     pub measured: f64,
+    /// The measured figure's standard uncertainty, where the bench states one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<f64>,
     pub limit: String,
+    /// The limit as numbers: the criterion holds for `low ≤ measured ≤ high` (a bound on
+    /// |measured| is both, a count's limit of zero is `high = 0`); None for `fired` and
+    /// `judgeable`, which are not figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub low: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub high: Option<f64>,
     pub unit: &'static str,
     pub pass: bool,
     pub detail: String,
+}
+
+impl CriterionResult {
+    fn new(name: &'static str, measured: f64, limit: String, unit: &'static str, pass: bool, detail: String) -> Self {
+        CriterionResult {
+            name,
+            quantity: name,
+            measured,
+            uncertainty: None,
+            limit,
+            low: None,
+            high: None,
+            unit,
+            pass,
+            detail,
+        }
+    }
+
+    fn bounds(mut self, low: Option<f64>, high: Option<f64>) -> Self {
+        (self.low, self.high) = (low, high);
+        self
+    }
+
+    fn of(mut self, quantity: &'static str, uncertainty: Option<f64>) -> Self {
+        self.quantity = quantity;
+        self.uncertainty = uncertainty.filter(|u| u.is_finite());
+        self
+    }
 }
 
 /// One trial as judged.
@@ -141,111 +182,101 @@ fn judge_excusing(
     not_fired: &str,
     excused: &[Excused],
 ) -> TrialResult {
-    let mut out = Vec::new();
-    let mut push = |name, measured: f64, limit: String, unit, pass: bool, detail: String| {
-        out.push(CriterionResult {
-            name,
-            measured,
-            limit,
-            unit,
-            pass,
-            detail,
-        })
-    };
+    let mut out: Vec<CriterionResult> = Vec::new();
+    let c = CriterionResult::new;
     match summary {
-        None => push("fired", 0.0, "a trial".into(), "", false, not_fired.to_string()),
+        None => out.push(c("fired", 0.0, "a trial".into(), "", false, not_fired.to_string())),
         Some(t) => {
-            push(
+            out.push(c(
                 "fired",
                 1.0,
                 "a trial".into(),
                 "",
                 true,
                 format!("trial {} of the bench", t.trial),
-            );
+            ));
             // A trial whose measurement the sensors could not support is not judgeable: it
             // fails as such, and none of its (absent) figures is compared with a limit.
             if let Some(why) = t.not_judged() {
-                push(
+                out.push(c(
                     "judgeable",
                     0.0,
                     "a valid measurement".into(),
                     "",
                     false,
                     format!("not judged: {why}"),
-                );
+                ));
                 return finish(planned, summary, counters, criteria, out);
             }
             let v = t.launch_velocity_mps;
+            let v_u = Some(t.launch_velocity_u_mps);
             if let Some(lo) = criteria.launch_velocity_min_mps {
-                push(
-                    "launch_velocity_min",
-                    v,
-                    format!("≥ {lo}"),
-                    "m/s",
-                    v >= lo,
-                    String::new(),
+                out.push(
+                    c("launch_velocity_min", v, format!("≥ {lo}"), "m/s", v >= lo, String::new())
+                        .bounds(Some(lo), None)
+                        .of("launch_velocity", v_u),
                 );
             }
             if let Some(hi) = criteria.launch_velocity_max_mps {
-                push(
-                    "launch_velocity_max",
-                    v,
-                    format!("≤ {hi}"),
-                    "m/s",
-                    v <= hi,
-                    String::new(),
+                out.push(
+                    c("launch_velocity_max", v, format!("≤ {hi}"), "m/s", v <= hi, String::new())
+                        .bounds(None, Some(hi))
+                        .of("launch_velocity", v_u),
                 );
             }
-            let max =
-                |name, value: f64, limit: Option<f64>, unit, push: &mut dyn FnMut(_, f64, String, _, bool, String)| {
-                    if let Some(l) = limit {
-                        push(name, value, format!("≤ {l}"), unit, value.abs() <= l, String::new());
-                    }
-                };
+            // |value| ≤ limit: both bounds.
+            let mut max = |name, value: f64, u: f64, limit: Option<f64>, unit| {
+                if let Some(l) = limit {
+                    out.push(
+                        c(name, value, format!("≤ {l}"), unit, value.abs() <= l, String::new())
+                            .bounds(Some(-l), Some(l))
+                            .of(name, Some(u)),
+                    );
+                }
+            };
             max(
                 "max_overload",
                 t.max_overload_g,
+                t.max_overload_u_g,
                 criteria.max_overload_g,
                 "g",
-                &mut push,
             );
             max(
                 "acceleration_fluctuation",
                 t.acceleration_fluctuation_mps2,
+                f64::NAN,
                 criteria.max_acceleration_fluctuation_mps2,
                 "m/s²",
-                &mut push,
             );
             let twin_err = (v - t.twin_launch_velocity_mps) / t.twin_launch_velocity_mps;
             max(
                 "twin_velocity_error",
                 twin_err,
+                t.launch_velocity_u_mps / t.twin_launch_velocity_mps,
                 criteria.max_twin_velocity_error_rel,
                 "",
-                &mut push,
             );
-            let r = &t.largest_residuals;
+            let (r, ru) = (&t.largest_residuals, &t.largest_residuals_u);
             max(
                 "velocity_residual",
                 r.velocity_mps,
+                ru.velocity_mps,
                 criteria.max_velocity_residual_mps,
                 "m/s",
-                &mut push,
             );
             max(
                 "acceleration_residual",
                 r.acceleration_mps2,
+                ru.acceleration_mps2,
                 criteria.max_acceleration_residual_mps2,
                 "m/s²",
-                &mut push,
             );
             max(
                 "pressure_residual",
                 r.pressure_pa,
+                ru.pressure_pa,
                 criteria.max_pressure_residual_pa,
                 "Pa",
-                &mut push,
             );
             if criteria.no_deviation_flags {
                 let dev: Vec<&str> = t
@@ -254,13 +285,16 @@ fn judge_excusing(
                     .filter(|f| f.deviation.is_some())
                     .map(|f| f.kind.as_str())
                     .collect();
-                push(
-                    "no_deviation_flags",
-                    dev.len() as f64,
-                    "0".into(),
-                    "flags",
-                    dev.is_empty(),
-                    dev.join(", "),
+                out.push(
+                    c(
+                        "no_deviation_flags",
+                        dev.len() as f64,
+                        "0".into(),
+                        "flags",
+                        dev.is_empty(),
+                        dev.join(", "),
+                    )
+                    .bounds(None, Some(0.0)),
                 );
             }
             if criteria.no_sensor_faults {
@@ -288,7 +322,7 @@ fn judge_excusing(
                         excused.len()
                     ));
                 }
-                push("no_sensor_faults", n as f64, "0".into(), "faults", n == 0, detail);
+                out.push(c("no_sensor_faults", n as f64, "0".into(), "faults", n == 0, detail).bounds(None, Some(0.0)));
             }
         }
     }
@@ -305,17 +339,17 @@ fn finish(
 ) -> TrialResult {
     if criteria.zero_dropped_frames {
         let n = counters.kernel_dropped + counters.recorder_dropped;
-        out.push(CriterionResult {
-            name: "zero_dropped_frames",
-            measured: n as f64,
-            limit: "0".into(),
-            unit: "frames",
-            pass: n == 0,
-            detail: format!(
-                "kernel {}, recorder {}",
-                counters.kernel_dropped, counters.recorder_dropped
-            ),
-        });
+        out.push(
+            CriterionResult::new(
+                "zero_dropped_frames",
+                n as f64,
+                "0".into(),
+                "frames",
+                n == 0,
+                format!("kernel {}, recorder {}", counters.kernel_dropped, counters.recorder_dropped),
+            )
+            .bounds(None, Some(0.0)),
+        );
     }
     let pass = out.iter().all(|c| c.pass);
     TrialResult {

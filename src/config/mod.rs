@@ -15,6 +15,7 @@ mod overrides;
 pub mod params;
 mod raw;
 mod write;
+pub mod unit;
 
 pub use bus::DbcLoader;
 pub use check::Location;
@@ -30,6 +31,7 @@ use crate::model::{CableSystem, Friction, GasCylinder, Launcher, Solver, WedgePr
 use overrides::apply_overrides;
 pub use params::{param, Kind, Param, Range, PARAMS};
 use raw::{RawBench, RawConfig};
+pub use unit::Unit;
 pub use write::{dbc_path, round, with_dbc_path, write_text, write_text_and_tables, TableNotes, Written};
 
 /// A validated bench config.
@@ -45,6 +47,8 @@ pub struct BenchConfig {
     pub text: String,
     /// Where it came from (a path, or a name for built-in configs).
     pub origin: String,
+    /// The unit under test, when the config is one unit's (`[unit]`).
+    pub unit: Option<Unit>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -79,6 +83,22 @@ pub const REFERENCE_TOML: &str = include_str!("../../bench-configs/reference.tom
 
 pub fn reference() -> BenchConfig {
     parse("bench-configs/reference.toml", REFERENCE_TOML, &[]).expect("the built-in reference config is valid")
+}
+
+/// `[unit]`: each text an identity ([`unit::identity_refused`]), named by its line.
+fn unit(ctx: &Ctx, raw: Option<&raw::RawUnit>) -> Result<Option<Unit>, ConfigError> {
+    let Some(raw) = raw else { return Ok(None) };
+    let text = |field: &str, v: &toml::Spanned<String>| -> Result<String, ConfigError> {
+        match unit::identity_refused(v.get_ref()) {
+            Some(why) => Err(ctx.err(field, Some(&v.span()), format!("a unit's {} {why}", &field[5..]))),
+            None => Ok(v.get_ref().clone()),
+        }
+    };
+    Ok(Some(Unit {
+        serial: text("unit.serial", &raw.serial)?,
+        part_number: raw.part_number.as_ref().map(|v| text("unit.part_number", v)).transpose()?,
+        revision: raw.revision.as_ref().map(|v| text("unit.revision", v)).transpose()?,
+    }))
 }
 
 /// Validates config text; `origin` names it in errors.
@@ -121,6 +141,7 @@ pub fn parse_with(
         )?,
         origin: origin.to_string(),
         text: String::new(),
+        unit: unit(&ctx, raw.unit.as_ref())?,
     };
     // The optional tables: present in the typed config when the file has them (their numbers
     // set below like every other); a `[detect]` alone is refused, as its thresholds are in units

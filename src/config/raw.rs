@@ -31,6 +31,16 @@ pub(super) struct RawConfig {
     pub(super) noise: Option<Spanned<RawNoise>>,
     #[serde(default)]
     pub(super) detect: Option<Spanned<RawDetect>>,
+    #[serde(default)]
+    pub(super) unit: Option<RawUnit>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawUnit {
+    pub(super) serial: Spanned<String>,
+    pub(super) part_number: Option<Spanned<String>>,
+    pub(super) revision: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]

@@ -4,6 +4,7 @@ pub mod demo;
 pub mod files;
 pub mod identify_report;
 pub mod input;
+pub mod ledger;
 pub mod inspect;
 pub mod latency;
 pub mod live;

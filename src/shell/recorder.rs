@@ -133,6 +133,9 @@ pub struct RecordingInfo {
     pub notes: String,
     /// More text attachments: (name, text), e.g. a campaign's plan.toml.
     pub attachments: Vec<(String, String)>,
+    /// More metadata: the session's identity, command, start and ledger key
+    /// (`ledger::IDENTITY_KEYS`), which `ledger rebuild` reads back.
+    pub metadata: Vec<(&'static str, String)>,
 }
 
 pub fn sha256_hex(data: &[u8]) -> String {
@@ -457,6 +460,9 @@ impl Writer {
         meta.insert("dbc_sha256".into(), sha256_hex(info.dbc_text.as_bytes()));
         meta.insert("interface".into(), info.interface.clone());
         meta.insert("notes".into(), info.notes.clone());
+        for (k, v) in &info.metadata {
+            meta.insert((*k).to_string(), v.clone());
+        }
         let r = self.mcap().write_metadata(&mcap::records::Metadata {
             name: "launchbench".into(),
             metadata: meta,

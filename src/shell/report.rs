@@ -53,6 +53,19 @@ pub struct Traceability {
     pub source: String,
     /// The detection power of the config it judged with (`accept --power`), or how to state it.
     pub power: String,
+    /// The unit under test (its serial; empty when not named), the station and the operator.
+    pub unit: String,
+    pub station: String,
+    pub operator: String,
+}
+
+impl Traceability {
+    /// Names the unit, station and operator.
+    pub fn identify(&mut self, id: &crate::ledger::Identity) {
+        self.unit = id.serial().unwrap_or_default().to_string();
+        self.station = id.station.clone();
+        self.operator = id.operator.clone().unwrap_or_default();
+    }
 }
 
 impl Traceability {
@@ -189,6 +202,9 @@ pub fn traceability(
             .unwrap_or(0),
         source: source.to_string(),
         power: crate::shell::power::POWER_NOT_STATED.to_string(),
+        unit: String::new(),
+        station: String::new(),
+        operator: String::new(),
     }
 }
 
@@ -282,6 +298,7 @@ impl CampaignReport {
         let rec_bytes = read(recording)?;
         let mut trace = traceability(cfg, &plan, recording, &rec_bytes, "replay", summary, "replay");
         trace.interface = session.metadata.get("interface").cloned().unwrap_or_default();
+        trace.identify(&crate::ledger::Identity::from_metadata(&session.metadata));
         let mut report = build_report(cfg, plan, results, trace, recording, &rec_bytes, stopped)?;
         report.launcher_stalls = session.launcher_stalls.clone();
         Ok(report)

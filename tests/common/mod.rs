@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+pub mod campaign;
 #[cfg(feature = "vcan-tests")]
 pub mod vcan;
 

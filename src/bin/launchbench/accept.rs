@@ -75,6 +75,8 @@ pub struct AcceptArgs {
     /// report's header; refused if it was computed for another config.
     #[arg(long, value_name = "FILE")]
     power: Option<PathBuf>,
+    #[command(flatten)]
+    ledger: crate::common::LedgerArgs,
 }
 
 /// Asks at the terminal, on a thread of its own, so the bench keeps running meanwhile.
@@ -139,13 +141,32 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         .as_deref()
         .map(|p| launchbench::shell::power::power_statement(p, &cfg))
         .transpose()?;
+    let identity = a.ledger.identity(&cfg)?;
+    let started_ns = launchbench::shell::unix_time_ns();
+    let key = launchbench::shell::ledger::new_session_key("accept", &identity.station, started_ns);
     let recording = a.report.join("campaign.mcap");
     let info = RecordingInfo {
         notes: format!("acceptance campaign: {}", plan.name),
         attachments: vec![("plan.toml".into(), plan.text.clone())],
+        metadata: crate::common::session_metadata(&identity, "accept", started_ns, &key),
         ..crate::common::recording_info(&cfg, &a.iface)
     };
     let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100), a.out.force)?;
+    let ledger = a.ledger.writer();
+    if let Some(w) = &ledger {
+        w.session(launchbench::ledger::SessionStart {
+            key: &key,
+            command: "accept",
+            identity: &identity,
+            plan: Some(&plan),
+            config: &cfg.origin,
+            config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
+            dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
+            software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+            started_ns: started_ns as i64,
+        }
+        .row());
+    }
     let mut campaign = Campaign::new(plan, operator);
     let bus = if virtual_launcher {
         BusChoice::Virtual {
@@ -168,11 +189,13 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     } else {
         tokio::runtime::Builder::new_current_thread().enable_all().build()?
     };
+    let mut ledgered =
+        launchbench::shell::ledger::writer::LedgeredCampaign::new(&mut campaign, ledger.as_ref(), &key, identity.serial());
     let outcome = rt
         .block_on(async {
             let session = Session::open(SessionOptions {
                 recorder: Some(&rec),
-                controller: Some(&mut campaign),
+                controller: Some(&mut ledgered),
                 ..SessionOptions::new(&cfg, bus)
             })?;
             // The bus is open: the recording goes in place (a failed start leaves none).
@@ -200,10 +223,25 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         }
         None => Vec::new(),
     };
+    drop(ledgered);
     crate::common::finish_recording(rec, &mut summary)?;
+    let stopped = campaign.stopped().is_some() || !campaign.done();
+    let outcome_name = launchbench::ledger::campaign_outcome(&campaign.plan, &campaign.results, stopped);
     let mut report = CampaignReport::of_campaign(&cfg, campaign, &summary, &recording, &a.iface, stalls)?;
     if let Some(line) = power {
         report.trace.power = line;
+    }
+    report.trace.identify(&identity);
+    if let Some(w) = ledger {
+        w.finish_session(
+            &key,
+            outcome_name,
+            Some((
+                launchbench::shell::ledger::rebuild::recording_path(&recording),
+                report.trace.recording_sha256.clone(),
+            )),
+        );
+        crate::common::ledger_problems(&w.close(), &a.report);
     }
     let files = report.write(&a.report, a.out.force)?;
     print_report(&report, a.json, &files)?;

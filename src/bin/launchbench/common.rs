@@ -277,6 +277,7 @@ pub fn recording_info(cfg: &BenchConfig, iface: &str) -> RecordingInfo {
         interface: iface.to_string(),
         notes: String::new(),
         attachments: Vec::new(),
+        metadata: Vec::new(),
     }
 }
 
@@ -666,5 +667,93 @@ mod tests {
         assert_eq!(rt_priority("80"), Ok(80));
         assert!(cpu_index("-1").is_err() && cpu_index("nan").is_err() && cpu_index("99999").is_err());
         assert_eq!(cpu_index("1"), Ok(1));
+    }
+}
+
+/// Who tests which unit where, and the ledger the session's trials go to.
+#[derive(Args, Clone)]
+pub struct LedgerArgs {
+    /// The unit under test's serial number: in the recording's metadata, the reports and the
+    /// ledger. Default: the config's `[unit] serial`, if it has one (then --unit must agree).
+    #[arg(long, value_name = "SERIAL")]
+    pub unit: Option<String>,
+    /// This bench's name (default: the host name).
+    #[arg(long, value_name = "NAME")]
+    pub station: Option<String>,
+    /// Who ran the session.
+    #[arg(long, value_name = "NAME")]
+    pub operator: Option<String>,
+    /// The ledger the session's trials are written to, one transaction each (SQLite; made if
+    /// missing). Default: ledger.sqlite in the working directory. See `launchbench ledger --help`.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_ledger")]
+    pub ledger: Option<PathBuf>,
+    /// Write nothing to a ledger (said at start).
+    #[arg(long)]
+    pub no_ledger: bool,
+}
+
+impl LedgerArgs {
+    pub fn identity(&self, cfg: &BenchConfig) -> Result<launchbench::ledger::Identity> {
+        let host = launchbench::shell::ledger::host_name();
+        launchbench::ledger::Identity::resolve(
+            cfg.unit.as_ref(),
+            self.unit.as_deref(),
+            self.station.as_deref(),
+            &host,
+            self.operator.as_deref(),
+        )
+        .map_err(anyhow::Error::msg)
+    }
+
+    /// The ledger's writer, or None (with --no-ledger, or a ledger that cannot be opened: the
+    /// session goes on, its recording is the evidence; said either way).
+    pub fn writer(&self) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
+        if self.no_ledger {
+            eprintln!("ledger: none (--no-ledger): this session's trials are in its recording only");
+            return None;
+        }
+        let path = self
+            .ledger
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(launchbench::shell::ledger::DEFAULT_LEDGER));
+        match launchbench::shell::ledger::writer::LedgerWriter::start(&path) {
+            Ok(w) => {
+                eprintln!("ledger: {}", path.display());
+                Some(w)
+            }
+            Err(e) => {
+                eprintln!(
+                    "ledger: {e}; this session's rows will be missing (its recording holds them: `launchbench ledger rebuild` restores them)"
+                );
+                None
+            }
+        }
+    }
+}
+
+/// The recording metadata of a session: its identity, command, start and ledger key.
+pub fn session_metadata(
+    id: &launchbench::ledger::Identity,
+    command: &str,
+    started_ns: u64,
+    key: &str,
+) -> Vec<(&'static str, String)> {
+    let mut m = id.metadata();
+    m.push(("command", command.to_string()));
+    m.push(("started_ns", started_ns.to_string()));
+    m.push(("session", key.to_string()));
+    m
+}
+
+/// Says what the ledger's writer could not write, and how to restore it.
+pub fn ledger_problems(problems: &[String], recording: &Path) {
+    for p in problems {
+        eprintln!("ledger: {p}");
+    }
+    if !problems.is_empty() {
+        eprintln!(
+            "ledger: the recording holds every trial: `launchbench ledger rebuild {}` restores the missing rows",
+            recording.display()
+        );
     }
 }

@@ -32,6 +32,7 @@ mod accept;
 mod common;
 mod decode;
 mod identify;
+mod ledger;
 mod power;
 mod replay;
 mod run;
@@ -71,6 +72,7 @@ enum Command {
     SimLauncher(sim_launcher::SimLauncherArgs),
     Survey(survey::SurveyArgs),
     Power(power::PowerArgs),
+    Ledger(ledger::LedgerArgs),
 }
 
 fn main() -> ExitCode {
@@ -90,6 +92,7 @@ fn main() -> ExitCode {
         Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
         Command::Survey(a) => survey::survey(a),
         Command::Power(a) => power::power(a),
+        Command::Ledger(a) => ledger::ledger(a),
     };
     match result {
         Ok(code) => code,

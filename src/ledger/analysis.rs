@@ -1,0 +1,353 @@
+//! What the ledger's questions are asked of its rows: the units seen, first-pass yield by plan,
+//! station or day, capability per measured figure against its limits, a figure's control
+//! chart, and a unit's drift. Pure: the rows in, the answers out (`shell::ledger` reads the
+//! rows, the CLI prints the answers).
+
+use super::rows::{MeasurementRow, ParameterRow, SessionRow, TrialRow};
+use super::stats::{self, Attempt, Capability, ControlChart, Trend, YieldRow};
+use std::collections::BTreeMap;
+
+/// The sessions that judge a unit's acceptance: campaigns fired (`accept`), not re-judged
+/// replays, plain runs or fits.
+pub const JUDGING_COMMAND: &str = "accept";
+
+/// One unit as the ledger knows it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct UnitSummary {
+    pub serial: String,
+    pub part_number: Option<String>,
+    pub revision: Option<String>,
+    pub sessions: usize,
+    pub trials: usize,
+    pub trials_passed: usize,
+    pub first_ns: i64,
+    pub last_ns: i64,
+    /// The outcome of its latest campaign, if it had one.
+    pub last_campaign_outcome: Option<String>,
+}
+
+/// Every unit named by a session, by serial.
+pub fn units(sessions: &[SessionRow], trials: &[(SessionRow, TrialRow)]) -> Vec<UnitSummary> {
+    let mut by: BTreeMap<&str, UnitSummary> = BTreeMap::new();
+    for s in sessions {
+        let Some(serial) = s.unit.as_deref() else { continue };
+        let u = by.entry(serial).or_insert_with(|| UnitSummary {
+            serial: serial.to_string(),
+            part_number: None,
+            revision: None,
+            sessions: 0,
+            trials: 0,
+            trials_passed: 0,
+            first_ns: s.started_ns,
+            last_ns: s.started_ns,
+            last_campaign_outcome: None,
+        });
+        u.sessions += 1;
+        u.part_number = s.part_number.clone().or(u.part_number.take());
+        u.revision = s.revision.clone().or(u.revision.take());
+        u.first_ns = u.first_ns.min(s.started_ns);
+        if s.started_ns >= u.last_ns {
+            u.last_ns = s.started_ns;
+        }
+        if s.command == JUDGING_COMMAND {
+            // Sessions come oldest first: the last one seen is the latest.
+            u.last_campaign_outcome = Some(s.outcome.clone());
+        }
+    }
+    for (s, t) in trials {
+        if let Some(u) = s.unit.as_deref().and_then(|k| by.get_mut(k)) {
+            u.trials += 1;
+            u.trials_passed += usize::from(t.pass == Some(true));
+        }
+    }
+    by.into_values().collect()
+}
+
+/// What first-pass yield is grouped by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupBy {
+    /// The plan (its campaign name and the first 8 hex digits of its SHA-256).
+    Plan,
+    Station,
+    /// The UTC day the session started.
+    Day,
+}
+
+/// The UTC date (YYYY-MM-DD) of a Unix time in ns (Howard Hinnant's days-to-civil).
+pub fn utc_day(t_ns: i64) -> String {
+    let days = t_ns.div_euclid(86_400_000_000_000);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+fn group_of(s: &SessionRow, by: GroupBy) -> String {
+    match by {
+        GroupBy::Plan => format!(
+            "{} ({})",
+            s.campaign.as_deref().unwrap_or("?"),
+            s.plan_sha256.as_deref().map_or("?", |h| &h[..h.len().min(8)])
+        ),
+        GroupBy::Station => s.station.clone(),
+        GroupBy::Day => utc_day(s.started_ns),
+    }
+}
+
+/// First-pass yield of the units' campaigns (`accept` sessions with a unit, finished: a
+/// campaign still running or cut short is no attempt), grouped `by`. A unit's first attempt is
+/// its earliest on that plan; grouped by station or day, the station or day of that attempt.
+pub fn first_pass_yield(sessions: &[SessionRow], by: GroupBy) -> Vec<YieldRow> {
+    let judged: Vec<&SessionRow> = sessions
+        .iter()
+        .filter(|s| s.command == JUDGING_COMMAND && s.unit.is_some())
+        .filter(|s| s.outcome == "pass" || s.outcome == "fail")
+        .collect();
+    // First attempts are per plan; grouping by station or day keeps each unit's first attempt
+    // on its plan and files it under that attempt's station or day.
+    let mut first: BTreeMap<(&str, &str), &SessionRow> = BTreeMap::new();
+    for s in &judged {
+        let k = (s.unit.as_deref().unwrap_or(""), s.plan_sha256.as_deref().unwrap_or(""));
+        first.entry(k).or_insert(s);
+    }
+    let groups: Vec<String> = judged.iter().map(|s| group_of(s, by)).collect();
+    let firsts: Vec<String> = judged
+        .iter()
+        .map(|s| {
+            let k = (s.unit.as_deref().unwrap_or(""), s.plan_sha256.as_deref().unwrap_or(""));
+            group_of(first[&k], by)
+        })
+        .collect();
+    let keys: Vec<String> = judged
+        .iter()
+        .map(|s| format!("{}\u{0}{}", s.unit.as_deref().unwrap_or(""), s.plan_sha256.as_deref().unwrap_or("")))
+        .collect();
+    let attempts: Vec<Attempt> = judged
+        .iter()
+        .enumerate()
+        .map(|(i, s)| Attempt {
+            unit: &keys[i],
+            // A unit's later attempts count in the group of its first (by plan: the same).
+            group: if by == GroupBy::Plan { &groups[i] } else { &firsts[i] },
+            order: s.started_ns.max(0) as u64,
+            pass: s.outcome == "pass",
+        })
+        .collect();
+    stats::first_pass_yield(&attempts)
+}
+
+/// One measured figure's capability over the trials of one plan.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CapabilityRow {
+    pub plan: String,
+    pub name: String,
+    pub unit: String,
+    /// Trials that failed the figure's limits.
+    pub failed: usize,
+    pub capability: Capability,
+}
+
+/// Capability of every figure with limits, per plan (and per limits, if a plan's changed),
+/// over the `accept` sessions' trials in time order; sorted by Cpk, worst first (a figure
+/// whose Cpk cannot be computed last).
+pub fn capability(measurements: &[(SessionRow, MeasurementRow)]) -> Vec<CapabilityRow> {
+    type Key = (String, String, String, Option<u64>, Option<u64>);
+    let mut groups: BTreeMap<Key, Vec<&MeasurementRow>> = BTreeMap::new();
+    for (s, m) in measurements.iter().filter(|(s, _)| s.command == JUDGING_COMMAND) {
+        let k = (
+            group_of(s, GroupBy::Plan),
+            m.name.clone(),
+            m.unit.clone(),
+            m.low.map(f64::to_bits),
+            m.high.map(f64::to_bits),
+        );
+        groups.entry(k).or_default().push(m);
+    }
+    let mut rows: Vec<CapabilityRow> = groups
+        .into_iter()
+        .filter_map(|((plan, name, unit, ..), ms)| {
+            let values: Vec<f64> = ms.iter().map(|m| m.value).collect();
+            let cap = stats::capability(&values, ms[0].low, ms[0].high)?;
+            Some(CapabilityRow {
+                plan,
+                name,
+                unit,
+                failed: ms.iter().filter(|m| !m.pass).count(),
+                capability: cap,
+            })
+        })
+        .collect();
+    rows.sort_by(|a, b| {
+        let k = |r: &CapabilityRow| r.capability.cpk.unwrap_or(f64::INFINITY);
+        k(a).total_cmp(&k(b)).then_with(|| a.name.cmp(&b.name))
+    });
+    rows
+}
+
+/// The figures a control chart can be drawn of: every measurement name, and the trials'
+/// own figures ([`trial_figure`]).
+pub const TRIAL_FIGURES: [&str; 4] = [
+    "launch_velocity_mps",
+    "twin_error_rel",
+    "max_overload_g",
+    "launch_time_s",
+];
+
+/// A trial's own figure by name (see [`TRIAL_FIGURES`]); None where it was not judged.
+pub fn trial_figure(t: &TrialRow, name: &str) -> Option<f64> {
+    match name {
+        "launch_velocity_mps" => t.launch_velocity_mps,
+        "twin_error_rel" => match (t.launch_velocity_mps, t.twin_launch_velocity_mps) {
+            (Some(v), Some(w)) if w != 0.0 => Some((v - w) / w),
+            _ => None,
+        },
+        "max_overload_g" => t.max_overload_g,
+        "launch_time_s" => t.launch_time_s,
+        _ => None,
+    }
+}
+
+/// A named figure's values in time order, with the trial each is of.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Series {
+    pub name: String,
+    pub points: Vec<SeriesPoint>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SeriesPoint {
+    pub session: String,
+    pub unit: Option<String>,
+    pub trial: i64,
+    pub started_ns: i64,
+    pub value: f64,
+}
+
+/// `name`'s values over the given trials and measurements, in time order: a measurement's
+/// name, or a trial figure of [`TRIAL_FIGURES`]. Campaigns (`accept`) only, so a re-judged
+/// replay does not count a firing twice. None for a name that is neither.
+pub fn series(name: &str, trials: &[(SessionRow, TrialRow)], measurements: &[(SessionRow, MeasurementRow)]) -> Option<Series> {
+    let points: Vec<SeriesPoint> = if TRIAL_FIGURES.contains(&name) {
+        trials
+            .iter()
+            .filter(|(s, _)| s.command == JUDGING_COMMAND)
+            .filter_map(|(s, t)| {
+                Some(SeriesPoint {
+                    session: s.key.clone(),
+                    unit: s.unit.clone(),
+                    trial: t.idx,
+                    started_ns: s.started_ns,
+                    value: trial_figure(t, name)?,
+                })
+            })
+            .collect()
+    } else {
+        let ms: Vec<SeriesPoint> = measurements
+            .iter()
+            .filter(|(s, m)| s.command == JUDGING_COMMAND && m.name == name)
+            .map(|(s, m)| SeriesPoint {
+                session: s.key.clone(),
+                unit: s.unit.clone(),
+                trial: m.trial,
+                started_ns: s.started_ns,
+                value: m.value,
+            })
+            .collect();
+        if ms.is_empty() && !measurements.iter().any(|(_, m)| m.name == name) {
+            return None;
+        }
+        ms
+    };
+    Some(Series {
+        name: name.to_string(),
+        points,
+    })
+}
+
+/// A control chart of a series (its limits from the series itself, phase I).
+pub fn control(series: &Series) -> Option<ControlChart> {
+    let v: Vec<f64> = series.points.iter().map(|p| p.value).collect();
+    stats::individuals(&v)
+}
+
+/// One quantity's trend over a unit's life.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DriftRow {
+    pub name: String,
+    pub unit: String,
+    /// Against what the trend runs: `trial` (the unit's judged trials in order) or `session`
+    /// (its fits in order).
+    pub over: &'static str,
+    pub first: f64,
+    pub last: f64,
+    pub trend: Trend,
+}
+
+/// A unit's drift: its twin error and launch velocity trial after trial, and each identified
+/// parameter fit after fit, each with the trend test at `alpha`. A quantity with fewer than
+/// three values has no row.
+pub fn drift(
+    serial: &str,
+    trials: &[(SessionRow, TrialRow)],
+    parameters: &[(SessionRow, ParameterRow)],
+    alpha: f64,
+) -> Vec<DriftRow> {
+    let mut out = Vec::new();
+    let mine: Vec<&TrialRow> = trials
+        .iter()
+        .filter(|(s, t)| s.command == JUDGING_COMMAND && t.unit.as_deref() == Some(serial))
+        .map(|(_, t)| t)
+        .collect();
+    for (name, unit) in [("twin_error_rel", ""), ("launch_velocity_mps", "m/s")] {
+        let y: Vec<f64> = mine.iter().filter_map(|t| trial_figure(t, name)).collect();
+        let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
+        if let Some(trend) = stats::trend(&x, &y, alpha) {
+            out.push(DriftRow {
+                name: name.to_string(),
+                unit: unit.to_string(),
+                over: "trial",
+                first: y[0],
+                last: y[y.len() - 1],
+                trend,
+            });
+        }
+    }
+    let mut by_key: BTreeMap<(&str, &str), Vec<f64>> = BTreeMap::new();
+    for (_, p) in parameters.iter().filter(|(_, p)| p.unit.as_deref() == Some(serial)) {
+        by_key.entry((&p.key, &p.si_unit)).or_default().push(p.value);
+    }
+    for ((key, si), y) in by_key {
+        let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
+        if let Some(trend) = stats::trend(&x, &y, alpha) {
+            out.push(DriftRow {
+                name: key.to_string(),
+                unit: si.to_string(),
+                over: "session",
+                first: y[0],
+                last: y[y.len() - 1],
+                trend,
+            });
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_days_match_the_calendar() {
+        assert_eq!(utc_day(0), "1970-01-01");
+        // `date -u -d @1797417237`: Wed Dec 16 10:33:57 UTC 2026.
+        assert_eq!(utc_day(1_797_417_237 * 1_000_000_000), "2026-12-16");
+        assert_eq!(utc_day(951_782_400 * 1_000_000_000), "2000-02-29");
+        assert_eq!(utc_day(-86_400 * 1_000_000_000), "1969-12-31");
+    }
+}

@@ -1,0 +1,436 @@
+//! The trial ledger: its store (schema, migration, refusal of a newer or foreign file, two
+//! writers at once), its rows from a live `accept` equal to those `ledger rebuild` makes from
+//! the recording, and the questions (yield, capability, control, drift) on campaigns of three
+//! units of the virtual launcher, one with a fault growing from campaign to campaign.
+
+mod common;
+
+use common::bin;
+use launchbench::campaign;
+use launchbench::config::{self, Override};
+use launchbench::launcher::LauncherOptions;
+use launchbench::ledger::{self, LedgerRows, SessionRow, TrialRow};
+use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
+use launchbench::shell::recorder::RecordingInfo;
+use serde_json::Value;
+use std::path::Path;
+
+fn session(key: &str, unit: &str, started_ns: i64) -> SessionRow {
+    let id = ledger::Identity {
+        unit: Some(config::Unit {
+            serial: unit.into(),
+            part_number: None,
+            revision: None,
+        }),
+        station: "bench-1".into(),
+        operator: None,
+    };
+    ledger::SessionStart {
+        key,
+        command: "accept",
+        identity: &id,
+        plan: None,
+        config: "c.toml",
+        config_sha256: "c",
+        dbc_sha256: "d",
+        software: "launchbench test",
+        started_ns,
+    }
+    .row()
+}
+
+fn trial(key: &str, idx: i64, v: f64) -> LedgerRows {
+    LedgerRows {
+        trials: vec![TrialRow {
+            session: key.into(),
+            idx,
+            unit: Some("SN".into()),
+            label: String::new(),
+            uav_mass_kg: 20.0,
+            inflation_pressure_pa: 4e5,
+            fired: true,
+            pass: Some(true),
+            verdict: Some("ok".into()),
+            not_judged: None,
+            release_ns: Some(idx * 1_000_000_000),
+            launch_velocity_mps: Some(v),
+            launch_velocity_u_mps: Some(0.01),
+            twin_launch_velocity_mps: Some(27.0),
+            max_overload_g: None,
+            max_overload_u_g: None,
+            launch_time_s: None,
+            launch_time_u_s: None,
+            cause: None,
+        }],
+        measurements: vec![ledger::MeasurementRow {
+            session: key.into(),
+            trial: idx,
+            name: "launch_velocity".into(),
+            value: v,
+            uncertainty: Some(0.01),
+            unit: "m/s".into(),
+            low: Some(26.0),
+            high: Some(28.0),
+            pass: true,
+        }],
+        ..LedgerRows::default()
+    }
+}
+
+#[test]
+fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
+    let dir = common::scratch("ledger-store");
+    let path = dir.join("l.sqlite");
+    let _ = std::fs::remove_file(&path);
+    let mut l = Ledger::open(&path).unwrap();
+    assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
+    let s = session("k1", "SN", 5);
+    l.begin_session(&s).unwrap();
+    for i in 1..=3 {
+        l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
+    }
+    l.finish_session("k1", "pass", Some(("/r/campaign.mcap", "abc"))).unwrap();
+    drop(l);
+    let l = Ledger::open_existing(&path).unwrap();
+    let sessions = l.sessions(None).unwrap();
+    assert_eq!(sessions.len(), 1);
+    assert_eq!(
+        (sessions[0].outcome.as_str(), sessions[0].recording.as_deref()),
+        ("pass", Some("/r/campaign.mcap"))
+    );
+    let trials = l.trials(&TrialFilter::default()).unwrap();
+    assert_eq!(trials.len(), 3);
+    assert_eq!(trials[2].1, trial("k1", 3, 27.03).trials[0]);
+    assert_eq!(l.measurements(&TrialFilter::default()).unwrap().len(), 3);
+    // The same session again (a rebuild): replaced, not doubled.
+    let mut l = Ledger::open(&path).unwrap();
+    l.begin_session(&s).unwrap();
+    l.add(&trial("k1", 1, 27.5)).unwrap();
+    assert_eq!(l.trials(&TrialFilter::default()).unwrap().len(), 1);
+    assert_eq!(l.measurements(&TrialFilter::default()).unwrap().len(), 1);
+}
+
+#[test]
+fn a_newer_schema_a_foreign_database_and_a_text_file_are_refused() {
+    let dir = common::scratch("ledger-refused");
+    let newer = dir.join("newer.sqlite");
+    let _ = std::fs::remove_file(&newer);
+    drop(Ledger::open(&newer).unwrap());
+    let c = rusqlite::Connection::open(&newer).unwrap();
+    c.execute_batch("PRAGMA user_version = 7").unwrap();
+    drop(c);
+    match Ledger::open(&newer) {
+        Err(LedgerError::Newer { found: 7, .. }) => {}
+        other => panic!("{:?}", other.err()),
+    }
+    let foreign = dir.join("foreign.sqlite");
+    let _ = std::fs::remove_file(&foreign);
+    rusqlite::Connection::open(&foreign)
+        .unwrap()
+        .execute_batch("CREATE TABLE cats (name TEXT)")
+        .unwrap();
+    assert!(matches!(Ledger::open(&foreign), Err(LedgerError::Foreign { .. })));
+    let text = dir.join("notes.txt");
+    std::fs::write(&text, "not a database, but long enough to have a header of its own.....................................................................").unwrap();
+    let e = Ledger::open(&text).err().unwrap().to_string();
+    assert!(e.contains("not a ledger") && !e.contains("long enough"), "{e}");
+    assert!(matches!(
+        Ledger::open_existing(&dir.join("absent.sqlite")),
+        Err(LedgerError::Missing { .. })
+    ));
+    // Through the CLI: exit 2, the file named, nothing of it quoted.
+    let out = bin()
+        .args(["ledger", "units", "--ledger"])
+        .arg(&newer)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("version 7, newer than"), "{err}");
+}
+
+#[test]
+fn two_writers_at_once_lose_nothing() {
+    let dir = common::scratch("ledger-two");
+    let path = dir.join("l.sqlite");
+    let _ = std::fs::remove_file(&path);
+    drop(Ledger::open(&path).unwrap());
+    let writers: Vec<_> = ["a", "b"]
+        .into_iter()
+        .map(|w| {
+            let path = path.clone();
+            std::thread::spawn(move || {
+                // Each its own connection, as two benches' processes would have.
+                let mut l = Ledger::open(&path).unwrap();
+                l.begin_session(&session(w, w, 1)).unwrap();
+                for i in 1..=200 {
+                    l.add(&trial(w, i, 27.0)).unwrap();
+                }
+            })
+        })
+        .collect();
+    for w in writers {
+        w.join().unwrap();
+    }
+    let l = Ledger::open_existing(&path).unwrap();
+    let t = l.trials(&TrialFilter::default()).unwrap();
+    assert_eq!(t.len(), 400);
+    for w in ["a", "b"] {
+        assert_eq!(t.iter().filter(|(s, _)| s.key == w).count(), 200, "{w}");
+    }
+}
+
+fn ledger_json(l: &Path, args: &[&str]) -> (Option<i32>, Value) {
+    let out = bin().arg("ledger").args(args).arg("--ledger").arg(l).arg("--json").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let v = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)));
+    (out.status.code(), v)
+}
+
+/// Every row of a ledger, keys and all (the recording's path aside: two ledgers may index one
+/// recording from different places).
+fn rows(path: &Path) -> (Vec<SessionRow>, Vec<(SessionRow, TrialRow)>, usize, usize) {
+    let l = Ledger::open_existing(path).unwrap();
+    let f = TrialFilter::default();
+    (
+        l.sessions(None).unwrap(),
+        l.trials(&f).unwrap(),
+        l.measurements(&f).unwrap().len(),
+        l.flags().unwrap().len(),
+    )
+}
+
+const PLAN: &str = r#"
+[campaign]
+name = "ledger"
+charge_time_s = 0.2
+pause_s = 0.2
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 400000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 460000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 531000.0
+
+[criteria]
+launch_velocity_min_mps = 10.0
+launch_velocity_max_mps = 40.0
+max_twin_velocity_error_rel = 0.01
+"#;
+
+#[test]
+fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
+    let dir = common::scratch("ledger-live");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "")).unwrap();
+    let live = dir.join("live.sqlite");
+    let rebuilt = dir.join("rebuilt.sqlite");
+    for p in [&live, &rebuilt] {
+        let _ = std::fs::remove_file(p);
+    }
+    let out = bin()
+        .args(["accept", "--iface", "virtual", "--config"])
+        .arg(common::reference())
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--report")
+        .arg(dir.join("r"))
+        .args(["--force", "--unit", "SN-0001", "--station", "bench-7", "--operator", "tester", "--ledger"])
+        .arg(&live)
+        .args(["--fault", "friction:n=400,firing=2"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "the second firing fails: {err}");
+    assert!(err.contains(&format!("ledger: {}", live.display())), "{err}");
+    let (sessions, trials, measurements, flags) = rows(&live);
+    assert_eq!(sessions.len(), 1);
+    let s = &sessions[0];
+    assert_eq!(
+        (s.command.as_str(), s.unit.as_deref(), s.station.as_str(), s.operator.as_deref(), s.outcome.as_str()),
+        ("accept", Some("SN-0001"), "bench-7", Some("tester"), "fail")
+    );
+    assert_eq!(trials.len(), 2);
+    assert_eq!(
+        trials.iter().map(|(_, t)| t.pass).collect::<Vec<_>>(),
+        [Some(true), Some(false)]
+    );
+    assert!(trials[1].1.cause.is_some(), "the faulty firing has a cause: {:?}", trials[1].1);
+    assert_eq!(measurements, 4, "launch velocity (both limits in one) and twin error, per trial");
+    assert!(flags > 0);
+    // The report names the unit too.
+    let report: Value = serde_json::from_slice(&std::fs::read(dir.join("r/report.json")).unwrap()).unwrap();
+    assert_eq!(report["traceability"]["unit"], "SN-0001");
+    // Rebuilt from the recording: the same rows.
+    let out = bin()
+        .args(["ledger", "rebuild"])
+        .arg(dir.join("r"))
+        .arg("--ledger")
+        .arg(&rebuilt)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(rows(&rebuilt), rows(&live));
+    // Rebuilt again into the same ledger: replaced, not doubled.
+    assert!(bin()
+        .args(["ledger", "rebuild"])
+        .arg(dir.join("r/campaign.mcap"))
+        .arg("--ledger")
+        .arg(&rebuilt)
+        .status()
+        .unwrap()
+        .success());
+    assert_eq!(rows(&rebuilt), rows(&live));
+}
+
+#[test]
+fn a_ledger_that_cannot_be_written_does_not_stop_the_campaign() {
+    let dir = common::scratch("ledger-broken");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "").replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 460000.0\n", "")).unwrap();
+    // A directory where the ledger should be.
+    let bad = dir.join("ledger-is-a-dir");
+    std::fs::create_dir_all(&bad).unwrap();
+    let out = bin()
+        .args(["accept", "--iface", "virtual", "--config"])
+        .arg(common::reference())
+        .arg("--plan")
+        .arg(&plan)
+        .arg("--report")
+        .arg(dir.join("r"))
+        .args(["--force", "--unit", "SN-9", "--ledger"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(err.contains("ledger rebuild") && err.contains("rows will be missing"), "{err}");
+    assert!(dir.join("r/campaign.mcap").exists());
+}
+
+/// Three units, four campaigns each of three firings; unit C's extra friction grows by 40 N
+/// from campaign to campaign. Recorded in lock step as `accept` records them, then indexed by
+/// `ledger rebuild`.
+#[test]
+fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
+    let dir = common::scratch("ledger-fleet");
+    let cfg = config::reference();
+    let plan = campaign::parse_plan("fleet.toml", PLAN).unwrap();
+    let day0: i64 = 1_797_000_000_000_000_000;
+    let mut campaigns = 0;
+    for (u, unit) in ["SN-A", "SN-B", "SN-C"].into_iter().enumerate() {
+        for k in 0..4i64 {
+            let started_ns = day0 + (k * 3 + u as i64) * 86_400_000_000_000;
+            let mut faults = Vec::new();
+            if unit == "SN-C" && k > 0 {
+                faults.push(format!("friction:n={}", 40 * k).parse().unwrap());
+            }
+            let opts = LauncherOptions {
+                charge_time_s: plan.charge_time_s,
+                faults,
+                ..LauncherOptions::default()
+            };
+            let id = ledger::Identity {
+                unit: Some(config::Unit {
+                    serial: unit.into(),
+                    part_number: Some("WL-1".into()),
+                    revision: None,
+                }),
+                station: format!("bench-{}", k % 2),
+                operator: None,
+            };
+            let key = ledger::session_key("accept", &[unit, &k.to_string()]);
+            let mut metadata = id.metadata();
+            metadata.extend([
+                ("command", "accept".to_string()),
+                ("started_ns", started_ns.to_string()),
+                ("session", key),
+            ]);
+            let info = RecordingInfo {
+                config_name: "reference".into(),
+                config_text: cfg.text.clone(),
+                dbc_text: cfg.bus.dbc_text.clone(),
+                interface: "lockstep".into(),
+                metadata,
+                ..RecordingInfo::default()
+            };
+            let mcap = dir.join(format!("{unit}-{k}.mcap"));
+            // A plant like the twin but for small unit-to-unit differences in efficiency.
+            let plant = config::parse(
+                "plant",
+                config::REFERENCE_TOML,
+                &[format!("cylinder.efficiency={}", [0.9, 0.901, 0.899][u])
+                    .parse::<Override>()
+                    .unwrap()],
+            )
+            .unwrap();
+            common::campaign::record(&cfg, &plant, plan.clone(), opts, &mcap, info, None);
+            campaigns += 1;
+        }
+    }
+    let l = dir.join("fleet.sqlite");
+    let _ = std::fs::remove_file(&l);
+    let (code, v) = ledger_json(&l, &["rebuild", dir.to_str().unwrap()]);
+    assert_eq!((code, v["sessions"].as_u64()), (Some(0), Some(campaigns)), "{v}");
+    let (_, units) = ledger_json(&l, &["units"]);
+    assert_eq!(units.as_array().unwrap().len(), 3, "{units}");
+    // Yield by plan: A and B pass their first campaign; C's first (no fault yet) too, but it
+    // fails later ones.
+    let (_, y) = ledger_json(&l, &["yield"]);
+    let y = &y[0];
+    assert_eq!((y["units"].as_u64(), y["first_pass"].as_u64()), (Some(3), Some(3)), "{y}");
+    assert!(y["attempts"].as_u64() == Some(12), "{y}");
+    let (_, cap) = ledger_json(&l, &["capability"]);
+    let tw = cap
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == "twin_velocity_error")
+        .expect("the twin error's capability");
+    assert_eq!(tw["capability"]["n"].as_u64(), Some(36), "{tw}");
+    // The growing fault spreads the twin error far beyond its limit: not capable.
+    assert!(tw["capability"]["cpk"].as_f64().unwrap() < 1.0, "{tw}");
+    // Drift: C's twin error falls campaign after campaign; A's and B's do not.
+    let drifting = |unit: &str| {
+        let (code, d) = ledger_json(&l, &["drift", unit]);
+        let row = d
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["name"] == "twin_error_rel")
+            .cloned()
+            .unwrap_or_else(|| panic!("{d}"));
+        (code, row["trend"]["drifting"].as_bool().unwrap(), row["trend"]["slope"].as_f64().unwrap())
+    };
+    let (code, c, slope) = drifting("SN-C");
+    assert!(c && slope < 0.0 && code == Some(1), "C drifts slower: {slope}");
+    for unit in ["SN-A", "SN-B"] {
+        let (code, d, slope) = drifting(unit);
+        assert!(!d && code == Some(0), "{unit} does not drift ({slope})");
+    }
+    // The control chart of the twin error over unit C's trials breaks a rule.
+    let (_, chart) = ledger_json(&l, &["control", "twin_error_rel", "--unit", "SN-C"]);
+    let points = chart["chart"]["points"].as_array().unwrap();
+    assert_eq!(points.len(), 12);
+    assert!(
+        points.iter().any(|p| !p["violations"].as_array().unwrap().is_empty()),
+        "{chart}"
+    );
+    // History: every trial of one unit, oldest first.
+    let (_, h) = ledger_json(&l, &["history", "SN-B"]);
+    let starts: Vec<i64> = h
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["session"]["started_ns"].as_i64().unwrap())
+        .collect();
+    assert_eq!(starts.len(), 12);
+    assert!(starts.windows(2).all(|w| w[0] <= w[1]));
+}
