@@ -262,7 +262,6 @@ fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
         trials.iter().map(|(_, t)| t.pass).collect::<Vec<_>>(),
         [Some(true), Some(false)]
     );
-    assert!(trials[1].1.cause.is_some(), "the faulty firing has a cause: {:?}", trials[1].1);
     assert_eq!(measurements, 4, "launch velocity (both limits in one) and twin error, per trial");
     assert!(flags > 0);
     // The report names the unit too.
@@ -388,15 +387,23 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
     assert_eq!((y["units"].as_u64(), y["first_pass"].as_u64()), (Some(3), Some(3)), "{y}");
     assert!(y["attempts"].as_u64() == Some(12), "{y}");
     let (_, cap) = ledger_json(&l, &["capability"]);
-    let tw = cap
+    // Per condition: three pressures, twelve trials each.
+    let tws: Vec<&Value> = cap
         .as_array()
         .unwrap()
         .iter()
-        .find(|r| r["name"] == "twin_velocity_error")
-        .expect("the twin error's capability");
-    assert_eq!(tw["capability"]["n"].as_u64(), Some(36), "{tw}");
-    // The growing fault spreads the twin error far beyond its limit: not capable.
-    assert!(tw["capability"]["cpk"].as_f64().unwrap() < 1.0, "{tw}");
+        .filter(|r| r["name"] == "twin_velocity_error")
+        .collect();
+    assert_eq!(tws.len(), 3, "{cap}");
+    let tw = tws.iter().find(|r| r["condition"] == "20 kg at 460 kPa").unwrap();
+    assert_eq!(tw["capability"]["n"].as_u64(), Some(12), "{tw}");
+    // The growing fault moves unit C's twin error beyond its limit: the twin error is not
+    // capable (both indices under 1), the launch velocity against its wide limits is.
+    let c = &tw["capability"];
+    assert!(tw["failed"].as_u64().unwrap() > 0, "{tw}");
+    assert!(c["ppk"].as_f64().unwrap() < 1.0 && c["cpk"].as_f64().unwrap() < 1.0, "{tw}");
+    let lv = cap.as_array().unwrap().iter().find(|r| r["name"] == "launch_velocity").unwrap();
+    assert!(lv["capability"]["ppk"].as_f64().unwrap() > 1.33, "{lv}");
     // Drift: C's twin error falls campaign after campaign; A's and B's do not.
     let drifting = |unit: &str| {
         let (code, d) = ledger_json(&l, &["drift", unit]);

@@ -142,10 +142,13 @@ pub fn first_pass_yield(sessions: &[SessionRow], by: GroupBy) -> Vec<YieldRow> {
     stats::first_pass_yield(&attempts)
 }
 
-/// One measured figure's capability over the trials of one plan.
+/// One measured figure's capability over the trials of one plan at one of its conditions.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct CapabilityRow {
     pub plan: String,
+    /// The planned trial's inputs (its label, e.g. `20 kg at 460 kPa`): a figure such as the
+    /// launch velocity depends on them, so trials of different inputs are not one process.
+    pub condition: String,
     pub name: String,
     pub unit: String,
     /// Trials that failed the figure's limits.
@@ -153,15 +156,24 @@ pub struct CapabilityRow {
     pub capability: Capability,
 }
 
-/// Capability of every figure with limits, per plan (and per limits, if a plan's changed),
-/// over the `accept` sessions' trials in time order; sorted by Cpk, worst first (a figure
-/// whose Cpk cannot be computed last).
-pub fn capability(measurements: &[(SessionRow, MeasurementRow)]) -> Vec<CapabilityRow> {
-    type Key = (String, String, String, Option<u64>, Option<u64>);
+/// Capability of every figure with limits, per plan and planned condition (and per limits, if
+/// a plan's changed), over the `accept` sessions' trials in time order; sorted by Cpk, worst
+/// first (a figure whose Cpk cannot be computed last). `conditions`: each trial's condition,
+/// by (session, trial).
+pub fn capability(
+    measurements: &[(SessionRow, MeasurementRow)],
+    trials: &[(SessionRow, TrialRow)],
+) -> Vec<CapabilityRow> {
+    let condition: BTreeMap<(&str, i64), String> = trials
+        .iter()
+        .map(|(s, t)| ((s.key.as_str(), t.idx), condition_of(t)))
+        .collect();
+    type Key = (String, String, String, String, Option<u64>, Option<u64>);
     let mut groups: BTreeMap<Key, Vec<&MeasurementRow>> = BTreeMap::new();
     for (s, m) in measurements.iter().filter(|(s, _)| s.command == JUDGING_COMMAND) {
         let k = (
             group_of(s, GroupBy::Plan),
+            condition.get(&(s.key.as_str(), m.trial)).cloned().unwrap_or_default(),
             m.name.clone(),
             m.unit.clone(),
             m.low.map(f64::to_bits),
@@ -171,11 +183,12 @@ pub fn capability(measurements: &[(SessionRow, MeasurementRow)]) -> Vec<Capabili
     }
     let mut rows: Vec<CapabilityRow> = groups
         .into_iter()
-        .filter_map(|((plan, name, unit, ..), ms)| {
+        .filter_map(|((plan, condition, name, unit, ..), ms)| {
             let values: Vec<f64> = ms.iter().map(|m| m.value).collect();
             let cap = stats::capability(&values, ms[0].low, ms[0].high)?;
             Some(CapabilityRow {
                 plan,
+                condition,
                 name,
                 unit,
                 failed: ms.iter().filter(|m| !m.pass).count(),
@@ -188,6 +201,15 @@ pub fn capability(measurements: &[(SessionRow, MeasurementRow)]) -> Vec<Capabili
         k(a).total_cmp(&k(b)).then_with(|| a.name.cmp(&b.name))
     });
     rows
+}
+
+/// A trial's planned condition: its label, or its inputs where it has none.
+pub fn condition_of(t: &TrialRow) -> String {
+    if t.label.is_empty() {
+        format!("{} kg at {:.0} kPa", t.uav_mass_kg, t.inflation_pressure_pa * 1e-3)
+    } else {
+        t.label.clone()
+    }
 }
 
 /// The figures a control chart can be drawn of: every measurement name, and the trials'
@@ -289,9 +311,10 @@ pub struct DriftRow {
     pub trend: Trend,
 }
 
-/// A unit's drift: its twin error and launch velocity trial after trial, and each identified
-/// parameter fit after fit, each with the trend test at `alpha`. A quantity with fewer than
-/// three values has no row.
+/// A unit's drift: its twin error (measured − twin launch velocity over the twin's, which
+/// takes out the trials' different inputs) trial after trial, and each identified parameter
+/// fit after fit, each with the trend test at `alpha`. A quantity with fewer than three values
+/// has no row.
 pub fn drift(
     serial: &str,
     trials: &[(SessionRow, TrialRow)],
@@ -304,7 +327,7 @@ pub fn drift(
         .filter(|(s, t)| s.command == JUDGING_COMMAND && t.unit.as_deref() == Some(serial))
         .map(|(_, t)| t)
         .collect();
-    for (name, unit) in [("twin_error_rel", ""), ("launch_velocity_mps", "m/s")] {
+    for (name, unit) in [("twin_error_rel", "")] {
         let y: Vec<f64> = mine.iter().filter_map(|t| trial_figure(t, name)).collect();
         let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
         if let Some(trend) = stats::trend(&x, &y, alpha) {

@@ -80,7 +80,7 @@ enum What {
         #[arg(long, value_enum, default_value = "plan")]
         by: By,
     },
-    /// Process capability of every figure with limits, per plan: n, mean, σ within (moving
+    /// Process capability of every figure with limits, per plan and planned condition: n, mean, σ within (moving
     /// range) and overall, Cp/Cpk and Pp/Ppk, Cpk's lower 95 % bound (Bissell); worst Cpk first.
     Capability,
     /// An individuals and moving-range chart of one figure over the campaigns' trials, with
@@ -92,8 +92,8 @@ enum What {
         #[arg(long, value_name = "SERIAL")]
         unit: Option<String>,
     },
-    /// A unit's drift over its life: its twin error and launch velocity trial after trial, and
-    /// each identified parameter fit after fit, with a trend test (least squares and
+    /// A unit's drift over its life: its twin error trial after trial, and each identified
+    /// parameter fit after fit, with a trend test (least squares and
     /// Mann–Kendall both rejecting at --alpha).
     Drift {
         serial: String,
@@ -212,7 +212,8 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             )
         }
         What::Capability => {
-            let rows = analysis::capability(&l.measurements(&TrialFilter::default())?);
+            let f = TrialFilter::default();
+            let rows = analysis::capability(&l.measurements(&f)?, &l.trials(&f)?);
             if fmt == Format::Json {
                 return json(&rows);
             }
@@ -221,7 +222,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             table(
                 fmt,
                 &[
-                    "plan", "figure", "unit", "n", "failed", "mean", "σ within", "σ overall", "LSL", "USL", "Cp", "Cpk",
+                    "plan", "condition", "figure", "unit", "n", "failed", "mean", "σ within", "σ overall", "LSL", "USL", "Cp", "Cpk",
                     "Cpk ≥ (95 %)", "Pp", "Ppk",
                 ],
                 rows.iter()
@@ -229,6 +230,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                         let c = &r.capability;
                         vec![
                             r.plan.clone(),
+                            r.condition.clone(),
                             r.name.clone(),
                             r.unit.clone(),
                             c.n.to_string(),
