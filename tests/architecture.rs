@@ -90,9 +90,9 @@ const LAYERS: [(&str, &[&str]); 15] = [
     ("replay", &["bench", "can", "config", "topics"]),
     ("identify", &["bench", "can", "config", "model", "protocol", "replay"]),
     ("survey", &["can", "protocol"]),
-    // The ledger's rows come from judged campaigns; its statistics use the bench's quantiles
+    // The ledger's rows come from judged campaigns and fits; its statistics use the bench's quantiles
     // and the power run's binomial intervals.
-    ("ledger", &["bench", "campaign", "config", "power"]),
+    ("ledger", &["bench", "campaign", "config", "identify", "power"]),
     (
         "power",
         &[

@@ -10,20 +10,17 @@
 
 mod common;
 
-use launchbench::bench::{Record, TrialSummary};
-use launchbench::campaign::{self, Campaign, Unattended};
-use launchbench::can::candump;
+use launchbench::bench::TrialSummary;
+use launchbench::campaign;
 use launchbench::config::{self, BenchConfig, Override};
 use launchbench::identify::{self, FitOptions, TrialData, DEFAULT_FREE};
-use launchbench::launcher::{LauncherOptions, VirtualLauncher};
-use launchbench::lockstep::Lockstep;
+use launchbench::launcher::LauncherOptions;
 use launchbench::replay;
 use launchbench::shell::reader;
-use launchbench::shell::recorder::{Recorder, RecordingInfo, SessionStats};
+use launchbench::shell::recorder::RecordingInfo;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-use std::time::Duration;
 
 const PLAN: &str = r#"
 [campaign]

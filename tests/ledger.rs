@@ -89,7 +89,8 @@ fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
     for i in 1..=3 {
         l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
     }
-    l.finish_session("k1", "pass", Some(("/r/campaign.mcap", "abc"))).unwrap();
+    l.finish_session("k1", "pass", Some(("/r/campaign.mcap", "abc")))
+        .unwrap();
     drop(l);
     let l = Ledger::open_existing(&path).unwrap();
     let sessions = l.sessions(None).unwrap();
@@ -181,10 +182,17 @@ fn two_writers_at_once_lose_nothing() {
 }
 
 fn ledger_json(l: &Path, args: &[&str]) -> (Option<i32>, Value) {
-    let out = bin().arg("ledger").args(args).arg("--ledger").arg(l).arg("--json").output().unwrap();
+    let out = bin()
+        .arg("ledger")
+        .args(args)
+        .arg("--ledger")
+        .arg(l)
+        .arg("--json")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    let v = serde_json::from_str(&text)
-        .unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)));
+    let v =
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}\n{}", String::from_utf8_lossy(&out.stderr)));
     (out.status.code(), v)
 }
 
@@ -229,7 +237,11 @@ max_twin_velocity_error_rel = 0.01
 fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
     let dir = common::scratch("ledger-live");
     let plan = dir.join("plan.toml");
-    std::fs::write(&plan, PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "")).unwrap();
+    std::fs::write(
+        &plan,
+        PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", ""),
+    )
+    .unwrap();
     let live = dir.join("live.sqlite");
     let rebuilt = dir.join("rebuilt.sqlite");
     for p in [&live, &rebuilt] {
@@ -242,7 +254,16 @@ fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
         .arg(&plan)
         .arg("--report")
         .arg(dir.join("r"))
-        .args(["--force", "--unit", "SN-0001", "--station", "bench-7", "--operator", "tester", "--ledger"])
+        .args([
+            "--force",
+            "--unit",
+            "SN-0001",
+            "--station",
+            "bench-7",
+            "--operator",
+            "tester",
+            "--ledger",
+        ])
         .arg(&live)
         .args(["--fault", "friction:n=400,firing=2"])
         .output()
@@ -254,7 +275,13 @@ fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
     assert_eq!(sessions.len(), 1);
     let s = &sessions[0];
     assert_eq!(
-        (s.command.as_str(), s.unit.as_deref(), s.station.as_str(), s.operator.as_deref(), s.outcome.as_str()),
+        (
+            s.command.as_str(),
+            s.unit.as_deref(),
+            s.station.as_str(),
+            s.operator.as_deref(),
+            s.outcome.as_str()
+        ),
         ("accept", Some("SN-0001"), "bench-7", Some("tester"), "fail")
     );
     assert_eq!(trials.len(), 2);
@@ -262,7 +289,10 @@ fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
         trials.iter().map(|(_, t)| t.pass).collect::<Vec<_>>(),
         [Some(true), Some(false)]
     );
-    assert_eq!(measurements, 4, "launch velocity (both limits in one) and twin error, per trial");
+    assert_eq!(
+        measurements, 4,
+        "launch velocity (both limits in one) and twin error, per trial"
+    );
     assert!(flags > 0);
     // The report names the unit too.
     let report: Value = serde_json::from_slice(&std::fs::read(dir.join("r/report.json")).unwrap()).unwrap();
@@ -293,7 +323,12 @@ fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
 fn a_ledger_that_cannot_be_written_does_not_stop_the_campaign() {
     let dir = common::scratch("ledger-broken");
     let plan = dir.join("plan.toml");
-    std::fs::write(&plan, PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "").replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 460000.0\n", "")).unwrap();
+    std::fs::write(
+        &plan,
+        PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "")
+            .replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 460000.0\n", ""),
+    )
+    .unwrap();
     // A directory where the ledger should be.
     let bad = dir.join("ledger-is-a-dir");
     std::fs::create_dir_all(&bad).unwrap();
@@ -310,7 +345,10 @@ fn a_ledger_that_cannot_be_written_does_not_stop_the_campaign() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
-    assert!(err.contains("ledger rebuild") && err.contains("rows will be missing"), "{err}");
+    assert!(
+        err.contains("ledger rebuild") && err.contains("rows will be missing"),
+        "{err}"
+    );
     assert!(dir.join("r/campaign.mcap").exists());
 }
 
@@ -384,7 +422,11 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
     // fails later ones.
     let (_, y) = ledger_json(&l, &["yield"]);
     let y = &y[0];
-    assert_eq!((y["units"].as_u64(), y["first_pass"].as_u64()), (Some(3), Some(3)), "{y}");
+    assert_eq!(
+        (y["units"].as_u64(), y["first_pass"].as_u64()),
+        (Some(3), Some(3)),
+        "{y}"
+    );
     assert!(y["attempts"].as_u64() == Some(12), "{y}");
     let (_, cap) = ledger_json(&l, &["capability"]);
     // Per condition: three pressures, twelve trials each.
@@ -401,8 +443,16 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
     // capable (both indices under 1), the launch velocity against its wide limits is.
     let c = &tw["capability"];
     assert!(tw["failed"].as_u64().unwrap() > 0, "{tw}");
-    assert!(c["ppk"].as_f64().unwrap() < 1.0 && c["cpk"].as_f64().unwrap() < 1.0, "{tw}");
-    let lv = cap.as_array().unwrap().iter().find(|r| r["name"] == "launch_velocity").unwrap();
+    assert!(
+        c["ppk"].as_f64().unwrap() < 1.0 && c["cpk"].as_f64().unwrap() < 1.0,
+        "{tw}"
+    );
+    let lv = cap
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == "launch_velocity")
+        .unwrap();
     assert!(lv["capability"]["ppk"].as_f64().unwrap() > 1.33, "{lv}");
     // Drift: C's twin error falls campaign after campaign; A's and B's do not.
     let drifting = |unit: &str| {
@@ -414,7 +464,11 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
             .find(|r| r["name"] == "twin_error_rel")
             .cloned()
             .unwrap_or_else(|| panic!("{d}"));
-        (code, row["trend"]["drifting"].as_bool().unwrap(), row["trend"]["slope"].as_f64().unwrap())
+        (
+            code,
+            row["trend"]["drifting"].as_bool().unwrap(),
+            row["trend"]["slope"].as_f64().unwrap(),
+        )
     };
     let (code, c, slope) = drifting("SN-C");
     assert!(c && slope < 0.0 && code == Some(1), "C drifts slower: {slope}");
@@ -422,6 +476,34 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
         let (code, d, slope) = drifting(unit);
         assert!(!d && code == Some(0), "{unit} does not drift ({slope})");
     }
+    // Unit C's twin fitted to each campaign (`identify`, the unit from the recordings): the
+    // fits go to the ledger, and drift lists each parameter fit after fit.
+    for k in 0..4 {
+        let out = bin()
+            .args(["identify", "--config"])
+            .arg(common::reference())
+            .arg(dir.join(format!("SN-C-{k}.mcap")))
+            .arg("--ledger")
+            .arg(&l)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let (_, d) = ledger_json(&l, &["drift", "SN-C"]);
+    let fits: Vec<&Value> = d
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["over"] == "session")
+        .collect();
+    assert_eq!(fits.len(), 2, "two free parameters: {d}");
+    assert!(fits.iter().all(|r| r["trend"]["n"] == 4), "{d}");
+    // The growing friction is seen by the fit: the friction coefficient rises fit after fit.
+    let mu = fits
+        .iter()
+        .find(|r| r["name"] == "friction.slider_rail")
+        .expect("the rail friction's fits");
+    assert!(mu["last"].as_f64().unwrap() > mu["first"].as_f64().unwrap(), "{mu}");
     // The control chart of the twin error over unit C's trials breaks a rule.
     let (_, chart) = ledger_json(&l, &["control", "twin_error_rel", "--unit", "SN-C"]);
     let points = chart["chart"]["points"].as_array().unwrap();

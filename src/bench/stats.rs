@@ -175,7 +175,10 @@ fn ln_gamma(x: f64) -> f64 {
     }
     let x = x - 1.0;
     let t = x + 7.5;
-    let sum = G[1..].iter().enumerate().fold(G[0], |s, (i, g)| s + g / (x + i as f64 + 1.0));
+    let sum = G[1..]
+        .iter()
+        .enumerate()
+        .fold(G[0], |s, (i, g)| s + g / (x + i as f64 + 1.0));
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + sum.ln()
 }
 
@@ -200,8 +203,16 @@ mod tests {
         // in closed form, tan(π(½ − p)) and (1 − 2p)/√(2p(1 − p))).
         let close = |got: f64, want: f64, rel: f64| assert!((got / want - 1.0).abs() < rel, "{got} vs {want}");
         close(t_upper_quantile(0.025, 1.0), (std::f64::consts::PI * 0.475).tan(), 1e-9);
-        close(t_upper_quantile(0.025, 2.0), 0.95 / (2.0 * 0.025 * 0.975_f64).sqrt(), 1e-9);
-        close(t_upper_quantile(5e-4, 2.0), 0.999 / (2.0 * 5e-4 * 0.9995_f64).sqrt(), 1e-9);
+        close(
+            t_upper_quantile(0.025, 2.0),
+            0.95 / (2.0 * 0.025 * 0.975_f64).sqrt(),
+            1e-9,
+        );
+        close(
+            t_upper_quantile(5e-4, 2.0),
+            0.999 / (2.0 * 5e-4 * 0.9995_f64).sqrt(),
+            1e-9,
+        );
         close(t_upper_quantile(0.025, 3.0), 3.182_446, 1e-5);
         close(t_upper_quantile(0.005, 5.0), 4.032_143, 1e-5);
         close(t_upper_quantile(0.975, 3.0), -3.182_446, 1e-5);

@@ -212,16 +212,30 @@ fn judge_excusing(
             let v_u = Some(t.launch_velocity_u_mps);
             if let Some(lo) = criteria.launch_velocity_min_mps {
                 out.push(
-                    c("launch_velocity_min", v, format!("≥ {lo}"), "m/s", v >= lo, String::new())
-                        .bounds(Some(lo), None)
-                        .of("launch_velocity", v_u),
+                    c(
+                        "launch_velocity_min",
+                        v,
+                        format!("≥ {lo}"),
+                        "m/s",
+                        v >= lo,
+                        String::new(),
+                    )
+                    .bounds(Some(lo), None)
+                    .of("launch_velocity", v_u),
                 );
             }
             if let Some(hi) = criteria.launch_velocity_max_mps {
                 out.push(
-                    c("launch_velocity_max", v, format!("≤ {hi}"), "m/s", v <= hi, String::new())
-                        .bounds(None, Some(hi))
-                        .of("launch_velocity", v_u),
+                    c(
+                        "launch_velocity_max",
+                        v,
+                        format!("≤ {hi}"),
+                        "m/s",
+                        v <= hi,
+                        String::new(),
+                    )
+                    .bounds(None, Some(hi))
+                    .of("launch_velocity", v_u),
                 );
             }
             // |value| ≤ limit: both bounds.
@@ -346,7 +360,10 @@ fn finish(
                 "0".into(),
                 "frames",
                 n == 0,
-                format!("kernel {}, recorder {}", counters.kernel_dropped, counters.recorder_dropped),
+                format!(
+                    "kernel {}, recorder {}",
+                    counters.kernel_dropped, counters.recorder_dropped
+                ),
             )
             .bounds(None, Some(0.0)),
         );

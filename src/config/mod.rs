@@ -14,8 +14,8 @@ mod check;
 mod overrides;
 pub mod params;
 mod raw;
-mod write;
 pub mod unit;
+mod write;
 
 pub use bus::DbcLoader;
 pub use check::Location;
@@ -96,7 +96,11 @@ fn unit(ctx: &Ctx, raw: Option<&raw::RawUnit>) -> Result<Option<Unit>, ConfigErr
     };
     Ok(Some(Unit {
         serial: text("unit.serial", &raw.serial)?,
-        part_number: raw.part_number.as_ref().map(|v| text("unit.part_number", v)).transpose()?,
+        part_number: raw
+            .part_number
+            .as_ref()
+            .map(|v| text("unit.part_number", v))
+            .transpose()?,
         revision: raw.revision.as_ref().map(|v| text("unit.revision", v)).transpose()?,
     }))
 }

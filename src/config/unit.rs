@@ -23,10 +23,7 @@ pub fn identity_refused(text: &str) -> Option<String> {
     } else if text.trim() != text {
         Some("begins or ends with white space".into())
     } else if text.chars().any(char::is_control) {
-        Some(format!(
-            "holds a control character ({})",
-            crate::excerpt::excerpt(text)
-        ))
+        Some(format!("holds a control character ({})", crate::excerpt::excerpt(text)))
     } else {
         None
     }

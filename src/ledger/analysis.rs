@@ -126,7 +126,13 @@ pub fn first_pass_yield(sessions: &[SessionRow], by: GroupBy) -> Vec<YieldRow> {
         .collect();
     let keys: Vec<String> = judged
         .iter()
-        .map(|s| format!("{}\u{0}{}", s.unit.as_deref().unwrap_or(""), s.plan_sha256.as_deref().unwrap_or("")))
+        .map(|s| {
+            format!(
+                "{}\u{0}{}",
+                s.unit.as_deref().unwrap_or(""),
+                s.plan_sha256.as_deref().unwrap_or("")
+            )
+        })
         .collect();
     let attempts: Vec<Attempt> = judged
         .iter()
@@ -254,7 +260,11 @@ pub struct SeriesPoint {
 /// `name`'s values over the given trials and measurements, in time order: a measurement's
 /// name, or a trial figure of [`TRIAL_FIGURES`]. Campaigns (`accept`) only, so a re-judged
 /// replay does not count a firing twice. None for a name that is neither.
-pub fn series(name: &str, trials: &[(SessionRow, TrialRow)], measurements: &[(SessionRow, MeasurementRow)]) -> Option<Series> {
+pub fn series(
+    name: &str,
+    trials: &[(SessionRow, TrialRow)],
+    measurements: &[(SessionRow, MeasurementRow)],
+) -> Option<Series> {
     let points: Vec<SeriesPoint> = if TRIAL_FIGURES.contains(&name) {
         trials
             .iter()
@@ -327,19 +337,18 @@ pub fn drift(
         .filter(|(s, t)| s.command == JUDGING_COMMAND && t.unit.as_deref() == Some(serial))
         .map(|(_, t)| t)
         .collect();
-    for (name, unit) in [("twin_error_rel", "")] {
-        let y: Vec<f64> = mine.iter().filter_map(|t| trial_figure(t, name)).collect();
-        let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
-        if let Some(trend) = stats::trend(&x, &y, alpha) {
-            out.push(DriftRow {
-                name: name.to_string(),
-                unit: unit.to_string(),
-                over: "trial",
-                first: y[0],
-                last: y[y.len() - 1],
-                trend,
-            });
-        }
+    let name = "twin_error_rel";
+    let y: Vec<f64> = mine.iter().filter_map(|t| trial_figure(t, name)).collect();
+    let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
+    if let Some(trend) = stats::trend(&x, &y, alpha) {
+        out.push(DriftRow {
+            name: name.to_string(),
+            unit: String::new(),
+            over: "trial",
+            first: y[0],
+            last: y[y.len() - 1],
+            trend,
+        });
     }
     let mut by_key: BTreeMap<(&str, &str), Vec<f64>> = BTreeMap::new();
     for (_, p) in parameters.iter().filter(|(_, p)| p.unit.as_deref() == Some(serial)) {

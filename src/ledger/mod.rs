@@ -8,6 +8,6 @@ pub mod rows;
 pub mod stats;
 
 pub use rows::{
-    campaign_outcome, campaign_rows, run_rows, session_key, verdict_name, FlagRow, Identity, LedgerRows, MeasurementRow,
-    ParameterRow, SessionRow, SessionStart, TrialRow, IDENTITY_KEYS,
+    campaign_outcome, campaign_rows, run_rows, session_key, verdict_name, FlagRow, Identity, LedgerRows,
+    MeasurementRow, ParameterRow, SessionRow, SessionStart, TrialRow, IDENTITY_KEYS,
 };

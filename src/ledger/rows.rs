@@ -402,6 +402,39 @@ pub fn campaign_rows(session: &str, unit: Option<&str>, r: &TrialResult) -> Ledg
     }
 }
 
+/// The rows of a fit's identified parameters (`identify`): value, standard error, SI unit.
+pub fn fit_rows(session: &str, unit: Option<&str>, params: &[crate::identify::FittedParam]) -> LedgerRows {
+    LedgerRows {
+        parameters: params
+            .iter()
+            .map(|p| ParameterRow {
+                session: session.to_string(),
+                unit: unit.map(str::to_string),
+                key: p.name.clone(),
+                value: p.value,
+                std_error: p.standard_error,
+                si_unit: crate::config::param(&p.name).map_or("", |r| r.unit).to_string(),
+            })
+            .collect(),
+        ..LedgerRows::default()
+    }
+}
+
+/// The unit several recordings share (a fit's inputs), if they all name the same one; an
+/// error names the two that differ.
+pub fn shared_unit(recordings: &[Identity]) -> Result<Option<Unit>, String> {
+    let mut units = recordings.iter().filter_map(|i| i.unit.as_ref());
+    let Some(first) = units.next() else { return Ok(None) };
+    match units.find(|u| u.serial != first.serial) {
+        Some(other) => Err(format!(
+            "the recordings are of two units, {} and {}: a fit is one unit's (give --unit to name it anyway)",
+            crate::excerpt::escape(&first.serial),
+            crate::excerpt::escape(&other.serial)
+        )),
+        None => Ok(Some(first.clone())),
+    }
+}
+
 /// A verdict's name, as recordings and reports spell it.
 pub fn verdict_name(v: crate::bench::Verdict) -> &'static str {
     use crate::bench::Verdict as V;
@@ -461,9 +494,14 @@ mod tests {
             .contains("unit SN-1's"));
         let id = Identity::resolve(None, Some("SN-9"), Some("bench-2"), "h", None).unwrap();
         assert_eq!((id.serial(), id.station.as_str()), (Some("SN-9"), "bench-2"));
-        assert!(Identity::resolve(None, Some(""), None, "h", None).unwrap_err().starts_with("--unit"));
+        assert!(Identity::resolve(None, Some(""), None, "h", None)
+            .unwrap_err()
+            .starts_with("--unit"));
         assert!(Identity::resolve(None, None, Some("a\u{7}"), "h", None).is_err());
-        assert_eq!(Identity::resolve(None, None, None, "", None).unwrap().station, "unknown");
+        assert_eq!(
+            Identity::resolve(None, None, None, "", None).unwrap().station,
+            "unknown"
+        );
     }
 
     #[test]

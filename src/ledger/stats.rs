@@ -449,6 +449,16 @@ pub fn trend(x: &[f64], y: &[f64], alpha: f64) -> Option<Trend> {
     })
 }
 
+/// Whether the Mann–Kendall test of `n` untied values can reject at all at `alpha`: its
+/// largest |Z|, (n(n−1)/2 − 1)/√(n(n−1)(2n+5)/18) for a strictly monotone series, reaches
+/// the two-sided normal quantile. Four values never can at α = 0.01 (Z ≤ 1.70).
+pub fn mann_kendall_can_reject(n: usize, alpha: f64) -> bool {
+    let n = n as f64;
+    let s_max = n * (n - 1.0) / 2.0 - 1.0;
+    let sd = (n * (n - 1.0) * (2.0 * n + 5.0) / 18.0).sqrt();
+    n >= 3.0 && s_max / sd >= normal_upper_quantile(alpha / 2.0)
+}
+
 /// Kendall's S of (x, y) and its variance under no association, with the tie corrections.
 fn mann_kendall(x: &[f64], y: &[f64]) -> (i64, f64) {
     let sgn = |d: f64| (d > 0.0) as i64 - (d < 0.0) as i64;
@@ -902,6 +912,13 @@ mod tests {
         assert!(close(t.mann_kendall_z, 4.899087, 1e-6), "{t:?}");
         assert!(t.slope < 0.0 && t.t.abs() < t_upper_quantile(0.025, 18.0), "{t:?}");
         assert!(!t.drifting);
+    }
+
+    #[test]
+    fn mann_kendall_needs_enough_values_to_reject() {
+        // n = 4: S ≤ 6, var = 4·3·13/18 = 8.667, Z ≤ 5/2.944 = 1.70; n = 6: Z ≤ 14/5.323 = 2.63.
+        assert!(!mann_kendall_can_reject(4, 0.01) && mann_kendall_can_reject(4, 0.1));
+        assert!(!mann_kendall_can_reject(5, 0.01) && mann_kendall_can_reject(6, 0.01));
     }
 
     #[test]

@@ -40,9 +40,8 @@ pub fn record(
         Duration::from_millis(100),
     )
     .unwrap();
-    let mut log = log.map(|p| {
-        candump::LogWriter::new(std::io::BufWriter::new(std::fs::File::create(p).unwrap()), "can0")
-    });
+    let mut log =
+        log.map(|p| candump::LogWriter::new(std::io::BufWriter::new(std::fs::File::create(p).unwrap()), "can0"));
     let n = plan.trials.len();
     let mut campaign = Campaign::new(plan, Box::new(Unattended));
     let mut frames = 0u64;

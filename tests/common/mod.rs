@@ -8,9 +8,15 @@ pub mod campaign;
 #[cfg(feature = "vcan-tests")]
 pub mod vcan;
 
-/// The `launchbench` binary cargo built for these tests.
+/// The `launchbench` binary cargo built for these tests, its default ledger a file of this
+/// test process (never the repository's working directory).
 pub fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_launchbench"))
+    let mut c = Command::new(env!("CARGO_BIN_EXE_launchbench"));
+    c.env(
+        "LAUNCHBENCH_LEDGER",
+        std::env::temp_dir().join(format!("launchbench-ledger-{}.sqlite", std::process::id())),
+    );
+    c
 }
 
 /// A file of the repository.

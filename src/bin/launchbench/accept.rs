@@ -154,18 +154,20 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100), a.out.force)?;
     let ledger = a.ledger.writer();
     if let Some(w) = &ledger {
-        w.session(launchbench::ledger::SessionStart {
-            key: &key,
-            command: "accept",
-            identity: &identity,
-            plan: Some(&plan),
-            config: &cfg.origin,
-            config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
-            dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
-            software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
-            started_ns: started_ns as i64,
-        }
-        .row());
+        w.session(
+            launchbench::ledger::SessionStart {
+                key: &key,
+                command: "accept",
+                identity: &identity,
+                plan: Some(&plan),
+                config: &cfg.origin,
+                config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
+                dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
+                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+                started_ns: started_ns as i64,
+            }
+            .row(),
+        );
     }
     let mut campaign = Campaign::new(plan, operator);
     let bus = if virtual_launcher {
@@ -189,8 +191,12 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     } else {
         tokio::runtime::Builder::new_current_thread().enable_all().build()?
     };
-    let mut ledgered =
-        launchbench::shell::ledger::writer::LedgeredCampaign::new(&mut campaign, ledger.as_ref(), &key, identity.serial());
+    let mut ledgered = launchbench::shell::ledger::writer::LedgeredCampaign::new(
+        &mut campaign,
+        ledger.as_ref(),
+        &key,
+        identity.serial(),
+    );
     let outcome = rt
         .block_on(async {
             let session = Session::open(SessionOptions {

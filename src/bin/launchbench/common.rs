@@ -683,16 +683,27 @@ pub struct LedgerArgs {
     /// Who ran the session.
     #[arg(long, value_name = "NAME")]
     pub operator: Option<String>,
+    #[command(flatten)]
+    pub file: LedgerFile,
+}
+
+/// The ledger a command writes to.
+#[derive(Args, Clone)]
+pub struct LedgerFile {
     /// The ledger the session's trials are written to, one transaction each (SQLite; made if
     /// missing). Default: ledger.sqlite in the working directory. See `launchbench ledger --help`.
-    #[arg(long, value_name = "FILE", conflicts_with = "no_ledger")]
+    #[arg(long, value_name = "FILE", env = "LAUNCHBENCH_LEDGER")]
     pub ledger: Option<PathBuf>,
-    /// Write nothing to a ledger (said at start).
+    /// Write nothing to a ledger (said at start; over --ledger and LAUNCHBENCH_LEDGER).
     #[arg(long)]
     pub no_ledger: bool,
 }
 
 impl LedgerArgs {
+    pub fn writer(&self) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
+        self.file.writer()
+    }
+
     pub fn identity(&self, cfg: &BenchConfig) -> Result<launchbench::ledger::Identity> {
         let host = launchbench::shell::ledger::host_name();
         launchbench::ledger::Identity::resolve(
@@ -704,7 +715,9 @@ impl LedgerArgs {
         )
         .map_err(anyhow::Error::msg)
     }
+}
 
+impl LedgerFile {
     /// The ledger's writer, or None (with --no-ledger, or a ledger that cannot be opened: the
     /// session goes on, its recording is the evidence; said either way).
     pub fn writer(&self) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {

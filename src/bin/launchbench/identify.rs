@@ -87,6 +87,10 @@ pub struct IdentifyArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// The unit, station and operator, and the ledger the fitted parameters go to (the unit:
+    /// --unit, the config's [unit], or the one the recordings name).
+    #[command(flatten)]
+    ledger: crate::common::LedgerArgs,
     /// MCAP recordings of launchbench or candump logs.
     #[arg(value_name = "RECORDING", required = true)]
     recordings: Vec<PathBuf>,
@@ -132,6 +136,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         );
     }
     let cfg = a.config.load()?;
+    let mut identity = a.ledger.identity(&cfg)?;
     // The lists are read before the recordings (each is bounded in length), and held to the
     // recordings' count once it is known.
     let (trials, validate) = (list(&a.trials, "trials")?, list(&a.validate, "validate")?);
@@ -167,6 +172,13 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         sessions.push(session);
     }
     Recording::check_distinct(&inputs)?;
+    if identity.unit.is_none() {
+        let ids: Vec<_> = sessions
+            .iter()
+            .map(|s| launchbench::ledger::Identity::from_metadata(&s.metadata))
+            .collect();
+        identity.unit = launchbench::ledger::rows::shared_unit(&ids).map_err(anyhow::Error::msg)?;
+    }
     for (what, l) in [("trials", &trials), ("validate", &validate)] {
         if let Some(n) = l.iter().flatten().copied().find(|&n| n > all.len()) {
             bail!("--{what}: trial {n}: the recordings hold {} trial(s)", all.len());
@@ -219,6 +231,45 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
         None => None,
     };
     files.commit()?;
+    // The fit goes to the ledger, dated by its newest recording (a unit's fits stay in firing
+    // order however late they are made).
+    if let Some(w) = a.ledger.writer() {
+        let shas: Vec<&str> = inputs.iter().map(|i| i.sha256.as_str()).collect();
+        let free = a.free.join(",");
+        let picked = format!("{:?}", sel.fitted);
+        let config_sha = sha256_hex(cfg.text.as_bytes());
+        let mut parts = vec![config_sha.as_str(), free.as_str(), picked.as_str()];
+        parts.extend(&shas);
+        let key = launchbench::ledger::session_key("identify", &parts);
+        let started_ns = sessions
+            .iter()
+            .filter_map(|s| s.metadata.get("started_ns")?.parse::<i64>().ok())
+            .max()
+            .unwrap_or(launchbench::shell::unix_time_ns() as i64);
+        w.session(
+            launchbench::ledger::SessionStart {
+                key: &key,
+                command: "identify",
+                identity: &identity,
+                plan: None,
+                config: &cfg.origin,
+                config_sha256: &config_sha,
+                dbc_sha256: &sha256_hex(cfg.bus.dbc_text.as_bytes()),
+                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+                started_ns,
+            }
+            .row(),
+        );
+        w.rows(
+            "the fitted parameters".into(),
+            launchbench::ledger::rows::fit_rows(&key, identity.serial(), &fit.params),
+        );
+        w.finish_session(&key, "fitted", None);
+        let problems = w.close();
+        for p in &problems {
+            eprintln!("ledger: {p}");
+        }
+    }
     let elapsed_s = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
     if a.json {

@@ -39,7 +39,7 @@ use std::process::ExitCode;
 #[command(verbatim_doc_comment)]
 pub struct LedgerArgs {
     /// The ledger file (default: ledger.sqlite in the working directory).
-    #[arg(long, value_name = "FILE", global = true)]
+    #[arg(long, value_name = "FILE", env = "LAUNCHBENCH_LEDGER", global = true)]
     ledger: Option<PathBuf>,
     /// Print JSON instead of the table.
     #[arg(long, global = true, conflicts_with = "csv")]
@@ -135,7 +135,17 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             table(
                 fmt,
-                &["unit", "part", "rev", "sessions", "trials", "passed", "first", "last", "last campaign"],
+                &[
+                    "unit",
+                    "part",
+                    "rev",
+                    "sessions",
+                    "trials",
+                    "passed",
+                    "first",
+                    "last",
+                    "last campaign",
+                ],
                 units
                     .iter()
                     .map(|u| {
@@ -161,7 +171,11 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             };
             let trials = l.trials(&f)?;
             if trials.is_empty() && l.sessions(Some(&serial))?.is_empty() {
-                bail!("{}: no unit {} in the ledger (see `ledger units`)", l.path(), esc(&serial));
+                bail!(
+                    "{}: no unit {} in the ledger (see `ledger units`)",
+                    l.path(),
+                    esc(&serial)
+                );
             }
             trials_out(fmt, &trials)
         }
@@ -195,7 +209,15 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             table(
                 fmt,
-                &["group", "units", "first pass", "yield", "95 % interval", "attempts", "passed at last"],
+                &[
+                    "group",
+                    "units",
+                    "first pass",
+                    "yield",
+                    "95 % interval",
+                    "attempts",
+                    "passed at last",
+                ],
                 rows.iter()
                     .map(|r| {
                         vec![
@@ -222,8 +244,22 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             table(
                 fmt,
                 &[
-                    "plan", "condition", "figure", "unit", "n", "failed", "mean", "σ within", "σ overall", "LSL", "USL", "Cp", "Cpk",
-                    "Cpk ≥ (95 %)", "Pp", "Ppk",
+                    "plan",
+                    "condition",
+                    "figure",
+                    "unit",
+                    "n",
+                    "failed",
+                    "mean",
+                    "σ within",
+                    "σ overall",
+                    "LSL",
+                    "USL",
+                    "Cp",
+                    "Cpk",
+                    "Cpk ≥ (95 %)",
+                    "Pp",
+                    "Ppk",
                 ],
                 rows.iter()
                     .map(|r| {
@@ -264,7 +300,12 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                 );
             };
             let Some(chart) = analysis::control(&series) else {
-                bail!("{}: {} has {} values: a chart needs 2 or more", l.path(), esc(&name), series.points.len());
+                bail!(
+                    "{}: {} has {} values: a chart needs 2 or more",
+                    l.path(),
+                    esc(&name),
+                    series.points.len()
+                );
             };
             if fmt == Format::Json {
                 #[derive(serde::Serialize)]
@@ -299,7 +340,11 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                     ]
                 })
                 .collect();
-            table(fmt, &["#", "unit", "day", "trial", "value", "moving range", "rules broken"], rows)?;
+            table(
+                fmt,
+                &["#", "unit", "day", "trial", "value", "moving range", "rules broken"],
+                rows,
+            )?;
             if fmt == Format::Table {
                 let broken = chart.points.iter().filter(|p| !p.violations.is_empty()).count();
                 println!("{broken} of {} points break a rule", chart.points.len());
@@ -317,7 +362,18 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             } else {
                 table(
                     fmt,
-                    &["quantity", "unit", "over", "n", "first", "last", "slope per step", "95 % interval", "MK z", "drifting"],
+                    &[
+                        "quantity",
+                        "unit",
+                        "over",
+                        "n",
+                        "first",
+                        "last",
+                        "slope per step",
+                        "95 % interval",
+                        "MK z",
+                        "drifting",
+                    ],
                     rows.iter()
                         .map(|r| {
                             let t = &r.trend;
@@ -337,7 +393,11 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                         .collect(),
                 )?;
                 if rows.is_empty() {
-                    println!("{}: too few trials or fits of {} for a trend (3 or more)", l.path(), esc(&serial));
+                    println!(
+                        "{}: too few trials or fits of {} for a trend (3 or more)",
+                        l.path(),
+                        esc(&serial)
+                    );
                 }
             }
             // Exit 1 when the unit drifts, as a failed check does.
@@ -401,10 +461,18 @@ fn rebuild_cmd(path: &std::path::Path, paths: &[PathBuf], fmt: Format) -> Result
             "{}: {sessions} sessions, {trials} trials rebuilt from {} recordings{}",
             l.path(),
             recordings.len(),
-            if failed > 0 { format!(" ({failed} could not be read)") } else { String::new() }
+            if failed > 0 {
+                format!(" ({failed} could not be read)")
+            } else {
+                String::new()
+            }
         );
     }
-    Ok(if failed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if failed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn trials_out(fmt: Format, trials: &[(SessionRow, TrialRow)]) -> Result<ExitCode> {
@@ -414,7 +482,12 @@ fn trials_out(fmt: Format, trials: &[(SessionRow, TrialRow)]) -> Result<ExitCode
             session: &'a SessionRow,
             trial: &'a TrialRow,
         }
-        return json(&trials.iter().map(|(s, t)| J { session: s, trial: t }).collect::<Vec<_>>());
+        return json(
+            &trials
+                .iter()
+                .map(|(s, t)| J { session: s, trial: t })
+                .collect::<Vec<_>>(),
+        );
     }
     let f = |x: Option<f64>, u: Option<f64>, d: usize| match (x, u) {
         (Some(x), Some(u)) => format!("{x:.d$} ± {u:.d$}"),
@@ -424,8 +497,21 @@ fn trials_out(fmt: Format, trials: &[(SessionRow, TrialRow)]) -> Result<ExitCode
     table(
         fmt,
         &[
-            "day", "unit", "station", "command", "campaign", "trial", "mass kg", "pressure kPa", "verdict", "pass",
-            "launch velocity m/s", "twin m/s", "overload g", "cause", "recording",
+            "day",
+            "unit",
+            "station",
+            "command",
+            "campaign",
+            "trial",
+            "mass kg",
+            "pressure kPa",
+            "verdict",
+            "pass",
+            "launch velocity m/s",
+            "twin m/s",
+            "overload g",
+            "cause",
+            "recording",
         ],
         trials
             .iter()
@@ -444,7 +530,8 @@ fn trials_out(fmt: Format, trials: &[(SessionRow, TrialRow)]) -> Result<ExitCode
                         .map(|_| "not judged".to_string())
                         .or(t.verdict.clone())
                         .unwrap_or_else(|| "not fired".into()),
-                    t.pass.map_or(String::new(), |p| if p { "pass" } else { "FAIL" }.to_string()),
+                    t.pass
+                        .map_or(String::new(), |p| if p { "pass" } else { "FAIL" }.to_string()),
                     f(t.launch_velocity_mps, t.launch_velocity_u_mps, 2),
                     f(t.twin_launch_velocity_mps, None, 2),
                     f(t.max_overload_g, t.max_overload_u_g, 2),
@@ -533,7 +620,11 @@ fn day_start_ns(day: &str) -> Result<i64> {
     let bad = || anyhow::anyhow!("--since {}: a UTC day, YYYY-MM-DD", esc(day));
     let p: Vec<&str> = day.split('-').collect();
     let [y, m, d] = p.as_slice() else { return Err(bad()) };
-    let (y, m, d): (i64, i64, i64) = (y.parse().map_err(|_| bad())?, m.parse().map_err(|_| bad())?, d.parse().map_err(|_| bad())?);
+    let (y, m, d): (i64, i64, i64) = (
+        y.parse().map_err(|_| bad())?,
+        m.parse().map_err(|_| bad())?,
+        d.parse().map_err(|_| bad())?,
+    );
     if !(1970..=9999).contains(&y) || !(1..=12).contains(&m) || !(1..=31).contains(&d) {
         return Err(bad());
     }
@@ -554,7 +645,10 @@ fn day_start_ns(day: &str) -> Result<i64> {
 /// A plan's full SHA-256 from itself or a prefix of 8 or more hex digits, among the ledger's.
 fn full_plan_hash(l: &Ledger, p: &str) -> Result<String> {
     if p.len() < 8 || !p.chars().all(|c| c.is_ascii_hexdigit()) {
-        bail!("--plan {}: a plan's SHA-256, or 8 or more of its first hex digits", esc(p));
+        bail!(
+            "--plan {}: a plan's SHA-256, or 8 or more of its first hex digits",
+            esc(p)
+        );
     }
     let p = p.to_ascii_lowercase();
     let mut found: Vec<String> = l

@@ -56,6 +56,10 @@ pub struct ReplayArgs {
     plan: Option<PathBuf>,
     #[command(flatten)]
     out: crate::common::Force,
+    /// With --report: the ledger the re-judged trials go to (a session `replay`, the unit and
+    /// station the recording names).
+    #[command(flatten)]
+    ledger: crate::common::LedgerFile,
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
@@ -203,6 +207,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
         let report = CampaignReport::of_replay(&used_cfg, plan, &session, &outcome, &summary, &a.file)?;
         report_pass = Some(report.pass());
         let files = report.write(dir, a.out.force)?;
+        if let Some(w) = a.ledger.writer() {
+            let identity = launchbench::ledger::Identity::from_metadata(&session.metadata);
+            w.report("replay", &identity, &report, &used_cfg.origin, &a.file);
+            crate::common::ledger_problems(&w.close(), &a.file);
+        }
         if !a.json {
             print_report(&report, false, &files)?;
         }

@@ -175,7 +175,10 @@ impl Ledger {
         let path = self.path.clone();
         let e = |err| db_error(&path, err);
         // Reading the version first also tells an SQLite file from any other.
-        let found: i64 = self.conn.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(e)?;
+        let found: i64 = self
+            .conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(e)?;
         if found > SCHEMA_VERSION {
             return Err(LedgerError::Newer { path, found });
         }
@@ -194,7 +197,9 @@ impl Ledger {
         let now: i64 = tx.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(e)?;
         if now == 0 {
             let tables: i64 = tx
-                .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'table'", [], |r| r.get(0))
+                .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'table'", [], |r| {
+                    r.get(0)
+                })
                 .map_err(e)?;
             if tables > 0 {
                 return Err(LedgerError::Foreign { path });
@@ -202,7 +207,8 @@ impl Ledger {
         }
         for (v, sql) in MIGRATIONS.iter().enumerate().skip(now as usize) {
             tx.execute_batch(sql).map_err(e)?;
-            tx.execute_batch(&format!("PRAGMA user_version = {}", v + 1)).map_err(e)?;
+            tx.execute_batch(&format!("PRAGMA user_version = {}", v + 1))
+                .map_err(e)?;
         }
         tx.commit().map_err(e)
     }
@@ -318,7 +324,17 @@ impl Ledger {
             tx.execute(
                 "INSERT OR REPLACE INTO measurements (session, trial, name, value, uncertainty, unit, low, high, pass)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-                params![m.session, m.trial, m.name, m.value, m.uncertainty, m.unit, m.low, m.high, m.pass],
+                params![
+                    m.session,
+                    m.trial,
+                    m.name,
+                    m.value,
+                    m.uncertainty,
+                    m.unit,
+                    m.low,
+                    m.high,
+                    m.pass
+                ],
             )
             .map_err(e)?;
         }
@@ -503,7 +519,9 @@ impl Ledger {
     pub fn parameters(&self, unit: Option<&str>) -> Result<Vec<(SessionRow, ParameterRow)>, LedgerError> {
         let mut st = self
             .conn
-            .prepare("SELECT session, unit, key, value, std_error, si_unit FROM parameters WHERE session = ?1 ORDER BY key")
+            .prepare(
+                "SELECT session, unit, key, value, std_error, si_unit FROM parameters WHERE session = ?1 ORDER BY key",
+            )
             .map_err(self.err())?;
         let mut out = Vec::new();
         for s in self.sessions(unit)? {
@@ -552,7 +570,10 @@ impl TrialFilter {
     fn admits(&self, s: &SessionRow) -> bool {
         self.since_ns.is_none_or(|t| s.started_ns >= t)
             && self.campaign.as_ref().is_none_or(|c| s.campaign.as_ref() == Some(c))
-            && self.plan_sha256.as_ref().is_none_or(|p| s.plan_sha256.as_ref() == Some(p))
+            && self
+                .plan_sha256
+                .as_ref()
+                .is_none_or(|p| s.plan_sha256.as_ref() == Some(p))
             && (self.commands.is_empty() || self.commands.contains(&s.command))
     }
 }
@@ -563,7 +584,10 @@ fn db_error(path: &str, err: rusqlite::Error) -> LedgerError {
             "not a ledger (not an SQLite database)".to_string()
         }
         rusqlite::Error::SqliteFailure(f, _) if f.code == rusqlite::ErrorCode::DatabaseBusy => {
-            format!("busy: another writer held it for more than {} s", BUSY_TIMEOUT.as_secs())
+            format!(
+                "busy: another writer held it for more than {} s",
+                BUSY_TIMEOUT.as_secs()
+            )
         }
         other => crate::excerpt::escape(&other.to_string()),
     };

@@ -4,7 +4,9 @@
 //! (the session's key, identity and start are in the recording's metadata).
 
 use crate::campaign::parse_plan;
-use crate::ledger::{campaign_outcome, campaign_rows, run_rows, session_key, Identity, LedgerRows, SessionRow, SessionStart};
+use crate::ledger::{
+    campaign_outcome, campaign_rows, run_rows, session_key, Identity, LedgerRows, SessionRow, SessionStart,
+};
 use crate::shell::recorder::sha256_hex;
 use crate::shell::{reader, replayed};
 use std::path::{Path, PathBuf};

@@ -123,7 +123,12 @@ pub struct LedgeredCampaign<'a> {
 }
 
 impl<'a> LedgeredCampaign<'a> {
-    pub fn new(campaign: &'a mut Campaign, writer: Option<&'a LedgerWriter>, session: &str, unit: Option<&str>) -> Self {
+    pub fn new(
+        campaign: &'a mut Campaign,
+        writer: Option<&'a LedgerWriter>,
+        session: &str,
+        unit: Option<&str>,
+    ) -> Self {
         LedgeredCampaign {
             campaign,
             writer,
@@ -155,5 +160,50 @@ impl Controller for LedgeredCampaign<'_> {
 
     fn launcher_stall(&mut self, stall: crate::bench::record::LauncherStall) {
         self.campaign.launcher_stall(stall);
+    }
+}
+
+impl LedgerWriter {
+    /// A whole judged report as one session (`replay --report`: a recording re-judged): its
+    /// key from the recording, config and plan it judged with, so the same judgement again
+    /// replaces itself. Returns the key.
+    pub fn report(
+        &self,
+        command: &str,
+        identity: &crate::ledger::Identity,
+        report: &crate::shell::report::CampaignReport,
+        config_origin: &str,
+        recording: &Path,
+    ) -> String {
+        let t = &report.trace;
+        let key = crate::ledger::session_key(command, &[&t.recording_sha256, &t.config_sha256, &t.plan_sha256]);
+        self.session(
+            crate::ledger::SessionStart {
+                key: &key,
+                command,
+                identity,
+                plan: Some(&report.plan),
+                config: config_origin,
+                config_sha256: &t.config_sha256,
+                dbc_sha256: &t.dbc_sha256,
+                software: &t.software,
+                started_ns: crate::shell::unix_time_ns() as i64,
+            }
+            .row(),
+        );
+        for r in &report.results {
+            self.rows(
+                format!("trial {}", r.planned.index),
+                campaign_rows(&key, identity.serial(), r),
+            );
+        }
+        let stopped = report.stopped.is_some();
+        let outcome = crate::ledger::campaign_outcome(&report.plan, &report.results, stopped);
+        self.finish_session(
+            &key,
+            outcome,
+            Some((super::rebuild::recording_path(recording), t.recording_sha256.clone())),
+        );
+        key
     }
 }
