@@ -19,7 +19,6 @@ use launchbench::replay;
 use launchbench::shell::reader;
 use launchbench::shell::recorder::RecordingInfo;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::OnceLock;
 
 const PLAN: &str = r#"
@@ -293,10 +292,7 @@ fn the_same_from_a_candump_log_of_the_campaign() {
 }
 
 fn launchbench(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_launchbench"))
-        .args(args)
-        .output()
-        .unwrap();
+    let out = common::bin().args(args).output().unwrap();
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),

@@ -479,10 +479,12 @@ pub static PARAMS: &[Param] = &[
                 raw: uav_accel_cusum_k, typed: cusum_uav_accel.k),
     detect_row!("detect.uav_accel_cusum_h", "", CUSUM_H, "UAV accelerometer CUSUM: decision threshold h (same units)",
                 raw: uav_accel_cusum_h, typed: cusum_uav_accel.h),
+    // Derived from few firings it is large (three firings, P = 1e-4: 327): no upper bound
+    // short of what a figure's z could never reach.
     detect_row!(
         "detect.end_z",
         "",
-        Range::open_lo(0.0, 100.0),
+        Range::open_lo(0.0, 1e6),
         "end-of-firing tests: |z| above this flags a figure",
         raw: end_z, typed: end_z
     ),

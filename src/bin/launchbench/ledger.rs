@@ -399,6 +399,15 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                         esc(&serial)
                     );
                 }
+                let short = rows
+                    .iter()
+                    .filter(|r| !launchbench::ledger::stats::mann_kendall_can_reject(r.trend.n, alpha));
+                for r in short {
+                    println!(
+                        "{}: {} values are too few for the trend test to reject at α = {alpha}, whatever they are",
+                        r.name, r.trend.n
+                    );
+                }
             }
             // Exit 1 when the unit drifts, as a failed check does.
             Ok(if rows.iter().any(|r| r.trend.drifting) {

@@ -119,6 +119,9 @@ pub struct RunArgs {
     /// Pin the loop thread to this CPU (one of the process's allowed CPUs; with or without --rt).
     #[arg(long, value_name = "N", value_parser = crate::common::cpu_index)]
     cpu: Option<usize>,
+    /// The unit, station and operator, and the ledger each trial goes to as it ends.
+    #[command(flatten)]
+    ledger: crate::common::LedgerArgs,
 }
 
 /// The status as plain lines on stderr (not a terminal): a line per state change and trial.
@@ -263,10 +266,16 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             Some(p)
         }
     };
+    let identity = a.ledger.identity(&cfg)?;
+    let started_ns = launchbench::shell::unix_time_ns();
+    let key = launchbench::shell::ledger::new_session_key("run", &identity.station, started_ns);
     let rec = match &path {
         Some(p) => Some(crate::common::create_recorder(
             p,
-            recording_info(&cfg, &a.iface),
+            launchbench::shell::recorder::RecordingInfo {
+                metadata: crate::common::session_metadata(&identity, "run", started_ns, &key),
+                ..recording_info(&cfg, &a.iface)
+            },
             &cfg,
             Duration::from_millis(a.flush_ms.max(1)),
             a.out.force,
@@ -274,6 +283,24 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         None => None,
     };
     let view = start_view(a.live, a.live_public, &cfg)?;
+    let ledger = a.ledger.writer();
+    if let Some(w) = &ledger {
+        w.session(
+            launchbench::ledger::SessionStart {
+                key: &key,
+                command: "run",
+                identity: &identity,
+                plan: None,
+                config: &cfg.origin,
+                config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
+                dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
+                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+                started_ns: started_ns as i64,
+            }
+            .row(),
+        );
+    }
+    let mut ledgered = 0usize;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     // The recorder and the live view have their threads (normal priority, any CPU): from here
     // on this thread is the loop's.
@@ -328,6 +355,16 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             }
         };
         let on_live = |b: &Bench| {
+            // Each trial to the ledger as it ends (its writer is a thread: this only sends).
+            if let Some(w) = &ledger {
+                for t in &b.trials()[ledgered.min(b.trials().len())..] {
+                    w.rows(
+                        format!("trial {}", t.trial),
+                        launchbench::ledger::run_rows(&key, identity.serial(), t),
+                    );
+                }
+                ledgered = b.trials().len();
+            }
             if tty {
                 live_line(b)
             } else {
@@ -342,6 +379,20 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     if let Some(r) = rec {
         finish_recording(r, &mut summary)?;
+    }
+    if let Some(w) = ledger {
+        let recording = path.as_ref().and_then(|p| {
+            let bytes = launchbench::shell::input::read_bytes(p, &launchbench::shell::input::RECORDING).ok()?;
+            Some((
+                launchbench::shell::ledger::rebuild::recording_path(p),
+                launchbench::shell::recorder::sha256_hex(&bytes),
+            ))
+        });
+        w.finish_session(&key, "recorded", recording);
+        crate::common::ledger_problems(
+            &w.close(),
+            path.as_deref().unwrap_or(std::path::Path::new("(no recording)")),
+        );
     }
     let live_view = finish_view(view);
     print_summary(&summary, a.json, path.as_ref(), live_view.as_ref())?;
