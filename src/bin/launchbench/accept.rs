@@ -154,20 +154,14 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
     let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100), a.out.force)?;
     let ledger = a.ledger.writer();
     if let Some(w) = &ledger {
-        w.session(
-            launchbench::ledger::SessionStart {
-                key: &key,
-                command: "accept",
-                identity: &identity,
-                plan: Some(&plan),
-                config: &cfg.origin,
-                config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
-                dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
-                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
-                started_ns: started_ns as i64,
-            }
-            .row(),
-        );
+        w.session(crate::common::session_row(
+            &key,
+            "accept",
+            &identity,
+            Some(&plan),
+            &cfg,
+            started_ns,
+        ));
     }
     let mut campaign = Campaign::new(plan, operator);
     let bus = if virtual_launcher {

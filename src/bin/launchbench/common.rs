@@ -770,3 +770,27 @@ pub fn ledger_problems(problems: &[String], recording: &Path) {
         );
     }
 }
+
+/// A new session's ledger row (outcome `running`), for a session judged with `cfg`.
+pub fn session_row(
+    key: &str,
+    command: &str,
+    identity: &launchbench::ledger::Identity,
+    plan: Option<&launchbench::campaign::Plan>,
+    cfg: &BenchConfig,
+    started_ns: u64,
+) -> launchbench::ledger::SessionRow {
+    use launchbench::shell::recorder::sha256_hex;
+    launchbench::ledger::SessionStart {
+        key,
+        command,
+        identity,
+        plan,
+        config: &cfg.origin,
+        config_sha256: &sha256_hex(cfg.text.as_bytes()),
+        dbc_sha256: &sha256_hex(cfg.bus.dbc_text.as_bytes()),
+        software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
+        started_ns: started_ns as i64,
+    }
+    .row()
+}

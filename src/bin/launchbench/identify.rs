@@ -246,20 +246,14 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
             .filter_map(|s| s.metadata.get("started_ns")?.parse::<i64>().ok())
             .max()
             .unwrap_or(launchbench::shell::unix_time_ns() as i64);
-        w.session(
-            launchbench::ledger::SessionStart {
-                key: &key,
-                command: "identify",
-                identity: &identity,
-                plan: None,
-                config: &cfg.origin,
-                config_sha256: &config_sha,
-                dbc_sha256: &sha256_hex(cfg.bus.dbc_text.as_bytes()),
-                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
-                started_ns,
-            }
-            .row(),
-        );
+        w.session(crate::common::session_row(
+            &key,
+            "identify",
+            &identity,
+            None,
+            &cfg,
+            started_ns as u64,
+        ));
         w.rows(
             "the fitted parameters".into(),
             launchbench::ledger::rows::fit_rows(&key, identity.serial(), &fit.params),

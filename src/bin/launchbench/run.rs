@@ -285,20 +285,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let view = start_view(a.live, a.live_public, &cfg)?;
     let ledger = a.ledger.writer();
     if let Some(w) = &ledger {
-        w.session(
-            launchbench::ledger::SessionStart {
-                key: &key,
-                command: "run",
-                identity: &identity,
-                plan: None,
-                config: &cfg.origin,
-                config_sha256: &launchbench::shell::recorder::sha256_hex(cfg.text.as_bytes()),
-                dbc_sha256: &launchbench::shell::recorder::sha256_hex(cfg.bus.dbc_text.as_bytes()),
-                software: &format!("launchbench {}", env!("CARGO_PKG_VERSION")),
-                started_ns: started_ns as i64,
-            }
-            .row(),
-        );
+        w.session(crate::common::session_row(
+            &key, "run", &identity, None, &cfg, started_ns,
+        ));
     }
     let mut ledgered = 0usize;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
