@@ -9,7 +9,7 @@ use common::bin;
 use launchbench::campaign;
 use launchbench::config::{self, Override};
 use launchbench::launcher::LauncherOptions;
-use launchbench::ledger::{self, LedgerRows, SessionRow, TrialRow};
+use launchbench::ledger::{self, LedgerRows, SessionRow, SharedSession, TrialRow};
 use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
 use launchbench::shell::recorder::RecordingInfo;
 use serde_json::Value;
@@ -198,7 +198,7 @@ fn ledger_json(l: &Path, args: &[&str]) -> (Option<i32>, Value) {
 
 /// Every row of a ledger, keys and all (the recording's path aside: two ledgers may index one
 /// recording from different places).
-fn rows(path: &Path) -> (Vec<SessionRow>, Vec<(SessionRow, TrialRow)>, usize, usize) {
+fn rows(path: &Path) -> (Vec<SessionRow>, Vec<(SharedSession, TrialRow)>, usize, usize) {
     let l = Ledger::open_existing(path).unwrap();
     let f = TrialFilter::default();
     (

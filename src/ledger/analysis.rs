@@ -3,7 +3,7 @@
 //! chart, and a unit's drift. Pure: the rows in, the answers out (`shell::ledger` reads the
 //! rows, the CLI prints the answers).
 
-use super::rows::{MeasurementRow, ParameterRow, SessionRow, TrialRow};
+use super::rows::{MeasurementRow, ParameterRow, SessionRow, SharedSession, TrialRow};
 use super::stats::{self, Attempt, Capability, ControlChart, Trend, YieldRow};
 use std::collections::BTreeMap;
 
@@ -27,7 +27,7 @@ pub struct UnitSummary {
 }
 
 /// Every unit named by a session, by serial.
-pub fn units(sessions: &[SessionRow], trials: &[(SessionRow, TrialRow)]) -> Vec<UnitSummary> {
+pub fn units(sessions: &[SessionRow], trials: &[(SharedSession, TrialRow)]) -> Vec<UnitSummary> {
     let mut by: BTreeMap<&str, UnitSummary> = BTreeMap::new();
     for s in sessions {
         let Some(serial) = s.unit.as_deref() else { continue };
@@ -167,21 +167,29 @@ pub struct CapabilityRow {
 /// first (a figure whose Cpk cannot be computed last). `conditions`: each trial's condition,
 /// by (session, trial).
 pub fn capability(
-    measurements: &[(SessionRow, MeasurementRow)],
-    trials: &[(SessionRow, TrialRow)],
+    measurements: &[(SharedSession, MeasurementRow)],
+    trials: &[(SharedSession, TrialRow)],
 ) -> Vec<CapabilityRow> {
-    let condition: BTreeMap<(&str, i64), String> = trials
+    use std::collections::HashMap;
+    // Borrowed keys and one group name per session: 100 000 trials' rows in well under 1 s.
+    let condition: HashMap<(&str, i64), String> = trials
         .iter()
         .map(|(s, t)| ((s.key.as_str(), t.idx), condition_of(t)))
         .collect();
-    type Key = (String, String, String, String, Option<u64>, Option<u64>);
+    let mut plans: HashMap<&str, String> = HashMap::new();
+    for (s, _) in measurements {
+        plans
+            .entry(s.key.as_str())
+            .or_insert_with(|| group_of(s, GroupBy::Plan));
+    }
+    type Key<'a> = (&'a str, &'a str, &'a str, &'a str, Option<u64>, Option<u64>);
     let mut groups: BTreeMap<Key, Vec<&MeasurementRow>> = BTreeMap::new();
     for (s, m) in measurements.iter().filter(|(s, _)| s.command == JUDGING_COMMAND) {
         let k = (
-            group_of(s, GroupBy::Plan),
-            condition.get(&(s.key.as_str(), m.trial)).cloned().unwrap_or_default(),
-            m.name.clone(),
-            m.unit.clone(),
+            plans[s.key.as_str()].as_str(),
+            condition.get(&(s.key.as_str(), m.trial)).map_or("", String::as_str),
+            m.name.as_str(),
+            m.unit.as_str(),
             m.low.map(f64::to_bits),
             m.high.map(f64::to_bits),
         );
@@ -193,10 +201,10 @@ pub fn capability(
             let values: Vec<f64> = ms.iter().map(|m| m.value).collect();
             let cap = stats::capability(&values, ms[0].low, ms[0].high)?;
             Some(CapabilityRow {
-                plan,
-                condition,
-                name,
-                unit,
+                plan: plan.to_string(),
+                condition: condition.to_string(),
+                name: name.to_string(),
+                unit: unit.to_string(),
                 failed: ms.iter().filter(|m| !m.pass).count(),
                 capability: cap,
             })
@@ -262,8 +270,8 @@ pub struct SeriesPoint {
 /// replay does not count a firing twice. None for a name that is neither.
 pub fn series(
     name: &str,
-    trials: &[(SessionRow, TrialRow)],
-    measurements: &[(SessionRow, MeasurementRow)],
+    trials: &[(SharedSession, TrialRow)],
+    measurements: &[(SharedSession, MeasurementRow)],
 ) -> Option<Series> {
     let points: Vec<SeriesPoint> = if TRIAL_FIGURES.contains(&name) {
         trials
@@ -327,8 +335,8 @@ pub struct DriftRow {
 /// has no row.
 pub fn drift(
     serial: &str,
-    trials: &[(SessionRow, TrialRow)],
-    parameters: &[(SessionRow, ParameterRow)],
+    trials: &[(SharedSession, TrialRow)],
+    parameters: &[(SharedSession, ParameterRow)],
     alpha: f64,
 ) -> Vec<DriftRow> {
     let mut out = Vec::new();

@@ -9,5 +9,5 @@ pub mod stats;
 
 pub use rows::{
     campaign_outcome, campaign_rows, run_rows, session_key, verdict_name, FlagRow, Identity, LedgerRows,
-    MeasurementRow, ParameterRow, SessionRow, SessionStart, TrialRow, IDENTITY_KEYS,
+    MeasurementRow, ParameterRow, SessionRow, SessionStart, SharedSession, TrialRow, IDENTITY_KEYS,
 };

@@ -145,6 +145,9 @@ pub struct SessionRow {
     pub recording_sha256: Option<String>,
 }
 
+/// A session shared by the rows read with it (one per trial or measurement: not copied).
+pub type SharedSession = std::sync::Arc<SessionRow>;
+
 /// One trial (a firing, or a planned firing that did not happen).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrialRow {

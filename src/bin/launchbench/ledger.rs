@@ -5,7 +5,7 @@ use crate::common::print_json;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use launchbench::ledger::analysis::{self, GroupBy};
-use launchbench::ledger::{SessionRow, TrialRow};
+use launchbench::ledger::{SessionRow, SharedSession, TrialRow};
 use launchbench::shell::ledger::{rebuild, Ledger, TrialFilter, DEFAULT_LEDGER};
 use std::io::Write;
 use std::path::PathBuf;
@@ -431,9 +431,7 @@ fn rebuild_cmd(path: &std::path::Path, paths: &[PathBuf], fmt: Format) -> Result
         match rebuild::from_recording(r) {
             Ok(b) => {
                 l.begin_session(&b.session)?;
-                for t in &b.trials {
-                    l.add(t)?;
-                }
+                l.add_all(&b.trials)?;
                 sessions += 1;
                 trials += b.trials.len();
                 if fmt == Format::Table {
@@ -484,7 +482,7 @@ fn rebuild_cmd(path: &std::path::Path, paths: &[PathBuf], fmt: Format) -> Result
     })
 }
 
-fn trials_out(fmt: Format, trials: &[(SessionRow, TrialRow)]) -> Result<ExitCode> {
+fn trials_out(fmt: Format, trials: &[(SharedSession, TrialRow)]) -> Result<ExitCode> {
     if fmt == Format::Json {
         #[derive(serde::Serialize)]
         struct J<'a> {

@@ -7,7 +7,7 @@
 pub mod rebuild;
 pub mod writer;
 
-use crate::ledger::{FlagRow, LedgerRows, MeasurementRow, ParameterRow, SessionRow, TrialRow};
+use crate::ledger::{FlagRow, LedgerRows, MeasurementRow, ParameterRow, SessionRow, SharedSession, TrialRow};
 use rusqlite::{params, Connection, OptionalExtension};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -185,7 +185,13 @@ impl Ledger {
         self.conn
             .query_row("PRAGMA journal_mode = WAL", [], |_| Ok(()))
             .map_err(e)?;
-        self.conn.execute_batch("PRAGMA foreign_keys = ON").map_err(e)?;
+        // In WAL, NORMAL syncs at checkpoints, not at every commit: a crash of the process
+        // loses nothing committed, a power cut may lose the last trials (their recording holds
+        // them: `ledger rebuild`), and a trial's commit costs no fsync (1 700 trials/s with
+        // FULL on this machine's disk, benches/ledger.rs).
+        self.conn
+            .execute_batch("PRAGMA foreign_keys = ON; PRAGMA synchronous = NORMAL")
+            .map_err(e)?;
         if found == SCHEMA_VERSION {
             return Ok(());
         }
@@ -284,66 +290,76 @@ impl Ledger {
 
     /// One trial's rows (or a fit's parameters), in one transaction: all or none.
     pub fn add(&mut self, rows: &LedgerRows) -> Result<(), LedgerError> {
+        self.add_all(std::slice::from_ref(rows))
+    }
+
+    /// Several trials' rows in one transaction (a rebuilt session's: all or none).
+    pub fn add_all(&mut self, all: &[LedgerRows]) -> Result<(), LedgerError> {
         let path = self.path.clone();
         let e = |err| db_error(&path, err);
         let tx = self
             .conn
             .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
             .map_err(e)?;
-        for t in &rows.trials {
-            tx.execute(
+        for rows in all {
+            for t in &rows.trials {
+                tx.prepare_cached(
                 "INSERT OR REPLACE INTO trials (session, idx, unit, label, uav_mass_kg, inflation_pressure_pa, fired,
                      pass, verdict, not_judged, release_ns, launch_velocity_mps, launch_velocity_u_mps,
                      twin_launch_velocity_mps, max_overload_g, max_overload_u_g, launch_time_s, launch_time_u_s, cause)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
-                params![
-                    t.session,
-                    t.idx,
-                    t.unit,
-                    t.label,
-                    t.uav_mass_kg,
-                    t.inflation_pressure_pa,
-                    t.fired,
-                    t.pass,
-                    t.verdict,
-                    t.not_judged,
-                    t.release_ns,
-                    t.launch_velocity_mps,
-                    t.launch_velocity_u_mps,
-                    t.twin_launch_velocity_mps,
-                    t.max_overload_g,
-                    t.max_overload_u_g,
-                    t.launch_time_s,
-                    t.launch_time_u_s,
-                    t.cause
-                ],
             )
+            .map_err(e)?
+            .execute(params![
+                t.session,
+                t.idx,
+                t.unit,
+                t.label,
+                t.uav_mass_kg,
+                t.inflation_pressure_pa,
+                t.fired,
+                t.pass,
+                t.verdict,
+                t.not_judged,
+                t.release_ns,
+                t.launch_velocity_mps,
+                t.launch_velocity_u_mps,
+                t.twin_launch_velocity_mps,
+                t.max_overload_g,
+                t.max_overload_u_g,
+                t.launch_time_s,
+                t.launch_time_u_s,
+                t.cause
+            ])
             .map_err(e)?;
-        }
-        for m in &rows.measurements {
-            tx.execute(
+            }
+            for m in &rows.measurements {
+                tx.prepare_cached(
                 "INSERT OR REPLACE INTO measurements (session, trial, name, value, uncertainty, unit, low, high, pass)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
-                params![
-                    m.session,
-                    m.trial,
-                    m.name,
-                    m.value,
-                    m.uncertainty,
-                    m.unit,
-                    m.low,
-                    m.high,
-                    m.pass
-                ],
             )
+            .map_err(e)?
+            .execute(params![
+                m.session,
+                m.trial,
+                m.name,
+                m.value,
+                m.uncertainty,
+                m.unit,
+                m.low,
+                m.high,
+                m.pass
+            ])
             .map_err(e)?;
-        }
-        for f in &rows.flags {
-            tx.execute(
-                "INSERT OR REPLACE INTO flags (session, trial, seq, kind, t_ns, since_release_s, cause, statistic,
+            }
+            for f in &rows.flags {
+                tx.prepare_cached(
+                    "INSERT OR REPLACE INTO flags (session, trial, seq, kind, t_ns, since_release_s, cause, statistic,
                      threshold, detail)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
-                params![
+                )
+                .map_err(e)?
+                .execute(params![
                     f.session,
                     f.trial,
                     f.seq,
@@ -354,17 +370,18 @@ impl Ledger {
                     f.statistic,
                     f.threshold,
                     f.detail
-                ],
-            )
-            .map_err(e)?;
-        }
-        for p in &rows.parameters {
-            tx.execute(
-                "INSERT OR REPLACE INTO parameters (session, unit, key, value, std_error, si_unit)
+                ])
+                .map_err(e)?;
+            }
+            for p in &rows.parameters {
+                tx.prepare_cached(
+                    "INSERT OR REPLACE INTO parameters (session, unit, key, value, std_error, si_unit)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                params![p.session, p.unit, p.key, p.value, p.std_error, p.si_unit],
-            )
-            .map_err(e)?;
+                )
+                .map_err(e)?
+                .execute(params![p.session, p.unit, p.key, p.value, p.std_error, p.si_unit])
+                .map_err(e)?;
+            }
         }
         tx.commit().map_err(e)
     }
@@ -407,80 +424,96 @@ impl Ledger {
         rows.collect::<Result<_, _>>().map_err(self.err())
     }
 
-    /// Every trial, in session order then trial order; filtered by `f`.
-    pub fn trials(&self, f: &TrialFilter) -> Result<Vec<(SessionRow, TrialRow)>, LedgerError> {
-        let sessions = self.sessions(f.unit.as_deref())?;
+    /// Every trial, in session order then trial order; filtered by `f`. One query over the
+    /// trials, joined to the sessions read once.
+    pub fn trials(&self, f: &TrialFilter) -> Result<Vec<(SharedSession, TrialRow)>, LedgerError> {
+        let sessions = self.admitted(f)?;
         let mut st = self
             .conn
             .prepare(
-                "SELECT session, idx, unit, label, uav_mass_kg, inflation_pressure_pa, fired, pass, verdict,
-                     not_judged, release_ns, launch_velocity_mps, launch_velocity_u_mps, twin_launch_velocity_mps,
-                     max_overload_g, max_overload_u_g, launch_time_s, launch_time_u_s, cause
-                 FROM trials WHERE session = ?1 ORDER BY idx",
+                "SELECT t.session, t.idx, t.unit, t.label, t.uav_mass_kg, t.inflation_pressure_pa, t.fired, t.pass,
+                     t.verdict, t.not_judged, t.release_ns, t.launch_velocity_mps, t.launch_velocity_u_mps,
+                     t.twin_launch_velocity_mps, t.max_overload_g, t.max_overload_u_g, t.launch_time_s,
+                     t.launch_time_u_s, t.cause
+                 FROM trials t JOIN sessions s ON s.key = t.session ORDER BY s.started_ns, s.key, t.idx",
             )
             .map_err(self.err())?;
-        let mut out = Vec::new();
-        for s in sessions.into_iter().filter(|s| f.admits(s)) {
-            let rows = st
-                .query_map([&s.key], |r| {
-                    Ok(TrialRow {
-                        session: r.get(0)?,
-                        idx: r.get(1)?,
-                        unit: r.get(2)?,
-                        label: r.get(3)?,
-                        uav_mass_kg: r.get(4)?,
-                        inflation_pressure_pa: r.get(5)?,
-                        fired: r.get(6)?,
-                        pass: r.get(7)?,
-                        verdict: r.get(8)?,
-                        not_judged: r.get(9)?,
-                        release_ns: r.get(10)?,
-                        launch_velocity_mps: r.get(11)?,
-                        launch_velocity_u_mps: r.get(12)?,
-                        twin_launch_velocity_mps: r.get(13)?,
-                        max_overload_g: r.get(14)?,
-                        max_overload_u_g: r.get(15)?,
-                        launch_time_s: r.get(16)?,
-                        launch_time_u_s: r.get(17)?,
-                        cause: r.get(18)?,
-                    })
+        let rows = st
+            .query_map([], |r| {
+                Ok(TrialRow {
+                    session: r.get(0)?,
+                    idx: r.get(1)?,
+                    unit: r.get(2)?,
+                    label: r.get(3)?,
+                    uav_mass_kg: r.get(4)?,
+                    inflation_pressure_pa: r.get(5)?,
+                    fired: r.get(6)?,
+                    pass: r.get(7)?,
+                    verdict: r.get(8)?,
+                    not_judged: r.get(9)?,
+                    release_ns: r.get(10)?,
+                    launch_velocity_mps: r.get(11)?,
+                    launch_velocity_u_mps: r.get(12)?,
+                    twin_launch_velocity_mps: r.get(13)?,
+                    max_overload_g: r.get(14)?,
+                    max_overload_u_g: r.get(15)?,
+                    launch_time_s: r.get(16)?,
+                    launch_time_u_s: r.get(17)?,
+                    cause: r.get(18)?,
                 })
-                .map_err(self.err())?;
-            for t in rows {
-                out.push((s.clone(), t.map_err(self.err())?));
+            })
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for t in rows {
+            let t = t.map_err(self.err())?;
+            if let Some(s) = sessions.get(&t.session) {
+                out.push((s.clone(), t));
             }
         }
         Ok(out)
     }
 
+    /// The sessions `f` admits, by key.
+    fn admitted(&self, f: &TrialFilter) -> Result<std::collections::HashMap<String, SharedSession>, LedgerError> {
+        Ok(self
+            .sessions(f.unit.as_deref())?
+            .into_iter()
+            .filter(|s| f.admits(s))
+            .map(|s| (s.key.clone(), SharedSession::new(s)))
+            .collect())
+    }
+
     /// Every measurement of the sessions `f` admits, in session, trial and name order.
-    pub fn measurements(&self, f: &TrialFilter) -> Result<Vec<(SessionRow, MeasurementRow)>, LedgerError> {
+    pub fn measurements(&self, f: &TrialFilter) -> Result<Vec<(SharedSession, MeasurementRow)>, LedgerError> {
+        let sessions = self.admitted(f)?;
         let mut st = self
             .conn
             .prepare(
-                "SELECT session, trial, name, value, uncertainty, unit, low, high, pass
-                 FROM measurements WHERE session = ?1 ORDER BY trial, name",
+                "SELECT m.session, m.trial, m.name, m.value, m.uncertainty, m.unit, m.low, m.high, m.pass
+                 FROM measurements m JOIN sessions s ON s.key = m.session
+                 ORDER BY s.started_ns, s.key, m.trial, m.name",
             )
             .map_err(self.err())?;
-        let mut out = Vec::new();
-        for s in self.sessions(f.unit.as_deref())?.into_iter().filter(|s| f.admits(s)) {
-            let rows = st
-                .query_map([&s.key], |r| {
-                    Ok(MeasurementRow {
-                        session: r.get(0)?,
-                        trial: r.get(1)?,
-                        name: r.get(2)?,
-                        value: r.get(3)?,
-                        uncertainty: r.get(4)?,
-                        unit: r.get(5)?,
-                        low: r.get(6)?,
-                        high: r.get(7)?,
-                        pass: r.get(8)?,
-                    })
+        let rows = st
+            .query_map([], |r| {
+                Ok(MeasurementRow {
+                    session: r.get(0)?,
+                    trial: r.get(1)?,
+                    name: r.get(2)?,
+                    value: r.get(3)?,
+                    uncertainty: r.get(4)?,
+                    unit: r.get(5)?,
+                    low: r.get(6)?,
+                    high: r.get(7)?,
+                    pass: r.get(8)?,
                 })
-                .map_err(self.err())?;
-            for m in rows {
-                out.push((s.clone(), m.map_err(self.err())?));
+            })
+            .map_err(self.err())?;
+        let mut out = Vec::new();
+        for m in rows {
+            let m = m.map_err(self.err())?;
+            if let Some(s) = sessions.get(&m.session) {
+                out.push((s.clone(), m));
             }
         }
         Ok(out)
@@ -516,7 +549,7 @@ impl Ledger {
     }
 
     /// Every identified parameter, oldest session first (`unit`: of that unit only).
-    pub fn parameters(&self, unit: Option<&str>) -> Result<Vec<(SessionRow, ParameterRow)>, LedgerError> {
+    pub fn parameters(&self, unit: Option<&str>) -> Result<Vec<(SharedSession, ParameterRow)>, LedgerError> {
         let mut st = self
             .conn
             .prepare(
@@ -524,7 +557,7 @@ impl Ledger {
             )
             .map_err(self.err())?;
         let mut out = Vec::new();
-        for s in self.sessions(unit)? {
+        for s in self.sessions(unit)?.into_iter().map(SharedSession::new) {
             let rows = st
                 .query_map([&s.key], |r| {
                     Ok(ParameterRow {
