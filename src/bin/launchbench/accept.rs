@@ -152,17 +152,14 @@ pub fn accept(a: AcceptArgs) -> Result<ExitCode> {
         ..crate::common::recording_info(&cfg, &a.iface)
     };
     let rec = crate::common::create_recorder(&recording, info, &cfg, Duration::from_millis(100), a.out.force)?;
-    let ledger = a.ledger.writer();
-    if let Some(w) = &ledger {
-        w.session(crate::common::session_row(
-            &key,
-            "accept",
-            &identity,
-            Some(&plan),
-            &cfg,
-            started_ns,
-        ));
-    }
+    let ledger = a.ledger.writer_with(crate::common::session_row(
+        &key,
+        "accept",
+        &identity,
+        Some(&plan),
+        &cfg,
+        started_ns,
+    ));
     let mut campaign = Campaign::new(plan, operator);
     let bus = if virtual_launcher {
         BusChoice::Virtual {

@@ -701,7 +701,15 @@ pub struct LedgerFile {
 
 impl LedgerArgs {
     pub fn writer(&self) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
-        self.file.writer()
+        self.file.writer_with(None)
+    }
+
+    /// The writer with the session's row already written (before the session starts).
+    pub fn writer_with(
+        &self,
+        first: launchbench::ledger::SessionRow,
+    ) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
+        self.file.writer_with(Some(&first))
     }
 
     pub fn identity(&self, cfg: &BenchConfig) -> Result<launchbench::ledger::Identity> {
@@ -721,6 +729,13 @@ impl LedgerFile {
     /// The ledger's writer, or None (with --no-ledger, or a ledger that cannot be opened: the
     /// session goes on, its recording is the evidence; said either way).
     pub fn writer(&self) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
+        self.writer_with(None)
+    }
+
+    pub fn writer_with(
+        &self,
+        first: Option<&launchbench::ledger::SessionRow>,
+    ) -> Option<launchbench::shell::ledger::writer::LedgerWriter> {
         if self.no_ledger {
             eprintln!("ledger: none (--no-ledger): this session's trials are in its recording only");
             return None;
@@ -729,7 +744,7 @@ impl LedgerFile {
             .ledger
             .clone()
             .unwrap_or_else(|| PathBuf::from(launchbench::shell::ledger::DEFAULT_LEDGER));
-        match launchbench::shell::ledger::writer::LedgerWriter::start(&path) {
+        match launchbench::shell::ledger::writer::LedgerWriter::start_with(&path, first) {
             Ok(w) => {
                 eprintln!("ledger: {}", path.display());
                 Some(w)

@@ -283,12 +283,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         None => None,
     };
     let view = start_view(a.live, a.live_public, &cfg)?;
-    let ledger = a.ledger.writer();
-    if let Some(w) = &ledger {
-        w.session(crate::common::session_row(
-            &key, "run", &identity, None, &cfg, started_ns,
-        ));
-    }
+    // The session's row written now, before the bus opens (see `LedgerWriter::start_with`).
+    let ledger = a.ledger.writer_with(crate::common::session_row(
+        &key, "run", &identity, None, &cfg, started_ns,
+    ));
     let mut ledgered = 0usize;
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     // The recorder and the live view have their threads (normal priority, any CPU): from here

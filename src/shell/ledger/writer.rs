@@ -33,7 +33,17 @@ impl LedgerWriter {
     /// Opens the ledger (made or migrated) and starts its thread. An error here is said
     /// before the session starts; the caller decides whether to go on without it.
     pub fn start(path: &Path) -> Result<Self, LedgerError> {
+        Self::start_with(path, None)
+    }
+
+    /// [`LedgerWriter::start`], writing the session's row first, in the caller's thread: a
+    /// live session's before its bus opens, so the database's first work (and, in an emulated
+    /// machine, its code's first run) is done before the bench loop needs the CPU.
+    pub fn start_with(path: &Path, first: Option<&SessionRow>) -> Result<Self, LedgerError> {
         let mut ledger = Ledger::open(path)?;
+        if let Some(s) = first {
+            ledger.begin_session(s)?;
+        }
         let (tx, rx) = channel::<Msg>();
         let handle = std::thread::Builder::new()
             .name("ledger".into())
