@@ -130,16 +130,7 @@ pub fn free_name(path: &Path) -> PathBuf {
 /// The UTC calendar date and time of a Unix time: (year, month, day, hour, minute, second).
 pub fn utc(unix_s: u64) -> (i64, i64, i64, u64, u64, u64) {
     let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + (m <= 2) as i64;
+    let (y, m, d) = crate::ledger::analysis::civil_from_days(days as i64);
     (y, m, d, secs / 3600, secs / 60 % 60, secs % 60)
 }
 

@@ -463,11 +463,20 @@ impl Ledger {
                 })
             })
             .map_err(self.err())?;
+        self.joined(rows, &sessions)
+    }
+
+    /// Rows read, each with its session, those of sessions not admitted left out.
+    fn joined<R: SessionOf>(
+        &self,
+        rows: impl Iterator<Item = rusqlite::Result<R>>,
+        sessions: &std::collections::HashMap<String, SharedSession>,
+    ) -> Result<Vec<(SharedSession, R)>, LedgerError> {
         let mut out = Vec::new();
-        for t in rows {
-            let t = t.map_err(self.err())?;
-            if let Some(s) = sessions.get(&t.session) {
-                out.push((s.clone(), t));
+        for r in rows {
+            let r = r.map_err(self.err())?;
+            if let Some(s) = sessions.get(r.session()) {
+                out.push((s.clone(), r));
             }
         }
         Ok(out)
@@ -509,14 +518,7 @@ impl Ledger {
                 })
             })
             .map_err(self.err())?;
-        let mut out = Vec::new();
-        for m in rows {
-            let m = m.map_err(self.err())?;
-            if let Some(s) = sessions.get(&m.session) {
-                out.push((s.clone(), m));
-            }
-        }
-        Ok(out)
+        self.joined(rows, &sessions)
     }
 
     /// Every flag, in session, trial and raising order.
@@ -584,6 +586,23 @@ impl Ledger {
             .optional()
             .map(|r| r.is_some())
             .map_err(self.err())
+    }
+}
+
+/// A row that names its session.
+trait SessionOf {
+    fn session(&self) -> &str;
+}
+
+impl SessionOf for TrialRow {
+    fn session(&self) -> &str {
+        &self.session
+    }
+}
+
+impl SessionOf for MeasurementRow {
+    fn session(&self) -> &str {
+        &self.session
     }
 }
 
