@@ -5,6 +5,7 @@
 mod common;
 
 use common::vcan::{bus, inspect_json, run_summary, sim_launcher, spawn_run, temp};
+use launchbench::protocol::ids;
 use std::time::Duration;
 
 #[test]
@@ -12,6 +13,7 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
     let Some(iface) = bus() else { return };
     for signal in [libc::SIGINT, libc::SIGKILL] {
         let rec = temp(&format!("signal-{signal}.mcap"));
+        let carried_before = KernelCounters::read(&iface);
         let run = spawn_run(&iface, &rec, &["--flush-ms", "100"]);
         // And until the bench has flushed something (it is up and keeping up), so the kill
         // below lands during the firing even on a slow emulated machine.
@@ -53,6 +55,7 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
         // SIGINT after the firing; SIGKILL during it (release at about 0.8 s of the launcher's
         // time, launch 0.22 s; the first frame is on disk up to a flush, 100 ms, after it came).
         std::thread::sleep(Duration::from_millis(if signal == libc::SIGINT { 2500 } else { 850 }));
+        let carried = KernelCounters::read(&iface).since(&carried_before).tx_packets;
         let kill_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap()
@@ -87,13 +90,55 @@ fn sigint_finishes_the_file_and_sigkill_loses_at_most_the_flush_interval() {
                     String::from_utf8_lossy(&out.stderr)
                 )
             });
-            let lost_ms = kill_ns.saturating_sub(end) as f64 * 1e-6;
-            eprintln!("SIGKILL: the file reads back to {lost_ms:.0} ms before the kill (flush interval 100 ms)");
-            // The recorder flushes every 100 ms; what the killed process had not yet read from its
-            // socket or handed to the writer is lost too, and under TCG the bench runs behind
-            // the bus by a varying amount (14–330 ms seen). The figure is reported; the bound
-            // here only says the file holds the session up to shortly before the kill.
-            assert!(lost_ms <= 1000.0, "lost {lost_ms} ms");
+            // What a kill loses is counted in frames: every frame the kernel carried on the bus
+            // until the kill (the launcher's and the bench's own) against those in the file
+            // (received and sent). A time from the last frame to the kill would count a silence
+            // of the launcher as loss, and under TCG the launcher's process stalls for up to
+            // seconds when the machine is loaded. What is lost is what the recorder had not yet
+            // flushed (one interval, 100 ms) and what the bench had not yet read or handed to it
+            // (its lag behind the bus, 26–330 ms seen); the bound is a second of the launcher's
+            // traffic at its DBC's rates.
+            let in_file =
+                i["channels"]["/can/raw"].as_u64().unwrap_or(0) + i["channels"]["/can/sent"].as_u64().unwrap_or(0);
+            let lost_frames = carried.saturating_sub(in_file);
+            let frames_per_s: f64 = launchbench::protocol::codec()
+                .messages()
+                .iter()
+                .filter(|m| ![ids::BENCH_STATUS, ids::BENCH_PERMIT].contains(&m.id))
+                .filter_map(|m| m.cycle_time_ms)
+                .map(|ms| 1000.0 / ms as f64)
+                .sum();
+            let lost_ms = lost_frames as f64 / frames_per_s * 1e3;
+            // The recorder's own part: it writes at least every flush interval, so its last
+            // write (the file's mtime) is at most one interval, plus the emulated machine's
+            // stalls (2–60 ms) and a chunk's compression, before the kill.
+            let written_ns = std::fs::metadata(&rec)
+                .and_then(|m| m.modified())
+                .unwrap()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos() as u64;
+            let idle_ms = kill_ns.saturating_sub(written_ns) as f64 * 1e-6;
+            let last_frame_ms = kill_ns.saturating_sub(end) as f64 * 1e-6;
+            eprintln!(
+                "SIGKILL: {carried} frames on the bus until the kill, {in_file} in the file: {lost_frames} lost, \
+                 {lost_ms:.0} ms of the launcher's traffic ({frames_per_s:.0} frames/s); the recorder's last write \
+                 {idle_ms:.0} ms before the kill (flush interval 100 ms); the last frame in the file {last_frame_ms:.0} ms \
+                 before it; bench latency (last second recorded): {}",
+                i["bench_latency"]
+            );
+            assert!(
+                carried > in_file / 2,
+                "the kernel's count covers the session: {carried} carried, {in_file} in the file"
+            );
+            assert!(
+                lost_ms <= 1000.0,
+                "lost {lost_frames} frames, {lost_ms:.0} ms of traffic"
+            );
+            assert!(
+                idle_ms <= 500.0,
+                "the recorder's last write was {idle_ms:.0} ms before the kill"
+            );
             assert!(
                 i["channels"]["/events"].as_u64().unwrap_or(0) > 0,
                 "the release event made it to disk: {i}"
