@@ -17,7 +17,7 @@ use std::time::Duration;
 fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant() {
     let Some(iface) = bus() else { return };
     let rec = temp("nominal.mcap");
-    let run = spawn_run(&iface, &rec, &[]);
+    let run = spawn_run(&iface, &rec, &["--unit", "SN-VCAN-1", "--operator", "ci"]);
     let sim = sim_launcher(&iface, "1.0", "3.5").output().unwrap();
     assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
     // Stopped once the launcher has stopped sending (not after a fixed time, which a slow start
@@ -77,6 +77,30 @@ fn nominal_firing_over_vcan_records_every_frame_and_the_twin_predicts_the_plant(
         "nominal over vcan: {sent} frames sent, {recorded} recorded, {kernel_dropped} dropped by the kernel, {} by the recorder",
         dropped - kernel_dropped
     );
+    // The session and its trial in the ledger, as the summary and the recording have them.
+    let ledger = launchbench::shell::ledger::Ledger::open_existing(&common::ledger_path()).unwrap();
+    let sessions = ledger.sessions(Some("SN-VCAN-1")).unwrap();
+    assert_eq!(sessions.len(), 1, "one session of the unit: {sessions:?}");
+    let s = &sessions[0];
+    assert_eq!((s.command.as_str(), s.outcome.as_str()), ("run", "recorded"), "{s:?}");
+    assert_eq!(s.operator.as_deref(), Some("ci"));
+    let bytes = std::fs::read(&rec).unwrap();
+    assert_eq!(
+        s.recording_sha256.as_deref(),
+        Some(launchbench::shell::recorder::sha256_hex(&bytes).as_str()),
+        "the ledger names the recording that proves it"
+    );
+    let trials = ledger
+        .trials(&launchbench::shell::ledger::TrialFilter {
+            unit: Some("SN-VCAN-1".into()),
+            ..Default::default()
+        })
+        .unwrap();
+    assert_eq!(trials.len(), 1, "{trials:?}");
+    let row = &trials[0].1;
+    assert_eq!(row.launch_velocity_mps, t["launch_velocity_mps"].as_f64());
+    assert_eq!(row.twin_launch_velocity_mps, Some(twin));
+    assert_eq!(row.unit.as_deref(), Some("SN-VCAN-1"));
     let _ = std::fs::remove_file(&rec);
 }
 

@@ -12,11 +12,14 @@ pub mod vcan;
 /// test process (never the repository's working directory).
 pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_launchbench"));
-    c.env(
-        "LAUNCHBENCH_LEDGER",
-        std::env::temp_dir().join(format!("launchbench-ledger-{}.sqlite", std::process::id())),
-    );
+    c.env("LAUNCHBENCH_LEDGER", ledger_path());
     c
+}
+
+/// The ledger [`bin`]'s commands write to (one per test process: each test runs alone).
+#[allow(dead_code)]
+pub fn ledger_path() -> PathBuf {
+    std::env::temp_dir().join(format!("launchbench-ledger-{}.sqlite", std::process::id()))
 }
 
 /// A file of the repository.
