@@ -7,8 +7,8 @@ mod common;
 
 use common::vcan::{
     bus, candump_to, flag_kinds, inspect_json, kestrel_config, only_stall_flags, releases_said, replay_json,
-    run_summary, sent_by_launcher, sigint, sim_launcher, sim_launcher_for_campaign, sim_launcher_with, spawn_run,
-    spawn_run_with, temp, OwnVcan,
+    run_summary, sent_by_launcher, sigint, sim_launcher, sim_launcher_for_campaign, sim_launcher_for_campaign_with,
+    sim_launcher_with, spawn_run, spawn_run_with, temp, OwnVcan,
 };
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -129,9 +129,14 @@ fn campaign_over_vcan(
 /// `accept --yes` of `plan` on the bus with the reference config, its report written to `dir`:
 /// its exit code and report.json.
 fn accept(iface: &str, plan: &Path, dir: &Path) -> (Option<i32>, serde_json::Value) {
+    accept_with(iface, &common::reference(), plan, dir)
+}
+
+/// [`accept`] with another bench config.
+fn accept_with(iface: &str, config: &Path, plan: &Path, dir: &Path) -> (Option<i32>, serde_json::Value) {
     let out = common::bin()
         .args(["accept", "--iface", iface, "--config"])
-        .arg(common::reference())
+        .arg(config)
         .arg("--plan")
         .arg(plan)
         .args(["--yes", "--report"])
@@ -302,8 +307,8 @@ fn a_second_launcher_over_vcan_classic_and_fd_with_candump_beside() {
 /// Twenty nominal firings of the reference launcher over vcan in the emulated machine, an
 /// acceptance campaign with `candump -L` recording beside the bench. None may be off the
 /// launcher's own release velocity by more than 1 %, or carry a flag the launcher's stalls do
-/// not explain (a silence, or a stretch no counter could date: not judged, figures absent).
-/// `LAUNCHBENCH_FIRINGS` sets the count.
+/// not explain (a silence, or a stretch no counter could date: not judged, figures absent); at
+/// least 9 in 10 are judged. `LAUNCHBENCH_FIRINGS` sets the count.
 #[test]
 fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     let Some(iface) = bus() else { return };
@@ -311,19 +316,34 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(20);
-    let dir = temp("twenty");
+    nominal_campaign_over_vcan(&iface, &common::reference(), n, "twenty");
+}
+
+/// The same for the counterless launcher (Kestrel's map: no rolling counter, so each frame is
+/// dated by its arrival alone, through the emulator's bursts): ten firings, at least nine judged
+/// (issue 20's bar), each within 1 % of the launcher's own launch velocity.
+#[test]
+fn ten_counterless_firings_over_vcan_are_judged_with_candump_beside() {
+    let Some(iface) = bus() else { return };
+    nominal_campaign_over_vcan(&iface, Path::new(&kestrel_config()), 10, "kestrel-ten");
+}
+
+/// `n` repeats of the vcan nominal plan with `config` on bench and launcher, candump beside:
+/// the checks of the two tests above.
+fn nominal_campaign_over_vcan(iface: &str, config: &Path, n: usize, tag: &str) {
+    let dir = temp(tag);
     std::fs::create_dir_all(&dir).unwrap();
     let nominal = std::fs::read_to_string(common::repo("bench-configs/acceptance/vcan-nominal.toml")).unwrap();
     let plan = dir.join("plan.toml");
     std::fs::write(&plan, nominal.replace("repeats = 3", &format!("repeats = {n}"))).unwrap();
     let log = dir.join("candump.log");
-    let mut candump = candump_to(&iface, None, &log);
-    let sim = sim_launcher_for_campaign(&iface, "600", &[])
+    let mut candump = candump_to(iface, None, &log);
+    let sim = sim_launcher_for_campaign_with(iface, &config.display().to_string(), "600", &[])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(800));
-    let (_, report) = accept(&iface, &plan, &dir.join("report"));
+    let (_, report) = accept_with(iface, config, &plan, &dir.join("report"));
     sigint(sim.id());
     let sim_out = sim.wait_with_output().unwrap();
     let _ = candump.kill();
@@ -377,10 +397,13 @@ fn twenty_nominal_firings_over_vcan_with_candump_beside() {
     }
     let lines = std::fs::read_to_string(&log).map_or(0, |t| t.lines().count());
     eprintln!(
-        "{n} nominal firings over vcan (TCG) with candump beside ({lines} lines logged): {} fired, {judged} judged, worst {:.3} % off the launcher; {invalid} not judged (the launcher's stalls)",
+        "{tag}: {n} nominal firings over vcan (TCG) with candump beside ({lines} lines logged): {} fired, {judged} judged, worst {:.3} % off the launcher; {invalid} not judged (the launcher's stalls)",
         truths.len(),
         worst * 100.0
     );
-    assert!(judged * 2 >= n, "most firings are judged: {judged} of {n}");
+    assert!(
+        judged * 10 >= n * 9,
+        "at least 9 in 10 firings are judged: {judged} of {n}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

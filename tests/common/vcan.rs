@@ -211,13 +211,18 @@ pub fn sim_launcher_with(iface: &str, config: &str, auto_fire: &str, duration: &
 /// `launchbench sim-launcher` on the bus for a campaign: charging on command, for `duration`
 /// seconds at most, with `faults`.
 pub fn sim_launcher_for_campaign(iface: &str, duration: &str, faults: &[&str]) -> Command {
+    sim_launcher_for_campaign_with(iface, &reference_config(), duration, faults)
+}
+
+/// [`sim_launcher_for_campaign`] with another bench config.
+pub fn sim_launcher_for_campaign_with(iface: &str, config: &str, duration: &str, faults: &[&str]) -> Command {
     let mut c = super::bin();
     c.args([
         "sim-launcher",
         "--iface",
         iface,
         "--config",
-        &reference_config(),
+        config,
         "--charge-time",
         "0.3",
         "--duration",
