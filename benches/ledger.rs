@@ -11,8 +11,17 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-const CAMPAIGNS: usize = 10_000;
 const TRIALS: usize = 10;
+
+/// 10 000 campaigns under `cargo bench`; under `cargo test --all-targets` (no `--bench`) a
+/// hundred, so the test run checks the bench works without paying for the line's scale.
+fn campaigns() -> usize {
+    if std::env::args().any(|a| a == "--bench") {
+        10_000
+    } else {
+        100
+    }
+}
 
 fn rows(key: &str, unit: &str, idx: i64, x: f64) -> LedgerRows {
     let m = |name: &str, value: f64, lo: f64, hi: f64| MeasurementRow {
@@ -84,7 +93,7 @@ fn fill(path: &Path, batched: bool) -> f64 {
     let mut l = Ledger::open(path).unwrap();
     let mut state = 1u64;
     let started = Instant::now();
-    for c in 0..CAMPAIGNS {
+    for c in 0..campaigns() {
         let unit = format!("SN-{:04}", c % 1000);
         let id = Identity {
             unit: Some(launchbench::config::Unit {
@@ -125,7 +134,7 @@ fn fill(path: &Path, batched: bool) -> f64 {
         l.finish_session(&key, if pass { "pass" } else { "fail" }, None)
             .unwrap();
     }
-    (CAMPAIGNS * TRIALS) as f64 / started.elapsed().as_secs_f64()
+    (campaigns() * TRIALS) as f64 / started.elapsed().as_secs_f64()
 }
 
 fn ledger(c: &mut Criterion) {
@@ -136,7 +145,7 @@ fn ledger(c: &mut Criterion) {
     let rate = fill(&path, false);
     println!(
         "ledger: {} trials inserted, one transaction each: {rate:.0} trials/s; a campaign's in one: {batched:.0} trials/s",
-        CAMPAIGNS * TRIALS
+        campaigns() * TRIALS
     );
     let l = Ledger::open_existing(&path).unwrap();
     let mut g = c.benchmark_group("ledger_100k_trials");
