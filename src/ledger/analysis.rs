@@ -167,6 +167,18 @@ pub struct CapabilityRow {
     pub capability: Capability,
 }
 
+/// Fewer trials than this and a capability index is marked as resting on too few: Bissell's
+/// lower 95 % bound of a Cpk of 1.33 then lies more than 0.33 below it (0.33 at n = 25, 0.49
+/// at n = 12), so the index cannot tell a capable process (1.33) from a barely capable one (1).
+pub const CAPABILITY_MIN_TRIALS: usize = 25;
+
+impl CapabilityRow {
+    /// Whether its indices rest on fewer than [`CAPABILITY_MIN_TRIALS`] trials.
+    pub fn too_few_trials(&self) -> bool {
+        self.capability.n < CAPABILITY_MIN_TRIALS
+    }
+}
+
 /// Capability of every figure with limits, per plan and planned condition (and per limits, if
 /// a plan's changed), over the `accept` sessions' trials in time order; sorted by Cpk, worst
 /// first (a figure whose Cpk cannot be computed last). `conditions`: each trial's condition,

@@ -35,6 +35,7 @@ use std::process::ExitCode;
 ///   launchbench ledger control launch_velocity
 ///   launchbench ledger drift SN-0042
 ///   launchbench ledger rebuild reports/ --ledger rebuilt.sqlite
+///   launchbench ledger report reports/ledger
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct LedgerArgs {
@@ -107,6 +108,33 @@ enum What {
         #[arg(required = true)]
         paths: Vec<PathBuf>,
     },
+    /// Writes DIR/index.html, the ledger's dashboard: one page, self-contained (inline CSS and
+    /// SVG, no script, nothing fetched), to open in any browser or attach to a review.
+    ///
+    /// It shows what the subcommands print, computed by the same functions: the units; first-pass
+    /// yield by plan, station and day with its 95 % interval; the capability table, worst Cpk
+    /// first, with n and the limits, a Cpk of fewer than 25 trials marked `few`; an individuals
+    /// and moving-range chart of each measured figure (counts of flags and faults aside), its
+    /// limits and zones drawn, each point that breaks a Nelson rule ringed and numbered, the
+    /// uncertainties as whiskers; and each unit's history, its trials oldest first and its drift
+    /// (twin error trial after trial, each identified parameter fit after fit, with the trend
+    /// test's verdict), a drifting unit flagged at the top of the page and in red.
+    ///
+    /// An existing DIR/index.html is replaced only with --force. Exits 0 when written, whatever
+    /// the ledger shows (`ledger drift` exits 1 for a drifting unit).
+    ///
+    /// Example: launchbench ledger report reports/ledger --ledger fleet.sqlite
+    #[command(verbatim_doc_comment)]
+    Report {
+        /// The directory the page goes into (made if missing).
+        dir: PathBuf,
+        /// The drift test's false-alarm rate, as `ledger drift --alpha`.
+        #[arg(long, default_value_t = 0.01)]
+        alpha: f64,
+        /// Replace an existing DIR/index.html.
+        #[arg(long)]
+        force: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -121,6 +149,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
     let fmt = Format::of(&a);
     match a.what {
         What::Rebuild { paths } => return rebuild_cmd(&path, &paths, fmt),
+        What::Report { dir, alpha, force } => return report_cmd(&path, &dir, alpha, force, fmt),
         What::Drift { alpha, .. } if !(alpha > 0.0 && alpha < 0.5) => {
             bail!("--alpha {alpha}: a test's false-alarm rate, between 0 and 0.5")
         }
@@ -416,7 +445,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                 ExitCode::SUCCESS
             })
         }
-        What::Rebuild { .. } => unreachable!("handled above"),
+        What::Rebuild { .. } | What::Report { .. } => unreachable!("handled above"),
     }
 }
 
@@ -480,6 +509,67 @@ fn rebuild_cmd(path: &std::path::Path, paths: &[PathBuf], fmt: Format) -> Result
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// `ledger report`: the dashboard of the whole ledger, written whole or not at all.
+fn report_cmd(path: &std::path::Path, dir: &std::path::Path, alpha: f64, force: bool, fmt: Format) -> Result<ExitCode> {
+    use launchbench::shell::ledger::dashboard::{Dashboard, LedgerContents};
+    if !(alpha > 0.0 && alpha < 0.5) {
+        bail!("--alpha {alpha}: a test's false-alarm rate, between 0 and 0.5");
+    }
+    if fmt == Format::Csv {
+        bail!("ledger report writes a page: --csv has no table to print (--json says what was written)");
+    }
+    let index = dir.join("index.html");
+    // Refused before the ledger is read: an existing page is evidence too.
+    launchbench::shell::output::check(&index, force, &[path])?;
+    let l = Ledger::open_existing(path)?;
+    let all = TrialFilter::default();
+    let contents = LedgerContents {
+        sessions: l.sessions(None)?,
+        trials: l.trials(&all)?,
+        measurements: l.measurements(&all)?,
+        parameters: l.parameters(None)?,
+    };
+    let now = launchbench::shell::unix_time_ns() as i64;
+    let d = Dashboard::of(l.path(), &contents, alpha, now);
+    let written = launchbench::shell::output::write_whole(&index, d.html().as_bytes(), force)?;
+    let drifting: Vec<&str> = d
+        .units
+        .iter()
+        .filter(|u| u.drifting())
+        .map(|u| u.summary.serial.as_str())
+        .collect();
+    if fmt == Format::Json {
+        #[derive(serde::Serialize)]
+        struct J<'a> {
+            index: String,
+            units: usize,
+            trials: usize,
+            drifting: &'a [&'a str],
+        }
+        return json(&J {
+            index: written.display().to_string(),
+            units: d.units.len(),
+            trials: d.trials,
+            drifting: &drifting,
+        });
+    }
+    println!(
+        "{}: {} units, {} trials{}",
+        esc(&written.display().to_string()),
+        d.units.len(),
+        d.trials,
+        if drifting.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; drifting: {}",
+                drifting.iter().map(|s| esc(s)).collect::<Vec<_>>().join(", ")
+            )
+        }
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn trials_out(fmt: Format, trials: &[(SharedSession, TrialRow)]) -> Result<ExitCode> {
