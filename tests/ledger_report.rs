@@ -74,7 +74,11 @@ fn fleet(dir: &Path) -> std::path::PathBuf {
                     revision: None,
                 }),
                 // A station name is the operator's text too.
-                station: if k % 2 == 0 { "bench-0".into() } else { "bench-1 <i>&</i>".into() },
+                station: if k % 2 == 0 {
+                    "bench-0".into()
+                } else {
+                    "bench-1 <i>&</i>".into()
+                },
                 operator: None,
             };
             let plant = config::parse(
@@ -164,8 +168,7 @@ fn ledger_cmd(l: &Path, args: &[&str]) -> std::process::Output {
 
 fn ledger_json(l: &Path, args: &[&str]) -> Value {
     let out = ledger_cmd(l, &[args, &["--json"]].concat());
-    serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)))
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)))
 }
 
 #[test]
@@ -190,12 +193,19 @@ fn the_dashboard_shows_the_fleet_flags_the_drifting_unit_and_escapes_the_ledger(
         html.contains("&lt;script&gt;alert(&quot;SN-B&quot;)&lt;/script&gt;"),
         "the serial, escaped"
     );
-    assert!(html.contains("bench-1 &lt;i&gt;&amp;&lt;/i&gt;"), "the station, escaped");
+    assert!(
+        html.contains("bench-1 &lt;i&gt;&amp;&lt;/i&gt;"),
+        "the station, escaped"
+    );
     assert!(!html.contains("<i>&</i>"));
 
     // Yield by plan as `ledger yield` gives it: 3 of 3 first campaigns passed, its interval.
     let y = &ledger_json(&l, &["yield"])[0];
-    assert_eq!((y["units"].as_u64(), y["first_pass"].as_u64()), (Some(3), Some(3)), "{y}");
+    assert_eq!(
+        (y["units"].as_u64(), y["first_pass"].as_u64()),
+        (Some(3), Some(3)),
+        "{y}"
+    );
     let row = format!(
         "<td>{}</td><td>3</td><td>3</td><td class=\"num\">100.0 %</td><td>{:.1}–100.0 %</td>",
         y["group"].as_str().unwrap(),
@@ -237,7 +247,10 @@ fn the_dashboard_shows_the_fleet_flags_the_drifting_unit_and_escapes_the_ledger(
     }
     let first: Vec<f64> = cap.iter().filter_map(|r| r["capability"]["cpk"].as_f64()).collect();
     assert!(first.windows(2).all(|w| w[0] <= w[1]), "worst first: {first:?}");
-    assert!(first[0] < 1.0, "the twin error of the degrading fleet is not capable: {first:?}");
+    assert!(
+        first[0] < 1.0,
+        "the twin error of the degrading fleet is not capable: {first:?}"
+    );
     assert!(rows[0].contains("class=\"cpk bad\""), "{}", rows[0]);
 
     // Control charts of the measured figures, with rule violations ringed.
@@ -261,17 +274,29 @@ fn the_dashboard_shows_the_fleet_flags_the_drifting_unit_and_escapes_the_ledger(
         .unwrap();
     assert_eq!(tw["trend"]["drifting"], true, "{tw}");
     let top = &html[..html.find("<nav>").unwrap()];
-    assert!(top.contains("<b>Drifting:</b> <a href=\"#unit-534e2d43\">SN-C</a>"), "{top}");
+    assert!(
+        top.contains("<b>Drifting:</b> <a href=\"#unit-534e2d43\">SN-C</a>"),
+        "{top}"
+    );
     assert!(!top.contains("SN-A") && !top.contains("&lt;script"), "{top}");
     assert!(html.contains("<section class=\"unit drifting\" id=\"unit-534e2d43\">"));
-    assert!(html.contains("<section class=\"unit\" id=\"unit-534e2d41\">"), "SN-A is not drifting");
+    assert!(
+        html.contains("<section class=\"unit\" id=\"unit-534e2d41\">"),
+        "SN-A is not drifting"
+    );
     assert_eq!(html.matches("<section class=\"unit drifting\"").count(), 1);
     // Its drift table: the CLI's slope, and the fits' row.
     let sn_c = &html[html.find("id=\"unit-534e2d43\"").unwrap()..];
     let sn_c = &sn_c[..sn_c.find("</section>").unwrap()];
-    assert!(sn_c.contains(&format!("{:.3e}", tw["trend"]["slope"].as_f64().unwrap())), "{sn_c}");
+    assert!(
+        sn_c.contains(&format!("{:.3e}", tw["trend"]["slope"].as_f64().unwrap())),
+        "{sn_c}"
+    );
     assert!(sn_c.contains("friction.slider_rail"), "{sn_c}");
-    assert!(sn_c.contains("too few to reject"), "four fits cannot reject at α = 0.01: {sn_c}");
+    assert!(
+        sn_c.contains("too few to reject"),
+        "four fits cannot reject at α = 0.01: {sn_c}"
+    );
     // Its history: 12 trials, oldest first, with the failures of the later campaigns.
     let trials = &sn_c[sn_c.find("<table class=\"trials\">").unwrap()..];
     assert_eq!(trials.matches("<tr><td>").count(), 12, "{trials}");
@@ -321,7 +346,10 @@ fn render(html: &Path) {
     };
     let dom = run(&["--dump-dom".to_string()]);
     let dom = String::from_utf8_lossy(&dom.stdout);
-    assert!(dom.contains("Trial ledger") && dom.matches("<svg").count() > 10, "{dom}");
+    assert!(
+        dom.contains("Trial ledger") && dom.matches("<svg").count() > 10,
+        "{dom}"
+    );
     let png = html.with_extension("png");
     let out = run(&[
         "--window-size=1100,3000".to_string(),

@@ -313,7 +313,16 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                         ]
                     })
                     .collect(),
-            )
+            )?;
+            let few = rows.iter().filter(|r| r.too_few_trials()).count();
+            if fmt == Format::Table && few > 0 {
+                println!(
+                    "{few} of {} rows rest on fewer than {} trials: too few for Cpk to tell a capable process from a marginal one (see Cpk ≥)",
+                    rows.len(),
+                    analysis::CAPABILITY_MIN_TRIALS
+                );
+            }
+            Ok(ExitCode::SUCCESS)
         }
         What::Control { name, unit } => {
             let f = TrialFilter {

@@ -592,7 +592,7 @@ impl Dashboard {
                 }
                 *h += "</div>\n";
             }
-            *h += "<details><summary>Its trials, oldest first</summary>";
+            *h += "<details open><summary>Its trials, oldest first</summary>";
             trials_table(h, &u.trials);
             *h += "</details>\n</section>\n";
         }
@@ -620,7 +620,7 @@ impl Dashboard {
             let _ = writeln!(
                 h,
                 "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.3e}</td>\
-                 <td>{:.3e} … {:.3e}</td><td>{:.2}</td><td>{:.2}</td><td>{verdict}</td></tr>",
+                 <td>{:.3e} … {:.3e}</td><td>{}</td><td>{:.2}</td><td>{verdict}</td></tr>",
                 if t.drifting { " class=\"drifting\"" } else { "" },
                 esc(&d.name),
                 esc(&d.unit),
@@ -631,7 +631,7 @@ impl Dashboard {
                 t.slope,
                 t.slope_ci95.0,
                 t.slope_ci95.1,
-                t.t,
+                sig(t.t, 3),
                 t.mann_kendall_z
             );
         }
@@ -814,7 +814,7 @@ impl Frame {
                 "<text x=\"{:.1}\" y=\"{:.1}\" class=\"tick\" text-anchor=\"end\">{}</text>",
                 self.x0 - 4.0,
                 y + 4.0,
-                sig(v, 4)
+                sig(v, 3)
             );
         }
         let step = (self.n / 12).max(1);
@@ -827,11 +827,12 @@ impl Frame {
                 i + 1
             );
         }
+        // At the top left inside the frame, clear of the ticks.
         let _ = write!(
             s,
-            "<text x=\"{:.1}\" y=\"{:.1}\" class=\"tick\" text-anchor=\"end\">{}</text>",
-            self.x1,
-            self.y1 + 14.0,
+            "<text x=\"{:.1}\" y=\"{:.1}\" class=\"tick\">{}</text>",
+            self.x0 + 5.0,
+            self.y0 + 12.0,
             esc(xlabel)
         );
     }
@@ -876,7 +877,7 @@ fn control_svg(c: &Chart, serials: &[&str]) -> String {
         hi_h + mr_h,
         esc(&c.series.name)
     );
-    f.axes(&mut s, "trial, in time order");
+    f.axes(&mut s, "individuals, trial after trial in time order");
     for k in [1.0, 2.0] {
         f.hline(&mut s, ch.center + k * ch.sigma, "zone", &format!("+{k}σ"));
         f.hline(&mut s, ch.center - k * ch.sigma, "zone", &format!("−{k}σ"));
@@ -996,7 +997,7 @@ fn trend_svg(title: &str, unit: &str, over: &str, pts: &[(f64, Option<f64>)], d:
         esc(title)
     );
     let f = Frame { x1: width - 12.0, ..f };
-    f.axes(&mut s, over);
+    f.axes(&mut s, &format!("{over} after {over}"));
     if let Some(d) = d {
         // The least-squares line passes through the mean point.
         let n = pts.len() as f64;
