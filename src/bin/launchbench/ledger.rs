@@ -108,8 +108,10 @@ enum What {
         #[arg(required = true)]
         paths: Vec<PathBuf>,
     },
-    /// Writes DIR/index.html, the ledger's dashboard: one page, self-contained (inline CSS and
-    /// SVG, no script, nothing fetched), to open in any browser or attach to a review.
+    /// Writes DIR/index.html: the ledger's dashboard, one self-contained page.
+    ///
+    /// Inline CSS and SVG, no script, nothing fetched: to open in any browser or attach to a
+    /// review.
     ///
     /// It shows what the subcommands print, computed by the same functions: the units; first-pass
     /// yield by plan, station and day with its 95 % interval; the capability table, worst Cpk
@@ -124,7 +126,6 @@ enum What {
     /// the ledger shows (`ledger drift` exits 1 for a drifting unit).
     ///
     /// Example: launchbench ledger report reports/ledger --ledger fleet.sqlite
-    #[command(verbatim_doc_comment)]
     Report {
         /// The directory the page goes into (made if missing).
         dir: PathBuf,

@@ -34,12 +34,15 @@ pub struct Chart {
     pub conditions: usize,
 }
 
-/// One fitted parameter over a unit's fits: (UTC day of the fit, value, standard error).
+/// One fit's value of a parameter: (UTC day of the fit, value, standard error).
+pub type FitValue = (String, f64, f64);
+
+/// One fitted parameter over a unit's fits.
 #[derive(Debug, Clone)]
 pub struct Fits {
     pub key: String,
     pub si_unit: String,
-    pub values: Vec<(String, f64, f64)>,
+    pub values: Vec<FitValue>,
 }
 
 /// One unit's page section: `ledger history` and `ledger drift` of it.
@@ -218,7 +221,7 @@ fn unit_history(
         })
         .unwrap_or_default();
     // Grouped as drift groups them: by parameter and unit, fit after fit.
-    let mut by: BTreeMap<(&str, &str), Vec<(String, f64, f64)>> = BTreeMap::new();
+    let mut by: BTreeMap<(&str, &str), Vec<FitValue>> = BTreeMap::new();
     for (s, p) in parameters.iter().filter(|(_, p)| p.unit.as_deref() == Some(serial)) {
         by.entry((&p.key, &p.si_unit))
             .or_default()
@@ -579,19 +582,19 @@ impl Dashboard {
                 drift_badge(u)
             );
             self.drift_table(h, u);
+            *h += "<div class=\"plots\">";
             if u.twin_error.len() >= 2 {
                 let d = u.drift.iter().find(|d| d.name == "twin_error_rel");
-                *h += "<div class=\"plots\">";
                 *h += &trend_svg("twin error (measured − twin)/twin", "", "trial", &u.twin_error, d);
-                for f in &u.fits {
-                    let d = u.drift.iter().find(|d| d.over == "session" && d.name == f.key);
-                    let pts: Vec<(f64, Option<f64>)> = f.values.iter().map(|(_, v, e)| (*v, Some(*e))).collect();
-                    if pts.len() >= 2 {
-                        *h += &trend_svg(&f.key, &f.si_unit, "fit", &pts, d);
-                    }
-                }
-                *h += "</div>\n";
             }
+            for f in &u.fits {
+                let d = u.drift.iter().find(|d| d.over == "session" && d.name == f.key);
+                let pts: Vec<(f64, Option<f64>)> = f.values.iter().map(|(_, v, e)| (*v, Some(*e))).collect();
+                if pts.len() >= 2 {
+                    *h += &trend_svg(&f.key, &f.si_unit, "fit", &pts, d);
+                }
+            }
+            *h += "</div>\n";
             *h += "<details open><summary>Its trials, oldest first</summary>";
             trials_table(h, &u.trials);
             *h += "</details>\n</section>\n";
