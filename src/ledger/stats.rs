@@ -362,8 +362,8 @@ pub struct Trend {
     /// Per unit of x.
     pub slope: f64,
     pub slope_se: f64,
-    /// slope ± t(α/2, n − 2)·se: the 95 % interval at α = 0.05, the 1 − α one at another α.
-    pub slope_ci95: (f64, f64),
+    /// slope ± t(α/2, n − 2)·se: the slope's 1 − α interval (99 % at the CLI's default α = 0.01).
+    pub slope_ci: (f64, f64),
     /// slope/se (±∞ for a perfect sloped line, 0 for a perfectly flat one).
     pub t: f64,
     pub mann_kendall_s: i64,
@@ -422,14 +422,14 @@ pub fn trend(x: &[f64], y: &[f64], alpha: f64) -> Option<Trend> {
     } else {
         f64::INFINITY.copysign(slope)
     };
-    let slope_ci95 = (slope - tq * slope_se, slope + tq * slope_se);
+    let slope_ci = (slope - tq * slope_se, slope + tq * slope_se);
     let (s, var) = mann_kendall(x, y);
     let mann_kendall_z = if s == 0 || var <= 0.0 {
         0.0
     } else {
         (s - s.signum()) as f64 / var.sqrt()
     };
-    if ![slope, slope_se, slope_ci95.0, slope_ci95.1, mann_kendall_z]
+    if ![slope, slope_se, slope_ci.0, slope_ci.1, mann_kendall_z]
         .iter()
         .all(|v| v.is_finite())
     {
@@ -441,7 +441,7 @@ pub fn trend(x: &[f64], y: &[f64], alpha: f64) -> Option<Trend> {
         n,
         slope,
         slope_se,
-        slope_ci95,
+        slope_ci,
         t,
         mann_kendall_s: s,
         mann_kendall_z,
@@ -860,8 +860,8 @@ mod tests {
         assert_eq!(t.n, 5);
         assert!(close(t.slope, 0.6, 1e-12) && close(t.slope_se, 0.282843, 1e-6), "{t:?}");
         assert!(close(t.t, 2.121320, 1e-6), "{t:?}");
-        let half = t.slope_ci95.1 - t.slope;
-        assert!(close(t.slope - t.slope_ci95.0, half, 1e-12));
+        let half = t.slope_ci.1 - t.slope;
+        assert!(close(t.slope - t.slope_ci.0, half, 1e-12));
         assert!(close(half / 0.282843, 3.182, 0.01 * 3.182), "{half}");
         assert_eq!(t.mann_kendall_s, 6);
         assert!(close(t.mann_kendall_z, 1.305582, 1e-6), "{t:?}");
@@ -891,11 +891,11 @@ mod tests {
         let rising: Vec<f64> = x.iter().zip(&noise).map(|(x, e)| 0.05 * x + 0.3 * e).collect();
         let t = trend(&x, &rising, 0.05).unwrap();
         assert!(t.drifting && t.t > 5.0 && t.mann_kendall_z > 3.0, "{t:?}");
-        assert!(t.slope_ci95.0 < 0.05 && 0.05 < t.slope_ci95.1, "{t:?}");
+        assert!(t.slope_ci.0 < 0.05 && 0.05 < t.slope_ci.1, "{t:?}");
         let flat: Vec<f64> = noise.iter().map(|e| 0.3 * e).collect();
         let t = trend(&x, &flat, 0.05).unwrap();
         assert!(!t.drifting, "{t:?}");
-        assert!(t.slope_ci95.0 < 0.0 && 0.0 < t.slope_ci95.1, "{t:?}");
+        assert!(t.slope_ci.0 < 0.0 && 0.0 < t.slope_ci.1, "{t:?}");
     }
 
     #[test]
@@ -931,7 +931,7 @@ mod tests {
         // se = √((2/3)/1/2) = 0.57735, the interval ±12.706·0.57735 = ±7.3358.
         let t = trend(&[0.0, 1.0, 2.0], &[0.0, 1.0, 0.0], 0.05).unwrap();
         assert!(
-            close(t.slope_se, 0.57735, 1e-5) && close(t.slope_ci95.1, 7.3358, 1e-3),
+            close(t.slope_se, 0.57735, 1e-5) && close(t.slope_ci.1, 7.3358, 1e-3),
             "{t:?}"
         );
     }
@@ -952,7 +952,7 @@ mod tests {
         let y: Vec<f64> = x.iter().map(|x| 2.0 * x + 1.0).collect();
         let t = trend(&x, &y, 0.05).unwrap();
         assert_eq!(
-            (t.slope, t.slope_se, t.slope_ci95, t.t),
+            (t.slope, t.slope_se, t.slope_ci, t.t),
             (2.0, 0.0, (2.0, 2.0), f64::INFINITY)
         );
         assert!(close(t.mann_kendall_z, 44.0 / 125f64.sqrt(), 1e-12) && t.drifting);

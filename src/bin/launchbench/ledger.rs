@@ -396,6 +396,8 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                 ..TrialFilter::default()
             };
             let rows = analysis::drift(&serial, &l.trials(&f)?, &l.parameters(Some(&serial))?, alpha);
+            // The slope's interval is the test's own, 1 − α.
+            let interval = format!("{} % interval", 100.0 * (1.0 - alpha));
             if fmt == Format::Json {
                 json(&rows)?;
             } else {
@@ -409,7 +411,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                         "first",
                         "last",
                         "slope per step",
-                        "95 % interval",
+                        &interval,
                         "MK z",
                         "drifting",
                     ],
@@ -424,7 +426,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                                 format!("{:.6}", r.first),
                                 format!("{:.6}", r.last),
                                 format!("{:.3e}", t.slope),
-                                format!("{:.3e} … {:.3e}", t.slope_ci95.0, t.slope_ci95.1),
+                                format!("{:.3e} … {:.3e}", t.slope_ci.0, t.slope_ci.1),
                                 format!("{:.2}", t.mann_kendall_z),
                                 if t.drifting { "DRIFTING" } else { "no" }.to_string(),
                             ]

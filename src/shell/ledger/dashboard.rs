@@ -632,8 +632,8 @@ impl Dashboard {
                 sig(d.first, 5),
                 sig(d.last, 5),
                 t.slope,
-                t.slope_ci95.0,
-                t.slope_ci95.1,
+                t.slope_ci.0,
+                t.slope_ci.1,
                 sig(t.t, 3),
                 t.mann_kendall_z
             );
