@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 pub mod campaign;
+pub mod postgres;
 #[cfg(feature = "vcan-tests")]
 pub mod vcan;
 

@@ -690,9 +690,11 @@ pub struct LedgerArgs {
 /// The ledger a command writes to.
 #[derive(Args, Clone)]
 pub struct LedgerFile {
-    /// The ledger the session's trials are written to, one transaction each (SQLite; made if
-    /// missing). Default: ledger.sqlite in the working directory. See `launchbench ledger --help`.
-    #[arg(long, value_name = "FILE", env = "LAUNCHBENCH_LEDGER")]
+    /// The ledger the session's trials are written to, one transaction each: an SQLite file
+    /// (made if missing), or a PostgreSQL database a lab's benches share
+    /// (postgres://USER[:PASSWORD]@HOST[:PORT]/DB; no TLS: a lab's own network). Default:
+    /// ledger.sqlite in the working directory. See `launchbench ledger --help`.
+    #[arg(long, value_name = "FILE|URL", env = "LAUNCHBENCH_LEDGER")]
     pub ledger: Option<PathBuf>,
     /// Write nothing to a ledger (said at start; over --ledger and LAUNCHBENCH_LEDGER).
     #[arg(long)]
@@ -746,7 +748,7 @@ impl LedgerFile {
             .unwrap_or_else(|| PathBuf::from(launchbench::shell::ledger::DEFAULT_LEDGER));
         match launchbench::shell::ledger::writer::LedgerWriter::start_with(&path, first) {
             Ok(w) => {
-                eprintln!("ledger: {}", path.display());
+                eprintln!("ledger: {}", w.path());
                 Some(w)
             }
             Err(e) => {

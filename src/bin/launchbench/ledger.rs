@@ -22,9 +22,12 @@ use std::process::ExitCode;
 /// threshold, and a fit's identified parameters. The recordings are the evidence and the
 /// ledger their index: `rebuild` replays them and writes the same rows.
 ///
-/// The ledger is SQLite (WAL; two benches may write one file at once, each waiting up to 30 s
-/// for the other's transaction). Its schema is versioned: an older one is migrated, a newer
-/// one refused.
+/// The ledger is an SQLite file (WAL; two benches may write one file at once, each waiting up
+/// to 30 s for the other's transaction), or a PostgreSQL database a lab's benches share:
+/// `--ledger postgres://USER[:PASSWORD]@HOST[:PORT]/DB` (or postgresql://; libpq's URL and its
+/// parameters, e.g. ?connect_timeout=5; neither PGPASSWORD nor ~/.pgpass is read). No TLS: for
+/// a lab's own network. The password is never printed. Its schema is versioned: an older one
+/// is migrated, a newer one refused.
 ///
 /// Examples:
 ///   launchbench accept --iface virtual --config unit.toml --plan nominal.toml --report r/1 --unit SN-0042
@@ -35,11 +38,13 @@ use std::process::ExitCode;
 ///   launchbench ledger control launch_velocity
 ///   launchbench ledger drift SN-0042
 ///   launchbench ledger rebuild reports/ --ledger rebuilt.sqlite
+///   launchbench ledger units --ledger postgres://bench@ledger.lab/launchbench
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct LedgerArgs {
-    /// The ledger file (default: ledger.sqlite in the working directory).
-    #[arg(long, value_name = "FILE", env = "LAUNCHBENCH_LEDGER", global = true)]
+    /// The ledger: a file (default: ledger.sqlite in the working directory), or a PostgreSQL
+    /// database, postgres://USER[:PASSWORD]@HOST[:PORT]/DB (no TLS).
+    #[arg(long, value_name = "FILE|URL", env = "LAUNCHBENCH_LEDGER", global = true)]
     ledger: Option<PathBuf>,
     /// Print JSON instead of the table.
     #[arg(long, global = true, conflicts_with = "csv")]

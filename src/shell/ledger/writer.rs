@@ -41,6 +41,8 @@ impl LedgerWriter {
     /// machine, its code's first run) is done before the bench loop needs the CPU.
     pub fn start_with(path: &Path, first: Option<&SessionRow>) -> Result<Self, LedgerError> {
         let mut ledger = Ledger::open(path)?;
+        // The ledger's name as said (a URL without its password).
+        let name = ledger.path().to_string();
         if let Some(s) = first {
             ledger.begin_session(s)?;
         }
@@ -73,13 +75,13 @@ impl LedgerWriter {
                 problems
             })
             .map_err(|e| LedgerError::Db {
-                path: path.display().to_string(),
+                path: name.clone(),
                 message: format!("cannot start its writer: {e}"),
             })?;
         Ok(LedgerWriter {
             tx: Some(tx),
             handle: Some(handle),
-            path: path.display().to_string(),
+            path: name,
         })
     }
 
