@@ -208,7 +208,12 @@ fn a_live_campaign_on_postgres_reads_as_its_rebuild_into_sqlite_and_the_commands
         for fmt in [None, Some("--json"), Some("--csv")] {
             let mut a = args.to_vec();
             a.extend(fmt);
+            // The ledger's name aside (`drift` says it).
             let (pg_out, lite_out) = (run(&a, &url), run(&a, &sqlite));
+            let (pg_out, lite_out) = (
+                (pg_out.0, pg_out.1.replace(&url, "LEDGER"), pg_out.2),
+                (lite_out.0, lite_out.1.replace(&sqlite, "LEDGER"), lite_out.2),
+            );
             assert_eq!(pg_out.0, lite_out.0, "{a:?}: {}", pg_out.2);
             assert_eq!(pg_out.1, lite_out.1, "{a:?}");
             assert!(!pg_out.1.is_empty(), "{a:?}: {}", pg_out.2);
@@ -256,17 +261,18 @@ fn two_writers_at_once_lose_nothing() {
         assert_eq!(l.sessions(Some(w)).unwrap()[0].outcome, "pass");
     }
     assert_eq!(l.measurements(&TrialFilter::default()).unwrap().len(), 400);
-    // Two rebuilds of one session at once: one replaces the other, whole.
-    let rewriters: Vec<_> = [1.0, 2.0]
+    // Two rewrites of one session's row at once (a rebuild run twice): each replaces the
+    // other's whole, none fails on the key.
+    let rewriters: Vec<_> = ["x", "y"]
         .into_iter()
-        .map(|v| {
+        .map(|station| {
             let url = url.clone();
             std::thread::spawn(move || {
                 let mut l = Ledger::open(Path::new(&url)).unwrap();
-                for _ in 0..10 {
-                    l.begin_session(&session("c", "c", "accept", 2)).unwrap();
-                    l.add_all(&(1..=20).map(|i| trial("c", i, v)).collect::<Vec<_>>())
-                        .unwrap();
+                for _ in 0..50 {
+                    let mut s = session("c", "c", "accept", 2);
+                    s.station = station.into();
+                    l.begin_session(&s).unwrap();
                 }
             })
         })
@@ -274,13 +280,9 @@ fn two_writers_at_once_lose_nothing() {
     for w in rewriters {
         w.join().unwrap();
     }
-    let c = l
-        .trials(&TrialFilter {
-            unit: Some("c".into()),
-            ..TrialFilter::default()
-        })
-        .unwrap();
-    assert!(c.len() <= 20 && c.iter().all(|(s, _)| s.key == "c"), "{}", c.len());
+    let c = l.sessions(Some("c")).unwrap();
+    assert_eq!(c.len(), 1);
+    assert!(["x", "y"].contains(&c[0].station.as_str()));
 }
 
 #[test]
@@ -337,8 +339,8 @@ fn a_new_database_is_made_a_ledger_an_older_migrated_a_newer_or_foreign_refused(
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains(&url) && err.contains("version 7, newer than"), "{err}");
     // Foreign: a database with other tables.
-    let foreign = pg.database("foreign");
-    pg.client("foreign")
+    let foreign = pg.database("alien");
+    pg.client("alien")
         .batch_execute("CREATE TABLE cats (name TEXT)")
         .unwrap();
     assert!(matches!(
@@ -346,7 +348,7 @@ fn a_new_database_is_made_a_ledger_an_older_migrated_a_newer_or_foreign_refused(
         Err(LedgerError::Foreign { .. })
     ));
     assert_eq!(
-        pg.client("foreign")
+        pg.client("alien")
             .query("SELECT * FROM pg_tables WHERE tablename = 'trials'", &[])
             .unwrap()
             .len(),
