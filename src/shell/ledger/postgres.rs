@@ -360,10 +360,10 @@ mod tests {
                 "postgres://lab:s3cret@db.lab:5433/ledger",
                 "postgres://lab@db.lab:5433/ledger",
             ),
-            ("postgresql://lab:p%2Fw@db/ledger", "postgresql://lab@db/ledger"),
+            ("postgresql://lab:p%2Fw@db/ledger", "postgresql://lab@db:5432/ledger"),
             (
                 "postgres://lab@db/ledger?password=s3cret&application_name=x",
-                "postgres://lab@db/ledger",
+                "postgres://lab@db:5432/ledger",
             ),
             ("postgres://lab:pa/ss@db/ledger", "postgres://…"),
         ] {

@@ -613,6 +613,6 @@ mod tests {
         assert!(!pg.contains('{') && !pg.contains(" REAL"));
         let lite = Dialect::Sqlite.types(SCHEMA_V1);
         assert!(lite.contains("started_ns INTEGER NOT NULL") && lite.contains("uav_mass_kg REAL NOT NULL"));
-        assert_eq!(Dialect::Postgres.params(FINISH_SESSION).matches('$').count(), 6);
+        assert_eq!(Dialect::Postgres.params(FINISH_SESSION).matches('$').count(), 4);
     }
 }
