@@ -2,11 +2,14 @@
 //! text and JSON lines, error-frame classification. The transports are shells
 //! (`shell::socketcan`, `shell::memory`).
 
+pub mod asc;
+pub mod blf;
 pub mod candump;
 pub mod codec;
 pub mod dbc;
 pub mod error;
 pub mod frame;
+pub mod log;
 pub mod text;
 
 pub use codec::{Codec, DecodeError};

@@ -1,0 +1,275 @@
+//! CAN logs of other tools, as the core reads them: which kind a log is (by its content, never
+//! its name), the frames read from one with the bus (channel) each came on, and what could not
+//! be read, counted with its position. The readers are [`super::candump`], [`super::asc`] and
+//! [`super::blf`]; MCAP recordings are the shell's (`shell::reader`).
+
+use super::frame::TimedFrame;
+use std::fmt;
+
+/// What a log is, told by its first bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogKind {
+    /// `candump -l` / `-L` text.
+    Candump,
+    /// Vector ASC text.
+    Asc,
+    /// Vector BLF (binary logging format).
+    Blf,
+    /// An MCAP recording (launchbench's own).
+    Mcap,
+}
+
+impl LogKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            LogKind::Candump => "candump",
+            LogKind::Asc => "asc",
+            LogKind::Blf => "blf",
+            LogKind::Mcap => "mcap",
+        }
+    }
+}
+
+/// MCAP's magic (its first 8 bytes), kept here so that the core needs no MCAP library to tell one.
+pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// How many bytes of a file [`sniff`] wants to see.
+pub const SNIFF_BYTES: usize = 512;
+
+/// The kind of a log from its first bytes ([`SNIFF_BYTES`] suffice), or None for none of them.
+/// BLF and MCAP by their magic; the text kinds by their first line that is not blank: a candump
+/// line starts with `(`, an ASC file with its `date` or `base` header (or a `//` comment).
+pub fn sniff(head: &[u8]) -> Option<LogKind> {
+    if head.starts_with(super::blf::MAGIC) {
+        return Some(LogKind::Blf);
+    }
+    if head.starts_with(MCAP_MAGIC) {
+        return Some(LogKind::Mcap);
+    }
+    let text = head.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(head);
+    let start = text.iter().position(|b| !b.is_ascii_whitespace())?;
+    let line = &text[start..];
+    if line[0] == b'(' {
+        return Some(LogKind::Candump);
+    }
+    let word: Vec<u8> = line
+        .iter()
+        .take_while(|b| !b.is_ascii_whitespace())
+        .map(u8::to_ascii_lowercase)
+        .collect();
+    match &word[..] {
+        b"date" | b"base" => Some(LogKind::Asc),
+        w if w.starts_with(b"//") => Some(LogKind::Asc),
+        _ => None,
+    }
+}
+
+/// Where in a log something was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Position {
+    /// A text log's line, from 1.
+    Line(usize),
+    /// A byte offset in a binary log.
+    Byte(u64),
+    /// A byte offset in the inflated data of a BLF container, which starts at `container` in
+    /// the file (objects may run on from one container into the next).
+    Inflated { container: u64, offset: u64 },
+}
+
+impl fmt::Display for Position {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Position::Line(n) => write!(f, "line {n}"),
+            Position::Byte(b) => write!(f, "byte {b}"),
+            Position::Inflated { container, offset } => {
+                write!(f, "byte {offset} inflated of the container at byte {container}")
+            }
+        }
+    }
+}
+
+/// One thing of a log that was not a frame, or not in order.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{at}: {message}")]
+pub struct Problem {
+    pub at: Position,
+    pub message: String,
+}
+
+/// Problems of one sort: how many, and the first (memory does not grow with a log of them).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Tally {
+    pub count: usize,
+    pub first: Option<Problem>,
+}
+
+impl Tally {
+    pub fn push(&mut self, at: Position, message: impl FnOnce() -> String) {
+        self.count += 1;
+        if self.first.is_none() {
+            self.first = Some(Problem { at, message: message() });
+        }
+    }
+}
+
+/// A frame and the channel (bus) it was logged on: an index into [`Log::channels`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelFrame {
+    pub tf: TimedFrame,
+    pub channel: u16,
+}
+
+/// A log read: its frames in file order, its channels, and what was not read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Log {
+    pub kind: LogKind,
+    pub frames: Vec<ChannelFrame>,
+    /// The channels' names as the log gives them (BLF, ASC: the channel number, from 1;
+    /// candump: the interface), in order of first appearance.
+    pub channels: Vec<String>,
+    /// Lines or objects that should have been frames and were not (a bad field, a truncated
+    /// or corrupt container).
+    pub bad: Tally,
+    /// Objects or events of a kind that carries no CAN frame (a BLF marker, an ASC statistic),
+    /// skipped.
+    pub skipped: Tally,
+    /// Frames older than the one before them in the file (kept, in file order).
+    pub backwards: Tally,
+    /// What the times are counted from, in words (the file's start time, or none).
+    pub anchor: String,
+}
+
+impl Log {
+    pub fn new(kind: LogKind) -> Log {
+        Log {
+            kind,
+            frames: Vec::new(),
+            channels: Vec::new(),
+            bad: Tally::default(),
+            skipped: Tally::default(),
+            backwards: Tally::default(),
+            anchor: String::new(),
+        }
+    }
+
+    /// The index of the channel named `name`, added if new (few channels: a scan is quickest).
+    pub fn channel(&mut self, name: &str) -> u16 {
+        if let Some(i) = self.channels.iter().position(|c| c == name) {
+            return i as u16;
+        }
+        self.channels.push(name.to_string());
+        (self.channels.len() - 1).min(u16::MAX as usize) as u16
+    }
+
+    /// Keeps the frames of the channel named `name` only; false if the log has no such channel.
+    pub fn keep_channel(&mut self, name: &str) -> bool {
+        let Some(i) = self.channels.iter().position(|c| c == name) else {
+            return false;
+        };
+        self.frames.retain(|f| f.channel as usize == i);
+        true
+    }
+
+    /// Counts a frame whose time is before the last one's.
+    pub(crate) fn check_order(&mut self, last: &mut Option<u64>, t_ns: u64, at: Position) {
+        if let Some(l) = *last {
+            if t_ns < l {
+                self.backwards.push(at, || format!("time goes back {} ns", l - t_ns));
+            }
+        }
+        *last = Some(t_ns);
+    }
+}
+
+/// Days from 1970-01-01 to a civil (proleptic Gregorian) date; H. Hinnant's algorithm.
+pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let m = m as i64;
+    let doy = (153 * (if m > 2 { m - 3 } else { m + 9 }) + 2) / 5 + d as i64 - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// The civil date (year, month, day) of a day count from 1970-01-01.
+pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// Unix nanoseconds of a civil time (UTC), None out of range (before 1970, a bad field).
+pub fn unix_ns(y: i64, mo: u32, d: u32, h: u32, mi: u32, s: u32, ns: u64) -> Option<u64> {
+    if !(1970..=2500).contains(&y) || !(1..=12).contains(&mo) || !(1..=31).contains(&d) || h > 23 || mi > 59 || s > 60 {
+        return None;
+    }
+    let days = u64::try_from(days_from_civil(y, mo, d)).ok()?;
+    let secs = days * 86_400 + h as u64 * 3600 + mi as u64 * 60 + s as u64;
+    secs.checked_mul(1_000_000_000)?.checked_add(ns)
+}
+
+/// A time as the readers say it in [`Log::anchor`]: `2026-12-13 10:00:00.000 UTC`.
+pub fn utc_text(t_ns: u64) -> String {
+    let secs = t_ns / 1_000_000_000;
+    let (y, m, d) = civil_from_days((secs / 86_400) as i64);
+    let s = secs % 86_400;
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{:03} UTC",
+        s / 3600,
+        s / 60 % 60,
+        s % 60,
+        t_ns % 1_000_000_000 / 1_000_000
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn sniffs_by_content() {
+        assert_eq!(sniff(b"LOGG\x90\0\0\0"), Some(LogKind::Blf));
+        assert_eq!(sniff(MCAP_MAGIC), Some(LogKind::Mcap));
+        assert_eq!(sniff(b"\n (1.0) can0 1#"), Some(LogKind::Candump));
+        assert_eq!(
+            sniff(b"date Wed Dec 13 10:00:00.000 2026\nbase hex"),
+            Some(LogKind::Asc)
+        );
+        assert_eq!(sniff(b"\xEF\xBB\xBFDATE Mon"), Some(LogKind::Asc));
+        assert_eq!(sniff(b"base hex  timestamps absolute"), Some(LogKind::Asc));
+        assert_eq!(sniff(b"VERSION \"\""), None);
+        assert_eq!(sniff(b"dated"), None);
+        assert_eq!(sniff(b""), None);
+    }
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(unix_ns(1970, 1, 1, 0, 0, 0, 0), Some(0));
+        assert_eq!(unix_ns(2023, 11, 14, 22, 13, 20, 0), Some(1_700_000_000_000_000_000));
+        assert_eq!(utc_text(1_700_000_000_123_000_000), "2023-11-14 22:13:20.123 UTC");
+        assert_eq!(unix_ns(1969, 12, 31, 0, 0, 0, 0), None);
+    }
+
+    proptest! {
+        #[test]
+        fn days_round_trip(z in -1_000_000i64..1_000_000) {
+            let (y, m, d) = civil_from_days(z);
+            prop_assert_eq!(days_from_civil(y, m, d), z);
+        }
+
+        #[test]
+        fn sniff_never_panics(b in proptest::collection::vec(any::<u8>(), 0..64)) {
+            let _ = sniff(&b);
+        }
+    }
+}
