@@ -72,7 +72,7 @@ pub enum ReplayError {
 #[derive(Debug, Clone, Default)]
 pub struct Session {
     pub source: String,
-    /// "mcap" or "candump".
+    /// "mcap", "candump", "asc" or "blf".
     pub format: &'static str,
     pub inputs: Vec<Input>,
     /// The attachments of an MCAP recording.
@@ -86,8 +86,11 @@ pub struct Session {
     pub truncated: Option<String>,
     /// The recorder's own drop count (then the comparison cannot be exact).
     pub recorder_dropped: u64,
-    /// Lines of a candump log that were not frames.
+    /// Lines of a candump or ASC log, or objects of a BLF log, that were not frames.
     pub unreadable_lines: usize,
+    /// What reading a log found beside its frames (its channels, what its times count from,
+    /// objects skipped, times that go back), a line each, for the output.
+    pub notes: Vec<String>,
     /// The virtual launcher's own reported stalls (`/launcher/stall`; none for real hardware):
     /// a re-judged campaign excuses a sensor silence inside one, as the live one did.
     pub launcher_stalls: Vec<crate::bench::record::LauncherStall>,

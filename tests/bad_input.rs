@@ -619,10 +619,7 @@ mod reading {
                 vec!["decode", "--dbc", s(&dir), "/dev/null"],
                 "not a regular file but a directory",
             ),
-            (
-                vec!["decode", "--dbc", s(&dbc), "/dev/zero"],
-                "cannot read the candump log",
-            ),
+            (vec!["decode", "--dbc", s(&dbc), "/dev/zero"], "cannot read the log"),
             (vec!["survey", "/dev/zero"], "not a regular file but a device"),
             (vec!["survey", s(&fifo)], "not a regular file but a FIFO"),
             (vec!["replay", "/dev/zero"], "not a regular file but a device"),

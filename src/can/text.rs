@@ -129,6 +129,21 @@ impl FrameText {
         out.extend_from_slice(b"}}\n");
     }
 
+    /// [`FrameText::json`] of a frame, a CAN FD one marked as such: `"fd":true` with its bit
+    /// rate switch and error state indicator (`"brs"`, `"esi"`) after the signals; a classic
+    /// frame's line is as [`FrameText::json`] writes it.
+    pub fn json_frame(&self, out: &mut Vec<u8>, t_ns: u64, frame: &super::Frame, m: &MessageLayout, values: &[f64]) {
+        let start = out.len();
+        self.json(out, t_ns, m, values);
+        if !frame.fd || out.len() == start {
+            return;
+        }
+        // In place of the closing `}\n`.
+        out.truncate(out.len() - 2);
+        let b = |v: bool| if v { "true" } else { "false" };
+        out.extend_from_slice(format!(",\"fd\":true,\"brs\":{},\"esi\":{}}}\n", b(frame.brs), b(frame.esi)).as_bytes());
+    }
+
     /// One line for people: time, message, then `Signal=value` with its unit, or the name the
     /// value table gives it (`State=armed`).
     pub fn text(&self, out: &mut Vec<u8>, t_ns: u64, m: &MessageLayout, values: &[f64]) {
@@ -287,6 +302,23 @@ mod tests {
         let mut out = Vec::new();
         t.text(&mut out, 0, m, &values);
         assert_eq!(String::from_utf8(out).unwrap(), "0.000000 STD            Near=7\n");
+        // decode --json marks an FD frame; a classic one's line is unchanged.
+        let mut fd = f;
+        fd.brs = true;
+        let m = codec.decode_frame(&fd, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.json_frame(&mut out, 1_000_000, &fd, m, &values);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "{\"t\":0.001000,\"id\":256,\"name\":\"EXT_FD\",\"signals\":{\"Far\":123.4},\"fd\":true,\"brs\":true,\"esi\":false}\n"
+        );
+        let m = codec.decode_frame(&std, &mut values).unwrap();
+        let mut out = Vec::new();
+        t.json_frame(&mut out, 0, &std, m, &values);
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "{\"t\":0.000000,\"id\":256,\"name\":\"STD\",\"signals\":{\"Near\":7}}\n"
+        );
     }
 
     proptest! {

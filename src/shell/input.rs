@@ -62,8 +62,22 @@ pub const CANDUMP: Kind = Kind {
     max_line: Some(crate::can::candump::MAX_LINE),
 };
 
+/// A Vector ASC log: streamed line by line (its line bound is the parser's).
+pub const ASC: Kind = Kind {
+    name: "Vector ASC log",
+    max_bytes: None,
+    max_line: Some(crate::can::asc::MAX_LINE),
+};
+/// A Vector BLF log: read whole (compressed, about a tenth of its frames' memory), so bounded;
+/// each container is bounded again before it is inflated (`can::blf::MAX_INFLATED`).
+pub const BLF: Kind = Kind {
+    name: "Vector BLF log",
+    max_bytes: Some(1024 * MIB),
+    max_line: None,
+};
+
 /// Every kind, for the README's table and its test.
-pub const KINDS: [Kind; 6] = [CONFIG, DBC, PLAN, POWER, RECORDING, CANDUMP];
+pub const KINDS: [Kind; 8] = [CONFIG, DBC, PLAN, POWER, RECORDING, CANDUMP, ASC, BLF];
 
 fn refused(why: String) -> io::Error {
     io::Error::new(io::ErrorKind::InvalidInput, why)

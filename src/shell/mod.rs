@@ -9,6 +9,7 @@ pub mod latency;
 pub mod ledger;
 pub mod live;
 pub mod liveview;
+pub mod logs;
 pub mod mcap_in;
 pub mod memory;
 pub mod output;

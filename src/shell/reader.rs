@@ -1,9 +1,11 @@
-//! Recordings and candump logs read into sessions for [`crate::replay`]: an MCAP recording's
+//! Recordings and CAN logs read into sessions for [`crate::replay`]: an MCAP recording's
 //! core inputs (`/can/raw`, `/bench/clock`, `/bench/uav_mass`), its attachments and recorded
-//! channels; a candump log's frames, with a synthesised clock.
+//! channels; a candump, Vector ASC or BLF log's frames (read by [`super::logs`]), with a
+//! synthesised clock.
 
 use crate::can::frame::{is_fd_len, CLASSIC_MAX_DATA, MAX_DATA};
-use crate::can::{candump, Frame, FrameKind, TimedFrame};
+use crate::can::log::{Log, LogKind};
+use crate::can::{asc, blf, candump, Frame, FrameKind, TimedFrame};
 use crate::replay::{with_synthetic_clock, Input, ReplayError, Session, COMPARED_TOPICS};
 use crate::shell::{input, recorder};
 use std::path::Path;
@@ -55,25 +57,77 @@ fn frame_from_json(v: &serde_json::Value) -> Option<TimedFrame> {
     })
 }
 
-/// Reads a recording (MCAP, by its magic) or a candump log: an MCAP recording whole (memory
-/// its size, within [`input::RECORDING`]'s bound), a candump log streamed line by line.
+/// Reads a recording (MCAP) or a CAN log (candump, Vector ASC or BLF), told by its content:
+/// an MCAP recording whole (memory its size, within [`input::RECORDING`]'s bound), a log
+/// through [`super::logs`]. All of a log's channels.
 pub fn read(path: &Path) -> Result<Session, ReplayError> {
+    read_channel(path, None)
+}
+
+/// [`read`], of a log only the frames of `channel` (an MCAP recording has one bus: refused).
+pub fn read_channel(path: &Path, channel: Option<&str>) -> Result<Session, ReplayError> {
     let io_err = |e: std::io::Error| read_err(path, format!("cannot read it: {e}"));
-    let head = input::head(path, mcap::MAGIC.len()).map_err(io_err)?;
-    if head.starts_with(mcap::MAGIC) {
-        let buf = input::read_bytes(path, &input::RECORDING).map_err(io_err)?;
-        read_mcap(path, &buf)
-    } else {
-        read_candump(path, input::reader(Some(path), &input::CANDUMP).map_err(io_err)?)
+    let kind = super::logs::kind_of(path).map_err(io_err)?;
+    match kind {
+        Some(LogKind::Mcap) => {
+            if channel.is_some() {
+                return Err(read_err(
+                    path,
+                    "--channel picks a bus of a CAN log; an MCAP recording has one",
+                ));
+            }
+            let buf = input::read_bytes(path, &input::RECORDING).map_err(io_err)?;
+            read_mcap(path, &buf)
+        }
+        Some(LogKind::Candump) if channel.is_none() => {
+            read_candump(path, input::reader(Some(path), &input::CANDUMP).map_err(io_err)?)
+        }
+        Some(_) => {
+            let log = super::logs::read(path, channel).map_err(|e| read_err(path, e.message))?;
+            from_log(path, log, channel)
+        }
+        None => Err(read_err(path, super::logs::NOT_A_LOG)),
     }
+}
+
+/// A log's frames as a session, its clock synthesised.
+fn from_log(path: &Path, log: Log, channel: Option<&str>) -> Result<Session, ReplayError> {
+    if log.frames.is_empty() {
+        let why = log
+            .bad
+            .first
+            .as_ref()
+            .map_or("no frames".to_string(), |e| e.to_string());
+        return Err(read_err(
+            path,
+            format!("a {} log without frames ({why})", log.kind.name()),
+        ));
+    }
+    let notes = super::logs::notes(&log, channel);
+    let (inputs, clock) = with_synthetic_clock(log.frames.into_iter().map(|f| Input::Frame(f.tf)).collect());
+    Ok(Session {
+        source: path.display().to_string(),
+        format: log.kind.name(),
+        inputs,
+        clock,
+        unreadable_lines: log.bad.count,
+        synthetic_clock: true,
+        notes,
+        ..Default::default()
+    })
 }
 
 /// A recording (MCAP) or candump log from its bytes, as [`read`] reads a file; `path` names it.
 pub fn read_bytes(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
-    if buf.starts_with(mcap::MAGIC) {
-        read_mcap(path, buf)
-    } else {
-        read_candump(path, buf)
+    match crate::can::log::sniff(buf) {
+        Some(LogKind::Mcap) => read_mcap(path, buf),
+        Some(LogKind::Blf) => from_log(
+            path,
+            blf::read(buf).ok_or_else(|| read_err(path, super::logs::NOT_A_LOG))?,
+            None,
+        ),
+        Some(LogKind::Asc) => from_log(path, asc::read(buf).map_err(|e| read_err(path, e.to_string()))?, None),
+        _ => read_candump(path, buf),
     }
 }
 
@@ -192,12 +246,7 @@ fn read_mcap(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
 }
 
 fn read_candump(path: &Path, log: impl std::io::BufRead) -> Result<Session, ReplayError> {
-    let not_a_log = || {
-        read_err(
-            path,
-            "neither an MCAP recording nor a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line",
-        )
-    };
+    let not_a_log = || read_err(path, super::logs::NOT_A_LOG);
     let (frames, errors) = candump::read_log_checked(log)
         .map_err(|e| read_err(path, e.to_string()))?
         .ok_or_else(not_a_log)?;

@@ -22,8 +22,9 @@ use std::process::ExitCode;
 /// Fit the twin's unknowns to a unit's recorded firings.
 ///
 /// Reads every trial of the recordings (MCAP: with the inflation pressure, ambient pressure and
-/// UAV mass recorded; candump logs: decoded through the config, the UAV mass from the config or
-/// --set), numbers them across the inputs in order, and fits the --free config keys so the twin
+/// UAV mass recorded; CAN logs, candump, Vector ASC or BLF, told by their content: decoded
+/// through the config, the UAV mass from the config or --set; --channel picks one bus of a log
+/// that holds several), numbers them across the inputs in order, and fits the --free config keys so the twin
 /// matches the measured v(x) and p(x) at the measured positions, weighted by the sensors' noise
 /// (measured at rest before each release). Levenberg–Marquardt within the bounds the config's
 /// key table declares, the trials in parallel, and a robust weight per firing: a firing that does
@@ -91,9 +92,13 @@ pub struct IdentifyArgs {
     /// --unit, the config's [unit], or the one the recordings name).
     #[command(flatten)]
     ledger: crate::common::LedgerArgs,
-    /// MCAP recordings of launchbench or candump logs.
+    /// MCAP recordings of launchbench, or CAN logs: candump, Vector ASC or BLF.
     #[arg(value_name = "RECORDING", required = true)]
     recordings: Vec<PathBuf>,
+    /// Of logs holding several buses, the one to read (BLF, ASC: its number, from 1; candump:
+    /// the interface). Default: all.
+    #[arg(long, value_name = "N")]
+    channel: Option<String>,
 }
 
 fn list(s: &Option<String>, what: &str) -> Result<Option<Vec<usize>>> {
@@ -161,7 +166,10 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     for path in &a.recordings {
         let bytes = launchbench::shell::input::read_bytes(path, &launchbench::shell::input::RECORDING)
             .with_context(|| format!("{}: cannot read the recording", path.display()))?;
-        let session = launchbench::shell::reader::read(path)?;
+        let session = launchbench::shell::reader::read_channel(path, a.channel.as_deref())?;
+        for note in &session.notes {
+            eprintln!("identify: {}: {note}", path.display());
+        }
         let trials = identify::trials_from_session(&session, &cfg, all.len() + 1);
         inputs.push(Recording {
             path: path.display().to_string(),

@@ -23,7 +23,8 @@ use std::process::ExitCode;
 /// message, byte for byte; a difference is an error (exit 2), unless the recording is cut short
 /// or its recorder dropped records, which the output says. With --config (and --set) it
 /// re-judges old trials with other tolerances or another launcher. It also reads candump logs
-/// (`candump -l`), whose clock it synthesises at 1 kHz.
+/// (`candump -l`) and Vector ASC and BLF logs (told by their content, not their name), whose
+/// clock it synthesises at 1 kHz; --channel picks one bus of a log that holds several.
 ///
 /// Exit code: 0 when no deviation was flagged, 1 when one was, 2 on error. With --report, as
 /// `accept`: 0 when every criterion of every trial holds, 1 when one fails (a sensor silence
@@ -36,8 +37,12 @@ use std::process::ExitCode;
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct ReplayArgs {
-    /// An MCAP recording of launchbench, or a candump log.
+    /// An MCAP recording of launchbench, or a CAN log: candump, Vector ASC or BLF.
     file: PathBuf,
+    /// Of a log holding several buses, the one to replay (BLF, ASC: its number, from 1;
+    /// candump: the interface). Default: all, and the output says which are there.
+    #[arg(long, value_name = "N")]
+    channel: Option<String>,
     /// Judge with this bench config instead of the one attached to the recording.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -63,7 +68,10 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
-    let mut session = reader::read(&a.file)?;
+    let mut session = reader::read_channel(&a.file, a.channel.as_deref())?;
+    for note in &session.notes {
+        eprintln!("replay: {note}");
+    }
     // A plan given is checked before the replay runs, not after.
     let plan_given = a
         .plan
@@ -122,6 +130,7 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             truncated: &session.truncated,
             synthetic_clock: session.synthetic_clock,
             unreadable_lines: session.unreadable_lines,
+            notes: &session.notes,
             clock_anomalies: &session.clock,
             uav_mass_inputs_replaced: masses_replaced,
             span_s,
@@ -155,7 +164,11 @@ pub fn replay(a: ReplayArgs) -> Result<ExitCode> {
             )?;
         }
         if session.unreadable_lines > 0 {
-            writeln!(out, "{} lines of the log were not frames", session.unreadable_lines)?;
+            writeln!(
+                out,
+                "{} lines or objects of the log were not frames",
+                session.unreadable_lines
+            )?;
         }
         if session.clock.backward_frames > 0 {
             writeln!(
@@ -244,6 +257,7 @@ struct ReplayJson<'a> {
     truncated: &'a Option<String>,
     synthetic_clock: bool,
     unreadable_lines: usize,
+    notes: &'a [String],
     clock_anomalies: &'a ClockAnomalies,
     uav_mass_inputs_replaced: usize,
     span_s: f64,

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::Args;
-use launchbench::can::{candump, Codec, TimedFrame};
+use launchbench::can::{Codec, TimedFrame};
 use launchbench::shell::input;
 use launchbench::shell::transport::FrameSource;
 use launchbench::survey::{MappedSignal, Survey};
@@ -29,9 +29,13 @@ use std::time::Duration;
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct SurveyArgs {
-    /// A candump log (`candump -L`) to survey.
+    /// A CAN log to survey: candump (`candump -L`), Vector ASC or BLF, told by its content.
     #[arg(value_name = "LOG", required_unless_present = "iface", conflicts_with = "iface")]
     log: Option<PathBuf>,
+    /// Of a log holding several buses, the one to survey (BLF, ASC: its number, from 1;
+    /// candump: the interface). Default: all, and it says which are there.
+    #[arg(long, value_name = "N", conflicts_with = "iface")]
+    channel: Option<String>,
     /// Or a CAN interface to listen on.
     #[arg(long)]
     iface: Option<String>,
@@ -69,22 +73,11 @@ pub fn survey(a: SurveyArgs) -> Result<ExitCode> {
     };
     let (frames, bad_lines) = match (&a.log, &a.iface) {
         (Some(p), _) => {
-            let cannot = || format!("{}: cannot read the candump log", p.display());
-            let log = input::reader(Some(p), &input::CANDUMP).with_context(cannot)?;
-            let (frames, errors) = candump::read_log_checked(log).with_context(cannot)?.with_context(|| {
-                format!(
-                    "{}: not a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line",
-                    p.display()
-                )
-            })?;
-            if let Some(e) = errors.first() {
-                eprintln!(
-                    "survey: {} unreadable lines, the first: {}: {e}",
-                    errors.len(),
-                    p.display()
-                );
+            let log = launchbench::shell::logs::read(p, a.channel.as_deref())?;
+            for note in launchbench::shell::logs::notes(&log, a.channel.as_deref()) {
+                eprintln!("survey: {}: {note}", p.display());
             }
-            (frames.into_iter().map(|(f, _)| f).collect(), errors.len())
+            (log.frames.into_iter().map(|f| f.tf).collect(), log.bad.count)
         }
         (None, Some(iface)) => (listen(iface, Duration::from_secs_f64(a.duration))?, 0),
         (None, None) => unreachable!("clap requires LOG or --iface"),

@@ -1,0 +1,211 @@
+//! Vector BLF and ASC logs written by python-can (the reference other tools are judged by) of
+//! the same frames as a candump log of a firing: `replay` of each gives the same trials and
+//! `decode` of each the same signal values. Without python-can the test is skipped outside CI
+//! and fails in CI (`.ci/run` installs it).
+
+mod common;
+
+use common::{bin, reference, repo, scratch};
+use launchbench::can::candump::LogWriter;
+use launchbench::replay::Input;
+use std::path::Path;
+use std::process::Command;
+
+/// Reads the candump log `src` with python-can and writes it as BLF and ASC (names that do
+/// not say the format: the kind is told by content).
+const CONVERT: &str = r#"
+import sys, can
+src, blf, asc = sys.argv[1:4]
+msgs = list(can.CanutilsLogReader(src))
+with can.ASCWriter(asc) as w:
+    for m in msgs:
+        w.on_message_received(m)
+# BLFWriter truncates (t - start) * 1e9 to whole ns: half a ns makes it round, so that
+# 0.123456 s is 123456000 ns, not 123455999.
+for m in msgs:
+    m.timestamp += 0.5e-9
+with can.BLFWriter(blf) as w:
+    for m in msgs:
+        w.on_message_received(m)
+print(len(msgs))
+"#;
+
+fn python_can() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import can"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "python-can is missing in CI (.ci/run installs it)"
+        );
+        eprintln!("interchange: python3 with python-can is not installed: skipped (pip install python-can)");
+    }
+    ok
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let o = bin().args(args).output().unwrap();
+    assert!(
+        o.status.code().is_some_and(|c| c < 2),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{args:?}: {e}"))
+}
+
+fn decoded(log: &Path) -> Vec<serde_json::Value> {
+    let cfg = reference();
+    let o = bin()
+        .args([
+            "decode",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--json",
+            log.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            // Times are compared apart (ASC anchors to the millisecond).
+            v.as_object_mut().unwrap().remove("t");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn blf_and_asc_of_python_can_replay_and_decode_as_the_candump_log() {
+    if !python_can() {
+        return;
+    }
+    let dir = scratch("interchange");
+    let mcap = dir.join("firing.mcap");
+    let o = bin()
+        .args(["demo", "--record-file", mcap.to_str().unwrap(), "--force"])
+        .output()
+        .unwrap();
+    assert!(mcap.exists(), "{}", String::from_utf8_lossy(&o.stderr));
+    let session = launchbench::shell::reader::read(&mcap).unwrap();
+    let log = dir.join("firing.log");
+    {
+        // The first frame at 0, so that both writers keep every time exactly: ASC's start date
+        // has milliseconds (a log starting between two reads shifted by the fraction), and
+        // python-can's BLF writer takes times as floats (at unix times, to about 240 ns). Both
+        // are the formats' and the writer's losses, not the readers' (README).
+        let mut w = LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap()), "vcan0");
+        let mut first = None;
+        for i in &session.inputs {
+            if let Input::Frame(f) = i {
+                let t0 = *first.get_or_insert(f.t_ns);
+                let mut f = *f;
+                f.t_ns -= t0;
+                w.write(&f).unwrap();
+            }
+        }
+        w.flush().unwrap();
+    }
+    let (blf, asc) = (dir.join("firing-b.bin"), dir.join("firing-a.txt"));
+    let py = Command::new("python3")
+        .env("TZ", "UTC")
+        .args([
+            "-c",
+            CONVERT,
+            log.to_str().unwrap(),
+            blf.to_str().unwrap(),
+            asc.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
+    let cfg = reference();
+    let replayed = |p: &Path| {
+        json(&[
+            "replay",
+            p.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--json",
+        ])
+    };
+    let base = replayed(&log);
+    assert_eq!(base["format"], "candump");
+    let trials = &base["trials"];
+    assert_eq!(trials.as_array().unwrap().len(), 2, "the demo's two firings");
+    for (p, format) in [(&blf, "blf"), (&asc, "asc")] {
+        let r = replayed(p);
+        assert_eq!(r["format"], format);
+        assert_eq!(r["frames"], base["frames"], "{format}");
+        assert_eq!(r["unreadable_lines"], 0, "{format}: {}", r["notes"]);
+        assert_eq!(&r["trials"], trials, "{format}");
+        assert!(
+            r["notes"].to_string().contains("times count from"),
+            "{format}: {}",
+            r["notes"]
+        );
+    }
+    let want = decoded(&log);
+    assert!(want.len() > 1000, "{}", want.len());
+    for p in [&blf, &asc] {
+        assert_eq!(decoded(p), want, "{}", p.display());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A BLF log of two buses, written by python-can: all read by default (and said), one with
+/// --channel, a channel it does not have refused naming those it has.
+#[test]
+fn channels_of_a_blf_log() {
+    if !python_can() {
+        return;
+    }
+    let dir = scratch("interchange-channels");
+    let blf = dir.join("two-buses");
+    let py = Command::new("python3")
+        .args([
+            "-c",
+            r#"
+import sys, can
+with can.BLFWriter(sys.argv[1]) as w:
+    for i in range(100):
+        w.on_message_received(can.Message(timestamp=1700000000 + i * 0.01, arbitration_id=0x110, data=bytes(8), channel=i % 2))
+"#,
+            blf.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
+    let dbc = repo("dbc/launcher.dbc");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "survey",
+            blf.to_str().unwrap(),
+            "--dbc",
+            dbc.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        bin().args(&args).output().unwrap()
+    };
+    let all = run(&[]);
+    assert!(all.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&all.stdout).unwrap();
+    assert_eq!(v["frames"], 100);
+    assert!(String::from_utf8_lossy(&all.stderr).contains("blf log of channels 1, 2: all read"));
+    let one: serde_json::Value = serde_json::from_slice(&run(&["--channel", "2"]).stdout).unwrap();
+    assert_eq!(one["frames"], 50);
+    let none = run(&["--channel", "3"]);
+    assert!(!none.status.success());
+    assert!(
+        String::from_utf8_lossy(&none.stderr).contains("no channel 3 in this blf log; it has channels 1, 2"),
+        "{}",
+        String::from_utf8_lossy(&none.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
