@@ -286,7 +286,7 @@ impl Reader {
             }
             let at = position(p);
             let size = u32_at(rest, 8).unwrap_or(0) as usize;
-            if size < BASE || size > MAX_INFLATED {
+            if !(BASE..=MAX_INFLATED).contains(&size) {
                 self.log.bad.push(at, || format!("an object of {size} bytes"));
                 p += 4;
                 continue;
