@@ -22,6 +22,7 @@
 //!   field.
 //! - [`design`]: the paper's figures, the calibration, sweeps and optimisation.
 //! - [`identify`]: the twin fitted to a launcher's own recorded firings.
+//! - [`calendar`]: UTC civil dates and day counts, the crate's one calendar.
 //! - [`excerpt`]: foreign text (a file's, a bus's) escaped and cut short before it is printed.
 //! - [`survey`]: a launcher's bus surveyed for onboarding: rates, counters, candidate signals.
 //! - [`lockstep`]: launcher and bench on simulated time; [`topics`]: records as channel
@@ -38,6 +39,7 @@
 #![deny(clippy::undocumented_unsafe_blocks)]
 
 pub mod bench;
+pub mod calendar;
 pub mod campaign;
 pub mod can;
 pub mod config;

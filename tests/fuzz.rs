@@ -1,6 +1,6 @@
 //! Fuzzing every parser of user input on the stable toolchain: a seeded mutator over the
 //! committed corpus (`fuzz/corpus/<target>/`, plus the repository's own DBCs, configs and plans)
-//! drives candump, DBC, config, plan and MCAP reading for a time budget per target. A parser
+//! drives candump, BLF, ASC, DBC, config, plan and MCAP reading for a time budget per target. A parser
 //! may refuse anything; it may not panic. A panicking input is written to
 //! `target/fuzz-crashes/` and fails the test; once fixed, it goes into the corpus.
 //!
@@ -9,7 +9,7 @@
 
 mod common;
 
-use launchbench::can::{candump, Codec};
+use launchbench::can::{asc, blf, candump, log, Codec};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -229,6 +229,50 @@ fn candump_logs() {
         for line in text(b).lines().take(64) {
             let _ = candump::parse_line(line);
         }
+    });
+}
+
+/// The candump corpus's frames, on channels 1 and 2, as the seeds of the Vector formats.
+fn vector_frames() -> Vec<Vec<(launchbench::can::TimedFrame, u16)>> {
+    corpus("candump", &[])
+        .iter()
+        .map(|b| {
+            let (frames, _) = candump::read_log(&b[..]).unwrap();
+            frames
+                .into_iter()
+                .enumerate()
+                .map(|(i, (f, _))| (f, 1 + (i % 2) as u16))
+                .collect::<Vec<_>>()
+        })
+        .filter(|f: &Vec<_>| !f.is_empty())
+        .collect()
+}
+
+#[test]
+fn blf_logs() {
+    // Stored and zlib containers, small enough that objects run on from one into the next.
+    let seeds: Vec<Vec<u8>> = vector_frames()
+        .iter()
+        .flat_map(|f| {
+            [
+                blf::write(f, 0, false),
+                blf::write(f, 200, true),
+                blf::write(f, 4096, true),
+            ]
+        })
+        .collect();
+    fuzz("blf", seeds, |b| {
+        let _ = blf::read(b);
+        let _ = log::sniff(b);
+    });
+}
+
+#[test]
+fn asc_logs() {
+    let seeds: Vec<Vec<u8>> = vector_frames().iter().map(|f| asc::write(f).into_bytes()).collect();
+    fuzz("asc", seeds, |b| {
+        let _ = asc::read(b);
+        let _ = log::sniff(b);
     });
 }
 

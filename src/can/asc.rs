@@ -267,7 +267,7 @@ impl Asc {
         let data = w.get(i + 4..).unwrap_or_default();
         // Bit 12 of the flags after the data is EDL: without it the line is a classic frame.
         let fd = data
-            .get(len + 2)
+            .get(len.saturating_add(2))
             .and_then(|s| u32::from_str_radix(s, 16).ok())
             .is_none_or(|fl| fl & 0x1000 != 0);
         let mut f = Frame {
@@ -362,14 +362,18 @@ pub fn parse_date<'a>(words: impl Iterator<Item = &'a str>) -> Option<u64> {
 }
 
 /// A minimal ASC writer, for tests: python-can's layout (`date` and `Begin Triggerblock` of
-/// the first frame's millisecond, times since then to the microsecond, `x` for extended ids,
+/// the earliest frame's millisecond, times since then to the microsecond, `x` for extended ids,
 /// CANFD lines with their flags). Error frames carry no details in ASC.
 pub fn write(frames: &[(TimedFrame, u16)]) -> String {
     use std::fmt::Write;
-    let start = frames.first().map_or(0, |(f, _)| f.t_ns - f.t_ns % 1_000_000);
+    let start = frames
+        .iter()
+        .map(|(f, _)| f.t_ns)
+        .min()
+        .map_or(0, |t| t - t % 1_000_000);
     let date = {
         let secs = start / 1_000_000_000;
-        let (y, m, d) = log::civil_from_days((secs / 86_400) as i64);
+        let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
         let names = [
             "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
         ];
@@ -492,6 +496,15 @@ mod tests {
             parse_date("Wed Dec 13 12:05:06.5 am 2026".split(' ')),
             log::unix_ns(2026, 12, 13, 0, 5, 6, 500_000_000)
         );
+    }
+
+    #[test]
+    fn a_data_length_at_the_integer_limit_is_a_bad_line() {
+        // Found by tests/fuzz.rs: the flags' position after the data overflowed.
+        let text = "0.001 CANFD 1 Rx 123 1 0 f 18446744073709551615 00\n";
+        let log = read(text.as_bytes()).unwrap();
+        assert!(log.frames.is_empty());
+        assert_eq!(log.bad.count, 1, "{:?}", log.bad);
     }
 
     fn any_frame() -> impl Strategy<Value = Frame> {

@@ -487,11 +487,15 @@ fn can_error_ext(b: &[u8]) -> Parsed {
 
 /// A minimal BLF writer, for tests and benchmarks: frames on channels (numbers, from 1) as
 /// python-can writes them (CAN_MESSAGE, CAN_FD_MESSAGE, CAN_ERROR_EXT; ns times since the
-/// first frame's millisecond), in zlib containers of `container` bytes inflated (0: stored,
+/// earliest frame's millisecond), in zlib containers of `container` bytes inflated (0: stored,
 /// uncompressed), objects running on from one container into the next.
 pub fn write(frames: &[(TimedFrame, u16)], container: usize, compress: bool) -> Vec<u8> {
-    // The header's start time has milliseconds: the times count from the first frame's.
-    let start_ns = frames.first().map_or(0, |(f, _)| f.t_ns - f.t_ns % 1_000_000);
+    // The header's start time has milliseconds: the times count from the earliest frame's (a log's times may go back).
+    let start_ns = frames
+        .iter()
+        .map(|(f, _)| f.t_ns)
+        .min()
+        .map_or(0, |t| t - t % 1_000_000);
     let mut objects = Vec::new();
     for (tf, channel) in frames {
         let f = &tf.frame;
@@ -544,7 +548,7 @@ pub fn write(frames: &[(TimedFrame, u16)], container: usize, compress: bool) -> 
     out[4..8].copy_from_slice(&(FILE_HEADER_SIZE as u32).to_le_bytes());
     if start_ns > 0 {
         let secs = start_ns / 1_000_000_000;
-        let (y, m, d) = log::civil_from_days((secs / 86_400) as i64);
+        let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
         let s = secs % 86_400;
         let st = [
             y as u16,

@@ -182,37 +182,12 @@ impl Log {
     }
 }
 
-/// Days from 1970-01-01 to a civil (proleptic Gregorian) date; H. Hinnant's algorithm.
-pub fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let m = m as i64;
-    let doy = (153 * (if m > 2 { m - 3 } else { m + 9 }) + 2) / 5 + d as i64 - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
-/// The civil date (year, month, day) of a day count from 1970-01-01.
-pub fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
-}
-
 /// Unix nanoseconds of a civil time (UTC), None out of range (before 1970, a bad field).
 pub fn unix_ns(y: i64, mo: u32, d: u32, h: u32, mi: u32, s: u32, ns: u64) -> Option<u64> {
     if !(1970..=2500).contains(&y) || !(1..=12).contains(&mo) || !(1..=31).contains(&d) || h > 23 || mi > 59 || s > 60 {
         return None;
     }
-    let days = u64::try_from(days_from_civil(y, mo, d)).ok()?;
+    let days = u64::try_from(crate::calendar::days_from_civil(y, mo, d)).ok()?;
     let secs = days * 86_400 + h as u64 * 3600 + mi as u64 * 60 + s as u64;
     secs.checked_mul(1_000_000_000)?.checked_add(ns)
 }
@@ -220,7 +195,7 @@ pub fn unix_ns(y: i64, mo: u32, d: u32, h: u32, mi: u32, s: u32, ns: u64) -> Opt
 /// A time as the readers say it in [`Log::anchor`]: `2026-12-13 10:00:00.000 UTC`.
 pub fn utc_text(t_ns: u64) -> String {
     let secs = t_ns / 1_000_000_000;
-    let (y, m, d) = civil_from_days((secs / 86_400) as i64);
+    let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
     let s = secs % 86_400;
     format!(
         "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{:03} UTC",
@@ -261,12 +236,6 @@ mod tests {
     }
 
     proptest! {
-        #[test]
-        fn days_round_trip(z in -1_000_000i64..1_000_000) {
-            let (y, m, d) = civil_from_days(z);
-            prop_assert_eq!(days_from_civil(y, m, d), z);
-        }
-
         #[test]
         fn sniff_never_panics(b in proptest::collection::vec(any::<u8>(), 0..64)) {
             let _ = sniff(&b);

@@ -73,23 +73,9 @@ pub enum GroupBy {
     Day,
 }
 
-/// The civil date (year, month, day) of a day number since 1970-01-01 (Howard Hinnant's
-/// days-to-civil). The one calendar of the crate: `shell::files::utc` names recordings with it.
-pub fn civil_from_days(days: i64) -> (i64, i64, i64) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
-}
-
 /// The UTC date (YYYY-MM-DD) of a Unix time in ns.
 pub fn utc_day(t_ns: i64) -> String {
-    let (y, m, d) = civil_from_days(t_ns.div_euclid(86_400_000_000_000));
+    let (y, m, d) = crate::calendar::civil_from_days(t_ns.div_euclid(86_400_000_000_000));
     format!("{y:04}-{m:02}-{d:02}")
 }
 

@@ -130,8 +130,8 @@ pub fn free_name(path: &Path) -> PathBuf {
 /// The UTC calendar date and time of a Unix time: (year, month, day, hour, minute, second).
 pub fn utc(unix_s: u64) -> (i64, i64, i64, u64, u64, u64) {
     let (days, secs) = (unix_s / 86_400, unix_s % 86_400);
-    let (y, m, d) = crate::ledger::analysis::civil_from_days(days as i64);
-    (y, m, d, secs / 3600, secs / 60 % 60, secs % 60)
+    let (y, m, d) = crate::calendar::civil_from_days(days as i64);
+    (y, i64::from(m), i64::from(d), secs / 3600, secs / 60 % 60, secs % 60)
 }
 
 /// The UTC date of a Unix time, e.g. `2026-12-16`.
