@@ -290,6 +290,102 @@ pub fn write_whole(path: &Path, bytes: &[u8], replace: bool) -> Result<PathBuf, 
     Ok(o.commit()?.remove(0))
 }
 
+/// A directory written whole or not at all (an export of many files): made under a temporary
+/// name beside the target, filled, and renamed into place by [`DirOutput::commit`]. Dropped
+/// uncommitted, it removes what it made.
+#[derive(Debug)]
+pub struct DirOutput {
+    target: PathBuf,
+    tmp: PathBuf,
+    replace: bool,
+    done: bool,
+}
+
+impl DirOutput {
+    /// Checks `target` (not a symbolic link, not a file, not a directory with anything in it
+    /// unless `replace`; its parent one that is or can be made a directory) and makes the
+    /// temporary directory to fill. Whether an existing directory may be replaced at all is the
+    /// caller's to judge first (`replace` removes what it held).
+    pub fn stage(target: &Path, replace: bool) -> Result<DirOutput, OutputError> {
+        if target.file_name().is_none() {
+            return Err(OutputError::Directory {
+                path: shown(target),
+                why: "give the directory a name of its own (not `.` or `..`)".into(),
+            });
+        }
+        match std::fs::symlink_metadata(target) {
+            Ok(m) if m.file_type().is_symlink() => return Err(OutputError::Symlink { path: shown(target) }),
+            Ok(m) if !m.is_dir() => {
+                return Err(OutputError::Directory {
+                    path: shown(target),
+                    why: "not a directory; the export is a directory of its own".into(),
+                })
+            }
+            Ok(_) if !replace && !dir_is_empty(target)? => return Err(OutputError::Exists { path: shown(target) }),
+            _ => {}
+        }
+        let parent = dir_of(target);
+        check_dir(parent)?;
+        std::fs::create_dir_all(parent).map_err(io(parent))?;
+        let tmp = temp_beside(target);
+        std::fs::create_dir(&tmp).map_err(io(&tmp))?;
+        Ok(DirOutput {
+            target: target.to_path_buf(),
+            tmp,
+            replace,
+            done: false,
+        })
+    }
+
+    /// The temporary directory to write into.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Renames the filled directory into place. Without `replace` only onto nothing or an
+    /// empty directory (the kernel refuses a non-empty one: a directory filled since the check
+    /// is not overwritten); with it, the old directory is set aside, the new one put in place,
+    /// and the old removed (put back if the new could not be).
+    pub fn commit(mut self) -> Result<PathBuf, OutputError> {
+        let exists = std::fs::symlink_metadata(&self.target).is_ok();
+        if exists && self.replace && !dir_is_empty(&self.target)? {
+            let old = temp_beside(&self.target);
+            std::fs::rename(&self.target, &old).map_err(io(&self.target))?;
+            if let Err(e) = std::fs::rename(&self.tmp, &self.target) {
+                let _ = std::fs::rename(&old, &self.target);
+                return Err(io(&self.target)(e));
+            }
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&self.tmp, &self.target).map_err(|e| match e.kind() {
+                std::io::ErrorKind::DirectoryNotEmpty | std::io::ErrorKind::AlreadyExists => {
+                    OutputError::Exists {
+                        path: shown(&self.target),
+                    }
+                }
+                _ => io(&self.target)(e),
+            })?;
+        }
+        self.done = true;
+        if let Ok(d) = File::open(dir_of(&self.target)) {
+            let _ = d.sync_all();
+        }
+        Ok(self.target.clone())
+    }
+}
+
+impl Drop for DirOutput {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+fn dir_is_empty(d: &Path) -> Result<bool, OutputError> {
+    Ok(std::fs::read_dir(d).map_err(io(d))?.next().is_none())
+}
+
 /// A writer that can be made durable.
 trait WriteSync: Write {
     fn sync(&mut self) -> std::io::Result<()>;

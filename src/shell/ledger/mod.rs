@@ -4,6 +4,7 @@
 //! recordings, which are the evidence (`rebuild.rs`). The rows are the pure core's
 //! (`ledger::rows`); what is read back feeds the pure statistics (`ledger::stats`).
 
+pub mod parquet;
 pub mod rebuild;
 pub mod writer;
 
