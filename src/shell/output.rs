@@ -358,11 +358,9 @@ impl DirOutput {
             let _ = std::fs::remove_dir_all(&old);
         } else {
             std::fs::rename(&self.tmp, &self.target).map_err(|e| match e.kind() {
-                std::io::ErrorKind::DirectoryNotEmpty | std::io::ErrorKind::AlreadyExists => {
-                    OutputError::Exists {
-                        path: shown(&self.target),
-                    }
-                }
+                std::io::ErrorKind::DirectoryNotEmpty | std::io::ErrorKind::AlreadyExists => OutputError::Exists {
+                    path: shown(&self.target),
+                },
                 _ => io(&self.target)(e),
             })?;
         }

@@ -6,7 +6,7 @@ use anyhow::{bail, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use launchbench::ledger::analysis::{self, GroupBy};
 use launchbench::ledger::{SessionRow, SharedSession, TrialRow};
-use launchbench::shell::ledger::{rebuild, Ledger, TrialFilter, DEFAULT_LEDGER};
+use launchbench::shell::ledger::{parquet, rebuild, Ledger, TrialFilter, DEFAULT_LEDGER};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,6 +35,7 @@ use std::process::ExitCode;
 ///   launchbench ledger control launch_velocity
 ///   launchbench ledger drift SN-0042
 ///   launchbench ledger rebuild reports/ --ledger rebuilt.sqlite
+///   launchbench ledger export --parquet lake/ --unit SN-0042
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct LedgerArgs {
@@ -106,6 +107,42 @@ enum What {
     Rebuild {
         #[arg(required = true)]
         paths: Vec<PathBuf>,
+    },
+    /// Exports the ledger as Parquet for DuckDB, Spark or pandas: a directory per table
+    /// (sessions, trials, measurements, flags, parameters), partitioned Hive style by the UTC
+    /// day of each session's start (trials/date=2026-12-23/part-0.parquet). Every row carries
+    /// its session's identity (session, command, campaign, plan_sha256, unit, part_number,
+    /// revision, station, operator, session_started_ns, session_outcome): no join needed.
+    /// Times are Int64 ns (Unix for starts, the bench clock for releases and flags), figures
+    /// Float64 in the unit their name ends in, each `_u_` column its standard uncertainty;
+    /// a measurement's physical unit is `value_unit`. Written whole or not at all (into a
+    /// directory beside DIR, then renamed); a table with no rows has no directory. Columns:
+    /// docs/ledger.md.
+    ///
+    /// Example:
+    ///   launchbench ledger export --parquet lake/ --since 2026-12-01
+    ///   duckdb -c "SELECT unit, date, count(*) AS trials, avg(launch_velocity_mps) AS v
+    ///              FROM read_parquet('lake/trials/*/*.parquet', hive_partitioning = true)
+    ///              WHERE fired GROUP BY ALL ORDER BY ALL"
+    #[command(verbatim_doc_comment)]
+    Export {
+        /// The directory to write (new, empty, or with --force an earlier export).
+        #[arg(long, value_name = "DIR", required = true)]
+        parquet: PathBuf,
+        /// Replace an earlier export in DIR (a directory holding anything else is refused).
+        #[arg(long)]
+        force: bool,
+        #[arg(long, value_name = "SERIAL")]
+        unit: Option<String>,
+        /// Sessions started on or after this UTC day (YYYY-MM-DD).
+        #[arg(long, value_name = "DAY")]
+        since: Option<String>,
+        /// Sessions of this campaign (the plan's name).
+        #[arg(long, value_name = "NAME")]
+        campaign: Option<String>,
+        /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
+        #[arg(long, value_name = "SHA256")]
+        plan: Option<String>,
     },
 }
 
@@ -416,8 +453,61 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                 ExitCode::SUCCESS
             })
         }
+        What::Export {
+            parquet,
+            force,
+            unit,
+            since,
+            campaign,
+            plan,
+        } => {
+            let since_ns = since.as_deref().map(day_start_ns).transpose()?;
+            let mut f = TrialFilter {
+                unit,
+                since_ns,
+                campaign,
+                ..TrialFilter::default()
+            };
+            if let Some(p) = plan {
+                f.plan_sha256 = Some(full_plan_hash(&l, &p)?);
+            }
+            export_cmd(&l, &f, &parquet, force, fmt)
+        }
         What::Rebuild { .. } => unreachable!("handled above"),
     }
+}
+
+fn export_cmd(l: &Ledger, f: &TrialFilter, dir: &std::path::Path, force: bool, fmt: Format) -> Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let done = parquet::export(l, f, dir, force)?;
+    if fmt == Format::Json {
+        return json(&done);
+    }
+    let shown = esc(&done.dir.display().to_string());
+    table(
+        fmt,
+        &["table", "rows", "days", "first day", "last day"],
+        done.tables
+            .iter()
+            .map(|t| {
+                vec![
+                    format!("{shown}/{}", t.table),
+                    t.rows.to_string(),
+                    t.partitions.len().to_string(),
+                    t.partitions.first().map_or(String::new(), |p| p.0.clone()),
+                    t.partitions.last().map_or(String::new(), |p| p.0.clone()),
+                ]
+            })
+            .collect(),
+    )?;
+    if fmt == Format::Table {
+        println!(
+            "{shown}: Parquet (schema version {}) written in {:.2} s; read with DuckDB as read_parquet('{shown}/trials/*/*.parquet', hive_partitioning = true)",
+            parquet::EXPORT_SCHEMA_VERSION,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn rebuild_cmd(path: &std::path::Path, paths: &[PathBuf], fmt: Format) -> Result<ExitCode> {

@@ -333,8 +333,12 @@ impl Writer<'_> {
                 .create_new(true)
                 .open(&path)
                 .map_err(|e| write_error(&path, e))?;
-            let mut w = parquet::arrow::ArrowWriter::try_new(std::io::BufWriter::new(file), schema.clone(), Some(props.clone()))
-                .map_err(|e| write_error(&path, e))?;
+            let mut w = parquet::arrow::ArrowWriter::try_new(
+                std::io::BufWriter::new(file),
+                schema.clone(),
+                Some(props.clone()),
+            )
+            .map_err(|e| write_error(&path, e))?;
             w.write(&batch).map_err(|e| write_error(&path, e))?;
             let file = w
                 .into_inner()
