@@ -120,10 +120,29 @@ fn refuse_foreign(dir: &Path) -> Result<(), ExportError> {
 
 /// One column: its name, whether it may be null, and how a row gives its value.
 enum Column<R> {
-    Str(&'static str, bool, Box<dyn Fn(&R) -> Option<&str>>),
-    I64(&'static str, bool, Box<dyn Fn(&R) -> Option<i64>>),
-    F64(&'static str, bool, Box<dyn Fn(&R) -> Option<f64>>),
-    Bool(&'static str, bool, Box<dyn Fn(&R) -> Option<bool>>),
+    Str(&'static str, bool, Get<R, str>),
+    I64(&'static str, bool, Get<R, i64>),
+    F64(&'static str, bool, Get<R, f64>),
+    Bool(&'static str, bool, Get<R, bool>),
+}
+
+/// A column's value of a row (a borrow for text, a copy for numbers).
+type Get<R, T> = Box<dyn Fn(&R) -> Option<<T as Value>::Of<'_>>>;
+
+trait Value {
+    type Of<'a>;
+}
+impl Value for str {
+    type Of<'a> = &'a str;
+}
+impl Value for i64 {
+    type Of<'a> = i64;
+}
+impl Value for f64 {
+    type Of<'a> = f64;
+}
+impl Value for bool {
+    type Of<'a> = bool;
 }
 
 // Constructors, so that each closure's signature (a borrow of the row) is inferred from the bound.
