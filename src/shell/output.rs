@@ -500,4 +500,34 @@ mod tests {
         assert!(matches!(check(&d, true, &[]), Err(OutputError::NotAFile { .. })));
         std::fs::remove_dir_all(&d).unwrap();
     }
+
+    #[test]
+    fn a_directory_output_is_whole_or_absent_and_not_renamed_onto_one_filled_meanwhile() {
+        let d = scratch("dir");
+        let target = d.join("lake");
+        // Dropped before commit: nothing left.
+        let o = DirOutput::stage(&target, false).unwrap();
+        std::fs::write(o.path().join("a"), b"1").unwrap();
+        drop(o);
+        assert!(entries(&d).is_empty(), "{:?}", entries(&d));
+        // A directory that fills while the output is made is not replaced without `replace`.
+        std::fs::create_dir(&target).unwrap();
+        let o = DirOutput::stage(&target, false).unwrap();
+        std::fs::write(o.path().join("a"), b"new").unwrap();
+        std::fs::write(target.join("b"), b"theirs").unwrap();
+        assert!(matches!(o.commit(), Err(OutputError::Exists { .. })));
+        assert_eq!(entries(&target), ["b"]);
+        assert_eq!(entries(&d), ["lake"]);
+        assert!(matches!(
+            DirOutput::stage(&target, false),
+            Err(OutputError::Exists { .. })
+        ));
+        // With `replace`: the new contents only.
+        let o = DirOutput::stage(&target, true).unwrap();
+        std::fs::write(o.path().join("a"), b"new").unwrap();
+        assert_eq!(o.commit().unwrap(), target);
+        assert_eq!(entries(&target), ["a"]);
+        assert_eq!(entries(&d), ["lake"]);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }
