@@ -132,6 +132,7 @@ enum What {
         /// Replace an earlier export in DIR (a directory holding anything else is refused).
         #[arg(long)]
         force: bool,
+        /// Sessions of this unit (its serial).
         #[arg(long, value_name = "SERIAL")]
         unit: Option<String>,
         /// Sessions started on or after this UTC day (YYYY-MM-DD).
