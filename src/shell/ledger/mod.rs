@@ -7,6 +7,7 @@
 //! is read back feeds the pure statistics (`ledger::stats`).
 
 pub mod dashboard;
+pub mod parquet;
 pub mod rebuild;
 pub mod writer;
 
