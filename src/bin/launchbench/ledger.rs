@@ -141,6 +141,7 @@ enum What {
         /// Replace an existing DIR/index.html.
         #[arg(long)]
         force: bool,
+    },
     /// Exports the ledger as Parquet for DuckDB, Spark or pandas: a directory per table
     /// (sessions, trials, measurements, flags, parameters), partitioned Hive style by the UTC
     /// day of each session's start (trials/date=2026-12-23/part-0.parquet). Every row carries
@@ -520,7 +521,6 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             export_cmd(&l, &f, &parquet, force, fmt)
         }
-        What::Rebuild { .. } => unreachable!("handled above"),
     }
 }
 
