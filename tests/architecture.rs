@@ -121,8 +121,12 @@ fn each_pure_layer_imports_only_the_layers_below_it() {
                     .chars()
                     .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
                     .collect();
-                // `excerpt` is a leaf every layer may use to quote foreign text safely.
-                if name != layer && name != "excerpt" && !allowed.contains(&name.as_str()) {
+                // `excerpt` (foreign text quoted safely) and `calendar` (UTC dates) are leaves
+                // every layer may use.
+                if name != layer
+                    && !["excerpt", "calendar"].contains(&name.as_str())
+                    && !allowed.contains(&name.as_str())
+                {
                     bad.push(format!("{}: crate::{name}", p.strip_prefix(&src).unwrap().display()));
                 }
             }
