@@ -209,37 +209,14 @@ fn rows(path: &Path) -> (Vec<SessionRow>, Vec<(SharedSession, TrialRow)>, usize,
     )
 }
 
-const PLAN: &str = r#"
-[campaign]
-name = "ledger"
-charge_time_s = 0.2
-pause_s = 0.2
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 400000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 460000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 531000.0
-
-[criteria]
-launch_velocity_min_mps = 10.0
-launch_velocity_max_mps = 40.0
-max_twin_velocity_error_rel = 0.01
-"#;
-
 #[test]
 fn a_live_campaigns_rows_are_those_rebuilt_from_its_recording() {
     let dir = common::scratch("ledger-live");
     let plan = dir.join("plan.toml");
     std::fs::write(
         &plan,
-        PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", ""),
+        common::campaign::three_pressures_plan("ledger")
+            .replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", ""),
     )
     .unwrap();
     let live = dir.join("live.sqlite");
@@ -325,7 +302,8 @@ fn a_ledger_that_cannot_be_written_does_not_stop_the_campaign() {
     let plan = dir.join("plan.toml");
     std::fs::write(
         &plan,
-        PLAN.replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "")
+        common::campaign::three_pressures_plan("ledger")
+            .replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 531000.0\n", "")
             .replace("[[trial]]\nuav_mass_kg = 20.0\ninflation_pressure_pa = 460000.0\n", ""),
     )
     .unwrap();
@@ -359,7 +337,7 @@ fn a_ledger_that_cannot_be_written_does_not_stop_the_campaign() {
 fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
     let dir = common::scratch("ledger-fleet");
     let cfg = config::reference();
-    let plan = campaign::parse_plan("fleet.toml", PLAN).unwrap();
+    let plan = campaign::parse_plan("fleet.toml", &common::campaign::three_pressures_plan("ledger")).unwrap();
     let day0: i64 = 1_797_000_000_000_000_000;
     let mut campaigns = 0;
     for (u, unit) in ["SN-A", "SN-B", "SN-C"].into_iter().enumerate() {

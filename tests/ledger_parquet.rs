@@ -21,30 +21,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const PLAN: &str = r#"
-[campaign]
-name = "parquet"
-charge_time_s = 0.2
-pause_s = 0.2
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 400000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 460000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 531000.0
-
-[criteria]
-launch_velocity_min_mps = 10.0
-launch_velocity_max_mps = 40.0
-max_twin_velocity_error_rel = 0.01
-"#;
-
 const DAY: i64 = 86_400_000_000_000;
 const DAY0: i64 = 1_797_000_000_000_000_000;
 
@@ -52,7 +28,7 @@ const DAY0: i64 = 1_797_000_000_000_000_000;
 /// flagged), over three UTC days; and a fit of unit C (its parameters) on the last day.
 fn fleet(dir: &Path) -> PathBuf {
     let cfg = config::reference();
-    let plan = campaign::parse_plan("parquet.toml", PLAN).unwrap();
+    let plan = campaign::parse_plan("parquet.toml", &common::campaign::three_pressures_plan("parquet")).unwrap();
     for (u, unit) in ["SN-A", "SN-B", "SN-C"].into_iter().enumerate() {
         for k in 0..2i64 {
             // Day 0: all three (hours apart); day 1: A and B; day 2: C.

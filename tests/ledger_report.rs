@@ -17,30 +17,6 @@ use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
 
-const PLAN: &str = r#"
-[campaign]
-name = "fleet"
-charge_time_s = 0.2
-pause_s = 0.2
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 400000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 460000.0
-
-[[trial]]
-uav_mass_kg = 20.0
-inflation_pressure_pa = 531000.0
-
-[criteria]
-launch_velocity_min_mps = 10.0
-launch_velocity_max_mps = 40.0
-max_twin_velocity_error_rel = 0.01
-"#;
-
 /// The unit whose serial is markup: it must reach the page as text.
 const HOSTILE: &str = "<script>alert(\"SN-B\")</script>";
 
@@ -50,7 +26,7 @@ const HOSTILE: &str = "<script>alert(\"SN-B\")</script>";
 /// friction rises (rows as `identify` writes them; tests/ledger.rs runs `identify` itself).
 fn fleet(dir: &Path) -> std::path::PathBuf {
     let cfg = config::reference();
-    let plan = campaign::parse_plan("fleet.toml", PLAN).unwrap();
+    let plan = campaign::parse_plan("fleet.toml", &common::campaign::three_pressures_plan("fleet")).unwrap();
     let path = dir.join("fleet.sqlite");
     let _ = std::fs::remove_file(&path);
     let mut l = Ledger::open(&path).unwrap();

@@ -10,6 +10,37 @@ use launchbench::shell::recorder::{Recorder, RecordingInfo, SessionStats};
 use std::path::Path;
 use std::time::Duration;
 
+/// The ledger tests' plan: three firings of 20 kg at 400, 460 and 531 kPa, loose launch limits
+/// and the paper's twin agreement, under the campaign name `name`.
+#[allow(dead_code)]
+pub fn three_pressures_plan(name: &str) -> String {
+    format!(
+        r#"
+[campaign]
+name = "{name}"
+charge_time_s = 0.2
+pause_s = 0.2
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 400000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 460000.0
+
+[[trial]]
+uav_mass_kg = 20.0
+inflation_pressure_pa = 531000.0
+
+[criteria]
+launch_velocity_min_mps = 10.0
+launch_velocity_max_mps = 40.0
+max_twin_velocity_error_rel = 0.01
+"#
+    )
+}
+
 /// What a recorded campaign gave.
 pub struct Recorded {
     /// The plant's own launch velocities, per firing.
