@@ -420,8 +420,6 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
-
     #[test]
     fn reads_vector_and_python_can_lines() {
         let text = "date Wed Dec 13 10:00:00.250 am 2026\n\
@@ -507,43 +505,10 @@ mod tests {
         assert_eq!(log.bad.count, 1, "{:?}", log.bad);
     }
 
-    fn any_frame() -> impl Strategy<Value = Frame> {
-        (
-            0u32..0x2000_0000,
-            any::<bool>(),
-            0u8..4,
-            0usize..16,
-            proptest::collection::vec(any::<u8>(), 64),
-            any::<bool>(),
-            any::<bool>(),
-        )
-            .prop_map(|(id, ext, kind, len_i, data, brs, esi)| {
-                let id = if ext { id } else { id & 0x7FF };
-                match kind {
-                    0 => {
-                        let mut f = Frame::new_data(id, ext, true, &data[..FD_LENS[len_i]]).unwrap();
-                        f.brs = brs;
-                        f.esi = esi;
-                        f
-                    }
-                    1 => Frame {
-                        id,
-                        extended: ext,
-                        kind: FrameKind::Remote,
-                        len: len_i.min(8) as u8,
-                        ..Default::default()
-                    },
-                    // ASC's error frames carry no class nor details.
-                    2 => Frame::error(0, [0; 8]),
-                    _ => Frame::new_data(id, ext, false, &data[..len_i.min(8)]).unwrap(),
-                }
-            })
-    }
-
     proptest! {
         /// Frames written and read back: the same frames, times (to the µs) and channels.
         #[test]
-        fn round_trips(t0 in 1_600_000_000_000_000u64..1_900_000_000_000_000, fs in proptest::collection::vec((any_frame(), 0u64..10_000_000, 1u16..4), 0..100)) {
+        fn round_trips(t0 in 1_600_000_000_000_000u64..1_900_000_000_000_000, fs in proptest::collection::vec((crate::can::frame::any_frame(false), 0u64..10_000_000, 1u16..4), 0..100)) {
             let mut t = t0 * 1000;
             let fs: Vec<(TimedFrame, u16)> = fs.into_iter().map(|(frame, dt, ch)| { t += dt * 1000; (TimedFrame { t_ns: t, frame }, ch) }).collect();
             let log = read(write(&fs).as_bytes()).unwrap();

@@ -47,8 +47,7 @@ fn u64_at(b: &[u8], i: usize) -> Option<u64> {
 
 /// The length of an FD data length code.
 fn dlc_len(dlc: u8) -> usize {
-    const L: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
-    L[(dlc & 0xF) as usize]
+    super::frame::FD_LENS[(dlc & 0xF) as usize]
 }
 
 /// A SYSTEMTIME (year, month, weekday, day, hour, minute, second, ms) as unix ns; None for the
@@ -594,44 +593,10 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
-
-    fn any_frame() -> impl Strategy<Value = Frame> {
-        (
-            0u32..0x2000_0000,
-            any::<bool>(),
-            0u8..4,
-            0usize..16,
-            proptest::collection::vec(any::<u8>(), 64),
-            any::<bool>(),
-            any::<bool>(),
-        )
-            .prop_map(|(id, ext, kind, len_i, data, brs, esi)| {
-                let id = if ext { id } else { id & 0x7FF };
-                match kind {
-                    0 => {
-                        let mut f = Frame::new_data(id, ext, true, &data[..FD_LENS[len_i]]).unwrap();
-                        f.brs = brs;
-                        f.esi = esi;
-                        f
-                    }
-                    1 => Frame {
-                        id,
-                        extended: ext,
-                        kind: FrameKind::Remote,
-                        len: len_i.min(8) as u8,
-                        ..Default::default()
-                    },
-                    2 => Frame::error(id, data[..8].try_into().unwrap()),
-                    _ => Frame::new_data(id, ext, false, &data[..len_i.min(8)]).unwrap(),
-                }
-            })
-    }
-
     fn frames() -> impl Strategy<Value = Vec<(TimedFrame, u16)>> {
         (
             1_600_000_000_000_000_000u64..1_900_000_000_000_000_000,
-            proptest::collection::vec((any_frame(), 0u64..10_000_000, 1u16..4), 0..200),
+            proptest::collection::vec((crate::can::frame::any_frame(true), 0u64..10_000_000, 1u16..4), 0..200),
         )
             .prop_map(|(t0, fs)| {
                 let mut t = t0;

@@ -476,7 +476,7 @@ mod tests {
     }
 
     /// The FD lengths, for the strategies.
-    const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+    use crate::can::frame::FD_LENS;
 
     fn any_frame() -> impl Strategy<Value = Frame> {
         (

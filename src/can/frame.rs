@@ -36,6 +36,47 @@ pub const fn fd_dlc(len: usize) -> Option<u8> {
     })
 }
 
+/// The data length of each FD data length code (0–15): [`fd_dlc`]'s inverse.
+pub const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+
+/// Any frame the logs carry, for the readers' property tests: FD data (with BRS and ESI),
+/// remote, error (with its id and data where the format keeps them, `error_details`) and
+/// classic data, standard or extended.
+#[cfg(test)]
+pub(crate) fn any_frame(error_details: bool) -> impl proptest::strategy::Strategy<Value = Frame> {
+    use proptest::prelude::*;
+    (
+        0u32..0x2000_0000,
+        any::<bool>(),
+        0u8..4,
+        0usize..16,
+        proptest::collection::vec(any::<u8>(), 64),
+        any::<bool>(),
+        any::<bool>(),
+    )
+        .prop_map(move |(id, ext, kind, len_i, data, brs, esi)| {
+            let id = if ext { id } else { id & 0x7FF };
+            match kind {
+                0 => {
+                    let mut f = Frame::new_data(id, ext, true, &data[..FD_LENS[len_i]]).unwrap();
+                    f.brs = brs;
+                    f.esi = esi;
+                    f
+                }
+                1 => Frame {
+                    id,
+                    extended: ext,
+                    kind: FrameKind::Remote,
+                    len: len_i.min(8) as u8,
+                    ..Default::default()
+                },
+                2 if error_details => Frame::error(id, data[..8].try_into().unwrap()),
+                2 => Frame::error(0, [0; 8]),
+                _ => Frame::new_data(id, ext, false, &data[..len_i.min(8)]).unwrap(),
+            }
+        })
+}
+
 /// One classic or CAN FD frame.
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Frame {
