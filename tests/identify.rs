@@ -573,7 +573,7 @@ fn the_noise_model_of_three_firings_is_written_with_its_thresholds() {
         "{stdout}"
     );
     assert!(
-        stdout.contains("detectors for 0.001 false flags per firing"),
+        stdout.contains("detectors for 0.0001 false flags per firing"),
         "{stdout}"
     );
 }

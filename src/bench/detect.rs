@@ -5,8 +5,12 @@
 
 use super::noise::{ChannelNoise, FigureNoise, NoiseModel};
 
-/// False flags per nominal firing a config gets unless it says otherwise.
-pub const DEFAULT_FALSE_ALARM_PER_FIRING: f64 = 1e-3;
+/// False flags per nominal firing a config gets unless it says otherwise: 1e-4, so that an
+/// acceptance line's thousand nominal firings raise none with probability ≥ e^−0.1 ≈ 90 % (with
+/// the pre-release checks' 2 × 1e-5, [`super::prerelease::PRE_RELEASE_FALSE_ALARM`], 89 %). At
+/// 1e-3 one false flag per thousand is expected, and a flag is evidence against a good unit.
+/// The cost is thresholds about 10 % higher (the normal quantile of α/2 over 40 rather than 4.1).
+pub const DEFAULT_FALSE_ALARM_PER_FIRING: f64 = 1e-4;
 
 /// One channel's CUSUM limits, in σ of the channel's normalised residual over an effective
 /// sample: reference value k (the test is best at shifts near 2k; `derive` picks it for the

@@ -30,8 +30,11 @@ use crate::protocol::map::Role;
 use crate::protocol::LauncherState;
 
 /// Probability of a false pre-release flag per phase (one armed phase for the leak check, one
-/// idle phase for the bias check) on a launcher whose pressure is constant with white noise.
-pub const PRE_RELEASE_FALSE_ALARM: f64 = 1e-4;
+/// idle phase for the bias check) on a launcher whose pressure is constant with white noise:
+/// 1e-5, a tenth of the detectors' default per firing
+/// ([`super::detect::DEFAULT_FALSE_ALARM_PER_FIRING`]), so both checks together add a fifth to
+/// it. A withheld permit stops a good unit's firing: it must be rarer than a flag after one.
+pub const PRE_RELEASE_FALSE_ALARM: f64 = 1e-5;
 
 /// The smallest leak stopped: 0.2 %/s of the absolute charge. Over an armed wait of 0.5 s it
 /// costs 0.1 % of the charge (0.6 kPa on the reference), under 0.1 % of launch velocity: within

@@ -55,9 +55,25 @@ pub struct NominalReport {
     /// Firings with a flag about the sensors' stream (stale, stuck, not judged), reported apart:
     /// they say the measurement could not be had, not that the launcher deviated.
     pub sensor_flags: Rate,
+    /// Firings whose only stream flags lie in the virtual launcher's own stalls (excused, as a
+    /// live campaign excuses them), counted apart from `sensor_flags`.
+    pub excused_sensor_flags: Rate,
+    /// The nominal firings flagged (the first [`MAX_LISTED`]), each with its first deviation
+    /// flag: the firing's index reproduces it (`--seed` and the index seed the scenario).
+    pub flagged: Vec<FlaggedFiring>,
     /// The measured launch velocity against the twin's (measured/twin − 1), over judged trials.
     pub launch_velocity_error_mean: f64,
     pub launch_velocity_error_sd: f64,
+}
+
+/// How many flagged nominal firings the report lists.
+pub const MAX_LISTED: usize = 20;
+
+/// A nominal firing that raised a deviation flag.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FlaggedFiring {
+    pub index: u64,
+    pub flag: String,
 }
 
 /// One magnitude of one fault.
@@ -204,6 +220,16 @@ pub fn aggregate(
         tube_false_flags: Rate::new(count(nominal, &|o| o.detected_tubes), n),
         aborts: count(nominal, &|o| o.abort),
         sensor_flags: Rate::new(count(nominal, &|o| o.sensor_flag), n),
+        excused_sensor_flags: Rate::new(count(nominal, &|o| o.excused_sensor_flag && !o.sensor_flag), n),
+        flagged: nominal
+            .iter()
+            .filter(|o| o.detected)
+            .take(MAX_LISTED)
+            .map(|o| FlaggedFiring {
+                index: o.index,
+                flag: o.first_deviation.clone().unwrap_or_default(),
+            })
+            .collect(),
         launch_velocity_error_mean: mean,
         launch_velocity_error_sd: sd,
     };

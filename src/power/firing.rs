@@ -9,7 +9,9 @@ use super::scenario::{Scenario, Timeline};
 use super::FaultFamily;
 use crate::bench::detect::{Cause, Phase};
 use crate::bench::monitor::{MonitorSettings, Quantity, Severity};
+use crate::bench::record::LauncherStall;
 use crate::bench::{Flag, FlagKind, Record, TrialSummary};
+use crate::campaign::stall_explaining;
 use crate::config::BenchConfig;
 use crate::launcher::{LauncherOptions, SensorNoise, VirtualLauncher};
 use crate::lockstep::Lockstep;
@@ -33,8 +35,16 @@ pub struct Outcome {
     pub detected_tubes: bool,
     /// An abort among them.
     pub abort: bool,
-    /// A flag about the sensors' stream: stale, stuck, measurement invalid, bus down.
+    /// A flag about the sensors' stream: stale, stuck, measurement invalid, bus down; not one
+    /// the launcher's own stall explains (those are [`Outcome::excused_sensor_flag`]).
     pub sensor_flag: bool,
+    /// A `sensor_stale` flag inside a stall of the virtual launcher (its loop did not run, so
+    /// its sensors were silent): excused by construction, as a live campaign excuses it
+    /// ([`crate::campaign::stall_explaining`]), whatever the stall's length.
+    pub excused_sensor_flag: bool,
+    /// The first deviation flag, said (its kind, time since the release, detail), for the
+    /// report's list of flagged nominal firings.
+    pub first_deviation: Option<String>,
     /// When the first deviation flag came, and the first tube flag.
     pub phase: Option<Phase>,
     pub phase_tubes: Option<Phase>,
@@ -246,13 +256,19 @@ pub fn run_firing_on(cfg: &BenchConfig, plant: &BenchConfig, s: &Scenario) -> Ou
     let summary: Option<TrialSummary> = ls.bench.trials().first().cloned();
     drop(ls);
     let fold = Rc::try_unwrap(fold).map(RefCell::into_inner).ok();
-    read_outcome(s.index, fired, &flags, summary.as_ref(), fold)
+    let stalls: Vec<LauncherStall> = s
+        .stalls
+        .iter()
+        .map(|&(from_ns, to_ns)| LauncherStall { from_ns, to_ns })
+        .collect();
+    read_outcome(s.index, fired, &flags, &stalls, summary.as_ref(), fold)
 }
 
 fn read_outcome(
     index: u64,
     fired: bool,
     flags: &[Flag],
+    stalls: &[LauncherStall],
     summary: Option<&TrialSummary>,
     fold: Option<TubeFold>,
 ) -> Outcome {
@@ -305,9 +321,22 @@ fn read_outcome(
         // What the bench said, its flags: a reading above its threshold without one (a tube's
         // |r| beyond its width for less than the persistence time) is not a detection.
         detected: !deviations.is_empty(),
+        first_deviation: deviations.first().map(|f| {
+            let when = if f.since_release_s.is_finite() {
+                format!("{:+.3} s from the release", f.since_release_s)
+            } else {
+                "before the release".into()
+            };
+            format!("{} {when}: {}", f.kind.as_str(), f.detail)
+        }),
         detected_tubes: !tubes.is_empty(),
         abort: deviations.iter().any(|f| f.severity == Severity::Abort),
-        sensor_flag: flags.iter().any(|f| is_stream(f.kind)),
+        sensor_flag: flags
+            .iter()
+            .any(|f| is_stream(f.kind) && stall_explaining(f, stalls).is_none()),
+        excused_sensor_flag: flags
+            .iter()
+            .any(|f| is_stream(f.kind) && stall_explaining(f, stalls).is_some()),
         phase,
         phase_tubes: tubes.first().map(|f| phase_of(f)),
         cause,
@@ -428,6 +457,38 @@ mod tests {
         assert_eq!(c(FlagKind::Velocity, "motion differs from the twin"), None);
     }
 
+    #[test]
+    fn a_stale_sensor_inside_the_launchers_own_stall_is_excused_and_one_outside_is_not() {
+        let stalls = [LauncherStall {
+            from_ns: 100_000_000,
+            to_ns: 140_000_000,
+        }];
+        let at = |t_ns, kind| Flag { t_ns, ..flag(kind, "") };
+        // Inside the stall, and within the bench's notice after its end: excused.
+        for t in [100_000_000, 139_000_000, 141_000_000] {
+            let o = read_outcome(0, true, &[at(t, FlagKind::SensorStale)], &stalls, None, None);
+            assert!(!o.sensor_flag && o.excused_sensor_flag, "{t}");
+            assert!(!o.detected, "a stream flag is not a deviation");
+        }
+        // After the notice, or before the stall: the bench's own, counted.
+        for t in [150_000_000, 90_000_000] {
+            let o = read_outcome(0, true, &[at(t, FlagKind::SensorStale)], &stalls, None, None);
+            assert!(o.sensor_flag && !o.excused_sensor_flag, "{t}");
+        }
+        // A stuck sensor is a fault whatever the launcher's loop did.
+        let o = read_outcome(0, true, &[at(120_000_000, FlagKind::SensorStuck)], &stalls, None, None);
+        assert!(o.sensor_flag && !o.excused_sensor_flag);
+        // A deviation is said with its phase.
+        let mut leak = at(50_000_000, FlagKind::LeakArmed);
+        leak.since_release_s = f64::NAN;
+        leak.detail = "decays".into();
+        let o = read_outcome(0, true, &[leak], &stalls, None, None);
+        assert!(o.detected);
+        assert_eq!(
+            o.first_deviation.as_deref(),
+            Some("leak_armed before the release: decays")
+        );
+    }
     #[test]
     fn the_deficit_grows_with_the_fault_and_is_zero_for_sensors() {
         let cfg = crate::config::reference();

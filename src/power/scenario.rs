@@ -87,7 +87,9 @@ pub struct Timeline {
     pub idle_s: f64,
     /// From the charge command to the target pressure.
     pub charge_s: f64,
-    /// Armed before the fire command (the leak check looks at 32, 64, 128 samples).
+    /// Armed before the fire command: 0.3 s, so that the leak check's look at 256 samples (0.26 s
+    /// at 1 kHz) comes before the release; at 0.2 s its last look is at 128 samples and a 1 %/s
+    /// leak is caught before the release in only about 58 % of firings (`--armed 0.2`).
     pub armed_s: f64,
     /// The longest the launch may take after the fire command before the firing is given up.
     pub launch_limit_s: f64,
@@ -98,7 +100,7 @@ impl Default for Timeline {
         Timeline {
             idle_s: 0.06,
             charge_s: 0.1,
-            armed_s: 0.2,
+            armed_s: 0.3,
             launch_limit_s: 1.0,
         }
     }

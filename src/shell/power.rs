@@ -144,11 +144,19 @@ pub fn text(r: &PowerReport) -> String {
     );
     let _ = writeln!(s, "  false flags:             {}", rate(&n.false_flags));
     let _ = writeln!(s, "  false flags, tubes only: {}", rate(&n.tube_false_flags));
+    for f in &n.flagged {
+        let _ = writeln!(s, "    firing {}: {}", f.index, crate::excerpt::escape(&f.flag));
+    }
     let _ = writeln!(s, "  aborts: {}", n.aborts);
     let _ = writeln!(
         s,
         "  sensor-stream flags (stale, stuck, not judged; not deviations): {}",
         rate(&n.sensor_flags)
+    );
+    let _ = writeln!(
+        s,
+        "  sensor-stream flags inside the virtual launcher's own stalls (excused): {}",
+        rate(&n.excused_sensor_flags)
     );
     let _ = writeln!(
         s,

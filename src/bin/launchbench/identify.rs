@@ -136,7 +136,7 @@ pub fn identify(a: IdentifyArgs) -> Result<ExitCode> {
     let started = std::time::Instant::now();
     if !(a.false_alarm > 0.0 && a.false_alarm < 0.5) {
         bail!(
-            "--false-alarm {}: the false-alarm probability per firing must lie in (0, 0.5) (e.g. 1e-3, one false flag in a thousand nominal firings)",
+            "--false-alarm {}: the false-alarm probability per firing must lie in (0, 0.5) (e.g. 1e-4, one false flag in ten thousand nominal firings)",
             a.false_alarm
         );
     }
