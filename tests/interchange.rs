@@ -209,3 +209,104 @@ with can.BLFWriter(sys.argv[1]) as w:
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `inspect` of a CAN log (python-can's BLF and ASC, the candump text) counts its frames by
+/// channel and kind; one cut short says what it could not read and where; `ledger rebuild`
+/// refuses a log by its kind and says how its firings reach the ledger.
+#[test]
+fn inspect_counts_a_logs_frames_and_rebuild_refuses_a_log() {
+    if !python_can() {
+        return;
+    }
+    let dir = scratch("interchange-inspect");
+    let (blf, asc) = (dir.join("bus-a"), dir.join("bus-b"));
+    let py = Command::new("python3")
+        .args([
+            "-c",
+            r#"
+import sys, can
+msgs = []
+for i in range(90):
+    msgs.append(can.Message(timestamp=1700000000 + i * 0.01, arbitration_id=0x110 + i % 3, is_extended_id=False, data=bytes(8), channel=i % 2))
+msgs.append(can.Message(timestamp=1700000001.0, arbitration_id=0x18FF0001, is_extended_id=True, data=bytes(8), channel=0))
+msgs.append(can.Message(timestamp=1700000001.1, arbitration_id=0x120, is_extended_id=False, is_fd=True, bitrate_switch=True, data=bytes(range(12)), channel=1))
+msgs.append(can.Message(timestamp=1700000001.2, arbitration_id=0x121, is_extended_id=False, is_remote_frame=True, dlc=2, channel=1))
+msgs.append(can.Message(timestamp=1700000001.3, is_error_frame=True, channel=0))
+# python-can numbers channels from 0 and writes them from 1.
+for path, writer in ((sys.argv[1], can.BLFWriter), (sys.argv[2], can.ASCWriter)):
+    with writer(path) as w:
+        for m in msgs:
+            w.on_message_received(m)
+"#,
+            blf.to_str().unwrap(),
+            asc.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
+    for (path, kind) in [(&blf, "blf"), (&asc, "asc")] {
+        let v = json(&["inspect", path.to_str().unwrap(), "--json"]);
+        assert_eq!(v["kind"], kind, "{v}");
+        assert_eq!(v["frames"], 94, "{v}");
+        assert_eq!(
+            (
+                &v["classic_frames"],
+                &v["fd_frames"],
+                &v["remote_frames"],
+                &v["error_frames"]
+            ),
+            (&91.into(), &1.into(), &1.into(), &1.into()),
+            "{v}"
+        );
+        // 0x110–0x112, the 29-bit one, 0x120, 0x121.
+        assert_eq!(
+            (&v["identifiers"], &v["extended_frames"]),
+            (&6.into(), &1.into()),
+            "{v}"
+        );
+        let channels: Vec<(String, u64)> = v["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| (c["name"].as_str().unwrap().to_string(), c["frames"].as_u64().unwrap()))
+            .collect();
+        assert_eq!(channels, [("1".to_string(), 47), ("2".to_string(), 47)], "{v}");
+        let span_ns = v["end_ns"].as_u64().unwrap() - v["start_ns"].as_u64().unwrap();
+        assert!((span_ns as i64 - 1_300_000_000).abs() < 1_000_000, "{span_ns}");
+        let text = bin().args(["inspect", path.to_str().unwrap()]).output().unwrap();
+        assert!(text.status.success());
+        let text = String::from_utf8_lossy(&text.stdout);
+        assert!(
+            text.contains(&format!("({kind} log)")) && text.contains("94 frames over 1.300 s"),
+            "{text}"
+        );
+
+        let rebuilt = bin()
+            .args(["ledger", "rebuild", path.to_str().unwrap(), "--ledger"])
+            .arg(dir.join(format!("{kind}.sqlite")))
+            .output()
+            .unwrap();
+        assert_eq!(rebuilt.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&rebuilt.stderr);
+        assert!(
+            err.contains(&format!("a {kind} CAN log, not a launchbench recording"))
+                && err.contains("launchbench replay LOG"),
+            "{err}"
+        );
+    }
+    // A BLF cut short: what was read is counted, what was not is said with its position.
+    let bytes = std::fs::read(&blf).unwrap();
+    let cut = dir.join("cut");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let v = json(&["inspect", cut.to_str().unwrap(), "--json"]);
+    assert_eq!(v["kind"], "blf");
+    let problems = v["problems"].as_array().unwrap();
+    assert!(
+        problems
+            .iter()
+            .any(|p| p["what"].as_str().unwrap().starts_with("unreadable")
+                && p["first"].as_str().unwrap().contains("byte")),
+        "{v}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

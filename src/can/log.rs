@@ -3,7 +3,7 @@
 //! be read, counted with its position. The readers are [`super::candump`], [`super::asc`] and
 //! [`super::blf`]; MCAP recordings are the shell's (`shell::reader`).
 
-use super::frame::TimedFrame;
+use super::frame::{FrameKind, TimedFrame};
 use std::fmt;
 
 /// What a log is, told by its first bytes.
@@ -180,6 +180,127 @@ impl Log {
         }
         *last = Some(t_ns);
     }
+
+    /// What the log holds, for `inspect`: its frames by channel and kind, the span of their
+    /// times, how many identifiers, and what could not be read (per-identifier rates and
+    /// candidate signals are `survey`'s).
+    pub fn summary(&self) -> LogSummary {
+        let mut channels: Vec<ChannelCount> = self
+            .channels
+            .iter()
+            .map(|name| ChannelCount {
+                name: name.clone(),
+                frames: 0,
+            })
+            .collect();
+        let mut s = LogSummary {
+            kind: self.kind,
+            anchor: self.anchor.clone(),
+            frames: self.frames.len() as u64,
+            ..LogSummary::default()
+        };
+        let mut ids = std::collections::HashSet::new();
+        for cf in &self.frames {
+            if let Some(c) = channels.get_mut(cf.channel as usize) {
+                c.frames += 1;
+            }
+            let f = &cf.tf.frame;
+            match f.kind {
+                FrameKind::Error => s.error_frames += 1,
+                FrameKind::Remote => s.remote_frames += 1,
+                FrameKind::Data if f.fd => s.fd_frames += 1,
+                FrameKind::Data => s.classic_frames += 1,
+            }
+            if f.kind != FrameKind::Error {
+                ids.insert((f.id, f.extended));
+                s.extended_frames += u64::from(f.extended);
+            }
+            s.start_ns = Some(s.start_ns.map_or(cf.tf.t_ns, |t: u64| t.min(cf.tf.t_ns)));
+            s.end_ns = Some(s.end_ns.map_or(cf.tf.t_ns, |t: u64| t.max(cf.tf.t_ns)));
+        }
+        s.identifiers = ids.len() as u64;
+        s.channels = channels;
+        s.problems = self.problems();
+        s
+    }
+
+    /// Each sort of problem met, with its count and the first.
+    pub fn problems(&self) -> Vec<ProblemCount> {
+        let mut out = Vec::new();
+        for (tally, what) in [
+            (&self.bad, "unreadable (not frames)"),
+            (&self.skipped, "skipped (events or objects that carry no CAN frame)"),
+            (&self.backwards, "frames whose time goes back"),
+        ] {
+            if let Some(first) = &tally.first {
+                out.push(ProblemCount {
+                    what,
+                    count: tally.count as u64,
+                    first: first.to_string(),
+                });
+            }
+        }
+        out
+    }
+}
+
+/// A log in figures ([`Log::summary`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LogSummary {
+    pub kind: LogKind,
+    /// What the times count from, in words.
+    pub anchor: String,
+    pub frames: u64,
+    pub channels: Vec<ChannelCount>,
+    /// The earliest and latest frame's time (ns; unix where the log says its date).
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+    pub classic_frames: u64,
+    pub fd_frames: u64,
+    pub remote_frames: u64,
+    pub error_frames: u64,
+    /// Of the data and remote frames, those with 29-bit identifiers.
+    pub extended_frames: u64,
+    /// Distinct identifiers (11- and 29-bit apart) of the data and remote frames.
+    pub identifiers: u64,
+    /// Each sort of problem met (unreadable, skipped, going back in time): its count, what it
+    /// is in words, and the first.
+    pub problems: Vec<ProblemCount>,
+}
+
+impl Default for LogSummary {
+    fn default() -> Self {
+        LogSummary {
+            kind: LogKind::Candump,
+            anchor: String::new(),
+            frames: 0,
+            channels: Vec::new(),
+            start_ns: None,
+            end_ns: None,
+            classic_frames: 0,
+            fd_frames: 0,
+            remote_frames: 0,
+            error_frames: 0,
+            extended_frames: 0,
+            identifiers: 0,
+            problems: Vec::new(),
+        }
+    }
+}
+
+/// One channel's frames.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ChannelCount {
+    pub name: String,
+    pub frames: u64,
+}
+
+/// One sort of problem in a log: how many, and the first (its position and what was wrong).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ProblemCount {
+    pub what: &'static str,
+    pub count: u64,
+    pub first: String,
 }
 
 /// Unix nanoseconds of a civil time (UTC), None out of range (before 1970, a bad field).
@@ -225,6 +346,61 @@ mod tests {
         assert_eq!(sniff(b"VERSION \"\""), None);
         assert_eq!(sniff(b"dated"), None);
         assert_eq!(sniff(b""), None);
+    }
+
+    #[test]
+    fn a_summary_counts_frames_by_channel_and_kind_and_keeps_the_first_problem() {
+        use crate::can::frame::Frame;
+        let mut log = Log::new(LogKind::Asc);
+        let (a, b) = (log.channel("1"), log.channel("2"));
+        let at = |t_ns, frame| TimedFrame { t_ns, frame };
+        let data = |id, extended, fd| Frame {
+            id,
+            extended,
+            fd,
+            len: 8,
+            ..Frame::default()
+        };
+        for (t, frame, channel) in [
+            (30, data(0x100, false, false), a),
+            (10, data(0x100, false, false), a),
+            (20, data(0x100, true, true), b),
+            (
+                40,
+                Frame {
+                    kind: FrameKind::Remote,
+                    ..data(0x7FF, false, false)
+                },
+                b,
+            ),
+            (50, Frame::error(4, [0; 8]), a),
+        ] {
+            log.frames.push(ChannelFrame {
+                tf: at(t, frame),
+                channel,
+            });
+        }
+        log.bad.push(Position::Line(7), || "no data".into());
+        log.bad.push(Position::Line(9), || "no id".into());
+        let s = log.summary();
+        assert_eq!((s.frames, s.start_ns, s.end_ns), (5, Some(10), Some(50)));
+        assert_eq!(
+            s.channels
+                .iter()
+                .map(|c| (c.name.as_str(), c.frames))
+                .collect::<Vec<_>>(),
+            [("1", 3), ("2", 2)]
+        );
+        assert_eq!(
+            (s.classic_frames, s.fd_frames, s.remote_frames, s.error_frames),
+            (2, 1, 1, 1)
+        );
+        // 0x100 standard, 0x100 extended and 0x7FF: three identifiers, one of them 29-bit.
+        assert_eq!((s.identifiers, s.extended_frames), (3, 1));
+        assert_eq!(s.problems.len(), 1);
+        assert_eq!(s.problems[0].count, 2);
+        assert_eq!(s.problems[0].first, "line 7: no data");
+        assert_eq!(Log::new(LogKind::Blf).summary().start_ns, None);
     }
 
     #[test]

@@ -68,6 +68,11 @@ pub fn read(path: &Path, channel: Option<&str>) -> Result<Log, LogReadError> {
     Ok(log)
 }
 
+/// The candump, ASC or BLF log at `path` in figures (`inspect` of a log).
+pub fn inspect(path: &Path) -> Result<log::LogSummary, LogReadError> {
+    Ok(read(path, None)?.summary())
+}
+
 /// A candump log as a [`Log`]: its interfaces as channels.
 pub fn from_candump(r: impl BufRead) -> std::io::Result<Log> {
     let (frames, bad) = candump::read_log(r)?;
@@ -120,18 +125,21 @@ pub fn notes(log: &Log, chosen: Option<&str>) -> Vec<String> {
     if log.kind != LogKind::Candump {
         out.push(format!("{kind} times count from {}", log.anchor));
     }
-    for (tally, what) in [
-        (&log.bad, "unreadable (not frames)"),
-        (&log.skipped, "skipped (events or objects that carry no CAN frame)"),
-        (&log.backwards, "frames whose time goes back"),
-    ] {
-        if let Some(first) = &tally.first {
-            out.push(format!(
-                "{} {what}; the first: {}",
-                tally.count,
-                crate::excerpt::escape(&first.to_string())
-            ));
-        }
-    }
+    out.extend(problem_lines(&log.problems()));
     out
+}
+
+/// Each sort of problem of a log, a line each: its count, what it is, and the first.
+pub fn problem_lines(problems: &[log::ProblemCount]) -> Vec<String> {
+    problems
+        .iter()
+        .map(|p| {
+            format!(
+                "{} {}; the first: {}",
+                p.count,
+                p.what,
+                crate::excerpt::escape(&p.first)
+            )
+        })
+        .collect()
 }

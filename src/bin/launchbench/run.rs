@@ -516,17 +516,21 @@ pub fn demo(a: DemoArgs) -> Result<ExitCode> {
     })
 }
 
-/// Summarise a recording, also one cut short by a crash.
+/// Summarise a recording, also one cut short by a crash, or a CAN log.
 ///
-/// Channels, message counts, time span, trials with their verdicts, drop counters. A file cut
-/// short by a crash is read up to where its data ends.
+/// A recording: channels, message counts, time span, trials with their verdicts, drop
+/// counters; a file cut short by a crash is read up to where its data ends. A CAN log
+/// (candump, Vector ASC or BLF, told by its content): its frames by channel and kind (classic,
+/// FD, remote, error), the span of their times, how many identifiers, and what could not be
+/// read, each sort counted with its first position (`survey` gives each identifier's rate).
 ///
-/// Example:
+/// Examples:
 ///   launchbench inspect recordings/demo.mcap --json
+///   launchbench inspect firing.blf
 #[derive(Args)]
 #[command(verbatim_doc_comment)]
 pub struct InspectArgs {
-    /// The MCAP recording.
+    /// The MCAP recording or CAN log.
     file: PathBuf,
     /// JSON output.
     #[arg(long)]
@@ -534,6 +538,16 @@ pub struct InspectArgs {
 }
 
 pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
+    use launchbench::can::log::LogKind;
+    let kind = launchbench::shell::logs::kind_of(&a.file).with_context(|| {
+        format!(
+            "{}: cannot read it",
+            launchbench::excerpt::escape(&a.file.display().to_string())
+        )
+    })?;
+    if kind.is_some_and(|k| k != LogKind::Mcap) {
+        return inspect_log(&a);
+    }
     let i = launchbench::shell::inspect::inspect(&a.file)?;
     let mut out = std::io::stdout().lock();
     if a.json {
@@ -635,6 +649,46 @@ pub fn inspect(a: InspectArgs) -> Result<ExitCode> {
     }
     if let Some(why) = &i.not_launchbench {
         writeln!(out, "  {why}")?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `inspect` of a CAN log: its summary, as text or JSON.
+fn inspect_log(a: &InspectArgs) -> Result<ExitCode> {
+    let s = launchbench::shell::logs::inspect(&a.file)?;
+    let mut out = std::io::stdout().lock();
+    if a.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&s)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let esc = launchbench::excerpt::escape;
+    writeln!(out, "{} ({} log)", esc(&a.file.display().to_string()), s.kind.name())?;
+    writeln!(out, "  times count from {}", esc(&s.anchor))?;
+    match (s.start_ns, s.end_ns) {
+        (Some(start), Some(end)) => writeln!(
+            out,
+            "  {} frames over {:.3} s, from {}",
+            s.frames,
+            (end - start) as f64 * 1e-9,
+            launchbench::can::log::utc_text(start)
+        )?,
+        _ => writeln!(out, "  no frames")?,
+    }
+    writeln!(
+        out,
+        "  classic {}, CAN FD {}, remote {}, error {}; {} identifiers ({} frames with 29-bit ones)",
+        s.classic_frames, s.fd_frames, s.remote_frames, s.error_frames, s.identifiers, s.extended_frames
+    )?;
+    for c in &s.channels {
+        writeln!(
+            out,
+            "  channel {:<12} {} frames",
+            launchbench::excerpt::excerpt(&c.name),
+            c.frames
+        )?;
+    }
+    for line in launchbench::shell::logs::problem_lines(&s.problems) {
+        writeln!(out, "  {line}")?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -41,10 +41,18 @@ pub fn from_recording(path: &Path) -> Result<Rebuilt, RebuildError> {
         message,
     };
     let session = reader::read(path).map_err(|e| err(e.to_string()))?;
-    if session.format != "mcap" || session.config_text.is_none() {
+    if session.format != "mcap" {
+        return Err(err(format!(
+            "a {} CAN log, not a launchbench recording: it holds frames, no session or judged trials; the ledger \
+             indexes the bench's own recordings (`launchbench replay LOG --config FILE --plan PLAN --report DIR` \
+             judges a log's firings and writes them to the ledger)",
+            session.format
+        )));
+    }
+    if session.config_text.is_none() {
         return Err(err(
-            "not a launchbench recording (a candump log, or an MCAP without a bench config attached): the ledger indexes \
-             the bench's own recordings"
+            "not a launchbench recording (an MCAP without a bench config attached): the ledger indexes the bench's \
+             own recordings"
                 .into(),
         ));
     }
