@@ -38,10 +38,13 @@ fn fire(cfg: &BenchConfig, seed: u64, setup: &dyn Fn(&mut Lockstep, u64)) -> (Op
 }
 
 /// Ten firings under `setup`: how many are judged within 1 % of the plant (and, said, how many
-/// of those have their error within two of their printed standard uncertainties).
+/// of those have their error within two of their printed standard uncertainties). A firing
+/// judged but more than 1 % off fails the test: a wrong figure printed with confidence is
+/// worse than a trial not judged.
 fn ten(name: &str, setup: &dyn Fn(&mut Lockstep, u64)) -> usize {
     let cfg = kestrel();
     let (mut good, mut covered) = (0, 0);
+    let mut wrong = Vec::new();
     for seed in 1..=10u64 {
         let (t, truth) = fire(&cfg, seed, setup);
         let t = t.expect("a trial");
@@ -55,8 +58,14 @@ fn ten(name: &str, setup: &dyn Fn(&mut Lockstep, u64)) -> usize {
         if t.not_judged().is_none() && (err / truth).abs() < 0.01 {
             good += 1;
             covered += (err.abs() <= 2.0 * t.launch_velocity_u_mps) as usize;
+        } else if t.not_judged().is_none() {
+            wrong.push((seed, t.show_launch_velocity(), truth));
         }
     }
+    assert!(
+        wrong.is_empty(),
+        "{name}: judged more than 1 % off the plant: {wrong:?}"
+    );
     eprintln!("{name}: {good} of 10 judged within 1 %, {covered} of them within 2 u of the plant");
     good
 }

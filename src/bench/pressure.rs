@@ -30,11 +30,18 @@ impl Bench {
         {
             self.pressure.pop_front();
         }
+        // Compared where the slider was at the sample's time: with the upper encoder's last
+        // estimate from about the same instant, as the IMU is. In a silence of the encoder (a
+        // stalled sender) its last x is stale while the pressure goes on falling: compared there,
+        // a nominal launch showed -45 kPa, 185 ms after the release (Kestrel in lock step on the
+        // emulator's bursts).
+        let same_instant_ns = 2 * self.pressure_clock.period_ns().max(self.upper.clock.period_ns());
         let mut detect = None;
         if let Some(tr) = self.trial.as_mut() {
             tr.fed.on_pressure(ts, p);
-            let x = self.upper.estimate().x_m - tr.x0_m;
-            if tr.powered {
+            let e = self.upper.estimate();
+            let x = e.x_m - tr.x0_m;
+            if tr.powered && ts.abs_diff(e.t_ns) <= same_instant_ns {
                 if let Some(pred) = tr.prediction.as_ref().and_then(|pr| pr.at(x)) {
                     tr.last.pressure_pa = p - pred.pressure_pa;
                     if let Some(det) = tr.det.as_mut() {

@@ -51,6 +51,14 @@ pub(super) struct Trial {
     pub(super) timing: TimingUncertainty,
     /// The filter's own standard deviations of the velocity and acceleration at their peaks.
     pub(super) peak_v_sigma: f64,
+    /// Whether the peak velocity so far is a settled estimate's, and the smallest σ_v of the
+    /// launch (see `compare_upper`).
+    pub(super) peak_v_settled: bool,
+    pub(super) min_sigma_v: f64,
+    /// Where (x from the start) the peak velocity was taken, and the highest unsettled estimate
+    /// since (above the peak, the peak may lie in a silence: see `end_trial`).
+    pub(super) peak_v_x_m: f64,
+    pub(super) unsettled_after_peak_mps: f64,
     pub(super) peak_a_sigma: f64,
     /// The pressure sensor's noise seen before the release (the samples' standard deviation)
     /// and the inflation pressure's standard uncertainty.
@@ -118,6 +126,12 @@ impl Trial {
         self.invalid.is_some()
     }
 }
+
+/// A launch-velocity estimate is settled when its filter's last innovation is within this many
+/// of its own σ. On good data |z| passes 5 only at the release's acceleration step (up to 7 on
+/// the reference launcher, at under 1 m/s, far below the launch's peak); after a coast it
+/// reaches 13.
+const SETTLED_INNOVATION_SIGMAS: f64 = 5.0;
 
 /// Two standard uncertainties combined (root sum of squares); a NaN sensor part (not known)
 /// leaves the other.
@@ -316,7 +330,23 @@ impl Bench {
         }
         let Some(tr) = self.trial.as_mut() else { return };
         let sigma = self.upper.sigma();
-        if e.v_mps > tr.peak_v {
+        // The launch velocity is taken from settled estimates only. The first corrections after
+        // a coast (a stalled sender's silence, its backlog) carry what the filter's motion model
+        // missed over the coast, which its jerk density does not bound: one such estimate
+        // overshot the plant by 3.2 m/s with σ_v 0.24 m/s (13 σ; Kestrel in lock step on the
+        // emulator's bursts). Settled: σ_v within twice the launch's smallest so far, and the
+        // last innovation within `SETTLED_INNOVATION_SIGMAS` of its own σ. An unsettled estimate
+        // stands in only while the launch has no settled one.
+        tr.min_sigma_v = tr.min_sigma_v.min(sigma[1]);
+        let innovation_z = self.upper.innovation_m.abs() / self.upper.innovation_sigma_m.max(f64::MIN_POSITIVE);
+        let settled = sigma[1] <= 2.0 * tr.min_sigma_v && innovation_z <= SETTLED_INNOVATION_SIGMAS;
+        if !settled && tr.peak_v_settled {
+            tr.unsettled_after_peak_mps = tr.unsettled_after_peak_mps.max(e.v_mps);
+        }
+        if (settled || !tr.peak_v_settled) && e.v_mps > tr.peak_v || (settled && !tr.peak_v_settled) {
+            tr.peak_v_settled = settled;
+            tr.peak_v_x_m = x;
+            tr.unsettled_after_peak_mps = f64::NEG_INFINITY;
             tr.peak_v = e.v_mps;
             tr.peak_v_t_ns = ts;
             tr.peak_v_sigma = sigma[1];
@@ -556,6 +586,10 @@ impl Bench {
             },
             timing,
             peak_v_sigma: f64::NAN,
+            peak_v_settled: false,
+            min_sigma_v: f64::INFINITY,
+            peak_v_x_m: 0.0,
+            unsettled_after_peak_mps: f64::NEG_INFINITY,
             peak_a_sigma: f64::NAN,
             pressure_sigma_pa,
             inflation_u_pa,
@@ -617,6 +651,24 @@ impl Bench {
                 t,
                 format!("the trial ended with the upper encoder silent for {silent_ms:.1} ms, its last sample at x = {x:.3} m, where the twin has {gain_mps:.2} m/s of its {v:.2} m/s still to gain: the end of the launch was not measured"),
                 "upper encoder frames lost or not sent (a stalled sender, a bus outage)".into(),
+                records,
+            );
+        }
+        // The settled peak short of the twin's end, with a recovering filter's estimates above
+        // it after: the peak fell in a silence of the encoder and was not measured (its
+        // estimate would be the last before the silence, or the overshoot after it).
+        let unmeasured_peak =
+            self.trial.as_ref().and_then(|tr| {
+                let p = tr.prediction.as_ref()?;
+                let gain_mps = p.metrics.launch_velocity_mps - p.at(tr.peak_v_x_m)?.v_mps;
+                (tr.unsettled_after_peak_mps > tr.peak_v && gain_mps > 0.005 * p.metrics.launch_velocity_mps)
+                    .then_some((tr.peak_v_x_m, tr.peak_v, gain_mps, p.metrics.launch_velocity_mps))
+            });
+        if let Some((x, v_mps, gain_mps, twin_mps)) = unmeasured_peak {
+            self.measurement_invalid(
+                t,
+                format!("the last settled velocity estimate, {v_mps:.2} m/s, is at x = {x:.3} m, where the twin has {gain_mps:.2} m/s of its {twin_mps:.2} m/s still to gain, and the estimates after it came from a filter recovering from a silence of the upper encoder: the launch's peak was not measured"),
+                "upper encoder frames lost or delayed across the end of the launch (a stalled sender's backlog, a bus outage)".into(),
                 records,
             );
         }
