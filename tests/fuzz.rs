@@ -1,6 +1,6 @@
 //! Fuzzing every parser of user input on the stable toolchain: a seeded mutator over the
 //! committed corpus (`fuzz/corpus/<target>/`, plus the repository's own DBCs, configs and plans)
-//! drives candump, BLF, ASC, DBC, config, plan and MCAP reading for a time budget per target. A parser
+//! drives candump, BLF, ASC, MF4, DBC, config, plan and MCAP reading for a time budget per target. A parser
 //! may refuse anything; it may not panic. A panicking input is written to
 //! `target/fuzz-crashes/` and fails the test; once fixed, it goes into the corpus.
 //!
@@ -9,7 +9,7 @@
 
 mod common;
 
-use launchbench::can::{asc, blf, candump, log, Codec};
+use launchbench::can::{asc, blf, candump, log, mdf4, Codec};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -263,6 +263,28 @@ fn blf_logs() {
         .collect();
     fuzz("blf", seeds, |b| {
         let _ = blf::read(b);
+        let _ = log::sniff(b);
+    });
+}
+
+#[test]
+fn mf4_logs() {
+    // Frames and a signal group, so that both readers of the blocks are reached.
+    let seeds: Vec<Vec<u8>> = vector_frames()
+        .iter()
+        .map(|f| {
+            let start = f.iter().map(|(tf, _)| tf.t_ns).min().unwrap_or(0);
+            let mut w = mdf4::Writer::new(std::io::Cursor::new(Vec::new()), start).unwrap();
+            let s = w.add_signal("CYL_PRESSURE.PressureGauge", "Pa", "");
+            for (tf, ch) in f {
+                w.frame(tf, *ch, *ch == 2).unwrap();
+                w.signal(s, tf.t_ns, tf.frame.data[0] as f64).unwrap();
+            }
+            w.finish().unwrap().into_inner()
+        })
+        .collect();
+    fuzz("mf4", seeds, |b| {
+        let _ = mdf4::read_signals(b);
         let _ = log::sniff(b);
     });
 }

@@ -296,6 +296,18 @@ fn read_log_inner(r: impl BufRead, checked: bool) -> io::Result<Option<(LoggedFr
     Ok(Some((frames, errors)))
 }
 
+/// One `candump -l` line: `(seconds.micros) iface frame` (the time to the microsecond, cut).
+fn write_line(out: &mut impl Write, f: &TimedFrame, iface: &str) -> io::Result<()> {
+    writeln!(
+        out,
+        "({}.{:06}) {} {}",
+        f.t_ns / 1_000_000_000,
+        (f.t_ns % 1_000_000_000) / 1000,
+        iface,
+        f.frame
+    )
+}
+
 /// A candump log sink.
 pub struct LogWriter<W: Write> {
     out: W,
@@ -311,18 +323,21 @@ impl<W: Write> LogWriter<W> {
     }
 
     pub fn write(&mut self, f: &TimedFrame) -> io::Result<()> {
-        writeln!(
-            self.out,
-            "({}.{:06}) {} {}",
-            f.t_ns / 1_000_000_000,
-            (f.t_ns % 1_000_000_000) / 1000,
-            self.iface,
-            f.frame
-        )
+        write_line(&mut self.out, f, &self.iface)
+    }
+
+    /// A frame of another interface than the writer's (a log of several buses).
+    pub fn write_on(&mut self, f: &TimedFrame, iface: &str) -> io::Result<()> {
+        write_line(&mut self.out, f, iface)
     }
 
     pub fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
+    }
+
+    /// The sink, written into.
+    pub fn into_inner(self) -> W {
+        self.out
     }
 }
 

@@ -1,7 +1,7 @@
 //! CAN logs of other tools, as the core reads them: which kind a log is (by its content, never
 //! its name), the frames read from one with the bus (channel) each came on, and what could not
-//! be read, counted with its position. The readers are [`super::candump`], [`super::asc`] and
-//! [`super::blf`]; MCAP recordings are the shell's (`shell::reader`).
+//! be read, counted with its position. The readers are [`super::candump`], [`super::asc`],
+//! [`super::blf`] and [`super::mdf4`]; MCAP recordings are the shell's (`shell::reader`).
 
 use super::frame::TimedFrame;
 use std::fmt;
@@ -18,6 +18,8 @@ pub enum LogKind {
     Blf,
     /// An MCAP recording (launchbench's own).
     Mcap,
+    /// ASAM MDF 4 bus logging (`.mf4`).
+    Mf4,
 }
 
 impl LogKind {
@@ -27,6 +29,7 @@ impl LogKind {
             LogKind::Asc => "asc",
             LogKind::Blf => "blf",
             LogKind::Mcap => "mcap",
+            LogKind::Mf4 => "mf4",
         }
     }
 }
@@ -38,7 +41,7 @@ pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 pub const SNIFF_BYTES: usize = 512;
 
 /// The kind of a log from its first bytes ([`SNIFF_BYTES`] suffice), or None for none of them.
-/// BLF and MCAP by their magic; the text kinds by their first line that is not blank: a candump
+/// BLF, MCAP and MDF by their magic; the text kinds by their first line that is not blank: a candump
 /// line starts with `(`, an ASC file with its `date` or `base` header (or a `//` comment).
 pub fn sniff(head: &[u8]) -> Option<LogKind> {
     if head.starts_with(super::blf::MAGIC) {
@@ -46,6 +49,9 @@ pub fn sniff(head: &[u8]) -> Option<LogKind> {
     }
     if head.starts_with(MCAP_MAGIC) {
         return Some(LogKind::Mcap);
+    }
+    if head.starts_with(super::mdf4::MAGIC) {
+        return Some(LogKind::Mf4);
     }
     let text = head.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(head);
     let start = text.iter().position(|b| !b.is_ascii_whitespace())?;
@@ -215,6 +221,8 @@ mod tests {
     fn sniffs_by_content() {
         assert_eq!(sniff(b"LOGG\x90\0\0\0"), Some(LogKind::Blf));
         assert_eq!(sniff(MCAP_MAGIC), Some(LogKind::Mcap));
+        assert_eq!(sniff(b"MDF     4.10    "), Some(LogKind::Mf4));
+        assert_eq!(sniff(b"MDF 4.10"), None);
         assert_eq!(sniff(b"\n (1.0) can0 1#"), Some(LogKind::Candump));
         assert_eq!(
             sniff(b"date Wed Dec 13 10:00:00.000 2026\nbase hex"),

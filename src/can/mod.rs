@@ -10,6 +10,7 @@ pub mod dbc;
 pub mod error;
 pub mod frame;
 pub mod log;
+pub mod mdf4;
 pub mod text;
 
 pub use codec::{Codec, DecodeError};

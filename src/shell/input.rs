@@ -76,8 +76,16 @@ pub const BLF: Kind = Kind {
     max_line: None,
 };
 
+/// An ASAM MDF 4 log (`.mf4`): read whole (uncompressed, about 30 bytes a frame), so bounded;
+/// each DZ block is bounded again before it is inflated (`can::mdf4::MAX_INFLATED`).
+pub const MF4: Kind = Kind {
+    name: "MDF4 log",
+    max_bytes: Some(4096 * MIB),
+    max_line: None,
+};
+
 /// Every kind, for the README's table and its test.
-pub const KINDS: [Kind; 8] = [CONFIG, DBC, PLAN, POWER, RECORDING, CANDUMP, ASC, BLF];
+pub const KINDS: [Kind; 9] = [CONFIG, DBC, PLAN, POWER, RECORDING, CANDUMP, ASC, BLF, MF4];
 
 fn refused(why: String) -> io::Error {
     io::Error::new(io::ErrorKind::InvalidInput, why)

@@ -1,10 +1,10 @@
 //! The one place a CAN log file is told and read: its kind sniffed from its first bytes
 //! ([`crate::can::log::sniff`], never its name), then read by its reader through the input
-//! layer's bounds ([`input::CANDUMP`], [`input::ASC`], [`input::BLF`]). `replay`, `identify`
+//! layer's bounds ([`input::CANDUMP`], [`input::ASC`], [`input::BLF`], [`input::MF4`]). `replay`, `identify`
 //! (through [`super::reader`]), `survey` and `decode` read logs here.
 
 use crate::can::log::{self, ChannelFrame, Log, LogKind, Position, Problem, Tally};
-use crate::can::{asc, blf, candump};
+use crate::can::{asc, blf, candump, mdf4};
 use crate::shell::input;
 use std::io::BufRead;
 use std::path::Path;
@@ -18,7 +18,7 @@ pub struct LogReadError {
 }
 
 /// What a file that is none of the kinds is told: nothing of it quoted.
-pub const NOT_A_LOG: &str = "neither an MCAP recording nor a candump log, a Vector ASC or BLF log (not a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line; not ASC: no `date` or `base` header; not BLF: no `LOGG`)";
+pub const NOT_A_LOG: &str = "neither an MCAP recording nor a candump log, a Vector ASC or BLF log or an MDF4 log (not a candump log: it does not start with a `(seconds.micros) iface ID#DATA` line; not ASC: no `date` or `base` header; not BLF: no `LOGG`; not MDF: no `MDF     `)";
 
 /// The kind of the file at `path` by its first bytes; None for none that launchbench reads.
 pub fn kind_of(path: &Path) -> std::io::Result<Option<LogKind>> {
@@ -30,7 +30,7 @@ pub fn kind_of_stream(r: &mut dyn BufRead) -> std::io::Result<Option<LogKind>> {
     Ok(log::sniff(r.fill_buf()?))
 }
 
-/// Reads the candump, ASC or BLF log at `path` (MCAP is [`super::reader`]'s); with `channel`,
+/// Reads the candump, ASC, BLF or MF4 log at `path` (MCAP is [`super::reader`]'s); with `channel`,
 /// only that channel's frames (an error naming those there if it has none of that name).
 pub fn read(path: &Path, channel: Option<&str>) -> Result<Log, LogReadError> {
     let err = |message: String| LogReadError {
@@ -43,6 +43,10 @@ pub fn read(path: &Path, channel: Option<&str>) -> Result<Log, LogReadError> {
         Some(LogKind::Blf) => {
             let buf = input::read_bytes(path, &input::BLF).map_err(|e| cannot(&input::BLF, e))?;
             blf::read(&buf).ok_or_else(|| err(NOT_A_LOG.into()))?
+        }
+        Some(LogKind::Mf4) => {
+            let buf = input::read_bytes(path, &input::MF4).map_err(|e| cannot(&input::MF4, e))?;
+            mdf4::read(&buf).ok_or_else(|| err(NOT_A_LOG.into()))?
         }
         Some(LogKind::Asc) => {
             let r = input::reader(Some(path), &input::ASC).map_err(|e| cannot(&input::ASC, e))?;

@@ -1,6 +1,7 @@
 //! The shells: everything that touches a socket, a file, a thread or a clock.
 
 pub mod demo;
+pub mod export;
 pub mod files;
 pub mod identify_report;
 pub mod input;

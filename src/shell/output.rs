@@ -252,6 +252,38 @@ impl Outputs {
         }
     }
 
+    /// Writes `path` as [`Outputs::write`] does, streamed: `fill` writes into the temporary
+    /// file (buffered, seekable: a format that patches its header), which is synced and staged
+    /// when it returns Ok, removed when it fails. Returns what `fill` returned.
+    pub fn write_streamed<T, E: From<OutputError>>(
+        &mut self,
+        path: &Path,
+        fill: impl FnOnce(&mut std::io::BufWriter<File>) -> Result<T, E>,
+    ) -> Result<T, E> {
+        if !self.claimed.contains(&identity(path)) {
+            self.claim(path, &[])?;
+        }
+        let dir = dir_of(path);
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let (file, tmp) = create_temp(path).map_err(io(path))?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+        let done = fill(&mut w).and_then(|t| {
+            let file = w.into_inner().map_err(|e| io(path)(e.into_error()))?;
+            file.sync_all().map_err(io(path))?;
+            Ok(t)
+        });
+        match done {
+            Ok(t) => {
+                self.staged.push((tmp, path.to_path_buf()));
+                Ok(t)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                Err(e)
+            }
+        }
+    }
+
     /// Puts every staged file in place; returns their paths. If one cannot be, those already
     /// put in place by this call are taken back (where nothing was replaced) and the rest removed.
     pub fn commit(mut self) -> Result<Vec<PathBuf>, OutputError> {

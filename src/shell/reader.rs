@@ -127,6 +127,11 @@ pub fn read_bytes(path: &Path, buf: &[u8]) -> Result<Session, ReplayError> {
             None,
         ),
         Some(LogKind::Asc) => from_log(path, asc::read(buf).map_err(|e| read_err(path, e.to_string()))?, None),
+        Some(LogKind::Mf4) => from_log(
+            path,
+            crate::can::mdf4::read(buf).ok_or_else(|| read_err(path, super::logs::NOT_A_LOG))?,
+            None,
+        ),
         _ => read_candump(path, buf),
     }
 }

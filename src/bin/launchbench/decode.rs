@@ -14,7 +14,7 @@ use std::process::ExitCode;
 /// Decode a CAN log into signals using a DBC.
 ///
 /// Reads `candump -L` / `candump -l` lines, `(seconds.micros) iface ID#DATA` (CAN FD:
-/// `ID##FDATA`, up to 64 bytes), or a Vector ASC or BLF log (told by its content, not its
+/// `ID##FDATA`, up to 64 bytes), or a Vector ASC or BLF log or an MDF4 (.mf4) bus log (told by its content, not its
 /// name; --channel picks one bus), and prints each frame's message name and physical signal
 /// values. A standard and an extended ID of the same number are different messages. Frames that do not decode (unknown ID, a
 /// length the DBC does not allow, error frames, unreadable lines) are counted and reported on
@@ -134,15 +134,20 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
         Ok(())
     };
     match sniffed {
-        Some(k @ (LogKind::Asc | LogKind::Blf)) => {
+        Some(k @ (LogKind::Asc | LogKind::Blf | LogKind::Mf4)) => {
             let mut frames = match (k, a.log.as_deref()) {
                 (_, Some(p)) if p.as_os_str() != "-" => launchbench::shell::logs::read(p, a.channel.as_deref())?,
                 (LogKind::Asc, _) => launchbench::can::asc::read(log).with_context(cannot)?,
                 _ => {
-                    let max = input::BLF.max_bytes.unwrap_or(u64::MAX);
+                    let kind = if k == LogKind::Blf { input::BLF } else { input::MF4 };
+                    let max = kind.max_bytes.unwrap_or(u64::MAX);
                     let mut bytes = Vec::new();
                     std::io::Read::read_to_end(&mut std::io::Read::take(log, max), &mut bytes).with_context(cannot)?;
-                    launchbench::can::blf::read(&bytes).context("a BLF log")?
+                    if k == LogKind::Blf {
+                        launchbench::can::blf::read(&bytes).context("a BLF log")?
+                    } else {
+                        launchbench::can::mdf4::read(&bytes).context("an MDF4 log")?
+                    }
                 }
             };
             if let Some(ch) = &a.channel {
@@ -164,7 +169,7 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
                 one(&mut n, &mut buf, f.tf, &at)?;
             }
         }
-        Some(LogKind::Mcap) => anyhow::bail!("{source}: an MCAP recording: decode reads CAN logs (candump, ASC, BLF)"),
+        Some(LogKind::Mcap) => anyhow::bail!("{source}: an MCAP recording: decode reads CAN logs (candump, ASC, BLF, MF4)"),
         _ => {
             anyhow::ensure!(a.channel.is_none(), "{source}: --channel picks a bus of a BLF or ASC log; of a candump log, give the interface's lines (grep)");
             let max_line = kind.max_line.unwrap_or(usize::MAX);

@@ -31,6 +31,7 @@ macro_rules! println {
 mod accept;
 mod common;
 mod decode;
+mod export;
 mod identify;
 mod ledger;
 mod power;
@@ -69,6 +70,7 @@ enum Command {
     Sweep(study::SweepArgs),
     Optimize(study::OptimizeArgs),
     Decode(decode::DecodeArgs),
+    Export(export::ExportArgs),
     SimLauncher(sim_launcher::SimLauncherArgs),
     Survey(survey::SurveyArgs),
     Power(power::PowerArgs),
@@ -89,6 +91,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => study::sweep(a),
         Command::Optimize(a) => study::optimize(a),
         Command::Decode(a) => decode::decode(a),
+        Command::Export(a) => export::export(a),
         Command::SimLauncher(a) => sim_launcher::sim_launcher(a),
         Command::Survey(a) => survey::survey(a),
         Command::Power(a) => power::power(a),
