@@ -563,10 +563,12 @@ fn f64_at(b: &[u8], i: usize) -> Option<f64> {
 /// The block at `at`, every length checked against the file.
 fn block(buf: &[u8], at: u64) -> Result<Block<'_>, String> {
     let start = usize::try_from(at).map_err(|_| format!("a link to byte {at}, past the file's end"))?;
+    if start >= buf.len() {
+        return Err(format!("a link to byte {at}, past the file's end ({} bytes)", buf.len()));
+    }
     let head = buf
         .get(start..start.saturating_add(COMMON))
-        .filter(|h| h.len() == COMMON)
-        .ok_or_else(|| format!("a link to byte {at}, past the file's end ({} bytes)", buf.len()))?;
+        .ok_or_else(|| format!("a block cut short by the file's end ({} bytes)", buf.len()))?;
     if &head[..2] != b"##" {
         return Err("no block here (no `##`)".into());
     }
@@ -1571,7 +1573,7 @@ mod tests {
         assert!(cut.frames.is_empty() && cut.bad.count == 1, "{:?}", cut.bad);
         assert_eq!(
             cut.bad.first.unwrap().to_string(),
-            format!("byte {dg}: a data group: a DG block of 64 bytes, 10 left in the file")
+            format!("byte {dg}: a data group: a block cut short by the file's end ({} bytes)", dg + 10)
         );
         // Cut inside the data block.
         let cut = read(&file[..200]).unwrap();
@@ -1636,7 +1638,7 @@ mod tests {
         // A DZ that declares too much is refused before it is inflated.
         file2[dz_at as usize + 32..dz_at as usize + 40].copy_from_slice(&u64::MAX.to_le_bytes());
         let log = read(&file2).unwrap();
-        assert!(log.bad.first.unwrap().message.contains("more than the"), "{:?}", log.bad);
+        assert!(log.bad.first.as_ref().unwrap().message.contains("more than the"), "{:?}", log.bad);
     }
 
     #[test]
