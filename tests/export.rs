@@ -252,6 +252,9 @@ extracted = {}
 for i, g in enumerate(out.groups):
     for j in range(1, len(g.channels)):
         s = out.get(group=i, index=j, raw=False)
+        if s.samples.dtype.kind in "SUO":
+            # A value table's names: its raw numbers are what decode --json gives.
+            s = out.get(group=i, index=j, raw=True)
         key = [n for n, kind in s.display_names.items() if kind == "message"][0]
         extracted[key] = [[start + float(t), float(v)] for t, v in zip(s.timestamps, s.samples)]
 print(json.dumps({"frames": frames, "plain": plain, "extracted": extracted}))
@@ -372,15 +375,12 @@ fn asammdf_reads_each_mf4_export_as_decode_does() {
     assert_eq!(got.frames.len() as u64, s["frames"].as_u64().unwrap());
     let session = launchbench::shell::reader::read(mcap).unwrap();
     let mut w = LogWriter::new(std::fs::File::create(&received).unwrap(), "can0");
-    let mut all = Vec::new();
     for i in &session.inputs {
         if let Input::Frame(f) = i {
             w.write(f).unwrap();
-            all.push(*f);
         }
     }
     drop(w);
-    let _ = all;
     // asammdf decodes every CAN_DataFrame, sent ones too: compared against decode of the whole
     // export read back as a log.
     let whole = dir.join("whole.log");
