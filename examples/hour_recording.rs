@@ -111,5 +111,8 @@ fn main() {
     let stats = serde_json::json!({"frames_received": received, "frames_dropped": 0, "recorder_dropped": 0, "messages_written": out.seq});
     out.write("/session", t0 + seconds * 1_000_000_000, &stats);
     out.mcap.finish().unwrap();
-    eprintln!("hour_recording: {path}: {received} frames received over {seconds} s, {} messages", out.seq);
+    eprintln!(
+        "hour_recording: {path}: {received} frames received over {seconds} s, {} messages",
+        out.seq
+    );
 }

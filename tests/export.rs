@@ -86,7 +86,13 @@ fn json(args: &[&str]) -> serde_json::Value {
 fn decoded(log: &Path) -> Vec<serde_json::Value> {
     let dbc = repo("dbc/launcher.dbc");
     let o = bin()
-        .args(["decode", "--dbc", dbc.to_str().unwrap(), "--json", log.to_str().unwrap()])
+        .args([
+            "decode",
+            "--dbc",
+            dbc.to_str().unwrap(),
+            "--json",
+            log.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -282,7 +288,9 @@ fn decode_series(log: &Path) -> BTreeMap<String, Vec<(f64, f64)>> {
         let t = v["t"].as_f64().unwrap();
         let m = v["name"].as_str().unwrap();
         for (s, x) in v["signals"].as_object().unwrap() {
-            out.entry(format!("{m}.{s}")).or_default().push((t, x.as_f64().unwrap()));
+            out.entry(format!("{m}.{s}"))
+                .or_default()
+                .push((t, x.as_f64().unwrap()));
         }
     }
     out
@@ -328,7 +336,10 @@ fn check_with_asammdf(mf4: &Path, log: &Path, frames: usize) -> usize {
     );
     let mut compared = 0;
     for (name, w) in &want {
-        for (what, got) in [("extract_bus_logging", &extracted[name]), ("launchbench's channel", &plain[name])] {
+        for (what, got) in [
+            ("extract_bus_logging", &extracted[name]),
+            ("launchbench's channel", &plain[name]),
+        ] {
             assert_eq!(got.len(), w.len(), "{name}: {what}");
             for (g, x) in got.iter().zip(w) {
                 // decode prints seconds to the µs; MF4 keeps the ns.

@@ -169,7 +169,11 @@ impl FrameGroup {
 #[derive(Debug)]
 enum GroupKind {
     Frames(FrameGroup),
-    Signal { name: String, unit: String, comment: String },
+    Signal {
+        name: String,
+        unit: String,
+        comment: String,
+    },
 }
 
 #[derive(Debug)]
@@ -483,7 +487,13 @@ fn group_blocks(m: &mut Meta, g: &Group, next_dg: u64) -> u64 {
                 bytes,
                 CN_BUS_EVENT,
             );
-            (kind.acq_name().to_string(), source, CG_BUS_EVENT | CG_PLAIN_BUS_EVENT, structure, "")
+            (
+                kind.acq_name().to_string(),
+                source,
+                CG_BUS_EVENT | CG_PLAIN_BUS_EVENT,
+                structure,
+                "",
+            )
         }
         GroupKind::Signal { name, unit, comment } => {
             let value = m.channel(0, 0, name, unit, comment, (0, 0, DT_REAL_LE), 8, 64, 0);
@@ -564,7 +574,10 @@ fn f64_at(b: &[u8], i: usize) -> Option<f64> {
 fn block(buf: &[u8], at: u64) -> Result<Block<'_>, String> {
     let start = usize::try_from(at).map_err(|_| format!("a link to byte {at}, past the file's end"))?;
     if start >= buf.len() {
-        return Err(format!("a link to byte {at}, past the file's end ({} bytes)", buf.len()));
+        return Err(format!(
+            "a link to byte {at}, past the file's end ({} bytes)",
+            buf.len()
+        ));
     }
     let head = buf
         .get(start..start.saturating_add(COMMON))
@@ -764,7 +777,8 @@ impl<'a> Walk<'a> {
     fn inflate(&mut self, at: u64) -> Option<Vec<u8>> {
         let b = block(self.buf, at).ok()?;
         let d = b.data;
-        let (Some(zip_type), Some(param), Some(size), Some(zipped)) = (d.get(2), u32_at(d, 4), u64_at(d, 8), u64_at(d, 16))
+        let (Some(zip_type), Some(param), Some(size), Some(zipped)) =
+            (d.get(2), u32_at(d, 4), u64_at(d, 8), u64_at(d, 16))
         else {
             self.bad(at, || "a DZ block cut short".into());
             return None;
@@ -787,7 +801,10 @@ impl<'a> Walk<'a> {
         match z.decompress_vec(body, &mut out, flate2::FlushDecompress::Finish) {
             Ok(flate2::Status::StreamEnd) if out.len() == size => {}
             Ok(_) => self.bad(at, || {
-                format!("a DZ block inflates to other than its declared {size} bytes ({})", out.len())
+                format!(
+                    "a DZ block inflates to other than its declared {size} bytes ({})",
+                    out.len()
+                )
             }),
             Err(e) => self.bad(at, || format!("a corrupt DZ block: {e}")),
         }
@@ -1031,7 +1048,9 @@ fn signal_data(w: &mut Walk<'_>, link: u64) -> Vec<u8> {
             Piece::Zipped { at } => (at, Cow::Owned(w.inflate(at).unwrap_or_default())),
         };
         if out.len() + bytes.len() > MAX_INFLATED {
-            w.bad(at, || format!("signal data of more than {MAX_INFLATED} bytes: the rest unread"));
+            w.bad(at, || {
+                format!("signal data of more than {MAX_INFLATED} bytes: the rest unread")
+            });
             break;
         }
         out.extend_from_slice(&bytes);
@@ -1065,7 +1084,8 @@ fn frame_of(f: &BusFields, r: &[u8], sd: &[u8]) -> Result<(u16, Frame), String> 
         Some(c) if c.channel_type == CN_VLSD => {
             let off = c.uint(r).ok_or("no DataBytes offset")? as usize;
             let n = u32_at(sd, off).ok_or("DataBytes past the signal data's end")? as usize;
-            sd.get(off + 4..off + 4 + n).ok_or("DataBytes past the signal data's end")?
+            sd.get(off + 4..off + 4 + n)
+                .ok_or("DataBytes past the signal data's end")?
         }
         Some(c) => c.bytes(r).ok_or("DataBytes past the record's end")?,
         None => &[],
@@ -1090,7 +1110,10 @@ fn frame_of(f: &BusFields, r: &[u8], sd: &[u8]) -> Result<(u16, Frame), String> 
         FrameKind::Data => {
             let ok = if fd { is_fd_len(len) } else { len <= CLASSIC_MAX_DATA };
             if !ok {
-                return Err(format!("a data length of {len} bytes in a {} frame", if fd { "CAN FD" } else { "classic" }));
+                return Err(format!(
+                    "a data length of {len} bytes in a {} frame",
+                    if fd { "CAN FD" } else { "classic" }
+                ));
             }
             // Bytes the record lacks read as zeros (a logger may store fewer than the length).
             let mut data = [0u8; MAX_DATA];
@@ -1139,7 +1162,9 @@ fn walk(buf: &[u8], mut signals: Option<&mut Vec<SignalRead>>) -> Option<Log> {
     }
     let version = String::from_utf8_lossy(&buf[8..16]).trim().to_string();
     if !version.starts_with('4') {
-        w.bad(8, || format!("MDF version {}: only MDF 4 is read", crate::excerpt::excerpt(&version)));
+        w.bad(8, || {
+            format!("MDF version {}: only MDF 4 is read", crate::excerpt::excerpt(&version))
+        });
         w.log.anchor = "nothing (not MDF 4)".into();
         return Some(w.log);
     }
@@ -1245,6 +1270,8 @@ fn merge(frames: &mut Vec<ChannelFrame>, starts: &[usize]) {
 }
 
 /// What one channel group's records become.
+// One per channel group, made once: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Sink {
     Frames(BusFields, Vec<u8>),
     Signal(usize, Channel, Channel),
@@ -1268,7 +1295,9 @@ fn read_group_data(
         return;
     }
     if id_len == 0 && groups.len() > 1 {
-        w.bad(dg_at, || format!("{} channel groups in a data group without record ids", groups.len()));
+        w.bad(dg_at, || {
+            format!("{} channel groups in a data group without record ids", groups.len())
+        });
         return;
     }
     let mut sinks = Vec::with_capacity(groups.len());
@@ -1278,16 +1307,18 @@ fn read_group_data(
             return;
         }
         if cg.record_bytes > MAX_RECORD {
-            w.bad(cg.at, || format!("records of {} bytes, more than the {MAX_RECORD} bound", cg.record_bytes));
+            w.bad(cg.at, || {
+                format!("records of {} bytes, more than the {MAX_RECORD} bound", cg.record_bytes)
+            });
             return;
         }
         let sink = if cg.flags & CG_VLSD != 0 {
             Sink::Skip
         } else if let Some(f) = BusFields::of(cg) {
             if !cg.bus_can && cg.flags & CG_BUS_EVENT == 0 {
-                w.log
-                    .skipped
-                    .push(Position::Byte(cg.at), || "a CAN frame structure in a group not flagged bus event".into());
+                w.log.skipped.push(Position::Byte(cg.at), || {
+                    "a CAN frame structure in a group not flagged bus event".into()
+                });
                 Sink::Skip
             } else if f.master.is_none() {
                 w.bad(cg.at, || "a bus event group without a master (time) channel".into());
@@ -1317,9 +1348,9 @@ fn read_group_data(
                     Sink::Signal(list.len() - 1, m, v)
                 }
                 _ => {
-                    w.log
-                        .skipped
-                        .push(Position::Byte(cg.at), || "a channel group of signals, not CAN frames".into());
+                    w.log.skipped.push(Position::Byte(cg.at), || {
+                        "a channel group of signals, not CAN frames".into()
+                    });
                     Sink::Skip
                 }
             }
@@ -1354,9 +1385,9 @@ fn read_group_data(
             match groups.iter().position(|g| g.record_id == rid) {
                 Some(i) => i,
                 None => {
-                    w.log
-                        .bad
-                        .push(at, || format!("a record id {rid} of no channel group: the rest of the data group unread"));
+                    w.log.bad.push(at, || {
+                        format!("a record id {rid} of no channel group: the rest of the data group unread")
+                    });
                     break;
                 }
             }
@@ -1377,9 +1408,9 @@ fn read_group_data(
         }
         let Some(r) = s.take(n, w, &mut short) else {
             if short > 0 || id_len > 0 {
-                w.log
-                    .bad
-                    .push(at, || format!("the data ends inside a record ({short} of its {n} bytes)"));
+                w.log.bad.push(at, || {
+                    format!("the data ends inside a record ({short} of its {n} bytes)")
+                });
             }
             break;
         };
@@ -1467,7 +1498,10 @@ mod tests {
         (
             1_600_000_000_000_000_000u64..1_900_000_000_000_000_000,
             // Distinct times: frames of two kinds (two groups) at one ns come back in group order.
-            proptest::collection::vec((crate::can::frame::any_frame(true), 1u64..100_000_000_000, 1u16..4), 0..300),
+            proptest::collection::vec(
+                (crate::can::frame::any_frame(true), 1u64..100_000_000_000, 1u16..4),
+                0..300,
+            ),
         )
             .prop_map(|(t0, fs)| {
                 let mut t = t0;
@@ -1573,7 +1607,10 @@ mod tests {
         assert!(cut.frames.is_empty() && cut.bad.count == 1, "{:?}", cut.bad);
         assert_eq!(
             cut.bad.first.unwrap().to_string(),
-            format!("byte {dg}: a data group: a block cut short by the file's end ({} bytes)", dg + 10)
+            format!(
+                "byte {dg}: a data group: a block cut short by the file's end ({} bytes)",
+                dg + 10
+            )
         );
         // Cut inside the data block.
         let cut = read(&file[..200]).unwrap();
@@ -1581,7 +1618,10 @@ mod tests {
         // A header block that is not one.
         let mut bad = file.clone();
         bad[64..68].copy_from_slice(b"##XX");
-        assert_eq!(read(&bad).unwrap().bad.first.unwrap().to_string(), "byte 64: no header (HD) block at byte 64");
+        assert_eq!(
+            read(&bad).unwrap().bad.first.unwrap().to_string(),
+            "byte 64: no header (HD) block at byte 64"
+        );
         assert!(read(b"MDF     ").unwrap().bad.count == 1);
         assert!(read(b"LOGG").is_none());
         let mut v3 = file.clone();
@@ -1638,7 +1678,11 @@ mod tests {
         // A DZ that declares too much is refused before it is inflated.
         file2[dz_at as usize + 32..dz_at as usize + 40].copy_from_slice(&u64::MAX.to_le_bytes());
         let log = read(&file2).unwrap();
-        assert!(log.bad.first.as_ref().unwrap().message.contains("more than the"), "{:?}", log.bad);
+        assert!(
+            log.bad.first.as_ref().unwrap().message.contains("more than the"),
+            "{:?}",
+            log.bad
+        );
     }
 
     #[test]

@@ -102,15 +102,23 @@ pub struct ExportSummary {
 
 /// One thing of the input, in its order.
 enum Item<'a> {
-    Frame { tf: TimedFrame, channel: u16, tx: bool },
+    Frame {
+        tf: TimedFrame,
+        channel: u16,
+        tx: bool,
+    },
     /// A recorded series' sample: `/twin` or `/residuals`, its fields.
-    Series { topic: &'static str, t_ns: u64, json: &'a [u8] },
+    Series {
+        topic: &'static str,
+        t_ns: u64,
+        json: &'a [u8],
+    },
 }
 
 /// The input, read.
 enum Source {
     Mcap(Vec<u8>),
-    Log(Log),
+    Log(Box<Log>),
 }
 
 fn read_source(o: &ExportOptions<'_>) -> Result<(Source, LogKind), ExportError> {
@@ -124,14 +132,16 @@ fn read_source(o: &ExportOptions<'_>) -> Result<(Source, LogKind), ExportError> 
         .ok_or_else(|| err(logs::NOT_A_LOG.into()))?;
     if kind == LogKind::Mcap {
         if o.channel.is_some() {
-            return Err(err("--channel picks a bus of a CAN log; an MCAP recording has one".into()));
+            return Err(err(
+                "--channel picks a bus of a CAN log; an MCAP recording has one".into()
+            ));
         }
         let buf = input::read_bytes(o.input, &input::RECORDING)
             .map_err(|e| err(format!("cannot read the {}: {e}", input::RECORDING.name)))?;
         return Ok((Source::Mcap(buf), kind));
     }
     let log = logs::read(o.input, o.channel).map_err(|e| err(e.message))?;
-    Ok((Source::Log(log), kind))
+    Ok((Source::Log(Box::new(log)), kind))
 }
 
 /// A `/can/raw` or `/can/sent` message's frame, fields borrowed (the hot path: no JSON tree).
@@ -188,15 +198,16 @@ fn frame_of(m: &RawJson<'_>) -> Option<TimedFrame> {
 }
 
 /// Every item of the input to `each`, in its order; the count of unreadable messages and notes.
-fn visit(source: &Source, mut each: impl FnMut(Item<'_>) -> std::io::Result<()>) -> std::io::Result<(u64, Vec<String>)> {
+fn visit(
+    source: &Source,
+    mut each: impl FnMut(Item<'_>) -> std::io::Result<()>,
+) -> std::io::Result<(u64, Vec<String>)> {
     let mut notes = Vec::new();
     match source {
         Source::Log(log) => {
             for f in &log.frames {
                 // BLF, ASC and MDF name channels by number; candump by interface: its place.
-                let channel = log.channels[f.channel as usize]
-                    .parse::<u16>()
-                    .unwrap_or(f.channel + 1);
+                let channel = log.channels[f.channel as usize].parse::<u16>().unwrap_or(f.channel + 1);
                 each(Item::Frame {
                     tf: f.tf,
                     channel,
@@ -216,7 +227,11 @@ fn visit(source: &Source, mut each: impl FnMut(Item<'_>) -> std::io::Result<()>)
                 }
                 let item = match m.topic {
                     "/can/raw" | "/can/sent" => {
-                        match serde_json::from_slice::<RawJson<'_>>(m.data).ok().as_ref().and_then(frame_of) {
+                        match serde_json::from_slice::<RawJson<'_>>(m.data)
+                            .ok()
+                            .as_ref()
+                            .and_then(frame_of)
+                        {
                             Some(tf) => Item::Frame {
                                 tf,
                                 channel: 1,
@@ -401,10 +416,9 @@ pub fn export(o: &ExportOptions<'_>) -> Result<ExportSummary, ExportError> {
     let to = o.to.display().to_string();
     let format = Format::of(o.to).ok_or_else(|| ExportError::Format {
         path: crate::excerpt::escape(&to),
-        ext: o
-            .to
-            .extension()
-            .map_or("(none)".into(), |e| format!(".{}", crate::excerpt::excerpt(&e.to_string_lossy()))),
+        ext: o.to.extension().map_or("(none)".into(), |e| {
+            format!(".{}", crate::excerpt::excerpt(&e.to_string_lossy()))
+        }),
     })?;
     if o.codec.is_some() && format != Format::Mf4 {
         return Err(ExportError::SignalsNeedMf4 {
@@ -509,16 +523,16 @@ pub fn summary_line(s: &ExportSummary) -> String {
         String::new()
     };
     let span = match s.first_ns {
-        Some(f) => format!(
-            ", {:.3} s from {}",
-            s.span_s,
-            crate::can::log::utc_text(f)
-        ),
+        Some(f) => format!(", {:.3} s from {}", s.span_s, crate::can::log::utc_text(f)),
         None => String::new(),
     };
     format!(
         "export: {} {} → {} ({}): {} frames{sent}{signals}{span}",
-        s.input_format, s.input, s.output, s.format.name(), s.frames
+        s.input_format,
+        s.input,
+        s.output,
+        s.format.name(),
+        s.frames
     )
 }
 

@@ -169,7 +169,9 @@ pub fn decode(a: DecodeArgs) -> Result<ExitCode> {
                 one(&mut n, &mut buf, f.tf, &at)?;
             }
         }
-        Some(LogKind::Mcap) => anyhow::bail!("{source}: an MCAP recording: decode reads CAN logs (candump, ASC, BLF, MF4)"),
+        Some(LogKind::Mcap) => {
+            anyhow::bail!("{source}: an MCAP recording: decode reads CAN logs (candump, ASC, BLF, MF4)")
+        }
         _ => {
             anyhow::ensure!(a.channel.is_none(), "{source}: --channel picks a bus of a BLF or ASC log; of a candump log, give the interface's lines (grep)");
             let max_line = kind.max_line.unwrap_or(usize::MAX);
