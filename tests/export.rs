@@ -372,6 +372,29 @@ fn asammdf_reads_each_mf4_export_as_decode_does() {
     let n = read(log).frames.len();
     let compared = check_with_asammdf(&from_log, log, n);
     assert!(compared > 10_000, "{compared}");
+    // What asammdf writes: the export saved again by asammdf (its own blocks: plain, and
+    // deflated and transposed), read by launchbench as the same frames.
+    for compression in [0, 1, 2] {
+        let saved = dir.join(format!("asammdf-{compression}.mf4"));
+        let py = Command::new("python3")
+            .args([
+                "-c",
+                "import sys; from asammdf import MDF; MDF(sys.argv[1]).save(sys.argv[2], overwrite=True, compression=int(sys.argv[3]))",
+                from_log.to_str().unwrap(),
+                saved.to_str().unwrap(),
+                &compression.to_string(),
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            py.status.success(),
+            "asammdf save: {}",
+            String::from_utf8_lossy(&py.stderr)
+        );
+        let got = read(&saved);
+        assert_eq!(got.bad.count, 0, "compression {compression}: {:?}", got.bad);
+        assert_eq!(frames(&got), frames(&read(log)), "compression {compression}");
+    }
     // From the recording: its received frames only are decoded (as a candump log of them).
     let from_mcap = dir.join("session.mf4");
     let s = exported(&[
