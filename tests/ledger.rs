@@ -6,6 +6,7 @@
 mod common;
 
 use common::bin;
+use common::rows::{session, trial};
 use launchbench::campaign;
 use launchbench::config::{self, Override};
 use launchbench::launcher::LauncherOptions;
@@ -15,68 +16,6 @@ use launchbench::shell::recorder::RecordingInfo;
 use serde_json::Value;
 use std::path::Path;
 
-fn session(key: &str, unit: &str, started_ns: i64) -> SessionRow {
-    let id = ledger::Identity {
-        unit: Some(config::Unit {
-            serial: unit.into(),
-            part_number: None,
-            revision: None,
-        }),
-        station: "bench-1".into(),
-        operator: None,
-    };
-    ledger::SessionStart {
-        key,
-        command: "accept",
-        identity: &id,
-        plan: None,
-        config: "c.toml",
-        config_sha256: "c",
-        dbc_sha256: "d",
-        software: "launchbench test",
-        started_ns,
-    }
-    .row()
-}
-
-fn trial(key: &str, idx: i64, v: f64) -> LedgerRows {
-    LedgerRows {
-        trials: vec![TrialRow {
-            session: key.into(),
-            idx,
-            unit: Some("SN".into()),
-            label: String::new(),
-            uav_mass_kg: 20.0,
-            inflation_pressure_pa: 4e5,
-            fired: true,
-            pass: Some(true),
-            verdict: Some("ok".into()),
-            not_judged: None,
-            release_ns: Some(idx * 1_000_000_000),
-            launch_velocity_mps: Some(v),
-            launch_velocity_u_mps: Some(0.01),
-            twin_launch_velocity_mps: Some(27.0),
-            max_overload_g: None,
-            max_overload_u_g: None,
-            launch_time_s: None,
-            launch_time_u_s: None,
-            cause: None,
-        }],
-        measurements: vec![ledger::MeasurementRow {
-            session: key.into(),
-            trial: idx,
-            name: "launch_velocity".into(),
-            value: v,
-            uncertainty: Some(0.01),
-            unit: "m/s".into(),
-            low: Some(26.0),
-            high: Some(28.0),
-            pass: true,
-        }],
-        ..LedgerRows::default()
-    }
-}
-
 #[test]
 fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
     let dir = common::scratch("ledger-store");
@@ -84,7 +23,7 @@ fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
     let _ = std::fs::remove_file(&path);
     let mut l = Ledger::open(&path).unwrap();
     assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
-    let s = session("k1", "SN", 5);
+    let s = session("k1", "SN", "accept", 5);
     l.begin_session(&s).unwrap();
     for i in 1..=3 {
         l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
@@ -163,7 +102,7 @@ fn two_writers_at_once_lose_nothing() {
             std::thread::spawn(move || {
                 // Each its own connection, as two benches' processes would have.
                 let mut l = Ledger::open(&path).unwrap();
-                l.begin_session(&session(w, w, 1)).unwrap();
+                l.begin_session(&session(w, w, "accept", 1)).unwrap();
                 for i in 1..=200 {
                     l.add(&trial(w, i, 27.0)).unwrap();
                 }

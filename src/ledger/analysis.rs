@@ -167,63 +167,217 @@ impl CapabilityRow {
 
 /// Capability of every figure with limits, per plan and planned condition (and per limits, if
 /// a plan's changed), over the `accept` sessions' trials in time order; sorted by Cpk, worst
-/// first (a figure whose Cpk cannot be computed last). `conditions`: each trial's condition,
-/// by (session, trial).
+/// first (a figure whose Cpk cannot be computed last). Each measurement's condition is its
+/// trial's, by (session, trial). The rows gathered by [`CapabilityGroups`], which a store can
+/// also fill as it reads, keeping no row.
 pub fn capability(
     measurements: &[(SharedSession, MeasurementRow)],
     trials: &[(SharedSession, TrialRow)],
 ) -> Vec<CapabilityRow> {
     use std::collections::HashMap;
-    // Borrowed keys and one group name per session: 100 000 trials' rows in well under 1 s.
-    let condition: HashMap<(&str, i64), String> = trials
+    let mut g = CapabilityGroups::default();
+    let condition: HashMap<(&str, i64), Condition> = trials
         .iter()
-        .map(|(s, t)| ((s.key.as_str(), t.idx), condition_of(t)))
-        .collect();
-    let mut plans: HashMap<&str, String> = HashMap::new();
-    for (s, _) in measurements {
-        plans
-            .entry(s.key.as_str())
-            .or_insert_with(|| group_of(s, GroupBy::Plan));
-    }
-    type Key<'a> = (&'a str, &'a str, &'a str, &'a str, Option<u64>, Option<u64>);
-    let mut groups: BTreeMap<Key, Vec<&MeasurementRow>> = BTreeMap::new();
-    for (s, m) in measurements.iter().filter(|(s, _)| s.command == JUDGING_COMMAND) {
-        let k = (
-            plans[s.key.as_str()].as_str(),
-            condition.get(&(s.key.as_str(), m.trial)).map_or("", String::as_str),
-            m.name.as_str(),
-            m.unit.as_str(),
-            m.low.map(f64::to_bits),
-            m.high.map(f64::to_bits),
-        );
-        groups.entry(k).or_default().push(m);
-    }
-    let mut rows: Vec<CapabilityRow> = groups
-        .into_iter()
-        .filter_map(|((plan, condition, name, unit, ..), ms)| {
-            let values: Vec<f64> = ms.iter().map(|m| m.value).collect();
-            let cap = stats::capability(&values, ms[0].low, ms[0].high)?;
-            Some(CapabilityRow {
-                plan: plan.to_string(),
-                condition: condition.to_string(),
-                name: name.to_string(),
-                unit: unit.to_string(),
-                failed: ms.iter().filter(|m| !m.pass).count(),
-                capability: cap,
-            })
+        .map(|(s, t)| {
+            let c = g.condition(&t.label, t.uav_mass_kg, t.inflation_pressure_pa);
+            ((s.key.as_str(), t.idx), c)
         })
         .collect();
-    rows.sort_by(|a, b| {
-        let k = |r: &CapabilityRow| r.capability.cpk.unwrap_or(f64::INFINITY);
-        k(a).total_cmp(&k(b)).then_with(|| a.name.cmp(&b.name))
-    });
-    rows
+    let mut sessions: HashMap<&str, Option<SessionOrder>> = HashMap::new();
+    for (s, m) in measurements {
+        let Some(session) = *sessions.entry(s.key.as_str()).or_insert_with(|| g.session(s)) else {
+            continue;
+        };
+        let condition = match condition.get(&(s.key.as_str(), m.trial)) {
+            Some(&c) => c,
+            None => g.condition_named(""),
+        };
+        g.push(
+            session,
+            &Figure {
+                trial: m.trial,
+                condition,
+                name: &m.name,
+                unit: &m.unit,
+                value: m.value,
+                low: m.low,
+                high: m.high,
+                pass: m.pass,
+            },
+        );
+    }
+    g.finish()
+}
+
+/// [`capability`]'s groups, filled one measurement at a time: each session once
+/// ([`CapabilityGroups::session`]), each trial's condition once
+/// ([`CapabilityGroups::condition`]), then every measured figure ([`CapabilityGroups::push`]),
+/// in any order. Texts are kept once each (interned), so a figure costs no allocation: 100 000
+/// trials' measurements read straight from the ledger into their groups.
+#[derive(Debug, Default)]
+pub struct CapabilityGroups {
+    texts: Vec<String>,
+    ids: std::collections::HashMap<String, u32>,
+    /// (started_ns, key's text, plan's text) of each session given.
+    sessions: Vec<(i64, u32, u32)>,
+    index: std::collections::HashMap<GroupKey, usize>,
+    groups: Vec<Group>,
+}
+
+/// A session [`CapabilityGroups`] counts (an `accept` campaign's), as it orders its trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SessionOrder(u32);
+
+/// A planned condition, as [`CapabilityGroups`] keeps it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Condition(u32);
+
+/// One measured figure of one trial, for [`CapabilityGroups::push`].
+#[derive(Debug, Clone, Copy)]
+pub struct Figure<'a> {
+    pub trial: i64,
+    pub condition: Condition,
+    pub name: &'a str,
+    pub unit: &'a str,
+    pub value: f64,
+    pub low: Option<f64>,
+    pub high: Option<f64>,
+    pub pass: bool,
+}
+
+/// (plan, condition, name, unit, low, high): texts by their ids, limits by their bits.
+type GroupKey = (u32, u32, u32, u32, Option<u64>, Option<u64>);
+
+#[derive(Debug)]
+struct Group {
+    key: GroupKey,
+    low: Option<f64>,
+    high: Option<f64>,
+    failed: usize,
+    /// (session, trial, value).
+    points: Vec<(SessionOrder, i64, f64)>,
+}
+
+impl CapabilityGroups {
+    fn intern(&mut self, text: &str) -> u32 {
+        if let Some(&id) = self.ids.get(text) {
+            return id;
+        }
+        let id = self.texts.len() as u32;
+        self.texts.push(text.to_string());
+        self.ids.insert(text.to_string(), id);
+        id
+    }
+
+    /// A session whose measurements follow; None for one that judges no acceptance (not an
+    /// `accept` campaign), whose figures are not counted.
+    pub fn session(&mut self, s: &SessionRow) -> Option<SessionOrder> {
+        if s.command != JUDGING_COMMAND {
+            return None;
+        }
+        let key = self.intern(&s.key);
+        let plan = self.intern(&group_of(s, GroupBy::Plan));
+        self.sessions.push((s.started_ns, key, plan));
+        Some(SessionOrder(self.sessions.len() as u32 - 1))
+    }
+
+    /// A trial's planned condition ([`condition_of`]) from its label and inputs.
+    pub fn condition(&mut self, label: &str, uav_mass_kg: f64, inflation_pressure_pa: f64) -> Condition {
+        if label.is_empty() {
+            self.condition_named(&inputs_condition(uav_mass_kg, inflation_pressure_pa))
+        } else {
+            self.condition_named(label)
+        }
+    }
+
+    /// A condition by its text (`""`: a measurement of no trial known).
+    pub fn condition_named(&mut self, text: &str) -> Condition {
+        Condition(self.intern(text))
+    }
+
+    /// One figure of a trial of `session`.
+    pub fn push(&mut self, session: SessionOrder, f: &Figure) {
+        let plan = self.sessions[session.0 as usize].2;
+        let key = (
+            plan,
+            f.condition.0,
+            self.intern(f.name),
+            self.intern(f.unit),
+            f.low.map(f64::to_bits),
+            f.high.map(f64::to_bits),
+        );
+        let i = match self.index.get(&key) {
+            Some(&i) => i,
+            None => {
+                self.groups.push(Group {
+                    key,
+                    low: f.low,
+                    high: f.high,
+                    failed: 0,
+                    points: Vec::new(),
+                });
+                self.index.insert(key, self.groups.len() - 1);
+                self.groups.len() - 1
+            }
+        };
+        let g = &mut self.groups[i];
+        g.failed += usize::from(!f.pass);
+        g.points.push((session, f.trial, f.value));
+    }
+
+    /// The capability rows, worst Cpk first (see [`capability`]).
+    pub fn finish(self) -> Vec<CapabilityRow> {
+        let CapabilityGroups {
+            texts,
+            sessions,
+            mut groups,
+            ..
+        } = self;
+        let text = |id: u32| texts[id as usize].as_str();
+        // Groups in the order of their keys' texts, so that rows of equal Cpk and name keep one
+        // order whatever order the figures came in.
+        groups.sort_by(|a, b| {
+            let k = |g: &Group| (text(g.key.0), text(g.key.1), text(g.key.2), text(g.key.3), g.key.4, g.key.5);
+            k(a).cmp(&k(b))
+        });
+        let mut rows: Vec<CapabilityRow> = groups
+            .into_iter()
+            .filter_map(|mut g| {
+                // Time order: the session's start, its key, the trial.
+                g.points.sort_by(|a, b| {
+                    let (sa, sb) = (sessions[a.0 .0 as usize], sessions[b.0 .0 as usize]);
+                    sa.0.cmp(&sb.0)
+                        .then_with(|| text(sa.1).cmp(text(sb.1)))
+                        .then(a.1.cmp(&b.1))
+                });
+                let values: Vec<f64> = g.points.iter().map(|p| p.2).collect();
+                let cap = stats::capability(&values, g.low, g.high)?;
+                Some(CapabilityRow {
+                    plan: text(g.key.0).to_string(),
+                    condition: text(g.key.1).to_string(),
+                    name: text(g.key.2).to_string(),
+                    unit: text(g.key.3).to_string(),
+                    failed: g.failed,
+                    capability: cap,
+                })
+            })
+            .collect();
+        rows.sort_by(|a, b| {
+            let k = |r: &CapabilityRow| r.capability.cpk.unwrap_or(f64::INFINITY);
+            k(a).total_cmp(&k(b)).then_with(|| a.name.cmp(&b.name))
+        });
+        rows
+    }
+}
+
+fn inputs_condition(uav_mass_kg: f64, inflation_pressure_pa: f64) -> String {
+    format!("{} kg at {:.0} kPa", uav_mass_kg, inflation_pressure_pa * 1e-3)
 }
 
 /// A trial's planned condition: its label, or its inputs where it has none.
 pub fn condition_of(t: &TrialRow) -> String {
     if t.label.is_empty() {
-        format!("{} kg at {:.0} kPa", t.uav_mass_kg, t.inflation_pressure_pa * 1e-3)
+        inputs_condition(t.uav_mass_kg, t.inflation_pressure_pa)
     } else {
         t.label.clone()
     }

@@ -346,7 +346,11 @@ impl DirOutput {
     /// empty directory (the kernel refuses a non-empty one: a directory filled since the check
     /// is not overwritten); with it, the old directory is set aside, the new one put in place,
     /// and the old removed (put back if the new could not be).
+    ///
+    /// Everything in the directory is made durable first ([`sync_tree`]), so that what the
+    /// rename publishes is whole after a power cut too; the parent is synced after it.
     pub fn commit(mut self) -> Result<PathBuf, OutputError> {
+        sync_tree(&self.tmp)?;
         let exists = std::fs::symlink_metadata(&self.target).is_ok();
         if exists && self.replace && !dir_is_empty(&self.target)? {
             let old = temp_beside(&self.target);
@@ -377,6 +381,62 @@ impl Drop for DirOutput {
         if !self.done {
             let _ = std::fs::remove_dir_all(&self.tmp);
         }
+    }
+}
+
+/// Makes everything under `root` durable: every file, then every directory (their entries),
+/// each fsynced, by [`SYNC_THREADS`] threads at once. A file system commits concurrent fsyncs
+/// together (ext4's and XFS's journals): the Parquet export's 2 100 files of 417 days sync in
+/// well under a second here, where one after another, as each file was written, took 4 s.
+/// The files are opened again to sync them: Linux reports a writeback error not yet seen to a
+/// later opener too (since 4.16), so none is missed.
+pub fn sync_tree(root: &Path) -> Result<(), OutputError> {
+    let (mut files, mut dirs) = (Vec::new(), vec![root.to_path_buf()]);
+    let mut i = 0;
+    while i < dirs.len() {
+        let d = dirs[i].clone();
+        for e in std::fs::read_dir(&d).map_err(io(&d))? {
+            let e = e.map_err(io(&d))?;
+            let kind = e.file_type().map_err(io(&d))?;
+            if kind.is_dir() {
+                dirs.push(e.path());
+            } else if kind.is_file() {
+                files.push(e.path());
+            }
+        }
+        i += 1;
+    }
+    sync_each(&files)?;
+    // The deepest first, the root last: each directory's entries once what they name is durable.
+    dirs.reverse();
+    sync_each(&dirs)
+}
+
+/// Threads that fsync at once in [`sync_tree`] (waiting on the disk, not on a core).
+const SYNC_THREADS: usize = 16;
+
+fn sync_each(paths: &[PathBuf]) -> Result<(), OutputError> {
+    use std::sync::atomic::AtomicUsize;
+    let next = AtomicUsize::new(0);
+    let failed: std::sync::Mutex<Option<OutputError>> = std::sync::Mutex::new(None);
+    std::thread::scope(|s| {
+        for _ in 0..SYNC_THREADS.min(paths.len()) {
+            s.spawn(|| {
+                while let Some(p) = paths.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    if let Err(e) = File::open(p).and_then(|f| f.sync_all()) {
+                        let mut first = failed.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+                        first.get_or_insert(io(p)(e));
+                        // The others stop at their next file.
+                        next.store(paths.len(), Ordering::Relaxed);
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    match failed.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner()) {
+        Some(e) => Err(e),
+        None => Ok(()),
     }
 }
 

@@ -6,6 +6,7 @@ use std::process::Command;
 
 pub mod campaign;
 pub mod postgres;
+pub mod rows;
 #[cfg(feature = "vcan-tests")]
 pub mod vcan;
 

@@ -69,17 +69,8 @@ enum What {
     },
     /// Trials, oldest first, filtered.
     Trials {
-        #[arg(long, value_name = "SERIAL")]
-        unit: Option<String>,
-        /// Sessions started on or after this UTC day (YYYY-MM-DD).
-        #[arg(long, value_name = "DAY")]
-        since: Option<String>,
-        /// Sessions of this campaign (the plan's name).
-        #[arg(long, value_name = "NAME")]
-        campaign: Option<String>,
-        /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
-        #[arg(long, value_name = "SHA256")]
-        plan: Option<String>,
+        #[command(flatten)]
+        filter: FilterArgs,
     },
     /// First-pass yield: of the units that ran a plan's campaign, those whose first campaign
     /// on it passed, with a 95 % Clopper–Pearson interval.
@@ -166,19 +157,41 @@ enum What {
         /// Replace an earlier export in DIR (a directory holding anything else is refused).
         #[arg(long)]
         force: bool,
-        /// Sessions of this unit (its serial).
-        #[arg(long, value_name = "SERIAL")]
-        unit: Option<String>,
-        /// Sessions started on or after this UTC day (YYYY-MM-DD).
-        #[arg(long, value_name = "DAY")]
-        since: Option<String>,
-        /// Sessions of this campaign (the plan's name).
-        #[arg(long, value_name = "NAME")]
-        campaign: Option<String>,
-        /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
-        #[arg(long, value_name = "SHA256")]
-        plan: Option<String>,
+        #[command(flatten)]
+        filter: FilterArgs,
     },
+}
+
+/// The sessions `ledger trials` and `ledger export` read: one set of options, one filter.
+#[derive(Args)]
+struct FilterArgs {
+    /// Sessions of this unit (its serial).
+    #[arg(long, value_name = "SERIAL")]
+    unit: Option<String>,
+    /// Sessions started on or after this UTC day (YYYY-MM-DD).
+    #[arg(long, value_name = "DAY")]
+    since: Option<String>,
+    /// Sessions of this campaign (the plan's name).
+    #[arg(long, value_name = "NAME")]
+    campaign: Option<String>,
+    /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
+    #[arg(long, value_name = "SHA256")]
+    plan: Option<String>,
+}
+
+impl FilterArgs {
+    /// The filter these options say (`--since` a UTC day, `--plan` a prefix found in `l`).
+    fn filter(self, l: &Ledger) -> Result<TrialFilter> {
+        let since_ns = self.since.as_deref().map(day_start_ns).transpose()?;
+        let plan_sha256 = self.plan.map(|p| full_plan_hash(l, &p)).transpose()?;
+        Ok(TrialFilter {
+            unit: self.unit,
+            since_ns,
+            campaign: self.campaign,
+            plan_sha256,
+            ..TrialFilter::default()
+        })
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -252,24 +265,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             trials_out(fmt, &trials)
         }
-        What::Trials {
-            unit,
-            since,
-            campaign,
-            plan,
-        } => {
-            let since_ns = since.as_deref().map(day_start_ns).transpose()?;
-            let mut f = TrialFilter {
-                unit,
-                since_ns,
-                campaign,
-                ..TrialFilter::default()
-            };
-            if let Some(p) = plan {
-                f.plan_sha256 = Some(full_plan_hash(&l, &p)?);
-            }
-            trials_out(fmt, &l.trials(&f)?)
-        }
+        What::Trials { filter } => trials_out(fmt, &l.trials(&filter.filter(&l)?)?),
         What::Yield { by } => {
             let by = match by {
                 By::Plan => GroupBy::Plan,
@@ -307,8 +303,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             )
         }
         What::Capability => {
-            let f = TrialFilter::default();
-            let rows = analysis::capability(&l.measurements(&f)?, &l.trials(&f)?);
+            let rows = l.capability(&TrialFilter::default())?;
             if fmt == Format::Json {
                 return json(&rows);
             }
@@ -501,26 +496,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             })
         }
         What::Rebuild { .. } | What::Report { .. } => unreachable!("handled above"),
-        What::Export {
-            parquet,
-            force,
-            unit,
-            since,
-            campaign,
-            plan,
-        } => {
-            let since_ns = since.as_deref().map(day_start_ns).transpose()?;
-            let mut f = TrialFilter {
-                unit,
-                since_ns,
-                campaign,
-                ..TrialFilter::default()
-            };
-            if let Some(p) = plan {
-                f.plan_sha256 = Some(full_plan_hash(&l, &p)?);
-            }
-            export_cmd(&l, &f, &parquet, force, fmt)
-        }
+        What::Export { parquet, force, filter } => export_cmd(&l, &filter.filter(&l)?, &parquet, force, fmt),
     }
 }
 

@@ -15,6 +15,7 @@ mod postgres;
 mod sql;
 mod sqlite;
 
+use crate::ledger::analysis::{CapabilityGroups, CapabilityRow, Figure, SessionOrder};
 use crate::ledger::{FlagRow, LedgerRows, MeasurementRow, ParameterRow, SessionRow, SharedSession, TrialRow};
 use sql::{Cell, Dialect, Row};
 use std::collections::HashMap;
@@ -264,6 +265,43 @@ impl Ledger {
         let sessions = self.admitted(f)?;
         let rows = self.read(&sql::select_measurements(), &[], |r| sql::measurement_of(r))?;
         Ok(joined(rows, &sessions))
+    }
+
+    /// Capability ([`crate::ledger::analysis::capability`]) of the sessions `f` admits: the measurements read
+    /// in one query, only the columns it needs, each straight into its group (no row kept).
+    pub fn capability(&self, f: &TrialFilter) -> Result<Vec<CapabilityRow>, LedgerError> {
+        let mut groups = CapabilityGroups::default();
+        let sessions: HashMap<String, SessionOrder> = self
+            .sessions(f.unit.as_deref())?
+            .into_iter()
+            .filter(|s| f.admits(s))
+            .filter_map(|s| groups.session(&s).map(|o| (s.key, o)))
+            .collect();
+        self.store.query(sql::SELECT_CAPABILITY, &[], &mut |r| {
+            fn need<T>(v: Option<T>, i: usize) -> Result<T, String> {
+                v.ok_or_else(|| format!("column {i} is NULL"))
+            }
+            let Some(&session) = sessions.get(need(r.str(0)?, 0)?) else {
+                return Ok(());
+            };
+            let condition = match (r.str(2)?, r.real(3)?, r.real(4)?) {
+                (Some(label), Some(mass), Some(pressure)) => groups.condition(label, mass, pressure),
+                _ => groups.condition_named(""),
+            };
+            let figure = Figure {
+                trial: need(r.int(1)?, 1)?,
+                condition,
+                name: need(r.str(5)?, 5)?,
+                unit: need(r.str(6)?, 6)?,
+                value: need(r.real(7)?, 7)?,
+                low: r.real(8)?,
+                high: r.real(9)?,
+                pass: need(r.bool(10)?, 10)?,
+            };
+            groups.push(session, &figure);
+            Ok(())
+        })?;
+        Ok(groups.finish())
     }
 
     /// Every flag, in session, trial and raising order.

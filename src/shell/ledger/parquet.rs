@@ -359,13 +359,12 @@ impl Writer<'_> {
             )
             .map_err(|e| write_error(&path, e))?;
             w.write(&batch).map_err(|e| write_error(&path, e))?;
-            let file = w
-                .into_inner()
+            // Flushed and closed; made durable with the rest before the rename that publishes
+            // the export (`DirOutput::commit`), not one file at a time.
+            w.into_inner()
                 .map_err(|e| write_error(&path, e))?
                 .into_inner()
                 .map_err(|e| write_error(&path, e.into_error()))?;
-            // Durable before the rename that publishes it.
-            file.sync_all().map_err(|e| write_error(&path, e))?;
             partitions.push((day.clone(), part.len()));
         }
         Ok(TableExported {

@@ -285,6 +285,9 @@ impl Row for postgres::Row {
     fn text(&self, i: usize) -> Result<Option<String>, String> {
         self.try_get(i).map_err(|e: postgres::Error| e.to_string())
     }
+    fn str(&self, i: usize) -> Result<Option<&str>, String> {
+        self.try_get(i).map_err(|e: postgres::Error| e.to_string())
+    }
     fn int(&self, i: usize) -> Result<Option<i64>, String> {
         self.try_get(i).map_err(|e: postgres::Error| e.to_string())
     }

@@ -304,6 +304,13 @@ pub(super) fn select_parameters() -> String {
     )
 }
 
+/// What capability reads of each measurement: its trial's condition (label and inputs; NULL
+/// for a measurement of no trial) and the figure against its limits, in no order (the groups
+/// order their points themselves).
+pub(super) const SELECT_CAPABILITY: &str = "SELECT m.session, m.trial, t.label, t.uav_mass_kg, \
+     t.inflation_pressure_pa, m.name, m.unit, m.value, m.low, m.high, m.pass FROM measurements m \
+     LEFT JOIN trials t ON t.session = m.session AND t.idx = m.trial";
+
 pub(super) const DELETE_SESSION: &str = "DELETE FROM sessions WHERE key = ?1";
 pub(super) const FINISH_SESSION: &str = "UPDATE sessions SET outcome = ?2, recording = coalesce(?3, recording), \
      recording_sha256 = coalesce(?4, recording_sha256) WHERE key = ?1";
@@ -446,6 +453,8 @@ pub(super) fn parameter_cells(p: &ParameterRow) -> Vec<Cell<'_>> {
 /// A row read, column by column in order (each driver's row behind it).
 pub(super) trait Row {
     fn text(&self, i: usize) -> Result<Option<String>, String>;
+    /// A text column borrowed from the row (no allocation: for reads of many rows).
+    fn str(&self, i: usize) -> Result<Option<&str>, String>;
     fn int(&self, i: usize) -> Result<Option<i64>, String>;
     fn real(&self, i: usize) -> Result<Option<f64>, String>;
     fn bool(&self, i: usize) -> Result<Option<bool>, String>;

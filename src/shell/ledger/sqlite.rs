@@ -187,6 +187,11 @@ impl Row for rusqlite::Row<'_> {
     fn text(&self, i: usize) -> Result<Option<String>, String> {
         self.get(i).map_err(|e| e.to_string())
     }
+    fn str(&self, i: usize) -> Result<Option<&str>, String> {
+        self.get_ref(i)
+            .and_then(|v| v.as_str_or_null().map_err(rusqlite::Error::from))
+            .map_err(|e| e.to_string())
+    }
     fn int(&self, i: usize) -> Result<Option<i64>, String> {
         self.get(i).map_err(|e| e.to_string())
     }
