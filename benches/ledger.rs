@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{fill, full_scale, Write, TRIALS};
+use common::{fill, full_scale, Rate, Write, TRIALS};
 use criterion::{criterion_group, criterion_main, Criterion};
 use launchbench::ledger::analysis::{self, GroupBy};
 use launchbench::shell::ledger::{Ledger, TrialFilter};
@@ -31,17 +31,19 @@ fn ledger(c: &mut Criterion) {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("line.sqlite");
     let batched = fill(&path, campaigns(), FIGURES, Write::PerCampaign);
-    let mut rates: Vec<f64> = (0..3)
+    let mut rates: Vec<Rate> = (0..3)
         .map(|_| fill(&path, campaigns(), FIGURES, Write::PerTrial))
         .collect();
-    rates.sort_by(f64::total_cmp);
+    rates.sort_by(|a, b| a.wall.total_cmp(&b.wall));
     println!(
-        "ledger: {} trials inserted, one transaction each: {:.0} trials/s (median of {:.0}, {:.0}, {:.0}); a campaign's in one: {batched:.0} trials/s",
+        "ledger: {} trials inserted, one transaction each: {:.0} trials/s (median of {:.0}, {:.0}, {:.0}; per CPU second {:.0}); a campaign's in one: {:.0} trials/s",
         campaigns() * TRIALS as usize,
-        rates[1],
-        rates[0],
-        rates[1],
-        rates[2],
+        rates[1].wall,
+        rates[0].wall,
+        rates[1].wall,
+        rates[2].wall,
+        rates[1].cpu,
+        batched.wall,
     );
     let l = Ledger::open_existing(&path).unwrap();
     let mut g = c.benchmark_group("ledger_100k_trials");

@@ -6,12 +6,12 @@
 mod common;
 
 use common::bin;
-use common::rows::{session, trial};
+use common::rows::{all_rows, session, trial};
 use launchbench::campaign;
 use launchbench::config::{self, Override};
 use launchbench::launcher::LauncherOptions;
 use launchbench::ledger::{self, LedgerRows, SessionRow, SharedSession, TrialRow};
-use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
+use launchbench::shell::ledger::{Ledger, LedgerError, Location, TrialFilter, SCHEMA_VERSION};
 use launchbench::shell::recorder::RecordingInfo;
 use serde_json::Value;
 use std::path::Path;
@@ -87,6 +87,86 @@ fn a_newer_schema_a_foreign_database_and_a_text_file_are_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("version 7, newer than"), "{err}");
+}
+
+/// A ledger of schema 1 (as the launchbench before version 2 made it: rowid tables, the
+/// trials' and measurements' indexes) with a session of three trials, a flag and a fit's
+/// parameter; migrated on opening, its rows kept, its tables then version 2's.
+#[test]
+fn an_older_ledger_is_migrated_with_its_rows() {
+    let dir = common::scratch("ledger-migrate");
+    let path = dir.join("v1.sqlite");
+    for p in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(dir.join(format!("v1.sqlite{p}")));
+    }
+    let at = Location::of(&path);
+    let mut l = Ledger::open_at_version(&at, true, 1).unwrap();
+    assert_eq!(l.version().unwrap(), 1);
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    for i in 1..=3 {
+        let mut rows = trial("k1", i, 27.0 + 0.01 * i as f64);
+        rows.flags.push(ledger::FlagRow {
+            session: "k1".into(),
+            trial: i,
+            seq: 0,
+            kind: "drift".into(),
+            t_ns: i,
+            since_release_s: 0.1,
+            cause: "efficiency".into(),
+            statistic: Some(1.0),
+            threshold: None,
+            detail: String::new(),
+        });
+        l.add(&rows).unwrap();
+    }
+    l.begin_session(&session("fit", "SN-1", "identify", 6)).unwrap();
+    l.add(&LedgerRows {
+        parameters: vec![ledger::ParameterRow {
+            session: "fit".into(),
+            unit: Some("SN-1".into()),
+            key: "efficiency".into(),
+            value: 0.9,
+            std_error: 0.01,
+            si_unit: String::new(),
+        }],
+        ..LedgerRows::default()
+    })
+    .unwrap();
+    let before = all_rows(&l);
+    drop(l);
+    let schema = |what: &str| -> Vec<String> {
+        let c = rusqlite::Connection::open(&path).unwrap();
+        let mut st = c
+            .prepare(&format!("SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' ORDER BY name"))
+            .unwrap();
+        st.query_map([], |r| r.get(0)).unwrap().map(Result::unwrap).collect()
+    };
+    assert!(schema("index").iter().any(|i| i.starts_with("trials_unit")));
+    assert!(!schema("table").iter().any(|t| t.contains("WITHOUT ROWID")));
+    // Opened by this launchbench: migrated, every row as it was.
+    let mut l = Ledger::open(&path).unwrap();
+    assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
+    assert_eq!(all_rows(&l), before);
+    let tables = schema("table");
+    for t in ["trials", "measurements", "flags", "parameters"] {
+        let sql = tables.iter().find(|s| s.starts_with(&format!("{t}: "))).unwrap();
+        assert!(sql.ends_with("WITHOUT ROWID"), "{sql}");
+    }
+    assert!(!tables.iter().any(|t| t.contains("_v2")), "{tables:?}");
+    let indexes = schema("index");
+    assert!(
+        !indexes.iter().any(|i| i.starts_with("trials_unit") || i.starts_with("measurements_name")),
+        "{indexes:?}"
+    );
+    // The foreign keys survived the tables made again: a session rewritten takes its trials,
+    // measurements and flags with it, and a trial of no session is refused.
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    let (_, trials, measurements, flags, parameters) = all_rows(&l);
+    assert_eq!((trials.len(), measurements.len(), flags.len(), parameters.len()), (0, 0, 0, 1));
+    assert!(l.add(&trial("nobody", 1, 27.0)).is_err());
+    // Opened again: nothing to do.
+    drop(l);
+    assert_eq!(Ledger::open(&path).unwrap().version().unwrap(), SCHEMA_VERSION);
 }
 
 #[test]

@@ -8,29 +8,13 @@ mod common;
 
 use common::bin;
 use common::postgres::Server;
-use common::rows::{session, trial};
+use common::rows::{all_rows, session, trial, AllRows};
 use launchbench::ledger::{self, LedgerRows, ParameterRow, SessionRow, TrialRow};
 use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
 use std::path::Path;
 
-type AllRows = (
-    Vec<SessionRow>,
-    Vec<TrialRow>,
-    Vec<ledger::MeasurementRow>,
-    Vec<ledger::FlagRow>,
-    Vec<ParameterRow>,
-);
-
-fn all_rows(at: &Path) -> AllRows {
-    let l = Ledger::open_existing(at).unwrap();
-    let f = TrialFilter::default();
-    (
-        l.sessions(None).unwrap(),
-        l.trials(&f).unwrap().into_iter().map(|(_, t)| t).collect(),
-        l.measurements(&f).unwrap().into_iter().map(|(_, m)| m).collect(),
-        l.flags().unwrap(),
-        l.parameters(None).unwrap().into_iter().map(|(_, p)| p).collect(),
-    )
+fn all_rows_at(at: &Path) -> AllRows {
+    all_rows(&Ledger::open_existing(at).unwrap())
 }
 
 /// A command's exit code, stdout and stderr.
@@ -126,7 +110,7 @@ fn a_live_campaign_on_postgres_reads_as_its_rebuild_into_sqlite_and_the_commands
         l.begin_session(&fit).unwrap();
         l.add(&params).unwrap();
     }
-    let (pg_rows, lite_rows) = (all_rows(Path::new(&url)), all_rows(Path::new(&sqlite)));
+    let (pg_rows, lite_rows) = (all_rows_at(Path::new(&url)), all_rows_at(Path::new(&sqlite)));
     assert_eq!(pg_rows.0.len(), 3);
     assert_eq!(pg_rows.1.len(), 4);
     assert!(!pg_rows.3.is_empty(), "flags");

@@ -101,9 +101,27 @@ pub enum Write {
     PerCampaign,
 }
 
+/// This process's CPU time so far, user and system, in seconds (`/proc/self/stat`, in the
+/// kernel's clock ticks of 10 ms): beside the wall time, what the work cost on a machine whose
+/// cores other work shares.
+pub fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command's closing parenthesis: state is the 3rd, utime the 14th.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest.split_whitespace().map(|x| x.parse().unwrap_or(0.0)).collect();
+    (f.get(11).unwrap_or(&0.0) + f.get(12).unwrap_or(&0.0)) / 100.0
+}
+
+/// A fill's rates: trials per second of wall time, and per second of this process's CPU.
+#[derive(Clone, Copy, Debug)]
+pub struct Rate {
+    pub wall: f64,
+    pub cpu: f64,
+}
+
 /// Makes `path` a new ledger of `campaigns` campaigns, each trial measuring `figures` figures;
 /// returns the trials per second of the writing (sessions begun and finished included).
-pub fn fill(path: &Path, campaigns: usize, figures: usize, write: Write) -> f64 {
+pub fn fill(path: &Path, campaigns: usize, figures: usize, write: Write) -> Rate {
     for p in ["", "-wal", "-shm"] {
         let mut f = path.as_os_str().to_owned();
         f.push(p);
@@ -111,7 +129,7 @@ pub fn fill(path: &Path, campaigns: usize, figures: usize, write: Write) -> f64 
     }
     let mut l = Ledger::open(path).unwrap();
     let mut state = 1u64;
-    let started = Instant::now();
+    let (started, cpu) = (Instant::now(), cpu_seconds());
     for c in 0..campaigns {
         let unit = format!("SN-{:04}", c % 1000);
         let id = Identity {
@@ -154,7 +172,11 @@ pub fn fill(path: &Path, campaigns: usize, figures: usize, write: Write) -> f64 
         l.finish_session(&key, if pass { "pass" } else { "fail" }, None)
             .unwrap();
     }
-    (campaigns * TRIALS as usize) as f64 / started.elapsed().as_secs_f64()
+    let trials = (campaigns * TRIALS as usize) as f64;
+    Rate {
+        wall: trials / started.elapsed().as_secs_f64(),
+        cpu: trials / (cpu_seconds() - cpu).max(0.01),
+    }
 }
 
 /// Whether cargo runs the bench as one (`cargo bench`), not as a test (`cargo test

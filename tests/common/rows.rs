@@ -2,6 +2,7 @@
 //! trial with one measured figure.
 
 use launchbench::ledger::{self, LedgerRows, SessionRow, TrialRow};
+use launchbench::shell::ledger::{Ledger, TrialFilter};
 
 /// A session of `command` on `unit` at station `bench-1`, started at `started_ns`.
 pub fn session(key: &str, unit: &str, command: &str, started_ns: i64) -> SessionRow {
@@ -68,4 +69,24 @@ pub fn trial(key: &str, idx: i64, v: f64) -> LedgerRows {
         }],
         ..LedgerRows::default()
     }
+}
+
+/// Every row of a ledger: sessions, trials, measurements, flags, parameters.
+pub type AllRows = (
+    Vec<SessionRow>,
+    Vec<TrialRow>,
+    Vec<ledger::MeasurementRow>,
+    Vec<ledger::FlagRow>,
+    Vec<ledger::ParameterRow>,
+);
+
+pub fn all_rows(l: &Ledger) -> AllRows {
+    let f = TrialFilter::default();
+    (
+        l.sessions(None).unwrap(),
+        l.trials(&f).unwrap().into_iter().map(|(_, t)| t).collect(),
+        l.measurements(&f).unwrap().into_iter().map(|(_, m)| m).collect(),
+        l.flags().unwrap(),
+        l.parameters(None).unwrap().into_iter().map(|(_, p)| p).collect(),
+    )
 }

@@ -22,7 +22,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The schema this build writes; a ledger of a newer one is refused, an older one migrated.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// The default ledger, in the working directory beside `recordings/`.
 pub const DEFAULT_LEDGER: &str = "ledger.sqlite";
@@ -121,10 +121,20 @@ impl Ledger {
     }
 
     pub fn open_at(at: &Location, create: bool) -> Result<Ledger, LedgerError> {
+        Self::open_at_version(at, create, SCHEMA_VERSION)
+    }
+
+    /// A ledger made or migrated only to schema `version` (1 ≤ version ≤ [`SCHEMA_VERSION`]),
+    /// as a launchbench of that schema made it: for the tests of the migrations, which then
+    /// open it as this one does. Its rows are written by the same statements (the columns
+    /// have not changed).
+    #[doc(hidden)]
+    pub fn open_at_version(at: &Location, create: bool, version: i64) -> Result<Ledger, LedgerError> {
         let path = at.name();
+        let version = version.clamp(1, SCHEMA_VERSION);
         let store: Box<dyn Store> = match at {
-            Location::Sqlite(file) => Box::new(sqlite::SqliteStore::open(file, &path, create)?),
-            Location::Postgres(url) => Box::new(postgres::PgStore::open(url, &path, create)?),
+            Location::Sqlite(file) => Box::new(sqlite::SqliteStore::open(file, &path, create, version)?),
+            Location::Postgres(url) => Box::new(postgres::PgStore::open(url, &path, create, version)?),
         };
         Ok(Ledger { store, path })
     }

@@ -47,7 +47,9 @@ pub(super) struct PgStore {
 }
 
 impl PgStore {
-    pub(super) fn open(url: &str, name: &str, create: bool) -> Result<PgStore, LedgerError> {
+    /// Opens the ledger at `url` (with `create`, a database without one is made one), its
+    /// schema migrated to `target` ([`SCHEMA_VERSION`] but in tests of the migrations).
+    pub(super) fn open(url: &str, name: &str, create: bool, target: i64) -> Result<PgStore, LedgerError> {
         let db = |message: String| LedgerError::Db {
             path: name.to_string(),
             message,
@@ -66,7 +68,7 @@ impl PgStore {
             config,
             path: name.to_string(),
         };
-        store.prepare(create)?;
+        store.prepare(create, target)?;
         Ok(store)
     }
 
@@ -88,9 +90,9 @@ impl PgStore {
         Ok(())
     }
 
-    /// The schema brought to [`SCHEMA_VERSION`]: version 0 with no tables is made a ledger
-    /// (`create`) or missing; with tables, not a ledger.
-    fn prepare(&mut self, create: bool) -> Result<(), LedgerError> {
+    /// The schema brought to `target`: version 0 with no tables is made a ledger (`create`)
+    /// or missing; with tables, not a ledger.
+    fn prepare(&mut self, create: bool, target: i64) -> Result<(), LedgerError> {
         let found = self.version()?;
         let newer = |found| LedgerError::Newer {
             path: self.path.clone(),
@@ -99,7 +101,7 @@ impl PgStore {
         if found > SCHEMA_VERSION {
             return Err(newer(found));
         }
-        if found == SCHEMA_VERSION {
+        if found >= target {
             return Ok(());
         }
         let path = self.path.clone();
@@ -135,8 +137,8 @@ impl PgStore {
                 tx.batch_execute(SCHEMA_TABLE).map_err(e)?;
             }
         }
-        for (v, sql) in MIGRATIONS.iter().enumerate().skip(now as usize) {
-            tx.batch_execute(&Dialect::Postgres.types(sql)).map_err(e)?;
+        for (v, sql) in MIGRATIONS.iter().enumerate().take(target as usize).skip(now as usize) {
+            tx.batch_execute(&sql.sql(Dialect::Postgres)).map_err(e)?;
             tx.execute("UPDATE launchbench_schema SET version = $1", &[&(v as i64 + 1)])
                 .map_err(e)?;
         }

@@ -74,8 +74,35 @@ pub(super) fn insert(t: &Table) -> String {
     )
 }
 
-/// Migration `i` takes a ledger from version `i` to `i + 1` (types as in [`Dialect::types`]).
-pub(super) const MIGRATIONS: [&str; 1] = [SCHEMA_V1];
+/// A step of the schema: the same text in both dialects, or each its own (types as in
+/// [`Dialect::types`] either way).
+pub(super) enum Migration {
+    Both(&'static str),
+    Each {
+        sqlite: &'static str,
+        postgres: &'static str,
+    },
+}
+
+impl Migration {
+    /// The step's SQL in `d`.
+    pub(super) fn sql(&self, d: Dialect) -> String {
+        match (self, d) {
+            (Migration::Both(sql), _) => d.types(sql),
+            (Migration::Each { sqlite, .. }, Dialect::Sqlite) => d.types(sqlite),
+            (Migration::Each { postgres, .. }, Dialect::Postgres) => d.types(postgres),
+        }
+    }
+}
+
+/// Migration `i` takes a ledger from version `i` to `i + 1`; a new ledger runs them all.
+pub(super) const MIGRATIONS: [Migration; 2] = [
+    Migration::Both(SCHEMA_V1),
+    Migration::Each {
+        sqlite: SQLITE_V2,
+        postgres: POSTGRES_V2,
+    },
+];
 
 const SCHEMA_V1: &str = "
 CREATE TABLE sessions (
@@ -159,6 +186,95 @@ CREATE TABLE parameters (
     si_unit TEXT NOT NULL,
     PRIMARY KEY (session, key)
 );
+";
+
+/// Version 2, for a trial's transaction to write fewer pages (each page a trial changes is
+/// written whole to SQLite's WAL at its commit): the two indexes no query used (`trials_unit`,
+/// `measurements_name`: every read scans in key order and filters by session) dropped, and in
+/// SQLite the tables of trials, measurements, flags and parameters kept in their key's order
+/// (`WITHOUT ROWID`: one B-tree each, where a rowid table with a key is two). SQLite cannot
+/// alter a table so: each is made again, its rows copied (the migration runs with foreign keys
+/// off, as SQLite's documentation says a table must be rebuilt, and checks them before its
+/// commit). PostgreSQL keeps its tables (heaps with a key index, which it has no other form
+/// of), its two indexes dropped.
+const SQLITE_V2: &str = "
+DROP INDEX trials_unit;
+DROP INDEX measurements_name;
+CREATE TABLE trials_v2 (
+    session TEXT NOT NULL REFERENCES sessions(key) ON DELETE CASCADE,
+    idx {i64} NOT NULL,
+    unit TEXT,
+    label TEXT NOT NULL,
+    uav_mass_kg {f64} NOT NULL,
+    inflation_pressure_pa {f64} NOT NULL,
+    fired {bool} NOT NULL,
+    pass {bool},
+    verdict TEXT,
+    not_judged TEXT,
+    release_ns {i64},
+    launch_velocity_mps {f64},
+    launch_velocity_u_mps {f64},
+    twin_launch_velocity_mps {f64},
+    max_overload_g {f64},
+    max_overload_u_g {f64},
+    launch_time_s {f64},
+    launch_time_u_s {f64},
+    cause TEXT,
+    PRIMARY KEY (session, idx)
+) WITHOUT ROWID;
+INSERT INTO trials_v2 SELECT * FROM trials;
+DROP TABLE trials;
+ALTER TABLE trials_v2 RENAME TO trials;
+CREATE TABLE measurements_v2 (
+    session TEXT NOT NULL,
+    trial {i64} NOT NULL,
+    name TEXT NOT NULL,
+    value {f64} NOT NULL,
+    uncertainty {f64},
+    unit TEXT NOT NULL,
+    low {f64},
+    high {f64},
+    pass {bool} NOT NULL,
+    PRIMARY KEY (session, trial, name),
+    FOREIGN KEY (session, trial) REFERENCES trials(session, idx) ON DELETE CASCADE
+) WITHOUT ROWID;
+INSERT INTO measurements_v2 SELECT * FROM measurements;
+DROP TABLE measurements;
+ALTER TABLE measurements_v2 RENAME TO measurements;
+CREATE TABLE flags_v2 (
+    session TEXT NOT NULL,
+    trial {i64} NOT NULL,
+    seq {i64} NOT NULL,
+    kind TEXT NOT NULL,
+    t_ns {i64} NOT NULL,
+    since_release_s {f64} NOT NULL,
+    cause TEXT NOT NULL,
+    statistic {f64},
+    threshold {f64},
+    detail TEXT NOT NULL,
+    PRIMARY KEY (session, trial, seq),
+    FOREIGN KEY (session, trial) REFERENCES trials(session, idx) ON DELETE CASCADE
+) WITHOUT ROWID;
+INSERT INTO flags_v2 SELECT * FROM flags;
+DROP TABLE flags;
+ALTER TABLE flags_v2 RENAME TO flags;
+CREATE TABLE parameters_v2 (
+    session TEXT NOT NULL REFERENCES sessions(key) ON DELETE CASCADE,
+    unit TEXT,
+    key TEXT NOT NULL,
+    value {f64} NOT NULL,
+    std_error {f64} NOT NULL,
+    si_unit TEXT NOT NULL,
+    PRIMARY KEY (session, key)
+) WITHOUT ROWID;
+INSERT INTO parameters_v2 SELECT * FROM parameters;
+DROP TABLE parameters;
+ALTER TABLE parameters_v2 RENAME TO parameters;
+";
+
+const POSTGRES_V2: &str = "
+DROP INDEX trials_unit;
+DROP INDEX measurements_name;
 ";
 
 /// A table's columns in the order its row's fields are bound and read, and its key.

@@ -17,7 +17,9 @@ pub(super) struct SqliteStore {
 }
 
 impl SqliteStore {
-    pub(super) fn open(file: &Path, name: &str, create: bool) -> Result<SqliteStore, LedgerError> {
+    /// Opens (or with `create` makes) the ledger in `file`, its schema migrated to `target`
+    /// ([`SCHEMA_VERSION`] but in tests of the migrations).
+    pub(super) fn open(file: &Path, name: &str, create: bool, target: i64) -> Result<SqliteStore, LedgerError> {
         let e = |err: rusqlite::Error| LedgerError::Db {
             path: name.to_string(),
             message: message(&err),
@@ -44,7 +46,7 @@ impl SqliteStore {
             conn,
             path: name.to_string(),
         };
-        store.prepare()?;
+        store.prepare(target)?;
         Ok(store)
     }
 
@@ -56,8 +58,8 @@ impl SqliteStore {
     }
 
     /// WAL (readers never block the writer, a crash loses at most the open transaction),
-    /// foreign keys, and the schema brought to [`SCHEMA_VERSION`].
-    fn prepare(&mut self) -> Result<(), LedgerError> {
+    /// foreign keys, and the schema brought to `target`.
+    fn prepare(&mut self, target: i64) -> Result<(), LedgerError> {
         // Reading the version first also tells an SQLite file from any other.
         let found = self.version()?;
         if found > SCHEMA_VERSION {
@@ -74,11 +76,24 @@ impl SqliteStore {
         // them: `ledger rebuild`), and a trial's commit costs no fsync (1 700 trials/s with
         // FULL on this machine's disk, benches/ledger.rs).
         self.conn
-            .execute_batch("PRAGMA foreign_keys = ON; PRAGMA synchronous = NORMAL")
+            .execute_batch("PRAGMA synchronous = NORMAL")
             .map_err(|e| self.err(e))?;
-        if found == SCHEMA_VERSION {
-            return Ok(());
+        if found < target {
+            self.migrate(target)?;
         }
+        self.conn
+            .execute_batch("PRAGMA foreign_keys = ON")
+            .map_err(|e| self.err(e))
+    }
+
+    /// The schema brought from its version to `target` in one transaction, foreign
+    /// keys off (a migration that makes a table again drops the old one, which with them on
+    /// would delete its children; SQLite ignores the setting inside a transaction, so it is
+    /// set before) and checked before the commit.
+    fn migrate(&mut self, target: i64) -> Result<(), LedgerError> {
+        self.conn
+            .execute_batch("PRAGMA foreign_keys = OFF")
+            .map_err(|e| self.err(e))?;
         let path = self.path.clone();
         let e = |err: rusqlite::Error| LedgerError::Db {
             path: path.clone(),
@@ -90,6 +105,9 @@ impl SqliteStore {
             .map_err(e)?;
         // Another writer may have migrated it meanwhile.
         let now: i64 = tx.query_row("PRAGMA user_version", [], |r| r.get(0)).map_err(e)?;
+        if now > SCHEMA_VERSION {
+            return Err(LedgerError::Newer { path, found: now });
+        }
         if now == 0 {
             let tables: i64 = tx
                 .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'table'", [], |r| {
@@ -100,10 +118,19 @@ impl SqliteStore {
                 return Err(LedgerError::Foreign { path });
             }
         }
-        for (v, sql) in MIGRATIONS.iter().enumerate().skip(now as usize) {
-            tx.execute_batch(&Dialect::Sqlite.types(sql)).map_err(e)?;
+        for (v, sql) in MIGRATIONS.iter().enumerate().take(target as usize).skip(now as usize) {
+            tx.execute_batch(&sql.sql(Dialect::Sqlite)).map_err(e)?;
             tx.execute_batch(&format!("PRAGMA user_version = {}", v + 1))
                 .map_err(e)?;
+        }
+        let orphans: i64 = tx
+            .query_row("SELECT count(*) FROM pragma_foreign_key_check", [], |r| r.get(0))
+            .map_err(e)?;
+        if orphans > 0 {
+            return Err(LedgerError::Db {
+                path,
+                message: format!("{orphans} rows name a session or trial that is not there: not migrated"),
+            });
         }
         tx.commit().map_err(e)
     }
