@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{fill, full_scale, Write, FIGURES, TRIALS};
+use common::{cpu_seconds, fill, full_scale, Write, FIGURES, TRIALS};
 use launchbench::shell::ledger::{parquet, Ledger, TrialFilter};
 use std::path::Path;
 use std::time::Instant;
@@ -36,22 +36,24 @@ fn main() {
     fill(&path, campaigns, FIGURES.len(), Write::PerCampaign);
     let filled = t.elapsed().as_secs_f64();
     let l = Ledger::open_existing(&path).unwrap();
-    let mut times = Vec::new();
+    let (mut times, mut cpu) = (Vec::new(), Vec::new());
     let mut last = None;
     for run in 0..3 {
         let lake = dir.join(format!("lake-{run}"));
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_seconds());
         let done = parquet::export(&l, &TrialFilter::default(), &lake, false).unwrap();
         times.push(t.elapsed().as_secs_f64());
+        cpu.push(cpu_seconds() - c);
         last = Some((lake, done));
     }
     let (lake, done) = last.unwrap();
     times.sort_by(f64::total_cmp);
+    cpu.sort_by(f64::total_cmp);
     let took = times[1];
     let measurements = done.tables.iter().find(|t| t.table == "measurements").unwrap();
     assert_eq!(measurements.rows, campaigns * TRIALS as usize * FIGURES.len());
     println!(
-        "ledger export: {} measurements, {} trials, {} flags in {} daily partitions: {took:.2} s (median of {:.2}, {:.2}, {:.2} s; {:.0} measurements/s), {:.1} MB of Parquet (the ledger {:.1} MB, filled in {filled:.1} s)",
+        "ledger export: {} measurements, {} trials, {} flags in {} daily partitions: {took:.2} s (median of {:.2}, {:.2}, {:.2} s; {:.0} measurements/s; CPU {:.2} s, median), {:.1} MB of Parquet (the ledger {:.1} MB, filled in {filled:.1} s)",
         measurements.rows,
         done.tables[1].rows,
         done.tables[3].rows,
@@ -60,6 +62,7 @@ fn main() {
         times[1],
         times[2],
         measurements.rows as f64 / took,
+        cpu[1],
         size(&lake) as f64 / 1e6,
         std::fs::metadata(&path).unwrap().len() as f64 / 1e6,
     );

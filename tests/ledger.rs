@@ -451,6 +451,22 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
         .find(|r| r["name"] == "launch_velocity")
         .unwrap();
     assert!(lv["capability"]["ppk"].as_f64().unwrap() > 1.33, "{lv}");
+    // The command's capability, each measurement read straight into its group, is that of the
+    // rows read whole (the dashboard's), of the whole ledger and of one unit's.
+    let store = Ledger::open_existing(&l).unwrap();
+    for unit in [None, Some("SN-C")] {
+        let f = TrialFilter {
+            unit: unit.map(str::to_string),
+            ..TrialFilter::default()
+        };
+        let whole = ledger::analysis::capability(&store.measurements(&f).unwrap(), &store.trials(&f).unwrap());
+        assert!(!whole.is_empty());
+        assert_eq!(store.capability(&f).unwrap(), whole, "{unit:?}");
+        if unit.is_none() {
+            assert_eq!(serde_json::to_value(&whole).unwrap(), cap);
+        }
+    }
+    drop(store);
     // Drift: C's twin error falls campaign after campaign; A's and B's do not.
     let drifting = |unit: &str| {
         let (code, d) = ledger_json(&l, &["drift", unit]);
@@ -509,6 +525,29 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
         points.iter().any(|p| !p["violations"].as_array().unwrap().is_empty()),
         "{chart}"
     );
+    // Per planned condition (`--condition`, as capability names them): the launch velocity at
+    // 460 kPa is one process, its chart of those trials only; over all three pressures the
+    // moving range jumps from pressure to pressure and the σ it gives is several times wider.
+    // The same for a measured figure, whose condition is its trial's.
+    for name in ["launch_velocity_mps", "launch_velocity"] {
+        let (_, all) = ledger_json(&l, &["control", name]);
+        assert_eq!(all["chart"]["points"].as_array().unwrap().len(), 36, "{name}");
+        let (code, at) = ledger_json(&l, &["control", name, "--condition", "20 kg at 460 kPa"]);
+        assert_eq!(code, Some(0));
+        let points = at["series"]["points"].as_array().unwrap();
+        assert_eq!(points.len(), 12, "{at}");
+        assert!(points.iter().all(|p| p["condition"] == "20 kg at 460 kPa"), "{at}");
+        let sigma = |c: &Value| c["chart"]["sigma"].as_f64().unwrap();
+        assert!(sigma(&at) < sigma(&all) / 2.0, "{name}: {} vs {}", sigma(&at), sigma(&all));
+    }
+    let out = bin()
+        .args(["ledger", "control", "launch_velocity", "--condition", "20 kg at 1 kPa", "--ledger"])
+        .arg(&l)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("no trials at condition") && err.contains("\"20 kg at 460 kPa\""), "{err}");
     // History: every trial of one unit, oldest first.
     let (_, h) = ledger_json(&l, &["history", "SN-B"]);
     let starts: Vec<i64> = h

@@ -10,7 +10,7 @@ use common::bin;
 use common::postgres::Server;
 use common::rows::{all_rows, session, trial, AllRows};
 use launchbench::ledger::{self, LedgerRows, ParameterRow, SessionRow, TrialRow};
-use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
+use launchbench::shell::ledger::{Ledger, LedgerError, Location, TrialFilter, SCHEMA_VERSION};
 use std::path::Path;
 
 fn all_rows_at(at: &Path) -> AllRows {
@@ -276,6 +276,48 @@ fn a_new_database_is_made_a_ledger_an_older_migrated_a_newer_or_foreign_refused(
             .len(),
         0
     );
+}
+
+/// A ledger of schema 1 (as the launchbench before version 2 made it, with the trials' and
+/// measurements' indexes) and its rows: migrated on opening, every row kept, the indexes gone,
+/// the foreign keys still deleting a rewritten session's trials.
+#[test]
+fn a_schema_1_ledger_is_migrated_with_its_rows() {
+    let Some(pg) = Server::start() else { return };
+    let url = pg.database("v1");
+    let at = Location::of(Path::new(&url));
+    let mut l = Ledger::open_at_version(&at, true, 1).unwrap();
+    assert_eq!(l.version().unwrap(), 1);
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    for i in 1..=3 {
+        l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
+    }
+    let before = all_rows(&l);
+    drop(l);
+    let indexes = || -> Vec<String> {
+        pg.client("v1")
+            .query(
+                "SELECT indexname::text FROM pg_indexes WHERE schemaname = current_schema() ORDER BY 1",
+                &[],
+            )
+            .unwrap()
+            .iter()
+            .map(|r| r.get(0))
+            .collect()
+    };
+    assert!(indexes().contains(&"trials_unit".to_string()), "{:?}", indexes());
+    let mut l = Ledger::open(Path::new(&url)).unwrap();
+    assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
+    assert_eq!(all_rows(&l), before);
+    let now = indexes();
+    assert!(
+        !now.iter().any(|i| i == "trials_unit" || i == "measurements_name"),
+        "{now:?}"
+    );
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    let (sessions, trials, measurements, ..) = all_rows(&l);
+    assert_eq!((sessions.len(), trials.len(), measurements.len()), (1, 0, 0));
+    assert!(l.add(&trial("nobody", 1, 27.0)).is_err());
 }
 
 #[test]

@@ -418,6 +418,9 @@ pub struct SeriesPoint {
     pub session: String,
     pub unit: Option<String>,
     pub trial: i64,
+    /// Its trial's planned condition ([`condition_of`]; empty for a measurement of no trial
+    /// read).
+    pub condition: String,
     pub started_ns: i64,
     pub value: f64,
 }
@@ -439,12 +442,15 @@ pub fn series(
                     session: s.key.clone(),
                     unit: s.unit.clone(),
                     trial: t.idx,
+                    condition: condition_of(t),
                     started_ns: s.started_ns,
                     value: trial_figure(t, name)?,
                 })
             })
             .collect()
     } else {
+        let conditions: std::collections::HashMap<(&str, i64), &TrialRow> =
+            trials.iter().map(|(s, t)| ((s.key.as_str(), t.idx), t)).collect();
         let ms: Vec<SeriesPoint> = measurements
             .iter()
             .filter(|(s, m)| s.command == JUDGING_COMMAND && m.name == name)
@@ -452,6 +458,9 @@ pub fn series(
                 session: s.key.clone(),
                 unit: s.unit.clone(),
                 trial: m.trial,
+                condition: conditions
+                    .get(&(s.key.as_str(), m.trial))
+                    .map_or_else(String::new, |t| condition_of(t)),
                 started_ns: s.started_ns,
                 value: m.value,
             })
@@ -465,6 +474,23 @@ pub fn series(
         name: name.to_string(),
         points,
     })
+}
+
+impl Series {
+    /// The planned conditions of its points, each once, in order.
+    pub fn conditions(&self) -> Vec<&str> {
+        let mut c: Vec<&str> = self.points.iter().map(|p| p.condition.as_str()).collect();
+        c.sort_unstable();
+        c.dedup();
+        c
+    }
+
+    /// Only its points of one planned condition (a chart of one process: points of different
+    /// conditions differ by design).
+    pub fn at_condition(mut self, condition: &str) -> Series {
+        self.points.retain(|p| p.condition == condition);
+        self
+    }
 }
 
 /// A control chart of a series (its limits from the series itself, phase I).

@@ -35,7 +35,7 @@ use std::process::ExitCode;
 ///   launchbench ledger history SN-0042
 ///   launchbench ledger yield --by station
 ///   launchbench ledger capability --csv
-///   launchbench ledger control launch_velocity
+///   launchbench ledger control launch_velocity --condition "20 kg at 460 kPa"
 ///   launchbench ledger drift SN-0042
 ///   launchbench ledger rebuild reports/ --ledger rebuilt.sqlite
 ///   launchbench ledger report reports/ledger
@@ -89,6 +89,11 @@ enum What {
         name: String,
         #[arg(long, value_name = "SERIAL")]
         unit: Option<String>,
+        /// Only the trials of this planned condition, as `ledger capability` names them (the
+        /// trial's label, e.g. "20 kg at 460 kPa"): one process per chart. Without it, a figure
+        /// measured at several conditions mixes them, and the command says so.
+        #[arg(long, value_name = "CONDITION")]
+        condition: Option<String>,
     },
     /// A unit's drift over its life: its twin error trial after trial, and each identified
     /// parameter fit after fit, with a trend test (least squares and
@@ -363,12 +368,12 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        What::Control { name, unit } => {
+        What::Control { name, unit, condition } => {
             let f = TrialFilter {
                 unit,
                 ..TrialFilter::default()
             };
-            let Some(series) = analysis::series(&name, &l.trials(&f)?, &l.measurements(&f)?) else {
+            let Some(mut series) = analysis::series(&name, &l.trials(&f)?, &l.measurements(&f)?) else {
                 bail!(
                     "{}: no figure {} in the ledger: a measured figure (see `ledger capability`) or one of {}",
                     l.path(),
@@ -376,6 +381,18 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                     analysis::TRIAL_FIGURES.join(", ")
                 );
             };
+            let conditions: Vec<String> = series.conditions().into_iter().map(str::to_string).collect();
+            match &condition {
+                Some(c) if !conditions.contains(c) => bail!(
+                    "{}: {} has no trials at condition {}; its conditions: {}",
+                    l.path(),
+                    esc(&name),
+                    esc(c),
+                    conditions.iter().map(|c| format!("\"{}\"", esc(c))).collect::<Vec<_>>().join(", ")
+                ),
+                Some(c) => series = series.at_condition(c),
+                None => {}
+            }
             let Some(chart) = analysis::control(&series) else {
                 bail!(
                     "{}: {} has {} values: a chart needs 2 or more",
@@ -425,6 +442,13 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             if fmt == Format::Table {
                 let broken = chart.points.iter().filter(|p| !p.violations.is_empty()).count();
                 println!("{broken} of {} points break a rule", chart.points.len());
+                if condition.is_none() && conditions.len() > 1 {
+                    println!(
+                        "its points come from {} planned conditions, which differ by design: --condition charts one ({})",
+                        conditions.len(),
+                        conditions.iter().map(|c| format!("\"{}\"", esc(c))).collect::<Vec<_>>().join(", ")
+                    );
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -253,20 +253,21 @@ impl Ledger {
     }
 
     /// Every trial, in session order then trial order; filtered by `f`. One query over the
-    /// trials, joined to the sessions read once.
+    /// trials in their key's order, joined to the sessions read once.
     pub fn trials(&self, f: &TrialFilter) -> Result<Vec<(SharedSession, TrialRow)>, LedgerError> {
         let sessions = self.admitted(f)?;
         let rows = self.read(&sql::select_trials(), &[], |r| sql::trial_of(r))?;
         Ok(joined(rows, &sessions))
     }
 
-    /// The sessions `f` admits, by key.
-    fn admitted(&self, f: &TrialFilter) -> Result<HashMap<String, SharedSession>, LedgerError> {
+    /// The sessions `f` admits, by key, each with its place in session order.
+    fn admitted(&self, f: &TrialFilter) -> Result<HashMap<String, (usize, SharedSession)>, LedgerError> {
         Ok(self
             .sessions(f.unit.as_deref())?
             .into_iter()
             .filter(|s| f.admits(s))
-            .map(|s| (s.key.clone(), SharedSession::new(s)))
+            .enumerate()
+            .map(|(i, s)| (s.key.clone(), (i, SharedSession::new(s))))
             .collect())
     }
 
@@ -340,11 +341,18 @@ impl Ledger {
     }
 }
 
-/// Rows read, each with its session, those of sessions not admitted left out.
-fn joined<R: SessionOf>(rows: Vec<R>, sessions: &HashMap<String, SharedSession>) -> Vec<(SharedSession, R)> {
-    rows.into_iter()
-        .filter_map(|r| sessions.get(r.session()).map(|s| (s.clone(), r)))
-        .collect()
+/// Rows read in their key's order (session, then trial and the rest), each with its session,
+/// those of sessions not admitted left out, in session order (start, key): a stable sort by the
+/// session's place keeps each session's rows in their order. Sorting here rather than in the
+/// query (a join ordered by the sessions' start) spares the database a sort of every row: a
+/// million measurements' sort was a large part of an export.
+fn joined<R: SessionOf>(rows: Vec<R>, sessions: &HashMap<String, (usize, SharedSession)>) -> Vec<(SharedSession, R)> {
+    let mut out: Vec<(usize, SharedSession, R)> = rows
+        .into_iter()
+        .filter_map(|r| sessions.get(r.session()).map(|(i, s)| (*i, s.clone(), r)))
+        .collect();
+    out.sort_by_key(|(i, ..)| *i);
+    out.into_iter().map(|(_, s, r)| (s, r)).collect()
 }
 
 /// A row that names its session.

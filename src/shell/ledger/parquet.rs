@@ -328,8 +328,20 @@ impl Writer<'_> {
         // The rows come in session start order, so the days do too; a map keeps them sorted
         // whatever the order.
         let mut days: BTreeMap<String, Vec<&R>> = BTreeMap::new();
+        // A session's rows come together: its day is written out once, not once per row.
+        let mut last: Option<(i64, String)> = None;
         for r in rows {
-            days.entry(utc_day(session(r).started_ns)).or_default().push(r);
+            let t = session(r).started_ns;
+            let day = match &last {
+                Some((at, day)) if *at == t => day,
+                _ => &last.insert((t, utc_day(t))).1,
+            };
+            match days.get_mut(day.as_str()) {
+                Some(part) => part.push(r),
+                None => {
+                    days.insert(day.clone(), vec![r]);
+                }
+            }
         }
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))

@@ -390,17 +390,15 @@ pub(super) fn select_sessions() -> String {
     )
 }
 
+/// Every trial in its key's order (the caller puts the sessions in theirs).
 pub(super) fn select_trials() -> String {
-    format!(
-        "SELECT {} FROM trials t JOIN sessions s ON s.key = t.session ORDER BY s.started_ns, s.key, t.idx",
-        TRIALS.select("t")
-    )
+    format!("SELECT {} FROM trials t ORDER BY t.session, t.idx", TRIALS.select("t"))
 }
 
+/// Every measurement in its key's order (the caller puts the sessions in theirs).
 pub(super) fn select_measurements() -> String {
     format!(
-        "SELECT {} FROM measurements m JOIN sessions s ON s.key = m.session \
-         ORDER BY s.started_ns, s.key, m.trial, m.name",
+        "SELECT {} FROM measurements m ORDER BY m.session, m.trial, m.name",
         MEASUREMENTS.select("m")
     )
 }
@@ -412,12 +410,9 @@ pub(super) fn select_flags() -> String {
     )
 }
 
-/// Every parameter, in session order then key (sessions read apart, joined by key).
+/// Every parameter in its key's order (the caller puts the sessions in theirs).
 pub(super) fn select_parameters() -> String {
-    format!(
-        "SELECT {} FROM parameters p JOIN sessions s ON s.key = p.session ORDER BY s.started_ns, s.key, p.key",
-        PARAMETERS.select("p")
-    )
+    format!("SELECT {} FROM parameters p ORDER BY p.session, p.key", PARAMETERS.select("p"))
 }
 
 /// What capability reads of each measurement: its trial's condition (label and inputs; NULL
