@@ -332,9 +332,9 @@ impl Writer<'_> {
         let mut last: Option<(i64, String)> = None;
         for r in rows {
             let t = session(r).started_ns;
-            let day = match &last {
-                Some((at, day)) if *at == t => day,
-                _ => &last.insert((t, utc_day(t))).1,
+            let day = match last.take() {
+                Some((at, day)) if at == t => day,
+                _ => utc_day(t),
             };
             match days.get_mut(day.as_str()) {
                 Some(part) => part.push(r),
@@ -342,6 +342,7 @@ impl Writer<'_> {
                     days.insert(day.clone(), vec![r]);
                 }
             }
+            last = Some((t, day));
         }
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))
