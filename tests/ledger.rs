@@ -137,7 +137,9 @@ fn an_older_ledger_is_migrated_with_its_rows() {
     let schema = |what: &str| -> Vec<String> {
         let c = rusqlite::Connection::open(&path).unwrap();
         let mut st = c
-            .prepare(&format!("SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' ORDER BY name"))
+            .prepare(&format!(
+                "SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' ORDER BY name"
+            ))
             .unwrap();
         st.query_map([], |r| r.get(0)).unwrap().map(Result::unwrap).collect()
     };
@@ -155,14 +157,19 @@ fn an_older_ledger_is_migrated_with_its_rows() {
     assert!(!tables.iter().any(|t| t.contains("_v2")), "{tables:?}");
     let indexes = schema("index");
     assert!(
-        !indexes.iter().any(|i| i.starts_with("trials_unit") || i.starts_with("measurements_name")),
+        !indexes
+            .iter()
+            .any(|i| i.starts_with("trials_unit") || i.starts_with("measurements_name")),
         "{indexes:?}"
     );
     // The foreign keys survived the tables made again: a session rewritten takes its trials,
     // measurements and flags with it, and a trial of no session is refused.
     l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
     let (_, trials, measurements, flags, parameters) = all_rows(&l);
-    assert_eq!((trials.len(), measurements.len(), flags.len(), parameters.len()), (0, 0, 0, 1));
+    assert_eq!(
+        (trials.len(), measurements.len(), flags.len(), parameters.len()),
+        (0, 0, 0, 1)
+    );
     assert!(l.add(&trial("nobody", 1, 27.0)).is_err());
     // Opened again: nothing to do.
     drop(l);
@@ -538,16 +545,31 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
         assert_eq!(points.len(), 12, "{at}");
         assert!(points.iter().all(|p| p["condition"] == "20 kg at 460 kPa"), "{at}");
         let sigma = |c: &Value| c["chart"]["sigma"].as_f64().unwrap();
-        assert!(sigma(&at) < sigma(&all) / 2.0, "{name}: {} vs {}", sigma(&at), sigma(&all));
+        assert!(
+            sigma(&at) < sigma(&all) / 2.0,
+            "{name}: {} vs {}",
+            sigma(&at),
+            sigma(&all)
+        );
     }
     let out = bin()
-        .args(["ledger", "control", "launch_velocity", "--condition", "20 kg at 1 kPa", "--ledger"])
+        .args([
+            "ledger",
+            "control",
+            "launch_velocity",
+            "--condition",
+            "20 kg at 1 kPa",
+            "--ledger",
+        ])
         .arg(&l)
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("no trials at condition") && err.contains("\"20 kg at 460 kPa\""), "{err}");
+    assert!(
+        err.contains("no trials at condition") && err.contains("\"20 kg at 460 kPa\""),
+        "{err}"
+    );
     // History: every trial of one unit, oldest first.
     let (_, h) = ledger_json(&l, &["history", "SN-B"]);
     let starts: Vec<i64> = h

@@ -337,7 +337,16 @@ impl CapabilityGroups {
         // Groups in the order of their keys' texts, so that rows of equal Cpk and name keep one
         // order whatever order the figures came in.
         groups.sort_by(|a, b| {
-            let k = |g: &Group| (text(g.key.0), text(g.key.1), text(g.key.2), text(g.key.3), g.key.4, g.key.5);
+            let k = |g: &Group| {
+                (
+                    text(g.key.0),
+                    text(g.key.1),
+                    text(g.key.2),
+                    text(g.key.3),
+                    g.key.4,
+                    g.key.5,
+                )
+            };
             k(a).cmp(&k(b))
         });
         let mut rows: Vec<CapabilityRow> = groups

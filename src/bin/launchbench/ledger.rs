@@ -388,7 +388,11 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                     l.path(),
                     esc(&name),
                     esc(c),
-                    conditions.iter().map(|c| format!("\"{}\"", esc(c))).collect::<Vec<_>>().join(", ")
+                    conditions
+                        .iter()
+                        .map(|c| format!("\"{}\"", esc(c)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
                 Some(c) => series = series.at_condition(c),
                 None => {}

@@ -412,7 +412,10 @@ pub(super) fn select_flags() -> String {
 
 /// Every parameter in its key's order (the caller puts the sessions in theirs).
 pub(super) fn select_parameters() -> String {
-    format!("SELECT {} FROM parameters p ORDER BY p.session, p.key", PARAMETERS.select("p"))
+    format!(
+        "SELECT {} FROM parameters p ORDER BY p.session, p.key",
+        PARAMETERS.select("p")
+    )
 }
 
 /// What capability reads of each measurement: its trial's condition (label and inputs; NULL
