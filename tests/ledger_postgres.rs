@@ -9,7 +9,7 @@ mod common;
 use common::bin;
 use common::postgres::Server;
 use common::rows::{all_rows, session, trial, AllRows};
-use launchbench::ledger::{self, LedgerRows, ParameterRow, SessionRow, TrialRow};
+use launchbench::ledger::{LedgerRows, ParameterRow, TrialRow};
 use launchbench::shell::ledger::{Ledger, LedgerError, Location, TrialFilter, SCHEMA_VERSION};
 use std::path::Path;
 
