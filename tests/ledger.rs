@@ -6,76 +6,15 @@
 mod common;
 
 use common::bin;
+use common::rows::{all_rows, session, trial};
 use launchbench::campaign;
 use launchbench::config::{self, Override};
 use launchbench::launcher::LauncherOptions;
 use launchbench::ledger::{self, LedgerRows, SessionRow, SharedSession, TrialRow};
-use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
+use launchbench::shell::ledger::{Ledger, LedgerError, Location, TrialFilter, SCHEMA_VERSION};
 use launchbench::shell::recorder::RecordingInfo;
 use serde_json::Value;
 use std::path::Path;
-
-fn session(key: &str, unit: &str, started_ns: i64) -> SessionRow {
-    let id = ledger::Identity {
-        unit: Some(config::Unit {
-            serial: unit.into(),
-            part_number: None,
-            revision: None,
-        }),
-        station: "bench-1".into(),
-        operator: None,
-    };
-    ledger::SessionStart {
-        key,
-        command: "accept",
-        identity: &id,
-        plan: None,
-        config: "c.toml",
-        config_sha256: "c",
-        dbc_sha256: "d",
-        software: "launchbench test",
-        started_ns,
-    }
-    .row()
-}
-
-fn trial(key: &str, idx: i64, v: f64) -> LedgerRows {
-    LedgerRows {
-        trials: vec![TrialRow {
-            session: key.into(),
-            idx,
-            unit: Some("SN".into()),
-            label: String::new(),
-            uav_mass_kg: 20.0,
-            inflation_pressure_pa: 4e5,
-            fired: true,
-            pass: Some(true),
-            verdict: Some("ok".into()),
-            not_judged: None,
-            release_ns: Some(idx * 1_000_000_000),
-            launch_velocity_mps: Some(v),
-            launch_velocity_u_mps: Some(0.01),
-            twin_launch_velocity_mps: Some(27.0),
-            max_overload_g: None,
-            max_overload_u_g: None,
-            launch_time_s: None,
-            launch_time_u_s: None,
-            cause: None,
-        }],
-        measurements: vec![ledger::MeasurementRow {
-            session: key.into(),
-            trial: idx,
-            name: "launch_velocity".into(),
-            value: v,
-            uncertainty: Some(0.01),
-            unit: "m/s".into(),
-            low: Some(26.0),
-            high: Some(28.0),
-            pass: true,
-        }],
-        ..LedgerRows::default()
-    }
-}
 
 #[test]
 fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
@@ -84,7 +23,7 @@ fn rows_written_are_read_back_and_a_session_rewritten_replaces_its_trials() {
     let _ = std::fs::remove_file(&path);
     let mut l = Ledger::open(&path).unwrap();
     assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
-    let s = session("k1", "SN", 5);
+    let s = session("k1", "SN", "accept", 5);
     l.begin_session(&s).unwrap();
     for i in 1..=3 {
         l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
@@ -150,6 +89,93 @@ fn a_newer_schema_a_foreign_database_and_a_text_file_are_refused() {
     assert!(err.contains("version 7, newer than"), "{err}");
 }
 
+/// A ledger of schema 1 (as the launchbench before version 2 made it: rowid tables, the
+/// trials' and measurements' indexes) with a session of three trials, a flag and a fit's
+/// parameter; migrated on opening, its rows kept, its tables then version 2's.
+#[test]
+fn an_older_ledger_is_migrated_with_its_rows() {
+    let dir = common::scratch("ledger-migrate");
+    let path = dir.join("v1.sqlite");
+    for p in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(dir.join(format!("v1.sqlite{p}")));
+    }
+    let at = Location::of(&path);
+    let mut l = Ledger::open_at_version(&at, true, 1).unwrap();
+    assert_eq!(l.version().unwrap(), 1);
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    for i in 1..=3 {
+        let mut rows = trial("k1", i, 27.0 + 0.01 * i as f64);
+        rows.flags.push(ledger::FlagRow {
+            session: "k1".into(),
+            trial: i,
+            seq: 0,
+            kind: "drift".into(),
+            t_ns: i,
+            since_release_s: 0.1,
+            cause: "efficiency".into(),
+            statistic: Some(1.0),
+            threshold: None,
+            detail: String::new(),
+        });
+        l.add(&rows).unwrap();
+    }
+    l.begin_session(&session("fit", "SN-1", "identify", 6)).unwrap();
+    l.add(&LedgerRows {
+        parameters: vec![ledger::ParameterRow {
+            session: "fit".into(),
+            unit: Some("SN-1".into()),
+            key: "efficiency".into(),
+            value: 0.9,
+            std_error: 0.01,
+            si_unit: String::new(),
+        }],
+        ..LedgerRows::default()
+    })
+    .unwrap();
+    let before = all_rows(&l);
+    drop(l);
+    let schema = |what: &str| -> Vec<String> {
+        let c = rusqlite::Connection::open(&path).unwrap();
+        let mut st = c
+            .prepare(&format!(
+                "SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' ORDER BY name"
+            ))
+            .unwrap();
+        st.query_map([], |r| r.get(0)).unwrap().map(Result::unwrap).collect()
+    };
+    assert!(schema("index").iter().any(|i| i.starts_with("trials_unit")));
+    assert!(!schema("table").iter().any(|t| t.contains("WITHOUT ROWID")));
+    // Opened by this launchbench: migrated, every row as it was.
+    let mut l = Ledger::open(&path).unwrap();
+    assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
+    assert_eq!(all_rows(&l), before);
+    let tables = schema("table");
+    for t in ["trials", "measurements", "flags", "parameters"] {
+        let sql = tables.iter().find(|s| s.starts_with(&format!("{t}: "))).unwrap();
+        assert!(sql.ends_with("WITHOUT ROWID"), "{sql}");
+    }
+    assert!(!tables.iter().any(|t| t.contains("_v2")), "{tables:?}");
+    let indexes = schema("index");
+    assert!(
+        !indexes
+            .iter()
+            .any(|i| i.starts_with("trials_unit") || i.starts_with("measurements_name")),
+        "{indexes:?}"
+    );
+    // The foreign keys survived the tables made again: a session rewritten takes its trials,
+    // measurements and flags with it, and a trial of no session is refused.
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    let (_, trials, measurements, flags, parameters) = all_rows(&l);
+    assert_eq!(
+        (trials.len(), measurements.len(), flags.len(), parameters.len()),
+        (0, 0, 0, 1)
+    );
+    assert!(l.add(&trial("nobody", 1, 27.0)).is_err());
+    // Opened again: nothing to do.
+    drop(l);
+    assert_eq!(Ledger::open(&path).unwrap().version().unwrap(), SCHEMA_VERSION);
+}
+
 #[test]
 fn two_writers_at_once_lose_nothing() {
     let dir = common::scratch("ledger-two");
@@ -163,7 +189,7 @@ fn two_writers_at_once_lose_nothing() {
             std::thread::spawn(move || {
                 // Each its own connection, as two benches' processes would have.
                 let mut l = Ledger::open(&path).unwrap();
-                l.begin_session(&session(w, w, 1)).unwrap();
+                l.begin_session(&session(w, w, "accept", 1)).unwrap();
                 for i in 1..=200 {
                     l.add(&trial(w, i, 27.0)).unwrap();
                 }
@@ -432,6 +458,22 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
         .find(|r| r["name"] == "launch_velocity")
         .unwrap();
     assert!(lv["capability"]["ppk"].as_f64().unwrap() > 1.33, "{lv}");
+    // The command's capability, each measurement read straight into its group, is that of the
+    // rows read whole (the dashboard's), of the whole ledger and of one unit's.
+    let store = Ledger::open_existing(&l).unwrap();
+    for unit in [None, Some("SN-C")] {
+        let f = TrialFilter {
+            unit: unit.map(str::to_string),
+            ..TrialFilter::default()
+        };
+        let whole = ledger::analysis::capability(&store.measurements(&f).unwrap(), &store.trials(&f).unwrap());
+        assert!(!whole.is_empty());
+        assert_eq!(store.capability(&f).unwrap(), whole, "{unit:?}");
+        if unit.is_none() {
+            assert_eq!(serde_json::to_value(&whole).unwrap(), cap);
+        }
+    }
+    drop(store);
     // Drift: C's twin error falls campaign after campaign; A's and B's do not.
     let drifting = |unit: &str| {
         let (code, d) = ledger_json(&l, &["drift", unit]);
@@ -489,6 +531,44 @@ fn yield_capability_control_and_drift_show_the_unit_that_degrades() {
     assert!(
         points.iter().any(|p| !p["violations"].as_array().unwrap().is_empty()),
         "{chart}"
+    );
+    // Per planned condition (`--condition`, as capability names them): the launch velocity at
+    // 460 kPa is one process, its chart of those trials only; over all three pressures the
+    // moving range jumps from pressure to pressure and the σ it gives is several times wider.
+    // The same for a measured figure, whose condition is its trial's.
+    for name in ["launch_velocity_mps", "launch_velocity"] {
+        let (_, all) = ledger_json(&l, &["control", name]);
+        assert_eq!(all["chart"]["points"].as_array().unwrap().len(), 36, "{name}");
+        let (code, at) = ledger_json(&l, &["control", name, "--condition", "20 kg at 460 kPa"]);
+        assert_eq!(code, Some(0));
+        let points = at["series"]["points"].as_array().unwrap();
+        assert_eq!(points.len(), 12, "{at}");
+        assert!(points.iter().all(|p| p["condition"] == "20 kg at 460 kPa"), "{at}");
+        let sigma = |c: &Value| c["chart"]["sigma"].as_f64().unwrap();
+        assert!(
+            sigma(&at) < sigma(&all) / 2.0,
+            "{name}: {} vs {}",
+            sigma(&at),
+            sigma(&all)
+        );
+    }
+    let out = bin()
+        .args([
+            "ledger",
+            "control",
+            "launch_velocity",
+            "--condition",
+            "20 kg at 1 kPa",
+            "--ledger",
+        ])
+        .arg(&l)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("no trials at condition") && err.contains("\"20 kg at 460 kPa\""),
+        "{err}"
     );
     // History: every trial of one unit, oldest first.
     let (_, h) = ledger_json(&l, &["history", "SN-B"]);

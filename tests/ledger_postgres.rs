@@ -8,91 +8,13 @@ mod common;
 
 use common::bin;
 use common::postgres::Server;
-use launchbench::ledger::{self, LedgerRows, ParameterRow, SessionRow, TrialRow};
-use launchbench::shell::ledger::{Ledger, LedgerError, TrialFilter, SCHEMA_VERSION};
+use common::rows::{all_rows, session, trial, AllRows};
+use launchbench::ledger::{LedgerRows, ParameterRow, TrialRow};
+use launchbench::shell::ledger::{Ledger, LedgerError, Location, TrialFilter, SCHEMA_VERSION};
 use std::path::Path;
 
-fn session(key: &str, unit: &str, command: &str, started_ns: i64) -> SessionRow {
-    let id = ledger::Identity {
-        unit: Some(launchbench::config::Unit {
-            serial: unit.into(),
-            part_number: None,
-            revision: None,
-        }),
-        station: "bench-1".into(),
-        operator: None,
-    };
-    ledger::SessionStart {
-        key,
-        command,
-        identity: &id,
-        plan: None,
-        config: "c.toml",
-        config_sha256: "c",
-        dbc_sha256: "d",
-        software: "launchbench test",
-        started_ns,
-    }
-    .row()
-}
-
-fn trial(key: &str, idx: i64, v: f64) -> LedgerRows {
-    LedgerRows {
-        trials: vec![TrialRow {
-            session: key.into(),
-            idx,
-            unit: Some(key.into()),
-            label: format!("trial {idx}"),
-            uav_mass_kg: 20.0,
-            inflation_pressure_pa: 4e5,
-            fired: true,
-            pass: Some(idx % 3 != 0),
-            verdict: Some("ok".into()),
-            not_judged: None,
-            // Beyond 32 bits: BIGINT, not INTEGER.
-            release_ns: Some(1_797_000_000_000_000_000 + idx),
-            launch_velocity_mps: Some(v),
-            launch_velocity_u_mps: Some(0.01),
-            twin_launch_velocity_mps: Some(27.0),
-            max_overload_g: None,
-            max_overload_u_g: None,
-            launch_time_s: Some(0.1 + 1e-12),
-            launch_time_u_s: None,
-            cause: None,
-        }],
-        measurements: vec![ledger::MeasurementRow {
-            session: key.into(),
-            trial: idx,
-            name: "launch_velocity".into(),
-            value: v,
-            uncertainty: Some(0.01),
-            unit: "m/s".into(),
-            low: Some(26.0),
-            high: None,
-            pass: true,
-        }],
-        ..LedgerRows::default()
-    }
-}
-
-type AllRows = (
-    Vec<SessionRow>,
-    Vec<TrialRow>,
-    Vec<ledger::MeasurementRow>,
-    Vec<ledger::FlagRow>,
-    Vec<ParameterRow>,
-);
-
-fn all_rows(at: &Path) -> AllRows {
-    let l = Ledger::open_existing(at).unwrap();
-    let f = TrialFilter::default();
-    (
-        l.sessions(None).unwrap(),
-        l.trials(&f).unwrap().into_iter().map(|(_, t)| t).collect(),
-        l.measurements(&f).unwrap().into_iter().map(|(_, m)| m).collect(),
-        l.flags().unwrap(),
-        l.parameters(None).unwrap().into_iter().map(|(_, p)| p).collect(),
-    )
+fn all_rows_at(at: &Path) -> AllRows {
+    all_rows(&Ledger::open_existing(at).unwrap())
 }
 
 /// A command's exit code, stdout and stderr.
@@ -188,7 +110,7 @@ fn a_live_campaign_on_postgres_reads_as_its_rebuild_into_sqlite_and_the_commands
         l.begin_session(&fit).unwrap();
         l.add(&params).unwrap();
     }
-    let (pg_rows, lite_rows) = (all_rows(Path::new(&url)), all_rows(Path::new(&sqlite)));
+    let (pg_rows, lite_rows) = (all_rows_at(Path::new(&url)), all_rows_at(Path::new(&sqlite)));
     assert_eq!(pg_rows.0.len(), 3);
     assert_eq!(pg_rows.1.len(), 4);
     assert!(!pg_rows.3.is_empty(), "flags");
@@ -354,6 +276,48 @@ fn a_new_database_is_made_a_ledger_an_older_migrated_a_newer_or_foreign_refused(
             .len(),
         0
     );
+}
+
+/// A ledger of schema 1 (as the launchbench before version 2 made it, with the trials' and
+/// measurements' indexes) and its rows: migrated on opening, every row kept, the indexes gone,
+/// the foreign keys still deleting a rewritten session's trials.
+#[test]
+fn a_schema_1_ledger_is_migrated_with_its_rows() {
+    let Some(pg) = Server::start() else { return };
+    let url = pg.database("v1");
+    let at = Location::of(Path::new(&url));
+    let mut l = Ledger::open_at_version(&at, true, 1).unwrap();
+    assert_eq!(l.version().unwrap(), 1);
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    for i in 1..=3 {
+        l.add(&trial("k1", i, 27.0 + 0.01 * i as f64)).unwrap();
+    }
+    let before = all_rows(&l);
+    drop(l);
+    let indexes = || -> Vec<String> {
+        pg.client("v1")
+            .query(
+                "SELECT indexname::text FROM pg_indexes WHERE schemaname = current_schema() ORDER BY 1",
+                &[],
+            )
+            .unwrap()
+            .iter()
+            .map(|r| r.get(0))
+            .collect()
+    };
+    assert!(indexes().contains(&"trials_unit".to_string()), "{:?}", indexes());
+    let mut l = Ledger::open(Path::new(&url)).unwrap();
+    assert_eq!(l.version().unwrap(), SCHEMA_VERSION);
+    assert_eq!(all_rows(&l), before);
+    let now = indexes();
+    assert!(
+        !now.iter().any(|i| i == "trials_unit" || i == "measurements_name"),
+        "{now:?}"
+    );
+    l.begin_session(&session("k1", "SN-1", "accept", 5)).unwrap();
+    let (sessions, trials, measurements, ..) = all_rows(&l);
+    assert_eq!((sessions.len(), trials.len(), measurements.len()), (1, 0, 0));
+    assert!(l.add(&trial("nobody", 1, 27.0)).is_err());
 }
 
 #[test]

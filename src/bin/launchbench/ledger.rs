@@ -35,7 +35,7 @@ use std::process::ExitCode;
 ///   launchbench ledger history SN-0042
 ///   launchbench ledger yield --by station
 ///   launchbench ledger capability --csv
-///   launchbench ledger control launch_velocity
+///   launchbench ledger control launch_velocity --condition "20 kg at 460 kPa"
 ///   launchbench ledger drift SN-0042
 ///   launchbench ledger rebuild reports/ --ledger rebuilt.sqlite
 ///   launchbench ledger report reports/ledger
@@ -69,17 +69,8 @@ enum What {
     },
     /// Trials, oldest first, filtered.
     Trials {
-        #[arg(long, value_name = "SERIAL")]
-        unit: Option<String>,
-        /// Sessions started on or after this UTC day (YYYY-MM-DD).
-        #[arg(long, value_name = "DAY")]
-        since: Option<String>,
-        /// Sessions of this campaign (the plan's name).
-        #[arg(long, value_name = "NAME")]
-        campaign: Option<String>,
-        /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
-        #[arg(long, value_name = "SHA256")]
-        plan: Option<String>,
+        #[command(flatten)]
+        filter: FilterArgs,
     },
     /// First-pass yield: of the units that ran a plan's campaign, those whose first campaign
     /// on it passed, with a 95 % Clopper–Pearson interval.
@@ -98,6 +89,11 @@ enum What {
         name: String,
         #[arg(long, value_name = "SERIAL")]
         unit: Option<String>,
+        /// Only the trials of this planned condition, as `ledger capability` names them (the
+        /// trial's label, e.g. "20 kg at 460 kPa"): one process per chart. Without it, a figure
+        /// measured at several conditions mixes them, and the command says so.
+        #[arg(long, value_name = "CONDITION")]
+        condition: Option<String>,
     },
     /// A unit's drift over its life: its twin error trial after trial, and each identified
     /// parameter fit after fit, with a trend test (least squares and
@@ -166,19 +162,41 @@ enum What {
         /// Replace an earlier export in DIR (a directory holding anything else is refused).
         #[arg(long)]
         force: bool,
-        /// Sessions of this unit (its serial).
-        #[arg(long, value_name = "SERIAL")]
-        unit: Option<String>,
-        /// Sessions started on or after this UTC day (YYYY-MM-DD).
-        #[arg(long, value_name = "DAY")]
-        since: Option<String>,
-        /// Sessions of this campaign (the plan's name).
-        #[arg(long, value_name = "NAME")]
-        campaign: Option<String>,
-        /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
-        #[arg(long, value_name = "SHA256")]
-        plan: Option<String>,
+        #[command(flatten)]
+        filter: FilterArgs,
     },
+}
+
+/// The sessions `ledger trials` and `ledger export` read: one set of options, one filter.
+#[derive(Args)]
+struct FilterArgs {
+    /// Sessions of this unit (its serial).
+    #[arg(long, value_name = "SERIAL")]
+    unit: Option<String>,
+    /// Sessions started on or after this UTC day (YYYY-MM-DD).
+    #[arg(long, value_name = "DAY")]
+    since: Option<String>,
+    /// Sessions of this campaign (the plan's name).
+    #[arg(long, value_name = "NAME")]
+    campaign: Option<String>,
+    /// Sessions of this plan (its SHA-256, or a prefix of 8 or more hex digits).
+    #[arg(long, value_name = "SHA256")]
+    plan: Option<String>,
+}
+
+impl FilterArgs {
+    /// The filter these options say (`--since` a UTC day, `--plan` a prefix found in `l`).
+    fn filter(self, l: &Ledger) -> Result<TrialFilter> {
+        let since_ns = self.since.as_deref().map(day_start_ns).transpose()?;
+        let plan_sha256 = self.plan.map(|p| full_plan_hash(l, &p)).transpose()?;
+        Ok(TrialFilter {
+            unit: self.unit,
+            since_ns,
+            campaign: self.campaign,
+            plan_sha256,
+            ..TrialFilter::default()
+        })
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -252,24 +270,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             trials_out(fmt, &trials)
         }
-        What::Trials {
-            unit,
-            since,
-            campaign,
-            plan,
-        } => {
-            let since_ns = since.as_deref().map(day_start_ns).transpose()?;
-            let mut f = TrialFilter {
-                unit,
-                since_ns,
-                campaign,
-                ..TrialFilter::default()
-            };
-            if let Some(p) = plan {
-                f.plan_sha256 = Some(full_plan_hash(&l, &p)?);
-            }
-            trials_out(fmt, &l.trials(&f)?)
-        }
+        What::Trials { filter } => trials_out(fmt, &l.trials(&filter.filter(&l)?)?),
         What::Yield { by } => {
             let by = match by {
                 By::Plan => GroupBy::Plan,
@@ -307,8 +308,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             )
         }
         What::Capability => {
-            let f = TrialFilter::default();
-            let rows = analysis::capability(&l.measurements(&f)?, &l.trials(&f)?);
+            let rows = l.capability(&TrialFilter::default())?;
             if fmt == Format::Json {
                 return json(&rows);
             }
@@ -368,12 +368,12 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        What::Control { name, unit } => {
+        What::Control { name, unit, condition } => {
             let f = TrialFilter {
                 unit,
                 ..TrialFilter::default()
             };
-            let Some(series) = analysis::series(&name, &l.trials(&f)?, &l.measurements(&f)?) else {
+            let Some(mut series) = analysis::series(&name, &l.trials(&f)?, &l.measurements(&f)?) else {
                 bail!(
                     "{}: no figure {} in the ledger: a measured figure (see `ledger capability`) or one of {}",
                     l.path(),
@@ -381,6 +381,22 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
                     analysis::TRIAL_FIGURES.join(", ")
                 );
             };
+            let conditions: Vec<String> = series.conditions().into_iter().map(str::to_string).collect();
+            match &condition {
+                Some(c) if !conditions.contains(c) => bail!(
+                    "{}: {} has no trials at condition {}; its conditions: {}",
+                    l.path(),
+                    esc(&name),
+                    esc(c),
+                    conditions
+                        .iter()
+                        .map(|c| format!("\"{}\"", esc(c)))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                Some(c) => series = series.at_condition(c),
+                None => {}
+            }
             let Some(chart) = analysis::control(&series) else {
                 bail!(
                     "{}: {} has {} values: a chart needs 2 or more",
@@ -430,6 +446,13 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             if fmt == Format::Table {
                 let broken = chart.points.iter().filter(|p| !p.violations.is_empty()).count();
                 println!("{broken} of {} points break a rule", chart.points.len());
+                if condition.is_none() && conditions.len() > 1 {
+                    println!(
+                        "its points come from {} planned conditions, which differ by design: --condition charts one ({})",
+                        conditions.len(),
+                        conditions.iter().map(|c| format!("\"{}\"", esc(c))).collect::<Vec<_>>().join(", ")
+                    );
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -501,26 +524,7 @@ pub fn ledger(a: LedgerArgs) -> Result<ExitCode> {
             })
         }
         What::Rebuild { .. } | What::Report { .. } => unreachable!("handled above"),
-        What::Export {
-            parquet,
-            force,
-            unit,
-            since,
-            campaign,
-            plan,
-        } => {
-            let since_ns = since.as_deref().map(day_start_ns).transpose()?;
-            let mut f = TrialFilter {
-                unit,
-                since_ns,
-                campaign,
-                ..TrialFilter::default()
-            };
-            if let Some(p) = plan {
-                f.plan_sha256 = Some(full_plan_hash(&l, &p)?);
-            }
-            export_cmd(&l, &f, &parquet, force, fmt)
-        }
+        What::Export { parquet, force, filter } => export_cmd(&l, &filter.filter(&l)?, &parquet, force, fmt),
     }
 }
 

@@ -15,13 +15,14 @@ mod postgres;
 mod sql;
 mod sqlite;
 
+use crate::ledger::analysis::{CapabilityGroups, CapabilityRow, Figure, SessionOrder};
 use crate::ledger::{FlagRow, LedgerRows, MeasurementRow, ParameterRow, SessionRow, SharedSession, TrialRow};
 use sql::{Cell, Dialect, Row};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The schema this build writes; a ledger of a newer one is refused, an older one migrated.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// The default ledger, in the working directory beside `recordings/`.
 pub const DEFAULT_LEDGER: &str = "ledger.sqlite";
@@ -120,10 +121,20 @@ impl Ledger {
     }
 
     pub fn open_at(at: &Location, create: bool) -> Result<Ledger, LedgerError> {
+        Self::open_at_version(at, create, SCHEMA_VERSION)
+    }
+
+    /// A ledger made or migrated only to schema `version` (1 ≤ version ≤ [`SCHEMA_VERSION`]),
+    /// as a launchbench of that schema made it: for the tests of the migrations, which then
+    /// open it as this one does. Its rows are written by the same statements (the columns
+    /// have not changed).
+    #[doc(hidden)]
+    pub fn open_at_version(at: &Location, create: bool, version: i64) -> Result<Ledger, LedgerError> {
         let path = at.name();
+        let version = version.clamp(1, SCHEMA_VERSION);
         let store: Box<dyn Store> = match at {
-            Location::Sqlite(file) => Box::new(sqlite::SqliteStore::open(file, &path, create)?),
-            Location::Postgres(url) => Box::new(postgres::PgStore::open(url, &path, create)?),
+            Location::Sqlite(file) => Box::new(sqlite::SqliteStore::open(file, &path, create, version)?),
+            Location::Postgres(url) => Box::new(postgres::PgStore::open(url, &path, create, version)?),
         };
         Ok(Ledger { store, path })
     }
@@ -242,20 +253,21 @@ impl Ledger {
     }
 
     /// Every trial, in session order then trial order; filtered by `f`. One query over the
-    /// trials, joined to the sessions read once.
+    /// trials in their key's order, joined to the sessions read once.
     pub fn trials(&self, f: &TrialFilter) -> Result<Vec<(SharedSession, TrialRow)>, LedgerError> {
         let sessions = self.admitted(f)?;
         let rows = self.read(&sql::select_trials(), &[], |r| sql::trial_of(r))?;
         Ok(joined(rows, &sessions))
     }
 
-    /// The sessions `f` admits, by key.
-    fn admitted(&self, f: &TrialFilter) -> Result<HashMap<String, SharedSession>, LedgerError> {
+    /// The sessions `f` admits, by key, each with its place in session order.
+    fn admitted(&self, f: &TrialFilter) -> Result<HashMap<String, (usize, SharedSession)>, LedgerError> {
         Ok(self
             .sessions(f.unit.as_deref())?
             .into_iter()
             .filter(|s| f.admits(s))
-            .map(|s| (s.key.clone(), SharedSession::new(s)))
+            .enumerate()
+            .map(|(i, s)| (s.key.clone(), (i, SharedSession::new(s))))
             .collect())
     }
 
@@ -264,6 +276,43 @@ impl Ledger {
         let sessions = self.admitted(f)?;
         let rows = self.read(&sql::select_measurements(), &[], |r| sql::measurement_of(r))?;
         Ok(joined(rows, &sessions))
+    }
+
+    /// Capability ([`crate::ledger::analysis::capability`]) of the sessions `f` admits: the measurements read
+    /// in one query, only the columns it needs, each straight into its group (no row kept).
+    pub fn capability(&self, f: &TrialFilter) -> Result<Vec<CapabilityRow>, LedgerError> {
+        let mut groups = CapabilityGroups::default();
+        let sessions: HashMap<String, SessionOrder> = self
+            .sessions(f.unit.as_deref())?
+            .into_iter()
+            .filter(|s| f.admits(s))
+            .filter_map(|s| groups.session(&s).map(|o| (s.key, o)))
+            .collect();
+        self.store.query(sql::SELECT_CAPABILITY, &[], &mut |r| {
+            fn need<T>(v: Option<T>, i: usize) -> Result<T, String> {
+                v.ok_or_else(|| format!("column {i} is NULL"))
+            }
+            let Some(&session) = sessions.get(need(r.str(0)?, 0)?) else {
+                return Ok(());
+            };
+            let condition = match (r.str(2)?, r.real(3)?, r.real(4)?) {
+                (Some(label), Some(mass), Some(pressure)) => groups.condition(label, mass, pressure),
+                _ => groups.condition_named(""),
+            };
+            let figure = Figure {
+                trial: need(r.int(1)?, 1)?,
+                condition,
+                name: need(r.str(5)?, 5)?,
+                unit: need(r.str(6)?, 6)?,
+                value: need(r.real(7)?, 7)?,
+                low: r.real(8)?,
+                high: r.real(9)?,
+                pass: need(r.bool(10)?, 10)?,
+            };
+            groups.push(session, &figure);
+            Ok(())
+        })?;
+        Ok(groups.finish())
     }
 
     /// Every flag, in session, trial and raising order.
@@ -292,11 +341,18 @@ impl Ledger {
     }
 }
 
-/// Rows read, each with its session, those of sessions not admitted left out.
-fn joined<R: SessionOf>(rows: Vec<R>, sessions: &HashMap<String, SharedSession>) -> Vec<(SharedSession, R)> {
-    rows.into_iter()
-        .filter_map(|r| sessions.get(r.session()).map(|s| (s.clone(), r)))
-        .collect()
+/// Rows read in their key's order (session, then trial and the rest), each with its session,
+/// those of sessions not admitted left out, in session order (start, key): a stable sort by the
+/// session's place keeps each session's rows in their order. Sorting here rather than in the
+/// query (a join ordered by the sessions' start) spares the database a sort of every row: a
+/// million measurements' sort was a large part of an export.
+fn joined<R: SessionOf>(rows: Vec<R>, sessions: &HashMap<String, (usize, SharedSession)>) -> Vec<(SharedSession, R)> {
+    let mut out: Vec<(usize, SharedSession, R)> = rows
+        .into_iter()
+        .filter_map(|r| sessions.get(r.session()).map(|(i, s)| (*i, s.clone(), r)))
+        .collect();
+    out.sort_by_key(|(i, ..)| *i);
+    out.into_iter().map(|(_, s, r)| (s, r)).collect()
 }
 
 /// A row that names its session.

@@ -328,8 +328,21 @@ impl Writer<'_> {
         // The rows come in session start order, so the days do too; a map keeps them sorted
         // whatever the order.
         let mut days: BTreeMap<String, Vec<&R>> = BTreeMap::new();
+        // A session's rows come together: its day is written out once, not once per row.
+        let mut last: Option<(i64, String)> = None;
         for r in rows {
-            days.entry(utc_day(session(r).started_ns)).or_default().push(r);
+            let t = session(r).started_ns;
+            let day = match last.take() {
+                Some((at, day)) if at == t => day,
+                _ => utc_day(t),
+            };
+            match days.get_mut(day.as_str()) {
+                Some(part) => part.push(r),
+                None => {
+                    days.insert(day.clone(), vec![r]);
+                }
+            }
+            last = Some((t, day));
         }
         let props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))
@@ -359,13 +372,12 @@ impl Writer<'_> {
             )
             .map_err(|e| write_error(&path, e))?;
             w.write(&batch).map_err(|e| write_error(&path, e))?;
-            let file = w
-                .into_inner()
+            // Flushed and closed; made durable with the rest before the rename that publishes
+            // the export (`DirOutput::commit`), not one file at a time.
+            w.into_inner()
                 .map_err(|e| write_error(&path, e))?
                 .into_inner()
                 .map_err(|e| write_error(&path, e.into_error()))?;
-            // Durable before the rename that publishes it.
-            file.sync_all().map_err(|e| write_error(&path, e))?;
             partitions.push((day.clone(), part.len()));
         }
         Ok(TableExported {
