@@ -138,7 +138,7 @@ fn an_older_ledger_is_migrated_with_its_rows() {
         let c = rusqlite::Connection::open(&path).unwrap();
         let mut st = c
             .prepare(&format!(
-                "SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' ORDER BY name"
+                "SELECT name || ': ' || sql FROM sqlite_master WHERE type = '{what}' AND sql IS NOT NULL ORDER BY name"
             ))
             .unwrap();
         st.query_map([], |r| r.get(0)).unwrap().map(Result::unwrap).collect()

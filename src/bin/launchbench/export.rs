@@ -8,9 +8,10 @@ use launchbench::shell::input;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Export a recording or CAN log as ASAM MDF 4 (.mf4), Vector BLF (.blf), Vector ASC (.asc) or
-/// a candump log (.log), for the analysis tools of the Vector and ASAM world (asammdf, CANape,
-/// CANoe, MATLAB).
+/// Write a recording's or CAN log's frames as MDF4, BLF, ASC or candump.
+///
+/// ASAM MDF 4 (.mf4), Vector BLF (.blf), Vector ASC (.asc) or a candump log (.log), for the
+/// analysis tools of the Vector and ASAM world (asammdf, CANape, CANoe, MATLAB).
 ///
 /// INPUT is an MCAP recording (its raw CAN frames, received and sent by the bench) or a CAN log
 /// of any kind launchbench reads (candump, ASC, BLF, MF4), told by its content. The output's
