@@ -221,6 +221,7 @@ fn visit(
             let mut bad = 0u64;
             let mut first_bad: Option<String> = None;
             let mut failed: Option<std::io::Error> = None;
+            let mut order = Reorder::default();
             let walked = super::mcap_in::messages(buf, |m| {
                 if failed.is_some() {
                     return;
@@ -232,11 +233,15 @@ fn visit(
                             .as_ref()
                             .and_then(frame_of)
                         {
-                            Some(tf) => Item::Frame {
-                                tf,
-                                channel: 1,
-                                tx: m.topic == "/can/sent",
-                            },
+                            Some(tf) => {
+                                let tx = m.topic == "/can/sent";
+                                if let Err(e) =
+                                    order.push(tf, tx, &mut |tf, tx| each(Item::Frame { tf, channel: 1, tx }))
+                                {
+                                    failed = Some(e);
+                                }
+                                return;
+                            }
                             None => {
                                 bad += 1;
                                 first_bad.get_or_insert_with(|| {
@@ -262,6 +267,11 @@ fn visit(
                     failed = Some(e);
                 }
             });
+            if failed.is_none() {
+                if let Err(e) = order.finish(&mut |tf, tx| each(Item::Frame { tf, channel: 1, tx })) {
+                    failed = Some(e);
+                }
+            }
             if let Some(e) = failed {
                 return Err(e);
             }
@@ -271,8 +281,69 @@ fn visit(
             if let Some(b) = first_bad {
                 notes.push(format!("{bad} messages unreadable; the first: {b}"));
             }
+            if order.late > 0 {
+                notes.push(format!(
+                    "{} frames recorded more than {} s after later ones, written where they were recorded",
+                    order.late,
+                    REORDER_WINDOW_NS as f64 * 1e-9
+                ));
+            }
             Ok((bad, notes))
         }
+    }
+}
+
+/// How far back in time a recording's frames may come and still be put in time order.
+const REORDER_WINDOW_NS: u64 = 1_000_000_000;
+
+/// A recording's frames in time order. The recorder writes a frame when the bench handles it,
+/// so its received and sent frames interleave a little out of time order (a sent status 0.9 ms
+/// before the last received frame written; 19 µs in a demo), while a bus log's readers (and
+/// asammdf) expect time to go forward. Frames are held until one 1 s later has come, so memory
+/// stays bounded; one later than that is written where it was (and counted).
+#[derive(Default)]
+struct Reorder {
+    held: std::collections::VecDeque<(TimedFrame, bool)>,
+    newest_ns: u64,
+    released_ns: u64,
+    late: u64,
+}
+
+impl Reorder {
+    fn push(
+        &mut self,
+        tf: TimedFrame,
+        tx: bool,
+        out: &mut impl FnMut(TimedFrame, bool) -> std::io::Result<()>,
+    ) -> std::io::Result<()> {
+        if tf.t_ns < self.released_ns {
+            self.late += 1;
+            return out(tf, tx);
+        }
+        // Nearly sorted: the place is found from the back in a step or two.
+        let at = self
+            .held
+            .iter()
+            .rposition(|(h, _)| h.t_ns <= tf.t_ns)
+            .map_or(0, |i| i + 1);
+        self.held.insert(at, (tf, tx));
+        self.newest_ns = self.newest_ns.max(tf.t_ns);
+        while let Some(&(front, _)) = self.held.front() {
+            if front.t_ns.saturating_add(REORDER_WINDOW_NS) > self.newest_ns {
+                break;
+            }
+            let (f, tx) = self.held.pop_front().expect("just seen");
+            self.released_ns = f.t_ns;
+            out(f, tx)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, out: &mut impl FnMut(TimedFrame, bool) -> std::io::Result<()>) -> std::io::Result<()> {
+        while let Some((f, tx)) = self.held.pop_front() {
+            out(f, tx)?;
+        }
+        Ok(())
     }
 }
 
@@ -539,6 +610,49 @@ pub fn summary_line(s: &ExportSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_recordings_frames_come_out_in_time_order_within_the_window_and_a_later_one_is_counted() {
+        let f = |t_ns: u64| TimedFrame {
+            t_ns,
+            frame: crate::can::Frame::data(0x100, &[1]).unwrap(),
+        };
+        let ms = 1_000_000;
+        let mut order = Reorder::default();
+        let mut out = Vec::new();
+        let mut sink = |tf: TimedFrame, tx: bool| {
+            out.push((tf.t_ns, tx));
+            Ok(())
+        };
+        // As the recorder writes them: a sent frame after received ones of later times.
+        for (t, tx) in [
+            (0, false),
+            (2 * ms, false),
+            (ms, true),
+            (3 * ms, false),
+            (1_500 * ms, false),
+        ] {
+            order.push(f(t), tx, &mut sink).unwrap();
+        }
+        // 1.5 s released everything up to 0.5 s (the frames to 3 ms): one of 0.2 s is still
+        // in order (and released at once), one of 2.5 ms is too late and written where it came.
+        order.push(f(200 * ms), true, &mut sink).unwrap();
+        order.push(f(2_500_000), true, &mut sink).unwrap();
+        order.finish(&mut sink).unwrap();
+        assert_eq!(
+            out,
+            [
+                (0, false),
+                (ms, true),
+                (2 * ms, false),
+                (3 * ms, false),
+                (200 * ms, true),
+                (2_500_000, true),
+                (1_500 * ms, false)
+            ]
+        );
+        assert_eq!(order.late, 1);
+    }
 
     #[test]
     fn formats_by_extension() {
