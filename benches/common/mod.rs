@@ -12,8 +12,11 @@ use std::time::Instant;
 /// Trials per campaign.
 pub const TRIALS: i64 = 10;
 
-/// The figures a trial may measure: name, value at a deviation x, and limits.
-pub const FIGURES: [(&str, fn(f64) -> f64, f64, f64); 10] = [
+/// A figure a trial may measure: name, value at a deviation x, and limits.
+pub type Figure = (&'static str, fn(f64) -> f64, f64, f64);
+
+/// The figures a trial may measure.
+pub const FIGURES: [Figure; 10] = [
     ("launch_velocity", |x| 27.0 * (1.0 + x), 26.0, 28.0),
     ("twin_velocity_error", |x| x, -0.01, 0.01),
     ("max_overload", |x| 18.0 + x, -20.0, 20.0),
