@@ -78,6 +78,13 @@ impl SqliteStore {
         self.conn
             .execute_batch("PRAGMA synchronous = NORMAL")
             .map_err(|e| self.err(e))?;
+        // A checkpoint (the WAL's pages copied back, both files synced) every 10 000 pages,
+        // not SQLite's 1 000: a trial rewrites the same few B-tree pages, which a checkpoint
+        // copies once however often they changed since the last, and each costs two fsyncs.
+        // The WAL grows to some 40 MB between them.
+        self.conn
+            .execute_batch("PRAGMA wal_autocheckpoint = 10000")
+            .map_err(|e| self.err(e))?;
         if found < target {
             self.migrate(target)?;
         }
