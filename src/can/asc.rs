@@ -361,41 +361,59 @@ pub fn parse_date<'a>(words: impl Iterator<Item = &'a str>) -> Option<u64> {
     log::unix_ns(year, month, day, h, mi, s, frac_ns)
 }
 
-/// A minimal ASC writer, for tests: python-can's layout (`date` and `Begin Triggerblock` of
-/// the earliest frame's millisecond, times since then to the microsecond, `x` for extended ids,
-/// CANFD lines with their flags). Error frames carry no details in ASC.
+/// A whole ASC log of `frames` ([`Writer`]'s layout), its start the earliest frame's
+/// millisecond. For tests.
 pub fn write(frames: &[(TimedFrame, u16)]) -> String {
-    use std::fmt::Write;
-    let start = frames
-        .iter()
-        .map(|(f, _)| f.t_ns)
-        .min()
-        .map_or(0, |t| t - t % 1_000_000);
-    let date = {
+    let start = frames.iter().map(|(f, _)| f.t_ns).min().unwrap_or(0);
+    let mut w = Writer::new(Vec::new(), start).expect("writing to memory");
+    for (tf, ch) in frames {
+        w.frame(tf, *ch).expect("writing to memory");
+    }
+    String::from_utf8(w.finish().expect("writing to memory")).expect("ASC is ASCII")
+}
+
+/// An ASC writer, streamed, in python-can's layout: `date` and `Begin Triggerblock` of the
+/// start's millisecond, times since then to the microsecond, `x` for extended ids, CANFD lines
+/// with their flags. Error frames carry no details in ASC.
+pub struct Writer<W: io::Write> {
+    out: W,
+    start: u64,
+}
+
+impl<W: io::Write> Writer<W> {
+    /// Writes the header. `start`: the earliest frame's time (a frame before it is dated at the
+    /// start).
+    pub fn new(mut out: W, start: u64) -> io::Result<Self> {
+        let start = start - start % 1_000_000;
         let secs = start / 1_000_000_000;
         let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
         let names = [
             "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
         ];
         let s = secs % 86_400;
-        format!(
+        let date = format!(
             "Mon {} {d:02} {:02}:{:02}:{:02}.{:03} {y}",
             names[m as usize - 1],
             s / 3600,
             s / 60 % 60,
             s % 60,
             start % 1_000_000_000 / 1_000_000
-        )
-    };
-    let mut out = format!("date {date}\nbase hex  timestamps absolute\ninternal events logged\n");
-    let _ = writeln!(out, "Begin Triggerblock {date}\n   0.000000 Start of measurement");
-    for (tf, ch) in frames {
-        let rel = tf.t_ns - start;
+        );
+        write!(
+            out,
+            "date {date}\nbase hex  timestamps absolute\ninternal events logged\nBegin Triggerblock {date}\n   0.000000 Start of measurement\n"
+        )?;
+        Ok(Writer { out, start })
+    }
+
+    pub fn frame(&mut self, tf: &TimedFrame, ch: u16) -> io::Result<()> {
+        let rel = tf.t_ns.saturating_sub(self.start);
         let t = format!("{}.{:06}", rel / 1_000_000_000, rel % 1_000_000_000 / 1000);
         let f = &tf.frame;
         let id = format!("{:X}{}", f.id, if f.extended { "x" } else { "" });
         let data: Vec<String> = f.payload().iter().map(|b| format!("{b:02X}")).collect();
-        let _ = match (f.kind, f.fd) {
+        let out = &mut self.out;
+        match (f.kind, f.fd) {
             (FrameKind::Error, _) => writeln!(out, "{t} {ch}  ErrorFrame"),
             (FrameKind::Remote, _) => writeln!(out, "{t} {ch}  {id:<15} Rx   r {:x}", f.len),
             (_, true) => writeln!(
@@ -409,10 +427,15 @@ pub fn write(frames: &[(TimedFrame, u16)]) -> String {
                 0x1000 | (f.brs as u32) << 13 | (f.esi as u32) << 14
             ),
             _ => writeln!(out, "{t} {ch}  {id:<15} Rx   d {:x} {}", f.len, data.join(" ")),
-        };
+        }
     }
-    out.push_str("End TriggerBlock\n");
-    out
+
+    /// The trailer; the output.
+    pub fn finish(mut self) -> io::Result<W> {
+        self.out.write_all(b"End TriggerBlock\n")?;
+        self.out.flush()?;
+        Ok(self.out)
+    }
 }
 
 #[cfg(test)]

@@ -484,19 +484,69 @@ fn can_error_ext(b: &[u8]) -> Parsed {
     Ok((channel, Frame::error(class, details)))
 }
 
-/// A minimal BLF writer, for tests and benchmarks: frames on channels (numbers, from 1) as
-/// python-can writes them (CAN_MESSAGE, CAN_FD_MESSAGE, CAN_ERROR_EXT; ns times since the
-/// earliest frame's millisecond), in zlib containers of `container` bytes inflated (0: stored,
-/// uncompressed), objects running on from one container into the next.
+/// A whole BLF log of `frames` in memory ([`Writer`]'s layout), its start the earliest frame's
+/// millisecond (a log's times may go back). For tests and benchmarks.
 pub fn write(frames: &[(TimedFrame, u16)], container: usize, compress: bool) -> Vec<u8> {
-    // The header's start time has milliseconds: the times count from the earliest frame's (a log's times may go back).
-    let start_ns = frames
-        .iter()
-        .map(|(f, _)| f.t_ns)
-        .min()
-        .map_or(0, |t| t - t % 1_000_000);
-    let mut objects = Vec::new();
+    let start_ns = frames.iter().map(|(f, _)| f.t_ns).min().unwrap_or(0);
+    let mut w = Writer::new(Vec::new(), start_ns, container, compress).expect("writing to memory");
     for (tf, channel) in frames {
+        w.frame(tf, *channel).expect("writing to memory");
+    }
+    w.finish().expect("writing to memory")
+}
+
+/// A BLF writer, streamed: frames on channels (numbers, from 1) as python-can writes them
+/// (CAN_MESSAGE, CAN_FD_MESSAGE, CAN_ERROR_EXT; ns times since the header's start, the given
+/// start's millisecond), in zlib containers of `container` bytes inflated (at least 1; stored,
+/// uncompressed, without `compress`), objects running on from one container into the next.
+/// Memory: one container.
+pub struct Writer<W: std::io::Write> {
+    out: W,
+    start_ns: u64,
+    container: usize,
+    compress: bool,
+    objects: Vec<u8>,
+}
+
+impl<W: std::io::Write> Writer<W> {
+    /// Writes the header. `start_ns`: the earliest frame's time (a frame before it is dated at
+    /// the start).
+    pub fn new(mut out: W, start_ns: u64, container: usize, compress: bool) -> std::io::Result<Self> {
+        // The header's start time has milliseconds: the times count from its millisecond.
+        let start_ns = start_ns - start_ns % 1_000_000;
+        let mut head = vec![0u8; FILE_HEADER_SIZE];
+        head[..4].copy_from_slice(MAGIC);
+        head[4..8].copy_from_slice(&(FILE_HEADER_SIZE as u32).to_le_bytes());
+        if start_ns > 0 {
+            let secs = start_ns / 1_000_000_000;
+            let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
+            let s = secs % 86_400;
+            let st = [
+                y as u16,
+                m as u16,
+                0,
+                d as u16,
+                (s / 3600) as u16,
+                (s / 60 % 60) as u16,
+                (s % 60) as u16,
+                (start_ns % 1_000_000_000 / 1_000_000) as u16,
+            ];
+            for (i, w) in st.iter().enumerate() {
+                head[40 + 2 * i..42 + 2 * i].copy_from_slice(&w.to_le_bytes());
+            }
+        }
+        out.write_all(&head)?;
+        let container = container.max(1);
+        Ok(Writer {
+            out,
+            start_ns,
+            container,
+            compress,
+            objects: Vec::with_capacity(container + 128),
+        })
+    }
+
+    pub fn frame(&mut self, tf: &TimedFrame, channel: u16) -> std::io::Result<()> {
         let f = &tf.frame;
         let raw_id = f.id | if f.extended { CAN_MSG_EXT } else { 0 };
         let mut body = Vec::with_capacity(84);
@@ -531,61 +581,64 @@ pub fn write(frames: &[(TimedFrame, u16)], container: usize, compress: bool) -> 
             }
         };
         let size = (32 + body.len()) as u32;
-        objects.extend_from_slice(LOBJ);
-        objects.extend_from_slice(&32u16.to_le_bytes());
-        objects.extend_from_slice(&1u16.to_le_bytes());
-        objects.extend_from_slice(&size.to_le_bytes());
-        objects.extend_from_slice(&kind.to_le_bytes());
-        objects.extend_from_slice(&TIME_ONE_NANS.to_le_bytes());
-        objects.extend_from_slice(&[0; 4]);
-        objects.extend_from_slice(&tf.t_ns.saturating_sub(start_ns).to_le_bytes());
-        objects.extend_from_slice(&body);
-        objects.extend(std::iter::repeat_n(0, body.len() % 4));
-    }
-    let mut out = vec![0u8; FILE_HEADER_SIZE];
-    out[..4].copy_from_slice(MAGIC);
-    out[4..8].copy_from_slice(&(FILE_HEADER_SIZE as u32).to_le_bytes());
-    if start_ns > 0 {
-        let secs = start_ns / 1_000_000_000;
-        let (y, m, d) = crate::calendar::civil_from_days((secs / 86_400) as i64);
-        let s = secs % 86_400;
-        let st = [
-            y as u16,
-            m as u16,
-            0,
-            d as u16,
-            (s / 3600) as u16,
-            (s / 60 % 60) as u16,
-            (s % 60) as u16,
-            (start_ns % 1_000_000_000 / 1_000_000) as u16,
-        ];
-        for (i, w) in st.iter().enumerate() {
-            out[40 + 2 * i..42 + 2 * i].copy_from_slice(&w.to_le_bytes());
+        let o = &mut self.objects;
+        o.extend_from_slice(LOBJ);
+        o.extend_from_slice(&32u16.to_le_bytes());
+        o.extend_from_slice(&1u16.to_le_bytes());
+        o.extend_from_slice(&size.to_le_bytes());
+        o.extend_from_slice(&kind.to_le_bytes());
+        o.extend_from_slice(&TIME_ONE_NANS.to_le_bytes());
+        o.extend_from_slice(&[0; 4]);
+        o.extend_from_slice(&tf.t_ns.saturating_sub(self.start_ns).to_le_bytes());
+        o.extend_from_slice(&body);
+        o.extend(std::iter::repeat_n(0, body.len() % 4));
+        // Whole containers out; the rest runs on into the next.
+        let full = self.objects.len() / self.container * self.container;
+        if full > 0 {
+            let objects = std::mem::take(&mut self.objects);
+            for chunk in objects[..full].chunks(self.container) {
+                self.container_out(chunk)?;
+            }
+            self.objects = objects[full..].to_vec();
+            self.objects.reserve(self.container + 128);
         }
+        Ok(())
     }
-    for chunk in objects.chunks(container.max(1)) {
-        let data = if compress {
+
+    fn container_out(&mut self, chunk: &[u8]) -> std::io::Result<()> {
+        let data = if self.compress {
             use std::io::Write;
             let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
-            z.write_all(chunk).expect("writing to memory");
-            z.finish().expect("writing to memory")
+            z.write_all(chunk)?;
+            z.finish()?
         } else {
             chunk.to_vec()
         };
         let size = (32 + data.len()) as u32;
-        out.extend_from_slice(LOBJ);
-        out.extend_from_slice(&16u16.to_le_bytes());
-        out.extend_from_slice(&1u16.to_le_bytes());
-        out.extend_from_slice(&size.to_le_bytes());
-        out.extend_from_slice(&LOG_CONTAINER.to_le_bytes());
-        out.extend_from_slice(&(if compress { 2u16 } else { 0 }).to_le_bytes());
-        out.extend_from_slice(&[0; 6]);
-        out.extend_from_slice(&(chunk.len() as u32).to_le_bytes());
-        out.extend_from_slice(&[0; 4]);
-        out.extend_from_slice(&data);
-        out.extend(std::iter::repeat_n(0, size as usize % 4));
+        let mut head = Vec::with_capacity(32);
+        head.extend_from_slice(LOBJ);
+        head.extend_from_slice(&16u16.to_le_bytes());
+        head.extend_from_slice(&1u16.to_le_bytes());
+        head.extend_from_slice(&size.to_le_bytes());
+        head.extend_from_slice(&LOG_CONTAINER.to_le_bytes());
+        head.extend_from_slice(&(if self.compress { 2u16 } else { 0 }).to_le_bytes());
+        head.extend_from_slice(&[0; 6]);
+        head.extend_from_slice(&(chunk.len() as u32).to_le_bytes());
+        head.extend_from_slice(&[0; 4]);
+        self.out.write_all(&head)?;
+        self.out.write_all(&data)?;
+        self.out.write_all(&vec![0; size as usize % 4])
     }
-    out
+
+    /// The last container out; the output.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        let rest = std::mem::take(&mut self.objects);
+        if !rest.is_empty() {
+            self.container_out(&rest)?;
+        }
+        self.out.flush()?;
+        Ok(self.out)
+    }
 }
 
 #[cfg(test)]

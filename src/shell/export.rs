@@ -522,23 +522,47 @@ pub fn export(o: &ExportOptions<'_>) -> Result<ExportSummary, ExportError> {
             Ok::<_, ExportError>((bad, notes, channels))
         })?,
         _ => {
-            let mut frames: Vec<(TimedFrame, u16)> = Vec::new();
-            let (bad, notes) = visit(&source, |item| {
-                if let Item::Frame { tf, channel, tx } = item {
-                    tally.frame(&tf, tx);
-                    frames.push((tf, channel));
+            // BLF and ASC times count from a start in their header: the earliest frame's. A
+            // log in memory tells it at once; a recording takes a first pass.
+            let start_ns = match (&source, format) {
+                (_, Format::Candump) => 0,
+                (Source::Log(log), _) => log.frames.iter().map(|f| f.tf.t_ns).min().unwrap_or(0),
+                (Source::Mcap(buf), _) => {
+                    // The recorder logs each frame at its own time (log_time = t_ns): the
+                    // summary's earliest message is at or before every frame. A recording cut
+                    // short has no summary: the messages' headers, walked once without parsing
+                    // a frame (8 s for an hour, up to where it stops).
+                    let stats = mcap::Summary::read(buf).ok().flatten().and_then(|s| s.stats);
+                    if let Some(st) = stats.filter(|st| st.message_count > 0) {
+                        st.message_start_time
+                    } else {
+                        let mut min = u64::MAX;
+                        let _ = super::mcap_in::messages(buf, |m| {
+                            if matches!(m.topic, "/can/raw" | "/can/sent") {
+                                min = min.min(m.log_time);
+                            }
+                        });
+                        if min == u64::MAX {
+                            0
+                        } else {
+                            min
+                        }
+                    }
                 }
-                Ok(())
-            })
-            .map_err(write_err)?;
-            let bytes = match format {
-                Format::Blf => blf::write(&frames, 128 << 10, true),
-                Format::Asc => asc::write(&frames).into_bytes(),
-                _ => candump_text(&frames, &source),
             };
-            drop(frames);
-            outputs.write(o.to, &bytes)?;
-            (bad, notes, 0)
+            outputs.write_streamed(o.to, |file| {
+                let mut sink = FrameSink::new(format, file, start_ns, &source).map_err(write_err)?;
+                let (bad, notes) = visit(&source, |item| {
+                    if let Item::Frame { tf, channel, tx } = item {
+                        tally.frame(&tf, tx);
+                        sink.frame(&tf, channel)?;
+                    }
+                    Ok(())
+                })
+                .map_err(write_err)?;
+                sink.finish().map_err(write_err)?;
+                Ok::<_, ExportError>((bad, notes, 0))
+            })?
         }
     };
     outputs.commit()?;
@@ -563,22 +587,50 @@ pub fn export(o: &ExportOptions<'_>) -> Result<ExportSummary, ExportError> {
     })
 }
 
-/// candump `-l` lines: a candump log's interfaces kept, numbered buses as `can0`, `can1`, …
-/// (bus 1 is `can0`).
-fn candump_text(frames: &[(TimedFrame, u16)], source: &Source) -> Vec<u8> {
-    let names: Vec<String> = match source {
-        Source::Log(log) if log.kind == LogKind::Candump => log.channels.clone(),
-        _ => Vec::new(),
-    };
-    let mut w = candump::LogWriter::new(Vec::with_capacity(frames.len() * 40), "can0");
-    for (tf, ch) in frames {
-        let iface = match names.get((*ch as usize).wrapping_sub(1)) {
-            Some(n) => n.clone(),
-            None => format!("can{}", ch.saturating_sub(1)),
-        };
-        w.write_on(tf, &iface).expect("writing to memory");
+/// A BLF, ASC or candump export's writer, streamed.
+enum FrameSink<'a, W: Write> {
+    Blf(blf::Writer<W>),
+    Asc(asc::Writer<W>),
+    /// With the candump log's own interface names, if the input was one.
+    Candump(candump::LogWriter<W>, &'a [String]),
+}
+
+impl<'a, W: Write> FrameSink<'a, W> {
+    fn new(format: Format, out: W, start_ns: u64, source: &'a Source) -> std::io::Result<Self> {
+        Ok(match format {
+            Format::Blf => FrameSink::Blf(blf::Writer::new(out, start_ns, 128 << 10, true)?),
+            Format::Asc => FrameSink::Asc(asc::Writer::new(out, start_ns)?),
+            _ => {
+                let names: &[String] = match source {
+                    Source::Log(log) if log.kind == LogKind::Candump => &log.channels,
+                    _ => &[],
+                };
+                FrameSink::Candump(candump::LogWriter::new(out, "can0"), names)
+            }
+        })
     }
-    w.into_inner()
+
+    fn frame(&mut self, tf: &TimedFrame, ch: u16) -> std::io::Result<()> {
+        match self {
+            FrameSink::Blf(w) => w.frame(tf, ch),
+            FrameSink::Asc(w) => w.frame(tf, ch),
+            FrameSink::Candump(w, names) => match names.get((ch as usize).wrapping_sub(1)) {
+                Some(n) => w.write_on(tf, n),
+                None => w.write_on(tf, &format!("can{}", ch.saturating_sub(1))),
+            },
+        }
+    }
+
+    fn finish(self) -> std::io::Result<()> {
+        match self {
+            FrameSink::Blf(w) => w.finish().map(drop),
+            FrameSink::Asc(w) => w.finish().map(drop),
+            FrameSink::Candump(w, _) => {
+                let mut out = w.into_inner();
+                out.flush()
+            }
+        }
+    }
 }
 
 /// The summary line: frames, channels, time span.
