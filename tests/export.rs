@@ -23,29 +23,7 @@ use std::sync::OnceLock;
 /// file's tests.
 fn firing() -> &'static (PathBuf, PathBuf) {
     static FIRING: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    FIRING.get_or_init(|| {
-        let dir = scratch("export-firing");
-        let mcap = dir.join("firing.mcap");
-        let o = bin()
-            .args(["demo", "--record-file", mcap.to_str().unwrap(), "--force"])
-            .output()
-            .unwrap();
-        assert!(mcap.exists(), "{}", String::from_utf8_lossy(&o.stderr));
-        let session = launchbench::shell::reader::read(&mcap).unwrap();
-        let log = dir.join("firing.log");
-        let mut w = LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap()), "vcan0");
-        let mut first = None;
-        for i in &session.inputs {
-            if let Input::Frame(f) = i {
-                let t0 = *first.get_or_insert(f.t_ns);
-                let mut f = *f;
-                f.t_ns -= t0;
-                w.write(&f).unwrap();
-            }
-        }
-        w.flush().unwrap();
-        (mcap, log)
-    })
+    FIRING.get_or_init(|| common::demo_firing_as_candump(&scratch("export-firing")))
 }
 
 fn export(args: &[&str]) -> std::process::Output {
@@ -267,18 +245,7 @@ print(json.dumps({"frames": frames, "plain": plain, "extracted": extracted}))
 "#;
 
 fn asammdf() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import asammdf"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "asammdf is missing in CI (.ci/run installs it)"
-        );
-        eprintln!("export: python3 with asammdf is not installed: skipped (pip install asammdf)");
-    }
-    ok
+    common::python_module("asammdf", "asammdf", "export")
 }
 
 /// `decode --json`'s values by `MESSAGE.signal`: (time s, value) in order.

@@ -6,8 +6,6 @@
 mod common;
 
 use common::{bin, reference, repo, scratch};
-use launchbench::can::candump::LogWriter;
-use launchbench::replay::Input;
 use std::path::Path;
 use std::process::Command;
 
@@ -31,18 +29,7 @@ print(len(msgs))
 "#;
 
 fn python_can() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import can"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "python-can is missing in CI (.ci/run installs it)"
-        );
-        eprintln!("interchange: python3 with python-can is not installed: skipped (pip install python-can)");
-    }
-    ok
+    common::python_module("can", "python-can", "interchange")
 }
 
 fn json(args: &[&str]) -> serde_json::Value {
@@ -86,31 +73,7 @@ fn blf_and_asc_of_python_can_replay_and_decode_as_the_candump_log() {
         return;
     }
     let dir = scratch("interchange");
-    let mcap = dir.join("firing.mcap");
-    let o = bin()
-        .args(["demo", "--record-file", mcap.to_str().unwrap(), "--force"])
-        .output()
-        .unwrap();
-    assert!(mcap.exists(), "{}", String::from_utf8_lossy(&o.stderr));
-    let session = launchbench::shell::reader::read(&mcap).unwrap();
-    let log = dir.join("firing.log");
-    {
-        // The first frame at 0, so that both writers keep every time exactly: ASC's start date
-        // has milliseconds (a log starting between two reads shifted by the fraction), and
-        // python-can's BLF writer takes times as floats (at unix times, to about 240 ns). Both
-        // are the formats' and the writer's losses, not the readers' (README).
-        let mut w = LogWriter::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap()), "vcan0");
-        let mut first = None;
-        for i in &session.inputs {
-            if let Input::Frame(f) = i {
-                let t0 = *first.get_or_insert(f.t_ns);
-                let mut f = *f;
-                f.t_ns -= t0;
-                w.write(&f).unwrap();
-            }
-        }
-        w.flush().unwrap();
-    }
+    let (_, log) = common::demo_firing_as_candump(&dir);
     let (blf, asc) = (dir.join("firing-b.bin"), dir.join("firing-a.txt"));
     let py = Command::new("python3")
         .env("TZ", "UTC")

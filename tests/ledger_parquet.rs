@@ -318,20 +318,9 @@ out = {
 print(json.dumps(out))
 "#;
 
-/// DuckDB present: `Some(true)`; absent outside CI: `None` (skipped, said); absent in CI: a failure.
+/// DuckDB present (absent outside CI: skipped, said; absent in CI: a failure).
 fn duckdb_present() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import duckdb"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "CI: python3 cannot import duckdb (.ci/run installs it with pip)"
-        );
-        eprintln!("ledger_parquet: python3 has no duckdb (pip install duckdb): the DuckDB reading is skipped");
-    }
-    ok
+    common::python_module("duckdb", "duckdb", "ledger_parquet")
 }
 
 #[test]
