@@ -647,27 +647,10 @@ mod tests {
     use proptest::prelude::*;
 
     fn frames() -> impl Strategy<Value = Vec<(TimedFrame, u16)>> {
-        (
-            1_600_000_000_000_000_000u64..1_900_000_000_000_000_000,
-            proptest::collection::vec((crate::can::frame::any_frame(true), 0u64..10_000_000, 1u16..4), 0..200),
-        )
-            .prop_map(|(t0, fs)| {
-                let mut t = t0;
-                fs.into_iter()
-                    .map(|(frame, dt, ch)| {
-                        t += dt;
-                        (TimedFrame { t_ns: t, frame }, ch)
-                    })
-                    .collect()
-            })
+        crate::can::frame::any_log(0u64..10_000_000, 0..200)
     }
 
-    fn back(log: &Log) -> Vec<(TimedFrame, u16)> {
-        log.frames
-            .iter()
-            .map(|f| (f.tf, log.channels[f.channel as usize].parse().unwrap()))
-            .collect()
-    }
+    use crate::can::log::numbered_frames as back;
 
     #[test]
     fn reads_what_it_writes_across_containers() {

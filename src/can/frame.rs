@@ -42,6 +42,29 @@ pub const FD_LENS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32,
 /// Any frame the logs carry, for the readers' property tests: FD data (with BRS and ESI),
 /// remote, error (with its id and data where the format keeps them, `error_details`) and
 /// classic data, standard or extended.
+/// Frames of [`any_frame`] on channels 1–3 at rising times (from a unix time in 2020–2030,
+/// each `gap_ns` after the one before), for the log writers' and readers' round trips.
+#[cfg(test)]
+pub(crate) fn any_log(
+    gap_ns: std::ops::Range<u64>,
+    frames: std::ops::Range<usize>,
+) -> impl proptest::strategy::Strategy<Value = Vec<(TimedFrame, u16)>> {
+    use proptest::prelude::*;
+    (
+        1_600_000_000_000_000_000u64..1_900_000_000_000_000_000,
+        proptest::collection::vec((any_frame(true), gap_ns, 1u16..4), frames),
+    )
+        .prop_map(|(t0, fs)| {
+            let mut t = t0;
+            fs.into_iter()
+                .map(|(frame, dt, ch)| {
+                    t += dt;
+                    (TimedFrame { t_ns: t, frame }, ch)
+                })
+                .collect()
+        })
+}
+
 #[cfg(test)]
 pub(crate) fn any_frame(error_details: bool) -> impl proptest::strategy::Strategy<Value = Frame> {
     use proptest::prelude::*;

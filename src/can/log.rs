@@ -333,6 +333,16 @@ pub fn utc_text(t_ns: u64) -> String {
     )
 }
 
+/// A log's frames with their channels' numbers (as BLF, ASC and MF4 name them), for the
+/// writers' round trips.
+#[cfg(test)]
+pub(crate) fn numbered_frames(log: &Log) -> Vec<(super::frame::TimedFrame, u16)> {
+    log.frames
+        .iter()
+        .map(|f| (f.tf, log.channels[f.channel as usize].parse().unwrap()))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1495,31 +1495,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn frames() -> impl Strategy<Value = Vec<(TimedFrame, u16)>> {
-        (
-            1_600_000_000_000_000_000u64..1_900_000_000_000_000_000,
-            // Distinct times: frames of two kinds (two groups) at one ns come back in group order.
-            proptest::collection::vec(
-                (crate::can::frame::any_frame(true), 1u64..100_000_000_000, 1u16..4),
-                0..300,
-            ),
-        )
-            .prop_map(|(t0, fs)| {
-                let mut t = t0;
-                fs.into_iter()
-                    .map(|(frame, dt, ch)| {
-                        t += dt;
-                        (TimedFrame { t_ns: t, frame }, ch)
-                    })
-                    .collect()
-            })
+        // Distinct times: frames of two kinds (two groups) at one ns come back in group order.
+        crate::can::frame::any_log(1u64..100_000_000_000, 0..300)
     }
 
-    fn back(log: &Log) -> Vec<(TimedFrame, u16)> {
-        log.frames
-            .iter()
-            .map(|f| (f.tf, log.channels[f.channel as usize].parse().unwrap()))
-            .collect()
-    }
+    use crate::can::log::numbered_frames as back;
 
     #[test]
     fn reads_what_it_writes_across_blocks() {
